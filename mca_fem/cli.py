@@ -1,0 +1,60 @@
+"""The ``mca-fem`` command line: ``mca-fem demo | bench mca | bench fem | ...``.
+
+Each subcommand imports its implementation lazily, so ``mca-fem --help`` starts fast and a
+subcommand pays only for the kernels it uses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# subcommand -> (module, function, help); the module defines ``add_arguments(parser)`` and
+# the function takes the parsed namespace and returns an exit code.
+_COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("mca_fem.demo", "The default impact/fracture scene with pictures."),
+}
+_BENCHES: dict[str, tuple[str, str]] = {
+    "mca": ("mca_fem.bench.mca", "Throughput of the MCA kernels (2D lattice, 3D cubes)."),
+    "fem": ("mca_fem.bench.fem", "Throughput of the explicit FE step against a bare PETSc mat-vec."),
+}
+
+
+def _attach(sub: argparse._SubParsersAction, name: str, module: str, help_: str) -> None:
+    parser = sub.add_parser(name, help=help_, description=help_)
+    parser.set_defaults(_module=module)
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as err:  # a stage not built yet is listed, not hidden
+        if err.name != module:
+            raise
+        parser.set_defaults(_missing=True)
+        return
+    mod.add_arguments(parser)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``mca-fem`` command."""
+    parser = argparse.ArgumentParser(prog="mca-fem", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name, (module, help_) in _COMMANDS.items():
+        _attach(sub, name, module, help_)
+    bench = sub.add_parser("bench", help="Benchmarks that print figures (see README).")
+    bench_sub = bench.add_subparsers(dest="bench", required=True)
+    for name, (module, help_) in _BENCHES.items():
+        _attach(bench_sub, name, module, help_)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``mca-fem`` command; returns the process exit code."""
+    args = build_parser().parse_args(argv)
+    if getattr(args, "_missing", False):
+        print(f"mca-fem: '{args._module}' is not available in this build", file=sys.stderr)
+        return 2
+    return int(importlib.import_module(args._module).main(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""gmsh builders of the standard scenes (installed as mca_fem.meshes)."""
