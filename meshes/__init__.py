@@ -1,1 +1,13 @@
-"""gmsh builders of the standard scenes (installed as mca_fem.meshes)."""
+"""gmsh builders of the standard scenes (installed as ``mca_fem.meshes``).
+
+Physical-group names are the contract between a scene and the solver: see
+``docs/physical-groups.md``.
+"""
+
+from .scenes import box, cantilever, kalthoff_winkler_half, rectangle, strip_with_hole
+from .sizing import box_field, threshold, use_fields
+
+__all__ = [
+    "box", "box_field", "cantilever", "kalthoff_winkler_half", "rectangle", "strip_with_hole",
+    "threshold", "use_fields",
+]

@@ -1,0 +1,404 @@
+"""Explicit elastodynamics: central difference in velocity-Verlet form on a lumped-mass model.
+
+One step (u_n, v_n, a_n) -> n+1, Δt fixed:
+
+    v_{n+1/2} = v_n + Δt/2 a_n                (half kick; prescribed velocities imposed)
+    u_{n+1}   = u_n + Δt v_{n+1/2}             (drift)
+    a_{n+1}   = M^-1 [f_ext(t_{n+1}) − K u_{n+1} − C v_{n+1/2}]   (C: dashpots + Rayleigh)
+    v_{n+1}   = v_{n+1/2} + Δt/2 a_{n+1}       (half kick; prescribed velocities imposed)
+
+K u is one PETSc mat-vec with the stored stiffness (default; ``internal_force='assemble'``
+assembles the precompiled form into a reused vector instead — the benchmark measures both).
+Energies: the half-step energy E_{n+1/2} = ½ v_{n+1/2}ᵀ M v_{n+1/2} + ½ u_nᵀ K u_{n+1} is
+conserved exactly by the undamped, unforced scheme; with forces F_n (external, reactions,
+damping) E_{n+1/2} − E_{n−1/2} = ½ Δt F_n · (v_{n+1/2} + v_{n−1/2}), which is how the works are
+booked. Δt_crit: see :mod:`mca_fem.fem.stable`; the default step is SAFETY · Δt_crit.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import stable
+from .bcs import BC, resolve
+from .model import ElasticModel
+
+#: Default safety factor on Δt_crit. The computed limit is exact for the linear lumped
+#: system (to SLEPc's 1e-8); 0.9 leaves room for the coupled layer's extra stiffness, the
+#: dashpot bound and geometric nonlinearity of the coupled runs.
+SAFETY = 0.9
+
+
+@dataclass
+class State:
+    """u [m], v [m/s], a [m/s^2] (dolfinx Functions on model.V), time t [s], step count."""
+
+    u: object
+    v: object
+    a: object
+    t: float = 0.0
+    step: int = 0
+
+    @classmethod
+    def zeros(cls, model: ElasticModel) -> "State":
+        import dolfinx.fem as fem
+
+        return cls(*(fem.Function(model.V, name=n) for n in ("u", "v", "a")))
+
+
+@dataclass
+class Energies:
+    """Energy accounts [J] at the half step t_{n+1/2} (totals over all ranks).
+
+    ``half_step`` is the scheme's conserved energy; ``balance`` = half_step + absorbed −
+    external_work − support_work (constant to round-off for linear models).
+    """
+
+    half_step: float = 0.0
+    external_work: float = 0.0
+    support_work: float = 0.0
+    absorbed: float = 0.0
+    kinetic: float = 0.0  # full-step ½ v_n M v_n
+    strain: float = 0.0  # full-step ½ u_n K u_n
+
+    @property
+    def balance(self) -> float:
+        return self.half_step + self.absorbed - self.external_work - self.support_work
+
+
+@dataclass
+class RunResult:
+    """Outcome of :meth:`ExplicitSolver.run`: status 'ok' or 'unstable', steps done, time."""
+
+    status: str
+    steps: int
+    t: float
+    message: str = ""
+
+
+@dataclass
+class _Work:
+    """Work vectors (PETSc) of the stepper."""
+
+    f: object
+    ku: object
+    tmp: object
+    fext: object
+    fdamp: object
+    v_prev: object
+    extras: dict = field(default_factory=dict)
+
+
+class ExplicitSolver:
+    """Explicit elastodynamics of an :class:`ElasticModel` with supports and loads.
+
+    Args:
+        model: the FE model.
+        bcs: supports and loads (:mod:`mca_fem.fem.bcs` records), by group name.
+        dt: time step [s]; default SAFETY * dt_crit. A step above SAFETY * dt_crit raises
+            ``ValueError`` unless ``allow_unsafe``; then growth/NaN stops the run cleanly.
+        rayleigh: (a0 [1/s], a1 [s]) of the Rayleigh damping C = a0 M + a1 K.
+        internal_force: 'matvec' (stored K, default) or 'assemble' (form into a vector).
+        track_energy: book the energy accounts every step (a few dot products).
+    """
+
+    def __init__(self, model: ElasticModel, bcs: Sequence[BC] = (), *, dt: float | None = None,
+                 safety: float = SAFETY, allow_unsafe: bool = False,
+                 rayleigh: tuple[float, float] = (0.0, 0.0), internal_force: str = "matvec",
+                 track_energy: bool = True):
+        if internal_force not in ("matvec", "assemble"):
+            raise ValueError(f"internal_force must be 'matvec' or 'assemble', got {internal_force!r}")
+        if not (0 < safety <= 1):
+            raise ValueError(f"safety factor must be in (0, 1], got {safety}")
+        self.model = model
+        self.bcs = resolve(model, bcs)
+        self.rayleigh = tuple(float(x) for x in rayleigh)
+        self.internal_force = internal_force
+        self.track_energy = track_energy
+        self.allow_unsafe = allow_unsafe
+        self.K = model.assemble_stiffness()
+        self.m = model.lumped_mass()
+        self.minv = self.m.copy()
+        self.minv.reciprocal()
+        self.dt_crit = self.critical_dt()
+        self.safety = safety
+        self.dt = self._check_dt(dt)
+        self.state = State.zeros(model)
+        self.energies = Energies()
+        self.history: list[tuple[float, ...]] = []
+        self._w = _Work(*(self.m.duplicate() for _ in range(6)))
+        self._fixed, self._driven = self._split_constraints()
+        self._form_int = None
+        self.initialise()
+
+    # -- set-up -------------------------------------------------------------------------
+    def critical_dt(self) -> float:
+        """Δt_crit [s] of this model (no safety factor), including damping."""
+        omega = stable.max_frequency(self.K, self.m)
+        a0, a1 = self.rayleigh
+        eta = a0 + a1 * omega**2
+        if self.bcs.dashpot is not None:
+            eta += stable.max_damping_rate(self.bcs.dashpot, self.m)
+        return stable.critical_dt(omega, eta)
+
+    def _check_dt(self, dt: float | None) -> float:
+        safe = self.safety * self.dt_crit
+        if dt is None:
+            return safe
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a finite number > 0 [s], got {dt!r}")
+        if dt > safe and not self.allow_unsafe:
+            raise ValueError(
+                f"dt = {dt:.6g} s exceeds the safe step {safe:.6g} s (= {self.safety} x "
+                f"dt_crit = {self.dt_crit:.6g} s); pass allow_unsafe=True to run anyway"
+            )
+        return float(dt)
+
+    def _split_constraints(self):
+        fixed = [c.dofs for c in self.bcs.constraints if c.history is None and not np.any(c.values)]
+        driven = [c for c in self.bcs.constraints if c.history is not None or np.any(c.values)]
+        fx = np.unique(np.concatenate(fixed)) if fixed else np.zeros(0, np.int32)
+        return fx.astype(np.int32), driven
+
+    @property
+    def constrained_dofs(self) -> np.ndarray:
+        """Local unrolled dofs (incl. ghosts) with a support or a prescribed velocity."""
+        return np.unique(np.concatenate([self._fixed] + [c.dofs for c in self._driven]))
+
+    def set_initial(self, u0=None, v0=None, t0: float = 0.0) -> None:
+        """Set u(t0) [m] and v(t0) [m/s] (arrays over the local dofs incl. ghosts, or None)."""
+        s = self.state
+        for fn, val in ((s.u, u0), (s.v, v0)):
+            fn.x.array[:] = 0.0 if val is None else val
+        s.t, s.step = float(t0), 0
+        self.initialise()
+
+    def initialise(self) -> None:
+        """Impose the supports on the state, compute a(t) and reset the energy accounts."""
+        s, w = self.state, self._w
+        self._impose(s.v, s.t)
+        s.u.x.array[self._fixed] = 0.0
+        self._acceleration(s.t, s.v.x.petsc_vec)
+        E = self._kinetic(s.v.x.petsc_vec) + 0.5 * w.ku.dot(s.u.x.petsc_vec)
+        self.energies = Energies(half_step=E, kinetic=self._kinetic(s.v.x.petsc_vec),
+                                 strain=0.5 * w.ku.dot(s.u.x.petsc_vec))
+        self._e0 = E
+        s.v.x.petsc_vec.copy(w.v_prev)
+        w.v_prev.axpy(-0.5 * self.dt, s.a.x.petsc_vec)
+        self.history = [self._row(s.t)]
+
+    # -- the step from named pieces --------------------------------------------------------
+    def step(self, n: int = 1) -> None:
+        """Advance n steps of Δt."""
+        for _ in range(n):
+            self._one_step()
+
+    def _one_step(self) -> None:
+        s, dt = self.state, self.dt
+        u, v, a = s.u.x.petsc_vec, s.v.x.petsc_vec, s.a.x.petsc_vec
+        self.half_kick(v, a, s.t + 0.5 * dt)
+        if self.track_energy:
+            self._book_works(v)
+        self.drift(u, v)
+        if self.track_energy:
+            self._half_step_energy(u, v)
+        s.t += dt
+        s.step += 1
+        if self.track_energy:
+            v.copy(self._w.v_prev)
+        self._acceleration(s.t, v)
+        self.half_kick(v, a, s.t)
+
+    def half_kick(self, v, a, t: float) -> None:
+        """v += Δt/2 a, then prescribed velocities at time t [s]."""
+        v.axpy(0.5 * self.dt, a)
+        self._impose(self.state.v, t)
+
+    def drift(self, u, v) -> None:
+        """u += Δt v."""
+        u.axpy(self.dt, v)
+
+    def _acceleration(self, t: float, v_half) -> None:
+        """a = M^-1 (f_ext(t) − K u − C v_half); zero at constrained dofs."""
+        w, s = self._w, self.state
+        self._internal(s.u, w.ku)
+        w.f.set(0.0)
+        if self.bcs.loads:
+            self._external(t, w.fext)
+            w.f.axpy(1.0, w.fext)
+        w.f.axpy(-1.0, w.ku)
+        if self._damped():
+            self._damping(v_half, w.fdamp)
+            w.f.axpy(-1.0, w.fdamp)
+        s.a.x.petsc_vec.pointwiseMult(w.f, self.minv)
+        if self.track_energy:
+            self._store_free_accel()
+        s.a.x.array[self._fixed] = 0.0
+        for c in self._driven:
+            s.a.x.array[c.dofs] = 0.0
+
+    def _internal(self, u, out) -> None:
+        if self.internal_force == "matvec":
+            self.K.mult(u.x.petsc_vec, out)
+            return
+        import dolfinx.fem as fem
+        import dolfinx.fem.petsc as fpetsc
+        from petsc4py import PETSc
+
+        if self._form_int is None:
+            self._form_int = fem.form(self.model.stiffness_form(u=u))
+        u.x.scatter_forward()
+        with out.localForm() as loc:
+            loc.set(0.0)
+        fpetsc.assemble_vector(out, self._form_int)
+        out.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+
+    def _external(self, t: float, out) -> None:
+        out.set(0.0)
+        for load in self.bcs.loads:
+            out.axpy(1.0 if load.history is None else float(load.history(t)), load.vec)
+
+    def _damped(self) -> bool:
+        return self.bcs.dashpot is not None or any(self.rayleigh)
+
+    def _damping(self, v, out) -> None:
+        """out = (C_dash + a0 M + a1 K) v."""
+        a0, a1 = self.rayleigh
+        out.set(0.0)
+        if self.bcs.dashpot is not None:
+            self.bcs.dashpot.mult(v, out)
+        if a0:
+            tmp = self._w.tmp
+            tmp.pointwiseMult(self.m, v)
+            out.axpy(a0, tmp)
+        if a1:
+            tmp = self._w.tmp
+            self.K.mult(v, tmp)
+            out.axpy(a1, tmp)
+
+    def _impose(self, v_fn, t: float) -> None:
+        arr = v_fn.x.array
+        arr[self._fixed] = 0.0
+        for c in self._driven:
+            arr[c.dofs] = c.values * (1.0 if c.history is None else float(c.history(t)))
+
+    # -- coupling hooks ----------------------------------------------------------------------
+    def correct_velocity(self, dofs: np.ndarray, dv: np.ndarray) -> None:
+        """v[dofs] += dv [m/s] (local unrolled dofs incl. ghosts; the coupling's constraint step).
+
+        Call after :meth:`step`; supports stay imposed (their entries are reset to the support).
+        """
+        self.state.v.x.array[dofs] += dv
+        self._impose(self.state.v, self.state.t)
+
+    @property
+    def mass(self) -> np.ndarray:
+        """Lumped masses [kg] per local unrolled dof incl. ghosts, shape (n_local*dim,)."""
+        return self._mass_local()
+
+    def _mass_local(self) -> np.ndarray:
+        with self.m.localForm() as loc:
+            return loc.array.copy()
+
+    # -- energies ------------------------------------------------------------------------------
+    def _kinetic(self, v) -> float:
+        t = self._w.tmp
+        t.pointwiseMult(self.m, v)
+        return 0.5 * t.dot(v)
+
+    def _store_free_accel(self) -> None:
+        """Keep M a at driven dofs (owned) before zeroing: the reactions need it."""
+        if not self._driven:
+            return
+        arr = self.state.a.x.array
+        self._w.extras["ma"] = [arr[c.dofs] * self._mass_view()[c.dofs] for c in self._driven]
+
+    def _mass_view(self) -> np.ndarray:
+        if "m_local" not in self._w.extras:
+            self._w.extras["m_local"] = self._mass_local()
+        return self._w.extras["m_local"]
+
+    def _book_works(self, v_half) -> None:
+        """Works of the forces F_n at t_n over the step: ½ Δt F_n · (v_{n+1/2} + v_{n−1/2})."""
+        w, e, dt = self._w, self.energies, self.dt
+        w.tmp.waxpy(1.0, v_half, w.v_prev)  # v_{n+1/2} + v_{n-1/2}
+        if self.bcs.loads:
+            e.external_work += 0.5 * dt * w.fext.dot(w.tmp)
+        if self._damped():
+            e.absorbed += 0.5 * dt * w.fdamp.dot(w.tmp)
+        if self._driven:
+            e.support_work += self._support_work(v_half)
+
+    def _support_work(self, v_half) -> float:
+        """Work of the reactions r = M (v_{n+1/2} − v_{n−1/2})/Δt − M a_free at driven dofs."""
+        from mpi4py import MPI
+
+        nown = self.model.V.dofmap.index_map.size_local * self.model.V.dofmap.index_map_bs
+        vh = self.state.v.x.array
+        with self._w.v_prev.localForm() as lp:
+            vp = lp.array
+        m = self._mass_view()
+        total = 0.0
+        for c, ma in zip(self._driven, self._w.extras.get("ma", [])):
+            own = c.dofs < nown
+            d = c.dofs[own]
+            r = m[d] * (vh[d] - vp[d]) / self.dt - ma[own]
+            total += 0.5 * self.dt * float(np.dot(r, vh[d] + vp[d]))
+        return self.model.mesh.comm.allreduce(total, op=MPI.SUM)
+
+    def _half_step_energy(self, u_new, v_half) -> None:
+        e, w = self.energies, self._w
+        ku_old_dot = w.ku.dot(u_new)  # ½ u_n K u_{n+1}
+        e.half_step = self._kinetic(v_half) + 0.5 * ku_old_dot
+
+    def full_step_energies(self) -> tuple[float, float]:
+        """(kinetic ½ vMv, strain ½ uKu) [J] of the current full-step state."""
+        s = self.state
+        return self._kinetic(s.v.x.petsc_vec), 0.5 * self._w.ku.dot(s.u.x.petsc_vec)
+
+    def _row(self, t: float) -> tuple[float, ...]:
+        e = self.energies
+        kin, strain = self.full_step_energies()
+        return (t, kin, strain, e.half_step, e.external_work, e.support_work, e.absorbed)
+
+    HISTORY_COLUMNS = ("t", "kinetic", "strain", "half_step", "external_work", "support_work",
+                       "absorbed")
+
+    # -- runs ------------------------------------------------------------------------------------
+    def run(self, steps: int, *, record_every: int = 0, check_every: int = 50,
+            on_failure=None) -> RunResult:
+        """Run ``steps`` steps; append an energy row every ``record_every`` steps (0: never).
+
+        Every ``check_every`` steps u and v are checked for NaN/inf and for growth (full-step
+        energy > 1e3 x the energy put in); then the run stops with status 'unstable', the
+        state left as it is, and ``on_failure(self)`` is called (e.g. to write a checkpoint).
+        """
+        e_in = None
+        for k in range(1, steps + 1):
+            self._one_step()
+            if record_every and k % record_every == 0:
+                self.history.append(self._row(self.state.t))
+            if check_every and k % check_every == 0:
+                msg = self._instability()
+                if msg:
+                    if on_failure is not None:
+                        on_failure(self)
+                    return RunResult("unstable", k, self.state.t, msg)
+        return RunResult("ok", steps, self.state.t)
+
+    def _instability(self) -> str:
+        s = self.state
+        nu, nv = s.u.x.petsc_vec.norm(), s.v.x.petsc_vec.norm()
+        if not (math.isfinite(nu) and math.isfinite(nv)):
+            return f"NaN/inf in the state at step {s.step} (t = {s.t:.6g} s)"
+        kin, strain = self.full_step_energies()
+        e = self.energies
+        scale = abs(self._e0) + abs(e.external_work) + abs(e.support_work) + 1e-300
+        if kin + strain > 1e3 * scale:
+            return (f"energy grew to {kin + strain:.3g} J (> 1e3 x {scale:.3g} J put in) at "
+                    f"step {s.step}: dt = {self.dt:.4g} s vs dt_crit = {self.dt_crit:.4g} s")
+        return ""

@@ -1,0 +1,363 @@
+"""Numba kernels of the 2D (plane strain) MCA law, one pass each.
+
+A force evaluation is three passes over the automata (each parallel over automata, each
+automaton summing over its own slots in slot order, so results do not depend on the thread
+count):
+
+1. :func:`mean_strain` -- ``ebar_i`` from the current geometry (linked and compressed unlinked
+   pairs; empty slots count 0).
+2. :func:`update_sides` -- per side: tangential traction (exact finite-rotation increment),
+   moment, friction cap on unlinked pairs; the automaton's Love--Weber stress and the J2 return
+   that scales its sides.
+3. :func:`pair_forces` -- forces and torques from both sides of every pair, the clipped tensile
+   force of unlinked pairs, and the switching decision (marked, applied by
+   :func:`apply_breaks` after the pass so that no slot is read while it is reset).
+
+Shapes: N automata, slot capacity ``cap`` per automaton, slots of automaton i are
+``i*cap .. (i+1)*cap - 1``. Positions x (N,2) [m], angle th (N,) [rad], per-slot arrays (N*cap,).
+Stress (N,4) in the order xx, yy, xy, zz [Pa]. Forces are per unit thickness [N/m].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from mca_fem.mca import params as P
+from mca_fem.mca.law import pair_breaks, return_factor, von_mises
+
+BREAKING = 3  # transient slot state: decided in pair_forces, applied in apply_breaks
+DIM = 2
+
+
+@njit(parallel=True, cache=True)
+def mean_strain(x, nbr, st, r0, cap, n_c, ebar):
+    """Mean pair strain ``ebar (N,)`` of every automaton from the current positions."""
+    n = x.shape[0]
+    for i in prange(n):
+        acc = 0.0
+        for k in range(i * cap, (i + 1) * cap):
+            s = st[k]
+            if s == P.FREE:
+                continue
+            j = nbr[k]
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            e = (math.sqrt(dx * dx + dy * dy) - r0[k]) / r0[k]
+            if s == P.LINKED or e < 0.0:
+                acc += e
+        ebar[i] = acc / n_c
+
+
+@njit(cache=True, inline="always")
+def _side_stress_2d(g, lam, ebar):
+    return g + 2.0 * lam * ebar
+
+
+@njit(parallel=True, cache=True)
+def update_sides(
+    x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, area, ebar,
+    zoff, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction,
+):
+    """Advance every side's shear traction and moment, then stress and J2 return per automaton.
+
+    Writes tau, mom, nprev, epl (plastic pair strain), zoff (plastic offset of s_zz), back
+    (back-stress, kinematic hardening), eps_p, sig (N,4), sig_m, sig_eq, and adds the energy
+    removed by the return (w_plastic) and by friction slip (w_friction) per automaton [J/m].
+    """
+    n = x.shape[0]
+    for i in prange(n):
+        mi = mid[i]
+        Gi = mat[mi, P.G]
+        lami = mat[mi, P.LAM]
+        mu_f = mat[mi, P.FRICTION]
+        km = mat[mi, P.C_MOMENT] * Gi * rad[i]
+        dth_i = th[i] - th_prev[i]
+        sxx = 0.0
+        syy = 0.0
+        sxy = 0.0
+        for k in range(i * cap, (i + 1) * cap):
+            s = st[k]
+            if s == P.FREE:
+                continue
+            j = nbr[k]
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            r = math.sqrt(dx * dx + dy * dy)
+            nx = dx / r
+            ny = dy / r
+            e = (r - r0[k]) / r0[k]
+            if s == P.CONTACT and e >= 0.0:  # open crack / separated bodies: state reset
+                epl[k] = 0.0
+                tau[k] = 0.0
+                mom[k] = 0.0
+                nprev[k, 0] = nx
+                nprev[k, 1] = ny
+                continue
+            px = nprev[k, 0]
+            py = nprev[k, 1]
+            dphi = math.atan2(px * ny - py * nx, px * nx + py * ny)
+            qi = r * rad[i] / (rad[i] + rad[j])
+            qj = r - qi
+            dth_j = th[j] - th_prev[j]
+            dl = r * dphi - qi * dth_i - qj * dth_j
+            Gj = mat[mid[j], P.G]
+            kt = 2.0 * Gi * Gj / (qj * Gi + qi * Gj)  # traction per unit slip [Pa/m]
+            t_new = tau[k] + kt * dl
+            m_new = mom[k] + km * (dth_j - dth_i)
+            g = 2.0 * Gi * (e - epl[k])
+            if s == P.CONTACT:
+                press = -_side_stress_2d(g, lami, ebar[i])
+                tcap = mu_f * press if press > 0.0 else 0.0
+                if abs(t_new) > tcap:
+                    slip = (abs(t_new) - tcap) / kt
+                    w_friction[i] += 0.5 * area * tcap * slip
+                    t_new = tcap if t_new > 0.0 else -tcap
+                mcap = tcap * rad[i]
+                if abs(m_new) > mcap:
+                    m_new = mcap if m_new > 0.0 else -mcap
+            tau[k] = t_new
+            mom[k] = m_new
+            nprev[k, 0] = nx
+            nprev[k, 1] = ny
+            sigma = _side_stress_2d(g, lami, ebar[i])
+            wq = qi * area
+            tx = -ny
+            ty = nx
+            sxx += wq * (sigma * nx * nx + t_new * tx * nx)
+            syy += wq * (sigma * ny * ny + t_new * ty * ny)
+            sxy += wq * (sigma * nx * ny + 0.5 * t_new * (tx * ny + ty * nx))
+        v = vol[i]
+        szz = 2.0 * lami * ebar[i] + zoff[i]
+        sig[i, 0] = sxx / v
+        sig[i, 1] = syy / v
+        sig[i, 2] = sxy / v
+        sig[i, 3] = szz
+        if mat[mi, P.YIELD] > 0.0:
+            _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar, zoff,
+                        back, eps_p, sig, w_plastic)
+        sm = (sig[i, 0] + sig[i, 1] + sig[i, 3]) / 3.0
+        sig_m[i] = sm
+        sig_eq[i] = von_mises(sig[i, 0], sig[i, 1], sig[i, 3], 0.0, 0.0, sig[i, 2])
+
+
+@njit(cache=True)
+def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar, zoff, back,
+                eps_p, sig, w_plastic):
+    """J2 radial return of automaton i on its sides (see theory: the deviatoric pair state is
+    moved towards the back-stress by the fraction c of the return)."""
+    mi = mid[i]
+    Gi = mat[mi, P.G]
+    H = mat[mi, P.HARD]
+    kin = mat[mi, P.KINEMATIC] > 0.0
+    km = mat[mi, P.C_MOMENT] * Gi * rad[i]
+    sm = (sig[i, 0] + sig[i, 1] + sig[i, 3]) / 3.0
+    bxx, byy, bxy, bzz = back[i, 0], back[i, 1], back[i, 2], back[i, 3]
+    xxx = sig[i, 0] - sm - bxx
+    xyy = sig[i, 1] - sm - byy
+    xzz = sig[i, 3] - sm - bzz
+    xxy = sig[i, 2] - bxy
+    seq_rel = von_mises(xxx, xyy, xzz, 0.0, 0.0, xxy)
+    c, d_eps = return_factor(seq_rel, eps_p[i], mat[mi, P.YIELD], H, Gi, kin)
+    if c == 0.0:
+        return
+    two_thirds_2g = 2.0 * Gi * (2.0 / 3.0)
+    w_removed = 0.0
+    for k in range(i * cap, (i + 1) * cap):
+        s = st[k]
+        if s == P.FREE:
+            continue
+        j = nbr[k]
+        dx = x[j, 0] - x[i, 0]
+        dy = x[j, 1] - x[i, 1]
+        r = math.sqrt(dx * dx + dy * dy)
+        nx = dx / r
+        ny = dy / r
+        e = (r - r0[k]) / r0[k]
+        if s == P.CONTACT and e >= 0.0:
+            continue
+        g = 2.0 * Gi * (e - epl[k])
+        s_dev = g - two_thirds_2g * ebar[i]
+        b_nn = bxx * nx * nx + byy * ny * ny + 2.0 * bxy * nx * ny
+        b_tn = -bxx * ny * nx + byy * nx * ny + bxy * (nx * nx - ny * ny)
+        dg = c * (s_dev - b_nn)
+        dt = c * (tau[k] - b_tn)
+        g_new = g - dg
+        t_new = tau[k] - dt
+        m_new = (1.0 - c) * mom[k]
+        w = area * r0[k] / (8.0 * Gi)
+        w_removed += w * (g * g - g_new * g_new + tau[k] * tau[k] - t_new * t_new)
+        if km > 0.0:
+            w_removed += area * (mom[k] * mom[k] - m_new * m_new) / (4.0 * km)
+        epl[k] += dg / (2.0 * Gi)
+        tau[k] = t_new
+        mom[k] = m_new
+    # out-of-plane deviator s_zz = zoff - (4/3) G ebar, moved the same way
+    szz_dev = zoff[i] - two_thirds_2g * ebar[i]
+    zoff[i] -= c * (szz_dev - bzz)
+    w_plastic[i] += w_removed
+    eps_p[i] += d_eps
+    # deviatoric stress after the return: sm + b + (1 - c) xi
+    sig[i, 0] = sm + bxx + (1.0 - c) * xxx
+    sig[i, 1] = sm + byy + (1.0 - c) * xyy
+    sig[i, 2] = bxy + (1.0 - c) * xxy
+    sig[i, 3] = sm + bzz + (1.0 - c) * xzz
+    if kin:
+        hk = H * d_eps / seq_rel
+        back[i, 0] = bxx + hk * xxx
+        back[i, 1] = byy + hk * xyy
+        back[i, 2] = bxy + hk * xxy
+        back[i, 3] = bzz + hk * xzz
+
+
+@njit(parallel=True, cache=True)
+def pair_forces(
+    x, rad, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, wp, cap, area, ebar, sig_m, sig_eq,
+    f, trq, fclip,
+):
+    """Forces f (N,2) [N/m] and torques trq (N,) [N m/m] from the current pair state.
+
+    The normal force of pair (i,j) on i is ``area * (sw_i + sw_j)/2 * n_ij`` with the weighted
+    side stress ``sw_i = w_p (g_i + 2G (dim/3) ebar_i - 2G (dim/3) ebar_i) ... `` written as
+    ``w_p g_i + w_i lam dim ebar_i`` (the gradient of the weighted energy, coupling.md);
+    tangential ``w_p area (tau_i + tau_j)/2 t_ij``, moment ``w_p area (mom_i - mom_j)/2``.
+    Unlinked pairs carry no tension: the clipped force is returned in fclip (N,2) for the
+    energy balance. Linked pairs meeting the fracture criterion are marked BREAKING.
+    Returns the number of pairs (sides) marked.
+    """
+    n = x.shape[0]
+    marked = np.zeros(n, dtype=np.int64)
+    for i in prange(n):
+        mi = mid[i]
+        Gi = mat[mi, P.G]
+        lami = mat[mi, P.LAM]
+        crit = int(mat[mi, P.CRIT])
+        fx = 0.0
+        fy = 0.0
+        ti = 0.0
+        cx = 0.0
+        cy = 0.0
+        for k in range(i * cap, (i + 1) * cap):
+            s = st[k]
+            if s == P.FREE:
+                continue
+            j = nbr[k]
+            m = mir[k]
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            r = math.sqrt(dx * dx + dy * dy)
+            nx = dx / r
+            ny = dy / r
+            e = (r - r0[k]) / r0[k]
+            if s == P.CONTACT and e >= 0.0:
+                continue
+            mj = mid[j]
+            Gj = mat[mj, P.G]
+            gi = 2.0 * Gi * (e - epl[k])
+            gj = 2.0 * Gj * (e - epl[m])
+            swi = wp[k] * gi + wi[i] * 2.0 * lami * ebar[i]
+            swj = wp[k] * gj + wi[j] * 2.0 * mat[mj, P.LAM] * ebar[j]
+            fn = area * 0.5 * (swi + swj)
+            if s == P.CONTACT and fn > 0.0:
+                cx += fn * nx
+                cy += fn * ny
+                fn = 0.0
+            tbar = 0.5 * (tau[k] + tau[m])
+            ft = wp[k] * area * tbar
+            qi = r * rad[i] / (rad[i] + rad[j])
+            fx += fn * nx - ft * ny
+            fy += fn * ny + ft * nx
+            ti += qi * ft + wp[k] * area * 0.5 * (mom[k] - mom[m])
+            if s == P.LINKED and crit != P.CRIT_NONE:
+                sig_n = 0.5 * (gi + 2.0 * lami * ebar[i] + gj + 2.0 * mat[mj, P.LAM] * ebar[j])
+                if pair_breaks(crit, mat[mi, P.CRIT_A], mat[mi, P.CRIT_B], DIM, mat[mi, P.NU],
+                               Gi, e, 0.5 * (ebar[i] + ebar[j]), abs(tbar), sig_n,
+                               0.5 * (sig_eq[i] + sig_eq[j]), 0.5 * (sig_m[i] + sig_m[j])):
+                    st[k] = BREAKING
+                    marked[i] += 1
+        f[i, 0] = fx
+        f[i, 1] = fy
+        trq[i] = ti
+        fclip[i, 0] = cx
+        fclip[i, 1] = cy
+    return marked.sum()
+
+
+@njit(parallel=True, cache=True)
+def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap, area, n_c, ebar,
+                 w_broken):
+    """Unlink the sides marked BREAKING: reset them to the contact geometry (r0 = r_i + r_j,
+    no plastic strain, traction or moment) and book the elastic energy released per automaton
+    (stored energy just before minus just after, same geometry) in w_broken [J/m]."""
+    n = x.shape[0]
+    for i in prange(n):
+        mi = mid[i]
+        Gi = mat[mi, P.G]
+        lami = mat[mi, P.LAM]
+        km = mat[mi, P.C_MOMENT] * Gi * rad[i]
+        d_ebar = 0.0
+        released = 0.0
+        for k in range(i * cap, (i + 1) * cap):
+            if st[k] != BREAKING:
+                continue
+            j = nbr[k]
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            r = math.sqrt(dx * dx + dy * dy)
+            e_old = (r - r0[k]) / r0[k]
+            g_old = 2.0 * Gi * (e_old - epl[k])
+            before = area * r0[k] * (g_old * g_old + tau[k] * tau[k]) / (8.0 * Gi)
+            if km > 0.0:
+                before += area * mom[k] * mom[k] / (4.0 * km)
+            r0[k] = rad[i] + rad[j]
+            e_new = (r - r0[k]) / r0[k]
+            after = 0.0
+            if e_new < 0.0:
+                g_new = 2.0 * Gi * e_new
+                after = area * r0[k] * g_new * g_new / (8.0 * Gi)
+                d_ebar += (e_new - e_old) / n_c
+            else:
+                d_ebar -= e_old / n_c
+            released += wp[k] * (before - after)
+            st[k] = P.CONTACT
+            epl[k] = 0.0
+            tau[k] = 0.0
+            mom[k] = 0.0
+        if d_ebar != 0.0 or released != 0.0:
+            e_after = ebar[i] + d_ebar
+            released += wi[i] * 0.5 * DIM * DIM * lami * vol[i] * (ebar[i] ** 2 - e_after ** 2)
+            ebar[i] = e_after
+            w_broken[i] += released
+
+
+@njit(parallel=True, cache=True)
+def stored_energy(x, th, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap, area, ebar,
+                  out):
+    """Stored elastic energy per automaton out (N,) [J/m] of the current state:
+    ``sum_sides w_p area r0 (g^2 + tau^2) / (8G) + w_p area mom^2 / (4 k_m)
+    + w_i (1/2) dim^2 lam V0 ebar^2`` (needs ebar of the current positions)."""
+    n = x.shape[0]
+    for i in prange(n):
+        mi = mid[i]
+        Gi = mat[mi, P.G]
+        km = mat[mi, P.C_MOMENT] * Gi * rad[i]
+        acc = 0.0
+        for k in range(i * cap, (i + 1) * cap):
+            s = st[k]
+            if s == P.FREE:
+                continue
+            j = nbr[k]
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            e = (math.sqrt(dx * dx + dy * dy) - r0[k]) / r0[k]
+            if s == P.CONTACT and e >= 0.0:
+                continue
+            g = 2.0 * Gi * (e - epl[k])
+            side = area * r0[k] * (g * g + tau[k] * tau[k]) / (8.0 * Gi)
+            if km > 0.0:
+                side += area * mom[k] * mom[k] / (4.0 * km)
+            acc += wp[k] * side
+        acc += wi[i] * 0.5 * DIM * DIM * mat[mi, P.LAM] * vol[i] * ebar[i] * ebar[i]
+        out[i] = acc

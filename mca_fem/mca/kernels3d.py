@@ -1,0 +1,469 @@
+"""Numba kernels of the 3D MCA law; same passes as :mod:`mca_fem.mca.kernels2d`.
+
+Orientation: unit quaternions q (N,4) = (w, x, y, z); the incremental rotation since the last
+force evaluation is ``dR_i = q_i conj(q_prev_i)`` (exact, world frame). Per side the shear
+traction ``tau (N*cap, 3)`` is the traction on the owning automaton, tangent to the pair, and is
+carried objectively: the minimal rotation taking n_prev to n, then the twist about n of the
+pair's incremental rotations (the mean of the two twist angles). The moment ``mom (N*cap, 3)``
+(bending and twist) is carried the same way. Stress (N,6) in the order xx, yy, zz, yz, xz, xy.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from mca_fem.mca import params as P
+from mca_fem.mca.law import pair_breaks, return_factor, von_mises
+
+BREAKING = 3
+DIM = 3
+
+
+@njit(cache=True, inline="always")
+def _dq(q, q_prev, i):
+    """Incremental rotation q_i conj(q_prev_i) as (w, x, y, z) with w >= 0."""
+    aw, ax, ay, az = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
+    bw, bx, by, bz = q_prev[i, 0], -q_prev[i, 1], -q_prev[i, 2], -q_prev[i, 3]
+    w = aw * bw - ax * bx - ay * by - az * bz
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    if w < 0.0:
+        return -w, -x, -y, -z
+    return w, x, y, z
+
+
+@njit(cache=True, inline="always")
+def _rotate(w, ux, uy, uz, vx, vy, vz):
+    """Rotate vector v by the unit quaternion (w, u)."""
+    cx = uy * vz - uz * vy
+    cy = uz * vx - ux * vz
+    cz = ux * vy - uy * vx
+    ccx = uy * cz - uz * cy
+    ccy = uz * cx - ux * cz
+    ccz = ux * cy - uy * cx
+    return vx + 2.0 * (w * cx + ccx), vy + 2.0 * (w * cy + ccy), vz + 2.0 * (w * cz + ccz)
+
+
+@njit(cache=True, inline="always")
+def _twist(w, ux, uy, uz, nx, ny, nz):
+    """Twist angle [rad] about the unit axis n of the rotation (w, u), w >= 0."""
+    return 2.0 * math.atan2(ux * nx + uy * ny + uz * nz, w)
+
+
+@njit(cache=True, inline="always")
+def _carry(vx, vy, vz, px, py, pz, nx, ny, nz, psi, tangent):
+    """Carry a vector from the frame of n_prev = p to that of n: the minimal rotation p -> n,
+    then a rotation by psi about n. ``tangent=True`` also removes the normal component left by
+    round-off (shear tractions); moments keep their twist (normal) part."""
+    kx = py * nz - pz * ny
+    ky = pz * nx - px * nz
+    kz = px * ny - py * nx
+    c = px * nx + py * ny + pz * nz
+    kv = kx * vx + ky * vy + kz * vz
+    f = kv / (1.0 + c)
+    ax = vx * c + (ky * vz - kz * vy) + kx * f
+    ay = vy * c + (kz * vx - kx * vz) + ky * f
+    az = vz * c + (kx * vy - ky * vx) + kz * f
+    d = ax * nx + ay * ny + az * nz
+    if psi != 0.0:
+        cs = math.cos(psi)
+        sn = math.sin(psi)
+        bx = ny * az - nz * ay
+        by = nz * ax - nx * az
+        bz = nx * ay - ny * ax
+        e = d * (1.0 - cs)
+        ax, ay, az = ax * cs + bx * sn + e * nx, ay * cs + by * sn + e * ny, az * cs + bz * sn + e * nz
+    if tangent:
+        return ax - d * nx, ay - d * ny, az - d * nz
+    return ax, ay, az
+
+
+@njit(cache=True, inline="always")
+def _rotvec(w, x, y, z):
+    """Rotation vector of the unit quaternion (w >= 0, x, y, z)."""
+    s = math.sqrt(x * x + y * y + z * z)
+    if s < 1e-300:
+        return 2.0 * x, 2.0 * y, 2.0 * z
+    a = 2.0 * math.atan2(s, w) / s
+    return a * x, a * y, a * z
+
+
+@njit(parallel=True, cache=True)
+def mean_strain(x, nbr, st, r0, cap, n_c, ebar):
+    """Mean pair strain ``ebar (N,)`` of every automaton from the current positions."""
+    n = x.shape[0]
+    for i in prange(n):
+        acc = 0.0
+        for k in range(i * cap, (i + 1) * cap):
+            s = st[k]
+            if s == P.FREE:
+                continue
+            j = nbr[k]
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            dz = x[j, 2] - x[i, 2]
+            e = (math.sqrt(dx * dx + dy * dy + dz * dz) - r0[k]) / r0[k]
+            if s == P.LINKED or e < 0.0:
+                acc += e
+        ebar[i] = acc / n_c
+
+
+@njit(parallel=True, cache=True)
+def update_sides(
+    x, q, q_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, area, ebar,
+    back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction,
+):
+    """3D counterpart of :func:`mca_fem.mca.kernels2d.update_sides` (no s_zz: full 3D stress)."""
+    n = x.shape[0]
+    for i in prange(n):
+        mi = mid[i]
+        Gi = mat[mi, P.G]
+        lami = mat[mi, P.LAM]
+        mu_f = mat[mi, P.FRICTION]
+        km = mat[mi, P.C_MOMENT] * Gi * rad[i]
+        iw, ix, iy, iz = _dq(q, q_prev, i)
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        s3 = 0.0
+        s4 = 0.0
+        s5 = 0.0
+        for k in range(i * cap, (i + 1) * cap):
+            s = st[k]
+            if s == P.FREE:
+                continue
+            j = nbr[k]
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            dz = x[j, 2] - x[i, 2]
+            r = math.sqrt(dx * dx + dy * dy + dz * dz)
+            nx = dx / r
+            ny = dy / r
+            nz = dz / r
+            e = (r - r0[k]) / r0[k]
+            if s == P.CONTACT and e >= 0.0:
+                epl[k] = 0.0
+                for d in range(3):
+                    tau[k, d] = 0.0
+                    mom[k, d] = 0.0
+                nprev[k, 0] = nx
+                nprev[k, 1] = ny
+                nprev[k, 2] = nz
+                continue
+            px = nprev[k, 0]
+            py = nprev[k, 1]
+            pz = nprev[k, 2]
+            jw, jx, jy, jz = _dq(q, q_prev, j)
+            qi = r * rad[i] / (rad[i] + rad[j])
+            qj = r - qi
+            aix, aiy, aiz = _rotate(iw, ix, iy, iz, px, py, pz)
+            ajx, ajy, ajz = _rotate(jw, jx, jy, jz, px, py, pz)
+            lx = r * nx - qi * aix - qj * ajx
+            ly = r * ny - qi * aiy - qj * ajy
+            lz = r * nz - qi * aiz - qj * ajz
+            ln = lx * nx + ly * ny + lz * nz
+            lx -= ln * nx
+            ly -= ln * ny
+            lz -= ln * nz
+            psi = 0.5 * (_twist(iw, ix, iy, iz, nx, ny, nz) + _twist(jw, jx, jy, jz, nx, ny, nz))
+            Gj = mat[mid[j], P.G]
+            kt = 2.0 * Gi * Gj / (qj * Gi + qi * Gj)
+            tx, ty, tz = _carry(tau[k, 0], tau[k, 1], tau[k, 2], px, py, pz, nx, ny, nz, psi, True)
+            tx += kt * lx
+            ty += kt * ly
+            tz += kt * lz
+            mx, my, mz = _carry(mom[k, 0], mom[k, 1], mom[k, 2], px, py, pz, nx, ny, nz, psi, False)
+            # relative incremental rotation dR_j conj(dR_i): bending and twist
+            rw = jw * iw + jx * ix + jy * iy + jz * iz
+            rx = -jw * ix + jx * iw - jy * iz + jz * iy
+            ry = -jw * iy + jx * iz + jy * iw - jz * ix
+            rz = -jw * iz - jx * iy + jy * ix + jz * iw
+            if rw < 0.0:
+                rw, rx, ry, rz = -rw, -rx, -ry, -rz
+            vx, vy, vz = _rotvec(rw, rx, ry, rz)
+            mx += km * vx
+            my += km * vy
+            mz += km * vz
+            g = 2.0 * Gi * (e - epl[k])
+            if s == P.CONTACT:
+                press = -(g + 3.0 * lami * ebar[i])
+                tcap = mu_f * press if press > 0.0 else 0.0
+                tn = math.sqrt(tx * tx + ty * ty + tz * tz)
+                if tn > tcap:
+                    w_friction[i] += 0.5 * area * tcap * (tn - tcap) / kt
+                    sc = tcap / tn
+                    tx *= sc
+                    ty *= sc
+                    tz *= sc
+                mn = math.sqrt(mx * mx + my * my + mz * mz)
+                mcap = tcap * rad[i]
+                if mn > mcap:
+                    sc = mcap / mn
+                    mx *= sc
+                    my *= sc
+                    mz *= sc
+            tau[k, 0] = tx
+            tau[k, 1] = ty
+            tau[k, 2] = tz
+            mom[k, 0] = mx
+            mom[k, 1] = my
+            mom[k, 2] = mz
+            nprev[k, 0] = nx
+            nprev[k, 1] = ny
+            nprev[k, 2] = nz
+            sigma = g + 3.0 * lami * ebar[i]
+            wq = qi * area
+            s0 += wq * (sigma * nx * nx + tx * nx)
+            s1 += wq * (sigma * ny * ny + ty * ny)
+            s2 += wq * (sigma * nz * nz + tz * nz)
+            s3 += wq * (sigma * ny * nz + 0.5 * (ty * nz + tz * ny))
+            s4 += wq * (sigma * nx * nz + 0.5 * (tx * nz + tz * nx))
+            s5 += wq * (sigma * nx * ny + 0.5 * (tx * ny + ty * nx))
+        v = vol[i]
+        sig[i, 0] = s0 / v
+        sig[i, 1] = s1 / v
+        sig[i, 2] = s2 / v
+        sig[i, 3] = s3 / v
+        sig[i, 4] = s4 / v
+        sig[i, 5] = s5 / v
+        if mat[mi, P.YIELD] > 0.0:
+            _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar, back,
+                        eps_p, sig, w_plastic)
+        sig_m[i] = (sig[i, 0] + sig[i, 1] + sig[i, 2]) / 3.0
+        sig_eq[i] = von_mises(sig[i, 0], sig[i, 1], sig[i, 2], sig[i, 3], sig[i, 4], sig[i, 5])
+
+
+@njit(cache=True)
+def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar, back, eps_p,
+                sig, w_plastic):
+    """J2 radial return of automaton i on its sides (3D)."""
+    mi = mid[i]
+    Gi = mat[mi, P.G]
+    H = mat[mi, P.HARD]
+    kin = mat[mi, P.KINEMATIC] > 0.0
+    km = mat[mi, P.C_MOMENT] * Gi * rad[i]
+    sm = (sig[i, 0] + sig[i, 1] + sig[i, 2]) / 3.0
+    b = back[i]
+    xi = np.empty(6)
+    for c in range(6):
+        xi[c] = sig[i, c] - (sm if c < 3 else 0.0) - b[c]
+    seq_rel = von_mises(xi[0], xi[1], xi[2], xi[3], xi[4], xi[5])
+    c, d_eps = return_factor(seq_rel, eps_p[i], mat[mi, P.YIELD], H, Gi, kin)
+    if c == 0.0:
+        return
+    w_removed = 0.0
+    for k in range(i * cap, (i + 1) * cap):
+        s = st[k]
+        if s == P.FREE:
+            continue
+        j = nbr[k]
+        dx = x[j, 0] - x[i, 0]
+        dy = x[j, 1] - x[i, 1]
+        dz = x[j, 2] - x[i, 2]
+        r = math.sqrt(dx * dx + dy * dy + dz * dz)
+        nx = dx / r
+        ny = dy / r
+        nz = dz / r
+        e = (r - r0[k]) / r0[k]
+        if s == P.CONTACT and e >= 0.0:
+            continue
+        g = 2.0 * Gi * (e - epl[k])
+        s_dev = g - 2.0 * Gi * ebar[i]
+        # back-stress times n: (b n)
+        bnx = b[0] * nx + b[5] * ny + b[4] * nz
+        bny = b[5] * nx + b[1] * ny + b[3] * nz
+        bnz = b[4] * nx + b[3] * ny + b[2] * nz
+        b_nn = bnx * nx + bny * ny + bnz * nz
+        dg = c * (s_dev - b_nn)
+        g_new = g - dg
+        t_old2 = tau[k, 0] ** 2 + tau[k, 1] ** 2 + tau[k, 2] ** 2
+        tx = tau[k, 0] - c * (tau[k, 0] - (bnx - b_nn * nx))
+        ty = tau[k, 1] - c * (tau[k, 1] - (bny - b_nn * ny))
+        tz = tau[k, 2] - c * (tau[k, 2] - (bnz - b_nn * nz))
+        m_old2 = mom[k, 0] ** 2 + mom[k, 1] ** 2 + mom[k, 2] ** 2
+        w = area * r0[k] / (8.0 * Gi)
+        w_removed += w * (g * g - g_new * g_new + t_old2 - (tx * tx + ty * ty + tz * tz))
+        if km > 0.0:
+            w_removed += area * m_old2 * (1.0 - (1.0 - c) ** 2) / (4.0 * km)
+        epl[k] += dg / (2.0 * Gi)
+        tau[k, 0] = tx
+        tau[k, 1] = ty
+        tau[k, 2] = tz
+        for d in range(3):
+            mom[k, d] *= 1.0 - c
+    w_plastic[i] += w_removed
+    eps_p[i] += d_eps
+    for cc in range(6):
+        sig[i, cc] = (sm if cc < 3 else 0.0) + b[cc] + (1.0 - c) * xi[cc]
+    if kin:
+        hk = H * d_eps / seq_rel
+        for cc in range(6):
+            back[i, cc] = b[cc] + hk * xi[cc]
+
+
+@njit(parallel=True, cache=True)
+def pair_forces(
+    x, rad, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, wp, cap, area, ebar, sig_m, sig_eq,
+    f, trq, fclip,
+):
+    """Forces f (N,3) [N], torques trq (N,3) [N m] and clipped tensile contact forces fclip;
+    marks linked pairs meeting the fracture criterion as BREAKING; returns the count."""
+    n = x.shape[0]
+    marked = np.zeros(n, dtype=np.int64)
+    for i in prange(n):
+        mi = mid[i]
+        Gi = mat[mi, P.G]
+        lami = mat[mi, P.LAM]
+        crit = int(mat[mi, P.CRIT])
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        tx = 0.0
+        ty = 0.0
+        tz = 0.0
+        cx = 0.0
+        cy = 0.0
+        cz = 0.0
+        for k in range(i * cap, (i + 1) * cap):
+            s = st[k]
+            if s == P.FREE:
+                continue
+            j = nbr[k]
+            m = mir[k]
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            dz = x[j, 2] - x[i, 2]
+            r = math.sqrt(dx * dx + dy * dy + dz * dz)
+            nx = dx / r
+            ny = dy / r
+            nz = dz / r
+            e = (r - r0[k]) / r0[k]
+            if s == P.CONTACT and e >= 0.0:
+                continue
+            mj = mid[j]
+            Gj = mat[mj, P.G]
+            gi = 2.0 * Gi * (e - epl[k])
+            gj = 2.0 * Gj * (e - epl[m])
+            swi = wp[k] * gi + wi[i] * 3.0 * lami * ebar[i]
+            swj = wp[k] * gj + wi[j] * 3.0 * mat[mj, P.LAM] * ebar[j]
+            fn = area * 0.5 * (swi + swj)
+            if s == P.CONTACT and fn > 0.0:
+                cx += fn * nx
+                cy += fn * ny
+                cz += fn * nz
+                fn = 0.0
+            hx = 0.5 * (tau[k, 0] - tau[m, 0])
+            hy = 0.5 * (tau[k, 1] - tau[m, 1])
+            hz = 0.5 * (tau[k, 2] - tau[m, 2])
+            a = wp[k] * area
+            ftx = a * hx
+            fty = a * hy
+            ftz = a * hz
+            qi = r * rad[i] / (rad[i] + rad[j])
+            fx += fn * nx + ftx
+            fy += fn * ny + fty
+            fz += fn * nz + ftz
+            tx += qi * (ny * ftz - nz * fty) + a * 0.5 * (mom[k, 0] - mom[m, 0])
+            ty += qi * (nz * ftx - nx * ftz) + a * 0.5 * (mom[k, 1] - mom[m, 1])
+            tz += qi * (nx * fty - ny * ftx) + a * 0.5 * (mom[k, 2] - mom[m, 2])
+            if s == P.LINKED and crit != P.CRIT_NONE:
+                sig_n = 0.5 * (gi + 3.0 * lami * ebar[i] + gj + 3.0 * mat[mj, P.LAM] * ebar[j])
+                if pair_breaks(crit, mat[mi, P.CRIT_A], mat[mi, P.CRIT_B], DIM, mat[mi, P.NU],
+                               Gi, e, 0.5 * (ebar[i] + ebar[j]),
+                               math.sqrt(hx * hx + hy * hy + hz * hz), sig_n,
+                               0.5 * (sig_eq[i] + sig_eq[j]), 0.5 * (sig_m[i] + sig_m[j])):
+                    st[k] = BREAKING
+                    marked[i] += 1
+        f[i, 0] = fx
+        f[i, 1] = fy
+        f[i, 2] = fz
+        trq[i, 0] = tx
+        trq[i, 1] = ty
+        trq[i, 2] = tz
+        fclip[i, 0] = cx
+        fclip[i, 1] = cy
+        fclip[i, 2] = cz
+    return marked.sum()
+
+
+@njit(parallel=True, cache=True)
+def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap, area, n_c, ebar,
+                 w_broken):
+    """Unlink the sides marked BREAKING and book the released energy (see kernels2d)."""
+    n = x.shape[0]
+    for i in prange(n):
+        mi = mid[i]
+        Gi = mat[mi, P.G]
+        lami = mat[mi, P.LAM]
+        km = mat[mi, P.C_MOMENT] * Gi * rad[i]
+        d_ebar = 0.0
+        released = 0.0
+        for k in range(i * cap, (i + 1) * cap):
+            if st[k] != BREAKING:
+                continue
+            j = nbr[k]
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            dz = x[j, 2] - x[i, 2]
+            r = math.sqrt(dx * dx + dy * dy + dz * dz)
+            e_old = (r - r0[k]) / r0[k]
+            g_old = 2.0 * Gi * (e_old - epl[k])
+            t2 = tau[k, 0] ** 2 + tau[k, 1] ** 2 + tau[k, 2] ** 2
+            before = area * r0[k] * (g_old * g_old + t2) / (8.0 * Gi)
+            if km > 0.0:
+                before += area * (mom[k, 0] ** 2 + mom[k, 1] ** 2 + mom[k, 2] ** 2) / (4.0 * km)
+            r0[k] = rad[i] + rad[j]
+            e_new = (r - r0[k]) / r0[k]
+            after = 0.0
+            if e_new < 0.0:
+                g_new = 2.0 * Gi * e_new
+                after = area * r0[k] * g_new * g_new / (8.0 * Gi)
+                d_ebar += (e_new - e_old) / n_c
+            else:
+                d_ebar -= e_old / n_c
+            released += wp[k] * (before - after)
+            st[k] = P.CONTACT
+            epl[k] = 0.0
+            for d in range(3):
+                tau[k, d] = 0.0
+                mom[k, d] = 0.0
+        if d_ebar != 0.0 or released != 0.0:
+            e_after = ebar[i] + d_ebar
+            released += wi[i] * 0.5 * DIM * DIM * lami * vol[i] * (ebar[i] ** 2 - e_after ** 2)
+            ebar[i] = e_after
+            w_broken[i] += released
+
+
+@njit(parallel=True, cache=True)
+def stored_energy(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap, area, ebar,
+                  out):
+    """Stored elastic energy per automaton out (N,) [J] (see kernels2d.stored_energy)."""
+    n = x.shape[0]
+    for i in prange(n):
+        mi = mid[i]
+        Gi = mat[mi, P.G]
+        km = mat[mi, P.C_MOMENT] * Gi * rad[i]
+        acc = 0.0
+        for k in range(i * cap, (i + 1) * cap):
+            s = st[k]
+            if s == P.FREE:
+                continue
+            j = nbr[k]
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            dz = x[j, 2] - x[i, 2]
+            e = (math.sqrt(dx * dx + dy * dy + dz * dz) - r0[k]) / r0[k]
+            if s == P.CONTACT and e >= 0.0:
+                continue
+            g = 2.0 * Gi * (e - epl[k])
+            t2 = tau[k, 0] ** 2 + tau[k, 1] ** 2 + tau[k, 2] ** 2
+            side = area * r0[k] * (g * g + t2) / (8.0 * Gi)
+            if km > 0.0:
+                side += area * (mom[k, 0] ** 2 + mom[k, 1] ** 2 + mom[k, 2] ** 2) / (4.0 * km)
+            acc += wp[k] * side
+        acc += wi[i] * 0.5 * DIM * DIM * mat[mi, P.LAM] * vol[i] * ebar[i] * ebar[i]
+        out[i] = acc

@@ -1,0 +1,143 @@
+"""The fixed part of an MCA region: automata, materials, and the initial pair topology.
+
+``MCAModel`` holds what does not change during a run (masses, radii, material table, reference
+positions, coupling weights on automata); :class:`mca_fem.mca.state.MCAState` holds what does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mca_fem.materials import Material
+from mca_fem.mca import params as P
+from mca_fem.mca.packing import Packing
+from mca_fem.mca.response import Fracture
+
+
+def material_table(materials: list[Material], c_moment: float) -> np.ndarray:
+    """The kernels' material table (n_materials, params.N_PARAM) float64.
+
+    Args:
+        materials: the materials, indexed by the automata's material id.
+        c_moment: moment stiffness coefficient, k_m = c_moment G r per unit area [-], >= 0.
+    """
+    if not materials:
+        raise ValueError("materials must name at least one Material")
+    if not (np.isfinite(c_moment) and c_moment >= 0):
+        raise ValueError(f"c_moment must be a finite number >= 0, got {c_moment!r}")
+    tab = np.zeros((len(materials), P.N_PARAM))
+    for row, m in zip(tab, materials):
+        row[P.E], row[P.NU], row[P.RHO] = m.E, m.nu, m.rho
+        row[P.G], row[P.LAM], row[P.K] = m.G, m.lam, m.K
+        row[P.YIELD] = m.yield_stress or 0.0
+        row[P.HARD] = m.hardening
+        row[P.KINEMATIC] = 1.0 if m.kinematic else 0.0
+        frac = m.strength if m.strength is not None else Fracture()
+        if not isinstance(frac, Fracture):
+            raise ValueError(f"Material.strength must be a Fracture record or None, got {frac!r}")
+        row[P.CRIT], row[P.CRIT_A], row[P.CRIT_B] = frac.code, frac.a, frac.b
+        row[P.FRICTION] = m.friction
+        row[P.C_MOMENT] = c_moment
+    return tab
+
+
+@dataclass(eq=False)
+class MCAModel:
+    """Automata of one packing, their materials and the initial (bonded) topology.
+
+    Attributes:
+        packing: the lattice the automata come from (radius r, N_c, V0, S0).
+        materials: list of :class:`Material`; ``mid (N,)`` int32 gives each automaton's.
+        mat: the kernels' material table (n_materials, N_PARAM).
+        mass (N,) [kg or kg/m in 2D], inertia (N,) [kg m^2 (/m in 2D)], rad (N,) [m],
+        vol (N,) [m^3 or m^2]: per automaton.
+        capacity: slots per automaton (N_c plus room for new contacts).
+        bonds (P,2) int64: the initially linked pairs, i < j.
+        wi (N,): coupling weight on mass and on the pressure term (1 outside a handshake).
+    """
+
+    packing: Packing
+    materials: list[Material]
+    mid: np.ndarray
+    mat: np.ndarray
+    mass: np.ndarray
+    inertia: np.ndarray
+    rad: np.ndarray
+    vol: np.ndarray
+    capacity: int
+    bonds: np.ndarray
+    c_moment: float
+    wi: np.ndarray = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        if self.wi is None:
+            self.wi = np.ones(self.n)
+
+    @property
+    def n(self) -> int:
+        """Number of automata N."""
+        return self.packing.n
+
+    @property
+    def dim(self) -> int:
+        """Spatial dimension (2: plane strain per unit thickness, 3)."""
+        return self.packing.dim
+
+    @property
+    def n_rot(self) -> int:
+        """Rotational degrees of freedom per automaton (1 in 2D, 3 in 3D)."""
+        return 1 if self.dim == 2 else 3
+
+    @property
+    def x0(self) -> np.ndarray:
+        """Reference positions (N, dim) [m]."""
+        return self.packing.points
+
+    def inverse_masses(self) -> tuple[np.ndarray, np.ndarray]:
+        """1/(w_i m_i) and 1/(w_i J_i) (N,) for the kicks."""
+        return 1.0 / (self.wi * self.mass), 1.0 / (self.wi * self.inertia)
+
+
+def build_model(
+    packing: Packing,
+    materials: Material | list[Material],
+    mid: np.ndarray | None = None,
+    c_moment: float = 0.25,
+    spare_slots: int = 2,
+    inertia_factor: float | None = None,
+) -> MCAModel:
+    """Make the model of a packing: bonds every nearest-neighbour pair (linked).
+
+    Args:
+        packing: automata centres and lattice geometry.
+        materials: one material, or a list indexed by ``mid``.
+        mid (N,) int: material of each automaton (default all 0).
+        c_moment: moment stiffness k_m = c_moment G r per unit contact area [-].
+        spare_slots: slots per automaton beyond N_c for new contacts.
+        inertia_factor: J = factor m r^2; default 1/2 (2D disc) or 2/5 (3D ball).
+    """
+    mats = [materials] if isinstance(materials, Material) else list(materials)
+    n = packing.n
+    mid = np.zeros(n, np.int32) if mid is None else np.asarray(mid, np.int32)
+    if mid.shape != (n,):
+        raise ValueError(f"mid must have shape ({n},) (one material id per automaton), got {mid.shape}")
+    if mid.min() < 0 or mid.max() >= len(mats):
+        raise ValueError(f"mid must lie in [0, {len(mats) - 1}] (the materials given)")
+    if not (isinstance(spare_slots, int) and spare_slots >= 0):
+        raise ValueError(f"spare_slots must be an integer >= 0, got {spare_slots!r}")
+    tab = material_table(mats, c_moment)
+    rho = tab[mid, P.RHO]
+    vol = np.full(n, packing.cell_volume)
+    mass = rho * vol
+    rad = np.full(n, packing.radius)
+    if inertia_factor is None:
+        inertia_factor = 0.5 if packing.dim == 2 else 0.4
+    if not inertia_factor > 0:
+        raise ValueError(f"inertia_factor must be > 0, got {inertia_factor!r}")
+    inertia = inertia_factor * mass * rad**2
+    return MCAModel(
+        packing=packing, materials=mats, mid=mid, mat=tab, mass=mass, inertia=inertia, rad=rad,
+        vol=vol, capacity=packing.n_c + spare_slots, bonds=packing.bonds(), c_moment=c_moment,
+    )

@@ -1,0 +1,143 @@
+"""Velocity-Verlet pieces for translation and rotation (Numba), and boundary conditions.
+
+One step of length dt, ``h = dt/2``:
+
+    kick_drift   v += h f/m ; x += dt v ; rotation += dt omega   (all automata)
+    apply_bcs    constrained automata: v, omega (and x) set to the prescribed motion
+    forces       (kernels2d / kernels3d)
+    kick         v += h f/m
+    apply_bcs    again, at the end of the step
+
+Rotations: 2D angle ``th (N,)``, omega (N,); 3D unit quaternion ``q (N,4)`` (w, x, y, z) with the
+world-frame angular velocity omega (N,3), updated by the exact exponential map
+``q <- exp(dt omega / 2) q`` and renormalised. The previous orientation is kept for the exact
+incremental rotations of the pair law.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit, prange
+
+from mca_fem.mca import params as P
+
+
+@njit(parallel=True, cache=True)
+def kick_drift_2d(x, v, th, th_prev, om, f, trq, inv_m, inv_j, h, dt):
+    """Half kick then drift for every automaton (2D)."""
+    for i in prange(x.shape[0]):
+        v[i, 0] += h * f[i, 0] * inv_m[i]
+        v[i, 1] += h * f[i, 1] * inv_m[i]
+        om[i] += h * trq[i] * inv_j[i]
+        x[i, 0] += dt * v[i, 0]
+        x[i, 1] += dt * v[i, 1]
+        th_prev[i] = th[i]
+        th[i] += dt * om[i]
+
+
+@njit(cache=True, inline="always")
+def _quat_rotate_by(q, i, wx, wy, wz, dt):
+    """q[i] <- exp(dt w / 2) * q[i], renormalised."""
+    a = math.sqrt(wx * wx + wy * wy + wz * wz) * dt
+    if a > 0.0:
+        s = math.sin(0.5 * a) / (a / dt)
+        c = math.cos(0.5 * a)
+        ax, ay, az = wx * s, wy * s, wz * s
+    else:
+        c, ax, ay, az = 1.0, 0.5 * dt * wx, 0.5 * dt * wy, 0.5 * dt * wz
+    w0, x0, y0, z0 = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
+    nw = c * w0 - ax * x0 - ay * y0 - az * z0
+    nx = c * x0 + ax * w0 + ay * z0 - az * y0
+    ny = c * y0 - ax * z0 + ay * w0 + az * x0
+    nz = c * z0 + ax * y0 - ay * x0 + az * w0
+    inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    q[i, 0] = nw * inv
+    q[i, 1] = nx * inv
+    q[i, 2] = ny * inv
+    q[i, 3] = nz * inv
+
+
+@njit(parallel=True, cache=True)
+def kick_drift_3d(x, v, q, q_prev, om, f, trq, inv_m, inv_j, h, dt):
+    """Half kick then drift for every automaton (3D, spheres: isotropic inertia)."""
+    for i in prange(x.shape[0]):
+        for d in range(3):
+            v[i, d] += h * f[i, d] * inv_m[i]
+            om[i, d] += h * trq[i, d] * inv_j[i]
+            x[i, d] += dt * v[i, d]
+        for c in range(4):
+            q_prev[i, c] = q[i, c]
+        _quat_rotate_by(q, i, om[i, 0], om[i, 1], om[i, 2], dt)
+
+
+@njit(parallel=True, cache=True)
+def kick(v, om, f, trq, inv_m, inv_j, h):
+    """Half kick v += h f/m, omega += h torque/J for every automaton (2D or 3D).
+
+    omega and trq are (N,) in 2D and (N,3) in 3D; pass them reshaped to (N, n_rot)."""
+    dim = v.shape[1]
+    nr = om.shape[1]
+    for i in prange(v.shape[0]):
+        for d in range(dim):
+            v[i, d] += h * f[i, d] * inv_m[i]
+        for d in range(nr):
+            om[i, d] += h * trq[i, d] * inv_j[i]
+
+
+@njit(cache=True)
+def apply_bcs(idx, grp, kinds, values, scales, x, x0, v, om, f, inv_m, inv_j, h, dt, moved,
+              energy):
+    """Boundary conditions on the listed automata after a half kick (serial: few automata).
+
+    Args:
+        idx (B,): automata with a boundary condition; grp (B,): their group.
+        kinds (G,), values (G, dim), scales (G,): group kind (``params.BC_*``), vector value,
+            and the current value of its time history.
+        x0 (N,dim): reference positions (springs). om (N, n_rot). f (N,dim): internal forces.
+        moved: True after the kick that precedes the drift: x is corrected to the prescribed
+            velocity too.
+        energy (3,): accumulates [boundary work by constraints, external work, absorbed] [J].
+    The constraint work is the exact kinetic-energy change it causes:
+    ``m (v_new - v_free) . (v_new + v_free) / 2``; external and dashpot forces add
+    ``h F . (v_old + v_new)/2`` to their terms.
+    """
+    dim = x.shape[1]
+    nr = om.shape[1]
+    for b in range(idx.shape[0]):
+        i = idx[b]
+        g = grp[b]
+        kind = kinds[g]
+        s = scales[g]
+        m = 1.0 / inv_m[i]
+        if kind == P.BC_FIXED or kind == P.BC_VELOCITY:
+            for d in range(dim):
+                target = values[g, d] * s if kind == P.BC_VELOCITY else 0.0
+                free = v[i, d]
+                energy[0] += m * (target - free) * 0.5 * (target + free)
+                if moved:
+                    x[i, d] += dt * (target - free)
+                v[i, d] = target
+            jm = 1.0 / inv_j[i]
+            for d in range(nr):
+                energy[0] += -jm * om[i, d] * 0.5 * om[i, d]
+                om[i, d] = 0.0
+        elif kind == P.BC_FORCE or kind == P.BC_SPRING or kind == P.BC_DASHPOT:
+            for d in range(dim):
+                if kind == P.BC_FORCE:
+                    fe = values[g, d] * s
+                elif kind == P.BC_SPRING:
+                    fe = -values[g, 0] * (x[i, d] - x0[i, d])
+                else:
+                    fe = -values[g, 0] * (v[i, d] - h * f[i, d] * inv_m[i])
+                old = v[i, d]
+                new = old + h * fe * inv_m[i]
+                if kind == P.BC_FORCE:
+                    energy[1] += h * fe * 0.5 * (old + new)
+                elif kind == P.BC_DASHPOT:
+                    energy[2] -= h * fe * 0.5 * (old + new)
+                else:  # spring: its energy is stored (state), count the work as external
+                    energy[1] += h * fe * 0.5 * (old + new)
+                if moved:
+                    x[i, d] += dt * (new - old)
+                v[i, d] = new

@@ -1,0 +1,457 @@
+"""Time stepping of an MCA region: velocity Verlet, boundary conditions, switching, energy.
+
+Python only orchestrates here: every loop over automata or pairs is a Numba kernel
+(:mod:`kernels2d`, :mod:`kernels3d`, :mod:`motion`, :mod:`topology`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from numba import njit
+
+from mca_fem.mca import kernels2d, kernels3d, motion
+from mca_fem.mca import params as P
+from mca_fem.mca import topology
+from mca_fem.mca.model import MCAModel
+from mca_fem.mca.state import MCAState, initial_state, load_state, save_state
+
+History = Callable[[float], float]
+_BC_KINDS = {"fixed": P.BC_FIXED, "velocity": P.BC_VELOCITY, "force": P.BC_FORCE,
+             "spring": P.BC_SPRING, "dashpot": P.BC_DASHPOT}
+DEFAULT_SAFETY = 0.9
+
+
+class UnstableRunError(RuntimeError):
+    """The run went unstable (NaN or energy growth); ``checkpoint`` names the saved state."""
+
+    def __init__(self, message: str, checkpoint: Path | None):
+        super().__init__(message)
+        self.checkpoint = checkpoint
+
+
+@dataclass
+class _Group:
+    name: str
+    kind: int
+    value: np.ndarray
+    history: History | None
+
+    def scale(self, t: float) -> float:
+        return 1.0 if self.history is None else float(self.history(t))
+
+
+@njit(cache=True)
+def _power(fc, v):
+    """sum_i fc_i . v_i (serial, fixed order)."""
+    acc = 0.0
+    for i in range(v.shape[0]):
+        for d in range(v.shape[1]):
+            acc += fc[i, d] * v[i, d]
+    return acc
+
+
+@njit(cache=True)
+def _init_new_slots(x, rad, nbr, slots, st, r0, epl, tau, mom, nprev, wp):
+    """Per-slot state of newly inserted contact pairs: unlinked, contact geometry."""
+    dim = x.shape[1]
+    for q in range(slots.shape[0]):
+        for side in range(2):
+            k = slots[q, side]
+            i = k // (st.shape[0] // x.shape[0])
+            j = nbr[k]
+            st[k] = P.CONTACT
+            r0[k] = rad[i] + rad[j]
+            epl[k] = 0.0
+            wp[k] = 1.0
+            dist = 0.0
+            for d in range(dim):
+                dist += (x[j, d] - x[i, d]) ** 2
+            dist = math.sqrt(dist)
+            for d in range(dim):
+                nprev[k, d] = (x[j, d] - x[i, d]) / dist
+            if tau.ndim == 1:
+                tau[k] = 0.0
+                mom[k] = 0.0
+            else:
+                for d in range(3):
+                    tau[k, d] = 0.0
+                    mom[k, d] = 0.0
+
+
+def model_critical_time_step(model: MCAModel) -> float:
+    """Stable step [s] of the model's linearised law (translations and rotations together),
+    with the coupling weights on masses; for several materials the stiffest governs (the
+    wave speed c_p of each material scales its own stiffness, so the largest ratio K/M wins)."""
+    from mca_fem.mca.linear import linear_stiffness, lumped_mass
+    from mca_fem.mca.stable_step import critical_time_step
+
+    cp = [mt.c_p for mt in model.materials]
+    mat = model.materials[int(np.argmax(cp))]
+    kmat = linear_stiffness(model.x0, model.bonds, model.packing, mat, model.c_moment)
+    mass = lumped_mass(model.packing, mat)
+    w = np.repeat(model.wi, model.dim)
+    wr = np.repeat(model.wi, model.n_rot)
+    return critical_time_step(kmat, mass * np.concatenate([w, wr]))
+
+
+class MCASolver:
+    """Explicit dynamics of one MCA region.
+
+    Args:
+        model: the automata (see :func:`mca_fem.mca.model.build_model`).
+        dt: time step [s]; default ``safety * dt_crit``.
+        safety: fraction of the computed stable step used when dt is not given.
+        allow_unsafe: accept dt > dt_crit (stability studies); the run is then watched for NaN
+            and energy growth and stops with a checkpoint (:class:`UnstableRunError`).
+        contact_skin: gap [m] below which new contact pairs are taken into the slots; default
+            half a radius. Contact search runs when fracture is possible or ``contacts=True``.
+        state: start from this state instead of the unstressed one.
+        checkpoint_dir: where an unstable run saves its state (default: current folder).
+    """
+
+    def __init__(self, model: MCAModel, dt: float | None = None, safety: float = DEFAULT_SAFETY,
+                 allow_unsafe: bool = False, contacts: bool | None = None,
+                 contact_skin: float | None = None, state: MCAState | None = None,
+                 checkpoint_dir: str | Path | None = None):
+        self.model = model
+        self.state = state if state is not None else initial_state(model)
+        self.k = kernels2d if model.dim == 2 else kernels3d
+        self.allow_unsafe = bool(allow_unsafe)
+        self._dt_crit: float | None = None
+        if not (0 < safety <= 1):
+            raise ValueError(f"safety must lie in (0, 1], got {safety!r}")
+        self.dt = self._checked_dt(dt, safety)
+        fracture = bool(np.any(model.mat[:, P.CRIT] != P.CRIT_NONE))
+        self.contacts = fracture if contacts is None else bool(contacts)
+        self.skin = 0.5 * float(model.rad.max()) if contact_skin is None else float(contact_skin)
+        if not self.skin > 0:
+            raise ValueError(f"contact_skin must be > 0 [m], got {contact_skin!r}")
+        self._next_search = 0
+        self._groups: list[_Group] = []
+        self._bc_of = np.full(model.n, -1, np.int32)
+        self._bc_idx = np.zeros(0, np.int64)
+        self._bc_grp = np.zeros(0, np.int64)
+        self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir else Path.cwd()
+        self.refresh_weights()
+        self._forces()
+        self.e0: float | None = None  # set at the first step (after initial conditions)
+        self._has_contacts = bool(np.any(self.state.st == P.CONTACT))
+
+    # ------------------------------------------------------------------ set-up
+
+    def refresh_weights(self) -> None:
+        """Recompute the inverse masses after the coupling changed ``model.wi``."""
+        self._inv_m, self._inv_j = self.model.inverse_masses()
+
+    @property
+    def dt_crit(self) -> float:
+        """The stable time step [s] of the linearised model (power iteration, no safety factor)."""
+        if self._dt_crit is None:
+            self._dt_crit = model_critical_time_step(self.model)
+        return self._dt_crit
+
+    def _checked_dt(self, dt: float | None, safety: float) -> float:
+        if dt is None:
+            return safety * self.dt_crit
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a finite number > 0 [s], got {dt!r}")
+        if dt > self.dt_crit and not self.allow_unsafe:
+            raise ValueError(
+                f"dt = {dt:.6g} s exceeds the stable limit dt_crit = {self.dt_crit:.6g} s of this "
+                f"model (ratio {dt / self.dt_crit:.3f}); use dt <= dt_crit or allow_unsafe=True")
+        return float(dt)
+
+    def add_bc(self, automata: np.ndarray, kind: str, value=None, history: History | None = None,
+               name: str | None = None) -> int:
+        """Put a boundary condition on some automata; returns the group id.
+
+        Args:
+            automata: indices (M,) or a bool mask (N,) of the automata.
+            kind: "fixed" (v = 0, omega = 0); "velocity" (v = value history(t), omega = 0);
+                "force" (external force value history(t) per automaton [N; N/m in 2D]);
+                "spring" (elastic support to the reference position, value = stiffness [N/m]);
+                "dashpot" (viscous absorbing support, value = coefficient [N s/m]).
+            value: vector (dim,) for velocity/force [m/s | N], scalar for spring/dashpot.
+            history: scalar function of time [s] multiplying value (default 1).
+        """
+        if kind not in _BC_KINDS:
+            raise ValueError(f"kind must be one of {sorted(_BC_KINDS)}, got {kind!r}")
+        idx = np.asarray(automata)
+        if idx.dtype == bool:
+            if idx.shape != (self.model.n,):
+                raise ValueError(f"automata mask must have shape ({self.model.n},), got {idx.shape}")
+            idx = np.flatnonzero(idx)
+        idx = idx.astype(np.int64).ravel()
+        if idx.size == 0:
+            raise ValueError(f"boundary condition {name or kind!r} selects no automaton")
+        if idx.min() < 0 or idx.max() >= self.model.n:
+            raise ValueError(f"automata indices must lie in [0, {self.model.n - 1}]")
+        taken = self._bc_of[idx] >= 0
+        if taken.any():
+            raise ValueError(f"automaton {int(idx[taken][0])} already has a boundary condition "
+                             f"({self._groups[self._bc_of[idx[taken][0]]].name!r})")
+        code = _BC_KINDS[kind]
+        vec = np.zeros(self.model.dim)
+        if code in (P.BC_VELOCITY, P.BC_FORCE):
+            vec[:] = np.asarray(value, dtype=float).reshape(self.model.dim)
+        elif code in (P.BC_SPRING, P.BC_DASHPOT):
+            if value is None or not float(value) > 0:
+                raise ValueError(f"{kind} boundary condition needs value > 0, got {value!r}")
+            vec[0] = float(value)
+        if not np.all(np.isfinite(vec)):
+            raise ValueError(f"boundary condition value must be finite, got {value!r}")
+        gid = len(self._groups)
+        self._groups.append(_Group(name or f"{kind}-{gid}", code, vec, history))
+        self._bc_of[idx] = gid
+        self._bc_idx = np.flatnonzero(self._bc_of >= 0)
+        self._bc_grp = self._bc_of[self._bc_idx].astype(np.int64)
+        return gid
+
+    # ------------------------------------------------------------------ stepping
+
+    def _forces(self) -> int:
+        """Evaluate pair state, stresses and forces at the current positions; apply breaks."""
+        s, m, k = self.state, self.model, self.k
+        cap, area, n_c = m.capacity, m.packing.contact_area, m.packing.n_c
+        k.mean_strain(s.x, s.nbr, s.st, s.r0, cap, n_c, s.ebar)
+        if m.dim == 2:
+            k.update_sides(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, s.nbr, s.st, s.r0,
+                           s.epl, s.tau, s.mom, s.nprev, cap, area, s.ebar, s.zoff, s.back,
+                           s.eps_p, s.sig, s.sig_m, s.sig_eq, s.w_plastic, s.w_friction)
+        else:
+            k.update_sides(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, s.nbr, s.st, s.r0,
+                           s.epl, s.tau, s.mom, s.nprev, cap, area, s.ebar, s.back, s.eps_p,
+                           s.sig, s.sig_m, s.sig_eq, s.w_plastic, s.w_friction)
+        marked = k.pair_forces(s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl,
+                               s.tau, s.mom, s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f,
+                               s.trq, s.fclip)
+        if marked:
+            k.apply_breaks(s.x, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0, s.epl, s.tau,
+                           s.mom, s.wp, cap, area, n_c, s.ebar, s.w_broken)
+            self._has_contacts = True
+        return int(marked)
+
+    def _bcs(self, t: float, moved: bool) -> None:
+        if self._bc_idx.size == 0:
+            return
+        s = self.state
+        kinds = np.array([g.kind for g in self._groups], np.int64)
+        values = np.array([g.value for g in self._groups])
+        scales = np.array([g.scale(t) for g in self._groups])
+        motion.apply_bcs(self._bc_idx, self._bc_grp, kinds, values, scales, s.x, self.model.x0,
+                         s.v, self._om2(), s.f, self._inv_m, self._inv_j, 0.5 * self.dt, self.dt,
+                         moved, s.e_boundary)
+
+    def _om2(self) -> np.ndarray:
+        om = self.state.om
+        return om.reshape(om.shape[0], -1)
+
+    def step(self, n: int = 1) -> int:
+        """Advance n steps; returns the number of pair sides that switched to unlinked."""
+        s, dt = self.state, self.dt
+        h = 0.5 * dt
+        broken = 0
+        drift = motion.kick_drift_2d if self.model.dim == 2 else motion.kick_drift_3d
+        if self.e0 is None:
+            self.e0 = self.total_energy()
+        for _ in range(n):
+            if self.contacts and s.step >= self._next_search:
+                self._search_contacts()
+            drift(s.x, s.v, s.rot, s.rot_prev, s.om, s.f, s.trq, self._inv_m, self._inv_j, h, dt)
+            self._bcs(s.t + h, moved=True)
+            broken += self._forces()
+            motion.kick(s.v, self._om2(), s.f, s.trq.reshape(s.trq.shape[0], -1), self._inv_m,
+                        self._inv_j, h)
+            self._bcs(s.t + dt, moved=False)
+            if self._has_contacts:
+                s.w_clip[0] += dt * _power(s.fclip, s.v)
+            s.t += dt
+            s.step += 1
+        return broken
+
+    def run(self, t_end: float, check_every: int = 100,
+            on_check: Callable[["MCASolver"], None] | None = None) -> None:
+        """Step until time t_end [s]; every ``check_every`` steps check stability (NaN, energy
+        growth) and call ``on_check(solver)``."""
+        if not (math.isfinite(t_end) and t_end > self.state.t):
+            raise ValueError(f"t_end must be a finite time > the current t = {self.state.t} s")
+        while self.state.t < t_end - 0.5 * self.dt:
+            left = int(math.ceil((t_end - self.state.t) / self.dt - 0.5))
+            self.step(min(check_every, max(left, 1)))
+            self.check_stability()
+            if on_check is not None:
+                on_check(self)
+
+    # ------------------------------------------------------------------ contacts
+
+    def _search_contacts(self) -> None:
+        s, m = self.state, self.model
+        cap = m.capacity
+        new, overflow = topology.find_new_contacts(s.x, m.rad, s.nbr, s.mir, s.count, cap,
+                                                   self.skin)
+        if overflow or (new.shape[0] and self._needs_room(new)):
+            self._grow_slots(cap + max(2, cap // 4))
+            new, _ = topology.find_new_contacts(s.x, m.rad, s.nbr, s.mir, s.count,
+                                                self.model.capacity, self.skin)
+        if new.shape[0]:
+            slots = np.empty((new.shape[0], 2), np.int64)
+            topology.insert_pairs(s.nbr, s.mir, s.count, self.model.capacity, new, slots)
+            _init_new_slots(s.x, m.rad, s.nbr, slots, s.st, s.r0, s.epl, s.tau, s.mom, s.nprev,
+                            s.wp)
+            self._has_contacts = True
+        vmax = float(np.sqrt((s.v**2).sum(axis=1).max())) if m.n else 0.0
+        steps = self.skin / (2.0 * max(vmax, 1e-300) * self.dt)
+        self._next_search = s.step + max(1, min(int(steps), 1000))
+
+    def _needs_room(self, new: np.ndarray) -> bool:
+        add = np.bincount(new.ravel(), minlength=self.model.n)
+        return bool(np.any(self.state.count + add > self.model.capacity))
+
+    def _grow_slots(self, new_cap: int) -> None:
+        s = self.state
+        nbr, mir, perm = topology.resize_slots(s.nbr, s.mir, s.count, self.model.capacity, new_cap)
+        used = perm >= 0
+        for name in ("st", "r0", "epl", "tau", "mom", "nprev", "wp"):
+            old = getattr(s, name)
+            arr = np.zeros((perm.shape[0],) + old.shape[1:], old.dtype)
+            arr[used] = old[perm[used]]
+            setattr(s, name, arr)
+        s.nbr, s.mir = nbr, mir
+        self.model.capacity = new_cap
+
+    # ------------------------------------------------------------------ energy and checks
+
+    def stored_energy(self) -> float:
+        """Elastic energy stored in the pairs at the current state [J] (2D: J/m)."""
+        s, m = self.state, self.model
+        out = np.empty(m.n)
+        if m.dim == 2:
+            self.k.stored_energy(s.x, s.rot, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0,
+                                 s.epl, s.tau, s.mom, s.wp, m.capacity, m.packing.contact_area,
+                                 s.ebar, out)
+        else:
+            self.k.stored_energy(s.x, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0, s.epl,
+                                 s.tau, s.mom, s.wp, m.capacity, m.packing.contact_area, s.ebar,
+                                 out)
+        return float(out.sum())
+
+    def kinetic_energy(self, half_step: bool = True) -> float:
+        """Kinetic energy [J] of translation and rotation.
+
+        ``half_step=True`` gives ``1/2 v_{n-1/2} . M v_{n+1/2}`` (the measure the Verlet scheme
+        conserves with W(u_n)), computed as ``1/2 M (v_n^2 - (h a_n)^2)`` on free automata.
+        """
+        s = self.state
+        m_eff = 1.0 / self._inv_m
+        j_eff = 1.0 / self._inv_j
+        v2 = (s.v**2).sum(axis=1)
+        w2 = (self._om2() ** 2).sum(axis=1)
+        if half_step:
+            h = 0.5 * self.dt
+            free = self._bc_of < 0
+            a2 = ((s.f * self._inv_m[:, None]) ** 2).sum(axis=1)
+            b2 = ((s.trq.reshape(self.model.n, -1) * self._inv_j[:, None]) ** 2).sum(axis=1)
+            v2 = v2 - np.where(free, h * h * a2, 0.0)
+            w2 = w2 - np.where(free, h * h * b2, 0.0)
+        return float(0.5 * (m_eff * v2).sum() + 0.5 * (j_eff * w2).sum())
+
+    def energies(self) -> dict[str, float]:
+        """The energy book [J] (2D: J per metre of thickness).
+
+        kinetic, elastic: from the state; plastic, friction, broken: energy removed from storage
+        by the return map, friction slip and pair breaks; clipped: work of the tensile contact
+        forces not applied; boundary, external, absorbed: work of constraints, external forces
+        and springs, dashpots. ``residual = kinetic + elastic + plastic + friction + broken +
+        clipped + absorbed - boundary - external - initial``.
+        """
+        s = self.state
+        book = {
+            "kinetic": self.kinetic_energy(),
+            "elastic": self.stored_energy(),
+            "plastic": float(s.w_plastic.sum()),
+            "friction": float(s.w_friction.sum()),
+            "broken": float(s.w_broken.sum()),
+            "clipped": float(s.w_clip[0]),
+            "boundary": float(s.e_boundary[0]),
+            "external": float(s.e_boundary[1]),
+            "absorbed": float(s.e_boundary[2]),
+            "initial": self.e0 if self.e0 is not None else self.total_energy(),
+        }
+        book["residual"] = (book["kinetic"] + book["elastic"] + book["plastic"] + book["friction"]
+                            + book["broken"] + book["clipped"] + book["absorbed"]
+                            - book["boundary"] - book["external"] - book["initial"])
+        return book
+
+    def total_energy(self) -> float:
+        """Kinetic (half-step) plus stored elastic energy [J]."""
+        return self.kinetic_energy() + self.stored_energy()
+
+    def check_stability(self, growth: float = 0.5) -> None:
+        """Stop with a checkpoint when the state is not finite or the energy balance residual
+        exceeds ``growth`` times the energy put in (an unstable run gains energy)."""
+        s = self.state
+        finite = bool(np.isfinite(s.x).all() and np.isfinite(s.v).all())
+        book = self.energies() if finite else None
+        scale = 0.0
+        if book is not None:
+            scale = abs(book["initial"]) + abs(book["boundary"]) + abs(book["external"])
+        bad = (not finite) or not math.isfinite(book["residual"]) or (
+            scale > 0 and book["residual"] > growth * scale)
+        if bad:
+            path = self.save(self.checkpoint_dir / f"unstable-step{s.step}.npz")
+            why = "non-finite positions or velocities" if not finite else (
+                f"energy grew by {book['residual']:.3e} J (balance scale {scale:.3e} J)")
+            raise UnstableRunError(
+                f"MCA run unstable at step {s.step} (t = {s.t:.6g} s, dt/dt_crit = "
+                f"{self.dt / self.dt_crit:.3f}): {why}; state saved to {path}", path)
+
+    # ------------------------------------------------------------------ results and i/o
+
+    def damage(self) -> np.ndarray:
+        """Fraction of each automaton's initial bonds that are no longer linked (N,)."""
+        s = self.state
+        rows = np.repeat(np.arange(self.model.n), self.model.capacity)
+        linked = np.bincount(rows, weights=(s.st == P.LINKED), minlength=self.model.n)
+        initial = np.bincount(self.model.bonds.ravel(), minlength=self.model.n)
+        return np.where(initial > 0, 1.0 - linked / np.maximum(initial, 1), 0.0)
+
+    def fragments(self) -> np.ndarray:
+        """Fragment id (N,) int: connected components of the linked pairs (largest first)."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        s, n = self.state, self.model.n
+        rows = np.repeat(np.arange(n), self.model.capacity)
+        keep = s.st == P.LINKED
+        g = coo_matrix((np.ones(keep.sum()), (rows[keep], s.nbr[keep])), shape=(n, n))
+        _, labels = connected_components(g, directed=False)
+        sizes = np.bincount(labels)
+        order = np.argsort(-sizes, kind="stable")
+        rank = np.empty_like(order)
+        rank[order] = np.arange(order.size)
+        return rank[labels]
+
+    def save(self, path: str | Path) -> Path:
+        """Checkpoint the state (bit-exact) with the run settings needed to restart."""
+        meta = {"dt": self.dt, "e0": self.e0, "capacity": self.model.capacity,
+                "next_search": self._next_search, "dim": self.model.dim, "n": self.model.n}
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        return save_state(self.state, path, meta)
+
+    def restore(self, path: str | Path) -> None:
+        """Continue from a checkpoint written by :meth:`save` for the same model."""
+        state, meta = load_state(path)
+        if meta.get("n") != self.model.n or meta.get("dim") != self.model.dim:
+            raise ValueError(f"checkpoint {path} is for n={meta.get('n')}, dim={meta.get('dim')}, "
+                             f"not this model (n={self.model.n}, dim={self.model.dim})")
+        self.state = state
+        self.model.capacity = int(meta["capacity"])
+        self.dt = float(meta["dt"])
+        self.e0 = float(meta["e0"])
+        self._next_search = int(meta["next_search"])
+        self._has_contacts = bool(np.any(state.st == P.CONTACT))

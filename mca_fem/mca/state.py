@@ -1,0 +1,147 @@
+"""The changing part of an MCA region: flat arrays, and a checkpoint that round-trips exactly.
+
+Per automaton (N rows): ``x, v (N,dim)`` [m, m/s]; orientation ``rot`` (2D angle (N,) [rad];
+3D unit quaternion (N,4)) and ``rot_prev`` (at the last force evaluation); ``om`` (2D (N,), 3D (N,3))
+[rad/s]; ``f (N,dim)`` [N], ``trq`` (like om) [N m] (2D: per unit thickness); ``ebar`` mean
+strain; ``sig`` Love--Weber stress (2D (N,4) xx,yy,xy,zz; 3D (N,6) xx,yy,zz,yz,xz,xy) [Pa];
+``sig_m, sig_eq`` [Pa]; ``eps_p`` accumulated plastic strain; ``back`` back-stress [Pa];
+``zoff`` (2D) plastic offset of s_zz [Pa]; energy accumulators per automaton ``w_plastic,
+w_friction, w_broken`` [J].
+
+Per slot (N*cap rows, see :mod:`mca_fem.mca.topology`): ``nbr, mir`` (int32), ``st`` (int8,
+params.FREE/LINKED/CONTACT), ``r0`` reference distance [m], ``epl`` plastic pair strain, ``tau``
+shear traction (2D (S,) scalar in the pair frame; 3D (S,3) vector) [Pa], ``mom`` specific moment
+[Pa m], ``nprev (S,dim)`` pair direction at the last force evaluation, ``wp`` coupling weight.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+from mca_fem.mca import params as P
+from mca_fem.mca.model import MCAModel
+from mca_fem.mca.topology import build_slots
+
+FORMAT = "mca-fem-mca-state-1"
+
+
+@dataclass(eq=False)
+class MCAState:
+    """All arrays that change in a run, plus time, step count and boundary energy sums."""
+
+    t: float
+    step: int
+    x: np.ndarray
+    v: np.ndarray
+    rot: np.ndarray
+    rot_prev: np.ndarray
+    om: np.ndarray
+    f: np.ndarray
+    trq: np.ndarray
+    fclip: np.ndarray
+    ebar: np.ndarray
+    sig: np.ndarray
+    sig_m: np.ndarray
+    sig_eq: np.ndarray
+    eps_p: np.ndarray
+    back: np.ndarray
+    zoff: np.ndarray
+    w_plastic: np.ndarray
+    w_friction: np.ndarray
+    w_broken: np.ndarray
+    e_boundary: np.ndarray  # (3,) [constraint work, external work, absorbed] [J]
+    w_clip: np.ndarray  # (1,) work of the clipped tensile contact forces [J]
+    nbr: np.ndarray
+    mir: np.ndarray
+    count: np.ndarray
+    st: np.ndarray
+    r0: np.ndarray
+    epl: np.ndarray
+    tau: np.ndarray
+    mom: np.ndarray
+    nprev: np.ndarray
+    wp: np.ndarray
+
+    def copy(self) -> "MCAState":
+        """A deep copy."""
+        kw = {f.name: getattr(self, f.name) for f in fields(self)}
+        return MCAState(**{k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in kw.items()})
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The state's arrays by name."""
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if isinstance(getattr(self, f.name), np.ndarray)}
+
+
+def initial_state(model: MCAModel) -> MCAState:
+    """The unstressed state at rest in the reference configuration, bonds linked."""
+    n, dim, cap = model.n, model.dim, model.capacity
+    nr = model.n_rot
+    nbr, mir, count = build_slots(n, model.bonds, cap)
+    ns = n * cap
+    st = np.where(nbr >= 0, P.LINKED, P.FREE).astype(np.int8)
+    x = np.array(model.x0, dtype=np.float64, copy=True)
+    r0 = np.zeros(ns)
+    nprev = np.zeros((ns, dim))
+    used = nbr >= 0
+    rows = np.repeat(np.arange(n), cap)[used]
+    d = x[nbr[used]] - x[rows]
+    dist = np.linalg.norm(d, axis=1)
+    r0[used] = dist
+    nprev[used] = d / dist[:, None]
+    rot = np.zeros(n) if dim == 2 else np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    rshape = (n,) if dim == 2 else (n, 3)
+    nsig = 4 if dim == 2 else 6
+    tshape = (ns,) if dim == 2 else (ns, 3)
+    return MCAState(
+        t=0.0, step=0, x=x, v=np.zeros((n, dim)), rot=rot, rot_prev=rot.copy(),
+        om=np.zeros(rshape), f=np.zeros((n, dim)), trq=np.zeros(rshape),
+        fclip=np.zeros((n, dim)), ebar=np.zeros(n), sig=np.zeros((n, nsig)), sig_m=np.zeros(n),
+        sig_eq=np.zeros(n), eps_p=np.zeros(n), back=np.zeros((n, nsig)), zoff=np.zeros(n),
+        w_plastic=np.zeros(n), w_friction=np.zeros(n), w_broken=np.zeros(n),
+        e_boundary=np.zeros(3), w_clip=np.zeros(1), nbr=nbr, mir=mir, count=count, st=st, r0=r0,
+        epl=np.zeros(ns), tau=np.zeros(tshape), mom=np.zeros(tshape), nprev=nprev,
+        wp=np.ones(ns),
+    )
+
+
+def save_state(state: MCAState, path: str | Path, meta: dict | None = None) -> Path:
+    """Write the state to ``path`` (.npz), atomically (a temporary file renamed into place).
+
+    The arrays are stored bit for bit; ``meta`` (JSON-serialisable) is stored beside them.
+    """
+    path = Path(path)
+    if path.suffix != ".npz":
+        path = path.with_suffix(".npz")
+    tmp = path.with_name(path.name + ".part")
+    header = {"format": FORMAT, "t": state.t, "step": state.step, "meta": meta or {}}
+    with open(tmp, "wb") as fh:
+        np.savez(fh, __header__=np.frombuffer(json.dumps(header).encode(), dtype=np.uint8),
+                 **state.arrays())
+    tmp.replace(path)
+    return path
+
+
+def load_state(path: str | Path) -> tuple[MCAState, dict]:
+    """Read a state written by :func:`save_state`; returns (state, meta)."""
+    path = Path(path)
+    if not path.exists():
+        raise ValueError(f"checkpoint file {path} does not exist")
+    with np.load(path) as data:
+        try:
+            header = json.loads(bytes(data["__header__"]).decode())
+        except KeyError:
+            raise ValueError(f"{path} is not an mca-fem MCA checkpoint (no header)") from None
+        if header.get("format") != FORMAT:
+            raise ValueError(f"{path}: unknown checkpoint format {header.get('format')!r}")
+        arrays = {k: data[k] for k in data.files if k != "__header__"}
+    names = {f.name for f in fields(MCAState)} - {"t", "step"}
+    missing = names - arrays.keys()
+    if missing:
+        raise ValueError(f"{path}: checkpoint lacks arrays {sorted(missing)}")
+    state = MCAState(t=float(header["t"]), step=int(header["step"]), **{k: arrays[k] for k in names})
+    return state, header["meta"]

@@ -1,0 +1,231 @@
+"""Builders of the standard scenes' gmsh geometry (see docs/physical-groups.md).
+
+Each builder takes the scene's parameters and returns ``build(model)``, which creates the
+geometry, the named physical groups and the size fields in ``gmsh.model``; the mesh is generated
+by :func:`mca_fem.fem.geometry.load`. Lengths in metres.
+
+Groups: cells 'domain' (continuum), 'mca_zone' (fracture zone), 'handshake' (overlap layer);
+boundaries 'left'/'right' (x min/max), 'bottom'/'top' (y), 'back'/'front' (z), plus per scene
+names ('hole', 'clamp', 'tip', 'notch', 'impact', 'symmetry', ...).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+from . import sizing
+from ._occ import add_groups, classify, on_plane, outer_boundary, zone_rules
+
+Builder = Callable[[object], None]
+
+
+def _check(**kw: float) -> None:
+    for name, val in kw.items():
+        if not (isinstance(val, (int, float)) and val > 0):
+            raise ValueError(f"{name} must be a number > 0 [m], got {val!r}")
+
+
+def _zone_boxes(occ, dim: int, zone, layer: float, outer: tuple[int, int]) -> None:
+    """Add the MCA-zone box and its handshake ring (outer edge), clipped to ``outer``."""
+    if zone is None:
+        return
+    lo, hi = list(zone[:dim]), list(zone[dim:])
+    for grow in ([0.0, layer] if layer > 0 else [0.0]):
+        a, b = [v - grow for v in lo], [v + grow for v in hi]
+        if dim == 2:
+            tag = occ.addRectangle(a[0], a[1], 0, b[0] - a[0], b[1] - a[1])
+        else:
+            tag = occ.addBox(*a, *(bi - ai for ai, bi in zip(a, b)))
+        occ.intersect([(dim, tag)], occ.copy([outer]))
+
+
+def _sizes(model, dim: int, h: float, zone, layer: float, h_zone: float | None) -> None:
+    if zone is None or h_zone is None:
+        return
+    lo = [a - layer for a in zone[:dim]]
+    hi = [b + layer for b in zone[dim:]]
+    f = sizing.box_field(model, lo, hi, h_zone, h, thickness=5 * h)
+    sizing.use_fields(model, [f])
+
+
+def _finish(model, dim: int, lo, hi, h: float, zone, layer: float, h_zone, extra=None) -> None:
+    """Fragment, classify cells into zone groups and outer boundaries by side, set sizes."""
+    occ = model.occ
+    cells = occ.getEntities(dim)
+    if len(cells) > 1:
+        occ.fragment(cells[:1], cells[1:])
+    occ.synchronize()
+    tol = 1e-5 * max(b - a for a, b in zip(lo, hi))
+    add_groups(model, dim, classify(model, dim, [t for _, t in model.getEntities(dim)],
+                                    zone_rules(dim, zone, layer, tol)))
+    names = ["left", "bottom", "back"][:dim], ["right", "top", "front"][:dim]
+    rules = dict(extra or {})
+    for ax in range(dim):
+        rules[names[0][ax]] = on_plane(ax, lo[ax], tol)
+        rules[names[1][ax]] = on_plane(ax, hi[ax], tol)
+    add_groups(model, dim - 1, classify(model, dim - 1, outer_boundary(model, dim), rules))
+    model.mesh.setSize(model.getEntities(0), h)
+    _sizes(model, dim, h, zone, layer, h_zone)
+
+
+def rectangle(
+    L: float, H: float, h: float, *, origin: Sequence[float] = (0.0, 0.0),
+    zone: Sequence[float] | None = None, layer: float = 0.0, h_zone: float | None = None,
+    structured: bool = False,
+) -> Builder:
+    """Rectangle [x0, x0+L] x [y0, y0+H], element size h; optional MCA zone + handshake layer.
+
+    Args:
+        zone: (x0, y0, x1, y1) of the MCA zone [m], or None.
+        layer: handshake-layer width [m] around the zone (0: none).
+        h_zone: element size [m] in the zone and layer (graded to h over 10 h).
+        structured: transfinite (crossed-diagonal-free) triangle mesh; only without a zone.
+    """
+    _check(L=L, H=H, h=h)
+    x0, y0 = origin
+
+    def build(model) -> None:
+        outer = (2, model.occ.addRectangle(x0, y0, 0, L, H))
+        _zone_boxes(model.occ, 2, zone, layer, outer)
+        _finish(model, 2, (x0, y0), (x0 + L, y0 + H), h, zone, layer, h_zone)
+        if structured and zone is None:
+            _transfinite(model, 2, {0: L, 1: H}, h)
+
+    return build
+
+
+def box(
+    Lx: float, Ly: float, Lz: float, h: float, *, origin: Sequence[float] = (0.0, 0.0, 0.0),
+    zone: Sequence[float] | None = None, layer: float = 0.0, h_zone: float | None = None,
+    structured: bool = False,
+) -> Builder:
+    """Box [x0, x0+Lx] x [y0, y0+Ly] x [z0, z0+Lz] of tetrahedra; zone as in :func:`rectangle`.
+
+    ``zone`` = (x0, y0, z0, x1, y1, z1) [m].
+    """
+    _check(Lx=Lx, Ly=Ly, Lz=Lz, h=h)
+    o = list(origin)
+
+    def build(model) -> None:
+        outer = (3, model.occ.addBox(*o, Lx, Ly, Lz))
+        _zone_boxes(model.occ, 3, zone, layer, outer)
+        hi = (o[0] + Lx, o[1] + Ly, o[2] + Lz)
+        _finish(model, 3, o, hi, h, zone, layer, h_zone)
+        if structured and zone is None:
+            _transfinite(model, 3, {0: Lx, 1: Ly, 2: Lz}, h)
+
+    return build
+
+
+def _transfinite(model, dim: int, lengths: dict[int, float], h: float) -> None:
+    """Transfinite curves/surfaces/volume: nodes on a regular grid of spacing ≈ h."""
+    for _, c in model.getEntities(1):
+        bb = model.getBoundingBox(1, c)
+        ax = max(range(3), key=lambda i: bb[i + 3] - bb[i])
+        model.mesh.setTransfiniteCurve(c, max(1, round(lengths.get(ax, h) / h)) + 1)
+    for _, s in model.getEntities(2):
+        model.mesh.setTransfiniteSurface(s)
+    if dim == 3:
+        for _, v in model.getEntities(3):
+            model.mesh.setTransfiniteVolume(v)
+
+
+def cantilever(L: float, D: float, h: float, *, structured: bool = True) -> Builder:
+    """Beam [0, L] x [-D/2, D/2]: 'clamp' at x = 0, 'tip' at x = L, 'top', 'bottom'."""
+    _check(L=L, D=D, h=h)
+
+    def build(model) -> None:
+        model.occ.addRectangle(0, -D / 2, 0, L, D)
+        model.occ.synchronize()
+        tol = 1e-5 * L
+        rules = {"clamp": on_plane(0, 0.0, tol), "tip": on_plane(0, L, tol),
+                 "bottom": on_plane(1, -D / 2, tol), "top": on_plane(1, D / 2, tol)}
+        add_groups(model, 2, {"domain": [t for _, t in model.getEntities(2)]})
+        add_groups(model, 1, classify(model, 1, outer_boundary(model, 2), rules))
+        model.mesh.setSize(model.getEntities(0), h)
+        if structured:
+            _transfinite(model, 2, {0: L, 1: D}, h)
+
+    return build
+
+
+def strip_with_hole(
+    W: float, L: float, d: float, h: float, h_hole: float, *, quarter: bool = True
+) -> Builder:
+    """Strip of width W and length L with a central hole of diameter d, graded to h_hole at it.
+
+    ``quarter``: the quarter x, y >= 0 with 'symmetry_x' (x = 0) and 'symmetry_y' (y = 0)
+    groups; else the full strip with 'left' and 'bottom'. Always 'right' (x = L/2, the loaded
+    end), 'top' (y = W/2) and 'hole'.
+    """
+    _check(W=W, L=L, d=d, h=h, h_hole=h_hole)
+    if d >= W:
+        raise ValueError(f"hole diameter d={d} must be smaller than the width W={W}")
+
+    def build(model) -> None:
+        occ = model.occ
+        x0, y0 = (0.0, 0.0) if quarter else (-L / 2, -W / 2)
+        plate = occ.addRectangle(x0, y0, 0, L / 2 - x0, W / 2 - y0)
+        disk = occ.addDisk(0, 0, 0, d / 2, d / 2)
+        occ.cut([(2, plate)], [(2, disk)])
+        occ.synchronize()
+        tol = 1e-5 * L
+        r = d / 2 + tol
+
+        def is_hole(bb):
+            return max(abs(bb[0]), abs(bb[3])) < r and max(abs(bb[1]), abs(bb[4])) < r
+
+        rules = {"hole": is_hole, "right": on_plane(0, L / 2, tol), "top": on_plane(1, W / 2, tol),
+                 ("symmetry_x" if quarter else "left"): on_plane(0, x0, tol),
+                 ("symmetry_y" if quarter else "bottom"): on_plane(1, y0, tol)}
+        add_groups(model, 2, {"domain": [t for _, t in model.getEntities(2)]})
+        curves = classify(model, 1, outer_boundary(model, 2), rules)
+        add_groups(model, 1, curves)
+        f = sizing.threshold(model, [(1, c) for c in curves["hole"]], h_hole, h,
+                             d_near=0.1 * d, d_far=2.0 * d)
+        sizing.use_fields(model, [f])
+
+    return build
+
+
+def kalthoff_winkler_half(
+    h: float = 2e-3, *, h_zone: float | None = 5e-4, notch_width: float = 3e-4,
+    zone: Sequence[float] | None = (0.045, 0.02, 0.1, 0.1), layer: float = 4e-3,
+) -> Builder:
+    """Half model of the Kalthoff–Winkler plate: 100 x 100 mm, notch on y = 25 mm, x in [0, 50 mm].
+
+    Groups: 'impact' (x = 0, y < 25 mm: the projectile), 'symmetry' (y = 0), 'notch' (notch
+    faces), 'free' (other edges); cells 'mca_zone' / 'handshake' / 'domain' by ``zone``
+    (x0, y0, x1, y1) [m] and ``layer`` [m], graded to ``h_zone`` there.
+    """
+    _check(h=h, notch_width=notch_width)
+    a, yn, w = 0.1, 0.025, notch_width
+
+    def build(model) -> None:
+        occ = model.occ
+        outer = (2, occ.addRectangle(0, 0, 0, a, a))
+        _zone_boxes(occ, 2, zone, layer, outer)
+        cells = occ.getEntities(2)
+        if len(cells) > 1:
+            occ.fragment(cells[:1], cells[1:])
+        notch = occ.addRectangle(0, yn - w / 2, 0, 0.05, w)
+        occ.cut(occ.getEntities(2), [(2, notch)])
+        occ.synchronize()
+        tol = 1e-6
+        add_groups(model, 2, classify(model, 2, [t for _, t in model.getEntities(2)],
+                                      zone_rules(2, zone, layer, tol)))
+
+        def is_notch(bb):
+            return bb[3] < 0.05 + tol and bb[1] > yn - w / 2 - tol and bb[4] < yn + w / 2 + tol
+
+        rules = {"notch": is_notch,
+                 "impact": lambda bb: on_plane(0, 0.0, tol)(bb) and bb[4] < yn - w / 2 + tol,
+                 "symmetry": on_plane(1, 0.0, tol), "free": lambda bb: True}
+        add_groups(model, 1, classify(model, 1, outer_boundary(model, 2), rules))
+        model.mesh.setSize(model.getEntities(0), h)
+        if zone is not None and h_zone is not None:
+            lo = [zone[0] - layer, zone[1] - layer]
+            hi = [zone[2] + layer, zone[3] + layer]
+            sizing.use_fields(model, [sizing.box_field(model, lo, hi, h_zone, h, 5 * h)])
+
+    return build
