@@ -208,8 +208,7 @@ class ExplicitSolver:
             self._half_step_energy(u, v)
         s.t += dt
         s.step += 1
-        if self.track_energy:
-            v.copy(self._w.v_prev)
+        v.copy(self._w.v_prev)  # v_{n+1/2}: damping force and works of the next step
         self._acceleration(s.t, v)
         self.half_kick(v, a, s.t)
 

@@ -43,15 +43,14 @@ def max_frequency(K, m, tol: float = 1e-8) -> float:
 
 def max_damping_rate(C, m) -> float:
     """max_i Σ_j |C_ij| / m_i [1/s] of a dashpot matrix C (PETSc) over lumped masses m."""
-    rows = m.duplicate()
-    absC = C.copy()
-    absC.abs()
-    absC.getRowSum(rows)
-    rows.pointwiseDivide(rows, m)
-    rate = rows.max()[1]
-    absC.destroy()
-    rows.destroy()
-    return float(rate)
+    import numpy as np
+    from mpi4py import MPI
+
+    indptr, _, vals = C.getValuesCSR()
+    rowsum = np.add.reduceat(np.abs(vals), indptr[:-1]) if len(vals) else np.zeros(0)
+    rowsum[np.diff(indptr) == 0] = 0.0  # reduceat quirk on empty rows
+    local = float(np.max(rowsum / m.array)) if len(rowsum) else 0.0
+    return C.getComm().tompi4py().allreduce(local, op=MPI.MAX)
 
 
 def critical_dt(omega_max: float, eta: float = 0.0) -> float:

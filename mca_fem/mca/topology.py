@@ -41,7 +41,7 @@ __all__ = [
     "resize_slots",
 ]
 
-_MAX_CELLS_PER_POINT = 8  # cap on the number of cells of the grid, relative to N
+_MAX_CELLS_PER_POINT = 8  # dense cell grids up to this many cells per point, sparse beyond
 
 
 # --------------------------------------------------------------------------- input checks
@@ -91,47 +91,77 @@ def _check_slots(nbr: np.ndarray, mirror: np.ndarray, count: np.ndarray, capacit
 # --------------------------------------------------------------------------- cell list
 
 
-def _grid(p3: np.ndarray, cell: float, dim: int) -> tuple[np.ndarray, np.ndarray, float]:
-    """Origin, cells per axis (3,) int64 and cell size of a grid covering the points.
+def _grid(p3: np.ndarray, cell: float, dim: int) -> tuple[np.ndarray, np.ndarray, float, bool]:
+    """Origin (3,), cells per axis (3,) int64, cell size and storage mode of a cell grid.
 
-    The cell size is at least ``cell``; it is enlarged when the bounding box would need more than
-    ``_MAX_CELLS_PER_POINT * N`` cells (sparse clouds), which keeps memory O(N).
+    The cell size is ``cell`` (enlarged only if the cell keys would overflow int64). The grid is
+    *dense* (a start offset per cell, O(1) look-up) when it has at most ``_MAX_CELLS_PER_POINT * N``
+    cells, otherwise *sparse* (sorted keys of the occupied cells, binary-search look-up): memory is
+    O(N) and the cost O(N log N) even when a fragment flies far from the body.
     """
     lo = p3.min(axis=0)
     ext = p3.max(axis=0) - lo
-    n = max(p3.shape[0], 1)
     while True:
         ncell = np.maximum(np.floor(ext / cell).astype(np.int64) + 1, 1)
         if dim == 2:
             ncell[2] = 1
-        if np.prod(ncell.astype(np.float64)) <= _MAX_CELLS_PER_POINT * n + 27:
-            return lo, ncell, cell
-        cell *= 1.5
+        total = float(np.prod(ncell.astype(np.float64)))
+        if total < 2.0**62:
+            return lo, ncell, cell, total <= _MAX_CELLS_PER_POINT * p3.shape[0] + 27
+        cell *= 2.0
 
 
 @njit(cache=True)
-def _bin_points(p3, lo, ncell, cell):
-    """Sort points into cells. Returns (order (N,), start (ncells+1,)): the points of cell c are
-    order[start[c]:start[c+1]], in increasing index order (stable sort)."""
+def _bin_points(p3, lo, ncell, cell, dense):
+    """Sort points into cells.
+
+    Returns (order (N,), keys (K,), start (K+1,), cid (N,)): the points of the k-th cell are
+    ``order[start[k]:start[k+1]]`` in increasing index order. Dense: k is the cell key itself
+    (K = number of cells); sparse: ``keys`` lists the occupied cell keys in increasing order.
+    """
     n = p3.shape[0]
-    nc = ncell[0] * ncell[1] * ncell[2]
     cid = np.empty(n, np.int64)
     for i in range(n):
         cx = min(int((p3[i, 0] - lo[0]) / cell), ncell[0] - 1)
         cy = min(int((p3[i, 1] - lo[1]) / cell), ncell[1] - 1)
         cz = min(int((p3[i, 2] - lo[2]) / cell), ncell[2] - 1)
         cid[i] = (cz * ncell[1] + cy) * ncell[0] + cx
-    start = np.zeros(nc + 1, np.int64)
-    for i in range(n):
-        start[cid[i] + 1] += 1
-    for c in range(nc):
-        start[c + 1] += start[c]
-    fill = start[:-1].copy()
-    order = np.empty(n, np.int64)
-    for i in range(n):  # increasing i: stable
-        order[fill[cid[i]]] = i
-        fill[cid[i]] += 1
-    return order, start, cid
+    if dense:
+        nc = ncell[0] * ncell[1] * ncell[2]
+        start = np.zeros(nc + 1, np.int64)
+        for i in range(n):
+            start[cid[i] + 1] += 1
+        for c in range(nc):
+            start[c + 1] += start[c]
+        fill = start[:-1].copy()
+        order = np.empty(n, np.int64)
+        for i in range(n):  # increasing i: stable
+            order[fill[cid[i]]] = i
+            fill[cid[i]] += 1
+        return order, np.empty(0, np.int64), start, cid
+    order = np.argsort(cid, kind="mergesort")  # stable
+    nk = 0
+    keys = np.empty(n, np.int64)
+    start = np.empty(n + 1, np.int64)
+    for k in range(n):
+        key = cid[order[k]]
+        if nk == 0 or keys[nk - 1] != key:
+            keys[nk] = key
+            start[nk] = k
+            nk += 1
+    start[nk] = n
+    return order, keys[:nk], start[: nk + 1], cid
+
+
+@njit(cache=True)
+def _cell_range(key, dense, keys, start):
+    """(first, end) positions in ``order`` of the points of cell ``key``."""
+    if dense:
+        return start[key], start[key + 1]
+    k = np.searchsorted(keys, key)
+    if k < keys.shape[0] and keys[k] == key:
+        return start[k], start[k + 1]
+    return 0, 0
 
 
 @njit(cache=True)
@@ -143,7 +173,7 @@ def _cell_of(cid, ncell):
 
 
 @njit(cache=True)
-def _pairs_kernel(p3, lo, ncell, cell, cutoff, radius, skin, mode, nbr, cap, out):
+def _pairs_kernel(p3, lo, ncell, cell, dense, cutoff, radius, skin, mode, nbr, cap, out):
     """Candidate pairs i < j from the 27 (9 in 2D) neighbouring cells.
 
     mode 0: keep |x_i - x_j| <= cutoff.
@@ -152,7 +182,7 @@ def _pairs_kernel(p3, lo, ncell, cell, cutoff, radius, skin, mode, nbr, cap, out
     call with a larger ``out`` is needed when it exceeds the size). Pairs are grouped by i in
     increasing order; j within a group is in cell order (sorted afterwards).
     """
-    order, start, cid = _bin_points(p3, lo, ncell, cell)
+    order, keys, start, cid = _bin_points(p3, lo, ncell, cell, dense)
     n = p3.shape[0]
     cut2 = cutoff * cutoff
     cnt = 0
@@ -170,8 +200,8 @@ def _pairs_kernel(p3, lo, ncell, cell, cutoff, radius, skin, mode, nbr, cap, out
                     x = cx + dx
                     if x < 0 or x >= ncell[0]:
                         continue
-                    c = (z * ncell[1] + y) * ncell[0] + x
-                    for k in range(start[c], start[c + 1]):
+                    first, end = _cell_range((z * ncell[1] + y) * ncell[0] + x, dense, keys, start)
+                    for k in range(first, end):
                         j = order[k]
                         if j <= i:
                             continue
@@ -199,12 +229,13 @@ def _pairs_kernel(p3, lo, ncell, cell, cutoff, radius, skin, mode, nbr, cap, out
     return cnt
 
 
-def _run_pairs(p3, lo, ncell, cell, cutoff, radius, skin, mode, nbr, cap, guess):
+def _run_pairs(p3, grid, cutoff, radius, skin, mode, nbr, cap, guess):
+    lo, ncell, cell, dense = grid
     out = np.empty((max(guess, 16), 2), np.int64)
-    cnt = _pairs_kernel(p3, lo, ncell, cell, cutoff, radius, skin, mode, nbr, cap, out)
+    cnt = _pairs_kernel(p3, lo, ncell, cell, dense, cutoff, radius, skin, mode, nbr, cap, out)
     if cnt > out.shape[0]:
         out = np.empty((cnt, 2), np.int64)
-        _pairs_kernel(p3, lo, ncell, cell, cutoff, radius, skin, mode, nbr, cap, out)
+        _pairs_kernel(p3, lo, ncell, cell, dense, cutoff, radius, skin, mode, nbr, cap, out)
     out = out[:cnt]
     return out[np.lexsort((out[:, 1], out[:, 0]))]
 
@@ -230,10 +261,10 @@ def neighbour_pairs(points: np.ndarray, cutoff: float) -> np.ndarray:
     if p.shape[0] < 2:
         return np.empty((0, 2), np.int64)
     p3 = _pad3(p)
-    lo, ncell, cell = _grid(p3, cutoff, p.shape[1])
+    grid = _grid(p3, cutoff, p.shape[1])
     dummy = np.empty(1, np.int32)
     zero = np.zeros(1)
-    return _run_pairs(p3, lo, ncell, cell, cutoff, zero, 0.0, 0, dummy, 1, 8 * p.shape[0])
+    return _run_pairs(p3, grid, cutoff, zero, 0.0, 0, dummy, 1, 8 * p.shape[0])
 
 
 def periodic_pairs(
@@ -403,8 +434,8 @@ def find_new_contacts(
     if n < 2:
         return np.empty((0, 2), np.int64), False
     p3 = _pad3(p)
-    lo, ncell, cell = _grid(p3, 2.0 * r.max() + skin, p.shape[1])
-    new = _run_pairs(p3, lo, ncell, cell, 0.0, r, skin, 1, nbr, capacity, n)
+    grid = _grid(p3, 2.0 * r.max() + skin, p.shape[1])
+    new = _run_pairs(p3, grid, 0.0, r, skin, 1, nbr, capacity, n)
     add = np.bincount(new.ravel(), minlength=n) if new.size else np.zeros(n, np.int64)
     return new, bool(np.any(count + add > capacity))
 

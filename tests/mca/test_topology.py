@@ -41,13 +41,15 @@ def _slot_pairs(nbr, cap) -> set[tuple[int, int]]:
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_neighbour_pairs_equal_brute_force(dim):
-    """Cell-list pairs equal the brute-force O(N^2) pair set (exact), sorted lexicographically,
-    also for a sparse cloud (two clusters 1e3 cutoffs apart) that enlarges the cells."""
+@pytest.mark.parametrize("far", [0.0, 1e3])
+def test_neighbour_pairs_equal_brute_force(dim, far):
+    """Cell-list pairs equal the brute-force O(N^2) pair set (exact), sorted lexicographically:
+    for a compact cloud (dense cell grid) and for two clusters 1e3 cutoffs apart (sparse grid)."""
     rng = np.random.default_rng(dim)
     x = rng.uniform(0, 20 * R, (600, dim))
-    x[:100] += 1e3 * 2.5 * R
     cutoff = 2.5 * R
+    x[:100] += far * cutoff
+    assert tp._grid(tp._pad3(x), cutoff, dim)[3] == (far == 0.0)
     got = tp.neighbour_pairs(x, cutoff)
     ref = _brute_pairs(x, cutoff)
     assert np.array_equal(got, ref[np.lexsort((ref[:, 1], ref[:, 0]))])

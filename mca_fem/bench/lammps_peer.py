@@ -1,0 +1,166 @@
+"""LAMMPS bonded-particle model (BPM) as a benchmark peer of the MCA kernels.
+
+Runs the shared anchor input ``anchors/lammps-bpm2d.in`` (2D hexagonal bonded lattice, one core)
+with ``bpm/spring`` and ``bpm/rotational`` bonds and reads the throughput from the LAMMPS log.
+LAMMPS is only a benchmark peer (``pip install lammps mpich``), never a runtime dependency: each
+run happens in a fresh subprocess (LAMMPS and dolfinx both load MPICH, which is fragile in one
+process), with the interpreter's ``lib/`` on ``LD_LIBRARY_PATH`` so that ``libmpi.so.12`` is
+found.
+
+Where things are looked for:
+
+* the anchor input: ``$MCA_FEM_SHARED/anchors/lammps-bpm2d.in``, else
+  ``<repo>/../shared/anchors/lammps-bpm2d.in``;
+* the interpreter with the ``lammps`` package: ``$MCA_FEM_LAMMPS_PYTHON``, else the current one.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+__all__ = ["BOND_STYLES", "anchor_input", "lammps_unavailable_reason", "parse_matom_steps",
+           "run_lammps_bpm"]
+
+BOND_STYLES: dict[str, str] = {
+    "spring": "bpm/spring|1.0 0.05 1.0",
+    "rotational": "bpm/rotational|1.0 0.2 0.02 0.02 100 100 100 100 0.1 0.02 0.02 0.02",
+}
+"""Result-key stem -> "BSTYLE|BCOEFF" of the anchor input."""
+
+_RUNNER = r"""
+import sys
+from lammps import lammps
+path, log, nx, ny, nsteps, bstyle, bcoeff = sys.argv[1:8]
+lmp = lammps(cmdargs=["-log", log, "-screen", "none", "-var", "NX", nx, "-var", "NY", ny,
+                      "-var", "NSTEPS", nsteps, "-var", "BSTYLE", bstyle, "-var", "BCOEFF", bcoeff])
+lmp.file(path)
+print("ATOMS", lmp.get_natoms())
+lmp.close()
+"""
+
+_PERF = re.compile(r"([0-9.eE+-]+)\s+Matom-step/s")
+
+
+def anchor_input() -> Path | None:
+    """Path of the anchor input ``lammps-bpm2d.in``, or None when it cannot be found."""
+    shared = os.environ.get("MCA_FEM_SHARED")
+    if shared:
+        candidates = [Path(shared) / "anchors" / "lammps-bpm2d.in"]
+    else:
+        repo = Path(__file__).resolve().parents[2]
+        candidates = [repo.parent / "shared" / "anchors" / "lammps-bpm2d.in"]
+    return next((c for c in candidates if c.is_file()), None)
+
+
+def _python() -> str:
+    return os.environ.get("MCA_FEM_LAMMPS_PYTHON") or sys.executable
+
+
+def _env(python: str) -> dict[str, str]:
+    """Environment of the subprocess: the interpreter's lib/ on LD_LIBRARY_PATH, one thread."""
+    prefix = subprocess.run([python, "-c", "import sys; print(sys.prefix)"], capture_output=True,
+                            text=True, timeout=60, check=True).stdout.strip()
+    env = dict(os.environ)
+    lib = str(Path(prefix) / "lib")
+    env["LD_LIBRARY_PATH"] = lib + (os.pathsep + env["LD_LIBRARY_PATH"]
+                                    if env.get("LD_LIBRARY_PATH") else "")
+    env["OMP_NUM_THREADS"] = "1"
+    return env
+
+
+def lammps_unavailable_reason() -> str | None:
+    """Why the peer cannot run (missing input or ``lammps`` package), or None when it can."""
+    if anchor_input() is None:
+        return ("anchor input lammps-bpm2d.in not found (set MCA_FEM_SHARED to the shared/ "
+                "folder, or keep shared/ beside the repository)")
+    python = _python()
+    try:
+        probe = subprocess.run([python, "-c", "import lammps"], capture_output=True, text=True,
+                               timeout=120, env=_env(python))
+    except (OSError, subprocess.SubprocessError) as err:
+        return f"cannot start {python}: {err}"
+    if probe.returncode != 0:
+        last = (probe.stderr.strip().splitlines() or ["?"])[-1]
+        return (f"the lammps package is not importable by {python} ({last}); "
+                "pip install lammps mpich, or set MCA_FEM_LAMMPS_PYTHON")
+    return None
+
+
+def parse_matom_steps(log_text: str) -> float | None:
+    """The last "<x> Matom-step/s" figure of a LAMMPS log, in atom-steps/s (x · 1e6)."""
+    hits = _PERF.findall(log_text)
+    return float(hits[-1]) * 1e6 if hits else None
+
+
+def _run_one(path: Path, nx: int, ny: int, nsteps: int, style: str, timeout: float,
+             workdir: str) -> tuple[float | None, int | None, str]:
+    bstyle, bcoeff = style.split("|")
+    log = os.path.join(workdir, f"{bstyle.replace('/', '_')}.log")
+    python = _python()
+    try:
+        run = subprocess.run(
+            [python, "-c", _RUNNER, str(path), log, str(nx), str(ny), str(nsteps), bstyle, bcoeff],
+            capture_output=True, text=True, timeout=timeout, env=_env(python), cwd=workdir,
+        )
+    except subprocess.TimeoutExpired:
+        return None, None, f"{bstyle}: timed out after {timeout:g} s"
+    text = Path(log).read_text() if os.path.exists(log) else ""
+    rate = parse_matom_steps(text)
+    atoms = re.search(r"ATOMS\s+(\d+)", run.stdout)
+    if run.returncode != 0 or rate is None:
+        tail = (run.stderr or text).strip().splitlines()[-3:]
+        return None, None, f"{bstyle}: LAMMPS failed (exit {run.returncode}): {' | '.join(tail)}"
+    return rate, int(atoms.group(1)) if atoms else None, ""
+
+
+def run_lammps_bpm(nx: int = 200, ny: int = 200, nsteps: int = 1000,
+                   timeout: float = 900.0) -> dict | None:
+    """Throughput of LAMMPS BPM on the anchor lattice, bpm/spring and bpm/rotational bonds.
+
+    Parameters
+    ----------
+    nx, ny : int, >= 2
+        Lattice cells (200 x 200 gives 80,401 atoms and 240,000 bonds).
+    nsteps : int, >= 1
+        Timed steps (after 100 warm-up steps inside the input).
+    timeout : float [s], > 0
+        Per LAMMPS run.
+
+    Returns
+    -------
+    dict or None
+        ``{"lammps_bpm_spring_steps_per_s": float, "lammps_bpm_rotational_steps_per_s": float,
+        "lammps_atoms": int}`` (throughputs in atom-steps/s, the last "Matom-step/s" of each log),
+        or None with the reason issued as a ``RuntimeWarning`` (LAMMPS not installed, input not
+        found, run failed or timed out).
+    """
+    for name, v in (("nx", nx), ("ny", ny), ("nsteps", nsteps)):
+        if not (isinstance(v, int) and v >= (1 if name == "nsteps" else 2)):
+            raise ValueError(f"{name} must be an integer >= {1 if name == 'nsteps' else 2}, got {v!r}")
+    if not timeout > 0:
+        raise ValueError(f"timeout must be > 0 [s], got {timeout!r}")
+    reason = lammps_unavailable_reason()
+    if reason:
+        warnings.warn(f"LAMMPS peer skipped: {reason}", RuntimeWarning, stacklevel=2)
+        return None
+    path = anchor_input()
+    result: dict = {}
+    with tempfile.TemporaryDirectory(prefix="mca-fem-lammps-") as tmp:
+        for key, style in BOND_STYLES.items():
+            rate, atoms, why = _run_one(path, nx, ny, nsteps, style, timeout, tmp)
+            if rate is None:
+                warnings.warn(f"LAMMPS peer failed: {why}", RuntimeWarning, stacklevel=2)
+                return None
+            result[f"lammps_bpm_{key}_steps_per_s"] = rate
+            result["lammps_atoms"] = atoms
+    return result
+
+
+if __name__ == "__main__":  # python -m mca_fem.bench.lammps_peer
+    print(run_lammps_bpm())

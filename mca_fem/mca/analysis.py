@@ -1,0 +1,95 @@
+"""Static analysis helpers on an MCA model: surface layers, linear equilibrium, kinematic states.
+
+Used by the patch and free-surface tests and by quasi-static validation scenes. The linear
+solve uses the independent reference stiffness of :mod:`mca_fem.mca.linear`; the stresses are then
+evaluated by the engine's own kernels at the solved configuration.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from mca_fem.mca.linear import linear_stiffness
+from mca_fem.mca.model import MCAModel
+from mca_fem.mca.solver import MCASolver
+
+
+def surface_layers(model: MCAModel, depth: int) -> np.ndarray:
+    """Layer index (N,) int: 1 for automata with an incomplete neighbourhood, 2 for their
+    neighbours, ... up to ``depth``; 0 beyond (the interior)."""
+    n = model.n
+    b = model.bonds
+    adj = sp.coo_matrix((np.ones(2 * len(b)), (np.r_[b[:, 0], b[:, 1]], np.r_[b[:, 1], b[:, 0]])),
+                        shape=(n, n)).tocsr()
+    layer = np.zeros(n, np.int64)
+    front = np.bincount(b.ravel(), minlength=n) < model.packing.n_c
+    layer[front] = 1
+    for d in range(2, depth + 1):
+        reach = (adj @ front.astype(float)) > 0
+        front = reach & (layer == 0)
+        layer[front] = d
+    return layer
+
+
+def rotation_part(grad: np.ndarray) -> np.ndarray:
+    """Rotation of a displacement gradient (dim, dim): 2D scalar (1,), 3D axial vector (3,)."""
+    w = 0.5 * (grad - grad.T)
+    if grad.shape[0] == 2:
+        return np.array([w[1, 0]])
+    return np.array([w[2, 1], w[0, 2], w[1, 0]])
+
+
+def solve_equilibrium(model: MCAModel, prescribed: np.ndarray, z_prescribed: np.ndarray,
+                      material=None) -> tuple[np.ndarray, float]:
+    """Linear static equilibrium with some automata's dofs prescribed and no load elsewhere.
+
+    Args:
+        prescribed (N,) bool: automata whose translations and rotations are given.
+        z_prescribed (ndof,): full dof vector (linear.py ordering) holding the prescribed values.
+    Returns:
+        (z (ndof,), relative residual ||K_II z_I + K_IB z_B|| / ||K_IB z_B||).
+    """
+    mat = material or model.materials[0]
+    k = linear_stiffness(model.x0, model.bonds, model.packing, mat, model.c_moment)
+    n, dim, nr = model.n, model.dim, model.n_rot
+    fixed = np.concatenate([np.repeat(prescribed, dim), np.repeat(prescribed, nr)])
+    free = ~fixed
+    k = k.tocsr()
+    kii = k[free][:, free].tocsc()
+    rhs = -(k[free][:, fixed] @ z_prescribed[fixed])
+    z = z_prescribed.copy()
+    z[free] = spla.spsolve(kii, rhs)
+    res = np.linalg.norm(kii @ z[free] - rhs) / max(np.linalg.norm(rhs), 1e-300)
+    return z, float(res)
+
+
+def affine_dofs(model: MCAModel, grad: np.ndarray) -> np.ndarray:
+    """Dof vector (linear.py ordering) of the affine field u = grad x, rotations = its rotation."""
+    u = model.x0 @ np.asarray(grad).T
+    th = np.tile(rotation_part(np.asarray(grad)), (model.n, 1))
+    return np.concatenate([u.ravel(), th.ravel()])
+
+
+def quaternions(theta: np.ndarray) -> np.ndarray:
+    """Unit quaternions (N,4) (w, x, y, z) of rotation vectors theta (N,3) [rad]."""
+    a = np.linalg.norm(theta, axis=1)
+    s = np.where(a > 0, np.sin(0.5 * a) / np.where(a > 0, a, 1.0), 0.5)
+    return np.column_stack([np.cos(0.5 * a), theta * s[:, None]])
+
+
+def impose(solver: MCASolver, z: np.ndarray) -> None:
+    """Set positions and orientations to the reference plus the dofs z, in one increment from
+    the current state, and evaluate the law there (kernels only)."""
+    m, s = solver.model, solver.state
+    n, dim = m.n, m.dim
+    u = z[: n * dim].reshape(n, dim)
+    th = z[n * dim:].reshape(n, m.n_rot)
+    s.rot_prev[:] = s.rot
+    s.x[:] = m.x0 + u
+    if dim == 2:
+        s.rot[:] = th[:, 0]
+    else:
+        s.rot[:] = quaternions(th)
+    solver._forces()
