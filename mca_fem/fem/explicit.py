@@ -33,6 +33,13 @@ from .model import ElasticModel
 SAFETY = 0.9
 
 
+def _round_down(x: float, digits: int) -> float:
+    """x rounded down to ``digits`` significant digits: the default step is then the same on
+    every rank count (Δt_crit itself differs between partitions at SLEPc's 1e-8 tolerance)."""
+    e = math.floor(math.log10(x)) - digits + 1
+    return math.floor(x / 10.0**e) * 10.0**e
+
+
 @dataclass
 class State:
     """u [m], v [m/s], a [m/s^2] (dolfinx Functions on model.V), time t [s], step count."""
@@ -148,7 +155,7 @@ class ExplicitSolver:
     def _check_dt(self, dt: float | None) -> float:
         safe = self.safety * self.dt_crit
         if dt is None:
-            return safe
+            return _round_down(safe, 6)
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a finite number > 0 [s], got {dt!r}")
         if dt > safe and not self.allow_unsafe:
@@ -183,12 +190,14 @@ class ExplicitSolver:
         self._impose(s.v, s.t)
         s.u.x.array[self._fixed] = 0.0
         self._acceleration(s.t, s.v.x.petsc_vec)
-        E = self._kinetic(s.v.x.petsc_vec) + 0.5 * w.ku.dot(s.u.x.petsc_vec)
-        self.energies = Energies(half_step=E, kinetic=self._kinetic(s.v.x.petsc_vec),
-                                 strain=0.5 * w.ku.dot(s.u.x.petsc_vec))
-        self._e0 = E
-        s.v.x.petsc_vec.copy(w.v_prev)
-        w.v_prev.axpy(-0.5 * self.dt, s.a.x.petsc_vec)
+        u, v = s.u.x.petsc_vec, s.v.x.petsc_vec
+        v.copy(w.v_prev)
+        w.v_prev.axpy(-0.5 * self.dt, s.a.x.petsc_vec)  # v_{-1/2}
+        kin, strain = self._kinetic(v), 0.5 * w.ku.dot(u)
+        # E_{-1/2} = ½ v_{-1/2} M v_{-1/2} + ½ u_{-1} K u_0 with u_{-1} = u_0 - Δt v_{-1/2}
+        e_half = self._kinetic(w.v_prev) + strain - 0.5 * self.dt * w.ku.dot(w.v_prev)
+        self.energies = Energies(half_step=e_half, kinetic=kin, strain=strain)
+        self._e0 = kin + strain
         self.history = [self._row(s.t)]
 
     # -- the step from named pieces --------------------------------------------------------

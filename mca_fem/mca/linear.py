@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from mca_fem.materials import Material
 from mca_fem.mca.packing import Packing, PackingGeometry
@@ -39,6 +40,7 @@ from mca_fem.mca.packing import Packing, PackingGeometry
 __all__ = [
     "n_rot",
     "linear_stiffness",
+    "stiffness_operator",
     "lumped_mass",
     "elastic_energy",
     "affine_displacement",
@@ -195,6 +197,24 @@ def _check_c_moment(c_moment: float) -> float:
 # --------------------------------------------------------------------------- public
 
 
+def _factors(points, pairs, packing_geometry, material, c_moment, bond_vectors):
+    """K = Σ_k w_k B_kᵀ B_k: the strain operators B_k and their weights w_k."""
+    geo = _geometry(packing_geometry)
+    cm = _check_c_moment(c_moment)
+    pp = _Pairs(points, pairs, geo, bond_vectors)
+    r, a = geo.radius, geo.contact_area
+    r0, g, lam = 2.0 * r, material.G, material.lam
+    strain = _strain_operator(pp, r0)
+    factors = [
+        (strain, 2.0 * a * g * r0),  # A r0 G e_p²
+        (_slip_operator(pp, r), 2.0 * a * g / r0),  # A G |l_t|² / r0
+        (_mean_strain_operator(pp, strain, geo.n_c), geo.dim**2 * lam * geo.cell_volume),
+    ]
+    if cm > 0:  # ½ A k_m |θ_j − θ_i|²
+        factors.append((_relative_rotation_operator(pp), a * cm * g * r))
+    return factors, pp.ndof
+
+
 def linear_stiffness(
     points: np.ndarray,
     pairs: np.ndarray,
@@ -225,27 +245,42 @@ def linear_stiffness(
     Returns
     -------
     K : (ndof, ndof) scipy.sparse.csr_matrix, symmetric
-        Dof ordering as in the module docstring.
+        Dof ordering as in the module docstring. The mean-strain term couples all neighbours of
+        an automaton, so K has second-neighbour blocks (3D FCC: ≈ 1,500 entries per automaton;
+        use :func:`stiffness_operator` for large models).
     """
-    geo = _geometry(packing_geometry)
-    cm = _check_c_moment(c_moment)
-    pp = _Pairs(points, pairs, geo, bond_vectors)
-    r, a = geo.radius, geo.contact_area
-    r0, g, lam = 2.0 * r, material.G, material.lam
-    strain = _strain_operator(pp, r0)
-    slip = _slip_operator(pp, r)
-    mean = _mean_strain_operator(pp, strain, geo.n_c)
-    k = (2.0 * a * g * r0) * (strain.T @ strain)
-    k = k + (2.0 * a * g / r0) * (slip.T @ slip)
-    k = k + (geo.dim**2 * lam * geo.cell_volume) * (mean.T @ mean)
-    if cm > 0:
-        rel = _relative_rotation_operator(pp)
-        k = k + (a * cm * g * r) * (rel.T @ rel)
+    factors, _ = _factors(points, pairs, packing_geometry, material, c_moment, bond_vectors)
+    k = sum(w * (b.T @ b) for b, w in factors)
     k = 0.5 * (k + k.T)  # exact symmetry (the products are symmetric up to summation order)
     k = sp.csr_matrix(k)
     k.sum_duplicates()
     k.sort_indices()
     return k
+
+
+def stiffness_operator(
+    points: np.ndarray,
+    pairs: np.ndarray,
+    packing_geometry: PackingGeometry | Packing | tuple,
+    material: Material,
+    c_moment: float = 0.0,
+    *,
+    bond_vectors: np.ndarray | None = None,
+) -> spla.LinearOperator:
+    """The same K as :func:`linear_stiffness`, matrix-free: ``K z = Σ_k w_k B_kᵀ (B_k z)``.
+
+    Same parameters; a product costs O(P) instead of O(nnz(K)) and nothing of size nnz(K) is
+    built (FCC: about 20x less memory and set-up time). Accepted by
+    :func:`mca_fem.mca.stable_step.critical_time_step`.
+    """
+    factors, ndof = _factors(points, pairs, packing_geometry, material, c_moment, bond_vectors)
+    pairs_t = [(b.T.tocsr(), w, b) for b, w in factors]
+
+    def matvec(v: np.ndarray) -> np.ndarray:
+        v = np.ravel(v)
+        return sum(bt @ (w * (b @ v)) for bt, w, b in pairs_t)
+
+    return spla.LinearOperator((ndof, ndof), matvec=matvec, rmatvec=matvec, dtype=np.float64)
 
 
 def elastic_energy(

@@ -17,18 +17,26 @@ import scipy.sparse.linalg as spla
 __all__ = ["critical_time_step", "max_eigenvalue", "gershgorin_time_step"]
 
 
-def _scaled(k: sp.spmatrix, mass: np.ndarray) -> sp.csr_matrix:
-    """D^{-1/2} K D^{-1/2} (symmetric), checking shapes and masses."""
-    k = sp.csr_matrix(k)
+def _check_mass(mass: np.ndarray, ndof: int) -> np.ndarray:
     m = np.asarray(mass, dtype=np.float64)
-    if k.ndim != 2 or k.shape[0] != k.shape[1]:
-        raise ValueError(f"K must be a square matrix, got shape {k.shape}")
-    if m.shape != (k.shape[0],):
-        raise ValueError(f"mass must have shape ({k.shape[0]},), got {m.shape}")
+    if m.shape != (ndof,):
+        raise ValueError(f"mass must have shape ({ndof},), got {m.shape}")
     if not np.all(np.isfinite(m) & (m > 0)):
-        raise ValueError(f"mass must be finite and > 0 on every dof (dof {int(np.argmin(m))})")
-    s = sp.diags(1.0 / np.sqrt(m))
-    return sp.csr_matrix(s @ k @ s)
+        bad = int(np.flatnonzero(~(np.isfinite(m) & (m > 0)))[0])
+        raise ValueError(f"mass must be finite and > 0 on every dof (dof {bad} is {m[bad]!r})")
+    return m
+
+
+def _scaled(k, mass: np.ndarray):
+    """D^{-1/2} K D^{-1/2} (symmetric): a CSR matrix, or a LinearOperator for an operator K."""
+    if k.ndim != 2 or k.shape[0] != k.shape[1]:
+        raise ValueError(f"K must be a square matrix or operator, got shape {k.shape}")
+    s = 1.0 / np.sqrt(_check_mass(mass, k.shape[0]))
+    if isinstance(k, spla.LinearOperator):
+        return spla.LinearOperator(k.shape, matvec=lambda v: s * (k @ (s * np.ravel(v))),
+                                   dtype=np.float64)
+    d = sp.diags(s)
+    return sp.csr_matrix(d @ sp.csr_matrix(k) @ d)
 
 
 def _power(a: sp.csr_matrix, tol: float, max_iter: int) -> tuple[float, np.ndarray, int]:
@@ -66,11 +74,10 @@ def max_eigenvalue(
     and a cross-check, and the larger of the two Rayleigh values (both lower bounds) is returned.
     """
     a = _scaled(K, mass)
-    if a.shape[0] == 1:
-        return float(a[0, 0])
     lam_p, v, _ = _power(a, max(tol, 1e-4), max_iter)
     if a.shape[0] <= 3:
-        return max(lam_p, float(np.linalg.eigvalsh(a.toarray())[-1]))
+        dense = np.column_stack([a @ e for e in np.eye(a.shape[0])])
+        return max(lam_p, float(np.linalg.eigvalsh(0.5 * (dense + dense.T))[-1]))
     lam_l = spla.eigsh(a, k=1, which="LA", v0=v, tol=tol, return_eigenvectors=False)[0]
     return max(lam_p, float(lam_l))
 
@@ -82,8 +89,9 @@ def critical_time_step(
 
     Parameters
     ----------
-    K : (ndof, ndof) sparse symmetric positive semi-definite
-        Linearised stiffness, e.g. :func:`mca_fem.mca.linear.linear_stiffness`.
+    K : (ndof, ndof) sparse matrix or scipy LinearOperator, symmetric positive semi-definite
+        Linearised stiffness, e.g. :func:`mca_fem.mca.linear.linear_stiffness` or the
+        matrix-free :func:`mca_fem.mca.linear.stiffness_operator` (faster on large models).
     mass : (ndof,) float64, > 0
         Lumped mass, e.g. :func:`mca_fem.mca.linear.lumped_mass` (same dof ordering).
     tol : float
@@ -110,6 +118,8 @@ def gershgorin_time_step(K: sp.spmatrix, mass: np.ndarray) -> float:
     Gershgorin's theorem bounds λ_max from above, so this step never exceeds
     :func:`critical_time_step`; on MCA lattices it is 15–35 % smaller.
     """
+    if isinstance(K, spla.LinearOperator):
+        raise ValueError("K must be an explicit sparse matrix for the Gershgorin bound")
     a = _scaled(K, mass)
     bound = float(np.max(np.asarray(abs(a).sum(axis=1)).ravel()))
     return math.inf if bound <= 0 else 2.0 / math.sqrt(bound)

@@ -120,3 +120,144 @@ def test_absorbing_boundary_reflection():
     e = solver.energies
     assert e.half_step / e.support_work < 0.05, e.half_step / e.support_work
     assert abs(e.balance) / e.support_work < 1e-9
+
+
+def test_energy_balance_with_loads_damping_and_drive():
+    """Traction history, body force, prescribed velocity, dashpots and Rayleigh damping together:
+    half-step energy + absorbed − external work − support work stays at its initial value to
+    1e-9 of the largest account over 2000 steps (the scheme's exact discrete balance)."""
+    model = _rect(h=0.1)
+    T = 2e-4
+    spec = [bcs.Fixed("left", (0,)), bcs.Velocity("bottom", [0.5], hann(T), components=(1,)),
+            bcs.Traction("right", [1e6, 2e5], hann(2 * T)),
+            bcs.Pressure("top", 3e5, lambda t: min(t / T, 1.0)),
+            bcs.BodyForce([0.0, -9.81 * STEEL.rho]), bcs.Absorbing("top")]
+    solver = ExplicitSolver(model, spec, rayleigh=(50.0, 1e-8))
+    b0 = solver.energies.balance
+    solver.run(2000)
+    e = solver.energies
+    scale = max(abs(e.external_work), abs(e.support_work), e.absorbed, e.half_step)
+    assert e.absorbed > 0 and e.external_work != 0 and e.support_work != 0
+    assert abs(e.balance - b0) / scale < 1e-9
+
+
+def test_alpha_weight_inside_integrals():
+    """α(x) = x/L on [0, L] x [0, H]: lumped mass total = ∫ α ρ = ρ L H / 2 per component and
+    ½ uᵀKu of the uniform strain u = (ε x, 0) = ½ (λ+2μ) ε² ∫ α = ¼ (λ+2μ) ε² L H (both exact
+    to 1e-12: α is integrated at quadrature points, not applied to assembled vectors)."""
+    L, H = 1.0, 0.5
+    model = _rect(h=0.1, L=L, H=H)
+    model.alpha.interpolate(lambda x: 0.05 + 0.95 * x[0] / L)
+    amean = 0.05 + 0.95 / 2
+    m = model.lumped_mass()
+    assert rel(m.sum(), 2 * STEEL.rho * L * H * amean) < 1e-12
+    K = model.assemble_stiffness()
+    import dolfinx.fem as fem
+
+    u = fem.Function(model.V)
+    eps = 1e-4
+    u.interpolate(lambda x: np.vstack([eps * x[0], 0 * x[0]]))
+    Ku = K.createVecLeft()
+    K.mult(u.x.petsc_vec, Ku)
+    mu, lam = model.lame()
+    assert rel(0.5 * Ku.dot(u.x.petsc_vec), 0.5 * (lam + 2 * mu) * eps**2 * L * H * amean) < 1e-12
+    assert m.min()[1] > 0
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_p2_hrz_masses_positive(dim):
+    """P2 HRZ lumped masses are all > 0 and sum to the total mass (1e-12), where row-sum P2
+    lumping gives zero (triangles) or negative (tetrahedra) vertex masses; a P2 run conserves
+    the half-step energy to 1e-10 over 500 steps."""
+    geo = load(meshes.rectangle(1.0, 0.5, 0.1) if dim == 2 else meshes.box(0.4, 0.2, 0.2, 0.1))
+    model = ElasticModel.create(geo, STEEL, degree=2)
+    m = model.lumped_mass()
+    vol = 0.5 if dim == 2 else 0.016
+    assert m.min()[1] > 0 and rel(m.sum(), dim * STEEL.rho * vol) < 1e-12
+    import dolfinx.fem as fem
+    import dolfinx.fem.petsc as fpetsc
+
+    w = ufl.TestFunction(model.V)
+    rowsum = fpetsc.assemble_vector(fem.form(ufl.inner(ufl.as_vector([1.0] * dim), w) * ufl.dx))
+    assert rowsum.min()[1] <= 1e-14 * rowsum.max()[1]
+    solver = ExplicitSolver(model, [bcs.Fixed("left")])
+    solver.set_initial(v0=_random_v(solver))
+    e0 = solver.energies.half_step
+    solver.run(500)
+    assert rel(solver.energies.half_step, e0) < 1e-10
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_probe_rigid_motion(dim):
+    """v = c + ω × x (rigid motion, exact in P1): the probe returns v and ½ curl v = ω at
+    arbitrary points to 1e-12."""
+    geo = load(meshes.rectangle(1.0, 0.5, 0.1) if dim == 2 else meshes.box(0.4, 0.2, 0.2, 0.1))
+    model = ElasticModel.create(geo, STEEL)
+    import dolfinx.fem as fem
+
+    v = fem.Function(model.V)
+    c = np.array([0.3, -0.2, 0.1])[:dim]
+    w = np.array([0.7, -1.1, 2.5]) if dim == 3 else np.array([0.0, 0.0, 2.5])
+
+    def field(x):
+        r = np.cross(w, x.T).T
+        return (c[:, None] + r[:dim])
+
+    v.interpolate(field)
+    rng = np.random.default_rng(0)
+    lo, hi = np.zeros(3), np.array([1.0, 0.5, 0.0] if dim == 2 else [0.4, 0.2, 0.2])
+    pts = lo + (hi - lo) * rng.random((20, 3))
+    mask = _points_here(model, pts)
+    probe = PointProbe(model, pts[mask])
+    assert np.allclose(probe.values(v), field(pts[mask].T).T, atol=1e-12, rtol=0)
+    rot = probe.rotation(v)
+    expect = np.full(mask.sum(), w[2]) if dim == 2 else np.tile(w, (mask.sum(), 1))
+    assert np.allclose(rot, expect, atol=1e-12, rtol=0)
+
+
+def test_probe_rejects_foreign_points():
+    """A point outside the rank's cells: ValueError naming the point."""
+    model = _rect(h=0.25)
+    with pytest.raises(ValueError, match="no cell"):
+        PointProbe(model, np.array([[5.0, 5.0, 0.0]]))
+
+
+def test_velocity_correction_and_internal_force_variants():
+    """correct_velocity adds dv exactly at the given dofs and keeps supports at zero; the
+    'assemble' internal force (form into a reused vector) gives the same accelerations as the
+    stored-K mat-vec after 20 steps (1e-12 relative)."""
+    model = _rect(h=0.1)
+    a = ExplicitSolver(model, [bcs.Fixed("left")])
+    b = ExplicitSolver(model, [bcs.Fixed("left")], internal_force="assemble", dt=a.dt)
+    for s in (a, b):
+        s.set_initial(v0=_random_v(s))
+        s.run(20)
+    diff = a.state.a.x.petsc_vec.copy()
+    diff.axpy(-1.0, b.state.a.x.petsc_vec)
+    assert diff.norm() / a.state.a.x.petsc_vec.norm() < 1e-12
+    dofs = np.arange(0, 40, dtype=np.int32)
+    before = a.state.v.x.array.copy()
+    a.correct_velocity(dofs, np.full(len(dofs), 0.25))
+    fixed = a.constrained_dofs
+    free = np.setdiff1d(dofs, fixed)
+    assert np.allclose(a.state.v.x.array[free] - before[free], 0.25, rtol=0, atol=1e-15)
+    assert np.all(a.state.v.x.array[fixed] == 0.0)
+
+
+@pytest.mark.parametrize("plane", ["stress", "strain"])
+def test_von_mises_uniaxial(plane):
+    """Uniaxial stress σ_xx = E ε (plane stress: u = (ε x, −ν ε y); plane strain: u = (ε x, 0)
+    gives σ = (λ+2μ, λ, λ) ε): von Mises equals the closed form to 1e-10."""
+    import dolfinx.fem as fem
+
+    model = _rect(h=0.25, plane=plane)
+    u = fem.Function(model.V)
+    eps, nu = 1e-4, STEEL.nu
+    if plane == "stress":
+        u.interpolate(lambda x: np.vstack([eps * x[0], -nu * eps * x[1]]))
+        expect = STEEL.E * eps
+    else:
+        u.interpolate(lambda x: np.vstack([eps * x[0], 0 * x[0]]))
+        expect = 2 * STEEL.G * eps  # |σxx − σyy| with σyy = σzz = λ ε
+    vm = model.von_mises(u)
+    assert np.allclose(vm.x.array, expect, rtol=1e-10)

@@ -1,0 +1,161 @@
+"""Automata as a point-cloud time series that ParaView opens: one VTU per output, one PVD.
+
+Each output time is an unstructured grid of ``VTK_VERTEX`` cells (one per automaton) written
+with meshio; ``<stem>.pvd`` lists the files with their times (open the ``.pvd`` in ParaView, then
+e.g. the *Point Gaussian* representation with ``radius`` as the scale array). 2D points get
+z = 0 and 2D vectors a zero z-component, so every vector field is (N, 3).
+
+Point data (N rows, SI units):
+
+============================  =========  ======================================================
+name                          shape      meaning
+============================  =========  ======================================================
+``velocity``                  (N, 3)     v [m/s]
+``displacement``              (N, 3)     x - x0 [m]
+``angular_velocity``          (N, 3)     omega [rad/s] (2D: z-component only)
+``sigma_m``                   (N,)       mean stress [Pa]
+``sigma_eq``                  (N,)       von Mises equivalent stress [Pa]
+``damage``                    (N,)       fraction of the initial bonds no longer linked [-]
+``fragment``                  (N,) int   fragment id, 0 = the largest (linked components)
+``radius``                    (N,)       automaton radius [m]
+``material``                  (N,) int   material id
+============================  =========  ======================================================
+
+Every file is written atomically (:mod:`mca_fem.io.atomic`): a reader never sees half a file.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+
+from mca_fem.io.atomic import atomic_path, atomic_write_text
+
+__all__ = ["pad3", "automata_fields", "write_vtu", "read_vtu", "AutomataSeries", "read_pvd"]
+
+
+def pad3(a: np.ndarray) -> np.ndarray:
+    """(N,), (N, 1), (N, 2) or (N, 3) -> (N, 3) float64; a scalar per row is the z-component
+    (2D rotation rates), two components get z = 0."""
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim == 1:
+        a = a[:, None]
+    if a.ndim != 2 or a.shape[1] not in (1, 2, 3):
+        raise ValueError(f"array must have shape (N,), (N, 1), (N, 2) or (N, 3), got {a.shape}")
+    out = np.zeros((a.shape[0], 3))
+    if a.shape[1] == 1:
+        out[:, 2] = a[:, 0]
+    else:
+        out[:, : a.shape[1]] = a
+    return out
+
+
+def automata_fields(solver) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Current points (N, 3) [m] and the point data of an :class:`MCASolver` (table above)."""
+    s, m = solver.state, solver.model
+    data = {
+        "velocity": pad3(s.v),
+        "displacement": pad3(s.x - m.x0),
+        "angular_velocity": pad3(s.om),
+        "sigma_m": np.array(s.sig_m, dtype=np.float64),
+        "sigma_eq": np.array(s.sig_eq, dtype=np.float64),
+        "damage": np.asarray(solver.damage(), dtype=np.float64),
+        "fragment": np.asarray(solver.fragments(), dtype=np.int32),
+        "radius": np.array(m.rad, dtype=np.float64),
+        "material": np.asarray(m.mid, dtype=np.int32),
+    }
+    return pad3(s.x), data
+
+
+def write_vtu(path: str | Path, points: np.ndarray, point_data: dict[str, np.ndarray]) -> Path:
+    """Write a point cloud (one VTK_VERTEX per point) to ``path`` (.vtu), atomically.
+
+    Args:
+        path: target file; its folder must exist.
+        points: (N, 2) or (N, 3) [m]; 2D gets z = 0.
+        point_data: name -> array with N rows ((N,) or (N, k)).
+    """
+    import meshio
+
+    pts = pad3(points)
+    n = pts.shape[0]
+    for name, arr in point_data.items():
+        if np.shape(arr)[:1] != (n,):
+            raise ValueError(f"point_data[{name!r}] must have {n} rows (one per point), "
+                             f"got shape {np.shape(arr)}")
+    mesh = meshio.Mesh(pts, [("vertex", np.arange(n, dtype=np.int64).reshape(-1, 1))],
+                       point_data={k: np.asarray(v) for k, v in point_data.items()})
+    with atomic_path(path) as tmp:
+        meshio.write(tmp, mesh, file_format="vtu")
+    return Path(path)
+
+
+def read_vtu(path: str | Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Points (N, 3) and point data of a VTU written by :func:`write_vtu` (via meshio)."""
+    import meshio
+
+    mesh = meshio.read(path)
+    return mesh.points, dict(mesh.point_data)
+
+
+class AutomataSeries:
+    """A time series ``<stem>_00000.vtu, <stem>_00001.vtu, ...`` plus ``<stem>.pvd``.
+
+    Args:
+        folder: output folder (created if missing).
+        stem: file-name stem (letters, digits, ``_-``).
+
+    A new series starts empty: the PVD is rewritten (atomically) after every
+    :meth:`write`, listing the files written so far by this object.
+    """
+
+    def __init__(self, folder: str | Path, stem: str = "automata"):
+        if not stem or not all(c.isalnum() or c in "_-" for c in stem):
+            raise ValueError(f"stem must be a non-empty name of letters, digits, '_' or '-', "
+                             f"got {stem!r}")
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.stem = stem
+        self.entries: list[tuple[float, str]] = []
+
+    @property
+    def pvd_path(self) -> Path:
+        """The collection file ``<folder>/<stem>.pvd``."""
+        return self.folder / f"{self.stem}.pvd"
+
+    def write(self, solver, t: float | None = None) -> Path:
+        """Write the solver's automata at time ``t`` [s] (default: the state's time)."""
+        t = float(solver.state.t if t is None else t)
+        points, data = automata_fields(solver)
+        return self.write_arrays(points, data, t)
+
+    def write_arrays(self, points: np.ndarray, data: dict[str, np.ndarray], t: float) -> Path:
+        """Write one output of given arrays (see :func:`write_vtu`) at time ``t`` [s]."""
+        if not np.isfinite(t):
+            raise ValueError(f"t must be a finite time [s], got {t!r}")
+        if self.entries and t < self.entries[-1][0]:
+            raise ValueError(f"t = {t!r} s is before the last output time {self.entries[-1][0]!r}")
+        name = f"{self.stem}_{len(self.entries):05d}.vtu"
+        path = write_vtu(self.folder / name, points, data)
+        self.entries.append((t, name))
+        self._write_pvd()
+        return path
+
+    def _write_pvd(self) -> None:
+        root = ET.Element("VTKFile", type="Collection", version="0.1", byte_order="LittleEndian")
+        coll = ET.SubElement(root, "Collection")
+        for t, name in self.entries:
+            ET.SubElement(coll, "DataSet", timestep=repr(t), group="", part="0", file=name)
+        ET.indent(root)
+        atomic_write_text(self.pvd_path, '<?xml version="1.0"?>\n'
+                          + ET.tostring(root, encoding="unicode") + "\n")
+
+
+def read_pvd(path: str | Path) -> list[tuple[float, Path]]:
+    """(time [s], file path) of every data set listed in a ``.pvd`` collection."""
+    path = Path(path)
+    root = ET.parse(path).getroot()
+    return [(float(d.get("timestep")), path.parent / d.get("file"))
+            for d in root.iter("DataSet")]
