@@ -1,0 +1,375 @@
+"""The main job: a notched brittle plate pulled in tension, cracking from the notch tip (MCA only).
+
+Until the coupled FEM + MCA scene exists, ``mca-fem demo --out DIR`` runs this 2D (plane-strain)
+movable-cellular-automata scene and leaves in DIR:
+
+* ``damage.png`` -- the automata coloured by damage: the crack;
+* ``energy.png``, ``energy.csv`` -- the energy history and balance residual;
+* ``automata.pvd`` + ``automata_*.vtu`` -- the point-cloud series for ParaView;
+* ``summary.json`` -- end time, steps, wall and JIT times, energies, broken pairs, fragments
+  (written last: a folder with it holds a complete demo output).
+
+Scene (SI units): a glass-like plate W x H (40 x 20 mm) of hexagonally packed automata
+(r = 0.2 mm), an edge notch along the mid-height line y = H/2 from x = 0 to ``notch_length``;
+the top and bottom ``grip_rows`` rows of automata move apart at ``pull_speed`` each (prescribed
+velocity, ramped over ``ramp_time``). The strain criterion ``Fracture("strain", eps_crit)`` breaks
+the pairs at the notch tip first and the crack runs across the plate along y = H/2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mca_fem.materials import Material
+
+__all__ = ["DemoParams", "glass", "notched_plate", "broken_pairs", "check_output_folder",
+           "run_demo", "add_arguments", "main"]
+
+SUMMARY = "summary.json"
+PROGRAM = "mca-fem demo"
+_OUTPUT_GLOBS = ("damage.png", "energy.png", "energy.csv", "automata.pvd", "automata_*.vtu",
+                 SUMMARY)
+
+
+def glass(eps_crit: float = 1.0e-3) -> Material:
+    """Soda-lime-glass-like brittle material: E = 70 GPa, nu = 0.22, rho = 2500 kg/m^3, breaking
+    at the equivalent pair strain ``eps_crit`` [-] (uniaxial failure strain, ~ sigma_t / E)."""
+    from mca_fem.mca.response import Fracture
+
+    return Material(E=70e9, nu=0.22, rho=2500.0, name="glass",
+                    strength=Fracture("strain", eps_crit=eps_crit))
+
+
+@dataclass(frozen=True)
+class DemoParams:
+    """The notched-plate scene and its run settings (SI units).
+
+    Attributes:
+        width, height: plate size W (x) and H (y) [m].
+        radius: automaton radius r [m].
+        notch_length: notch depth from the left edge along y = H/2 [m].
+        notch_half_width: automata with |y - H/2| <= this (and x <= notch_length) are removed [m].
+        eps_crit: fracture strain of the glass [-].
+        pull_speed: speed of each grip (top up, bottom down) [m/s].
+        ramp_time: linear ramp of the grip speed from 0 [s].
+        grip_rows: rows of automata held by each grip.
+        t_end: simulated time [s].
+        frames: number of VTU outputs after the initial one.
+        energy_every: steps between energy records.
+    """
+
+    width: float = 40e-3
+    height: float = 20e-3
+    radius: float = 0.2e-3
+    notch_length: float = 8e-3
+    notch_half_width: float = 0.26e-3
+    eps_crit: float = 1.0e-3
+    pull_speed: float = 0.5
+    ramp_time: float = 2e-6
+    grip_rows: int = 2
+    t_end: float = 30e-6
+    frames: int = 30
+    energy_every: int = 20
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height", "radius", "notch_length", "notch_half_width", "eps_crit",
+                     "pull_speed", "ramp_time", "t_end"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"DemoParams.{name} must be a finite number > 0, got {v!r}")
+        for name in ("grip_rows", "frames", "energy_every"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ValueError(f"DemoParams.{name} must be an integer >= 1, got {v!r}")
+        if self.notch_length >= self.width:
+            raise ValueError(f"DemoParams.notch_length ({self.notch_length} m) must be < width "
+                             f"({self.width} m)")
+        if self.radius * 20 > min(self.width, self.height):
+            raise ValueError(f"DemoParams.radius ({self.radius} m) is too large for the plate: "
+                             "need at least 10 automata across")
+
+    @classmethod
+    def quick(cls) -> "DemoParams":
+        """A half-size plate (20 x 10 mm, notch 4 mm) for tests and CI: a few seconds."""
+        return cls(width=20e-3, height=10e-3, notch_length=4e-3, t_end=15e-6, frames=10,
+                   energy_every=10, pull_speed=1.0, ramp_time=1e-6)
+
+    @property
+    def notch_tip(self) -> tuple[float, float]:
+        """(x, y) of the notch tip [m]."""
+        return (self.notch_length, 0.5 * self.height)
+
+
+def notched_plate(p: DemoParams):
+    """Build the scene: the solver with the grips applied, and the grip masks.
+
+    Returns:
+        (solver, info): an :class:`~mca_fem.mca.solver.MCASolver` at t = 0, and a dict with
+        ``top``, ``bottom`` (N,) bool grip masks and ``setup_s`` (model + stable-step set-up
+        wall time [s]).
+    """
+    from mca_fem.mca import packing as pk
+    from mca_fem.mca.model import build_model
+    from mca_fem.mca.solver import MCASolver
+
+    t0 = time.perf_counter()
+    lo, hi = np.array([0.0, 0.0]), np.array([p.width, p.height])
+    yc = 0.5 * p.height
+    notch = pk.box([-1.0, yc - p.notch_half_width], [p.notch_length, yc + p.notch_half_width])
+    plate = pk.fill_region("hex", p.radius, pk.difference(pk.box(lo, hi), notch), lo, hi)
+    solver = MCASolver(build_model(plate, glass(p.eps_crit)))
+    y = plate.points[:, 1]
+    row = math.sqrt(3.0) * p.radius
+    band = (p.grip_rows - 0.5) * row
+    top, bottom = y >= y.max() - band, y <= y.min() + band
+    ramp = p.ramp_time
+    history = lambda t: min(t / ramp, 1.0)  # noqa: E731  (scalar ramp of the grip speed)
+    solver.add_bc(top, "velocity", [0.0, p.pull_speed], history, name="top grip")
+    solver.add_bc(bottom, "velocity", [0.0, -p.pull_speed], history, name="bottom grip")
+    return solver, {"top": top, "bottom": bottom, "setup_s": time.perf_counter() - t0}
+
+
+def broken_pairs(solver) -> int:
+    """Number of initial bonds that are no longer linked."""
+    from mca_fem.mca import params as P
+
+    linked_sides = int(np.count_nonzero(solver.state.st == P.LINKED))
+    return int(solver.model.bonds.shape[0] - linked_sides // 2)
+
+
+# --------------------------------------------------------------------------- output folder
+
+
+def _is_previous_output(out: Path) -> bool:
+    try:
+        return json.loads((out / SUMMARY).read_text()).get("program") == PROGRAM
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def check_output_folder(out: str | Path, overwrite: bool) -> Path:
+    """Make sure ``out`` may receive a demo output; remove a previous one when ``overwrite``.
+
+    A missing or empty folder is fine. A non-empty folder is replaced only with ``overwrite``
+    and only when it holds a previous demo output (its ``summary.json``); then only the files
+    the demo writes are removed. Raises FileExistsError with the reason otherwise.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"--out {out} exists and is not a folder")
+    if not out.exists() or not any(out.iterdir()):
+        out.mkdir(parents=True, exist_ok=True)
+        return out
+    if not _is_previous_output(out):
+        raise FileExistsError(
+            f"--out {out} is not empty and holds no previous demo output ({SUMMARY} from "
+            f"'{PROGRAM}'); refusing to write there, even with --overwrite. Choose a new or "
+            "empty folder.")
+    if not overwrite:
+        raise FileExistsError(
+            f"--out {out} holds a previous demo output; pass --overwrite to replace it, or "
+            "choose another folder.")
+    for pattern in _OUTPUT_GLOBS:
+        for f in out.glob(pattern):
+            f.unlink()
+    return out
+
+
+# --------------------------------------------------------------------------- the run
+
+
+@dataclass
+class _Progress:
+    """Live progress (rich): simulated time, steps/s, ETA, energy residual."""
+
+    t_end: float
+    enabled: bool
+    _bar: object = field(default=None, repr=False)
+    _task: object = field(default=None, repr=False)
+
+    def __enter__(self) -> "_Progress":
+        if self.enabled:
+            from rich.progress import (BarColumn, Progress, TextColumn, TimeElapsedColumn,
+                                       TimeRemainingColumn)
+
+            self._bar = Progress(
+                TextColumn("[bold]{task.description}"), BarColumn(),
+                TextColumn("t = {task.fields[t_us]:7.2f} / {task.fields[end_us]:.2f} µs"),
+                TextColumn("{task.fields[rate]:>7.0f} steps/s"),
+                TextColumn("residual {task.fields[res]:+.2e}"),
+                TextColumn("broken {task.fields[broken]}"),
+                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
+                transient=False)
+            self._bar.__enter__()
+            self._task = self._bar.add_task("MCA", total=self.t_end, t_us=0.0,
+                                            end_us=self.t_end * 1e6, rate=0.0, res=0.0, broken=0)
+        return self
+
+    def update(self, t: float, rate: float, residual: float, broken: int) -> None:
+        if self._bar is not None:
+            self._bar.update(self._task, completed=min(t, self.t_end), t_us=t * 1e6, rate=rate,
+                             res=residual, broken=broken)
+
+    def __exit__(self, *exc) -> None:
+        if self._bar is not None:
+            self._bar.__exit__(*exc)
+
+
+def _warm_up() -> float:
+    """Compile (or load from the Numba cache) every kernel the demo uses, on a tiny plate;
+    returns the wall time [s]: the JIT time when the cache is cold."""
+    t0 = time.perf_counter()
+    tiny = DemoParams(width=4e-3, height=4e-3, notch_length=1e-3, t_end=1e-7, frames=1)
+    solver, _ = notched_plate(tiny)
+    solver.step(3)
+    solver.check_stability()
+    solver.damage()
+    solver.fragments()
+    return time.perf_counter() - t0
+
+
+def _relative_residual(book: dict[str, float]) -> float:
+    scale = abs(book["initial"]) + abs(book["boundary"]) + abs(book["external"])
+    return book["residual"] / scale if scale > 0 else 0.0
+
+
+def run_demo(out: str | Path, params: DemoParams | None = None, progress: bool = True,
+             overwrite: bool = False) -> dict:
+    """Run the notched-plate scene and write its outputs to ``out``; returns the summary.
+
+    Args:
+        out: output folder (see :func:`check_output_folder` for what may be replaced).
+        params: the scene (default :class:`DemoParams`).
+        progress: show the live progress bar.
+        overwrite: replace a previous demo output in ``out``.
+    """
+    from mca_fem.io.automata import AutomataSeries
+    from mca_fem.io.energy import EnergyLog
+    from mca_fem.io.plots import plot_damage, plot_energy
+
+    p = params or DemoParams()
+    out = check_output_folder(out, overwrite)
+    jit_s = _warm_up()
+    solver, info = notched_plate(p)
+    n_steps = int(math.ceil(p.t_end / solver.dt - 0.5))
+    frame_every = max(1, n_steps // p.frames)
+    log = EnergyLog(out / "energy.csv")
+    series = AutomataSeries(out, "automata")
+    log.record(solver)
+    series.write(solver)
+    first_break: dict | None = None
+    wall0 = time.perf_counter()
+
+    def on_check(s) -> None:
+        nonlocal first_break
+        row = log.record(s)
+        nb = broken_pairs(s)
+        if first_break is None and nb > 0:
+            dmg = s.damage() > 0
+            c = s.state.x[dmg].mean(axis=0)
+            first_break = {"time": s.state.t, "step": s.state.step, "x": float(c[0]),
+                           "y": float(c[1]), "pairs": nb}
+        if s.state.step % frame_every < p.energy_every or s.state.step >= n_steps:
+            series.write(s)
+            log.write()
+        elapsed = time.perf_counter() - wall0
+        bar.update(s.state.t, s.state.step / max(elapsed, 1e-9), row["residual"], nb)
+
+    with _Progress(p.t_end, progress) as bar:
+        solver.run(p.t_end, check_every=p.energy_every, on_check=on_check)
+    wall = time.perf_counter() - wall0
+    if series.entries[-1][0] != solver.state.t:
+        series.write(solver)
+    log.write()
+    book = solver.energies()
+    nb = broken_pairs(solver)
+    frags = solver.fragments()
+    dmg = solver.damage()
+    plot_damage(solver.state.x, dmg, solver.model.rad, out / "damage.png",
+                title=f"Notched glass plate in tension: damage at t = {solver.state.t * 1e6:.1f} µs",
+                subtitle=f"{solver.model.n} automata (r = {p.radius * 1e3:g} mm), {nb} broken "
+                         f"pairs, {int(frags.max()) + 1} fragment(s); grips pulled at "
+                         f"±{p.pull_speed:g} m/s")
+    plot_energy(log.as_arrays(), out / "energy.png", energy_unit="J/m",
+                title="Energy balance of the notched plate (per metre of thickness)")
+    summary = {
+        "program": PROGRAM,
+        "scene": "notched glass plate in tension (2D plane strain, MCA only)",
+        "params": asdict(p),
+        "automata": solver.model.n,
+        "initial_bonds": int(solver.model.bonds.shape[0]),
+        "dt_s": solver.dt,
+        "dt_crit_s": solver.dt_crit,
+        "end_time_s": solver.state.t,
+        "steps": solver.state.step,
+        "wall_s": wall,
+        "steps_per_s": solver.state.step / wall,
+        "jit_s": jit_s,
+        "setup_s": info["setup_s"],
+        "energies_J_per_m": book,
+        "residual_relative": _relative_residual(book),
+        "residual_over_boundary_work": (book["residual"] / book["boundary"]
+                                        if book["boundary"] else None),
+        "broken_pairs": nb,
+        "fragments": int(frags.max()) + 1,
+        "fragments_over_10_automata": int(np.count_nonzero(np.bincount(frags) >= 10)),
+        "first_break": first_break,
+        "notch_tip_m": list(p.notch_tip),
+        "outputs": sorted(f.name for f in out.iterdir() if f.suffix != ".vtu")
+        + [f"{len(series.entries)} x automata_*.vtu"],
+    }
+    from mca_fem.io.atomic import atomic_write_text
+
+    summary["outputs"] = sorted(set(summary["outputs"]) | {SUMMARY})
+    atomic_write_text(out / SUMMARY, json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``mca-fem demo``."""
+    parser.add_argument("--out", required=True, type=Path, help="output folder")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace a previous demo output in --out (only a folder holding "
+                             f"its {SUMMARY})")
+    parser.add_argument("--quick", action="store_true",
+                        help="half-size plate and shorter run (a few seconds; tests, CI)")
+    parser.add_argument("--no-progress", action="store_true", help="no live progress bar")
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run ``mca-fem demo``; returns the exit code (2 when the folder is refused)."""
+    p = DemoParams.quick() if args.quick else DemoParams()
+    print(f"mca-fem demo: notched glass plate {p.width * 1e3:g} x {p.height * 1e3:g} mm, "
+          f"r = {p.radius * 1e3:g} mm, notch {p.notch_length * 1e3:g} mm, grips at "
+          f"±{p.pull_speed:g} m/s, {p.t_end * 1e6:g} µs -> {args.out}")
+    try:
+        s = run_demo(args.out, p, progress=not args.no_progress, overwrite=args.overwrite)
+    except FileExistsError as err:
+        print(f"mca-fem demo: {err}", file=sys.stderr)
+        return 2
+    e = s["energies_J_per_m"]
+    print(f"done: {s['steps']} steps to t = {s['end_time_s'] * 1e6:.2f} µs in {s['wall_s']:.1f} s "
+          f"({s['steps_per_s']:.0f} steps/s; JIT / kernel load {s['jit_s']:.1f} s, set-up "
+          f"{s['setup_s']:.1f} s)")
+    print(f"  {s['automata']} automata, {s['broken_pairs']} broken pairs, {s['fragments']} "
+          f"fragment(s); first break at t = "
+          + (f"{s['first_break']['time'] * 1e6:.2f} µs, (x, y) = ({s['first_break']['x'] * 1e3:.2f},"
+             f" {s['first_break']['y'] * 1e3:.2f}) mm" if s["first_break"] else "never")
+          + f" (notch tip ({p.notch_tip[0] * 1e3:g}, {p.notch_tip[1] * 1e3:g}) mm)")
+    print(f"  energy [J/m]: boundary work {e['boundary']:.4e}, kinetic {e['kinetic']:.4e}, "
+          f"elastic {e['elastic']:.4e}, broken {e['broken']:.4e}, residual {e['residual']:+.2e} "
+          f"({100 * s['residual_relative']:+.3f} % of the input)")
+    print(f"  outputs in {args.out}: damage.png, energy.png, energy.csv, automata.pvd "
+          f"(+ VTU series), {SUMMARY}")
+    return 0
