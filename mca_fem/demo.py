@@ -72,11 +72,11 @@ class DemoParams:
     notch_length: float = 8e-3
     notch_half_width: float = 0.26e-3
     eps_crit: float = 1.0e-3
-    pull_speed: float = 0.5
+    pull_speed: float = 0.15
     ramp_time: float = 2e-6
     grip_rows: int = 2
-    t_end: float = 30e-6
-    frames: int = 30
+    t_end: float = 50e-6
+    frames: int = 40
     energy_every: int = 20
 
     def __post_init__(self) -> None:
@@ -99,8 +99,8 @@ class DemoParams:
     @classmethod
     def quick(cls) -> "DemoParams":
         """A half-size plate (20 x 10 mm, notch 4 mm) for tests and CI: a few seconds."""
-        return cls(width=20e-3, height=10e-3, notch_length=4e-3, t_end=15e-6, frames=10,
-                   energy_every=10, pull_speed=1.0, ramp_time=1e-6)
+        return cls(width=20e-3, height=10e-3, notch_length=4e-3, t_end=20e-6, frames=10,
+                   energy_every=10, pull_speed=0.25, ramp_time=1e-6)
 
     @property
     def notch_tip(self) -> tuple[float, float]:
@@ -108,13 +108,17 @@ class DemoParams:
         return (self.notch_length, 0.5 * self.height)
 
 
-def notched_plate(p: DemoParams):
+def notched_plate(p: DemoParams, checkpoint_dir: str | Path | None = None):
     """Build the scene: the solver with the grips applied, and the grip masks.
+
+    Args:
+        p: the scene.
+        checkpoint_dir: where an unstable run saves its state (default: current folder).
 
     Returns:
         (solver, info): an :class:`~mca_fem.mca.solver.MCASolver` at t = 0, and a dict with
-        ``top``, ``bottom`` (N,) bool grip masks and ``setup_s`` (model + stable-step set-up
-        wall time [s]).
+        ``grips`` (N,) bool (the automata with prescribed velocity) and ``setup_s`` (model and
+        stable-step set-up wall time [s]).
     """
     from mca_fem.mca import packing as pk
     from mca_fem.mca.model import build_model
@@ -125,16 +129,54 @@ def notched_plate(p: DemoParams):
     yc = 0.5 * p.height
     notch = pk.box([-1.0, yc - p.notch_half_width], [p.notch_length, yc + p.notch_half_width])
     plate = pk.fill_region("hex", p.radius, pk.difference(pk.box(lo, hi), notch), lo, hi)
-    solver = MCASolver(build_model(plate, glass(p.eps_crit)))
+    solver = MCASolver(build_model(plate, glass(p.eps_crit)), checkpoint_dir=checkpoint_dir)
     y = plate.points[:, 1]
-    row = math.sqrt(3.0) * p.radius
-    band = (p.grip_rows - 0.5) * row
+    band = (p.grip_rows - 0.5) * math.sqrt(3.0) * p.radius  # hex rows are sqrt(3) r apart
     top, bottom = y >= y.max() - band, y <= y.min() + band
     ramp = p.ramp_time
     history = lambda t: min(t / ramp, 1.0)  # noqa: E731  (scalar ramp of the grip speed)
     solver.add_bc(top, "velocity", [0.0, p.pull_speed], history, name="top grip")
     solver.add_bc(bottom, "velocity", [0.0, -p.pull_speed], history, name="bottom grip")
-    return solver, {"top": top, "bottom": bottom, "setup_s": time.perf_counter() - t0}
+    return solver, {"grips": top | bottom, "setup_s": time.perf_counter() - t0}
+
+
+class GripWork:
+    """Work done on the plate by the automata with prescribed motion, measured independently
+    of the solver's energy book [J/m].
+
+    Per step, over the grip automata only (vectorised): the change of their kinetic energy
+    minus the work of the internal forces and torques on them,
+    ``sum m dv.(v0+v1)/2 + J dw (w0+w1)/2 - (f0+f1)/2 . dx - (t0+t1)/2 dth`` (trapezoid on the
+    forces of the step's two force evaluations). With it ``kinetic + elastic + dissipated -
+    work`` closes the balance of the whole plate (2D, angles (N,)).
+    """
+
+    def __init__(self, solver, grips: np.ndarray):
+        self.solver = solver
+        self.idx = np.flatnonzero(grips)
+        self.mass = solver.model.mass[self.idx]
+        self.inertia = solver.model.inertia[self.idx]
+        self.work = 0.0
+
+    def step(self, n: int = 1) -> None:
+        """Advance the solver n steps, accumulating the grip work."""
+        s, i, m, j = self.solver.state, self.idx, self.mass, self.inertia
+        for _ in range(n):
+            x0, v0, f0 = s.x[i], s.v[i], s.f[i]
+            th0, om0, tq0 = s.rot[i], s.om[i], s.trq[i]
+            self.solver.step(1)
+            self.work += float(
+                np.sum(0.5 * m[:, None] * (s.v[i] ** 2 - v0**2))
+                + np.sum(0.5 * j * (s.om[i] ** 2 - om0**2))
+                - np.sum(0.5 * (f0 + s.f[i]) * (s.x[i] - x0))
+                - np.sum(0.5 * (tq0 + s.trq[i]) * (s.rot[i] - th0)))
+
+
+def measured_balance(book: dict[str, float], grip_work: float) -> dict[str, float]:
+    """The energy balance with the independently measured grip work in place of the book's
+    ``boundary`` term: ``{"grip_work", "residual_measured"}`` [J/m]."""
+    return {"grip_work": grip_work,
+            "residual_measured": book["residual"] + book["boundary"] - grip_work}
 
 
 def broken_pairs(solver) -> int:
@@ -228,17 +270,65 @@ def _warm_up() -> float:
     returns the wall time [s]: the JIT time when the cache is cold."""
     t0 = time.perf_counter()
     tiny = DemoParams(width=4e-3, height=4e-3, notch_length=1e-3, t_end=1e-7, frames=1)
-    solver, _ = notched_plate(tiny)
-    solver.step(3)
-    solver.check_stability()
+    solver, info = notched_plate(tiny)
+    GripWork(solver, info["grips"]).step(3)
+    solver.energies()
     solver.damage()
     solver.fragments()
     return time.perf_counter() - t0
 
 
-def _relative_residual(book: dict[str, float]) -> float:
-    scale = abs(book["initial"]) + abs(book["boundary"]) + abs(book["external"])
-    return book["residual"] / scale if scale > 0 else 0.0
+def _input_scale(book: dict[str, float], grip_work: float) -> float:
+    return abs(book["initial"]) + abs(grip_work) + abs(book["external"])
+
+
+def _check_stable(solver, book: dict[str, float], grip_work: float) -> None:
+    """Stop with a checkpoint on non-finite state or energy growth (> half the input), using
+    the measured grip work (see :class:`GripWork`)."""
+    from mca_fem.mca.solver import UnstableRunError
+
+    s = solver.state
+    residual = measured_balance(book, grip_work)["residual_measured"]
+    if not (np.isfinite(s.x).all() and np.isfinite(s.v).all() and math.isfinite(residual)) \
+            or residual > 0.5 * _input_scale(book, grip_work):
+        path = solver.save(solver.checkpoint_dir / f"unstable-step{s.step}.npz")
+        raise UnstableRunError(f"demo run unstable at step {s.step} (t = {s.t:.6g} s): energy "
+                               f"residual {residual:.3e} J/m; state saved to {path}", path)
+
+
+def _simulate(solver, grips: np.ndarray, p: DemoParams, log, series, progress: bool) -> dict:
+    """Step to ``p.t_end`` with energy records, VTU frames and progress; returns run facts."""
+    gw = GripWork(solver, grips)
+    n_steps = int(math.ceil(p.t_end / solver.dt - 0.5))
+    frame_every = max(1, n_steps // p.frames)
+
+    def record() -> tuple[dict[str, float], int]:
+        book = solver.energies()
+        log.append(solver.state.step, solver.state.t, {**book, **measured_balance(book, gw.work)})
+        return book, broken_pairs(solver)
+
+    record()
+    series.write(solver)
+    first_break = None
+    wall0 = time.perf_counter()
+    with _Progress(p.t_end, progress) as bar:
+        while solver.state.step < n_steps:
+            gw.step(min(p.energy_every, n_steps - solver.state.step))
+            book, nb = record()
+            _check_stable(solver, book, gw.work)
+            if first_break is None and nb > 0:
+                c = solver.state.x[solver.damage() > 0].mean(axis=0)
+                first_break = {"time": solver.state.t, "step": solver.state.step,
+                               "x": float(c[0]), "y": float(c[1]), "pairs": nb}
+            if solver.state.step % frame_every < p.energy_every or solver.state.step >= n_steps:
+                series.write(solver)
+                log.write()
+            res = measured_balance(book, gw.work)["residual_measured"]
+            bar.update(solver.state.t, solver.state.step / (time.perf_counter() - wall0),
+                       res / max(_input_scale(book, gw.work), 1e-300), nb)
+    log.write()
+    return {"wall_s": time.perf_counter() - wall0, "grip_work": gw.work,
+            "first_break": first_break}
 
 
 def run_demo(out: str | Path, params: DemoParams | None = None, progress: bool = True,
@@ -251,6 +341,7 @@ def run_demo(out: str | Path, params: DemoParams | None = None, progress: bool =
         progress: show the live progress bar.
         overwrite: replace a previous demo output in ``out``.
     """
+    from mca_fem.io.atomic import atomic_write_text
     from mca_fem.io.automata import AutomataSeries
     from mca_fem.io.energy import EnergyLog
     from mca_fem.io.plots import plot_damage, plot_energy
@@ -258,47 +349,19 @@ def run_demo(out: str | Path, params: DemoParams | None = None, progress: bool =
     p = params or DemoParams()
     out = check_output_folder(out, overwrite)
     jit_s = _warm_up()
-    solver, info = notched_plate(p)
-    n_steps = int(math.ceil(p.t_end / solver.dt - 0.5))
-    frame_every = max(1, n_steps // p.frames)
+    solver, info = notched_plate(p, checkpoint_dir=out)
     log = EnergyLog(out / "energy.csv")
     series = AutomataSeries(out, "automata")
-    log.record(solver)
-    series.write(solver)
-    first_break: dict | None = None
-    wall0 = time.perf_counter()
-
-    def on_check(s) -> None:
-        nonlocal first_break
-        row = log.record(s)
-        nb = broken_pairs(s)
-        if first_break is None and nb > 0:
-            dmg = s.damage() > 0
-            c = s.state.x[dmg].mean(axis=0)
-            first_break = {"time": s.state.t, "step": s.state.step, "x": float(c[0]),
-                           "y": float(c[1]), "pairs": nb}
-        if s.state.step % frame_every < p.energy_every or s.state.step >= n_steps:
-            series.write(s)
-            log.write()
-        elapsed = time.perf_counter() - wall0
-        bar.update(s.state.t, s.state.step / max(elapsed, 1e-9), row["residual"], nb)
-
-    with _Progress(p.t_end, progress) as bar:
-        solver.run(p.t_end, check_every=p.energy_every, on_check=on_check)
-    wall = time.perf_counter() - wall0
-    if series.entries[-1][0] != solver.state.t:
-        series.write(solver)
-    log.write()
+    run = _simulate(solver, info["grips"], p, log, series, progress)
     book = solver.energies()
-    nb = broken_pairs(solver)
-    frags = solver.fragments()
-    dmg = solver.damage()
-    plot_damage(solver.state.x, dmg, solver.model.rad, out / "damage.png",
+    balance = measured_balance(book, run["grip_work"])
+    nb, frags = broken_pairs(solver), solver.fragments()
+    n_frag = int(frags.max()) + 1
+    plot_damage(solver.state.x, solver.damage(), solver.model.rad, out / "damage.png",
                 title=f"Notched glass plate in tension: damage at t = {solver.state.t * 1e6:.1f} µs",
                 subtitle=f"{solver.model.n} automata (r = {p.radius * 1e3:g} mm), {nb} broken "
-                         f"pairs, {int(frags.max()) + 1} fragment(s); grips pulled at "
-                         f"±{p.pull_speed:g} m/s")
-    plot_energy(log.as_arrays(), out / "energy.png", energy_unit="J/m",
+                         f"pairs, {n_frag} fragment(s), grips at ±{p.pull_speed:g} m/s")
+    plot_energy(log.as_arrays(), out / "energy.png", energy_unit="J/m", measured_work="grip_work",
                 title="Energy balance of the notched plate (per metre of thickness)")
     summary = {
         "program": PROGRAM,
@@ -310,25 +373,21 @@ def run_demo(out: str | Path, params: DemoParams | None = None, progress: bool =
         "dt_crit_s": solver.dt_crit,
         "end_time_s": solver.state.t,
         "steps": solver.state.step,
-        "wall_s": wall,
-        "steps_per_s": solver.state.step / wall,
+        "wall_s": run["wall_s"],
+        "steps_per_s": solver.state.step / run["wall_s"],
         "jit_s": jit_s,
         "setup_s": info["setup_s"],
-        "energies_J_per_m": book,
-        "residual_relative": _relative_residual(book),
-        "residual_over_boundary_work": (book["residual"] / book["boundary"]
+        "energies_J_per_m": {**book, **balance},
+        "residual_over_input": balance["residual_measured"] / _input_scale(book, run["grip_work"]),
+        "book_residual_over_boundary": (book["residual"] / book["boundary"]
                                         if book["boundary"] else None),
         "broken_pairs": nb,
-        "fragments": int(frags.max()) + 1,
+        "fragments": n_frag,
         "fragments_over_10_automata": int(np.count_nonzero(np.bincount(frags) >= 10)),
-        "first_break": first_break,
+        "first_break": run["first_break"],
         "notch_tip_m": list(p.notch_tip),
-        "outputs": sorted(f.name for f in out.iterdir() if f.suffix != ".vtu")
-        + [f"{len(series.entries)} x automata_*.vtu"],
+        "vtu_frames": len(series.entries),
     }
-    from mca_fem.io.atomic import atomic_write_text
-
-    summary["outputs"] = sorted(set(summary["outputs"]) | {SUMMARY})
     atomic_write_text(out / SUMMARY, json.dumps(summary, indent=2) + "\n")
     return summary
 
@@ -345,10 +404,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true",
                         help="half-size plate and shorter run (a few seconds; tests, CI)")
     parser.add_argument("--no-progress", action="store_true", help="no live progress bar")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="Numba threads (default 1: the plate is small, and on a shared "
+                             "machine fork-join waits cost more than a second thread gains)")
 
 
 def main(args: argparse.Namespace) -> int:
     """Run ``mca-fem demo``; returns the exit code (2 when the folder is refused)."""
+    if args.threads < 1:
+        print(f"mca-fem demo: --threads must be >= 1, got {args.threads}", file=sys.stderr)
+        return 2
+    import numba
+
+    numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
     p = DemoParams.quick() if args.quick else DemoParams()
     print(f"mca-fem demo: notched glass plate {p.width * 1e3:g} x {p.height * 1e3:g} mm, "
           f"r = {p.radius * 1e3:g} mm, notch {p.notch_length * 1e3:g} mm, grips at "
@@ -367,9 +435,10 @@ def main(args: argparse.Namespace) -> int:
           + (f"{s['first_break']['time'] * 1e6:.2f} µs, (x, y) = ({s['first_break']['x'] * 1e3:.2f},"
              f" {s['first_break']['y'] * 1e3:.2f}) mm" if s["first_break"] else "never")
           + f" (notch tip ({p.notch_tip[0] * 1e3:g}, {p.notch_tip[1] * 1e3:g}) mm)")
-    print(f"  energy [J/m]: boundary work {e['boundary']:.4e}, kinetic {e['kinetic']:.4e}, "
-          f"elastic {e['elastic']:.4e}, broken {e['broken']:.4e}, residual {e['residual']:+.2e} "
-          f"({100 * s['residual_relative']:+.3f} % of the input)")
+    print(f"  energy [J/m]: grip work {e['grip_work']:.4e} (solver book: {e['boundary']:.4e}), "
+          f"kinetic {e['kinetic']:.4e}, elastic {e['elastic']:.4e}, broken {e['broken']:.4e}, "
+          f"residual {e['residual_measured']:+.2e} ({100 * s['residual_over_input']:+.3f} % of "
+          "the input)")
     print(f"  outputs in {args.out}: damage.png, energy.png, energy.csv, automata.pvd "
           f"(+ VTU series), {SUMMARY}")
     return 0

@@ -7,6 +7,7 @@ label everything with units: lengths in mm, times in µs, energies in the unit g
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -79,7 +80,9 @@ def plot_damage(points: np.ndarray, damage: np.ndarray, radius: np.ndarray | flo
     ax.set_aspect("equal")
     ax.set_xlabel("x [mm]")
     ax.set_ylabel("y [mm]")
-    ax.set_title(title + (f"\n{subtitle}" if subtitle else ""), fontsize=11)
+    heading = "\n".join(textwrap.wrap(title, 80) + (textwrap.wrap(subtitle, 90) if subtitle
+                                                      else []))
+    ax.set_title(heading, fontsize=10.5)
     cb = fig.colorbar(coll, ax=ax, shrink=0.85, extend="max" if d.max(initial=0) > top else
                       "neither")
     cb.set_label("damage: fraction of initial bonds broken [-]")
@@ -91,7 +94,7 @@ def plot_damage(points: np.ndarray, damage: np.ndarray, radius: np.ndarray | flo
 
 
 def plot_energy(energy: dict[str, np.ndarray], path: str | Path, *, energy_unit: str = "J/m",
-                title: str = "Energy balance") -> Path:
+                title: str = "Energy balance", measured_work: str | None = None) -> Path:
     """Energy history: stored, kinetic, dissipated and input terms; the balance residual.
 
     Args:
@@ -100,11 +103,15 @@ def plot_energy(energy: dict[str, np.ndarray], path: str | Path, *, energy_unit:
             ``MCASolver.energies()`` (R,) each [energy_unit].
         path: PNG to write (atomically).
         energy_unit: unit label of the energies ("J/m" in 2D, "J" in 3D).
+        measured_work: name of a column holding the boundary work measured independently of
+            the solver's book (e.g. the demo's ``grip_work``); it is drawn too, and the
+            residual is shown both ways.
 
     The lower panel shows the residual relative to the energy put in (initial energy plus
     boundary and external work), in per cent.
     """
-    need = ("time", "kinetic", "elastic", "boundary", "residual")
+    need = ("time", "kinetic", "elastic", "boundary", "residual") + (
+        (measured_work,) if measured_work else ())
     missing = [k for k in need if k not in energy]
     if missing:
         raise ValueError(f"energy lacks the columns {missing} (has {sorted(energy)})")
@@ -112,13 +119,21 @@ def plot_energy(energy: dict[str, np.ndarray], path: str | Path, *, energy_unit:
     col = {k: np.asarray(v, dtype=np.float64) for k, v in energy.items()}
     zero = np.zeros_like(t)
     dissipated = sum((col.get(k, zero) for k in DISSIPATED), zero)
-    put_in = col.get("initial", zero) + col["boundary"] + col.get("external", zero)
+    other_in = col.get("initial", zero) + col.get("external", zero)
+    book_in = other_in + col["boundary"]
     plt = _pyplot()
     fig, (ax, axr) = plt.subplots(2, 1, figsize=(8.0, 6.5), dpi=130, sharex=True,
                                   gridspec_kw={"height_ratios": [3, 1.3]})
-    ax.plot(t, put_in, "k-", lw=2.0, label="work put in (boundary + external + initial)")
+    ax.plot(t, book_in, "k-", lw=2.0, label="work put in (solver book: boundary + external "
+            "+ initial)")
+    if measured_work:
+        meas_in = other_in + col[measured_work]
+        ax.plot(t, meas_in, "-", color="0.55", lw=3.0, alpha=0.7,
+                label=f"work put in ({measured_work.replace('_', ' ')}, measured)")
     ax.plot(t, col["kinetic"], label="kinetic")
     ax.plot(t, col["elastic"], label="elastic (stored in pairs)")
+    ax.plot(t, col["kinetic"] + col["elastic"] + dissipated, "C2-.", lw=1.2,
+            label="kinetic + elastic + dissipated")
     ax.plot(t, dissipated, "--", label="dissipated (sum)")
     for k in DISSIPATED:
         if k in col and np.any(col[k] != 0):
@@ -126,9 +141,14 @@ def plot_energy(energy: dict[str, np.ndarray], path: str | Path, *, energy_unit:
     ax.set_ylabel(f"energy [{energy_unit}]")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left")
-    scale = np.maximum(np.abs(put_in), 1e-300)
-    axr.plot(t, 100.0 * col["residual"] / scale, "C3-")
+    ax.legend(fontsize=7.5, loc="upper left")
+    axr.plot(t, 100.0 * col["residual"] / np.maximum(np.abs(book_in), 1e-300), "C3-",
+             label="with the solver's boundary term")
+    if measured_work:
+        res = col["residual"] + col["boundary"] - col[measured_work]
+        axr.plot(t, 100.0 * res / np.maximum(np.abs(meas_in), 1e-300), "C0-",
+                 label=f"with the measured {measured_work.replace('_', ' ')}")
+        axr.legend(fontsize=7.5)
     axr.axhline(0.0, color="k", lw=0.8)
     axr.set_ylabel("residual / input [%]")
     axr.set_xlabel("time [µs]")

@@ -83,20 +83,32 @@ def _init_new_slots(x, rad, nbr, slots, st, r0, epl, tau, mom, nprev, wp):
                     mom[k, d] = 0.0
 
 
-def model_critical_time_step(model: MCAModel) -> float:
-    """Stable step [s] of the model's linearised law (translations and rotations together),
-    with the coupling weights on masses; for several materials the stiffest governs (the
-    wave speed c_p of each material scales its own stiffness, so the largest ratio K/M wins)."""
+def _linearised(model: MCAModel):
+    """Stiffness and weighted lumped mass of the linearised law; for several materials the one
+    with the largest c_p stands for all (an estimate for multi-material bodies)."""
     from mca_fem.mca.linear import linear_stiffness, lumped_mass
-    from mca_fem.mca.stable_step import critical_time_step
 
     cp = [mt.c_p for mt in model.materials]
     mat = model.materials[int(np.argmax(cp))]
     kmat = linear_stiffness(model.x0, model.bonds, model.packing, mat, model.c_moment)
     mass = lumped_mass(model.packing, mat)
-    w = np.repeat(model.wi, model.dim)
-    wr = np.repeat(model.wi, model.n_rot)
-    return critical_time_step(kmat, mass * np.concatenate([w, wr]))
+    w = np.concatenate([np.repeat(model.wi, model.dim), np.repeat(model.wi, model.n_rot)])
+    return kmat, mass * w
+
+
+def model_critical_time_step(model: MCAModel) -> float:
+    """Stable step [s] of the model's linearised law (translations and rotations together, the
+    coupling weights on the masses): power iteration refined by Lanczos, no safety factor."""
+    from mca_fem.mca.stable_step import critical_time_step
+
+    return critical_time_step(*_linearised(model))
+
+
+def model_safe_time_step(model: MCAModel) -> float:
+    """A cheap lower bound of the stable step [s] (Gershgorin)."""
+    from mca_fem.mca.stable_step import gershgorin_time_step
+
+    return gershgorin_time_step(*_linearised(model))
 
 
 class MCASolver:
@@ -160,6 +172,8 @@ class MCASolver:
             return safety * self.dt_crit
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a finite number > 0 [s], got {dt!r}")
+        if dt <= model_safe_time_step(self.model):  # below a bound: no eigen-solve needed
+            return float(dt)
         if dt > self.dt_crit and not self.allow_unsafe:
             raise ValueError(
                 f"dt = {dt:.6g} s exceeds the stable limit dt_crit = {self.dt_crit:.6g} s of this "

@@ -32,7 +32,7 @@ def _dynamic(comm, dim):
     spec = [bcs.Fixed("left"), bcs.Absorbing("right"),
             bcs.Velocity("bottom", [0.5], hann(4e-5), components=(1,)),
             bcs.Traction("top", [1e6] + [0.0] * (dim - 1), hann(6e-5))]
-    s = ExplicitSolver(model, spec, dt=2e-6 if dim == 2 else 4e-6, rayleigh=(20.0, 0.0))
+    s = ExplicitSolver(model, spec, dt=2e-6 if dim == 2 else 3e-6, rayleigh=(20.0, 0.0))
     x = model.V.tabulate_dof_coordinates()
     s.set_initial(v0=np.repeat(np.sin(31 * x[:, 0] + 7 * x[:, 1] + 3 * x[:, 2]), dim))
     s.run(300)
