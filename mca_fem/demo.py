@@ -140,45 +140,6 @@ def notched_plate(p: DemoParams, checkpoint_dir: str | Path | None = None):
     return solver, {"grips": top | bottom, "setup_s": time.perf_counter() - t0}
 
 
-class GripWork:
-    """Work done on the plate by the automata with prescribed motion, measured independently
-    of the solver's energy book [J/m].
-
-    Per step, over the grip automata only (vectorised): the change of their kinetic energy
-    minus the work of the internal forces and torques on them,
-    ``sum m dv.(v0+v1)/2 + J dw (w0+w1)/2 - (f0+f1)/2 . dx - (t0+t1)/2 dth`` (trapezoid on the
-    forces of the step's two force evaluations). With it ``kinetic + elastic + dissipated -
-    work`` closes the balance of the whole plate (2D, angles (N,)).
-    """
-
-    def __init__(self, solver, grips: np.ndarray):
-        self.solver = solver
-        self.idx = np.flatnonzero(grips)
-        self.mass = solver.model.mass[self.idx]
-        self.inertia = solver.model.inertia[self.idx]
-        self.work = 0.0
-
-    def step(self, n: int = 1) -> None:
-        """Advance the solver n steps, accumulating the grip work."""
-        s, i, m, j = self.solver.state, self.idx, self.mass, self.inertia
-        for _ in range(n):
-            x0, v0, f0 = s.x[i], s.v[i], s.f[i]
-            th0, om0, tq0 = s.rot[i], s.om[i], s.trq[i]
-            self.solver.step(1)
-            self.work += float(
-                np.sum(0.5 * m[:, None] * (s.v[i] ** 2 - v0**2))
-                + np.sum(0.5 * j * (s.om[i] ** 2 - om0**2))
-                - np.sum(0.5 * (f0 + s.f[i]) * (s.x[i] - x0))
-                - np.sum(0.5 * (tq0 + s.trq[i]) * (s.rot[i] - th0)))
-
-
-def measured_balance(book: dict[str, float], grip_work: float) -> dict[str, float]:
-    """The energy balance with the independently measured grip work in place of the book's
-    ``boundary`` term: ``{"grip_work", "residual_measured"}`` [J/m]."""
-    return {"grip_work": grip_work,
-            "residual_measured": book["residual"] + book["boundary"] - grip_work}
-
-
 def broken_pairs(solver) -> int:
     """Number of initial bonds that are no longer linked."""
     from mca_fem.mca import params as P
@@ -270,65 +231,49 @@ def _warm_up() -> float:
     returns the wall time [s]: the JIT time when the cache is cold."""
     t0 = time.perf_counter()
     tiny = DemoParams(width=4e-3, height=4e-3, notch_length=1e-3, t_end=1e-7, frames=1)
-    solver, info = notched_plate(tiny)
-    GripWork(solver, info["grips"]).step(3)
-    solver.energies()
+    solver, _ = notched_plate(tiny)
+    solver.step(3)
+    solver.check_stability()
     solver.damage()
     solver.fragments()
     return time.perf_counter() - t0
 
 
-def _input_scale(book: dict[str, float], grip_work: float) -> float:
-    return abs(book["initial"]) + abs(grip_work) + abs(book["external"])
+def relative_residual(book: dict[str, float]) -> float:
+    """Energy-balance residual over the energy put in (initial + boundary + external) [-]."""
+    scale = abs(book["initial"]) + abs(book["boundary"]) + abs(book["external"])
+    return book["residual"] / scale if scale > 0 else 0.0
 
 
-def _check_stable(solver, book: dict[str, float], grip_work: float) -> None:
-    """Stop with a checkpoint on non-finite state or energy growth (> half the input), using
-    the measured grip work (see :class:`GripWork`)."""
-    from mca_fem.mca.solver import UnstableRunError
-
-    s = solver.state
-    residual = measured_balance(book, grip_work)["residual_measured"]
-    if not (np.isfinite(s.x).all() and np.isfinite(s.v).all() and math.isfinite(residual)) \
-            or residual > 0.5 * _input_scale(book, grip_work):
-        path = solver.save(solver.checkpoint_dir / f"unstable-step{s.step}.npz")
-        raise UnstableRunError(f"demo run unstable at step {s.step} (t = {s.t:.6g} s): energy "
-                               f"residual {residual:.3e} J/m; state saved to {path}", path)
-
-
-def _simulate(solver, grips: np.ndarray, p: DemoParams, log, series, progress: bool) -> dict:
-    """Step to ``p.t_end`` with energy records, VTU frames and progress; returns run facts."""
-    gw = GripWork(solver, grips)
+def _simulate(solver, p: DemoParams, log, series, progress: bool) -> dict:
+    """Run to ``p.t_end`` with energy records, VTU frames and progress; returns run facts."""
     n_steps = int(math.ceil(p.t_end / solver.dt - 0.5))
     frame_every = max(1, n_steps // p.frames)
-
-    def record() -> tuple[dict[str, float], int]:
-        book = solver.energies()
-        log.append(solver.state.step, solver.state.t, {**book, **measured_balance(book, gw.work)})
-        return book, broken_pairs(solver)
-
-    record()
+    log.record(solver)
     series.write(solver)
     first_break = None
     wall0 = time.perf_counter()
+
+    def on_check(s) -> None:
+        nonlocal first_break
+        book = log.record(s)
+        nb = broken_pairs(s)
+        if first_break is None and nb > 0:
+            c = s.state.x[s.damage() > 0].mean(axis=0)
+            first_break = {"time": s.state.t, "step": s.state.step, "x": float(c[0]),
+                           "y": float(c[1]), "pairs": nb}
+        if s.state.step % frame_every < p.energy_every or s.state.step >= n_steps:
+            series.write(s)
+            log.write()
+        bar.update(s.state.t, s.state.step / (time.perf_counter() - wall0),
+                   relative_residual(book), nb)
+
     with _Progress(p.t_end, progress) as bar:
-        while solver.state.step < n_steps:
-            gw.step(min(p.energy_every, n_steps - solver.state.step))
-            book, nb = record()
-            _check_stable(solver, book, gw.work)
-            if first_break is None and nb > 0:
-                c = solver.state.x[solver.damage() > 0].mean(axis=0)
-                first_break = {"time": solver.state.t, "step": solver.state.step,
-                               "x": float(c[0]), "y": float(c[1]), "pairs": nb}
-            if solver.state.step % frame_every < p.energy_every or solver.state.step >= n_steps:
-                series.write(solver)
-                log.write()
-            res = measured_balance(book, gw.work)["residual_measured"]
-            bar.update(solver.state.t, solver.state.step / (time.perf_counter() - wall0),
-                       res / max(_input_scale(book, gw.work), 1e-300), nb)
+        solver.run(p.t_end, check_every=p.energy_every, on_check=on_check)
+    if series.entries[-1][0] != solver.state.t:
+        series.write(solver)
     log.write()
-    return {"wall_s": time.perf_counter() - wall0, "grip_work": gw.work,
-            "first_break": first_break}
+    return {"wall_s": time.perf_counter() - wall0, "first_break": first_break}
 
 
 def run_demo(out: str | Path, params: DemoParams | None = None, progress: bool = True,
@@ -352,16 +297,15 @@ def run_demo(out: str | Path, params: DemoParams | None = None, progress: bool =
     solver, info = notched_plate(p, checkpoint_dir=out)
     log = EnergyLog(out / "energy.csv")
     series = AutomataSeries(out, "automata")
-    run = _simulate(solver, info["grips"], p, log, series, progress)
+    run = _simulate(solver, p, log, series, progress)
     book = solver.energies()
-    balance = measured_balance(book, run["grip_work"])
     nb, frags = broken_pairs(solver), solver.fragments()
     n_frag = int(frags.max()) + 1
     plot_damage(solver.state.x, solver.damage(), solver.model.rad, out / "damage.png",
                 title=f"Notched glass plate in tension: damage at t = {solver.state.t * 1e6:.1f} µs",
                 subtitle=f"{solver.model.n} automata (r = {p.radius * 1e3:g} mm), {nb} broken "
                          f"pairs, {n_frag} fragment(s), grips at ±{p.pull_speed:g} m/s")
-    plot_energy(log.as_arrays(), out / "energy.png", energy_unit="J/m", measured_work="grip_work",
+    plot_energy(log.as_arrays(), out / "energy.png", energy_unit="J/m",
                 title="Energy balance of the notched plate (per metre of thickness)")
     summary = {
         "program": PROGRAM,
@@ -377,10 +321,8 @@ def run_demo(out: str | Path, params: DemoParams | None = None, progress: bool =
         "steps_per_s": solver.state.step / run["wall_s"],
         "jit_s": jit_s,
         "setup_s": info["setup_s"],
-        "energies_J_per_m": {**book, **balance},
-        "residual_over_input": balance["residual_measured"] / _input_scale(book, run["grip_work"]),
-        "book_residual_over_boundary": (book["residual"] / book["boundary"]
-                                        if book["boundary"] else None),
+        "energies_J_per_m": book,
+        "residual_over_input": relative_residual(book),
         "broken_pairs": nb,
         "fragments": n_frag,
         "fragments_over_10_automata": int(np.count_nonzero(np.bincount(frags) >= 10)),
@@ -435,10 +377,9 @@ def main(args: argparse.Namespace) -> int:
           + (f"{s['first_break']['time'] * 1e6:.2f} µs, (x, y) = ({s['first_break']['x'] * 1e3:.2f},"
              f" {s['first_break']['y'] * 1e3:.2f}) mm" if s["first_break"] else "never")
           + f" (notch tip ({p.notch_tip[0] * 1e3:g}, {p.notch_tip[1] * 1e3:g}) mm)")
-    print(f"  energy [J/m]: grip work {e['grip_work']:.4e} (solver book: {e['boundary']:.4e}), "
-          f"kinetic {e['kinetic']:.4e}, elastic {e['elastic']:.4e}, broken {e['broken']:.4e}, "
-          f"residual {e['residual_measured']:+.2e} ({100 * s['residual_over_input']:+.3f} % of "
-          "the input)")
+    print(f"  energy [J/m]: grip work {e['boundary']:.4e}, kinetic {e['kinetic']:.4e}, elastic "
+          f"{e['elastic']:.4e}, broken {e['broken']:.4e}, friction {e['friction']:.4e}, residual "
+          f"{e['residual']:+.2e} ({100 * s['residual_over_input']:+.3f} % of the input)")
     print(f"  outputs in {args.out}: damage.png, energy.png, energy.csv, automata.pvd "
           f"(+ VTU series), {SUMMARY}")
     return 0

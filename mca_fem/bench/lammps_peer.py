@@ -24,8 +24,13 @@ import tempfile
 import warnings
 from pathlib import Path
 
-__all__ = ["BOND_STYLES", "anchor_input", "lammps_unavailable_reason", "parse_matom_steps",
-           "run_lammps_bpm"]
+__all__ = [
+    "BOND_STYLES",
+    "anchor_input",
+    "lammps_unavailable_reason",
+    "parse_matom_steps",
+    "run_lammps_bpm",
+]
 
 BOND_STYLES: dict[str, str] = {
     "spring": "bpm/spring|1.0 0.05 1.0",
@@ -64,12 +69,18 @@ def _python() -> str:
 
 def _env(python: str) -> dict[str, str]:
     """Environment of the subprocess: the interpreter's lib/ on LD_LIBRARY_PATH, one thread."""
-    prefix = subprocess.run([python, "-c", "import sys; print(sys.prefix)"], capture_output=True,
-                            text=True, timeout=60, check=True).stdout.strip()
+    prefix = subprocess.run(
+        [python, "-c", "import sys; print(sys.prefix)"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    ).stdout.strip()
     env = dict(os.environ)
     lib = str(Path(prefix) / "lib")
-    env["LD_LIBRARY_PATH"] = lib + (os.pathsep + env["LD_LIBRARY_PATH"]
-                                    if env.get("LD_LIBRARY_PATH") else "")
+    env["LD_LIBRARY_PATH"] = lib + (
+        os.pathsep + env["LD_LIBRARY_PATH"] if env.get("LD_LIBRARY_PATH") else ""
+    )
     env["OMP_NUM_THREADS"] = "1"
     return env
 
@@ -77,18 +88,27 @@ def _env(python: str) -> dict[str, str]:
 def lammps_unavailable_reason() -> str | None:
     """Why the peer cannot run (missing input or ``lammps`` package), or None when it can."""
     if anchor_input() is None:
-        return ("anchor input lammps-bpm2d.in not found (set MCA_FEM_SHARED to the shared/ "
-                "folder, or keep shared/ beside the repository)")
+        return (
+            "anchor input lammps-bpm2d.in not found (set MCA_FEM_SHARED to the shared/ "
+            "folder, or keep shared/ beside the repository)"
+        )
     python = _python()
     try:
-        probe = subprocess.run([python, "-c", "import lammps"], capture_output=True, text=True,
-                               timeout=120, env=_env(python))
+        probe = subprocess.run(
+            [python, "-c", "import lammps"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            env=_env(python),
+        )
     except (OSError, subprocess.SubprocessError) as err:
         return f"cannot start {python}: {err}"
     if probe.returncode != 0:
         last = (probe.stderr.strip().splitlines() or ["?"])[-1]
-        return (f"the lammps package is not importable by {python} ({last}); "
-                "pip install lammps mpich, or set MCA_FEM_LAMMPS_PYTHON")
+        return (
+            f"the lammps package is not importable by {python} ({last}); "
+            "pip install lammps mpich, or set MCA_FEM_LAMMPS_PYTHON"
+        )
     return None
 
 
@@ -98,15 +118,20 @@ def parse_matom_steps(log_text: str) -> float | None:
     return float(hits[-1]) * 1e6 if hits else None
 
 
-def _run_one(path: Path, nx: int, ny: int, nsteps: int, style: str, timeout: float,
-             workdir: str) -> tuple[float | None, int | None, str]:
+def _run_one(
+    path: Path, nx: int, ny: int, nsteps: int, style: str, timeout: float, workdir: str
+) -> tuple[float | None, int | None, str]:
     bstyle, bcoeff = style.split("|")
     log = os.path.join(workdir, f"{bstyle.replace('/', '_')}.log")
     python = _python()
     try:
         run = subprocess.run(
             [python, "-c", _RUNNER, str(path), log, str(nx), str(ny), str(nsteps), bstyle, bcoeff],
-            capture_output=True, text=True, timeout=timeout, env=_env(python), cwd=workdir,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            env=_env(python),
+            cwd=workdir,
         )
     except subprocess.TimeoutExpired:
         return None, None, f"{bstyle}: timed out after {timeout:g} s"
@@ -119,8 +144,9 @@ def _run_one(path: Path, nx: int, ny: int, nsteps: int, style: str, timeout: flo
     return rate, int(atoms.group(1)) if atoms else None, ""
 
 
-def run_lammps_bpm(nx: int = 200, ny: int = 200, nsteps: int = 1000,
-                   timeout: float = 900.0) -> dict | None:
+def run_lammps_bpm(
+    nx: int = 200, ny: int = 200, nsteps: int = 1000, timeout: float = 900.0
+) -> dict | None:
     """Throughput of LAMMPS BPM on the anchor lattice, bpm/spring and bpm/rotational bonds.
 
     Parameters
@@ -142,7 +168,9 @@ def run_lammps_bpm(nx: int = 200, ny: int = 200, nsteps: int = 1000,
     """
     for name, v in (("nx", nx), ("ny", ny), ("nsteps", nsteps)):
         if not (isinstance(v, int) and v >= (1 if name == "nsteps" else 2)):
-            raise ValueError(f"{name} must be an integer >= {1 if name == 'nsteps' else 2}, got {v!r}")
+            raise ValueError(
+                f"{name} must be an integer >= {1 if name == 'nsteps' else 2}, got {v!r}"
+            )
     if not timeout > 0:
         raise ValueError(f"timeout must be > 0 [s], got {timeout!r}")
     reason = lammps_unavailable_reason()

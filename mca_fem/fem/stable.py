@@ -47,9 +47,10 @@ def max_damping_rate(C, m) -> float:
     from mpi4py import MPI
 
     indptr, _, vals = C.getValuesCSR()
-    rowsum = np.add.reduceat(np.abs(vals), indptr[:-1]) if len(vals) else np.zeros(0)
-    rowsum[np.diff(indptr) == 0] = 0.0  # reduceat quirk on empty rows
-    local = float(np.max(rowsum / m.array)) if len(rowsum) else 0.0
+    nrows = len(indptr) - 1
+    rows = np.repeat(np.arange(nrows), np.diff(indptr))
+    rowsum = np.bincount(rows, weights=np.abs(vals), minlength=nrows)
+    local = float(np.max(rowsum / m.array)) if nrows else 0.0
     return C.getComm().tompi4py().allreduce(local, op=MPI.MAX)
 
 

@@ -94,8 +94,8 @@ def plot_damage(points: np.ndarray, damage: np.ndarray, radius: np.ndarray | flo
 
 
 def plot_energy(energy: dict[str, np.ndarray], path: str | Path, *, energy_unit: str = "J/m",
-                title: str = "Energy balance", measured_work: str | None = None) -> Path:
-    """Energy history: stored, kinetic, dissipated and input terms; the balance residual.
+                title: str = "Energy balance") -> Path:
+    """Energy history: work put in, kinetic, stored, dissipated terms; the balance residual.
 
     Args:
         energy: columns of an energy log (see :class:`mca_fem.io.energy.EnergyLog`,
@@ -103,15 +103,11 @@ def plot_energy(energy: dict[str, np.ndarray], path: str | Path, *, energy_unit:
             ``MCASolver.energies()`` (R,) each [energy_unit].
         path: PNG to write (atomically).
         energy_unit: unit label of the energies ("J/m" in 2D, "J" in 3D).
-        measured_work: name of a column holding the boundary work measured independently of
-            the solver's book (e.g. the demo's ``grip_work``); it is drawn too, and the
-            residual is shown both ways.
 
-    The lower panel shows the residual relative to the energy put in (initial energy plus
-    boundary and external work), in per cent.
+    The lower panel shows the residual in per cent of the largest energy put in so far
+    (initial energy plus boundary and external work).
     """
-    need = ("time", "kinetic", "elastic", "boundary", "residual") + (
-        (measured_work,) if measured_work else ())
+    need = ("time", "kinetic", "elastic", "boundary", "residual")
     missing = [k for k in need if k not in energy]
     if missing:
         raise ValueError(f"energy lacks the columns {missing} (has {sorted(energy)})")
@@ -119,17 +115,11 @@ def plot_energy(energy: dict[str, np.ndarray], path: str | Path, *, energy_unit:
     col = {k: np.asarray(v, dtype=np.float64) for k, v in energy.items()}
     zero = np.zeros_like(t)
     dissipated = sum((col.get(k, zero) for k in DISSIPATED), zero)
-    other_in = col.get("initial", zero) + col.get("external", zero)
-    book_in = other_in + col["boundary"]
+    put_in = col.get("initial", zero) + col["boundary"] + col.get("external", zero)
     plt = _pyplot()
     fig, (ax, axr) = plt.subplots(2, 1, figsize=(8.0, 6.5), dpi=130, sharex=True,
                                   gridspec_kw={"height_ratios": [3, 1.3]})
-    ax.plot(t, book_in, "k-", lw=2.0, label="work put in (solver book: boundary + external "
-            "+ initial)")
-    if measured_work:
-        meas_in = other_in + col[measured_work]
-        ax.plot(t, meas_in, "-", color="0.55", lw=3.0, alpha=0.7,
-                label=f"work put in ({measured_work.replace('_', ' ')}, measured)")
+    ax.plot(t, put_in, "k-", lw=2.0, label="work put in (boundary + external + initial)")
     ax.plot(t, col["kinetic"], label="kinetic")
     ax.plot(t, col["elastic"], label="elastic (stored in pairs)")
     ax.plot(t, col["kinetic"] + col["elastic"] + dissipated, "C2-.", lw=1.2,
@@ -138,19 +128,15 @@ def plot_energy(energy: dict[str, np.ndarray], path: str | Path, *, energy_unit:
     for k in DISSIPATED:
         if k in col and np.any(col[k] != 0):
             ax.plot(t, col[k], ":", lw=1.2, label=f"  {k}")
+    ax.axhline(0.0, color="k", lw=0.5)
     ax.set_ylabel(f"energy [{energy_unit}]")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7.5, loc="upper left")
-    axr.plot(t, 100.0 * col["residual"] / np.maximum(np.abs(book_in), 1e-300), "C3-",
-             label="with the solver's boundary term")
-    if measured_work:
-        res = col["residual"] + col["boundary"] - col[measured_work]
-        axr.plot(t, 100.0 * res / np.maximum(np.abs(meas_in), 1e-300), "C0-",
-                 label=f"with the measured {measured_work.replace('_', ' ')}")
-        axr.legend(fontsize=7.5)
+    ax.legend(fontsize=7.5, loc="best")
+    scale = np.maximum(np.maximum.accumulate(np.abs(put_in)), 1e-300)
+    axr.plot(t, 100.0 * col["residual"] / scale, "C3-")
     axr.axhline(0.0, color="k", lw=0.8)
-    axr.set_ylabel("residual / input [%]")
+    axr.set_ylabel("residual / max input [%]")
     axr.set_xlabel("time [µs]")
     axr.grid(alpha=0.3)
     fig.tight_layout()

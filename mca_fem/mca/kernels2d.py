@@ -90,6 +90,10 @@ def update_sides(
             ny = dy / r
             e = (r - r0[k]) / r0[k]
             if s == P.CONTACT and e >= 0.0:  # open crack / separated bodies: state reset
+                if tau[k] != 0.0 or mom[k] != 0.0:  # energy left in the shear spring is lost
+                    w_friction[i] += area * r0[k] * tau[k] * tau[k] / (8.0 * Gi)
+                    if km > 0.0:
+                        w_friction[i] += area * mom[k] * mom[k] / (4.0 * km)
                 epl[k] = 0.0
                 tau[k] = 0.0
                 mom[k] = 0.0
@@ -111,13 +115,18 @@ def update_sides(
             if s == P.CONTACT:
                 press = -_side_stress_2d(g, lami, ebar[i])
                 tcap = mu_f * press if press > 0.0 else 0.0
+                # friction cap; dissipation = work of the mid-step traction on the slip minus
+                # the change of stored energy: A r0 (t_old + t_cap)(t_trial - t_cap) / (8G)
                 if abs(t_new) > tcap:
-                    slip = (abs(t_new) - tcap) / kt
-                    w_friction[i] += 0.5 * area * tcap * slip
-                    t_new = tcap if t_new > 0.0 else -tcap
+                    t_cap = tcap if t_new > 0.0 else -tcap
+                    w_friction[i] += area * r0[k] * (tau[k] + t_cap) * (t_new - t_cap) / (8.0 * Gi)
+                    t_new = t_cap
                 mcap = tcap * rad[i]
                 if abs(m_new) > mcap:
-                    m_new = mcap if m_new > 0.0 else -mcap
+                    m_cap = mcap if m_new > 0.0 else -mcap
+                    if km > 0.0:
+                        w_friction[i] += area * (mom[k] + m_cap) * (m_new - m_cap) / (4.0 * km)
+                    m_new = m_cap
             tau[k] = t_new
             mom[k] = m_new
             nprev[k, 0] = nx
@@ -215,7 +224,7 @@ def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar
 @njit(parallel=True, cache=True)
 def pair_forces(
     x, rad, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, wp, cap, area, ebar, sig_m, sig_eq,
-    f, trq, fclip,
+    f, trq, fclip, check,
 ):
     """Forces f (N,2) [N/m] and torques trq (N,) [N m/m] from the current pair state.
 
@@ -270,7 +279,7 @@ def pair_forces(
             fx += fn * nx - ft * ny
             fy += fn * ny + ft * nx
             ti += qi * ft + wp[k] * area * 0.5 * (mom[k] - mom[m])
-            if s == P.LINKED and crit != P.CRIT_NONE:
+            if check and s == P.LINKED and crit != P.CRIT_NONE:
                 sig_n = 0.5 * (gi + 2.0 * lami * ebar[i] + gj + 2.0 * mat[mj, P.LAM] * ebar[j])
                 if pair_breaks(crit, mat[mi, P.CRIT_A], mat[mi, P.CRIT_B], DIM, mat[mi, P.NU],
                                Gi, e, 0.5 * (ebar[i] + ebar[j]), abs(tbar), sig_n,

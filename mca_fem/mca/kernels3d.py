@@ -145,7 +145,13 @@ def update_sides(
             ny = dy / r
             nz = dz / r
             e = (r - r0[k]) / r0[k]
-            if s == P.CONTACT and e >= 0.0:
+            if s == P.CONTACT and e >= 0.0:  # open: energy left in the shear spring is lost
+                t2 = tau[k, 0] ** 2 + tau[k, 1] ** 2 + tau[k, 2] ** 2
+                m2 = mom[k, 0] ** 2 + mom[k, 1] ** 2 + mom[k, 2] ** 2
+                if t2 > 0.0 or m2 > 0.0:
+                    w_friction[i] += area * r0[k] * t2 / (8.0 * Gi)
+                    if km > 0.0:
+                        w_friction[i] += area * m2 / (4.0 * km)
                 epl[k] = 0.0
                 for d in range(3):
                     tau[k, d] = 0.0
@@ -193,16 +199,24 @@ def update_sides(
                 press = -(g + 3.0 * lami * ebar[i])
                 tcap = mu_f * press if press > 0.0 else 0.0
                 tn = math.sqrt(tx * tx + ty * ty + tz * tz)
-                if tn > tcap:
-                    w_friction[i] += 0.5 * area * tcap * (tn - tcap) / kt
+                if tn > tcap:  # friction cap, dissipation as in kernels2d (mid-step traction)
                     sc = tcap / tn
-                    tx *= sc
-                    ty *= sc
-                    tz *= sc
+                    ox, oy, oz = _carry(tau[k, 0], tau[k, 1], tau[k, 2], px, py, pz, nx, ny, nz,
+                                        psi, True)
+                    cx, cy, cz = tx * sc, ty * sc, tz * sc
+                    w_friction[i] += area * r0[k] * ((ox + cx) * (tx - cx) + (oy + cy) * (ty - cy)
+                                                     + (oz + cz) * (tz - cz)) / (8.0 * Gi)
+                    tx, ty, tz = cx, cy, cz
                 mn = math.sqrt(mx * mx + my * my + mz * mz)
                 mcap = tcap * rad[i]
                 if mn > mcap:
                     sc = mcap / mn
+                    if km > 0.0:
+                        ox, oy, oz = _carry(mom[k, 0], mom[k, 1], mom[k, 2], px, py, pz, nx, ny,
+                                            nz, psi, False)
+                        cx, cy, cz = mx * sc, my * sc, mz * sc
+                        w_friction[i] += area * ((ox + cx) * (mx - cx) + (oy + cy) * (my - cy)
+                                                 + (oz + cz) * (mz - cz)) / (4.0 * km)
                     mx *= sc
                     my *= sc
                     mz *= sc
@@ -308,7 +322,7 @@ def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar
 @njit(parallel=True, cache=True)
 def pair_forces(
     x, rad, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, wp, cap, area, ebar, sig_m, sig_eq,
-    f, trq, fclip,
+    f, trq, fclip, check,
 ):
     """Forces f (N,3) [N], torques trq (N,3) [N m] and clipped tensile contact forces fclip;
     marks linked pairs meeting the fracture criterion as BREAKING; returns the count."""
@@ -370,7 +384,7 @@ def pair_forces(
             tx += qi * (ny * ftz - nz * fty) + a * 0.5 * (mom[k, 0] - mom[m, 0])
             ty += qi * (nz * ftx - nx * ftz) + a * 0.5 * (mom[k, 1] - mom[m, 1])
             tz += qi * (nx * fty - ny * ftx) + a * 0.5 * (mom[k, 2] - mom[m, 2])
-            if s == P.LINKED and crit != P.CRIT_NONE:
+            if check and s == P.LINKED and crit != P.CRIT_NONE:
                 sig_n = 0.5 * (gi + 3.0 * lami * ebar[i] + gj + 3.0 * mat[mj, P.LAM] * ebar[j])
                 if pair_breaks(crit, mat[mi, P.CRIT_A], mat[mi, P.CRIT_B], DIM, mat[mi, P.NU],
                                Gi, e, 0.5 * (ebar[i] + ebar[j]),

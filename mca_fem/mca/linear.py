@@ -68,15 +68,22 @@ def _geometry(packing_geometry: Any) -> PackingGeometry:
             "packing_geometry must be a Packing or a (dim, n_c, V0, S0, radius) tuple"
         ) from None
     if g.dim not in (2, 3) or not g.n_c >= 1 or min(g.cell_volume, g.contact_area, g.radius) <= 0:
-        raise ValueError(f"packing_geometry needs dim in {{2, 3}}, n_c >= 1, V0, S0, r > 0; got {g}")
+        raise ValueError(
+            f"packing_geometry needs dim in {{2, 3}}, n_c >= 1, V0, S0, r > 0; got {g}"
+        )
     return g
 
 
 class _Pairs:
     """Unit vectors and dof indices of the pairs (vectorised set-up)."""
 
-    def __init__(self, points: np.ndarray, pairs: np.ndarray, geo: PackingGeometry,
-                 bond_vectors: np.ndarray | None = None):
+    def __init__(
+        self,
+        points: np.ndarray,
+        pairs: np.ndarray,
+        geo: PackingGeometry,
+        bond_vectors: np.ndarray | None = None,
+    ):
         x = np.asarray(points, dtype=np.float64)
         if x.ndim != 2 or x.shape[1] != geo.dim:
             raise ValueError(f"points must have shape (N, {geo.dim}), got {x.shape}")
@@ -88,7 +95,9 @@ class _Pairs:
         else:
             d = np.asarray(bond_vectors, dtype=np.float64)
             if d.shape != (pr.shape[0], geo.dim):
-                raise ValueError(f"bond_vectors must have shape ({pr.shape[0]}, {geo.dim}), got {d.shape}")
+                raise ValueError(
+                    f"bond_vectors must have shape ({pr.shape[0]}, {geo.dim}), got {d.shape}"
+                )
         dist = np.linalg.norm(d, axis=1)
         r0 = 2.0 * geo.radius
         bad = np.flatnonzero(np.abs(dist - r0) > _DIST_TOL * r0)
@@ -115,8 +124,13 @@ class _Pairs:
 
 def _csr(rows, cols, vals, shape) -> sp.csr_matrix:
     return sp.csr_matrix(
-        (np.concatenate([np.ravel(v) for v in vals]),
-         (np.concatenate([np.ravel(r) for r in rows]), np.concatenate([np.ravel(c) for c in cols]))),
+        (
+            np.concatenate([np.ravel(v) for v in vals]),
+            (
+                np.concatenate([np.ravel(r) for r in rows]),
+                np.concatenate([np.ravel(c) for c in cols]),
+            ),
+        ),
         shape=shape,
     )
 
@@ -159,8 +173,9 @@ def _slip_operator(pp: _Pairs, q: float) -> sp.csr_matrix:
         )
     ptan = np.eye(3)[None] - pp.nvec[:, :, None] * pp.nvec[:, None, :]  # (P, 3, 3)
     rot = q * _cross_matrices(pp.nvec)  # −q (θ × n) = q [n]× θ
-    rows = np.broadcast_to((3 * np.arange(pp.p))[:, None, None] + np.arange(3)[None, :, None],
-                           (pp.p, 3, 3))
+    rows = np.broadcast_to(
+        (3 * np.arange(pp.p))[:, None, None] + np.arange(3)[None, :, None], (pp.p, 3, 3)
+    )
 
     def cols(d):
         return np.broadcast_to(d[:, None, :], (pp.p, 3, 3))
@@ -177,7 +192,9 @@ def _relative_rotation_operator(pp: _Pairs) -> sp.csr_matrix:
     """(P·n_rot, ndof): θ_j − θ_i."""
     rows = (pp.nr * np.arange(pp.p))[:, None] + np.arange(pp.nr)
     ones = np.ones((pp.p, pp.nr))
-    return _csr([rows, rows], [pp.tdof(pp.i), pp.tdof(pp.j)], [-ones, ones], (pp.nr * pp.p, pp.ndof))
+    return _csr(
+        [rows, rows], [pp.tdof(pp.i), pp.tdof(pp.j)], [-ones, ones], (pp.nr * pp.p, pp.ndof)
+    )
 
 
 def _mean_strain_operator(pp: _Pairs, strain: sp.csr_matrix, n_c: int) -> sp.csr_matrix:
@@ -315,7 +332,7 @@ def elastic_energy(
     r, a, g, lam = geo.radius, geo.contact_area, material.G, material.lam
     r0 = 2.0 * r
     u = z[: pp.n * pp.dim].reshape(pp.n, pp.dim)
-    th = z[pp.n * pp.dim:].reshape(pp.n, pp.nr)
+    th = z[pp.n * pp.dim :].reshape(pp.n, pp.nr)
     du = u[pp.j] - u[pp.i]
     e = np.einsum("pk,pk->p", pp.nvec, du) / r0
     if pp.dim == 2:
@@ -392,12 +409,16 @@ def rigid_modes(points: np.ndarray) -> np.ndarray:
     modes = []
     for k in range(dim):
         m = np.zeros(n * (dim + n_rot(dim)))
-        m[k: n * dim: dim] = 1.0
+        m[k : n * dim : dim] = 1.0
         modes.append(m)
-    axes = [np.array([[0.0, -1.0], [1.0, 0.0]])] if dim == 2 else [
-        np.array([[0, 0, 0], [0, 0, -1], [0, 1, 0]], float),
-        np.array([[0, 0, 1], [0, 0, 0], [-1, 0, 0]], float),
-        np.array([[0, -1, 0], [1, 0, 0], [0, 0, 0]], float),
-    ]
+    axes = (
+        [np.array([[0.0, -1.0], [1.0, 0.0]])]
+        if dim == 2
+        else [
+            np.array([[0, 0, 0], [0, 0, -1], [0, 1, 0]], float),
+            np.array([[0, 0, 1], [0, 0, 0], [-1, 0, 0]], float),
+            np.array([[0, -1, 0], [1, 0, 0], [0, 0, 0]], float),
+        ]
+    )
     modes += [affine_displacement(x, w) for w in axes]
     return np.stack(modes, axis=1)

@@ -95,12 +95,13 @@ def apply_bcs(idx, grp, kinds, values, scales, x, x0, v, om, f, inv_m, inv_j, h,
         kinds (G,), values (G, dim), scales (G,): group kind (``params.BC_*``), vector value,
             and the current value of its time history.
         x0 (N,dim): reference positions (springs). om (N, n_rot). f (N,dim): internal forces.
-        moved: True after the kick that precedes the drift: x is corrected to the prescribed
-            velocity too.
+        moved: True after the kick that precedes the drift (x is corrected to the prescribed
+            motion too), False after the closing kick.
         energy (3,): accumulates [boundary work by constraints, external work, absorbed] [J].
-    The constraint work is the exact kinetic-energy change it causes:
-    ``m (v_new - v_free) . (v_new + v_free) / 2``; external and dashpot forces add
-    ``h F . (v_old + v_new)/2`` to their terms.
+    Work is booked as impulse times the mid-step velocity v_{n+1/2} (after the first kick,
+    before the second), the measure that pairs with the half-step energy of velocity Verlet
+    (for a constant force F it is exactly F . (x_{n+1} - x_n)). Constraint impulses
+    ``m (v_target - v_free)``; external, spring and dashpot forces ``h F``.
     """
     dim = x.shape[1]
     nr = om.shape[1]
@@ -114,13 +115,12 @@ def apply_bcs(idx, grp, kinds, values, scales, x, x0, v, om, f, inv_m, inv_j, h,
             for d in range(dim):
                 target = values[g, d] * s if kind == P.BC_VELOCITY else 0.0
                 free = v[i, d]
-                energy[0] += m * (target - free) * 0.5 * (target + free)
+                v_half = target if moved else free - h * f[i, d] * inv_m[i]
+                energy[0] += m * (target - free) * v_half
                 if moved:
                     x[i, d] += dt * (target - free)
                 v[i, d] = target
-            jm = 1.0 / inv_j[i]
             for d in range(nr):
-                energy[0] += -jm * om[i, d] * 0.5 * om[i, d]
                 om[i, d] = 0.0
         elif kind == P.BC_FORCE or kind == P.BC_SPRING or kind == P.BC_DASHPOT:
             for d in range(dim):
@@ -132,12 +132,11 @@ def apply_bcs(idx, grp, kinds, values, scales, x, x0, v, om, f, inv_m, inv_j, h,
                     fe = -values[g, 0] * (v[i, d] - h * f[i, d] * inv_m[i])
                 old = v[i, d]
                 new = old + h * fe * inv_m[i]
-                if kind == P.BC_FORCE:
-                    energy[1] += h * fe * 0.5 * (old + new)
-                elif kind == P.BC_DASHPOT:
-                    energy[2] -= h * fe * 0.5 * (old + new)
-                else:  # spring: its energy is stored (state), count the work as external
-                    energy[1] += h * fe * 0.5 * (old + new)
+                work = h * fe * (new if moved else old)
+                if kind == P.BC_DASHPOT:
+                    energy[2] -= work
+                else:  # external force; a spring's energy is booked as its (negative) work
+                    energy[1] += work
                 if moved:
                     x[i, d] += dt * (new - old)
                 v[i, d] = new

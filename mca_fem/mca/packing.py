@@ -41,6 +41,7 @@ __all__ = [
     "lattice_geometry",
     "fill_region",
     "check_points",
+    "surface_flags",
     "box",
     "ball",
     "disc",
@@ -223,7 +224,9 @@ def _box_bounds(lower: ArrayLike, upper: ArrayLike, dim: int) -> tuple[np.ndarra
     lo = np.asarray(lower, dtype=np.float64).reshape(-1)
     hi = np.asarray(upper, dtype=np.float64).reshape(-1)
     if lo.shape != (dim,) or hi.shape != (dim,):
-        raise ValueError(f"lower and upper must have {dim} components, got {lo.shape} and {hi.shape}")
+        raise ValueError(
+            f"lower and upper must have {dim} components, got {lo.shape} and {hi.shape}"
+        )
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
         raise ValueError("lower and upper must be finite")
     if np.any(lo >= hi):
@@ -231,8 +234,9 @@ def _box_bounds(lower: ArrayLike, upper: ArrayLike, dim: int) -> tuple[np.ndarra
     return lo, hi
 
 
-def _lattice_points(kind: str, r: float, lo: np.ndarray, hi: np.ndarray, origin: np.ndarray,
-                    rot: np.ndarray) -> np.ndarray:
+def _lattice_points(
+    kind: str, r: float, lo: np.ndarray, hi: np.ndarray, origin: np.ndarray, rot: np.ndarray
+) -> np.ndarray:
     """All lattice points x = origin + rot (n·a + b) inside the box [lo, hi] (tolerance 1e-9 r)."""
     rotation_free = bool(np.all(rot == np.eye(rot.shape[0])))
     scale, prim, basis = _lattice(kind, r)

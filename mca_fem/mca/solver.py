@@ -241,14 +241,27 @@ class MCASolver:
             k.update_sides(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, s.nbr, s.st, s.r0,
                            s.epl, s.tau, s.mom, s.nprev, cap, area, s.ebar, s.back, s.eps_p,
                            s.sig, s.sig_m, s.sig_eq, s.w_plastic, s.w_friction)
-        marked = k.pair_forces(s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl,
-                               s.tau, s.mom, s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f,
-                               s.trq, s.fclip)
+        args = (s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.tau, s.mom,
+                s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip)
+        marked = k.pair_forces(*args, True)
         if marked:
             k.apply_breaks(s.x, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0, s.epl, s.tau,
                            s.mom, s.wp, cap, area, n_c, s.ebar, s.w_broken)
             self._has_contacts = True
         return int(marked)
+
+    def _forces_after_breaks(self) -> None:
+        """Forces of the state after this step's breaks, for the next opening kick.
+
+        A break at t_{n+1} is taken as symmetric in time: the closing kick of step n uses the
+        forces with the pair linked, the opening kick of step n+1 those without it (either
+        choice alone leaves a one-sided O(F v dt) error in the energy book per break)."""
+        s, m, k = self.state, self.model, self.k
+        cap, area, n_c = m.capacity, m.packing.contact_area, m.packing.n_c
+        k.mean_strain(s.x, s.nbr, s.st, s.r0, cap, n_c, s.ebar)
+        k.pair_forces(s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.tau,
+                      s.mom, s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip,
+                      False)
 
     def _bcs(self, t: float, moved: bool) -> None:
         if self._bc_idx.size == 0:
@@ -278,12 +291,15 @@ class MCASolver:
                 self._search_contacts()
             drift(s.x, s.v, s.rot, s.rot_prev, s.om, s.f, s.trq, self._inv_m, self._inv_j, h, dt)
             self._bcs(s.t + h, moved=True)
-            broken += self._forces()
+            now = self._forces()
             motion.kick(s.v, self._om2(), s.f, s.trq.reshape(s.trq.shape[0], -1), self._inv_m,
                         self._inv_j, h)
             self._bcs(s.t + dt, moved=False)
             if self._has_contacts:
                 s.w_clip[0] += dt * _power(s.fclip, s.v)
+            if now:
+                self._forces_after_breaks()
+                broken += now
             s.t += dt
             s.step += 1
         return broken

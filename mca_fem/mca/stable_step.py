@@ -33,48 +33,52 @@ def _scaled(k, mass: np.ndarray):
         raise ValueError(f"K must be a square matrix or operator, got shape {k.shape}")
     s = 1.0 / np.sqrt(_check_mass(mass, k.shape[0]))
     if isinstance(k, spla.LinearOperator):
-        return spla.LinearOperator(k.shape, matvec=lambda v: s * (k @ (s * np.ravel(v))),
-                                   dtype=np.float64)
+        return spla.LinearOperator(
+            k.shape, matvec=lambda v: s * (k @ (s * np.ravel(v))), dtype=np.float64
+        )
     d = sp.diags(s)
     return sp.csr_matrix(d @ sp.csr_matrix(k) @ d)
 
 
-def _power(a: sp.csr_matrix, tol: float, max_iter: int) -> tuple[float, np.ndarray, int]:
-    """Power iteration with the Rayleigh quotient, from a deterministic start vector.
+def _power(a, n_iter: int) -> tuple[float, np.ndarray]:
+    """``n_iter`` power iterations with the Rayleigh quotient, from a deterministic start vector.
 
-    The start vector ``1 + 0.5 sin(1.7 k)`` has a component on every mode of a lattice in
-    practice. Stops when the Rayleigh quotient changes by less than ``tol`` (relative) between
-    iterations; the quotient is a lower bound of λ_max.
+    The start ``1 + 0.5 sin(1.7 k)`` has a component on every mode of a lattice in practice.
+    Stops early only when the quotient is stationary to 1e-14. The quotient is a lower bound of
+    λ_max that converges slowly on lattices, whose spectrum is dense at the top: the relative
+    error decays roughly like 1/iterations (hex 20x20: 5e-3 after 10, 7e-5 after 100, 1e-6 only
+    after ~1000 iterations at ν = 0.49), so a small change between iterations is not convergence.
     """
     v = 1.0 + 0.5 * np.sin(1.7 * np.arange(a.shape[0]))
     v /= np.linalg.norm(v)
     rq = 0.0
-    for it in range(1, max_iter + 1):
+    for _ in range(n_iter):
         w = a @ v
         new = float(v @ w)
-        nw = np.linalg.norm(w)
+        nw = float(np.linalg.norm(w))
         if nw == 0.0:
-            return 0.0, v, it
+            return 0.0, v
         v = w / nw
-        if abs(new - rq) <= tol * abs(new):
-            return new, v, it
+        if abs(new - rq) <= 1e-14 * abs(new):
+            return new, v
         rq = new
-    return rq, v, max_iter
+    return rq, v
 
 
 def max_eigenvalue(
-    K: sp.spmatrix, mass: np.ndarray, tol: float = 1e-6, max_iter: int = 200
+    K: sp.spmatrix | spla.LinearOperator, mass: np.ndarray, tol: float = 1e-6, max_iter: int = 30
 ) -> float:
-    """λ_max of M⁻¹K [1/s²].
+    """λ_max of M⁻¹K [1/s²], translational and rotational dofs together.
 
-    A power iteration (``max_iter`` steps at most) gives a start vector and a first lower bound;
-    Lanczos (``scipy.sparse.linalg.eigsh``, ``which='LA'``, started from that vector) converges it
-    to ``tol``. Plain power iteration alone converges slowly on a lattice, whose spectrum is dense
-    near the top (the Rayleigh quotient error decays like 1/iterations): it is kept as the start
-    and a cross-check, and the larger of the two Rayleigh values (both lower bounds) is returned.
+    ``max_iter`` power iterations (deterministic start) give a warm start; Lanczos
+    (``scipy.sparse.linalg.eigsh``, ``which='LA'``, ARPACK residual tolerance ``tol``, started
+    from that vector) converges it. Both give Rayleigh quotients, i.e. lower bounds of λ_max; the
+    larger is returned. Checked against dense eigen-solves to 1e-10 (tests). Cost on a 40,000
+    automaton hex body: ≈ 400–900 products with K at tol = 1e-6, ≈ 150–220 at tol = 1e-4 (Δt then
+    still within 1e-5).
     """
     a = _scaled(K, mass)
-    lam_p, v, _ = _power(a, max(tol, 1e-4), max_iter)
+    lam_p, v = _power(a, max_iter)
     if a.shape[0] <= 3:
         dense = np.column_stack([a @ e for e in np.eye(a.shape[0])])
         return max(lam_p, float(np.linalg.eigvalsh(0.5 * (dense + dense.T))[-1]))
@@ -83,7 +87,7 @@ def max_eigenvalue(
 
 
 def critical_time_step(
-    K: sp.spmatrix, mass: np.ndarray, tol: float = 1e-6, max_iter: int = 200
+    K: sp.spmatrix | spla.LinearOperator, mass: np.ndarray, tol: float = 1e-6, max_iter: int = 30
 ) -> float:
     """Stability limit Δt_crit = 2 / sqrt(λ_max(M⁻¹K)) of velocity Verlet [s], no safety factor.
 
@@ -94,17 +98,18 @@ def critical_time_step(
         matrix-free :func:`mca_fem.mca.linear.stiffness_operator` (faster on large models).
     mass : (ndof,) float64, > 0
         Lumped mass, e.g. :func:`mca_fem.mca.linear.lumped_mass` (same dof ordering).
-    tol : float
-        Relative tolerance on λ_max (Δt_crit is then accurate to about tol/2).
-    max_iter : int
-        Power-iteration steps before the Lanczos refinement.
+    tol : float, in (0, 1)
+        Residual tolerance of the Lanczos refinement (relative); the Ritz value error is smaller
+        than ``tol`` (at tol = 1e-6 Δt_crit agrees with dense eigen-solves to 1e-10).
+    max_iter : int, >= 1
+        Power-iteration steps of the warm start.
 
     Returns
     -------
     dt : float [s]
         ``inf`` for a zero stiffness.
     """
-    if not (math.isfinite(tol) and 0 < tol < 1):
+    if not (isinstance(tol, (int, float)) and math.isfinite(tol) and 0 < tol < 1):
         raise ValueError(f"tol must lie in (0, 1), got {tol!r}")
     if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 1):
         raise ValueError(f"max_iter must be an integer >= 1, got {max_iter!r}")

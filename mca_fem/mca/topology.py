@@ -65,11 +65,10 @@ def _check_positive(name: str, value: float) -> float:
 
 
 def _pad3(p: np.ndarray) -> np.ndarray:
-    """(N, 2|3) -> contiguous (N, 3) with z = 0 in 2D."""
-    if p.shape[1] == 3:
-        return np.ascontiguousarray(p)
+    """(N, 2|3) -> a new writable contiguous (N, 3) array with z = 0 in 2D (one Numba
+    specialisation whatever the caller passes, e.g. the read-only points of a Packing)."""
     out = np.zeros((p.shape[0], 3))
-    out[:, :2] = p
+    out[:, : p.shape[1]] = p
     return out
 
 
@@ -77,9 +76,15 @@ def _check_slots(nbr: np.ndarray, mirror: np.ndarray, count: np.ndarray, capacit
     if not (isinstance(capacity, (int, np.integer)) and capacity >= 1):
         raise ValueError(f"capacity must be an integer >= 1, got {capacity!r}")
     n = count.shape[0]
-    for name, a, dt in (("nbr", nbr, np.int32), ("mirror", mirror, np.int32), ("count", count, np.int32)):
+    for name, a, dt in (
+        ("nbr", nbr, np.int32),
+        ("mirror", mirror, np.int32),
+        ("count", count, np.int32),
+    ):
         if a.dtype != dt or a.ndim != 1:
-            raise ValueError(f"{name} must be a 1-D {np.dtype(dt).name} array, got {a.dtype} {a.shape}")
+            raise ValueError(
+                f"{name} must be a 1-D {np.dtype(dt).name} array, got {a.dtype} {a.shape}"
+            )
     if nbr.shape[0] != n * capacity or mirror.shape[0] != n * capacity:
         raise ValueError(
             f"nbr and mirror must have shape (n*capacity,) = ({n * capacity},), "
@@ -297,7 +302,9 @@ def periodic_pairs(
         raise ValueError(f"periods must exceed 2 * cutoff = {2 * cutoff:g} m, got {per}")
     steps = [np.array([-1.0, 0.0, 1.0]) if periodic[k] else np.zeros(1) for k in range(p.shape[1])]
     shifts = np.stack(np.meshgrid(*steps, indexing="ij"), -1).reshape(-1, p.shape[1])
-    shifts = shifts[np.argsort(np.abs(shifts).sum(axis=1), kind="stable")] * np.where(periodic, per, 0)
+    shifts = shifts[np.argsort(np.abs(shifts).sum(axis=1), kind="stable")] * np.where(
+        periodic, per, 0
+    )
     n = p.shape[0]
     tiled = (p[None, :, :] + shifts[:, None, :]).reshape(-1, p.shape[1])
     cand = neighbour_pairs(tiled, cutoff)
@@ -371,10 +378,14 @@ def _check_pairs(pairs: np.ndarray, n: int) -> np.ndarray:
     if pr.size == 0:
         return np.empty((0, 2), np.int64)
     if pr.ndim != 2 or pr.shape[1] != 2 or not np.issubdtype(pr.dtype, np.integer):
-        raise ValueError(f"pairs must be an integer array of shape (P, 2), got {pr.dtype} {pr.shape}")
+        raise ValueError(
+            f"pairs must be an integer array of shape (P, 2), got {pr.dtype} {pr.shape}"
+        )
     pr = pr.astype(np.int64)
     if pr.min() < 0 or pr.max() >= n:
-        raise ValueError(f"pairs must index automata in [0, {n - 1}], got range [{pr.min()}, {pr.max()}]")
+        raise ValueError(
+            f"pairs must index automata in [0, {n - 1}], got range [{pr.min()}, {pr.max()}]"
+        )
     same = np.flatnonzero(pr[:, 0] == pr[:, 1])
     if same.size:
         raise ValueError(f"pair {int(same[0])} joins automaton {int(pr[same[0], 0])} to itself")
@@ -422,7 +433,7 @@ def find_new_contacts(
         True when inserting all of them would exceed ``capacity`` in some row.
     """
     p = _as_points(x, "x")
-    r = np.ascontiguousarray(radius, dtype=np.float64)
+    r = np.array(radius, dtype=np.float64)  # a writable copy (one Numba specialisation)
     if r.shape != (p.shape[0],) or not np.all(np.isfinite(r) & (r > 0)):
         raise ValueError(f"radius must be a finite positive (N,) array with N = {p.shape[0]}")
     skin = float(skin)
@@ -488,7 +499,7 @@ def insert_pairs(
         Slot storage, modified in place.
     new_pairs : (Q, 2) int64
         Pairs without a slot (from :func:`find_new_contacts`), inserted in the given order.
-    slots_out : (Q, 2) int32, optional (output)
+    slots_out : (Q, 2) int32 or int64, optional (output)
         Receives the two slots of each inserted pair (row i, row j), ``-1`` for a pair that did not
         fit; the solver initialises their per-slot state ("unlinked, not in contact").
 
@@ -502,8 +513,11 @@ def insert_pairs(
     pr = _check_pairs(new_pairs, count.shape[0])
     if slots_out is None:
         slots_out = np.empty((pr.shape[0], 2), np.int32)
-    elif slots_out.shape != (pr.shape[0], 2) or slots_out.dtype != np.int32:
-        raise ValueError(f"slots_out must be an int32 array of shape ({pr.shape[0]}, 2)")
+    elif slots_out.shape != (pr.shape[0], 2) or slots_out.dtype not in (np.int32, np.int64):
+        raise ValueError(
+            f"slots_out must be an int32 or int64 array of shape ({pr.shape[0]}, 2), "
+            f"got {slots_out.dtype} {slots_out.shape}"
+        )
     return bool(_insert_kernel(nbr, mirror, count, capacity, pr, slots_out))
 
 
@@ -567,12 +581,13 @@ def remove_far_pairs(
     """
     p = _as_points(x, "x")
     n = _check_slots(nbr, mirror, count, capacity)
-    r = np.ascontiguousarray(radius, dtype=np.float64)
+    r = np.array(radius, dtype=np.float64)
     if p.shape[0] != n or r.shape != (n,):
         raise ValueError(f"x and radius must have {n} rows (as count)")
     keep = np.asarray(keep)
     if keep.dtype != np.bool_ or keep.shape != (n * capacity,):
         raise ValueError(f"keep must be a bool array of shape ({n * capacity},)")
+    keep = np.require(keep, requirements="CW")
     threshold = float(threshold)
     if not (math.isfinite(threshold) and threshold >= 0):
         raise ValueError(f"threshold must be a finite number >= 0 [m], got {threshold!r}")
@@ -612,7 +627,10 @@ def sort_slots(
 def resize_slots(
     nbr: np.ndarray, mirror: np.ndarray, count: np.ndarray, capacity: int, new_capacity: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Change the row capacity, keeping each side at the same position within its row.
+    """Change the row capacity.
+
+    Growing keeps every side at its position within its row; shrinking (down to the largest
+    ``count``) first compacts and sorts the rows as :func:`sort_slots` does.
 
     Returns
     -------

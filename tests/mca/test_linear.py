@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from mca_fem.materials import Material
 from mca_fem.mca import packing as pk
@@ -17,15 +18,20 @@ from mca_fem.mca.linear import (
     lumped_mass,
     n_rot,
     rigid_modes,
+    stiffness_operator,
 )
 from mca_fem.mca.stable_step import critical_time_step, gershgorin_time_step
 from mca_fem.mca.topology import periodic_pairs
 
 R = 1.0e-3  # automaton radius [m]
 E, RHO = 70e9, 2700.0
-CELL = {"square": (2 * R, 2 * R), "hex": (2 * R, 2 * math.sqrt(3) * R),
-        "sc": (2 * R,) * 3, "fcc": (2 * math.sqrt(2) * R,) * 3,
-        "hcp": (2 * R, 2 * math.sqrt(3) * R, 4 * math.sqrt(2 / 3) * R)}  # periodic cell edges
+CELL = {
+    "square": (2 * R, 2 * R),
+    "hex": (2 * R, 2 * math.sqrt(3) * R),
+    "sc": (2 * R,) * 3,
+    "fcc": (2 * math.sqrt(2) * R,) * 3,
+    "hcp": (2 * R, 2 * math.sqrt(3) * R, 4 * math.sqrt(2 / 3) * R),
+}  # periodic cell edges
 
 
 def _body(kind: str, cells) -> tuple[pk.Packing, np.ndarray]:
@@ -100,8 +106,12 @@ def test_affine_strain_gives_hooke_energy_and_no_interior_force(kind, cells, nu)
     deep = _deep(p, pairs)
     assert deep.size > 0
     nu_, nr = p.dim, n_rot(p.dim)
-    rows = np.concatenate([(deep[:, None] * nu_ + np.arange(nu_)).ravel(),
-                           p.n * nu_ + (deep[:, None] * nr + np.arange(nr)).ravel()])
+    rows = np.concatenate(
+        [
+            (deep[:, None] * nu_ + np.arange(nu_)).ravel(),
+            p.n * nu_ + (deep[:, None] * nr + np.arange(nr)).ravel(),
+        ]
+    )
     assert np.abs(f[rows]).max() <= 1e-12 * abs(k).max() * np.abs(z).max()
     eps = 0.5 * (h + h.T)
     hooke = p.cell_volume * (0.5 * mat.lam * np.trace(eps) ** 2 + mat.G * np.sum(eps * eps))
@@ -112,8 +122,9 @@ def test_affine_strain_gives_hooke_energy_and_no_interior_force(kind, cells, nu)
 def test_affine_strain_in_a_rotated_hex_lattice():
     """Hooke's energy per interior automaton (1e-12) also for a hex lattice rotated by 0.4 rad in
     a disc (a second lattice orientation), ν = 0.3."""
-    p = pk.fill_region("hex", R, pk.disc([0, 0], 8 * R), [-8 * R] * 2, [8 * R] * 2,
-                       origin=[0, 0], rotation=0.4)
+    p = pk.fill_region(
+        "hex", R, pk.disc([0, 0], 8 * R), [-8 * R] * 2, [8 * R] * 2, origin=[0, 0], rotation=0.4
+    )
     pairs = p.bonds()
     mat = _mat(0.3)
     h = np.array([[2.0, -0.7], [1.3, -0.4]]) * 1e-4
@@ -191,7 +202,7 @@ def test_lumped_mass_values():
         mass = lumped_mass(p, _mat(0.3))
         mi = RHO * p.cell_volume
         assert np.all(mass[: p.n * p.dim] == mi)
-        assert np.allclose(mass[p.n * p.dim:], jfac * mi * R**2, rtol=1e-15)
+        assert np.allclose(mass[p.n * p.dim :], jfac * mi * R**2, rtol=1e-15)
         assert mass.size == p.n * (p.dim + n_rot(p.dim))
     sq = pk.fill_region("square", R, pk.box([0, 0], [18 * R] * 2), [0, 0], [18 * R] * 2)
     assert lumped_mass(sq, _mat(0.3))[: 2 * sq.n].sum() / 2 == pytest.approx(RHO * 100 * 4 * R**2)
@@ -224,30 +235,46 @@ def test_critical_step_of_the_bulk_matches_the_table(kind, cells):
         assert gershgorin_time_step(k, mass) < dt
 
 
+@pytest.mark.parametrize("kind, cells", [("hex", (8, 4)), ("fcc", (2, 2, 2))])
+def test_critical_step_equals_dense_eigen_solve(kind, cells):
+    """critical_time_step, from the assembled K and from the matrix-free operator, equals
+    2/sqrt(λ_max(M⁻¹K)) of a dense symmetric eigen-solve to 1e-8 (free bodies, ν ∈ {0.25, 0.49},
+    c_moment ∈ {0, 0.3})."""
+    p, pairs = _body(kind, cells)
+    for nu, cm in [(0.25, 0.0), (0.49, 0.0), (0.25, 0.3)]:
+        mat = _mat(nu)
+        k = linear_stiffness(p.points, pairs, p, mat, c_moment=cm)
+        mass = lumped_mass(p, mat)
+        s = sp.diags(mass**-0.5)
+        lam = np.linalg.eigvalsh((s @ k @ s).toarray())[-1]
+        assert critical_time_step(k, mass) == pytest.approx(2 / math.sqrt(lam), rel=1e-8)
+        op = stiffness_operator(p.points, pairs, p, mat, c_moment=cm)
+        assert critical_time_step(op, mass) == pytest.approx(2 / math.sqrt(lam), rel=1e-8)
+
+
 @pytest.mark.parametrize("kind, cells", [("hex", (20, 10)), ("fcc", (6, 6, 6))])
 def test_critical_step_of_free_bodies_and_the_surface_mode(kind, cells):
-    """Free bodies (20x20 hex, 6³ FCC cells). critical_time_step equals 2/sqrt(λ_max(M⁻¹K)) of a
-    dense eigen-solve to 1e-6. At ν = 0.25 the free body's step lies within 2 % above the bulk
-    table (surfaces soften the rotation mode). At ν = 0.49 a translational mode localised on the
-    free surface (most of its amplitude on surface automata) exceeds the bulk band: the step is
-    ≥ 3 % below the bulk table (measured 3.153 vs 3.364 in 2D, 2.684 vs 2.775 in 3D), so the
-    table is not a safe limit for free bodies near incompressibility: compute it from the model."""
+    """Free bodies (20x20 hex, 6³ FCC cells, upper faces open). At ν = 0.25 the step lies within
+    2 % above the bulk table (the surfaces soften the top rotation mode). At ν = 0.49 a
+    translational mode localised on the free surface (> 50 % of its amplitude on surface
+    automata, < 1 % in rotations) lies above the bulk band: the step is 3-10 % below the bulk
+    table (measured 3.153 vs 3.364 in 2D, 2.684 vs 2.775 in 3D), so the table is not a safe
+    limit for free bodies near incompressibility: compute it from the model."""
     p, pairs = _body(kind, cells)
     for nu, lo_, hi_ in [(0.25, 1.0, 1.02), (0.49, 0.90, 0.97)]:
         mat = _mat(nu)
         k = linear_stiffness(p.points, pairs, p, mat)
         mass = lumped_mass(p, mat)
         dt = critical_time_step(k, mass)
-        ratio = dt / (R / mat.c_p) / TABLE[kind][nu]
-        assert lo_ <= ratio <= hi_
-        if p.dim == 2:
+        assert lo_ <= dt / (R / mat.c_p) / TABLE[kind][nu] <= hi_
+        if nu == 0.49:
             s = sp.diags(mass**-0.5)
-            lam, vecs = np.linalg.eigh((s @ k @ s).toarray())
-            assert dt == pytest.approx(2 / math.sqrt(lam[-1]), rel=1e-6)
-            top = vecs[:, -1]
-            amp = np.sum(top[: 2 * p.n].reshape(-1, 2) ** 2, axis=1) + top[2 * p.n:] ** 2
-            if nu == 0.49:
-                assert amp[p.surface].sum() > 0.5 * amp.sum()
+            top = spla.eigsh(s @ k @ s, k=1, which="LA")[1][:, 0]
+            nt = p.n * p.dim
+            amp = np.sum(top[:nt].reshape(p.n, p.dim) ** 2, axis=1)
+            amp += np.sum(top[nt:].reshape(p.n, -1) ** 2, axis=1)
+            assert amp[p.surface].sum() > 0.5 * amp.sum()
+            assert np.sum(top[nt:] ** 2) < 0.01
 
 
 def test_stable_step_rejects_bad_mass():

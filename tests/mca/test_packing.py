@@ -15,8 +15,9 @@ R = 0.5e-3  # automaton radius [m]
 
 def _patch(kind: str, cells: int) -> pk.Packing:
     dim = pk.KINDS[kind]
-    return pk.fill_region(kind, R, pk.box([0.0] * dim, [cells * 2 * R] * dim),
-                          [0.0] * dim, [cells * 2 * R] * dim)
+    return pk.fill_region(
+        kind, R, pk.box([0.0] * dim, [cells * 2 * R] * dim), [0.0] * dim, [cells * 2 * R] * dim
+    )
 
 
 def _facet_area(vertices: np.ndarray, dim: int) -> float:
@@ -39,7 +40,8 @@ def _facet_area(vertices: np.ndarray, dim: int) -> float:
 def test_geometry_table_matches_voronoi_cells(kind):
     """N_c, V0, S0 and the neighbour distance 2r of the table equal those of the Voronoi cell of
     a central automaton (reference: scipy.spatial.Voronoi). Tolerance 1e-9 relative. Every facet
-    has area S0 (HCP's 6 rhombi and 6 trapezoids alike), and N_c · r · S0 = dim · V0 (divergence theorem) to 1e-12."""
+    has area S0 (HCP's 6 rhombi and 6 trapezoids alike), and N_c · r · S0 = dim · V0 (divergence
+    theorem) to 1e-12."""
     p = _patch(kind, 6)
     geo = pk.lattice_geometry(kind, R)
     centre = p.points.mean(axis=0)
@@ -124,8 +126,9 @@ def test_rotated_fcc_ball_keeps_bond_geometry():
     kx = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     rot = np.eye(3) + math.sin(ang) * kx + (1 - math.cos(ang)) * kx @ kx
     rad = 5 * R
-    p = pk.fill_region("fcc", R, pk.ball([0.0] * 3, rad), [-rad] * 3, [rad] * 3,
-                       origin=[0.0] * 3, rotation=rot)
+    p = pk.fill_region(
+        "fcc", R, pk.ball([0.0] * 3, rad), [-rad] * 3, [rad] * 3, origin=[0.0] * 3, rotation=rot
+    )
     bonds = p.bonds()
     i = int(np.argmin(np.linalg.norm(p.points, axis=1)))
     mine = bonds[(bonds[:, 0] == i) | (bonds[:, 1] == i)]
@@ -153,8 +156,9 @@ def test_fill_region_rejects_bad_input():
     with pytest.raises(ValueError, match="lower must be < upper"):
         pk.fill_region("hex", 0.1, box2, [0, 1], [1, 1])
     with pytest.raises(ValueError, match="proper rotation matrix"):
-        pk.fill_region("fcc", 0.1, pk.ball([0] * 3, 1), [-1] * 3, [1] * 3,
-                       rotation=np.diag([1.0, 1.0, -1.0]))
+        pk.fill_region(
+            "fcc", 0.1, pk.ball([0] * 3, 1), [-1] * 3, [1] * 3, rotation=np.diag([1.0, 1.0, -1.0])
+        )
 
 
 def test_check_points_names_the_first_offending_pair():

@@ -60,10 +60,14 @@ def test_periodic_pairs_give_full_coordination():
     """A periodic FCC cell (4^3 conventional cells) and hex cell (12x12): every automaton has N_c
     bonds (exact), bond vectors have length 2r (1e-12) and the bonds are each listed once."""
     a = 2 * np.sqrt(2) * R
-    for kind, period in [("fcc", np.full(3, 4 * a)), ("hex", np.array([24 * R, 12 * np.sqrt(3) * R]))]:
+    for kind, period in [
+        ("fcc", np.full(3, 4 * a)),
+        ("hex", np.array([24 * R, 12 * np.sqrt(3) * R])),
+    ]:
         dim = period.size
-        p = pk.fill_region(kind, R, pk.box(np.zeros(dim), period * (1 - 1e-9)), np.zeros(dim),
-                           period * (1 - 1e-9))
+        p = pk.fill_region(
+            kind, R, pk.box(np.zeros(dim), period * (1 - 1e-9)), np.zeros(dim), period * (1 - 1e-9)
+        )
         pairs, vec = tp.periodic_pairs(p.points, 2 * R * 1.001, period)
         assert np.all(np.bincount(pairs.ravel(), minlength=p.n) == p.n_c)
         assert np.allclose(np.linalg.norm(vec, axis=1), 2 * R, rtol=1e-12)
@@ -81,8 +85,8 @@ def test_build_slots_layout_and_overflow():
     deg = np.bincount(pairs.ravel(), minlength=p.n)
     assert np.array_equal(count, deg)
     for i in range(p.n):
-        row = nbr[i * cap:(i + 1) * cap]
-        assert np.all(row[: count[i]] >= 0) and np.all(row[count[i]:] == -1)
+        row = nbr[i * cap : (i + 1) * cap]
+        assert np.all(row[: count[i]] >= 0) and np.all(row[count[i] :] == -1)
         assert np.all(np.diff(row[: count[i]]) > 0)
     assert _slot_pairs(nbr, cap) == set(map(tuple, pairs.tolist()))
     worst = int(np.argmax(deg))
@@ -110,19 +114,24 @@ def test_contact_search_insert_and_remove_against_brute_force():
     slots = np.empty((new.shape[0], 2), np.int32)
     assert not tp.insert_pairs(nbr, mirror, count, cap, new, slots)
     _assert_consistent(nbr, mirror, count, cap)
-    assert np.array_equal(nbr[slots[:, 0]], new[:, 1]) and np.array_equal(nbr[slots[:, 1]], new[:, 0])
+    assert np.array_equal(nbr[slots[:, 0]], new[:, 1]) and np.array_equal(
+        nbr[slots[:, 1]], new[:, 0]
+    )
     assert _slot_pairs(nbr, cap) == want | set(map(tuple, old.tolist()))
     again, _ = tp.find_new_contacts(x, r, nbr, mirror, count, cap, skin)
     assert again.shape == (0, 2)
     # remove: keep the original pairs, free the others farther than the threshold
     keep = np.zeros(n * cap, bool)
     occ = np.flatnonzero(nbr >= 0)
-    keep[occ] = [(min(a, b), max(a, b)) in set(map(tuple, old.tolist()))
-                 for a, b in zip(occ // cap, nbr[occ])]
+    keep[occ] = [
+        (min(a, b), max(a, b)) in set(map(tuple, old.tolist()))
+        for a, b in zip(occ // cap, nbr[occ])
+    ]
     thr = 0.1 * R
     gap = lambda a, b: np.linalg.norm(x[a] - x[b]) - r[a] - r[b]  # noqa: E731
-    expect = {pq for pq in _slot_pairs(nbr, cap)
-              if pq in set(map(tuple, old.tolist())) or gap(*pq) <= thr}
+    expect = {
+        pq for pq in _slot_pairs(nbr, cap) if pq in set(map(tuple, old.tolist())) or gap(*pq) <= thr
+    }
     before = len(_slot_pairs(nbr, cap))
     removed = tp.remove_far_pairs(x, r, nbr, mirror, count, cap, keep, thr)
     _assert_consistent(nbr, mirror, count, cap)
@@ -158,7 +167,17 @@ def test_insert_overflow_skips_whole_pairs_and_resize_keeps_slot_data():
     nbr3, mirror3, perm3 = tp.sort_slots(nbr2, mirror2, count, 4)
     _assert_consistent(nbr3, mirror3, count, 4)
     for i in range(4):
-        row = nbr3[4 * i: 4 * i + 4]
-        assert np.all(np.diff(row[: count[i]]) > 0) and np.all(row[count[i]:] == -1)
+        row = nbr3[4 * i : 4 * i + 4]
+        assert np.all(np.diff(row[: count[i]]) > 0) and np.all(row[count[i] :] == -1)
     data3 = np.where(perm3 >= 0, data2[np.maximum(perm3, 0)], -7)
     assert np.array_equal(data3, np.where(nbr3 >= 0, (np.arange(16) // 4) * 100 + nbr3, -7))
+    # shrink back to the largest row count: data still follows
+    small = int(count.max())
+    nbr4, mirror4, perm4 = tp.resize_slots(nbr2, mirror2, count, 4, small)
+    _assert_consistent(nbr4, mirror4, count, small)
+    data4 = np.where(perm4 >= 0, data2[np.maximum(perm4, 0)], -7)
+    assert np.array_equal(
+        data4, np.where(nbr4 >= 0, (np.arange(4 * small) // small) * 100 + nbr4, -7)
+    )
+    with pytest.raises(ValueError, match="new_capacity must be >= the largest row count"):
+        tp.resize_slots(nbr2, mirror2, count, 4, small - 1)

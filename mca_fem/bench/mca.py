@@ -1,0 +1,438 @@
+"""``mca-fem bench mca``: throughput, memory, JIT and start-up of the MCA kernels.
+
+Cases (the full law: nu = 0.3, rotations, tangential tractions, moments with the default
+c_moment, the strain fracture criterion evaluated on every pair (``eps_crit = 1`` so nothing
+breaks), the contact search, ``solver.energies()`` every 100 steps, float64):
+
+* 2D: the hexagonal bonded lattice of the LAMMPS anchor (200 x 200 cells: 80,401 automata,
+  240,000 pairs), 1,000 steps;
+* 3D: FCC cubes of 11^3 conventional cells (5,324 automata, half-open so 4 per cell), 1,000
+  steps, and of 30^3 cells (108,000 automata), 200 steps.
+
+Figures: automaton-steps/s on one thread and on all threads (``numba.set_num_threads``); the
+``dt_crit`` set-up (sparse eigen-solve in ``MCASolver(model)``) timed apart; memory per automaton
+as the slope of peak RSS against N over fresh subprocesses, for a whole run (set-up with the
+eigen-solve, then stepping) and for stepping alone; JIT time (a fresh process with an empty
+``NUMBA_CACHE_DIR`` minus one with a warm cache, each timed from process start to the first
+step done); warm start-up (``--startup-only``); LAMMPS BPM on the same 2D lattice when the
+``lammps`` package is importable (:mod:`mca_fem.bench.lammps_peer`). Targets are printed beside
+the figures, not asserted. ``--quick`` shrinks everything (CI, <= ~60 s on 2 cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+
+_T_IMPORT = time.perf_counter()
+
+RADIUS = 1e-3  # automaton radius of the benchmark lattices [m]
+ENERGY_EVERY = 100  # steps between energy books (the output cadence)
+WARM_STEPS = 5  # untimed steps before timing (kernels loaded, contact search done)
+TARGETS = {
+    "ratio_bpm_rotational": 1.5,  # 2D, one thread, ours / LAMMPS bpm/rotational
+    "ratio_bpm_spring": 0.5,  # 2D, one thread, ours / LAMMPS bpm/spring
+    "automaton_steps_per_s_3d": 1.8e6,  # 5,324 cube, one thread
+    "speedup": 1.7,  # all threads (2) over one
+    "bytes_per_automaton_3d": 1500.0,
+    "cached_start_s": 5.0,
+}
+
+
+@dataclass(frozen=True)
+class Case:
+    """One throughput case: a lattice size and a step count."""
+
+    key: str  # JSON key suffix: "" (2D), "_3d", "_3d_large"
+    dim: int
+    cells: int  # 2D: LAMMPS hex cells per side; 3D: FCC conventional cubes per side
+    steps: int
+
+
+FULL = [Case("", 2, 200, 1000), Case("_3d", 3, 11, 1000), Case("_3d_large", 3, 30, 200)]
+QUICK = [Case("", 2, 40, 200), Case("_3d", 3, 6, 200), Case("_3d_large", 3, 10, 100)]
+MEMORY_CELLS = {False: {2: (50, 100, 150), 3: (12, 18, 24)}, True: {2: (30, 60), 3: (6, 10)}}
+BUDGET_S = {False: 90.0, True: 4.0}  # wall-time cap of one timing run [s]
+STARTUP_CELLS = {2: 10, 3: 3}  # the tiny model of --startup-only
+
+
+# --------------------------------------------------------------------------- the lattices
+
+
+def bench_material():
+    """Steel-like material (E = 190 GPa, nu = 0.3, rho = 8000) with the strain criterion at
+    eps_crit = 1: evaluated on every pair every step, never met."""
+    from mca_fem.materials import Material
+    from mca_fem.mca.response import Fracture
+
+    return Material(E=190e9, nu=0.3, rho=8000.0, name="bench steel",
+                    strength=Fracture("strain", eps_crit=1.0))
+
+
+def bench_model(dim: int, cells: int):
+    """The benchmark lattice as a bonded :class:`~mca_fem.mca.model.MCAModel` (c_moment default).
+
+    2D: ``cells`` x ``cells`` cells of the LAMMPS ``lattice hex`` (a x sqrt(3) a, two sites
+    each, a = 2r) with the sites on the far faces: (cells+1)(2 cells+1) + cells (2 cells)
+    automata, 80,401 for 200. 3D: ``cells``^3 conventional FCC cubes (edge 2 sqrt(2) r),
+    half-open so that every cube holds 4 automata: 5,324 for 11.
+    """
+    from mca_fem.mca.model import build_model
+    from mca_fem.mca.packing import box, fill_region
+    from mca_fem.mca.scenes import block
+
+    if dim not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+    if not (isinstance(cells, int) and cells >= 1):
+        raise ValueError(f"cells must be an integer >= 1, got {cells!r}")
+    if dim == 2:  # scenes.block counts hex rows (sqrt(3) r high): two per LAMMPS cell
+        return block("hex", (cells, 2 * cells), RADIUS, bench_material())
+    edge = (cells - 0.25) * 2.0 * math.sqrt(2.0) * RADIUS  # last plane of sites at cells - 1/2
+    lo, hi = [0.0] * 3, [edge] * 3
+    return build_model(fill_region("fcc", RADIUS, box(lo, hi), lo, hi), bench_material())
+
+
+def excite(solver, seed: int = 0) -> None:
+    """Small random velocities and spins (strain ~1e-5): every term of the law is active."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    s, m = solver.state, solver.model
+    v = 1e-5 * m.materials[0].c_p
+    s.v[:] = v * rng.standard_normal(s.v.shape)
+    s.om[:] = (v / RADIUS) * rng.standard_normal(s.om.shape)
+
+
+# --------------------------------------------------------------------------- measurements
+
+
+def _log(msg: str, quiet: bool) -> None:
+    if not quiet:
+        print(msg, file=sys.stderr, flush=True)
+
+
+def time_steps(solver, steps: int, budget_s: float) -> dict:
+    """Step ``steps`` times (after WARM_STEPS untimed), booking energies every ENERGY_EVERY;
+    returns automaton-steps/s over the timed steps and over the fastest block of steps.
+
+    Timing stops early, after the block that passes ``budget_s`` of wall time (a shared,
+    oversubscribed machine can slow parallel runs by orders of magnitude); ``timed`` says how
+    many steps were timed.
+    """
+    solver.step(WARM_STEPS)
+    solver.energies()
+    n, done, blocks = solver.model.n, 0, []
+    while done < steps and sum(dt for _, dt in blocks) < budget_s:
+        k = min(ENERGY_EVERY, steps - done)
+        t0 = time.perf_counter()
+        solver.step(k)
+        solver.energies()
+        blocks.append((k, time.perf_counter() - t0))
+        done += k
+    total = sum(dt for _, dt in blocks)
+    return {"rate": n * done / total, "best": max(n * k / dt for k, dt in blocks),
+            "wall_s": total, "timed": done}
+
+
+def _warm_kernels(dim: int) -> float:
+    """Compile or load every kernel of a run on a tiny model; returns the wall time [s]."""
+    from mca_fem.mca.solver import MCASolver
+
+    t0 = time.perf_counter()
+    solver = MCASolver(bench_model(dim, STARTUP_CELLS[dim]))
+    excite(solver)
+    solver.step(3)
+    solver.energies()
+    return time.perf_counter() - t0
+
+
+def throughput(case: Case, threads: list[int], budget_s: float, quiet: bool) -> dict:
+    """Build, set up and time one case on each thread count (in this process)."""
+    import numba
+
+    from mca_fem.mca.solver import MCASolver
+
+    _warm_kernels(case.dim)
+    t0 = time.perf_counter()
+    model = bench_model(case.dim, case.cells)
+    t1 = time.perf_counter()
+    solver = MCASolver(model)
+    t2 = time.perf_counter()
+    out = {"n": model.n, "pairs": int(model.bonds.shape[0]), "steps": case.steps,
+           "build_s": t1 - t0, "dt_crit_setup_s": t2 - t1, "dt": solver.dt}
+    _log(f"  N = {model.n:,} automata, {out['pairs']:,} pairs; build {t1 - t0:.2f} s, "
+         f"dt_crit set-up {t2 - t1:.2f} s", quiet)
+    excite(solver)
+    for nt in threads:
+        numba.set_num_threads(nt)
+        r = time_steps(solver, case.steps, budget_s)
+        out[f"rate_{nt}"], out[f"best_{nt}"], out[f"timed_{nt}"] = r["rate"], r["best"], r["timed"]
+        _log(f"  {nt} thread(s): {r['rate'] / 1e6:.3f} M automaton-steps/s (best block "
+             f"{r['best'] / 1e6:.3f} M) over {r['timed']} steps, {r['wall_s']:.1f} s", quiet)
+    numba.set_num_threads(max(threads))
+    return out
+
+
+def _run_child(argv: list[str], env: dict[str, str] | None = None, timeout: float = 1800.0
+               ) -> dict:
+    """Run ``python <argv>`` and parse the JSON object on its last stdout line."""
+    run = subprocess.run([sys.executable, *argv], capture_output=True, text=True,
+                         timeout=timeout, env=env)
+    lines = run.stdout.strip().splitlines()
+    if run.returncode != 0 or not lines:
+        tail = " | ".join(run.stderr.strip().splitlines()[-3:])
+        raise RuntimeError(f"benchmark child {argv[:4]} failed (exit {run.returncode}): {tail}")
+    return json.loads(lines[-1])
+
+
+_MEMORY_CHILD = "import sys; from mca_fem.bench.mca import memory_child; memory_child(*sys.argv[1:])"
+
+
+def memory_child(dim: str, cells: str, steps: str = "20") -> None:
+    """Subprocess body of the memory measurement; prints one JSON line.
+
+    After the imports and a warm-up on a tiny model (kernels loaded), the peak-RSS mark is
+    reset (``/proc/self/clear_refs``, Linux; the loading peak would otherwise hide small
+    models). Stepping first, with ``dt_crit`` taken from the tiny model (the eigen-solve of the
+    big model is skipped by substituting that value), then the big model's real ``dt_crit``
+    set-up: peak RSS after each stage (``ru_maxrss``, kB -> bytes).
+    """
+    import resource
+
+    import mca_fem.mca.solver as S
+
+    dim_, cells_ = int(dim), int(cells)
+    _warm_kernels(dim_)
+    dt_small = S.model_critical_time_step(bench_model(dim_, STARTUP_CELLS[dim_]))
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+    except OSError:
+        pass
+    real = S.model_critical_time_step
+    S.model_critical_time_step = lambda model: dt_small
+    model = bench_model(dim_, cells_)
+    solver = S.MCASolver(model)
+    excite(solver)
+    solver.step(int(steps))
+    solver.energies()
+    peak_stepping = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    t0 = time.perf_counter()
+    real(model)
+    setup_s = time.perf_counter() - t0
+    peak_run = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    print(json.dumps({"n": model.n, "peak_stepping": peak_stepping, "peak_run": peak_run,
+                      "dt_crit_setup_s": setup_s}))
+
+
+def _slope(n: list[float], y: list[float]) -> float:
+    """Least-squares slope dy/dn."""
+    mn, my = sum(n) / len(n), sum(y) / len(y)
+    return sum((a - mn) * (b - my) for a, b in zip(n, y)) / sum((a - mn) ** 2 for a in n)
+
+
+def memory(dim: int, quick: bool, quiet: bool) -> dict:
+    """Bytes per automaton: slopes of peak RSS against N (fresh subprocesses, one thread)."""
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+    rows = [_run_child(["-c", _MEMORY_CHILD, str(dim), str(c)], env)
+            for c in MEMORY_CELLS[quick][dim]]
+    n = [r["n"] for r in rows]
+    out = {"run": _slope(n, [r["peak_run"] for r in rows]),
+           "stepping": _slope(n, [r["peak_stepping"] for r in rows]), "sizes": n,
+           "dt_crit_setup_s": [r["dt_crit_setup_s"] for r in rows]}
+    _log(f"  memory {dim}D (N = {', '.join(f'{v:,}' for v in n)}): {out['run']:.0f} B/automaton "
+         f"for a run incl. the dt_crit set-up, {out['stepping']:.0f} B/automaton stepping only",
+         quiet)
+    return out
+
+
+def process_age() -> float:
+    """Seconds since this process started (Linux /proc; else since this module's import)."""
+    try:
+        with open("/proc/self/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+        start = int(fields[19]) / os.sysconf("SC_CLK_TCK")  # field 22: starttime [ticks]
+        return time.clock_gettime(time.CLOCK_BOOTTIME) - start
+    except (OSError, ValueError, IndexError, AttributeError):
+        return time.perf_counter() - _T_IMPORT
+
+
+def startup(dim: int) -> dict:
+    """This process's start-up: from process start to the first step of a tiny model done."""
+    t0 = process_age()
+    from mca_fem.mca.solver import MCASolver
+
+    t1 = process_age()
+    model = bench_model(dim, STARTUP_CELLS[dim])
+    t2 = process_age()
+    solver = MCASolver(model)
+    t3 = process_age()
+    solver.step(1)
+    t4 = process_age()
+    return {"dim": dim, "since_process_start_s": t4, "before_imports_s": t0,
+            "import_s": t1 - t0, "build_s": t2 - t1, "solver_s": t3 - t2, "first_step_s": t4 - t3}
+
+
+def jit_and_startup(dim: int, quiet: bool) -> dict:
+    """Cold (empty NUMBA_CACHE_DIR) and warm fresh processes of ``--startup-only``."""
+    argv = ["-m", "mca_fem.cli", "bench", "mca", "--startup-only", "--json", "--dim", str(dim)]
+    with tempfile.TemporaryDirectory(prefix="mca-fem-jit-") as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        cold = _run_child(argv, env)
+        warm = _run_child(argv, env)
+    jit = cold["since_process_start_s"] - warm["since_process_start_s"]
+    _log(f"  JIT {dim}D: first step {cold['since_process_start_s']:.1f} s after process start "
+         f"with an empty cache, {warm['since_process_start_s']:.2f} s warm -> JIT {jit:.1f} s",
+         quiet)
+    return {"jit_s": jit, "cold_start_s": cold["since_process_start_s"],
+            "cached_start_s": warm["since_process_start_s"], "warm": warm}
+
+
+def lammps(cells: int, steps: int, quiet: bool) -> dict | None:
+    """LAMMPS BPM on the same 2D lattice, or None (reason printed) when it cannot run."""
+    import warnings
+
+    from mca_fem.bench.lammps_peer import lammps_unavailable_reason, run_lammps_bpm
+
+    why = lammps_unavailable_reason()
+    if why:
+        _log(f"  LAMMPS peer skipped: {why}", quiet)
+        return None
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = run_lammps_bpm(nx=cells, ny=cells, nsteps=steps)
+    for w in caught:
+        _log(f"  {w.message}", quiet)
+    return res
+
+
+# --------------------------------------------------------------------------- report
+
+
+def _target(value: float, target: float, larger: bool = True) -> str:
+    ok = value >= target if larger else value <= target
+    return f"[target {'>=' if larger else '<='} {target:g}: {'met' if ok else 'NOT met'}]"
+
+
+def _collect(args: argparse.Namespace) -> dict:
+    import numba
+
+    quick, quiet = args.quick, args.json
+    nt = numba.config.NUMBA_NUM_THREADS
+    threads = [1] if nt == 1 else [1, nt]
+    cases = [c for c in (QUICK if quick else FULL) if args.dim in (None, c.dim)]
+    res: dict = {"quick": quick, "threads": nt, "load_average_start": os.getloadavg()[0]}
+    for c in cases:
+        _log(f"{c.dim}D case{c.key or '_2d'} ({c.cells} cells):", quiet)
+        t = throughput(c, threads, BUDGET_S[quick], quiet)
+        res[f"automaton_steps_per_s{c.key}"] = t["rate_1"]
+        res[f"automaton_steps_per_s{c.key}_all_threads"] = t[f"rate_{nt}"]
+        res[f"automaton_steps_per_s{c.key}_best_block"] = t["best_1"]
+        res[f"speedup{c.key}"] = t[f"rate_{nt}"] / t["rate_1"]
+        for k in ("n", "pairs", "steps", "dt_crit_setup_s", "build_s"):
+            res[f"{k}{c.key or '_2d'}"] = t[k]
+        res[f"steps_timed{c.key or '_2d'}"] = [t[f"timed_{k}"] for k in threads]
+    for dim in sorted({c.dim for c in cases}):
+        mem = memory(dim, quick, quiet)
+        res[f"bytes_per_automaton_{dim}d"] = mem["run"]
+        res[f"bytes_per_automaton_stepping_{dim}d"] = mem["stepping"]
+        res[f"memory_sizes_{dim}d"] = mem["sizes"]
+        res[f"memory_dt_crit_setup_s_{dim}d"] = mem["dt_crit_setup_s"]
+    res["bytes_per_automaton"] = res.get("bytes_per_automaton_3d", res.get("bytes_per_automaton_2d"))
+    res["jit_dim"] = cases[0].dim  # jit_s, cached_start_s: that case; a second dim gets _3d
+    for dim in ([cases[0].dim] if quick else sorted({c.dim for c in cases})):
+        j = jit_and_startup(dim, quiet)
+        sfx = "" if dim == cases[0].dim else f"_{dim}d"
+        res[f"jit_s{sfx}"], res[f"cached_start_s{sfx}"] = j["jit_s"], j["cached_start_s"]
+        res[f"cold_start_s{sfx}"] = j["cold_start_s"]
+    two_d = next((c for c in cases if c.dim == 2), None)
+    if two_d is not None and not args.no_lammps:
+        peer = lammps(two_d.cells, two_d.steps, quiet)
+        if peer:
+            res.update(peer)
+            for style in ("spring", "rotational"):
+                res[f"ratio_bpm_{style}"] = (res["automaton_steps_per_s"]
+                                             / peer[f"lammps_bpm_{style}_steps_per_s"])
+    res["load_average_end"] = os.getloadavg()[0]
+    return res
+
+
+def _print_report(r: dict) -> None:
+    nt = r["threads"]
+    print(f"mca-fem bench mca{' --quick' if r['quick'] else ''}: figures taken on a shared "
+          f"machine (load average {r['load_average_start']:.1f} at start, "
+          f"{r['load_average_end']:.1f} at end, {os.cpu_count()} cores); one thread / {nt}")
+    for key, label in (("", "2D hex lattice"), ("_3d", "3D FCC cube"),
+                       ("_3d_large", "3D FCC cube (large)")):
+        if f"automaton_steps_per_s{key}" not in r:
+            continue
+        sk = key or "_2d"
+        one, all_ = r[f"automaton_steps_per_s{key}"], r[f"automaton_steps_per_s{key}_all_threads"]
+        timed = r["steps_timed" + sk]
+        print(f"{label}: N = {r['n' + sk]:,} automata, {r['pairs' + sk]:,} pairs, "
+              f"{r['steps' + sk]} steps (timed: {' / '.join(map(str, timed))}); dt_crit set-up "
+              f"{r['dt_crit_setup_s' + sk]:.2f} s")
+        extra = f"  {_target(one, TARGETS['automaton_steps_per_s_3d'])}" if key == "_3d" else ""
+        print(f"  1 thread : {one / 1e6:8.3f} M automaton-steps/s{extra}")
+        print(f"  {nt} threads: {all_ / 1e6:8.3f} M automaton-steps/s, speed-up "
+              f"{r['speedup' + key]:.2f}x  {_target(r['speedup' + key], TARGETS['speedup'])}")
+    if "lammps_bpm_spring_steps_per_s" in r:
+        print(f"LAMMPS BPM (same 2D lattice, 1 core): bpm/spring "
+              f"{r['lammps_bpm_spring_steps_per_s'] / 1e6:.3f} M, bpm/rotational "
+              f"{r['lammps_bpm_rotational_steps_per_s'] / 1e6:.3f} M atom-steps/s")
+        print(f"  ours / bpm/rotational = {r['ratio_bpm_rotational']:.2f}  "
+              f"{_target(r['ratio_bpm_rotational'], TARGETS['ratio_bpm_rotational'])}")
+        print(f"  ours / bpm/spring     = {r['ratio_bpm_spring']:.2f}  "
+              f"{_target(r['ratio_bpm_spring'], TARGETS['ratio_bpm_spring'])}")
+    for dim in (2, 3):
+        if f"bytes_per_automaton_{dim}d" in r:
+            run, step = r[f"bytes_per_automaton_{dim}d"], r[f"bytes_per_automaton_stepping_{dim}d"]
+            tgt = f"  {_target(run, TARGETS['bytes_per_automaton_3d'], False)}" if dim == 3 else ""
+            print(f"memory {dim}D: {run:,.0f} B/automaton (peak RSS slope, run incl. dt_crit "
+                  f"set-up){tgt}; {step:,.0f} B/automaton stepping only")
+    for sfx, label in (("", f"{r['jit_dim']}D"), ("_3d", "3D")):
+        if f"jit_s{sfx}" in r:
+            print(f"JIT ({label}): {r[f'jit_s{sfx}']:.1f} s (cold start {r[f'cold_start_s{sfx}']:.1f}"
+                  f" s); warm start-up to the first step {r[f'cached_start_s{sfx}']:.2f} s  "
+                  f"{_target(r[f'cached_start_s{sfx}'], TARGETS['cached_start_s'], False)}")
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``mca-fem bench mca``."""
+    parser.add_argument("--dim", type=int, choices=(2, 3), default=None,
+                        help="run only the 2D lattice or only the 3D cubes (default both)")
+    parser.add_argument("--quick", action="store_true",
+                        help="small sizes and few steps (CI: <= ~60 s on 2 cores)")
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON object (progress goes to stderr)")
+    parser.add_argument("--startup-only", action="store_true",
+                        help="only time this process from its start to the first step of a tiny "
+                             "model (kernels from the Numba cache when warm)")
+    parser.add_argument("--no-lammps", action="store_true", help="skip the LAMMPS BPM peer")
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run ``mca-fem bench mca``; returns the exit code."""
+    if args.startup_only:
+        r = startup(args.dim or 2)
+        print(json.dumps(r) if args.json else
+              f"start-up ({r['dim']}D): first step done {r['since_process_start_s']:.2f} s after "
+              f"process start (imports {r['import_s']:.2f} s, model {r['build_s']:.2f} s, solver "
+              f"{r['solver_s']:.2f} s, first step {r['first_step_s']:.2f} s)")
+        return 0
+    r = _collect(args)
+    if args.json:
+        print(json.dumps(r))
+    else:
+        _print_report(r)
+    return 0
