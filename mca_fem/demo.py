@@ -26,8 +26,6 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from mca_fem.materials import Material
 
 __all__ = ["DemoParams", "glass", "notched_plate", "broken_pairs", "check_output_folder",
@@ -125,7 +123,7 @@ def notched_plate(p: DemoParams, checkpoint_dir: str | Path | None = None):
     from mca_fem.mca.solver import MCASolver
 
     t0 = time.perf_counter()
-    lo, hi = np.array([0.0, 0.0]), np.array([p.width, p.height])
+    lo, hi = [0.0, 0.0], [p.width, p.height]
     yc = 0.5 * p.height
     notch = pk.box([-1.0, yc - p.notch_half_width], [p.notch_length, yc + p.notch_half_width])
     plate = pk.fill_region("hex", p.radius, pk.difference(pk.box(lo, hi), notch), lo, hi)
@@ -144,7 +142,7 @@ def broken_pairs(solver) -> int:
     """Number of initial bonds that are no longer linked."""
     from mca_fem.mca import params as P
 
-    linked_sides = int(np.count_nonzero(solver.state.st == P.LINKED))
+    linked_sides = int((solver.state.st == P.LINKED).sum())
     return int(solver.model.bonds.shape[0] - linked_sides // 2)
 
 
@@ -286,6 +284,8 @@ def run_demo(out: str | Path, params: DemoParams | None = None, progress: bool =
         progress: show the live progress bar.
         overwrite: replace a previous demo output in ``out``.
     """
+    import numpy as np
+
     from mca_fem.io.atomic import atomic_write_text
     from mca_fem.io.automata import AutomataSeries
     from mca_fem.io.energy import EnergyLog
@@ -302,7 +302,8 @@ def run_demo(out: str | Path, params: DemoParams | None = None, progress: bool =
     nb, frags = broken_pairs(solver), solver.fragments()
     n_frag = int(frags.max()) + 1
     plot_damage(solver.state.x, solver.damage(), solver.model.rad, out / "damage.png",
-                title=f"Notched glass plate in tension: damage at t = {solver.state.t * 1e6:.1f} µs",
+                title=f"Notched glass plate in tension: damage at t = "
+                      f"{solver.state.t * 1e6:.1f} µs",
                 subtitle=f"{solver.model.n} automata (r = {p.radius * 1e3:g} mm), {nb} broken "
                          f"pairs, {n_frag} fragment(s), grips at ±{p.pull_speed:g} m/s")
     plot_energy(log.as_arrays(), out / "energy.png", energy_unit="J/m",
@@ -325,7 +326,7 @@ def run_demo(out: str | Path, params: DemoParams | None = None, progress: bool =
         "residual_over_input": relative_residual(book),
         "broken_pairs": nb,
         "fragments": n_frag,
-        "fragments_over_10_automata": int(np.count_nonzero(np.bincount(frags) >= 10)),
+        "fragments_over_10_automata": int((np.bincount(frags) >= 10).sum()),
         "first_break": run["first_break"],
         "notch_tip_m": list(p.notch_tip),
         "vtu_frames": len(series.entries),
@@ -372,11 +373,12 @@ def main(args: argparse.Namespace) -> int:
     print(f"done: {s['steps']} steps to t = {s['end_time_s'] * 1e6:.2f} µs in {s['wall_s']:.1f} s "
           f"({s['steps_per_s']:.0f} steps/s; JIT / kernel load {s['jit_s']:.1f} s, set-up "
           f"{s['setup_s']:.1f} s)")
+    fb = s["first_break"]
+    where = (f"t = {fb['time'] * 1e6:.2f} µs at (x, y) = ({fb['x'] * 1e3:.2f}, "
+             f"{fb['y'] * 1e3:.2f}) mm" if fb else "never")
     print(f"  {s['automata']} automata, {s['broken_pairs']} broken pairs, {s['fragments']} "
-          f"fragment(s); first break at t = "
-          + (f"{s['first_break']['time'] * 1e6:.2f} µs, (x, y) = ({s['first_break']['x'] * 1e3:.2f},"
-             f" {s['first_break']['y'] * 1e3:.2f}) mm" if s["first_break"] else "never")
-          + f" (notch tip ({p.notch_tip[0] * 1e3:g}, {p.notch_tip[1] * 1e3:g}) mm)")
+          f"fragment(s); first break {where} (notch tip ({p.notch_tip[0] * 1e3:g}, "
+          f"{p.notch_tip[1] * 1e3:g}) mm)")
     print(f"  energy [J/m]: grip work {e['boundary']:.4e}, kinetic {e['kinetic']:.4e}, elastic "
           f"{e['elastic']:.4e}, broken {e['broken']:.4e}, friction {e['friction']:.4e}, residual "
           f"{e['residual']:+.2e} ({100 * s['residual_over_input']:+.3f} % of the input)")

@@ -57,9 +57,9 @@ class Case:
 
 
 FULL = [Case("", 2, 200, 1000), Case("_3d", 3, 11, 1000), Case("_3d_large", 3, 30, 200)]
-QUICK = [Case("", 2, 40, 200), Case("_3d", 3, 6, 200), Case("_3d_large", 3, 10, 100)]
-MEMORY_CELLS = {False: {2: (50, 100, 150), 3: (12, 18, 24)}, True: {2: (30, 60), 3: (6, 10)}}
-BUDGET_S = {False: 90.0, True: 4.0}  # wall-time cap of one timing run [s]
+QUICK = [Case("", 2, 40, 200), Case("_3d", 3, 6, 200)]  # the large cube: same code path
+MEMORY_CELLS = {False: {2: (50, 100, 150), 3: (12, 18, 24)}, True: {2: (30, 60), 3: (6, 12)}}
+BUDGET_S = {False: 90.0, True: 3.0}  # wall-time cap of one timing run [s]
 STARTUP_CELLS = {2: 10, 3: 3}  # the tiny model of --startup-only
 
 
@@ -192,7 +192,8 @@ def _run_child(argv: list[str], env: dict[str, str] | None = None, timeout: floa
     return json.loads(lines[-1])
 
 
-_MEMORY_CHILD = "import sys; from mca_fem.bench.mca import memory_child; memory_child(*sys.argv[1:])"
+_MEMORY_CHILD = ("import sys; from mca_fem.bench.mca import memory_child; "
+                 "memory_child(*sys.argv[1:])")
 
 
 def memory_child(dim: str, cells: str, steps: str = "20") -> None:
@@ -202,20 +203,14 @@ def memory_child(dim: str, cells: str, steps: str = "20") -> None:
     reset (``/proc/self/clear_refs``, Linux; the loading peak would otherwise hide small
     models). Stepping first, with ``dt_crit`` taken from the tiny model (the eigen-solve of the
     big model is skipped by substituting that value), then the big model's real ``dt_crit``
-    set-up: peak RSS after each stage (``ru_maxrss``, kB -> bytes).
+    set-up: peak RSS after each stage (:func:`peak_rss`).
     """
-    import resource
-
     import mca_fem.mca.solver as S
 
     dim_, cells_ = int(dim), int(cells)
     _warm_kernels(dim_)
     dt_small = S.model_critical_time_step(bench_model(dim_, STARTUP_CELLS[dim_]))
-    try:
-        with open("/proc/self/clear_refs", "w") as fh:
-            fh.write("5")
-    except OSError:
-        pass
+    _reset_peak_rss()
     real = S.model_critical_time_step
     S.model_critical_time_step = lambda model: dt_small
     model = bench_model(dim_, cells_)
@@ -223,13 +218,47 @@ def memory_child(dim: str, cells: str, steps: str = "20") -> None:
     excite(solver)
     solver.step(int(steps))
     solver.energies()
-    peak_stepping = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    peak_stepping = peak_rss()
     t0 = time.perf_counter()
     real(model)
     setup_s = time.perf_counter() - t0
-    peak_run = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    peak_run = peak_rss()
     print(json.dumps({"n": model.n, "peak_stepping": peak_stepping, "peak_run": peak_run,
                       "dt_crit_setup_s": setup_s}))
+
+
+def peak_rss() -> int:
+    """Peak resident set size of this process [bytes].
+
+    ``VmHWM`` of ``/proc/self/status`` where available: ``getrusage(RUSAGE_SELF).ru_maxrss``
+    is the same figure on Linux, except that a child started by fork + exec inherits the
+    parent's RSS at the fork in it (a 250 MB benchmark parent would hide a small model).
+    """
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def _reset_peak_rss() -> None:
+    """Return freed heap to the OS (glibc ``malloc_trim``) and reset the peak-RSS mark, so that
+    a model's memory is not absorbed by memory already resident; no-op where unsupported."""
+    import ctypes
+    import gc
+
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+    except (OSError, AttributeError):
+        pass
 
 
 def _slope(n: list[float], y: list[float]) -> float:
@@ -239,8 +268,13 @@ def _slope(n: list[float], y: list[float]) -> float:
 
 
 def memory(dim: int, quick: bool, quiet: bool) -> dict:
-    """Bytes per automaton: slopes of peak RSS against N (fresh subprocesses, one thread)."""
-    env = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+    """Bytes per automaton: slopes of peak RSS against N (fresh subprocesses, one thread).
+
+    glibc's fixed mmap threshold (``MALLOC_MMAP_THRESHOLD_``, no dynamic raise) makes every
+    large array its own mapping, returned to the system when freed: the peak then follows the
+    arrays alive, not what the heap happened to keep.
+    """
+    env = {**os.environ, "NUMBA_NUM_THREADS": "1", "MALLOC_MMAP_THRESHOLD_": "131072"}
     rows = [_run_child(["-c", _MEMORY_CHILD, str(dim), str(c)], env)
             for c in MEMORY_CELLS[quick][dim]]
     n = [r["n"] for r in rows]
@@ -321,87 +355,133 @@ def _target(value: float, target: float, larger: bool = True) -> str:
     return f"[target {'>=' if larger else '<='} {target:g}: {'met' if ok else 'NOT met'}]"
 
 
-def _collect(args: argparse.Namespace) -> dict:
-    import numba
+LABELS = {"": "2D hex lattice", "_3d": "3D FCC cube", "_3d_large": "3D FCC cube (large)"}
 
-    quick, quiet = args.quick, args.json
-    nt = numba.config.NUMBA_NUM_THREADS
-    threads = [1] if nt == 1 else [1, nt]
-    cases = [c for c in (QUICK if quick else FULL) if args.dim in (None, c.dim)]
-    res: dict = {"quick": quick, "threads": nt, "load_average_start": os.getloadavg()[0]}
+
+def _throughput_figures(res: dict, cases: list[Case], threads: list[int], quiet: bool) -> None:
     for c in cases:
-        _log(f"{c.dim}D case{c.key or '_2d'} ({c.cells} cells):", quiet)
-        t = throughput(c, threads, BUDGET_S[quick], quiet)
+        _log(f"{LABELS[c.key]} ({c.cells} cells per side):", quiet)
+        t = throughput(c, threads, BUDGET_S[res["quick"]], quiet)
+        sk, nt = c.key or "_2d", threads[-1]
         res[f"automaton_steps_per_s{c.key}"] = t["rate_1"]
         res[f"automaton_steps_per_s{c.key}_all_threads"] = t[f"rate_{nt}"]
         res[f"automaton_steps_per_s{c.key}_best_block"] = t["best_1"]
         res[f"speedup{c.key}"] = t[f"rate_{nt}"] / t["rate_1"]
         for k in ("n", "pairs", "steps", "dt_crit_setup_s", "build_s"):
-            res[f"{k}{c.key or '_2d'}"] = t[k]
-        res[f"steps_timed{c.key or '_2d'}"] = [t[f"timed_{k}"] for k in threads]
-    for dim in sorted({c.dim for c in cases}):
-        mem = memory(dim, quick, quiet)
+            res[f"{k}{sk}"] = t[k]
+        res[f"steps_timed{sk}"] = [t[f"timed_{k}"] for k in threads]
+
+
+def _memory_figures(res: dict, dims: list[int], quiet: bool) -> None:
+    for dim in dims:
+        mem = memory(dim, res["quick"], quiet)
         res[f"bytes_per_automaton_{dim}d"] = mem["run"]
         res[f"bytes_per_automaton_stepping_{dim}d"] = mem["stepping"]
         res[f"memory_sizes_{dim}d"] = mem["sizes"]
         res[f"memory_dt_crit_setup_s_{dim}d"] = mem["dt_crit_setup_s"]
-    res["bytes_per_automaton"] = res.get("bytes_per_automaton_3d", res.get("bytes_per_automaton_2d"))
-    res["jit_dim"] = cases[0].dim  # jit_s, cached_start_s: that case; a second dim gets _3d
-    for dim in ([cases[0].dim] if quick else sorted({c.dim for c in cases})):
+    res["bytes_per_automaton"] = res.get("bytes_per_automaton_3d",
+                                         res.get("bytes_per_automaton_2d"))
+
+
+def _jit_figures(res: dict, dims: list[int], quiet: bool) -> None:
+    res["jit_dim"] = dims[0]  # jit_s, cached_start_s are that dimension's; the other gets _3d
+    for dim in dims[:1] if res["quick"] else dims:
         j = jit_and_startup(dim, quiet)
-        sfx = "" if dim == cases[0].dim else f"_{dim}d"
+        sfx = "" if dim == dims[0] else f"_{dim}d"
         res[f"jit_s{sfx}"], res[f"cached_start_s{sfx}"] = j["jit_s"], j["cached_start_s"]
         res[f"cold_start_s{sfx}"] = j["cold_start_s"]
-    two_d = next((c for c in cases if c.dim == 2), None)
-    if two_d is not None and not args.no_lammps:
-        peer = lammps(two_d.cells, two_d.steps, quiet)
-        if peer:
-            res.update(peer)
-            for style in ("spring", "rotational"):
-                res[f"ratio_bpm_{style}"] = (res["automaton_steps_per_s"]
-                                             / peer[f"lammps_bpm_{style}_steps_per_s"])
+
+
+def _peer_figures(res: dict, case: Case, quiet: bool) -> None:
+    peer = lammps(case.cells, case.steps, quiet)
+    if peer:
+        res.update(peer)
+        for style in ("spring", "rotational"):
+            res[f"ratio_bpm_{style}"] = (res["automaton_steps_per_s"]
+                                         / peer[f"lammps_bpm_{style}_steps_per_s"])
+
+
+def collect(dim: int | None = None, quick: bool = False, peer: bool = True,
+            quiet: bool = False) -> dict:
+    """Run the benchmark; returns the figures (the ``--json`` object).
+
+    Args:
+        dim: 2 or 3 to run only those cases, None for all.
+        quick: the reduced sizes (CI).
+        peer: run LAMMPS BPM beside the 2D case when it is installed.
+        quiet: no progress lines on stderr.
+    """
+    import numba
+
+    if dim not in (None, 2, 3):
+        raise ValueError(f"dim must be 2, 3 or None, got {dim!r}")
+    nt = numba.config.NUMBA_NUM_THREADS
+    threads = [1] if nt == 1 else [1, nt]
+    cases = [c for c in (QUICK if quick else FULL) if dim in (None, c.dim)]
+    dims = sorted({c.dim for c in cases})
+    res: dict = {"quick": quick, "threads": nt, "load_average_start": os.getloadavg()[0]}
+    _throughput_figures(res, cases, threads, quiet)
+    _memory_figures(res, dims, quiet)
+    _jit_figures(res, dims, quiet)
+    if peer and 2 in dims:
+        _peer_figures(res, cases[0], quiet)
     res["load_average_end"] = os.getloadavg()[0]
     return res
 
 
-def _print_report(r: dict) -> None:
+def _print_cases(r: dict) -> None:
     nt = r["threads"]
-    print(f"mca-fem bench mca{' --quick' if r['quick'] else ''}: figures taken on a shared "
-          f"machine (load average {r['load_average_start']:.1f} at start, "
-          f"{r['load_average_end']:.1f} at end, {os.cpu_count()} cores); one thread / {nt}")
-    for key, label in (("", "2D hex lattice"), ("_3d", "3D FCC cube"),
-                       ("_3d_large", "3D FCC cube (large)")):
+    for key, label in LABELS.items():
         if f"automaton_steps_per_s{key}" not in r:
             continue
         sk = key or "_2d"
         one, all_ = r[f"automaton_steps_per_s{key}"], r[f"automaton_steps_per_s{key}_all_threads"]
-        timed = r["steps_timed" + sk]
+        timed = " / ".join(map(str, r["steps_timed" + sk]))
         print(f"{label}: N = {r['n' + sk]:,} automata, {r['pairs' + sk]:,} pairs, "
-              f"{r['steps' + sk]} steps (timed: {' / '.join(map(str, timed))}); dt_crit set-up "
+              f"{r['steps' + sk]} steps (timed: {timed}); dt_crit set-up "
               f"{r['dt_crit_setup_s' + sk]:.2f} s")
         extra = f"  {_target(one, TARGETS['automaton_steps_per_s_3d'])}" if key == "_3d" else ""
         print(f"  1 thread : {one / 1e6:8.3f} M automaton-steps/s{extra}")
         print(f"  {nt} threads: {all_ / 1e6:8.3f} M automaton-steps/s, speed-up "
               f"{r['speedup' + key]:.2f}x  {_target(r['speedup' + key], TARGETS['speedup'])}")
-    if "lammps_bpm_spring_steps_per_s" in r:
-        print(f"LAMMPS BPM (same 2D lattice, 1 core): bpm/spring "
-              f"{r['lammps_bpm_spring_steps_per_s'] / 1e6:.3f} M, bpm/rotational "
-              f"{r['lammps_bpm_rotational_steps_per_s'] / 1e6:.3f} M atom-steps/s")
-        print(f"  ours / bpm/rotational = {r['ratio_bpm_rotational']:.2f}  "
-              f"{_target(r['ratio_bpm_rotational'], TARGETS['ratio_bpm_rotational'])}")
-        print(f"  ours / bpm/spring     = {r['ratio_bpm_spring']:.2f}  "
-              f"{_target(r['ratio_bpm_spring'], TARGETS['ratio_bpm_spring'])}")
+
+
+def _print_peer(r: dict) -> None:
+    if "lammps_bpm_spring_steps_per_s" not in r:
+        return
+    print(f"LAMMPS BPM (same 2D lattice, 1 core): bpm/spring "
+          f"{r['lammps_bpm_spring_steps_per_s'] / 1e6:.3f} M, bpm/rotational "
+          f"{r['lammps_bpm_rotational_steps_per_s'] / 1e6:.3f} M atom-steps/s")
+    for style in ("rotational", "spring"):
+        ratio = r[f"ratio_bpm_{style}"]
+        print(f"  ours (1 thread) / bpm/{style} = {ratio:.2f}  "
+              f"{_target(ratio, TARGETS[f'ratio_bpm_{style}'])}")
+
+
+def _print_memory_jit(r: dict) -> None:
     for dim in (2, 3):
-        if f"bytes_per_automaton_{dim}d" in r:
-            run, step = r[f"bytes_per_automaton_{dim}d"], r[f"bytes_per_automaton_stepping_{dim}d"]
-            tgt = f"  {_target(run, TARGETS['bytes_per_automaton_3d'], False)}" if dim == 3 else ""
-            print(f"memory {dim}D: {run:,.0f} B/automaton (peak RSS slope, run incl. dt_crit "
-                  f"set-up){tgt}; {step:,.0f} B/automaton stepping only")
+        if f"bytes_per_automaton_{dim}d" not in r:
+            continue
+        run, step = r[f"bytes_per_automaton_{dim}d"], r[f"bytes_per_automaton_stepping_{dim}d"]
+        tgt = f"  {_target(run, TARGETS['bytes_per_automaton_3d'], False)}" if dim == 3 else ""
+        print(f"memory {dim}D: {run:,.0f} B/automaton (peak RSS slope, run incl. dt_crit "
+              f"set-up){tgt}; {step:,.0f} B/automaton stepping only")
     for sfx, label in (("", f"{r['jit_dim']}D"), ("_3d", "3D")):
         if f"jit_s{sfx}" in r:
-            print(f"JIT ({label}): {r[f'jit_s{sfx}']:.1f} s (cold start {r[f'cold_start_s{sfx}']:.1f}"
-                  f" s); warm start-up to the first step {r[f'cached_start_s{sfx}']:.2f} s  "
-                  f"{_target(r[f'cached_start_s{sfx}'], TARGETS['cached_start_s'], False)}")
+            warm, cold = r[f"cached_start_s{sfx}"], r[f"cold_start_s{sfx}"]
+            print(f"JIT ({label}): {r[f'jit_s{sfx}']:.1f} s (cold start {cold:.1f} s); warm "
+                  f"start-up to the first step {warm:.2f} s  "
+                  f"{_target(warm, TARGETS['cached_start_s'], False)}")
+
+
+def print_report(r: dict) -> None:
+    """Human-readable figures of :func:`collect` with the targets beside them."""
+    print(f"mca-fem bench mca{' --quick' if r['quick'] else ''}: figures taken on a shared "
+          f"machine (load average {r['load_average_start']:.1f} at start, "
+          f"{r['load_average_end']:.1f} at end, {os.cpu_count()} cores)")
+    _print_cases(r)
+    _print_peer(r)
+    _print_memory_jit(r)
 
 
 # --------------------------------------------------------------------------- command line
@@ -430,9 +510,9 @@ def main(args: argparse.Namespace) -> int:
               f"process start (imports {r['import_s']:.2f} s, model {r['build_s']:.2f} s, solver "
               f"{r['solver_s']:.2f} s, first step {r['first_step_s']:.2f} s)")
         return 0
-    r = _collect(args)
+    r = collect(args.dim, args.quick, peer=not args.no_lammps, quiet=args.json)
     if args.json:
         print(json.dumps(r))
     else:
-        _print_report(r)
+        print_report(r)
     return 0

@@ -62,15 +62,14 @@ class Energies:
     """Energy accounts [J] at the half step t_{n+1/2} (totals over all ranks).
 
     ``half_step`` is the scheme's conserved energy; ``balance`` = half_step + absorbed −
-    external_work − support_work (constant to round-off for linear models).
+    external_work − support_work (constant to round-off for linear models). Full-step kinetic
+    and strain energies: :meth:`ExplicitSolver.full_step_energies` and the history.
     """
 
     half_step: float = 0.0
     external_work: float = 0.0
     support_work: float = 0.0
     absorbed: float = 0.0
-    kinetic: float = 0.0  # full-step ½ v_n M v_n
-    strain: float = 0.0  # full-step ½ u_n K u_n
 
     @property
     def balance(self) -> float:
@@ -152,6 +151,19 @@ class ExplicitSolver:
             eta += stable.max_damping_rate(self.bcs.dashpot, self.m)
         return stable.critical_dt(omega, eta)
 
+    def reassemble(self) -> None:
+        """Rebuild K, the lumped mass and Δt_crit after ``model.alpha`` (or the mesh) changed;
+        the state is kept, the step is re-checked against the new limit."""
+        self.K.destroy()
+        self.K = self.model.assemble_stiffness()
+        self.m = self.model.lumped_mass()
+        self.minv = self.m.copy()
+        self.minv.reciprocal()
+        self._w.extras.pop("m_local", None)
+        self.dt_crit = self.critical_dt()
+        self.dt = self._check_dt(self.dt)
+        self._acceleration(self.state.t, self._w.v_prev)
+
     def _check_dt(self, dt: float | None) -> float:
         safe = self.safety * self.dt_crit
         if dt is None:
@@ -196,7 +208,7 @@ class ExplicitSolver:
         kin, strain = self._kinetic(v), 0.5 * w.ku.dot(u)
         # E_{-1/2} = ½ v_{-1/2} M v_{-1/2} + ½ u_{-1} K u_0 with u_{-1} = u_0 - Δt v_{-1/2}
         e_half = self._kinetic(w.v_prev) + strain - 0.5 * self.dt * w.ku.dot(w.v_prev)
-        self.energies = Energies(half_step=e_half, kinetic=kin, strain=strain)
+        self.energies = Energies(half_step=e_half)
         self._e0 = kin + strain
         self.history = [self._row(s.t)]
 
@@ -372,6 +384,11 @@ class ExplicitSolver:
         e = self.energies
         kin, strain = self.full_step_energies()
         return (t, kin, strain, e.half_step, e.external_work, e.support_work, e.absorbed)
+
+    def energy_table(self) -> dict[str, np.ndarray]:
+        """The recorded energy history as columns [s or J] (see ``HISTORY_COLUMNS``)."""
+        h = np.array(self.history, dtype=float).reshape(-1, len(self.HISTORY_COLUMNS))
+        return {name: h[:, k] for k, name in enumerate(self.HISTORY_COLUMNS)}
 
     HISTORY_COLUMNS = ("t", "kinetic", "strain", "half_step", "external_work", "support_work",
                        "absorbed")

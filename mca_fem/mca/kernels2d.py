@@ -108,7 +108,10 @@ def update_sides(
             dth_j = th[j] - th_prev[j]
             dl = r * dphi - qi * dth_i - qj * dth_j
             Gj = mat[mid[j], P.G]
-            kt = 2.0 * Gi * Gj / (qj * Gi + qi * Gj)  # traction per unit slip [Pa/m]
+            # traction per unit slip [Pa/m] on the reference arms, so that the stored energy
+            # area r0 tau^2 / (8G) changes by exactly the work of the mean traction on the slip
+            q0i = r0[k] * rad[i] / (rad[i] + rad[j])
+            kt = 2.0 * Gi * Gj / ((r0[k] - q0i) * Gi + q0i * Gj)
             t_new = tau[k] + kt * dl
             m_new = mom[k] + km * (dth_j - dth_i)
             g = 2.0 * Gi * (e - epl[k])

@@ -177,7 +177,10 @@ def update_sides(
             lz -= ln * nz
             psi = 0.5 * (_twist(iw, ix, iy, iz, nx, ny, nz) + _twist(jw, jx, jy, jz, nx, ny, nz))
             Gj = mat[mid[j], P.G]
-            kt = 2.0 * Gi * Gj / (qj * Gi + qi * Gj)
+            # traction per unit slip [Pa/m] on the reference arms, so that the stored energy
+            # area r0 tau^2 / (8G) changes by exactly the work of the mean traction on the slip
+            q0i = r0[k] * rad[i] / (rad[i] + rad[j])
+            kt = 2.0 * Gi * Gj / ((r0[k] - q0i) * Gi + q0i * Gj)
             tx, ty, tz = _carry(tau[k, 0], tau[k, 1], tau[k, 2], px, py, pz, nx, ny, nz, psi, True)
             tx += kt * lx
             ty += kt * ly

@@ -255,13 +255,25 @@ class MCASolver:
 
         A break at t_{n+1} is taken as symmetric in time: the closing kick of step n uses the
         forces with the pair linked, the opening kick of step n+1 those without it (either
-        choice alone leaves a one-sided O(F v dt) error in the energy book per break)."""
+        choice alone leaves a one-sided O(F v dt) error in the energy book per break).
+
+        The half-step kinetic energy ``1/2 M (v_n^2 - h^2 a_n^2)`` (h = dt/2) depends on the
+        forces, so a break also changes it by ``h^2/2 sum (|F_after|^2 - |F_before|^2)/M`` (up to
+        0.6 of the released energy for a pair mode at 0.8 dt_crit); that change is booked with
+        the released energy, which closes the book to round-off for an isolated break."""
         s, m, k = self.state, self.model, self.k
         cap, area, n_c = m.capacity, m.packing.contact_area, m.packing.n_c
+        f_pre, t_pre = s.f.copy(), s.trq.copy()
         k.mean_strain(s.x, s.nbr, s.st, s.r0, cap, n_c, s.ebar)
         k.pair_forces(s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.tau,
                       s.mom, s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip,
                       False)
+        h2 = 0.25 * self.dt * self.dt
+        n = m.n
+        da = ((s.f**2).sum(axis=1) - (f_pre**2).sum(axis=1)) * self._inv_m
+        da += ((s.trq**2).reshape(n, -1).sum(axis=1)
+               - (t_pre**2).reshape(n, -1).sum(axis=1)) * self._inv_j
+        s.w_broken += np.where(self._bc_of < 0, 0.5 * h2 * da, 0.0)
 
     def _bcs(self, t: float, moved: bool) -> None:
         if self._bc_idx.size == 0:

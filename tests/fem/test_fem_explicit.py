@@ -261,3 +261,20 @@ def test_von_mises_uniaxial(plane):
         expect = 2 * STEEL.G * eps  # |σxx − σyy| with σyy = σzz = λ ε
     vm = model.von_mises(u)
     assert np.allclose(vm.x.array, expect, rtol=1e-10)
+
+
+def test_reassemble_after_alpha_change():
+    """Halving α everywhere halves every lumped mass and K entry: Δt_crit is unchanged
+    (1e-6 relative: ω² = K/M is invariant) and the half-step energy of the same initial
+    velocity halves (1e-12)."""
+    model = _rect(h=0.1)
+    s = ExplicitSolver(model, [bcs.Fixed("left")])
+    v0 = _random_v(s)
+    s.set_initial(v0=v0)
+    e_full, dt_full = s.energies.half_step, s.dt_crit
+    model.alpha.x.array[:] = 0.5
+    s.reassemble()
+    s.set_initial(v0=v0)
+    assert rel(s.dt_crit, dt_full) < 1e-6
+    assert rel(s.energies.half_step, 0.5 * e_full) < 1e-12
+    assert set(s.energy_table()) >= {"t", "kinetic", "strain", "external_work", "absorbed"}

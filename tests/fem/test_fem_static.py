@@ -48,7 +48,7 @@ def _mms_errors(degree: int, ns=(8, 16, 32), solver="cg-gamg"):
 def test_manufactured_solution_rate(degree, rate):
     """L2 error of a manufactured smooth field (Dirichlet on all sides, body force
     -div σ(u_ex)) falls as h^(p+1): fitted rate within 0.1 of 2 (P1) / 3 (P2) on h = 1/8..1/32
-    (measured 1.98 / 3.00)."""
+    (measured 1.96 / 3.01)."""
     hs, errs = _mms_errors(degree)
     fitted = np.polyfit(np.log(hs), np.log(errs), 1)[0]
     assert abs(fitted - rate) < 0.1, (fitted, errs)
@@ -84,17 +84,19 @@ def timoshenko_field(P, L, D, E, nu):
     return u, tip
 
 
-def test_cantilever_timoshenko():
-    """Plane-stress cantilever L/D = 20, P2, h = D/4: tip deflection within 2 % of Timoshenko
-    PL³/3EI + (4+5ν)PD²L/24EI (measured 1.6e-6). Clamp model: the exact Timoshenko–Goodier
-    displacement imposed on x = 0; the tip carries the exact parabolic shear traction."""
+@pytest.mark.parametrize("degree,cells_across", [(2, 4), (1, 32)])
+def test_cantilever_timoshenko(degree, cells_across):
+    """Plane-stress cantilever L/D = 20 (P2 with h = D/4, refined P1 with h = D/32): tip
+    deflection within 2 % of Timoshenko PL³/3EI + (4+5ν)PD²L/24EI (measured P2 1.6e-6,
+    P1 −0.34 %). Clamp model: the exact Timoshenko–Goodier displacement imposed on x = 0; the
+    tip carries the exact parabolic shear traction."""
     from mca_fem.fem.probe import PointProbe
 
     mat = Material(E=200e9, nu=0.3, rho=7800.0)
     L, D, P = 20.0, 1.0, 1e3
     uex, tip = timoshenko_field(P, L, D, mat.E, mat.nu)
-    geo = load(meshes.cantilever(L, D, D / 4))
-    model = ElasticModel.create(geo, mat, plane="stress", degree=2)
+    geo = load(meshes.cantilever(L, D, D / cells_across))
+    model = ElasticModel.create(geo, mat, plane="stress", degree=degree)
     trac = lambda x: model.sigma(uex(x)) * ufl.as_vector([1.0, 0.0])  # noqa: E731
     u = solve_static(model, [bcs.Displacement("clamp", uex), bcs.Traction("tip", trac)])
     pts = np.array([[L, 0.0, 0.0]]) if _owns(model, [L, 0.0]) else np.zeros((0, 3))
@@ -130,13 +132,16 @@ def peak_sxx(model, u) -> float:
     return model.mesh.comm.allreduce(float(np.max(s.x.array)), op=MPI.MAX)
 
 
-def test_strip_with_hole_howland():
-    """Quarter strip W = 1, length 4W, hole d/W = 0.2, P2 graded to d/40 at the hole, remote
-    tension σ0: peak hoop stress / σ0 within 3 % of Howland's 3.14 (measured 3.13)."""
-    W, d = 1.0, 0.2
+@pytest.mark.parametrize("d_over_w,howland", [(0.2, 3.14), (0.1, 3.03)])
+def test_strip_with_hole_howland(d_over_w, howland):
+    """Quarter strip W = 1, length 4W, central hole d/W = 0.2 (0.1), P2 graded to d/40 at the
+    hole, remote (gross) tension σ0: peak hoop stress / σ0 within 3 % of Howland's 3.14 (3.03)
+    (measured 3.156, +0.5 % (3.038, +0.3 %))."""
+    W = 1.0
+    d = d_over_w * W
     geo = load(meshes.strip_with_hole(W, 4 * W, d, h=0.1, h_hole=d / 40))
     model = ElasticModel.create(geo, UNIT, plane="stress", degree=2)
     u = solve_static(model, [bcs.Fixed("symmetry_x", (0,)), bcs.Fixed("symmetry_y", (1,)),
                              bcs.Traction("right", [1.0, 0.0])])
     scf = peak_sxx(model, u)
-    assert rel(scf, 3.14) < 0.03, scf
+    assert rel(scf, howland) < 0.03, scf

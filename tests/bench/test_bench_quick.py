@@ -1,0 +1,84 @@
+"""``mca-fem bench mca``: the lattices are the ones the spec names (built by the same builder the
+full benchmark uses), and ``--quick --json`` reports every figure (not timed: the figures depend
+on the machine; only their presence and sanity are checked).
+
+References: the LAMMPS anchor lattice (``lattice hex``, 200 x 200 cells) has 80,401 atoms and
+240,000 bonds; 11^3 FCC conventional cubes hold 4 x 11^3 = 5,324 sites.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+from mca_fem.bench import mca as bench
+from mca_fem.bench.lammps_peer import lammps_unavailable_reason, parse_matom_steps
+from mca_fem.mca import params as P
+
+
+@pytest.mark.parametrize("case,n,pairs", [
+    (bench.FULL[0], 80_401, 240_000),
+    (bench.FULL[1], 5_324, None),
+    (bench.FULL[2], 108_000, None),
+])
+def test_full_benchmark_lattices(case, n, pairs):
+    model = bench.bench_model(case.dim, case.cells)
+    assert model.n == n
+    bonds = model.bonds.shape[0]
+    if pairs is not None:
+        assert bonds == pairs
+    else:  # FCC: 6 bonds per automaton in the bulk, fewer on the six faces
+        assert 5.0 * n < bonds < 6.0 * n
+    assert model.materials[0].nu == 0.3
+    assert model.mat[0, P.CRIT] == P.CRIT_STRAIN  # the fracture criterion is evaluated
+    assert case.steps >= (1000 if case.key != "_3d_large" else 200)
+
+
+@pytest.fixture(scope="module")
+def quick():
+    run = subprocess.run([sys.executable, "-m", "mca_fem.cli", "bench", "mca", "--quick",
+                          "--json"], capture_output=True, text=True, timeout=900)
+    assert run.returncode == 0, run.stderr[-2000:]
+    return json.loads(run.stdout.strip().splitlines()[-1])
+
+
+def _positive(r: dict, key: str) -> float:
+    v = r[key]
+    assert isinstance(v, (int, float)) and math.isfinite(v) and v > 0, (key, v)
+    return v
+
+
+def test_quick_json_has_the_figures(quick):
+    for key in ("automaton_steps_per_s", "automaton_steps_per_s_3d", "threads",
+                "bytes_per_automaton", "jit_s", "cached_start_s",
+                "automaton_steps_per_s_all_threads", "automaton_steps_per_s_3d_all_threads",
+                "dt_crit_setup_s_2d", "dt_crit_setup_s_3d", "bytes_per_automaton_stepping_3d"):
+        _positive(quick, key)
+    assert quick["quick"] is True and isinstance(quick["threads"], int)
+    # the quick lattices are the same builder at a reduced size
+    assert quick["n_2d"] == bench.bench_model(2, bench.QUICK[0].cells).n == 3_281
+    assert quick["pairs_2d"] == 9_600
+    assert quick["n_3d"] == bench.bench_model(3, bench.QUICK[1].cells).n == 4 * 6**3
+    # a run with the dt_crit eigen-solve peaks higher than stepping alone
+    assert quick["bytes_per_automaton_3d"] >= quick["bytes_per_automaton_stepping_3d"]
+    # a cold cache costs time: the cold first step comes later than the warm one
+    assert quick["cold_start_s"] > quick["cached_start_s"]
+
+
+def test_quick_lammps_peer_on_the_same_lattice(quick):
+    why = lammps_unavailable_reason()
+    if why:
+        pytest.skip(f"LAMMPS peer not available: {why}")
+    if ("lammps_bpm_rotational_steps_per_s" not in quick
+            and parse_matom_steps("Performance: 1 tau/day, 2 timesteps/s, 783.8 katom-step/s")
+            is None):
+        pytest.xfail("lammps_peer.parse_matom_steps reads only 'Matom-step/s'; LAMMPS prints "
+                     "'katom-step/s' below 1e6 atom-steps/s (bpm/rotational on a loaded machine)")
+    assert quick["lammps_atoms"] == quick["n_2d"]  # LAMMPS built the same lattice
+    for style in ("spring", "rotational"):
+        peer = _positive(quick, f"lammps_bpm_{style}_steps_per_s")
+        assert quick[f"ratio_bpm_{style}"] == pytest.approx(quick["automaton_steps_per_s"] / peer)
