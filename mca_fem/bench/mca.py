@@ -510,7 +510,7 @@ def main(args: argparse.Namespace) -> int:
               f"process start (imports {r['import_s']:.2f} s, model {r['build_s']:.2f} s, solver "
               f"{r['solver_s']:.2f} s, first step {r['first_step_s']:.2f} s)")
         return 0
-    r = collect(args.dim, args.quick, peer=not args.no_lammps, quiet=args.json)
+    r = collect(args.dim, args.quick, peer=not args.no_lammps)
     if args.json:
         print(json.dumps(r))
     else:

@@ -86,8 +86,8 @@ def kick(v, om, f, trq, inv_m, inv_j, h):
 
 
 @njit(cache=True)
-def apply_bcs(idx, grp, kinds, values, scales, x, x0, v, om, f, inv_m, inv_j, h, dt, moved,
-              energy):
+def apply_bcs(idx, grp, kinds, values, scales, x, x0, v, om, rot, rot_prev, f, inv_m, inv_j, h,
+              dt, moved, energy):
     """Boundary conditions on the listed automata after a half kick (serial: few automata).
 
     Args:
@@ -95,8 +95,9 @@ def apply_bcs(idx, grp, kinds, values, scales, x, x0, v, om, f, inv_m, inv_j, h,
         kinds (G,), values (G, dim), scales (G,): group kind (``params.BC_*``), vector value,
             and the current value of its time history.
         x0 (N,dim): reference positions (springs). om (N, n_rot). f (N,dim): internal forces.
-        moved: True after the kick that precedes the drift (x is corrected to the prescribed
-            motion too), False after the closing kick.
+        rot, rot_prev (N, 1 or 4): orientation now and at the last force evaluation.
+        moved: True after the kick that precedes the drift (x and the orientation are corrected
+            to the prescribed motion too), False after the closing kick.
         energy (3,): accumulates [boundary work by constraints, external work, absorbed] [J].
     Work is booked as impulse times the mid-step velocity v_{n+1/2} (after the first kick,
     before the second), the measure that pairs with the half-step energy of velocity Verlet
@@ -122,6 +123,9 @@ def apply_bcs(idx, grp, kinds, values, scales, x, x0, v, om, f, inv_m, inv_j, h,
                 v[i, d] = target
             for d in range(nr):
                 om[i, d] = 0.0
+            if moved:  # no rotation: undo the drift's rotation
+                for c in range(rot.shape[1]):
+                    rot[i, c] = rot_prev[i, c]
         elif kind == P.BC_FORCE or kind == P.BC_SPRING or kind == P.BC_DASHPOT:
             for d in range(dim):
                 if kind == P.BC_FORCE:

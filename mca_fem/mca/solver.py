@@ -282,9 +282,10 @@ class MCASolver:
         kinds = np.array([g.kind for g in self._groups], np.int64)
         values = np.array([g.value for g in self._groups])
         scales = np.array([g.scale(t) for g in self._groups])
+        n = self.model.n
         motion.apply_bcs(self._bc_idx, self._bc_grp, kinds, values, scales, s.x, self.model.x0,
-                         s.v, self._om2(), s.f, self._inv_m, self._inv_j, 0.5 * self.dt, self.dt,
-                         moved, s.e_boundary)
+                         s.v, self._om2(), s.rot.reshape(n, -1), s.rot_prev.reshape(n, -1), s.f,
+                         self._inv_m, self._inv_j, 0.5 * self.dt, self.dt, moved, s.e_boundary)
 
     def _om2(self) -> np.ndarray:
         om = self.state.om
