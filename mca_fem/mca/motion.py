@@ -87,7 +87,7 @@ def kick(v, om, f, trq, inv_m, inv_j, h):
 
 @njit(cache=True)
 def apply_bcs(idx, grp, kinds, values, scales, x, x0, v, om, rot, rot_prev, f, inv_m, inv_j, h,
-              dt, moved, energy):
+              dt, moved, energy, fbc):
     """Boundary conditions on the listed automata after a half kick (serial: few automata).
 
     Args:
@@ -99,6 +99,8 @@ def apply_bcs(idx, grp, kinds, values, scales, x, x0, v, om, rot, rot_prev, f, i
         moved: True after the kick that precedes the drift (x and the orientation are corrected
             to the prescribed motion too), False after the closing kick.
         energy (3,): accumulates [boundary work by constraints, external work, absorbed] [J].
+        fbc (N,dim): receives the boundary force of force, spring and dashpot automata (for the
+            half-step kinetic energy, which needs every force of the kick).
     Work is booked as impulse times the mid-step velocity v_{n+1/2} (after the first kick,
     before the second), the measure that pairs with the half-step energy of velocity Verlet
     (for a constant force F it is exactly F . (x_{n+1} - x_n)). Constraint impulses
@@ -136,7 +138,8 @@ def apply_bcs(idx, grp, kinds, values, scales, x, x0, v, om, rot, rot_prev, f, i
                     fe = -values[g, 0] * (v[i, d] - h * f[i, d] * inv_m[i])
                 old = v[i, d]
                 new = old + h * fe * inv_m[i]
-                work = h * fe * (new if moved else old)
+                work = h * fe * (new if moved else old - h * f[i, d] * inv_m[i])
+                fbc[i, d] = fe
                 if kind == P.BC_DASHPOT:
                     energy[2] -= work
                 else:  # external force; a spring's energy is booked as its (negative) work

@@ -16,7 +16,7 @@ from numba import njit
 
 from mca_fem.mca import kernels2d, kernels3d, motion
 from mca_fem.mca import params as P
-from mca_fem.mca import topology
+from mca_fem.mca import topology, walls
 from mca_fem.mca.model import MCAModel
 from mca_fem.mca.state import MCAState, initial_state, load_state, save_state
 
@@ -43,6 +43,14 @@ class _Group:
 
     def scale(self, t: float) -> float:
         return 1.0 if self.history is None else float(self.history(t))
+
+
+@dataclass
+class _Wall:
+    point: np.ndarray
+    normal: np.ndarray
+    velocity: np.ndarray
+    friction: float
 
 
 @njit(cache=True)
@@ -148,6 +156,12 @@ class MCASolver:
         self._bc_of = np.full(model.n, -1, np.int32)
         self._bc_idx = np.zeros(0, np.int64)
         self._bc_grp = np.zeros(0, np.int64)
+        self._constrained = np.zeros(model.n, bool)
+        self._fbc = np.zeros((model.n, model.dim))
+        self._walls: list[_Wall] = []
+        self._stepping = False
+        self._fwall = np.zeros((0, model.dim))
+        self._twall = np.zeros(0)
         self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir else Path.cwd()
         self.refresh_weights()
         self._forces()
@@ -224,7 +238,60 @@ class MCASolver:
         self._bc_of[idx] = gid
         self._bc_idx = np.flatnonzero(self._bc_of >= 0)
         self._bc_grp = self._bc_of[self._bc_idx].astype(np.int64)
+        constrained = np.array([g.kind in (P.BC_FIXED, P.BC_VELOCITY) for g in self._groups])
+        self._constrained = (self._bc_of >= 0) & constrained[np.maximum(self._bc_of, 0)]
         return gid
+
+    def add_wall(self, point, normal, friction: float = 0.0, velocity=None) -> int:
+        """Add a rigid planar wall; returns its index.
+
+        Args:
+            point (dim,): a point of the plane at t = 0 [m].
+            normal (dim,): normal pointing into the body (normalised here).
+            friction: Coulomb coefficient mu >= 0 of the automata sliding on it.
+            velocity (dim,): constant wall velocity [m/s] (a moving punch); default at rest.
+        """
+        dim = self.model.dim
+        p = np.asarray(point, float).reshape(dim)
+        nrm = np.asarray(normal, float).reshape(dim)
+        vel = np.zeros(dim) if velocity is None else np.asarray(velocity, float).reshape(dim)
+        if not np.linalg.norm(nrm) > 0:
+            raise ValueError(f"wall normal must be a non-zero vector, got {normal!r}")
+        if not (math.isfinite(friction) and friction >= 0):
+            raise ValueError(f"wall friction must be a finite number >= 0, got {friction!r}")
+        if not (np.isfinite(p).all() and np.isfinite(vel).all()):
+            raise ValueError("wall point and velocity must be finite")
+        self._walls.append(_Wall(p, nrm / np.linalg.norm(nrm), vel, float(friction)))
+        s, n = self.state, self.model.n
+        extra = np.zeros((n, 1)) if dim == 2 else np.zeros((n, 1, 3))
+        s.wtau = np.concatenate([s.wtau, extra], axis=1)
+        self._fwall = np.zeros((n, dim))
+        self._twall = np.zeros(n) if dim == 2 else np.zeros((n, 3))
+        self._forces()
+        return len(self._walls) - 1
+
+    def _wall_arrays(self, t: float):
+        pts = np.array([w.point + t * w.velocity for w in self._walls])
+        nrm = np.array([w.normal for w in self._walls])
+        vel = np.array([w.velocity for w in self._walls])
+        mu = np.array([w.friction for w in self._walls])
+        return pts, nrm, vel, mu
+
+    def _add_wall_forces(self, update: bool) -> None:
+        """Wall forces into f and trq; ``update`` advances the wall tractions (once a step)."""
+        if not self._walls:
+            return
+        s, m = self.state, self.model
+        if update:
+            pts, nrm, vel, mu = self._wall_arrays(s.t + self.dt if self._stepping else s.t)
+            self._fwall[:] = 0.0
+            self._twall[:] = 0.0
+            kern = walls.wall_forces_2d if m.dim == 2 else walls.wall_forces_3d
+            kern(s.x, s.v, s.rot, s.rot_prev, m.rad, m.mid, m.mat, m.packing.contact_area, pts,
+                 nrm, vel, mu, s.wtau, self.dt if self._stepping else 0.0, self._fwall,
+                 self._twall, s.w_friction, s.w_walls)
+        s.f += self._fwall
+        s.trq += self._twall
 
     # ------------------------------------------------------------------ stepping
 
@@ -244,6 +311,7 @@ class MCASolver:
         args = (s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.tau, s.mom,
                 s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip)
         marked = k.pair_forces(*args, True)
+        self._add_wall_forces(update=True)
         if marked:
             k.apply_breaks(s.x, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0, s.epl, s.tau,
                            s.mom, s.wp, cap, area, n_c, s.ebar, s.w_broken)
@@ -268,12 +336,13 @@ class MCASolver:
         k.pair_forces(s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.tau,
                       s.mom, s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip,
                       False)
+        self._add_wall_forces(update=False)
         h2 = 0.25 * self.dt * self.dt
         n = m.n
         da = ((s.f**2).sum(axis=1) - (f_pre**2).sum(axis=1)) * self._inv_m
         da += ((s.trq**2).reshape(n, -1).sum(axis=1)
                - (t_pre**2).reshape(n, -1).sum(axis=1)) * self._inv_j
-        s.w_broken += np.where(self._bc_of < 0, 0.5 * h2 * da, 0.0)
+        s.w_broken += np.where(self._constrained, 0.0, 0.5 * h2 * da)
 
     def _bcs(self, t: float, moved: bool) -> None:
         if self._bc_idx.size == 0:
@@ -285,7 +354,8 @@ class MCASolver:
         n = self.model.n
         motion.apply_bcs(self._bc_idx, self._bc_grp, kinds, values, scales, s.x, self.model.x0,
                          s.v, self._om2(), s.rot.reshape(n, -1), s.rot_prev.reshape(n, -1), s.f,
-                         self._inv_m, self._inv_j, 0.5 * self.dt, self.dt, moved, s.e_boundary)
+                         self._inv_m, self._inv_j, 0.5 * self.dt, self.dt, moved, s.e_boundary,
+                         self._fbc)
 
     def _om2(self) -> np.ndarray:
         om = self.state.om
@@ -299,6 +369,7 @@ class MCASolver:
         drift = motion.kick_drift_2d if self.model.dim == 2 else motion.kick_drift_3d
         if self.e0 is None:
             self.e0 = self.total_energy()
+        self._stepping = True
         for _ in range(n):
             if self.contacts and s.step >= self._next_search:
                 self._search_contacts()
@@ -315,6 +386,7 @@ class MCASolver:
                 broken += now
             s.t += dt
             s.step += 1
+        self._stepping = False
         return broken
 
     def run(self, t_end: float, check_every: int = 100,
@@ -381,7 +453,13 @@ class MCASolver:
             self.k.stored_energy(s.x, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0, s.epl,
                                  s.tau, s.mom, s.wp, m.capacity, m.packing.contact_area, s.ebar,
                                  out)
-        return float(out.sum())
+        total = float(out.sum())
+        if self._walls:
+            pts, nrm, _, _ = self._wall_arrays(s.t)
+            kern = walls.wall_energy_2d if m.dim == 2 else walls.wall_energy_3d
+            kern(s.x, m.rad, m.mid, m.mat, m.packing.contact_area, pts, nrm, s.wtau, out)
+            total += float(out.sum())
+        return total
 
     def kinetic_energy(self, half_step: bool = True) -> float:
         """Kinetic energy [J] of translation and rotation.
@@ -396,8 +474,8 @@ class MCASolver:
         w2 = (self._om2() ** 2).sum(axis=1)
         if half_step:
             h = 0.5 * self.dt
-            free = self._bc_of < 0
-            a2 = ((s.f * self._inv_m[:, None]) ** 2).sum(axis=1)
+            free = ~self._constrained
+            a2 = (((s.f + self._fbc) * self._inv_m[:, None]) ** 2).sum(axis=1)
             b2 = ((s.trq.reshape(self.model.n, -1) * self._inv_j[:, None]) ** 2).sum(axis=1)
             v2 = v2 - np.where(free, h * h * a2, 0.0)
             w2 = w2 - np.where(free, h * h * b2, 0.0)
@@ -420,7 +498,7 @@ class MCASolver:
             "friction": float(s.w_friction.sum()),
             "broken": float(s.w_broken.sum()),
             "clipped": float(s.w_clip[0]),
-            "boundary": float(s.e_boundary[0]),
+            "boundary": float(s.e_boundary[0]) + float(s.w_walls.sum()),
             "external": float(s.e_boundary[1]),
             "absorbed": float(s.e_boundary[2]),
             "initial": self.e0 if self.e0 is not None else self.total_energy(),
