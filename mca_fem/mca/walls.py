@@ -37,8 +37,10 @@ def wall_forces_2d(x, v, th, th_prev, rad, mid, mat, area, wpt, wnr, wvel, wmu, 
         for w in range(wpt.shape[0]):
             nx, ny = wnr[w, 0], wnr[w, 1]
             d = (x[i, 0] - wpt[w, 0]) * nx + (x[i, 1] - wpt[w, 1]) * ny
-            if d >= r:
-                wtau[i, w] = 0.0
+            if d >= r:  # no contact: what the shear spring held is released (dissipated)
+                if wtau[i, w] != 0.0:
+                    w_friction[i] += area * r * wtau[i, w] ** 2 / (4.0 * G)
+                    wtau[i, w] = 0.0
                 continue
             e = (d - r) / r
             fn = -area * M * e
@@ -98,9 +100,12 @@ def wall_forces_3d(x, v, q, q_prev, rad, mid, mat, area, wpt, wnr, wvel, wmu, wt
             nx, ny, nz = wnr[w, 0], wnr[w, 1], wnr[w, 2]
             d = ((x[i, 0] - wpt[w, 0]) * nx + (x[i, 1] - wpt[w, 1]) * ny
                  + (x[i, 2] - wpt[w, 2]) * nz)
-            if d >= r:
-                for c in range(3):
-                    wtau[i, w, c] = 0.0
+            if d >= r:  # no contact: what the shear spring held is released (dissipated)
+                t2 = wtau[i, w, 0] ** 2 + wtau[i, w, 1] ** 2 + wtau[i, w, 2] ** 2
+                if t2 > 0.0:
+                    w_friction[i] += area * r * t2 / (4.0 * G)
+                    for c in range(3):
+                        wtau[i, w, c] = 0.0
                 continue
             e = (d - r) / r
             fn = -area * M * e

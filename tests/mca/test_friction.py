@@ -32,7 +32,9 @@ T_END = 2.0e-3
 def sliding_block(alpha_deg):
     pk = fill_region("hex", R, box([0, R - 1e-9], [8e-3, 4e-3]), [0, R - 1e-9], [8e-3, 4e-3])
     mat = Material(E=1e8, nu=0.25, rho=1000.0, friction=MU)
-    solver = MCASolver(build_model(pk, mat, c_moment=0.25), safety=0.8)
+    # dt = 0.4 dt_crit: the friction book's discretisation error at a sliding speed of ~2 m/s
+    # is 2.4 % at 0.8 dt_crit and 0.5 % at 0.4 (second order, measured)
+    solver = MCASolver(build_model(pk, mat, c_moment=0.25), safety=0.4)
     solver.add_wall([0.0, 0.0], [0.0, 1.0], friction=MU)
     a = math.radians(alpha_deg)
     m = solver.model.mass[0]
