@@ -12,7 +12,7 @@ import numpy as np
 
 from mca_fem.materials import Material
 from mca_fem.mca import params as P
-from mca_fem.mca.packing import Packing
+from mca_fem.mca.packing import Packing, check_points
 from mca_fem.mca.response import Fracture
 
 
@@ -119,7 +119,12 @@ def build_model(
         inertia_factor: J = factor m r^2; default 1/2 (2D disc) or 2/5 (3D ball).
     """
     mats = [materials] if isinstance(materials, Material) else list(materials)
+    if not all(isinstance(m, Material) for m in mats):
+        raise ValueError("materials must be a Material or a list of Material records")
     n = packing.n
+    if n == 0:
+        raise ValueError("the packing holds no automaton (empty region)")
+    check_points(packing.points, packing.radius)
     mid = np.zeros(n, np.int32) if mid is None else np.asarray(mid, np.int32)
     if mid.shape != (n,):
         raise ValueError(f"mid must have shape ({n},) (one material id per automaton), got {mid.shape}")
