@@ -25,6 +25,9 @@ class Material:
         kinematic: True = linear kinematic (Prager) hardening, False = isotropic.
         strength: fracture parameters, see :class:`mca_fem.mca.response.Fracture`; None = unbreakable.
         friction: Coulomb friction coefficient mu [-] of unlinked (contact) pairs.
+        healing_pressure: an unlinked pair pressed at least this hard [Pa] for ``healing_time``
+            [s] without a break relinks (healing under sustained pressure); None = never.
+        healing_time: duration [s] of the sustained pressure that heals.
     """
 
     E: float
@@ -36,6 +39,8 @@ class Material:
     kinematic: bool = False
     strength: object | None = None
     friction: float = 0.3
+    healing_pressure: float | None = None
+    healing_time: float = 0.0
 
     def __post_init__(self) -> None:
         _check_positive("E", self.E)
@@ -48,6 +53,10 @@ class Material:
             raise ValueError(f"hardening must be a finite number >= 0 [Pa], got {self.hardening!r}")
         if not (math.isfinite(self.friction) and self.friction >= 0):
             raise ValueError(f"friction must be a finite number >= 0, got {self.friction!r}")
+        if self.healing_pressure is not None:
+            _check_positive("healing_pressure", self.healing_pressure)
+        if not (math.isfinite(self.healing_time) and self.healing_time >= 0):
+            raise ValueError(f"healing_time must be a finite number >= 0 [s], got {self.healing_time!r}")
 
     @classmethod
     def from_bulk_shear(cls, K: float, G: float, rho: float, **kw) -> "Material":

@@ -227,7 +227,7 @@ def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar
 @njit(parallel=True, cache=True)
 def pair_forces(
     x, rad, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, wp, cap, area, ebar, sig_m, sig_eq,
-    f, trq, fclip, check,
+    f, trq, fclip, check, heal, dt,
 ):
     """Forces f (N,2) [N/m] and torques trq (N,) [N m/m] from the current pair state.
 
@@ -272,6 +272,15 @@ def pair_forces(
             swi = wp[k] * gi + wi[i] * 2.0 * lami * ebar[i]
             swj = wp[k] * gj + wi[j] * 2.0 * mat[mj, P.LAM] * ebar[j]
             fn = area * 0.5 * (swi + swj)
+            if check and s == P.CONTACT and mat[mi, P.HEAL_P] > 0.0:
+                # healing: both sides see the same pair pressure, so they relink together
+                if -fn / area >= mat[mi, P.HEAL_P]:
+                    heal[k] += dt
+                    if heal[k] >= mat[mi, P.HEAL_T]:
+                        st[k] = P.HEALING
+                        marked[i] += 1
+                else:
+                    heal[k] = 0.0
             if s == P.CONTACT and fn > 0.0:
                 cx += fn * nx
                 cy += fn * ny
@@ -299,7 +308,7 @@ def pair_forces(
 
 @njit(parallel=True, cache=True)
 def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap, area, n_c, ebar,
-                 w_broken):
+                 w_broken, heal):
     """Unlink the sides marked BREAKING: reset them to the contact geometry (r0 = r_i + r_j,
     no plastic strain, traction or moment) and book the elastic energy released per automaton
     (stored energy just before minus just after, same geometry) in w_broken [J/m]."""
@@ -312,6 +321,10 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap,
         d_ebar = 0.0
         released = 0.0
         for k in range(i * cap, (i + 1) * cap):
+            if st[k] == P.HEALING:  # relinked in its contact geometry: no energy changes
+                st[k] = P.LINKED
+                heal[k] = 0.0
+                continue
             if st[k] != BREAKING:
                 continue
             j = nbr[k]

@@ -40,6 +40,8 @@ def material_table(materials: list[Material], c_moment: float) -> np.ndarray:
         row[P.CRIT], row[P.CRIT_A], row[P.CRIT_B] = frac.code, frac.a, frac.b
         row[P.FRICTION] = m.friction
         row[P.C_MOMENT] = c_moment
+        row[P.HEAL_P] = m.healing_pressure or 0.0
+        row[P.HEAL_T] = m.healing_time
     return tab
 
 

@@ -101,10 +101,10 @@ def apply_bcs(idx, grp, kinds, values, scales, x, x0, v, om, rot, rot_prev, f, i
         energy (3,): accumulates [boundary work by constraints, external work, absorbed] [J].
         fbc (N,dim): receives the boundary force of force, spring and dashpot automata (for the
             half-step kinetic energy, which needs every force of the kick).
-    Work is booked as impulse times the mid-step velocity v_{n+1/2} (after the first kick,
-    before the second), the measure that pairs with the half-step energy of velocity Verlet
-    (for a constant force F it is exactly F . (x_{n+1} - x_n)). Constraint impulses
-    ``m (v_target - v_free)``; external, spring and dashpot forces ``h F``.
+    Work is booked as impulse times the velocity over the half step, the measure that pairs with
+    the half-step energy of velocity Verlet: external, spring and dashpot impulses ``h F`` times
+    v_{n+1/2} (for a constant force exactly F . (x_{n+1} - x_n)); constraint impulses
+    ``m (v_target - v_free)`` times the mean of the velocity before the kick and the target.
     """
     dim = x.shape[1]
     nr = om.shape[1]
@@ -118,7 +118,9 @@ def apply_bcs(idx, grp, kinds, values, scales, x, x0, v, om, rot, rot_prev, f, i
             for d in range(dim):
                 target = values[g, d] * s if kind == P.BC_VELOCITY else 0.0
                 free = v[i, d]
-                v_half = target if moved else free - h * f[i, d] * inv_m[i]
+                # velocity over this half step: mean of the one before the kick and the target
+                # (steady: the target itself; a step change of the target: exact kinetic energy)
+                v_half = 0.5 * (free - h * f[i, d] * inv_m[i] + target)
                 energy[0] += m * (target - free) * v_half
                 if moved:
                     x[i, d] += dt * (target - free)

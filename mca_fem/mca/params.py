@@ -23,7 +23,10 @@ CRIT_B = 11
 FRICTION = 12
 # moment (bending + twist) stiffness per unit contact area: k_m = C_MOMENT * G * r [Pa m]
 C_MOMENT = 13
-N_PARAM = 14
+# healing of unlinked pairs: pressure [Pa] (0 = off) sustained for a time [s]
+HEAL_P = 14
+HEAL_T = 15
+N_PARAM = 16
 
 # fracture criterion codes (column CRIT)
 CRIT_NONE = 0
@@ -35,6 +38,8 @@ CRIT_DRUCKER_PRAGER = 3  # CRIT_A = tensile strength sigma_t, CRIT_B = compressi
 FREE = 0  # empty slot
 LINKED = 1  # one solid
 CONTACT = 2  # unlinked: a crack face or another body; compression and friction only
+BREAKING = 3  # transient: linked pair meeting its criterion, unlinked after the force pass
+HEALING = 4  # transient: unlinked pair that has been pressed long enough, relinked after it
 
 # boundary-condition kinds of an automaton group
 BC_NONE = 0

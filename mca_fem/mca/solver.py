@@ -295,10 +295,25 @@ class MCASolver:
 
     # ------------------------------------------------------------------ stepping
 
+    def _sync(self, stage: str, count: int = 0) -> int:
+        """Hook between kernel passes for a distributed region (:mod:`mca_fem.mca.parallel`):
+        "positions" before the forces, "sides" before the pair forces, "marks" after them
+        (returns the global number of marked sides). Serial: nothing to do."""
+        return count
+
+    def _sum(self, a: np.ndarray) -> float:
+        """Sum of a per-automaton array over the region (hook for a distributed region)."""
+        return float(a.sum())
+
+    def _total(self, value: float) -> float:
+        """Sum of a per-process accumulator over the region (hook for a distributed region)."""
+        return value
+
     def _forces(self) -> int:
         """Evaluate pair state, stresses and forces at the current positions; apply breaks."""
         s, m, k = self.state, self.model, self.k
         cap, area, n_c = m.capacity, m.packing.contact_area, m.packing.n_c
+        self._sync("positions")
         k.mean_strain(s.x, s.nbr, s.st, s.r0, cap, n_c, s.ebar)
         if m.dim == 2:
             k.update_sides(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, s.nbr, s.st, s.r0,
@@ -308,13 +323,15 @@ class MCASolver:
             k.update_sides(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, s.nbr, s.st, s.r0,
                            s.epl, s.tau, s.mom, s.nprev, cap, area, s.ebar, s.back, s.eps_p,
                            s.sig, s.sig_m, s.sig_eq, s.w_plastic, s.w_friction)
+        self._sync("sides")
         args = (s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.tau, s.mom,
                 s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip)
-        marked = k.pair_forces(*args, True)
+        marked = k.pair_forces(*args, True, s.heal, self.dt if self._stepping else 0.0)
+        marked = self._sync("marks", marked)
         self._add_wall_forces(update=True)
         if marked:
             k.apply_breaks(s.x, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0, s.epl, s.tau,
-                           s.mom, s.wp, cap, area, n_c, s.ebar, s.w_broken)
+                           s.mom, s.wp, cap, area, n_c, s.ebar, s.w_broken, s.heal)
             self._has_contacts = True
         return int(marked)
 
@@ -333,9 +350,10 @@ class MCASolver:
         cap, area, n_c = m.capacity, m.packing.contact_area, m.packing.n_c
         f_pre, t_pre = s.f.copy(), s.trq.copy()
         k.mean_strain(s.x, s.nbr, s.st, s.r0, cap, n_c, s.ebar)
+        self._sync("sides")
         k.pair_forces(s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.tau,
                       s.mom, s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip,
-                      False)
+                      False, s.heal, 0.0)
         self._add_wall_forces(update=False)
         h2 = 0.25 * self.dt * self.dt
         n = m.n
@@ -431,7 +449,7 @@ class MCASolver:
         s = self.state
         nbr, mir, perm = topology.resize_slots(s.nbr, s.mir, s.count, self.model.capacity, new_cap)
         used = perm >= 0
-        for name in ("st", "r0", "epl", "tau", "mom", "nprev", "wp"):
+        for name in ("st", "r0", "epl", "tau", "mom", "nprev", "wp", "heal"):
             old = getattr(s, name)
             arr = np.zeros((perm.shape[0],) + old.shape[1:], old.dtype)
             arr[used] = old[perm[used]]
@@ -453,12 +471,12 @@ class MCASolver:
             self.k.stored_energy(s.x, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0, s.epl,
                                  s.tau, s.mom, s.wp, m.capacity, m.packing.contact_area, s.ebar,
                                  out)
-        total = float(out.sum())
+        total = self._sum(out)
         if self._walls:
             pts, nrm, _, _ = self._wall_arrays(s.t)
             kern = walls.wall_energy_2d if m.dim == 2 else walls.wall_energy_3d
             kern(s.x, m.rad, m.mid, m.mat, m.packing.contact_area, pts, nrm, s.wtau, out)
-            total += float(out.sum())
+            total += self._sum(out)
         return total
 
     def kinetic_energy(self, half_step: bool = True) -> float:
@@ -479,7 +497,7 @@ class MCASolver:
             b2 = ((s.trq.reshape(self.model.n, -1) * self._inv_j[:, None]) ** 2).sum(axis=1)
             v2 = v2 - np.where(free, h * h * a2, 0.0)
             w2 = w2 - np.where(free, h * h * b2, 0.0)
-        return float(0.5 * (m_eff * v2).sum() + 0.5 * (j_eff * w2).sum())
+        return float(0.5 * self._sum(m_eff * v2) + 0.5 * self._sum(j_eff * w2))
 
     def energies(self) -> dict[str, float]:
         """The energy book [J] (2D: J per metre of thickness).
@@ -494,13 +512,13 @@ class MCASolver:
         book = {
             "kinetic": self.kinetic_energy(),
             "elastic": self.stored_energy(),
-            "plastic": float(s.w_plastic.sum()),
-            "friction": float(s.w_friction.sum()),
-            "broken": float(s.w_broken.sum()),
-            "clipped": float(s.w_clip[0]),
-            "boundary": float(s.e_boundary[0]) + float(s.w_walls.sum()),
-            "external": float(s.e_boundary[1]),
-            "absorbed": float(s.e_boundary[2]),
+            "plastic": self._sum(s.w_plastic),
+            "friction": self._sum(s.w_friction),
+            "broken": self._sum(s.w_broken),
+            "clipped": self._total(float(s.w_clip[0])),
+            "boundary": self._total(float(s.e_boundary[0])) + self._sum(s.w_walls),
+            "external": self._total(float(s.e_boundary[1])),
+            "absorbed": self._total(float(s.e_boundary[2])),
             "initial": self.e0 if self.e0 is not None else self.total_energy(),
         }
         book["residual"] = (book["kinetic"] + book["elastic"] + book["plastic"] + book["friction"]

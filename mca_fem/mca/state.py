@@ -65,6 +65,7 @@ class MCAState:
     mom: np.ndarray
     nprev: np.ndarray
     wp: np.ndarray
+    heal: np.ndarray  # (S,) time an unlinked pair has been pressed beyond the healing pressure [s]
     wtau: np.ndarray  # wall shear tractions (2D (N,W); 3D (N,W,3)) [Pa]
     w_walls: np.ndarray  # (N,) work done by moving walls [J]
 
@@ -107,7 +108,7 @@ def initial_state(model: MCAModel) -> MCAState:
         w_plastic=np.zeros(n), w_friction=np.zeros(n), w_broken=np.zeros(n),
         e_boundary=np.zeros(3), w_clip=np.zeros(1), nbr=nbr, mir=mir, count=count, st=st, r0=r0,
         epl=np.zeros(ns), tau=np.zeros(tshape), mom=np.zeros(tshape), nprev=nprev,
-        wp=np.ones(ns), wtau=np.zeros((n, 0)) if dim == 2 else np.zeros((n, 0, 3)),
+        wp=np.ones(ns), heal=np.zeros(ns), wtau=np.zeros((n, 0)) if dim == 2 else np.zeros((n, 0, 3)),
         w_walls=np.zeros(n),
     )
 
