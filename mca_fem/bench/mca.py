@@ -80,8 +80,8 @@ def bench_model(dim: int, cells: int):
     """The benchmark lattice as a bonded :class:`~mca_fem.mca.model.MCAModel` (c_moment default).
 
     2D: ``cells`` x ``cells`` cells of the LAMMPS ``lattice hex`` (a x sqrt(3) a, two sites
-    each, a = 2r) with the sites on the far faces: (cells+1)(2 cells+1) + cells (2 cells)
-    automata, 80,401 for 200. 3D: ``cells``^3 conventional FCC cubes (edge 2 sqrt(2) r),
+    each, a = 2r) with the sites on the far faces: (cells+1)^2 + cells^2 automata, 80,401 for
+    200. 3D: ``cells``^3 conventional FCC cubes (edge 2 sqrt(2) r),
     half-open so that every cube holds 4 automata: 5,324 for 11.
     """
     from mca_fem.mca.model import build_model
@@ -211,7 +211,10 @@ def memory_child(dim: str, cells: str, steps: str = "20") -> None:
     _warm_kernels(dim_)
     dt_small = S.model_critical_time_step(bench_model(dim_, STARTUP_CELLS[dim_]))
     _reset_peak_rss()
-    real = S.model_critical_time_step
+    real = getattr(S, "model_critical_time_step", None)
+    if real is None:
+        raise RuntimeError("mca_fem.mca.solver.model_critical_time_step is gone: update the "
+                           "memory benchmark's substitution of the dt_crit eigen-solve")
     S.model_critical_time_step = lambda model: dt_small
     model = bench_model(dim_, cells_)
     solver = S.MCASolver(model)
