@@ -45,7 +45,7 @@ def reference_forces(model, x, theta):
     fn = A * 0.5 * (sigma + sigma[other])
     km = C_MOMENT * G * r_a
     q = 0.5 * r
-    kt = 2 * G / r
+    kt = 2 * G / r0  # traction per unit slip on the reference arms (docs/theory-mca.md)
     if dim == 2:
         t = np.column_stack([-n[:, 1], n[:, 0]])
         dphi = np.arctan2(n0[:, 0] * n[:, 1] - n0[:, 1] * n[:, 0], (n0 * n).sum(1))
