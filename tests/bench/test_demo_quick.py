@@ -66,19 +66,18 @@ def test_crack_starts_at_the_notch_tip_and_runs_along_the_notch_line(demo):
 
 def test_energy_balance_before_fracture(demo):
     """Until the first break the plate is elastic: kinetic + elastic = work of the grips to
-    0.1 % (velocity Verlet: O(dt^2) oscillation only)."""
+    0.1 % once the grips are at speed (velocity Verlet: an O(dt^2) oscillation, large only
+    relative to the tiny work of the first steps)."""
     out, s = demo
     e = read_energy_csv(out / "energy.csv")
-    pre = (e["step"] < s["first_break"]["step"]) & (e["boundary"] > 0)
+    pre = (e["step"] < s["first_break"]["step"]) & (e["time"] >= P.ramp_time)
     assert pre.sum() >= 5
     rel = np.abs(e["residual"][pre]) / e["boundary"][pre]
     assert rel.max() <= 1e-3, rel.max()
 
 
-@pytest.mark.xfail(strict=True, reason="engine: the energy book does not close across pair "
-                   "breaks (about -8 % of the grip work over the fracture in this scene; "
-                   "see the report on kernels2d.pair_forces / apply_breaks)")
 def test_whole_run_residual_within_1_percent_of_boundary_work(demo):
+    """Across the fracture too: kinetic + elastic + broken + friction + clipped = grip work."""
     e = demo[1]["energies_J_per_m"]
     assert abs(e["residual"]) <= 0.01 * e["boundary"]
 
