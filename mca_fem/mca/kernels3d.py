@@ -49,9 +49,30 @@ def _rotate(w, ux, uy, uz, vx, vy, vz):
 
 
 @njit(cache=True, inline="always")
+def _atan2_pos(y, x):
+    """atan2(y, x) for x > 0; a series for |y/x| < 0.01 (error < 1e-16 relative), which is the
+    per-step case and avoids the transcendental call in the hot loop."""
+    t = y / x
+    if abs(t) < 0.01:
+        t2 = t * t
+        return t * (1.0 - t2 * (1.0 / 3.0 - t2 * (0.2 - t2 / 7.0)))
+    return math.atan2(y, x)
+
+
+@njit(cache=True, inline="always")
+def _cos_sin(a):
+    """(cos a, sin a), by series for |a| < 0.01 (error < 1e-17)."""
+    if abs(a) < 0.01:
+        a2 = a * a
+        return (1.0 - a2 * (0.5 - a2 * (1.0 / 24.0 - a2 / 720.0)),
+                a * (1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0 - a2 / 5040.0))))
+    return math.cos(a), math.sin(a)
+
+
+@njit(cache=True, inline="always")
 def _twist(w, ux, uy, uz, nx, ny, nz):
     """Twist angle [rad] about the unit axis n of the rotation (w, u), w >= 0."""
-    return 2.0 * math.atan2(ux * nx + uy * ny + uz * nz, w)
+    return 2.0 * _atan2_pos(ux * nx + uy * ny + uz * nz, w)
 
 
 @njit(cache=True, inline="always")
@@ -70,8 +91,7 @@ def _carry(vx, vy, vz, px, py, pz, nx, ny, nz, psi, tangent):
     az = vz * c + (kx * vy - ky * vx) + kz * f
     d = ax * nx + ay * ny + az * nz
     if psi != 0.0:
-        cs = math.cos(psi)
-        sn = math.sin(psi)
+        cs, sn = _cos_sin(psi)
         bx = ny * az - nz * ay
         by = nz * ax - nx * az
         bz = nx * ay - ny * ax
@@ -88,7 +108,7 @@ def _rotvec(w, x, y, z):
     s = math.sqrt(x * x + y * y + z * z)
     if s < 1e-300:
         return 2.0 * x, 2.0 * y, 2.0 * z
-    a = 2.0 * math.atan2(s, w) / s
+    a = 2.0 * _atan2_pos(s, w) / s
     return a * x, a * y, a * z
 
 
@@ -119,13 +139,16 @@ def update_sides(
 ):
     """3D counterpart of :func:`mca_fem.mca.kernels2d.update_sides` (no s_zz: full 3D stress)."""
     n = x.shape[0]
+    dq = np.empty((n, 4))  # incremental rotations, once per automaton (not once per side)
+    for i in prange(n):
+        dq[i, 0], dq[i, 1], dq[i, 2], dq[i, 3] = _dq(q, q_prev, i)
     for i in prange(n):
         mi = mid[i]
         Gi = mat[mi, P.G]
         lami = mat[mi, P.LAM]
         mu_f = mat[mi, P.FRICTION]
         km = mat[mi, P.C_MOMENT] * Gi * rad[i]
-        iw, ix, iy, iz = _dq(q, q_prev, i)
+        iw, ix, iy, iz = dq[i, 0], dq[i, 1], dq[i, 2], dq[i, 3]
         s0 = 0.0
         s1 = 0.0
         s2 = 0.0
@@ -163,7 +186,7 @@ def update_sides(
             px = nprev[k, 0]
             py = nprev[k, 1]
             pz = nprev[k, 2]
-            jw, jx, jy, jz = _dq(q, q_prev, j)
+            jw, jx, jy, jz = dq[j, 0], dq[j, 1], dq[j, 2], dq[j, 3]
             qi = r * rad[i] / (rad[i] + rad[j])
             qj = r - qi
             aix, aiy, aiz = _rotate(iw, ix, iy, iz, px, py, pz)

@@ -58,6 +58,8 @@ class MCAModel:
         capacity: slots per automaton (N_c plus room for new contacts).
         bonds (P,2) int64: the initially linked pairs, i < j.
         wi (N,): coupling weight on mass and on the pressure term (1 outside a handshake).
+        wm (N,) or None: mass weight when it differs from ``wi`` (the coupling floors the mass
+            weight of automata whose energy weight is 0 at the layer's edge); None = ``wi``.
     """
 
     packing: Packing
@@ -72,6 +74,7 @@ class MCAModel:
     bonds: np.ndarray
     c_moment: float
     wi: np.ndarray = field(default=None)  # type: ignore[assignment]
+    wm: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.wi is None:
@@ -98,8 +101,9 @@ class MCAModel:
         return self.packing.points
 
     def inverse_masses(self) -> tuple[np.ndarray, np.ndarray]:
-        """1/(w_i m_i) and 1/(w_i J_i) (N,) for the kicks."""
-        return 1.0 / (self.wi * self.mass), 1.0 / (self.wi * self.inertia)
+        """1/(w_i m_i) and 1/(w_i J_i) (N,) for the kicks (w = ``wm`` when set, else ``wi``)."""
+        w = self.wi if self.wm is None else self.wm
+        return 1.0 / (w * self.mass), 1.0 / (w * self.inertia)
 
 
 def build_model(

@@ -1,0 +1,82 @@
+"""Velocity compatibility in the overlap: strong (one constraint per overlap automaton).
+
+Constraint rows, for each overlap automaton i (translation and rotation)::
+
+    g = G z = [ v_i − Σ_I N_I(x_i) v_I ;  ω_i − ½ curl v(x_i) ] = 0,   z = (v_L, ω_L, v_FE)
+
+with G = [I, −G_FE], G_FE = [N; R] (:class:`mca_fem.coupling.layer.LayerMap`). The
+multipliers (impulses μ [N s]) solve S μ = −g with
+
+    S = G M⁻¹ Gᵀ = diag(1/m_i, 1/J_i) + G_FE M_FE⁻¹ G_FEᵀ
+
+(weighted lumped masses; dofs under a support or a prescribed velocity count as infinite mass).
+S is sparse, symmetric positive definite (its MCA block is diagonal and > 0) and constant while
+the layer does not move far, so it is factorised once; the correction z += M⁻¹ Gᵀ μ then makes
+G z = 0 to round-off. In the conforming layer (N_I(x_i) = δ) S is diagonal in the translations.
+
+Why strong and not weak/L2 with lumping: the lumped weak form leaves a velocity mismatch each
+step that integrates into a displacement mismatch (spurious stress in the layer) and its
+correction is not a projection, so it does work; the exact projection does no work on the
+compatible velocities (the multipliers' work is booked and stays at round-off) and its cost here
+is one sparse triangular solve on the layer (a few hundred unknowns). The price is a layer solve,
+which under MPI needs a distributed (but banded, layer-local) factorisation or CG: TODO.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .layer import LayerMap
+
+
+class VelocityConstraint:
+    """Strong velocity (and rotation) compatibility of the overlap automata with the FE field.
+
+    Args:
+        layer: the automaton → FE map.
+        inv_m (L,), inv_j (L,): inverse (weighted) masses and inertias of the overlap automata
+            [1/kg, 1/(kg m²)] (2D: per unit thickness); 0 for automata under a kinematic BC.
+        minv_fe (ndof,): inverse lumped FE masses per unrolled dof; 0 at constrained dofs.
+        dim: 2 or 3.
+    """
+
+    def __init__(self, layer: LayerMap, inv_m: np.ndarray, inv_j: np.ndarray,
+                 minv_fe: np.ndarray, dim: int):
+        self.layer = layer
+        self.dim = dim
+        self.nrot = 1 if dim == 2 else 3
+        self.L = len(layer.automata)
+        self.Gfe = layer.G
+        self.inv_mca = np.concatenate([np.repeat(inv_m, dim), np.repeat(inv_j, self.nrot)])
+        self.minv_fe = np.asarray(minv_fe, float)
+        S = sp.diags(self.inv_mca) + self.Gfe @ sp.diags(self.minv_fe) @ self.Gfe.T
+        self._lu = spla.splu(S.tocsc())
+        self.GfeT_minv = (sp.diags(self.minv_fe) @ self.Gfe.T).tocsr()
+
+    def mca_vector(self, v: np.ndarray, om: np.ndarray) -> np.ndarray:
+        """(v_L, ω_L) of the overlap automata flattened like the constraint rows."""
+        idx = self.layer.automata
+        return np.concatenate([v[idx].ravel(), om.reshape(om.shape[0], -1)[idx].ravel()])
+
+    def mismatch(self, z_mca: np.ndarray, v_fe: np.ndarray) -> np.ndarray:
+        """g = (v_L, ω_L) − G_FE v_FE, (L·(dim+nrot),) [m/s, rad/s]."""
+        return z_mca - self.Gfe @ v_fe
+
+    def multipliers(self, g: np.ndarray) -> np.ndarray:
+        """Impulses μ with S μ = −g."""
+        return -self._lu.solve(g)
+
+    def corrections(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Velocity changes M⁻¹ Gᵀ μ: (dv_L (L, dim), dω_L (L, nrot), dv_FE (ndof,))."""
+        dz = self.inv_mca * mu
+        n = self.L * self.dim
+        return (dz[:n].reshape(self.L, self.dim), dz[n:].reshape(self.L, self.nrot),
+                -(self.GfeT_minv @ mu))
+
+    def impulses(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Constraint impulses Gᵀ μ [N s]: on the automata (L, dim), (L, nrot), on the FE (ndof,)."""
+        n = self.L * self.dim
+        return (mu[:n].reshape(self.L, self.dim), mu[n:].reshape(self.L, self.nrot),
+                -(self.Gfe.T @ mu))

@@ -1,0 +1,264 @@
+"""The handshake layer: energy weights α (FE) and w = 1 − α (MCA), and the automaton → FE map.
+
+Weights (docs/coupling.md, bridging domain method):
+
+- α is the scalar P1 field the FE model carries inside its mass and stiffness integrals
+  (``ElasticModel.alpha``). Its nodal values are a ramp of the distance d to the pure-MCA zone:
+  α = clip(d / width, 0, 1): 0 on the zone boundary, 1 at one layer width and beyond.
+- The MCA weights are read from the *same* P1 field, so α + w = 1 holds pointwise: w_i = 1 − α_h(x_i)
+  on automata (``model.wi``: mass and pressure term), w_p = 1 − α_h(midpoint) per pair side
+  (``state.wp``: deviatoric, shear, moment). Automata outside the FE mesh keep w = 1; FE cells
+  away from the zone keep α = 1.
+- The floor. Automata on the layer's FE-side edge have w = 0: no energy (their missing
+  neighbours on the FE side make their mean strain wrong, so their pressure term must carry
+  weight 0) but also no mass. The floor therefore acts on the **mass weight only** and only in
+  the overlap: ``model.wm = max(w, floor)`` for automata inside the FE mesh. The energy weights
+  keep the exact partition of unity (a floor on them breaks α + w = 1 at the edge rows and gives
+  O(floor) ghost forces; see :func:`compute_weights` ``floor_energy`` and the test). The FE side
+  needs no floor as long as the FE mesh stops at the zone boundary: a node with α = 0 still has
+  the mass ∫ α ρ φ_I > 0 from its neighbours (``ElasticModel.lumped_mass`` raises otherwise).
+
+The map (:class:`LayerMap`) of each overlap automaton to its FE cell holds the P1 shape
+function values N_I(x_i) and the ½ curl row (the continuum rotation) as sparse matrices on the
+FE vector dofs (unrolled: node · dim + component). P1 only (the explicit region's element).
+
+Points: (N, dim) arrays in this module; dolfinx's point location gets them padded to (N, 3).
+Serial; every point must lie on this rank (MPI: TODO, docs/coupling.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+
+@dataclass(frozen=True)
+class BoxZone:
+    """The pure-MCA zone: an axis-aligned box [lo, hi] (dim,) [m], and the overlap width [m]
+    (the band around the box where α ramps from 0 on the box to 1)."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    width: float
+
+    def distance(self, x: np.ndarray) -> np.ndarray:
+        """Euclidean distance (N,) [m] of points x (N, dim) to the box (0 inside)."""
+        d = np.maximum(np.maximum(self.lo - x, x - self.hi), 0.0)
+        return np.sqrt((d**2).sum(axis=1))
+
+    def ramp(self, x: np.ndarray) -> np.ndarray:
+        """α (N,) = clip(distance / width, 0, 1)."""
+        return np.clip(self.distance(x) / self.width, 0.0, 1.0)
+
+
+def locate_cells(mesh, points: np.ndarray) -> np.ndarray:
+    """Cell (N,) int32 holding each point (N, dim) [m], −1 where none (local cells incl. ghosts)."""
+    import dolfinx.geometry as dgeo
+
+    tdim = mesh.topology.dim
+    imap = mesh.topology.index_map(tdim)
+    ncell = imap.size_local + imap.num_ghosts
+    pts = np.zeros((len(points), 3))
+    pts[:, : points.shape[1]] = points
+    tree = dgeo.bb_tree(mesh, tdim, entities=np.arange(ncell, dtype=np.int32))
+    coll = dgeo.compute_colliding_cells(mesh, dgeo.compute_collisions_points(tree, pts), pts)
+    off, links = coll.offsets, coll.array
+    cells = np.full(len(points), -1, np.int32)
+    has = off[1:] > off[:-1]
+    cells[has] = links[off[:-1][has]]
+    return cells
+
+
+def barycentric(mesh, cells: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """P1 values (N, dim+1) and physical gradients (N, dim+1, dim) of the vertex basis of each
+    point's (affine simplex) cell, in the order of the cell's geometry nodes."""
+    dim = mesh.topology.dim
+    x = mesh.geometry.x[:, :dim]
+    cx = x[mesh.geometry.dofmaps[0][cells]]  # (N, dim+1, dim)
+    J = np.transpose(cx[:, 1:] - cx[:, :1], (0, 2, 1))  # columns x_k - x_0
+    lam = np.linalg.solve(J, (points - cx[:, 0])[..., None])[..., 0]  # (N, dim)
+    vals = np.column_stack([1.0 - lam.sum(axis=1), lam])
+    ginv = np.linalg.inv(J)  # rows: gradients of lambda_1..dim
+    grads = np.concatenate([-ginv.sum(axis=1, keepdims=True), ginv], axis=1)
+    return vals, grads
+
+
+def interpolate_p1(space, mesh, cells, points, nodal: np.ndarray) -> np.ndarray:
+    """Value (N,) of the scalar P1 field with dof values ``nodal`` at points (N, dim) in cells;
+    0 where cells == −1 (outside the mesh)."""
+    out = np.zeros(len(points))
+    inside = cells >= 0
+    if not inside.any():
+        return out
+    vals, _ = barycentric(mesh, cells[inside], points[inside])
+    dofs = space.dofmap.list[cells[inside]]
+    out[inside] = (vals * nodal[dofs]).sum(axis=1)
+    return out
+
+
+@dataclass
+class LayerWeights:
+    """Weights of one coupled configuration.
+
+    Attributes:
+        alpha (n_nodes,): nodal α of the FE model's P1 field.
+        wi (N,): automaton energy weight (mass and pressure term), 1 − α(x_i).
+        wm (N,): automaton mass weight, wi floored in the overlap.
+        wp (N·cap,): pair-side weight 1 − α(midpoint) (slots without a neighbour: 1).
+        overlap (N,) bool: automata inside the FE mesh (the constrained ones).
+        cells (N,) int32: FE cell of each automaton (−1 outside the FE mesh).
+    """
+
+    alpha: np.ndarray
+    wi: np.ndarray
+    wm: np.ndarray
+    wp: np.ndarray
+    overlap: np.ndarray
+    cells: np.ndarray
+
+
+def compute_weights(fe_model, mca_model, mca_state, zone: BoxZone, floor: float = 1e-3,
+                    floor_energy: bool = False) -> LayerWeights:
+    """Weights of the FE model and the automata for the pure-MCA ``zone``.
+
+    Args:
+        fe_model: :class:`mca_fem.fem.model.ElasticModel` (P1 α field).
+        mca_model, mca_state: the automata (reference positions ``x0``, slots ``nbr``).
+        zone: pure-MCA zone and overlap width.
+        floor: mass-weight floor ε of overlap automata (0 < ε < 1).
+        floor_energy: also floor the energy weights, α ∈ [ε, 1 − ε] in the overlap (what
+            docs/coupling.md warns against; kept to measure the ghost force it makes).
+    """
+    if not 0.0 < floor < 1.0:
+        raise ValueError(f"floor must lie in (0, 1), got {floor!r}")
+    space, mesh = fe_model.alpha.function_space, fe_model.mesh
+    dim = mesh.topology.dim
+    coords = space.tabulate_dof_coordinates()[:, :dim]
+    alpha = zone.ramp(coords)
+    if floor_energy:
+        alpha = np.clip(alpha, floor, 1.0 - floor)
+    x0 = np.asarray(mca_model.x0)
+    cells = locate_cells(mesh, x0)
+    overlap = cells >= 0
+    wi = 1.0 - interpolate_p1(space, mesh, cells, x0, alpha)
+    wm = np.where(overlap, np.maximum(wi, floor), wi)
+    cap = mca_model.capacity
+    nbr = mca_state.nbr
+    rows = np.repeat(np.arange(mca_model.n), cap)
+    used = nbr >= 0
+    mid = 0.5 * (x0[rows[used]] + x0[nbr[used]])
+    wp = np.ones(nbr.shape[0])
+    mcells = locate_cells(mesh, mid)
+    wp[used] = 1.0 - interpolate_p1(space, mesh, mcells, mid, alpha)
+    return LayerWeights(alpha, wi, wm, wp, overlap, cells)
+
+
+def balance_inline_pairs(weights: LayerWeights, mca_model, mca_state, axis: int,
+                         tol: float = 1e-6) -> None:
+    """Torque-balanced weights for the pairs lying *along* an α kink line of a slab layer
+    (α varying along ``axis`` only), in place on ``weights.wp``.
+
+    With midpoint weights, an automaton on a kink column sees its diagonal pairs weighted
+    w_L (towards −axis) and w_R (+axis) and its in-column pairs w_v with w_L + w_R ≠ 2 w_v, so
+    under an affine shear its shear tractions leave a torque (measured: 0.096 S0 E ε r, a ghost
+    force 2.8e-2 once the rotation is tied to the FE). Setting the in-column pairs to
+    w_v = ½(w̄_L + w̄_R), a missing side counting 0 (the FE-side edge), cancels it; under
+    affine strain the in-column pairs' forces cancel pairwise, so the force balance is unchanged
+    (ghost ≤ 4e-8 for a general strain of 1e-7, measured). Conforming column layouts only;
+    a general rule for curved or corner layers is TODO (docs/coupling.md)."""
+    x0 = np.asarray(mca_model.x0)
+    cap, nbr, wp = mca_model.capacity, mca_state.nbr, weights.wp
+    tol = tol * float(mca_model.rad.max())
+    rows = np.repeat(np.arange(mca_model.n), cap)
+    used = nbr >= 0
+    dx = np.zeros(nbr.shape[0])
+    dx[used] = x0[nbr[used], axis] - x0[rows[used], axis]
+    side = np.where(~used, 0, np.where(dx < -tol, -1, np.where(dx > tol, 1, 2)))  # 2: in-line
+    per = side.reshape(mca_model.n, cap)
+    w = wp.reshape(mca_model.n, cap)
+
+    def mean_of(code):
+        sel = per == code
+        return np.where(sel.any(axis=1), (w * sel).sum(axis=1) / np.maximum(sel.sum(axis=1), 1), 0.0)
+
+    target = 0.5 * (mean_of(-1) + mean_of(1))  # per owner automaton
+    inline = np.flatnonzero(side == 2)
+    vals = 0.5 * (target[rows[inline]] + target[nbr[inline]])  # same value on both sides
+    wp[inline] = vals
+
+
+def apply_weights(weights: LayerWeights, fe_solver, mca_solver) -> None:
+    """Put the weights into both regions: α into the FE model (K, M and Δt_crit rebuilt; the
+    FE's own step check is skipped here, the coupled system's stability is the coupled
+    solver's), w into the automata (inverse masses refreshed, forces re-evaluated)."""
+    fe_solver.model.alpha.x.array[:] = weights.alpha
+    fe_solver.model.alpha.x.scatter_forward()
+    unsafe = fe_solver.allow_unsafe
+    fe_solver.allow_unsafe = True
+    try:
+        fe_solver.reassemble()
+    finally:
+        fe_solver.allow_unsafe = unsafe
+    m = mca_solver.model
+    m.wi = weights.wi.copy()
+    m.wm = weights.wm.copy()
+    mca_solver.state.wp[:] = weights.wp
+    mca_solver.refresh_weights()
+    mca_solver._forces()  # the engine's force pass at the current positions (new weights)
+
+
+@dataclass
+class LayerMap:
+    """Kinematic map of the overlap automata onto the FE field.
+
+    Attributes:
+        automata (L,) int64: indices of the overlap automata.
+        N (L·dim, ndof) CSR: v_i = Σ_I N_I(x_i) v_I, rows i·dim + k, FE unrolled dofs.
+        R (L·nrot, ndof) CSR: ω_i = ½ curl v(x_i) (2D nrot = 1; 3D 3).
+    """
+
+    automata: np.ndarray
+    N: sp.csr_matrix
+    R: sp.csr_matrix
+
+    @property
+    def G(self) -> sp.csr_matrix:
+        """[N; R] stacked (L·(dim + nrot), ndof)."""
+        return sp.vstack([self.N, self.R]).tocsr()
+
+
+def build_layer_map(fe_model, points: np.ndarray, automata: np.ndarray,
+                    cells: np.ndarray) -> LayerMap:
+    """Map the automata (indices ``automata``, positions ``points`` (L, dim) [m], FE ``cells``)."""
+    if fe_model.degree != 1:
+        raise ValueError("the layer map supports P1 FE models only")
+    mesh, V = fe_model.mesh, fe_model.V
+    dim = mesh.topology.dim
+    nrot = 1 if dim == 2 else 3
+    imap = V.dofmap.index_map
+    ndof = (imap.size_local + imap.num_ghosts) * V.dofmap.index_map_bs
+    vals, grads = barycentric(mesh, cells, points)
+    nodes = V.dofmap.list[cells]  # (L, dim+1) block dofs, geometry-node order (P1)
+    L, nv = nodes.shape
+    rows = np.repeat(np.arange(L), nv)
+    ni, nj, nvals = [], [], []
+    for k in range(dim):
+        ni.append(rows * dim + k)
+        nj.append(nodes.ravel() * dim + k)
+        nvals.append(vals.ravel())
+    N = sp.csr_matrix((np.concatenate(nvals), (np.concatenate(ni), np.concatenate(nj))),
+                      shape=(L * dim, ndof))
+    # ½ curl: 2D ω = ½(∂v_y/∂x − ∂v_x/∂y); 3D ω_a = ½ ε_abc ∂_b v_c
+    terms = [(0, 0, 1, 1.0), (0, 1, 0, -1.0)] if dim == 2 else [
+        (0, 1, 2, 1.0), (0, 2, 1, -1.0), (1, 2, 0, 1.0), (1, 0, 2, -1.0),
+        (2, 0, 1, 1.0), (2, 1, 0, -1.0)]
+    ri, rj, rv = [], [], []
+    for comp, j, k, sign in terms:
+        ri.append(rows * nrot + comp)
+        rj.append(nodes.ravel() * dim + k)
+        rv.append(0.5 * sign * grads[:, :, j].ravel())
+    R = sp.csr_matrix((np.concatenate(rv), (np.concatenate(ri), np.concatenate(rj))),
+                      shape=(L * nrot, ndof))
+    return LayerMap(np.asarray(automata, np.int64), N, R)

@@ -1,0 +1,143 @@
+"""A conforming 2D coupled strip shared by the coupling tests and examples.
+
+The hexagonal lattice is laid out in *columns* x_c = c·√3 r (c = 0 … n−1), each holding
+``rows`` automata at y = (2j + c mod 2) r: neighbours are the column pairs (Δy = 2r) and the
+diagonals to the next column ((√3 r, ±r)). The FE mesh triangulates the same points (equilateral
+triangles, h = d = 2r), so every FE node of the overlap sits on an automaton centre and the
+columns are mesh lines: α, linear in x between columns, has its kinks on lattice rows (the
+conforming layer of docs/coupling.md).
+
+Layout along x (column indices)::
+
+    FE  [0 ........ a1]               [b0 ......... n-1]
+    MCA          [a0 ................... b1]
+    α = 1 for c <= a0, ramps to 0 at a1; 0 on [a1, b0]; ramps back to 1 at b1.
+
+Lengths in metres, 2D plane strain per unit thickness.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mca_fem.materials import Material
+from mca_fem.mca.model import MCAModel, build_model
+from mca_fem.mca.packing import Packing, lattice_geometry, surface_flags
+
+from .layer import BoxZone
+
+
+@dataclass
+class StripLayout:
+    """Column indices of the coupled strip (see the module docstring) and the lattice radius r [m]."""
+
+    radius: float
+    rows: int
+    fe_left: int  # FE columns 0 .. a1 (a1 = fe_left - 1 + layer)
+    layer: int  # overlap width in columns
+    mca: int  # pure-MCA columns strictly between the two overlaps
+    fe_right: int  # FE-only columns right of the right overlap
+
+    @property
+    def a0(self) -> int:
+        return self.fe_left
+
+    @property
+    def a1(self) -> int:
+        return self.fe_left + self.layer
+
+    @property
+    def b0(self) -> int:
+        return self.a1 + self.mca
+
+    @property
+    def b1(self) -> int:
+        return self.b0 + self.layer
+
+    @property
+    def n_cols(self) -> int:
+        return self.b1 + 1 + self.fe_right
+
+    @property
+    def dx(self) -> float:
+        """Column spacing √3 r [m]."""
+        return math.sqrt(3.0) * self.radius
+
+    def x(self, col: float) -> float:
+        return col * self.dx
+
+    @property
+    def height(self) -> float:
+        """y range of the points [m]: 0 … (2 rows − 1) r."""
+        return (2 * self.rows - 1) * self.radius
+
+    def zone(self) -> BoxZone:
+        """The pure-MCA zone [x_a1, x_b0] (full height) and the overlap width [m]."""
+        big = 1e3 * (self.height + self.n_cols * self.dx)
+        return BoxZone(np.array([self.x(self.a1), -big]), np.array([self.x(self.b0), big]),
+                       self.layer * self.dx)
+
+
+def column_points(layout: StripLayout, c0: int, c1: int) -> np.ndarray:
+    """Lattice points of columns c0 … c1 (inclusive), column by column, (M, 2) [m]."""
+    r, rows = layout.radius, layout.rows
+    pts = [(layout.x(c), (2 * j + c % 2) * r) for c in range(c0, c1 + 1) for j in range(rows)]
+    return np.array(pts, dtype=np.float64)
+
+
+def ladder_triangles(layout: StripLayout, c0: int, c1: int) -> np.ndarray:
+    """Triangles (T, 3) int64 of the points of :func:`column_points` (c0 … c1): between two
+    neighbouring columns the points, merged by y, alternate sides; each three consecutive ones
+    form an equilateral triangle."""
+    rows = layout.rows
+    tris = []
+    for c in range(c0, c1):
+        left = [(2 * j + c % 2, (c - c0) * rows + j) for j in range(rows)]
+        right = [(2 * j + (c + 1) % 2, (c + 1 - c0) * rows + j) for j in range(rows)]
+        merged = [p for _, p in sorted(left + right)]
+        tris += [merged[k:k + 3] for k in range(len(merged) - 2)]
+    return np.array(tris, dtype=np.int64)
+
+
+def strip_fe_mesh(layout: StripLayout, comm=None):
+    """The FE mesh of the strip (two pieces: columns 0 … a1 and b0 … n−1) as a dolfinx mesh,
+    wrapped in a :class:`mca_fem.fem.geometry.Geometry` with facet groups 'left' (x = 0) and
+    'right' (x = x_max)."""
+    import dolfinx_solver  # noqa: F401  (before dolfinx)
+    import basix.ufl
+    import dolfinx.mesh as dmesh
+    import ufl
+    from mpi4py import MPI
+
+    from mca_fem.fem.geometry import from_dolfinx
+
+    comm = MPI.COMM_WORLD if comm is None else comm
+    p1, t1 = column_points(layout, 0, layout.a1), ladder_triangles(layout, 0, layout.a1)
+    p2 = column_points(layout, layout.b0, layout.n_cols - 1)
+    t2 = ladder_triangles(layout, layout.b0, layout.n_cols - 1) + len(p1)
+    x = np.vstack([p1, p2])
+    cells = np.vstack([t1, t2])
+    if comm.rank != 0:
+        x, cells = np.zeros((0, 2)), np.zeros((0, 3), np.int64)
+    domain = ufl.Mesh(basix.ufl.element("Lagrange", "triangle", 1, shape=(2,)))
+    mesh = dmesh.create_mesh(comm, cells, domain, x)
+    xmax = layout.x(layout.n_cols - 1)
+    tol = 1e-6 * layout.radius
+    groups = {"left": lambda p: np.isclose(p[0], 0.0, atol=tol),
+              "right": lambda p: np.isclose(p[0], xmax, atol=tol)}
+    return from_dolfinx(mesh, groups, source="coupling strip")
+
+
+def strip_mca_model(layout: StripLayout, material: Material, c_moment: float = 0.25) -> MCAModel:
+    """The automata of columns a0 … b1, bonded nearest neighbours (hexagonal, N_c = 6)."""
+    r = layout.radius
+    pts = column_points(layout, layout.a0, layout.b1)
+    geo = lattice_geometry("hex", r)
+    surf = surface_flags(pts, r, geo.n_c)
+    pts.setflags(write=False)
+    surf.setflags(write=False)
+    pk = Packing(pts, r, "hex", 2, geo.n_c, geo.cell_volume, geo.contact_area, surf)
+    return build_model(pk, material, c_moment=c_moment)

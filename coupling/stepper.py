@@ -1,0 +1,206 @@
+"""The coupled FEM + MCA step (common step, k = 1), serial.
+
+One step, each region by its own velocity-Verlet pieces, then the transfer::
+
+    fe.step(1); mca.step(1)       # half-kick, drift, forces, half-kick (each region unconstrained)
+    constrain()                   # μ from the mismatch of the kicked velocities; correct both
+
+The opening half-kick of the next step must also keep the velocities compatible before the
+drift. For a constant linear constraint the impulse it needs equals the force part μ_f of the
+closing correction (RATTLE for linear constraints), so that force μ_f / h is added to the
+regions' force/acceleration arrays (``mca.state.f``, ``trq``; ``fe.state.a``) after the
+correction and used by their next opening kick; the regions' force passes overwrite it.
+
+Energy of the coupled system at t_n (the half-step measure velocity Verlet conserves)::
+
+    E = Σ ½ m (v_n² − h² a_n²) + W_FE(u_n) + W_MCA(x_n) − W_μ,     h = Δt/2
+
+with the total accelerations (constraint forces included) and the multipliers' work
+W_μ = Σ μ · G v_{n+½} (zero for an exact projection; booked to show it).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .constraint import VelocityConstraint
+from .layer import (BoxZone, LayerWeights, apply_weights, balance_inline_pairs, build_layer_map,
+                    compute_weights)
+
+
+@dataclass
+class StepRecord:
+    """Per-step mismatch norms [m/s, rad/s, max abs over the constraint rows]: ``predicted``
+    after the unconstrained kicks, ``half`` left after the opening kick (before the drift),
+    ``after`` left after the correction."""
+
+    predicted: float
+    half: float
+    after: float
+
+
+@dataclass
+class CoupledSolver:
+    """FE region + MCA region + strong velocity constraint in the overlap, common step Δt.
+
+    Build with :meth:`create`. Attributes: ``fe`` (:class:`mca_fem.fem.ExplicitSolver`),
+    ``mca`` (:class:`mca_fem.mca.solver.MCASolver`), ``weights``, ``constraint``, ``dt`` [s],
+    ``w_multiplier`` (multipliers' work [J]), ``records`` (one :class:`StepRecord` per step when
+    ``record=True``).
+    """
+
+    fe: object
+    mca: object
+    weights: LayerWeights
+    constraint: VelocityConstraint
+    dt: float
+    record: bool = True
+    w_multiplier: float = 0.0
+    records: list = field(default_factory=list)
+    step_count: int = 0
+
+    @classmethod
+    def create(cls, fe, mca, zone: BoxZone, *, dt: float | None = None, safety: float = 0.9,
+               floor: float = 1e-3, floor_energy: bool = False, inline_axis: int | None = None,
+               record: bool = True) -> "CoupledSolver":
+        """Couple two unweighted solvers (built before the weights change their masses).
+
+        Args:
+            fe: ExplicitSolver of the FE region (P1; its mesh stops at the pure-MCA zone).
+            mca: MCASolver of the automata (zone plus overlap).
+            zone: pure-MCA zone and overlap width.
+            dt: common step [s]; default ``safety`` × the smaller of the two regions' Δt_crit.
+            floor: mass-weight floor of the overlap automata (:func:`compute_weights`).
+            inline_axis: for a slab layer whose α varies along this axis only, balance the
+                weights of the pairs along the kink lines (:func:`balance_inline_pairs`).
+        """
+        dt_lim = min(fe.dt_crit, mca.dt_crit)
+        dt = safety * dt_lim if dt is None else float(dt)
+        if not (math.isfinite(dt) and 0 < dt <= dt_lim):
+            raise ValueError(f"dt = {dt!r} s must lie in (0, {dt_lim:.6g}] s (the smaller "
+                             f"region limit: FE {fe.dt_crit:.6g} s, MCA {mca.dt_crit:.6g} s)")
+        fe.dt = mca.dt = dt
+        weights = compute_weights(fe.model, mca.model, mca.state, zone, floor, floor_energy)
+        if inline_axis is not None:
+            balance_inline_pairs(weights, mca.model, mca.state, inline_axis)
+        apply_weights(weights, fe, mca)
+        idx = np.flatnonzero(weights.overlap)
+        layer = build_layer_map(fe.model, np.asarray(mca.model.x0)[idx], idx, weights.cells[idx])
+        inv_m, inv_j = mca.model.inverse_masses()
+        kinematic = getattr(mca, "_constrained", np.zeros(mca.model.n, bool))[idx]
+        minv = np.where(fe.mass > 0, 1.0 / fe.mass, 0.0)
+        minv[fe.constrained_dofs] = 0.0
+        con = VelocityConstraint(layer, np.where(kinematic, 0.0, inv_m[idx]),
+                                 np.where(kinematic, 0.0, inv_j[idx]), minv, mca.model.dim)
+        self = cls(fe, mca, weights, con, dt, record)
+        self.initialise()
+        return self
+
+    # -- pieces -------------------------------------------------------------------------
+    @property
+    def h(self) -> float:
+        return 0.5 * self.dt
+
+    def _z(self) -> tuple[np.ndarray, np.ndarray]:
+        s = self.mca.state
+        return self.constraint.mca_vector(s.v, s.om), self.fe.state.v.x.array
+
+    def _apply_velocity(self, mu: np.ndarray) -> None:
+        dv, dom, dvf = self.constraint.corrections(mu)
+        s, idx = self.mca.state, self.constraint.layer.automata
+        s.v[idx] += dv
+        if s.om.ndim == 1:
+            s.om[idx] += dom[:, 0]
+        else:
+            s.om[idx] += dom
+        dofs = self._fe_dofs
+        self.fe.correct_velocity(dofs, dvf[dofs])
+
+    @property
+    def _fe_dofs(self) -> np.ndarray:
+        if not hasattr(self, "_dofs_cache"):
+            self._dofs_cache = np.unique(self.constraint.Gfe.indices).astype(np.int32)
+        return self._dofs_cache
+
+    def _force_part(self) -> tuple[np.ndarray, np.ndarray]:
+        """(g_f, μ_f): mismatch h G M⁻¹ F of the current forces and the impulse cancelling it."""
+        s, c = self.mca.state, self.constraint
+        acc = c.inv_mca * c.mca_vector(s.f, s.trq)
+        g_f = self.h * (acc - c.Gfe @ self.fe.state.a.x.array)
+        return g_f, c.multipliers(g_f)
+
+    def _carry(self, mu_f: np.ndarray) -> None:
+        """Add the constraint force μ_f / h to the regions' force arrays (next opening kick)."""
+        f, t, ffe = self.constraint.impulses(mu_f)
+        s, idx = self.mca.state, self.constraint.layer.automata
+        s.f[idx] += f / self.h
+        if s.trq.ndim == 1:
+            s.trq[idx] += t[:, 0] / self.h
+        else:
+            s.trq[idx] += t / self.h
+        dofs = self._fe_dofs
+        self.fe.state.a.x.array[dofs] += (self.constraint.minv_fe * ffe)[dofs] / self.h
+        self._mu_f = mu_f
+
+    def initialise(self) -> None:
+        """Project the current velocities onto the constraint (initial condition, not booked)
+        and set the carried constraint force for the first opening kick."""
+        g = self.constraint.mismatch(*self._z())
+        self._apply_velocity(self.constraint.multipliers(g))
+        _, mu_f = self._force_part()
+        self._carry(mu_f)
+        self.e0 = self.energies()["total"]
+
+    def constrain(self) -> StepRecord:
+        """Correct both regions' velocities after their closing kicks; book the work."""
+        c = self.constraint
+        g = c.mismatch(*self._z())
+        mu = c.multipliers(g)
+        g_f, mu_f = self._force_part()
+        g_half = g - g_f  # G v_{n+1/2}: what the opening kick left
+        self.w_multiplier += float(np.dot(mu + self._mu_f, g_half))
+        self._apply_velocity(mu)
+        self._carry(mu_f)
+        after = c.mismatch(*self._z())
+        return StepRecord(float(np.abs(g).max(initial=0.0)), float(np.abs(g_half).max(initial=0.0)),
+                          float(np.abs(after).max(initial=0.0)))
+
+    def step(self, n: int = 1) -> None:
+        """Advance n common steps."""
+        for _ in range(n):
+            self.fe.step(1)
+            self.mca.step(1)
+            rec = self.constrain()
+            self.step_count += 1
+            if self.record:
+                self.records.append(rec)
+
+    # -- diagnostics ----------------------------------------------------------------------
+    def energies(self) -> dict[str, float]:
+        """Coupled energy book [J] (2D: J/m) at t_n: FE and MCA half-step kinetic, FE strain,
+        MCA stored, multipliers' work, total (= the four energies) and balance (total − W_μ)."""
+        fe, h = self.fe, self.h
+        m = fe.mass
+        v, a = fe.state.v.x.array, fe.state.a.x.array
+        kin_fe = 0.5 * float(np.sum(m * (v * v - h * h * a * a)))
+        u = fe.state.u.x.petsc_vec
+        ku = u.duplicate()
+        fe.K.mult(u, ku)
+        strain = 0.5 * float(ku.dot(u))
+        ku.destroy()
+        kin_mca = self.mca.kinetic_energy(half_step=True)
+        el_mca = self.mca.stored_energy()
+        total = kin_fe + strain + kin_mca + el_mca
+        return {"fe_kinetic": kin_fe, "fe_strain": strain, "mca_kinetic": kin_mca,
+                "mca_elastic": el_mca, "multiplier_work": self.w_multiplier, "total": total,
+                "balance": total - self.w_multiplier}
+
+    def displacement_mismatch(self) -> float:
+        """max |u_i − Σ N_I(x_i) u_I| over the overlap automata [m]."""
+        idx, N = self.constraint.layer.automata, self.constraint.layer.N
+        m = self.mca
+        u_l = (m.state.x[idx] - np.asarray(m.model.x0)[idx]).ravel()
+        return float(np.abs(u_l - N @ self.fe.state.u.x.array).max(initial=0.0))
