@@ -427,19 +427,23 @@ class MCASolver:
         cap = m.capacity
         new, overflow = topology.find_new_contacts(s.x, m.rad, s.nbr, s.mir, s.count, cap,
                                                    self.skin)
-        if overflow or (new.shape[0] and self._needs_room(new)):
-            self._grow_slots(cap + max(2, cap // 4))
-            new, _ = topology.find_new_contacts(s.x, m.rad, s.nbr, s.mir, s.count,
-                                                self.model.capacity, self.skin)
+        while overflow or (new.shape[0] and self._needs_room(new)):  # grow until all fit
+            self._grow_slots(self.model.capacity + max(2, self.model.capacity // 4))
+            new, overflow = topology.find_new_contacts(s.x, m.rad, s.nbr, s.mir, s.count,
+                                                       self.model.capacity, self.skin)
         if new.shape[0]:
             slots = np.empty((new.shape[0], 2), np.int64)
             topology.insert_pairs(s.nbr, s.mir, s.count, self.model.capacity, new, slots)
+            if (slots < 0).any():
+                raise RuntimeError("contact insertion left pairs without a slot (capacity bug)")
             _init_new_slots(s.x, m.rad, s.nbr, slots, s.st, s.r0, s.epl, s.tau, s.mom, s.nprev,
                             s.wp)
+            s.heal[slots.ravel()] = 0.0
             self._has_contacts = True
         vmax = float(np.sqrt((s.v**2).sum(axis=1).max())) if m.n else 0.0
         steps = self.skin / (2.0 * max(vmax, 1e-300) * self.dt)
-        self._next_search = s.step + max(1, min(int(steps), 1000))
+        # at most every 100 steps: a body at rest now may be fast before the next search
+        self._next_search = s.step + max(1, min(int(steps), 100))
 
     def _needs_room(self, new: np.ndarray) -> bool:
         add = np.bincount(new.ravel(), minlength=self.model.n)
