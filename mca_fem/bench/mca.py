@@ -502,6 +502,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="only time this process from its start to the first step of a tiny "
                              "model (kernels from the Numba cache when warm)")
     parser.add_argument("--no-lammps", action="store_true", help="skip the LAMMPS BPM peer")
+    parser.add_argument("--ranks", type=str, default=None, metavar="R1,R2",
+                        help="strong scaling of the distributed region over these MPI rank "
+                             "counts instead (e.g. 1,2; one thread per rank)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -512,6 +515,15 @@ def main(args: argparse.Namespace) -> int:
               f"start-up ({r['dim']}D): first step done {r['since_process_start_s']:.2f} s after "
               f"process start (imports {r['import_s']:.2f} s, model {r['build_s']:.2f} s, solver "
               f"{r['solver_s']:.2f} s, first step {r['first_step_s']:.2f} s)")
+        return 0
+    if args.ranks:
+        from mca_fem.bench import mca_mpi
+
+        ranks = [int(v) for v in args.ranks.split(",")]
+        dim = args.dim or 2
+        cells = {(2, False): 200, (2, True): 40, (3, False): 30, (3, True): 6}[(dim, args.quick)]
+        rows = mca_mpi.run_ranks(ranks, dim, cells, 50 if args.quick else 200)
+        print(json.dumps(rows[-1] | {"by_ranks": rows}) if args.json else mca_mpi.report(rows))
         return 0
     r = collect(args.dim, args.quick, peer=not args.no_lammps)
     if args.json:
