@@ -50,8 +50,10 @@ def _rotate(w, ux, uy, uz, vx, vy, vz):
 
 @njit(cache=True, inline="always")
 def _atan2_pos(y, x):
-    """atan2(y, x) for x > 0; a series for |y/x| < 0.01 (error < 1e-16 relative), which is the
+    """atan2(y, x); a series when 0 < |y| < 0.01 x (error < 1e-16 relative), which is the
     per-step case and avoids the transcendental call in the hot loop."""
+    if x <= 0.0:
+        return math.atan2(y, x)
     t = y / x
     if abs(t) < 0.01:
         t2 = t * t
