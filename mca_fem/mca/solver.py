@@ -286,6 +286,15 @@ class MCASolver:
         self._forces()
         return len(self._walls) - 1
 
+    def correct_velocities(self, automata: np.ndarray, dv: np.ndarray,
+                           domega: np.ndarray | None = None) -> None:
+        """Velocity-correction entry point (coupling constraints): add dv (M,dim) [m/s] and
+        optionally domega (M,) or (M,3) [rad/s] to the listed automata (M,)."""
+        idx = np.asarray(automata, np.int64)
+        self.state.v[idx] += dv
+        if domega is not None:
+            self.state.om[idx] += domega
+
     def _wall_arrays(self, t: float):
         pts = np.array([w.point + t * w.velocity for w in self._walls])
         nrm = np.array([w.normal for w in self._walls])

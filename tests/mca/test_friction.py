@@ -75,3 +75,45 @@ def test_onset_at_tan_alpha_equal_mu():
 
 def n_automata(solver):
     return solver.model.n
+
+
+def block_on_substrate(alpha_deg, mu=0.3):
+    """A block of automata resting in the hollows of a fixed automaton slab (no bonds between
+    the two), gravity tilted by alpha."""
+    from mca_fem.mca import params as P
+
+    from mca_fem.mca.packing import union
+
+    lo, hi = [-6e-3, -3e-3], [14e-3, 5e-3]
+    region = union(box([-6e-3, -3e-3], [14e-3, 1e-9]), box([0.0, 1e-9], [8e-3, 5e-3]))
+    pk = fill_region("hex", R, region, lo, hi)  # one lattice: the block sits in the hollows
+    pts = pk.points
+    mat = Material(E=1e8, nu=0.25, rho=1000.0, friction=mu)
+    solver = MCASolver(build_model(pk, mat, c_moment=0.25), safety=0.4, contacts=True)
+    in_block = pts[:, 1] > 1e-9
+    s = solver.state
+    rows = np.repeat(np.arange(len(pts)), solver.model.capacity)
+    cross = (s.nbr >= 0) & (in_block[rows] != in_block[np.maximum(s.nbr, 0)])
+    s.st[cross] = P.CONTACT
+    solver.add_bc(~in_block, "fixed", name="substrate")
+    a = math.radians(alpha_deg)
+    gravity = solver.model.mass[0] * G_ACC * np.array([math.sin(a), -math.cos(a)])
+    solver.add_bc(in_block, "force", gravity, lambda t: min(t / T_RAMP, 1.0), name="gravity")
+    return solver, in_block
+
+
+@pytest.mark.validation
+def test_onset_on_automaton_substrate_is_reported():
+    """Reported, not a reference: on hexagonal roughness the block should slide near
+    30 degrees + atan(mu) (46.7 degrees for mu = 0.3), later than on a flat plane (16.7)."""
+    slid = {}
+    for alpha in (20.0, 35.0, 45.0, 50.0, 55.0):
+        solver, in_block = block_on_substrate(alpha)
+        solver.run(T_END, check_every=500)
+        v = float(solver.state.v[in_block, 0].mean())
+        slid[alpha] = v
+    onset = min((a for a, v in slid.items() if v > 0.1), default=None)
+    print("mean block velocity along the slope at the end [m/s]: "
+          + ", ".join(f"{a:.0f} deg: {v:.3f}" for a, v in slid.items())
+          + f"; first sliding angle: {onset} deg (flat-plane onset {math.degrees(math.atan(0.3)):.1f})")
+    assert onset is not None and onset > math.degrees(math.atan(0.3))
