@@ -106,6 +106,16 @@ def strip_fe_mesh(layout: StripLayout, comm=None):
     """The FE mesh of the strip (two pieces: columns 0 … a1 and b0 … n−1) as a dolfinx mesh,
     wrapped in a :class:`mca_fem.fem.geometry.Geometry` with facet groups 'left' (x = 0) and
     'right' (x = x_max)."""
+    return _columns_mesh(layout, [(0, layout.a1), (layout.b0, layout.n_cols - 1)], comm)
+
+
+def strip_fe_full_mesh(layout: StripLayout, comm=None):
+    """The all-FE reference of the same strip: one piece, columns 0 … n−1 (the coupled FE
+    mesh's nodes and triangles plus the pure-MCA columns), groups as :func:`strip_fe_mesh`."""
+    return _columns_mesh(layout, [(0, layout.n_cols - 1)], comm)
+
+
+def _columns_mesh(layout: StripLayout, pieces, comm=None):
     import dolfinx_solver  # noqa: F401  (before dolfinx)
     import basix.ufl
     import dolfinx.mesh as dmesh
@@ -115,11 +125,14 @@ def strip_fe_mesh(layout: StripLayout, comm=None):
     from mca_fem.fem.geometry import from_dolfinx
 
     comm = MPI.COMM_WORLD if comm is None else comm
-    p1, t1 = column_points(layout, 0, layout.a1), ladder_triangles(layout, 0, layout.a1)
-    p2 = column_points(layout, layout.b0, layout.n_cols - 1)
-    t2 = ladder_triangles(layout, layout.b0, layout.n_cols - 1) + len(p1)
-    x = np.vstack([p1, p2])
-    cells = np.vstack([t1, t2])
+    pts, tris, n = [], [], 0
+    for c0, c1 in pieces:
+        p = column_points(layout, c0, c1)
+        tris.append(ladder_triangles(layout, c0, c1) + n)
+        pts.append(p)
+        n += len(p)
+    x = np.vstack(pts)
+    cells = np.vstack(tris)
     if comm.rank != 0:
         x, cells = np.zeros((0, 2)), np.zeros((0, 3), np.int64)
     domain = ufl.Mesh(basix.ufl.element("Lagrange", "triangle", 1, shape=(2,)))
