@@ -352,7 +352,7 @@ class ParallelMCASolver(MCASolver):
         vmax = np.array([float(np.sqrt(v2.max())) if v2.size else 0.0])
         self.comm.Allreduce(MPI.IN_PLACE, vmax, op=MPI.MAX)
         steps = self.skin / (2.0 * max(float(vmax[0]), 1e-300) * self.dt)
-        self._next_search = s.step + max(1, min(int(steps), 1000))
+        self._next_search = s.step + max(1, min(int(steps), _solver.MAX_SEARCH_INTERVAL))
 
     def _halo_points(self, rows: Rows) -> tuple[np.ndarray, np.ndarray]:
         """Global ids and positions of the owned automata and of every other rank's automata

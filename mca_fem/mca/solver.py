@@ -24,6 +24,7 @@ History = Callable[[float], float]
 _BC_KINDS = {"fixed": P.BC_FIXED, "velocity": P.BC_VELOCITY, "force": P.BC_FORCE,
              "spring": P.BC_SPRING, "dashpot": P.BC_DASHPOT}
 DEFAULT_SAFETY = 0.9
+MAX_SEARCH_INTERVAL = 100  # steps: a body at rest now may be fast before the next contact search
 
 
 class UnstableRunError(RuntimeError):
@@ -467,8 +468,7 @@ class MCASolver:
             self._has_contacts = True
         vmax = float(np.sqrt((s.v**2).sum(axis=1).max())) if m.n else 0.0
         steps = self.skin / (2.0 * max(vmax, 1e-300) * self.dt)
-        # at most every 100 steps: a body at rest now may be fast before the next search
-        self._next_search = s.step + max(1, min(int(steps), 100))
+        self._next_search = s.step + max(1, min(int(steps), MAX_SEARCH_INTERVAL))
 
     def _needs_room(self, new: np.ndarray) -> bool:
         add = np.bincount(new.ravel(), minlength=self.model.n)
