@@ -14,6 +14,7 @@ import sys
 # the function takes the parsed namespace and returns an exit code.
 _COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("mca_fem.demo", "The default impact/fracture scene with pictures."),
+    "run": ("mca_fem.run", "Run a scene from a TOML case file (docs/scenes.md)."),
 }
 _BENCHES: dict[str, tuple[str, str]] = {
     "mca": ("mca_fem.bench.mca", "Throughput of the MCA kernels (2D lattice, 3D cubes)."),

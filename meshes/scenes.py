@@ -55,7 +55,8 @@ def _finish(model, dim: int, lo, hi, h: float, zone, layer: float, h_zone, extra
     if len(cells) > 1:
         occ.fragment(cells[:1], cells[1:])
     occ.synchronize()
-    tol = 1e-5 * max(b - a for a, b in zip(lo, hi))
+    # OCC pads bounding boxes by ~1e-7 m: the tolerance must not fall below that on small bodies
+    tol = max(1e-5 * max(b - a for a, b in zip(lo, hi)), 1e-6)
     add_groups(model, dim, classify(model, dim, [t for _, t in model.getEntities(dim)],
                                     zone_rules(dim, zone, layer, tol)))
     names = ["left", "bottom", "back"][:dim], ["right", "top", "front"][:dim]

@@ -189,3 +189,12 @@ def test_bad_plane_and_degree():
         ElasticModel.create(geo, STEEL, plane="axisymmetric")
     with pytest.raises(ValueError, match="degree"):
         ElasticModel.create(geo, STEEL, degree=3)
+
+
+def test_small_rectangle_keeps_its_boundary_groups():
+    """A 4 x 4 mm body: the side-classification tolerance must stay above OCC's bounding-box
+    padding (a relative 1e-5 alone fell below it and lost left/right/top/bottom)."""
+    from mca_fem.meshes.scenes import rectangle
+
+    g = load(rectangle(0.004, 0.004, 1e-3))
+    assert {"left", "right", "top", "bottom", "domain"} <= set(g.groups)

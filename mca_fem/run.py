@@ -1,0 +1,665 @@
+"""Run a :class:`~mca_fem.scene.Scene`: ``run(scene, mode="mca", out=DIR)`` and ``mca-fem run``.
+
+Mode ``"mca"`` fills the whole body with automata (materials by cell group), puts the supports
+and loads on the automata of their boundary groups (:mod:`mca_fem.mca.geometry_fill`), the
+impactors as moving rigid walls, and runs to the end time with a live progress bar. It stops
+cleanly on Ctrl-C or instability, with a checkpoint. ``out`` then holds:
+
+* ``automata.pvd`` + ``automata_*.vtu`` -- the point-cloud series (ParaView);
+* ``energy.csv``, ``energy.png`` -- the energy book and its balance residual;
+* ``loads.csv`` -- time [s], then per named boundary/impactor the force on it [N; N/m in 2D]
+  and its displacement [m] (see :class:`Result`);
+* ``damage.png``; ``load_displacement.png`` when a support or impactor moves;
+* ``checkpoint.npz`` when the run was interrupted or went unstable;
+* ``summary.json`` (written last): status, end time, steps, wall time, energies and residual,
+  broken pairs, fragment count and sizes, peak loads on named boundaries.
+
+Mode ``"fem"`` runs the same scene as a P1 continuum with the explicit FE solver
+(one material, no impactors, no fracture); ``"coupled"`` raises
+NotImplementedError until the coupling lands.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["run", "Result", "MODES", "check_output_folder", "add_arguments", "main"]
+
+MODES = ("mca", "fem", "coupled")
+PROGRAM = "mca-fem run"
+SUMMARY = "summary.json"
+_OUTPUT_GLOBS = ("fields.bp", "fields_stress.bp", "checkpoint", "damage.png", "energy.png", "energy.csv",
+                 "loads.csv", "load_displacement.png",
+                 "automata.pvd", "automata_*.vtu", "checkpoint.npz", "unstable-step*.npz",
+                 SUMMARY)
+
+
+@dataclass
+class Result:
+    """What a run returns.
+
+    Attributes:
+        status: "completed", "interrupted" (Ctrl-C) or "unstable".
+        summary: the content of ``summary.json``.
+        out: the output folder.
+        solver: the :class:`~mca_fem.mca.solver.MCASolver` in its final state.
+        loads: column -> (R,) arrays of ``loads.csv``: ``time`` [s], ``<name>_force_<x|y|z>``
+            (force the body exerts on a support / impactor, the load applied for a load)
+            [N; N/m in 2D], ``<name>_disp_<x|y|z>`` (mean displacement of its automata, or the
+            punch travel) [m].
+        groups: boundary/impactor name -> automata indices (M,) (empty for impactors).
+    """
+
+    status: str
+    summary: dict
+    out: Path
+    solver: object
+    loads: dict[str, np.ndarray] = field(default_factory=dict)
+    groups: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------- output folder
+
+
+def _is_previous_run(out: Path) -> bool:
+    try:
+        return json.loads((out / SUMMARY).read_text()).get("program") == PROGRAM
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def check_output_folder(out: str | Path, overwrite: bool) -> Path:
+    """Make ``out`` ready: a missing or empty folder is used; a previous run's folder (its
+    ``summary.json`` from this program) is cleared only with ``overwrite``; anything else is
+    refused with FileExistsError."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"--out {out} exists and is not a folder")
+    if not out.exists() or not any(out.iterdir()):
+        out.mkdir(parents=True, exist_ok=True)
+        return out
+    if not _is_previous_run(out):
+        raise FileExistsError(
+            f"--out {out} is not empty and holds no previous run ({SUMMARY} from '{PROGRAM}'); "
+            "refusing to write there, even with --overwrite. Choose a new or empty folder.")
+    if not overwrite:
+        raise FileExistsError(f"--out {out} holds a previous run; pass --overwrite to replace "
+                              "it, or choose another folder.")
+    import shutil
+
+    for pattern in _OUTPUT_GLOBS:
+        for f in out.glob(pattern):
+            shutil.rmtree(f) if f.is_dir() else f.unlink()  # the .bp outputs are folders
+    return out
+
+
+# --------------------------------------------------------------------------- set-up
+
+
+def _materials_and_ids(scene, names, group):
+    mats = [scene.materials[n].with_(name=n) if scene.materials[n].name == "material"
+            else scene.materials[n] for n in names]
+    return mats, group.astype(np.int32)
+
+
+def _apply_supports(solver, scene, geo, band, taken):
+    from mca_fem.mca.geometry_fill import boundary_automata
+    from mca_fem.scene import history_function
+
+    r, x = scene.mca.radius, solver.model.x0
+    groups = {}
+    order = sorted(scene.supports, key=lambda s: s.kind != "fixed")  # fixed corners win
+    for sup in order:
+        idx = boundary_automata(geo, sup.boundary, x, r, band)
+        idx = idx[~taken[idx]]  # an automaton on two groups keeps the first one
+        taken[idx] = True
+        if idx.size == 0:
+            raise ValueError(f"support on {sup.boundary!r}: all its automata already belong to "
+                             "another support")
+        value = None if sup.kind == "fixed" else list(sup.velocity)
+        solver.add_bc(idx, sup.kind, value, history_function(sup.history), name=sup.boundary)
+        groups[sup.boundary] = idx
+    return groups
+
+
+def _apply_loads(solver, scene, geo, band, taken):
+    """Tractions and pressures as forces on the boundary automata: the load on each quadrature
+    point (spacing r/4) goes to the nearest automaton, so the total is exact. Automata with
+    equal forces share one force group."""
+    from mca_fem.mca.geometry_fill import boundary_automata, boundary_samples, nearest_shares
+    from mca_fem.scene import history_function
+
+    r, x, dim = scene.mca.radius, solver.model.x0, solver.model.dim
+    groups, totals = {}, {}
+    for load in scene.loads:
+        idx = boundary_automata(geo, load.boundary, x, r, band)
+        idx = idx[~taken[idx]]
+        taken[idx] = True
+        if idx.size == 0:
+            raise ValueError(f"load on {load.boundary!r}: all its automata carry a support")
+        pts, w, n = boundary_samples(geo, load.boundary, 0.25 * r)
+        trac = -load.value * n if load.kind == "pressure" else np.tile(load.value, (w.size, 1))
+        force = nearest_shares(x, idx, pts, trac * w[:, None])
+        key = np.round(force / max(np.abs(force).max(), 1e-300), 9)
+        _, inverse = np.unique(key, axis=0, return_inverse=True)
+        hist = history_function(load.history)
+        for g in range(inverse.max() + 1):
+            members = idx[inverse.ravel() == g]
+            fv = force[inverse.ravel() == g][0]
+            solver.add_bc(members, "force", fv, hist, name=f"{load.boundary}#{g}")
+        groups[load.boundary] = idx
+        totals[load.boundary] = (force.sum(axis=0), hist)
+    return groups, totals
+
+
+def _apply_impactors(solver, scene):
+    x, r = solver.model.x0, scene.mca.radius
+    for imp in scene.impactors:
+        gap = (x - np.asarray(imp.point)) @ np.asarray(imp.normal)
+        if gap.min() < r * (1 - 1e-9):
+            raise ValueError(
+                f"impactor {imp.name!r}: the punch face is {gap.min():.4g} m from the nearest "
+                f"automaton centre, less than the radius r = {r:g} m (it would start pressed "
+                f"into the body); move it at least {r - gap.min():.4g} m back along its normal")
+        solver.add_wall(imp.point, imp.normal, imp.friction, imp.velocity)
+
+
+def build_mca(scene, geo, checkpoint_dir=None):
+    """The MCA solver of a scene in ``mca`` mode: (solver, groups, load totals)."""
+    from mca_fem.mca.geometry_fill import fill_groups
+    from mca_fem.mca.model import build_model
+    from mca_fem.mca.solver import MCASolver
+
+    names = sorted(scene.materials)
+    pk, group = fill_groups(geo, names, scene.mca.radius, scene.mca.packing)
+    mats, mid = _materials_and_ids(scene, names, group)
+    model = build_model(pk, mats, mid=mid, c_moment=scene.mca.c_moment)
+    solver = MCASolver(model, safety=scene.mca.safety, checkpoint_dir=checkpoint_dir)
+    band, taken = scene.mca.band, np.zeros(model.n, bool)  # automata with a condition
+    groups = _apply_supports(solver, scene, geo, band, taken)
+    load_groups, totals = _apply_loads(solver, scene, geo, band, taken)
+    groups.update(load_groups)
+    _apply_impactors(solver, scene)
+    return solver, groups, totals
+
+
+# --------------------------------------------------------------------------- records
+
+
+def broken_pairs(solver) -> int:
+    """Number of initial bonds that are no longer linked."""
+    from mca_fem.mca import params as P
+
+    return int(solver.model.bonds.shape[0] - int((solver.state.st == P.LINKED).sum()) // 2)
+
+
+def relative_residual(book: dict[str, float]) -> float:
+    """Energy-balance residual over the energy put in (initial + boundary + external) [-]."""
+    scale = abs(book["initial"]) + abs(book["boundary"]) + abs(book["external"])
+    return book["residual"] / scale if scale > 0 else 0.0
+
+
+class _LoadLog:
+    """Force and displacement of every named boundary and impactor over time."""
+
+    def __init__(self, solver, scene, groups, totals):
+        self.solver, self.groups, self.totals = solver, groups, totals
+        self.supports = [s.boundary for s in scene.supports]
+        self.impactors = list(scene.impactors)
+        self.rows: list[list[float]] = []
+        dim = solver.model.dim
+        ax = "xyz"[:dim]
+        names = self.supports + list(totals) + [i.name for i in self.impactors]
+        self.columns = ["time"] + [f"{n}_{q}_{a}" for n in names for q in ("force", "disp")
+                                   for a in ax]
+
+    def record(self) -> None:
+        s, t = self.solver.state, self.solver.state.t
+        row = [t]
+        for name in self.supports:  # reaction: the force the body exerts on the support
+            idx = self.groups[name]
+            row += list(s.f[idx].sum(axis=0)) + list((s.x[idx] - self.solver.model.x0[idx])
+                                                     .mean(axis=0))
+        for name, (total, hist) in self.totals.items():
+            idx = self.groups[name]
+            scale = 1.0 if hist is None else hist(t)
+            row += list(total * scale) + list((s.x[idx] - self.solver.model.x0[idx]).mean(0))
+        for k, imp in enumerate(self.impactors):
+            row += list(-self._wall_force(k)) + list(t * np.asarray(imp.velocity))
+        self.rows.append(row)
+
+    def _wall_force(self, k: int) -> np.ndarray:
+        """Force of wall k on the automata [N] (the solver keeps the wall forces of all walls
+        summed; with one impactor that is its force)."""
+        fw = self.solver._fwall  # noqa: SLF001  (no public accessor yet)
+        if len(self.impactors) > 1:
+            imp = self.impactors[k]
+            gap = (self.solver.state.x - np.asarray(imp.point) - self.solver.state.t
+                   * np.asarray(imp.velocity)) @ np.asarray(imp.normal)
+            near = gap < 1.5 * float(self.solver.model.rad.max())
+            return fw[near].sum(axis=0)
+        return fw.sum(axis=0)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        data = np.array(self.rows) if self.rows else np.zeros((0, len(self.columns)))
+        return {c: data[:, k] for k, c in enumerate(self.columns)}
+
+    def write(self, path: Path) -> None:
+        from mca_fem.io.atomic import atomic_write_text
+
+        lines = [",".join(self.columns)] + [",".join(repr(float(v)) for v in r)
+                                           for r in self.rows]
+        atomic_write_text(path, "\n".join(lines) + "\n")
+
+    def peaks(self) -> dict[str, dict[str, float]]:
+        """Per name: peak force magnitude [N] and the component of the peak."""
+        out = {}
+        a = self.arrays()
+        dim = self.solver.model.dim
+        for name in self.supports + list(self.totals) + [i.name for i in self.impactors]:
+            f = np.stack([a[f"{name}_force_{c}"] for c in "xyz"[:dim]], axis=1)
+            if f.shape[0] == 0:
+                continue
+            mag = np.linalg.norm(f, axis=1)
+            k = int(np.argmax(mag))
+            out[name] = {"peak_force": float(mag[k]), "time": float(a["time"][k]),
+                         **{f"force_{c}": float(f[k, j]) for j, c in enumerate("xyz"[:dim])}}
+        return out
+
+
+class _Progress:
+    """Live progress (rich): simulated time, steps/s, ETA, energy residual."""
+
+    def __init__(self, t_end: float, enabled: bool, label: str):
+        self.t_end, self.enabled, self.label = t_end, enabled, label
+        self._bar = self._task = None
+
+    def __enter__(self) -> "_Progress":
+        if self.enabled:
+            from rich.progress import (BarColumn, Progress, TextColumn, TimeElapsedColumn,
+                                       TimeRemainingColumn)
+
+            self._bar = Progress(
+                TextColumn("[bold]{task.description}"), BarColumn(),
+                TextColumn("t = {task.fields[t_us]:8.3f} / {task.fields[end_us]:.3f} µs"),
+                TextColumn("{task.fields[rate]:>7.0f} steps/s"),
+                TextColumn("residual {task.fields[res]:+.2e}"),
+                TextColumn("broken {task.fields[broken]}"),
+                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
+            self._bar.__enter__()
+            self._task = self._bar.add_task(self.label, total=self.t_end, t_us=0.0,
+                                            end_us=self.t_end * 1e6, rate=0.0, res=0.0, broken=0)
+        return self
+
+    def update(self, t: float, rate: float, residual: float, broken: int) -> None:
+        if self._bar is not None:
+            self._bar.update(self._task, completed=min(t, self.t_end), t_us=t * 1e6, rate=rate,
+                             res=residual, broken=broken)
+
+    def __exit__(self, *exc) -> None:
+        if self._bar is not None:
+            self._bar.__exit__(*exc)
+
+
+# --------------------------------------------------------------------------- the run
+
+
+def _simulate(solver, scene, log, series, loads, out: Path) -> dict:
+    """Step to the end time; returns status facts. Ctrl-C and instability end it cleanly."""
+    from mca_fem.mca.solver import UnstableRunError
+
+    every = scene.output.energy_every
+    n_steps = max(1, int(math.ceil(scene.end_time / solver.dt - 0.5)))
+    frame_every = max(1, n_steps // scene.output.frames)
+    log.record(solver)
+    loads.record()
+    series.write(solver)
+    wall0 = time.perf_counter()
+    step0 = solver.state.step
+    status, message, checkpoint = "completed", "", None
+
+    def on_check(s) -> None:
+        book = log.record(s)
+        loads.record()
+        if s.state.step % frame_every < every or s.state.step >= n_steps:
+            series.write(s)
+            log.write()
+        rate = (s.state.step - step0) / max(time.perf_counter() - wall0, 1e-9)
+        bar.update(s.state.t, rate, relative_residual(book), broken_pairs(s))
+
+    with _Progress(scene.end_time, scene.output.progress, scene.name) as bar:
+        try:
+            solver.run(scene.end_time, check_every=every, on_check=on_check)
+        except KeyboardInterrupt:
+            status, message = "interrupted", f"stopped by Ctrl-C at t = {solver.state.t:.6g} s"
+            checkpoint = solver.save(out / "checkpoint.npz")
+        except UnstableRunError as err:
+            status, message, checkpoint = "unstable", str(err), err.checkpoint
+    if status == "completed" and series.entries[-1][0] != solver.state.t:
+        series.write(solver)
+    log.write()
+    return {"status": status, "message": message, "wall_s": time.perf_counter() - wall0,
+            "checkpoint": str(checkpoint) if checkpoint else None}
+
+
+def _plot_load_displacement(loads: dict, names: list[str], dim: int, path: Path,
+                            unit: str) -> Path | None:
+    """Force against displacement of every moving boundary/impactor (largest components)."""
+    from mca_fem.io.plots import _pyplot, _save
+
+    curves = []
+    for name in names:
+        d = np.stack([loads[f"{name}_disp_{c}"] for c in "xyz"[:dim]], axis=1)
+        f = np.stack([loads[f"{name}_force_{c}"] for c in "xyz"[:dim]], axis=1)
+        if d.shape[0] < 2 or not np.any(d):
+            continue
+        ax = int(np.argmax(np.abs(d).max(axis=0)))
+        curves.append((name, "xyz"[ax], d[:, ax], f[:, ax]))
+    if not curves:
+        return None
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.0, 4.8), dpi=130)
+    for name, c, d, f in curves:
+        ax.plot(d * 1e6, f, label=f"{name} ({c})")
+    ax.set_xlabel("displacement [µm]")
+    ax.set_ylabel(f"force on the boundary [{unit}]")
+    ax.set_title("Load–displacement")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    try:
+        return _save(fig, path)
+    finally:
+        plt.close(fig)
+
+
+def _fragment_sizes(solver) -> list[int]:
+    return [int(v) for v in np.bincount(solver.fragments())]
+
+
+def run(scene, mode: str = "mca", out: str | Path = "results/run", *, overwrite: bool = False,
+        progress: bool | None = None) -> Result:
+    """Run a scene and write its outputs into ``out``.
+
+    Args:
+        scene: the :class:`~mca_fem.scene.Scene`.
+        mode: "mca" (all automata), "fem" (P1 continuum: one material, no impactors);
+            "coupled" is not available yet.
+        out: output folder (see :func:`check_output_folder`).
+        overwrite: replace a previous run in ``out``.
+        progress: live progress bar (default: ``scene.output.progress``).
+
+    Returns:
+        The :class:`Result`; ``status`` says whether it completed.
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    if mode == "coupled":
+        raise NotImplementedError("mode 'coupled' is not available yet: the FEM+MCA handshake "
+                                  "(mca_fem.coupling) is being built; run mode 'mca' meanwhile")
+    import dolfinx_solver  # noqa: F401  (must precede dolfinx)
+    from dataclasses import replace
+
+    from mca_fem.fem.geometry import load
+
+    if progress is not None:
+        scene = replace(scene, output=replace(scene.output, progress=bool(progress)))
+    t0 = time.perf_counter()
+    geo = load(scene.geometry)
+    scene.check(geo)
+    if mode == "fem":
+        _check_fem_scene(scene)
+        out = check_output_folder(out, overwrite)
+        return _run_fem(scene, geo, out, t0)
+    out = check_output_folder(out, overwrite)
+    solver, groups, totals = build_mca(scene, geo, checkpoint_dir=out)
+    setup_s = time.perf_counter() - t0
+    return _run_and_report(scene, solver, groups, totals, out, setup_s)
+
+
+def _run_and_report(scene, solver, groups, totals, out, setup_s) -> Result:
+    from mca_fem.io.atomic import atomic_write_text
+    from mca_fem.io.automata import AutomataSeries
+    from mca_fem.io.energy import EnergyLog
+    from mca_fem.io.plots import plot_damage, plot_energy
+
+    dim = solver.model.dim
+    unit_e, unit_f = ("J/m", "N/m") if dim == 2 else ("J", "N")
+    log, series = EnergyLog(out / "energy.csv"), AutomataSeries(out, "automata")
+    loads = _LoadLog(solver, scene, groups, totals)
+    facts = _simulate(solver, scene, log, series, loads, out)
+    loads.write(out / "loads.csv")
+    book = solver.energies()
+    nb, sizes = broken_pairs(solver), _fragment_sizes(solver)
+    if dim == 2:
+        plot_damage(solver.state.x, solver.damage(), solver.model.rad, out / "damage.png",
+                    title=f"{scene.name}: damage at t = {solver.state.t * 1e6:.2f} µs",
+                    subtitle=f"{solver.model.n} automata, {nb} broken pairs, {len(sizes)} "
+                             f"fragment(s), status {facts['status']}")
+    plot_energy(log.as_arrays(), out / "energy.png", energy_unit=unit_e,
+                title=f"{scene.name}: energy balance")
+    arrays = loads.arrays()
+    moving = [s.boundary for s in scene.supports if s.kind == "velocity"]
+    moving += list(totals) + [i.name for i in scene.impactors]
+    ld = _plot_load_displacement(arrays, moving, dim, out / "load_displacement.png", unit_f)
+    summary = {
+        "program": PROGRAM, "scene": scene.name, "mode": "mca", "status": facts["status"],
+        "message": facts["message"], "checkpoint": facts["checkpoint"], "dim": dim,
+        "automata": solver.model.n, "initial_bonds": int(solver.model.bonds.shape[0]),
+        "radius_m": scene.mca.radius, "packing": scene.mca.packing,
+        "dt_s": solver.dt, "dt_crit_s": solver.dt_crit, "end_time_s": solver.state.t,
+        "requested_end_time_s": scene.end_time, "steps": solver.state.step,
+        "wall_s": facts["wall_s"], "setup_s": setup_s,
+        "steps_per_s": solver.state.step / max(facts["wall_s"], 1e-9),
+        f"energies_{unit_e.replace('/', '_per_')}": book,
+        "residual_over_input": relative_residual(book),
+        "broken_pairs": nb, "fragments": len(sizes), "fragment_sizes": sorted(sizes)[::-1][:20],
+        f"peak_loads_{unit_f.replace('/', '_per_')}": loads.peaks(),
+        "boundary_automata": {k: int(v.size) for k, v in groups.items()},
+        "vtu_frames": len(series.entries),
+        "load_displacement_png": ld is not None,
+    }
+    atomic_write_text(out / SUMMARY, json.dumps(summary, indent=2) + "\n")
+    return Result(facts["status"], summary, out, solver, arrays, groups)
+
+
+# --------------------------------------------------------------------------- fem mode
+
+
+def _check_fem_scene(scene) -> None:
+    if len(scene.materials) != 1:
+        raise ValueError(f"mode 'fem' takes one material for now (the FE model has one), the "
+                         f"scene has {sorted(scene.materials)}")
+    if scene.impactors:
+        raise ValueError("mode 'fem' has no contact: impactors need mode 'mca'")
+
+
+def _fem_records(scene):
+    from mca_fem.fem import bcs
+    from mca_fem.scene import history_function
+
+    out = []
+    for s in scene.supports:
+        out.append(bcs.Fixed(s.boundary) if s.kind == "fixed" else
+                   bcs.Velocity(s.boundary, list(s.velocity), history_function(s.history)))
+    for ld in scene.loads:
+        h = history_function(ld.history)
+        out.append(bcs.Pressure(ld.boundary, ld.value, h) if ld.kind == "pressure" else
+                   bcs.Traction(ld.boundary, list(ld.value), h))
+    return out
+
+
+class _FemLoads:
+    """Support reactions (force of the body on the support, -K u summed over its dofs) and
+    mean displacement of its dofs, for ``loads.csv``."""
+
+    def __init__(self, solver, scene):
+        from mca_fem.fem.bcs import group_dofs
+
+        self.solver, dim = solver, solver.model.dim
+        self.names = [s.boundary for s in scene.supports]
+        self.dofs = {n: [group_dofs(solver.model, n, [c]) for c in range(dim)]
+                     for n in self.names}
+        self._ku = solver.m.duplicate()
+        ax = "xyz"[:dim]
+        self.columns = ["time"] + [f"{n}_{q}_{a}" for n in self.names for q in ("force", "disp")
+                                   for a in ax]
+        self.rows: list[list[float]] = []
+
+    def record(self) -> None:
+        s = self.solver.state
+        self.solver.K.mult(s.u.x.petsc_vec, self._ku)
+        ku, u = self._ku.array_r, s.u.x.array
+        row = [s.t]
+        for n in self.names:
+            row += [-float(ku[d].sum()) for d in self.dofs[n]]
+            row += [float(u[d].mean()) for d in self.dofs[n]]
+        self.rows.append(row)
+
+    arrays, write = _LoadLog.arrays, _LoadLog.write
+
+    def peaks(self):
+        out, a, dim = {}, self.arrays(), self.solver.model.dim
+        for n in self.names:
+            f = np.stack([a[f"{n}_force_{c}"] for c in "xyz"[:dim]], axis=1)
+            k = int(np.argmax(np.linalg.norm(f, axis=1)))
+            out[n] = {"peak_force": float(np.linalg.norm(f[k])), "time": float(a["time"][k])}
+        return out
+
+
+def _fem_energy_columns(solver, e_start: float) -> dict[str, np.ndarray]:
+    """The FE energy history under the MCA book's names (for energy.csv / energy.png)."""
+    h = solver.energy_table()
+    bal = h["half_step"] + h["absorbed"] - h["external_work"] - h["support_work"]
+    return {"time": h["t"], "kinetic": h["kinetic"], "elastic": h["strain"],
+            "boundary": h["support_work"], "external": h["external_work"],
+            "absorbed": h["absorbed"], "initial": np.full_like(bal, e_start),
+            "residual": bal - e_start}
+
+
+def _run_fem(scene, geo, out: Path, t0: float) -> Result:
+    """The scene as a P1 plane-strain (2D) or 3D continuum, explicit, no fracture."""
+    from mca_fem.fem import ElasticModel, ExplicitSolver
+    from mca_fem.fem.output import FieldWriter, save_checkpoint
+    from mca_fem.io.atomic import atomic_write_text
+    from mca_fem.io.plots import plot_energy
+
+    mat = next(iter(scene.materials.values()))
+    solver = ExplicitSolver(ElasticModel.create(geo, mat), _fem_records(scene),
+                            safety=scene.mca.safety)
+    setup_s = time.perf_counter() - t0
+    dim = solver.model.dim
+    unit_e, unit_f = ("J/m", "N/m") if dim == 2 else ("J", "N")
+    n_steps = max(1, int(math.ceil(scene.end_time / solver.dt - 0.5)))
+    every, frames = scene.output.energy_every, max(1, n_steps // scene.output.frames)
+    loads, status, message = _FemLoads(solver, scene), "completed", ""
+    e_start = solver.energies.balance
+    wall0 = time.perf_counter()
+    with FieldWriter(solver, out / "fields") as fw, _Progress(scene.end_time,
+                                                              scene.output.progress,
+                                                              f"{scene.name} (fem)") as bar:
+        fw.write()
+        loads.record()
+        try:
+            while solver.state.step < n_steps:
+                k = min(every, n_steps - solver.state.step)
+                res = solver.run(k, record_every=k, check_every=k)
+                loads.record()
+                if res.status != "ok":
+                    status, message = "unstable", res.message
+                    break
+                if solver.state.step % frames < every or solver.state.step >= n_steps:
+                    fw.write()
+                res_rel = (solver.energies.balance - e_start) / max(
+                    abs(e_start) + abs(solver.energies.support_work)
+                    + abs(solver.energies.external_work), 1e-300)
+                bar.update(solver.state.t, solver.state.step / (time.perf_counter() - wall0),
+                           res_rel, 0)
+        except KeyboardInterrupt:
+            status, message = "interrupted", f"stopped by Ctrl-C at t = {solver.state.t:.6g} s"
+    checkpoint = None
+    if status != "completed":  # the FE checkpoint is a folder of one .npz per rank
+        checkpoint = str(save_checkpoint(solver, out / "checkpoint"))
+    wall = time.perf_counter() - wall0
+    from mca_fem.io.energy import EnergyLog
+
+    cols = _fem_energy_columns(solver, e_start)
+    log = EnergyLog(out / "energy.csv")
+    for r in range(cols["time"].size):
+        log.append(r, float(cols["time"][r]), {k: float(v[r]) for k, v in cols.items()
+                                               if k != "time"})
+    log.write()
+    plot_energy(cols, out / "energy.png", energy_unit=unit_e,
+                title=f"{scene.name} (fem): energy balance")
+    loads.write(out / "loads.csv")
+    arrays = loads.arrays()
+    moving = [s.boundary for s in scene.supports if s.kind == "velocity"]
+    ld = _plot_load_displacement(arrays, moving, dim, out / "load_displacement.png", unit_f)
+    book = {k: float(v[-1]) for k, v in cols.items() if k != "time"}
+    scale = abs(e_start) + abs(book["boundary"]) + abs(book["external"])
+    summary = {
+        "program": PROGRAM, "scene": scene.name, "mode": "fem", "status": status,
+        "message": message, "checkpoint": checkpoint, "dim": dim, "dofs": int(solver.model.V.dofmap.index_map.size_global
+                                                    * dim),
+        "dt_s": solver.dt, "dt_crit_s": solver.dt_crit, "end_time_s": solver.state.t,
+        "requested_end_time_s": scene.end_time, "steps": solver.state.step, "wall_s": wall,
+        "setup_s": setup_s, "steps_per_s": solver.state.step / max(wall, 1e-9),
+        f"energies_{unit_e.replace('/', '_per_')}": book,
+        "residual_over_input": book["residual"] / scale if scale > 0 else 0.0,
+        "broken_pairs": 0, "fragments": 1,
+        f"peak_loads_{unit_f.replace('/', '_per_')}": loads.peaks(),
+        "fields": [p.name for p in fw.paths], "load_displacement_png": ld is not None,
+    }
+    atomic_write_text(out / SUMMARY, json.dumps(summary, indent=2) + "\n")
+    return Result(status, summary, out, solver, arrays, {})
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def add_arguments(parser) -> None:
+    """Options of ``mca-fem run``."""
+    parser.add_argument("case", type=Path, help="the case file (TOML, see docs/scenes.md)")
+    parser.add_argument("--mode", choices=MODES, default="mca", help="mca (default), fem, coupled")
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--overwrite", action="store_true",
+                        help=f"replace a previous run in --out (only a folder holding its "
+                             f"{SUMMARY})")
+    parser.add_argument("--no-progress", action="store_true", help="no live progress bar")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="Numba threads (default 1: small scenes on a shared machine gain "
+                             "nothing from a second thread)")
+
+
+def main(args) -> int:
+    """Run ``mca-fem run``; exit code 0 (completed), 1 (stopped early), 2 (refused input)."""
+    from mca_fem.case import CaseError, load_case
+
+    if args.threads < 1:
+        print(f"mca-fem run: --threads must be >= 1, got {args.threads}", file=sys.stderr)
+        return 2
+    import numba
+
+    numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        scene = load_case(args.case)
+        res = run(scene, args.mode, args.out, overwrite=args.overwrite,
+                  progress=False if args.no_progress else None)
+    except (CaseError, ValueError, FileExistsError, NotImplementedError) as err:
+        print(f"mca-fem run: {err}", file=sys.stderr)
+        return 2
+    s = res.summary
+    print(f"{s['status']}: {s['steps']} steps to t = {s['end_time_s'] * 1e6:.3f} µs in "
+          f"{s['wall_s']:.1f} s ({s['steps_per_s']:.0f} steps/s), {s['automata']} automata, "
+          f"{s['broken_pairs']} broken pairs, {s['fragments']} fragment(s), energy residual "
+          f"{100 * s['residual_over_input']:+.3f} % of the input -> {res.out}")
+    if s["message"]:
+        print(f"  {s['message']}")
+    return 0 if res.status == "completed" else 1

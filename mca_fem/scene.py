@@ -1,0 +1,432 @@
+"""Scenes: what to simulate, independent of how (``mca``, ``fem`` or ``coupled`` mode).
+
+A :class:`Scene` is a geometry source (a ``mca_fem.meshes`` builder, a ``.geo``/``.msh`` path),
+materials by cell-group name, supports and loads by boundary-group name, impactors, an end time
+and output settings. Physical-group names are the contract (docs/physical-groups.md); nothing
+refers to gmsh tags. Units SI throughout; 2D is plane strain per metre of thickness.
+
+Checks that need no mesh run when a record is made (``__post_init__``); checks against the
+geometry (group names, impactor position) run in :meth:`Scene.check`, which :func:`mca_fem.run.run`
+calls after loading the mesh.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mca_fem.materials import Material
+
+__all__ = ["MeshBuilder", "Support", "Load", "FlatPunch", "MCASettings", "Output", "Scene",
+           "history_function", "SUPPORT_KINDS", "LOAD_KINDS", "PACKINGS", "glass",
+           "bar_in_tension", "punch_on_block"]
+
+HistoryLike = Callable[[float], float] | Sequence[Sequence[float]] | None
+SUPPORT_KINDS = ("fixed", "velocity")
+LOAD_KINDS = ("traction", "pressure")
+PACKINGS = {2: ("hex", "square"), 3: ("fcc", "hcp", "sc")}
+
+
+def _finite(name: str, value, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    if positive and not value > 0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+    if nonneg and not value >= 0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+    return float(value)
+
+
+def _vector(name: str, value, dims=(2, 3)) -> tuple[float, ...]:
+    try:
+        vec = tuple(float(v) for v in value)
+    except TypeError:
+        raise ValueError(f"{name} must be a vector of {' or '.join(map(str, dims))} numbers, "
+                         f"got {value!r}") from None
+    if len(vec) not in dims or not all(math.isfinite(v) for v in vec):
+        raise ValueError(f"{name} must be a finite vector of {' or '.join(map(str, dims))} "
+                         f"numbers, got {value!r}")
+    return vec
+
+
+def _check_history(name: str, history: HistoryLike) -> HistoryLike:
+    """A callable, None, or a table ((t0, s0), (t1, s1), ...) with t increasing [s]."""
+    if history is None or callable(history):
+        return history
+    try:
+        table = tuple((float(t), float(s)) for t, s in history)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}.history must be a function of t or a table [[t, scale], ...], "
+                         f"got {history!r}") from None
+    if not table:
+        raise ValueError(f"{name}.history table is empty")
+    ts = [t for t, _ in table]
+    if not all(math.isfinite(t) and math.isfinite(s) for t, s in table):
+        raise ValueError(f"{name}.history must hold finite numbers, got {history!r}")
+    if any(b <= a for a, b in zip(ts, ts[1:])) or ts[0] < 0:
+        raise ValueError(f"{name}.history times must be >= 0 and strictly increasing, got {ts}")
+    return table
+
+
+def history_function(history: HistoryLike) -> Callable[[float], float] | None:
+    """The scale factor s(t) [-] of a history: the callable itself, or the piecewise-linear
+    interpolation of a table (held constant before the first and after the last point)."""
+    if history is None or callable(history):
+        return history
+    ts = np.array([t for t, _ in history])
+    ss = np.array([s for _, s in history])
+    return lambda t: float(np.interp(t, ts, ss))
+
+
+@dataclass(frozen=True)
+class MeshBuilder:
+    """A geometry from a builder of :mod:`mca_fem.meshes` by name, with its keyword arguments
+    (lengths [m]), e.g. ``MeshBuilder("rectangle", {"L": 0.02, "H": 0.004, "h": 1e-3})``.
+    Serialisable to TOML, unlike an arbitrary callable."""
+
+    name: str
+    args: Mapping[str, object] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        from mca_fem import meshes
+
+        builders = sorted(n for n in meshes.__all__ if n not in ("box_field", "threshold",
+                                                                 "use_fields"))
+        if self.name not in builders:
+            raise ValueError(f"geometry builder {self.name!r} is not one of mca_fem.meshes' "
+                             f"builders {builders}")
+        object.__setattr__(self, "args", dict(self.args))
+
+    def __call__(self, model) -> None:
+        from mca_fem import meshes
+
+        try:
+            build = getattr(meshes, self.name)(**self.args)
+        except TypeError as err:
+            raise ValueError(f"geometry builder {self.name!r}: {err}") from None
+        build(model)
+
+
+@dataclass(frozen=True)
+class Support:
+    """A support on a boundary group.
+
+    Attributes:
+        boundary: boundary physical-group name.
+        kind: "fixed" (v = 0, no rotation) or "velocity" (v = velocity * history(t) [m/s]).
+        velocity: (dim,) [m/s], for "velocity".
+        history: scale factor s(t) [-]: a function of t [s] or a table ((t, s), ...) [s, -]
+            interpolated linearly; None = 1.
+    """
+
+    boundary: str
+    kind: str = "fixed"
+    velocity: Sequence[float] | None = None
+    history: HistoryLike = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in SUPPORT_KINDS:
+            raise ValueError(f"support on {self.boundary!r}: kind must be one of {SUPPORT_KINDS},"
+                             f" got {self.kind!r}")
+        if self.kind == "velocity":
+            if self.velocity is None:
+                raise ValueError(f"support on {self.boundary!r}: kind 'velocity' needs velocity")
+            object.__setattr__(self, "velocity",
+                               _vector(f"support on {self.boundary!r}: velocity", self.velocity))
+        elif self.velocity is not None:
+            raise ValueError(f"support on {self.boundary!r}: kind 'fixed' takes no velocity")
+        object.__setattr__(self, "history",
+                           _check_history(f"support on {self.boundary!r}", self.history))
+
+
+@dataclass(frozen=True)
+class Load:
+    """A surface load on a boundary group, scaled by history(t).
+
+    Attributes:
+        boundary: boundary physical-group name (outer boundary).
+        kind: "traction" (value: vector (dim,) [Pa]) or "pressure" (value: scalar p [Pa],
+            traction -p n with n the outward normal).
+        value: see kind.
+        history: as :attr:`Support.history`.
+    """
+
+    boundary: str
+    kind: str
+    value: float | Sequence[float]
+    history: HistoryLike = None
+
+    def __post_init__(self) -> None:
+        where = f"load on {self.boundary!r}"
+        if self.kind not in LOAD_KINDS:
+            raise ValueError(f"{where}: kind must be one of {LOAD_KINDS}, got {self.kind!r}")
+        if self.kind == "pressure":
+            object.__setattr__(self, "value", _finite(f"{where}: value (pressure [Pa])",
+                                                      self.value))
+        else:
+            object.__setattr__(self, "value", _vector(f"{where}: value (traction [Pa])",
+                                                      self.value))
+        object.__setattr__(self, "history", _check_history(where, self.history))
+
+
+@dataclass(frozen=True)
+class FlatPunch:
+    """A rigid flat punch: a moving plane (infinite, frictional) pressing on the body.
+
+    Attributes:
+        point: (dim,) a point of the punch face at t = 0 [m]; must lie outside the body.
+        normal: (dim,) normal of the face pointing into the body [-] (normalised).
+        velocity: (dim,) constant velocity of the punch [m/s].
+        friction: Coulomb coefficient of the automata on the face [-], >= 0.
+        name: label of its force in outputs.
+    """
+
+    point: Sequence[float]
+    normal: Sequence[float]
+    velocity: Sequence[float]
+    friction: float = 0.0
+    name: str = "punch"
+
+    def __post_init__(self) -> None:
+        for attr in ("point", "normal", "velocity"):
+            object.__setattr__(self, attr, _vector(f"impactor {self.name!r}: {attr}",
+                                                   getattr(self, attr)))
+        if len({len(self.point), len(self.normal), len(self.velocity)}) != 1:
+            raise ValueError(f"impactor {self.name!r}: point, normal and velocity must have the "
+                             "same number of components")
+        norm = math.sqrt(sum(v * v for v in self.normal))
+        if norm == 0:
+            raise ValueError(f"impactor {self.name!r}: normal must be non-zero")
+        object.__setattr__(self, "normal", tuple(v / norm for v in self.normal))
+        _finite(f"impactor {self.name!r}: friction", self.friction, nonneg=True)
+
+    def approach_speed(self) -> float:
+        """Speed of the face along its normal, towards the body [m/s]."""
+        return float(np.dot(self.velocity, self.normal))
+
+
+@dataclass(frozen=True)
+class MCASettings:
+    """How the body is filled with automata (``mca`` mode: all of it; ``coupled``: the zone).
+
+    Attributes:
+        radius: automaton radius r [m].
+        packing: lattice kind ("hex", "square" in 2D; "fcc", "hcp", "sc" in 3D).
+        zone: cell group of the MCA zone (coupled mode), or None.
+        band: boundary groups act on the automata within ``band`` radii of the group's facets,
+            measured from the nearest automaton [-] (default 1: the outer layer of a lattice).
+        c_moment: moment stiffness coefficient of the pair law [-].
+        safety: time step as a fraction of the computed stable step [-], in (0, 1].
+    """
+
+    radius: float
+    packing: str = "hex"
+    zone: str | None = None
+    band: float = 1.0
+    c_moment: float = 0.25
+    safety: float = 0.9
+
+    def __post_init__(self) -> None:
+        _finite("mca.radius [m]", self.radius, positive=True)
+        _finite("mca.band [radii]", self.band, positive=True)
+        _finite("mca.c_moment", self.c_moment, nonneg=True)
+        s = _finite("mca.safety", self.safety, positive=True)
+        if s > 1:
+            raise ValueError(f"mca.safety must lie in (0, 1], got {s!r}")
+        kinds = PACKINGS[2] + PACKINGS[3]
+        if self.packing not in kinds:
+            raise ValueError(f"mca.packing must be one of {kinds}, got {self.packing!r}")
+
+
+@dataclass(frozen=True)
+class Output:
+    """Output settings (no physics).
+
+    Attributes:
+        frames: number of automata VTU frames after the initial one (>= 1).
+        energy_every: steps between energy/load records and stability checks (>= 1).
+        progress: show the live progress bar.
+    """
+
+    frames: int = 20
+    energy_every: int = 20
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("frames", "energy_every"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"output.{name} must be an integer >= 1, got {v!r}")
+        if not isinstance(self.progress, bool):
+            raise ValueError(f"output.progress must be true or false, got {self.progress!r}")
+
+
+GeometrySource = MeshBuilder | str | os.PathLike | Callable[[object], None]
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A simulation scene.
+
+    Attributes:
+        geometry: a :class:`MeshBuilder`, a ``.geo``/``.msh`` path, or any builder
+            ``build(gmsh.model)`` (the last is not serialisable to TOML).
+        materials: cell-group name -> :class:`Material`; every cell group of the mesh needs one.
+        mca: automaton size and packing (:class:`MCASettings`).
+        end_time: simulated time [s], > 0.
+        supports, loads: by boundary-group name.
+        impactors: rigid flat punches (:class:`FlatPunch`).
+        output: :class:`Output`.
+        name: label in outputs.
+    """
+
+    geometry: GeometrySource
+    materials: Mapping[str, Material]
+    mca: MCASettings
+    end_time: float
+    supports: Sequence[Support] = ()
+    loads: Sequence[Load] = ()
+    impactors: Sequence[FlatPunch] = ()
+    output: Output = field(default_factory=Output)
+    name: str = "scene"
+
+    def __post_init__(self) -> None:
+        _finite("end_time [s]", self.end_time, positive=True)
+        if not self.materials:
+            raise ValueError("materials must name at least one cell group")
+        for key, mat in self.materials.items():
+            if not isinstance(mat, Material):
+                raise ValueError(f"materials[{key!r}] must be a Material, got {mat!r}")
+        for attr, cls in (("supports", Support), ("loads", Load), ("impactors", FlatPunch)):
+            items = tuple(getattr(self, attr))
+            bad = [x for x in items if not isinstance(x, cls)]
+            if bad:
+                raise ValueError(f"{attr} must hold {cls.__name__} records, got {bad[0]!r}")
+            object.__setattr__(self, attr, items)
+        object.__setattr__(self, "materials", dict(self.materials))
+        if not isinstance(self.mca, MCASettings):
+            raise ValueError(f"mca must be an MCASettings record, got {self.mca!r}")
+        if not isinstance(self.output, Output):
+            raise ValueError(f"output must be an Output record, got {self.output!r}")
+        if isinstance(self.geometry, (str, os.PathLike)):
+            suffix = Path(self.geometry).suffix.lower()
+            if suffix not in (".geo", ".msh"):
+                raise ValueError(f"geometry path {str(self.geometry)!r} must be a .geo or .msh "
+                                 "file")
+        elif not callable(self.geometry):
+            raise ValueError(f"geometry must be a MeshBuilder, a .geo/.msh path or a builder "
+                             f"function, got {self.geometry!r}")
+        names = [s.boundary for s in self.supports]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"boundary group(s) {dup} have more than one support")
+
+    # ------------------------------------------------------------------ checks on the mesh
+
+    def check(self, geo) -> None:
+        """Check the scene against its loaded :class:`mca_fem.fem.geometry.Geometry`: group
+        names and dimensions, vector sizes, packing dimension, impactor positions."""
+        dim = geo.dim
+        cells = sorted(n for n, (d, _) in geo.groups.items() if d == dim)
+        facets = sorted(n for n, (d, _) in geo.groups.items() if d == dim - 1)
+        found = geo.describe_groups()
+        for key in self.materials:
+            if key not in cells:
+                raise ValueError(f"materials: cell group {key!r} not found in {geo.source}; "
+                                 f"the mesh has {found}")
+        missing = [c for c in cells if c not in self.materials]
+        if missing:
+            raise ValueError(f"materials: cell group(s) {missing} of {geo.source} have no "
+                             f"material (materials given for {sorted(self.materials)})")
+        if self.mca.zone is not None and self.mca.zone not in cells:
+            raise ValueError(f"mca.zone: cell group {self.mca.zone!r} not found in "
+                             f"{geo.source}; the mesh has {found}")
+        for rec in (*self.supports, *self.loads):
+            what = "support" if isinstance(rec, Support) else "load"
+            if rec.boundary not in facets:
+                raise ValueError(f"{what}: boundary group {rec.boundary!r} not found in "
+                                 f"{geo.source}; the mesh has {found}")
+            vec = rec.velocity if isinstance(rec, Support) else (
+                rec.value if rec.kind == "traction" else None)
+            if vec is not None and len(vec) != dim:
+                raise ValueError(f"{what} on {rec.boundary!r}: vector has {len(vec)} components,"
+                                 f" the mesh is {dim}D")
+        if self.mca.packing not in PACKINGS[dim]:
+            raise ValueError(f"mca.packing {self.mca.packing!r} is not a {dim}D packing; use one "
+                             f"of {PACKINGS[dim]}")
+        x = geo.mesh.geometry.x[:, :dim]
+        for imp in self.impactors:
+            self._check_impactor(imp, x, dim)
+
+    def _check_impactor(self, imp: FlatPunch, x: np.ndarray, dim: int) -> None:
+        if len(imp.point) != dim:
+            raise ValueError(f"impactor {imp.name!r}: vectors have {len(imp.point)} components, "
+                             f"the mesh is {dim}D")
+        gap = (x - np.asarray(imp.point)) @ np.asarray(imp.normal)  # > 0: on the body side
+        tol = 1e-9 * float(np.ptp(x, axis=0).max())
+        if gap.min() < -tol:
+            raise ValueError(
+                f"impactor {imp.name!r}: the punch face at {imp.point} (normal {imp.normal}) "
+                f"cuts into the body by {-gap.min():.4g} m; start it outside the domain")
+        if imp.approach_speed() <= 0:
+            raise ValueError(f"impactor {imp.name!r}: velocity {imp.velocity} does not move "
+                             f"the face towards the body (along the normal {imp.normal})")
+        reach = (gap.min() - self.mca.radius) / imp.approach_speed()
+        if reach >= self.end_time:
+            raise ValueError(
+                f"impactor {imp.name!r} is outside the domain and does not reach it before "
+                f"end_time = {self.end_time:.4g} s (gap {gap.min():.4g} m at "
+                f"{imp.approach_speed():.4g} m/s takes {reach:.4g} s)")
+
+
+# --------------------------------------------------------------------------- standard scenes
+# Setup functions shared by tests/scenes and examples/ (2D plane strain, SI units).
+
+
+def glass(eps_crit: float | None = None) -> Material:
+    """Glass-like material E = 70 GPa, nu = 0.22, rho = 2500 kg/m^3; breaking at the pair strain
+    ``eps_crit`` [-] (None: unbreakable)."""
+    from mca_fem.mca.response import Fracture
+
+    strength = None if eps_crit is None else Fracture("strain", eps_crit=eps_crit)
+    return Material(E=70e9, nu=0.22, rho=2500.0, name="glass", strength=strength)
+
+
+def bar_in_tension(L: float = 0.024, H: float = 0.004, radius: float = 2e-4, speed: float = 0.5,
+                   transits: float = 10.0, ramp_transits: float = 4.0,
+                   material: Material | None = None, **output) -> Scene:
+    """A bar [0, L] x [0, H] [m] held on 'left' and pulled on 'right' at ``speed`` [m/s] along
+    x, ramped linearly over ``ramp_transits`` P-wave transits L/c_p; runs ``transits`` transits.
+    (Lengths below ~1 cm make the rectangle builder lose its boundary groups.)"""
+    mat = material or glass()
+    transit = L / mat.c_p
+    return Scene(MeshBuilder("rectangle", {"L": L, "H": H, "h": max(H / 2, radius)}),
+                 {"domain": mat}, MCASettings(radius=radius), end_time=transits * transit,
+                 supports=[Support("left"), Support("right", "velocity", [speed, 0.0],
+                                                    [[0.0, 0.0], [ramp_transits * transit, 1.0]])],
+                 output=Output(**{"frames": 5, "energy_every": 20, **output}),
+                 name="bar in tension")
+
+
+def punch_on_block(W: float = 0.02, H: float = 0.01, radius: float = 2.5e-4, speed: float = 1.0,
+                   transits: float = 12.0, material: Material | None = None, **output) -> Scene:
+    """A block [0, W] x [0, H] [m] held on 'bottom', pressed by a frictionless flat punch moving
+    down at ``speed`` [m/s]; the face starts one radius above the top row of a hex packing (in
+    contact, unstressed). Runs ``transits`` P-wave transits H/c_p."""
+    import math as _m
+
+    mat = material or glass()
+    row = _m.sqrt(3.0) * radius
+    top = _m.floor(H / row * (1 + 1e-12)) * row
+    return Scene(MeshBuilder("rectangle", {"L": W, "H": H, "h": max(H / 4, radius)}),
+                 {"domain": mat}, MCASettings(radius=radius), end_time=transits * H / mat.c_p,
+                 supports=[Support("bottom")],
+                 impactors=[FlatPunch([0.0, top + radius * (1 + 1e-9)], [0.0, -1.0],
+                                      [0.0, -speed])],
+                 output=Output(**{"frames": 5, "energy_every": 20, **output}),
+                 name="flat punch on a block")
