@@ -5,7 +5,9 @@ automaton summing over its own slots in slot order, so results do not depend on 
 count):
 
 1. :func:`mean_strain` -- ``ebar_i`` from the current geometry (linked and compressed unlinked
-   pairs; empty slots count 0).
+   pairs; empty slots count 0). In a step it is computed inside :func:`update_sides` (the side
+   update of automaton i needs only ebar_i), bit for bit the same; the separate pass is for the
+   forces after breaks.
 2. :func:`update_sides` -- per side: tangential traction (exact finite-rotation increment),
    moment, friction cap on unlinked pairs; the automaton's Love--Weber stress and the J2 return
    that scales its sides.
@@ -26,7 +28,7 @@ import numpy as np
 from numba import njit, prange
 
 from mca_fem.mca import params as P
-from mca_fem.mca.law import pair_breaks, return_factor, von_mises
+from mca_fem.mca.law import pair_breaks, return_factor, strain_calibration, von_mises
 
 BREAKING = 3  # transient slot state: decided in pair_forces, applied in apply_breaks
 DIM = 2
@@ -56,103 +58,159 @@ def _side_stress_2d(g, lam, ebar):
     return g + 2.0 * lam * ebar
 
 
+CHUNK = 64  # automata per parallel task of update_sides (each task owns a small scratch)
+
+
+@njit(cache=True, inline="always")
+def _angle(sn, cs):
+    """atan2(sn, cs) of a unit (cs, sn); by the asin series when cs > 0 and |sn| < 0.01
+    (truncation < 1e-19 relative), which is the per-step case: no transcendental call."""
+    if cs > 0.0 and abs(sn) < 0.01:
+        s2 = sn * sn
+        return sn * (1.0 + s2 * (1.0 / 6.0 + s2 * (0.075 + s2 * (5.0 / 112.0))))
+    return math.atan2(sn, cs)
+
+
 @njit(parallel=True, cache=True)
 def update_sides(
-    x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, area, ebar,
+    x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, area, n_c, ebar,
     zoff, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction,
 ):
     """Advance every side's shear traction and moment, then stress and J2 return per automaton.
 
-    Writes tau, mom, nprev, epl (plastic pair strain), zoff (plastic offset of s_zz), back
-    (back-stress, kinematic hardening), eps_p, sig (N,4), sig_m, sig_eq, and adds the energy
-    removed by the return (w_plastic) and by friction slip (w_friction) per automaton [J/m].
+    Computes ebar first (as :func:`mean_strain`, bit for bit, in the same pass: the side update
+    of automaton i needs only its own mean strain). Writes tau, mom, nprev, epl (plastic pair
+    strain), zoff (plastic offset of s_zz), back (back-stress, kinematic hardening), eps_p,
+    sig (N,4), sig_m, sig_eq, and adds the energy removed by the return (w_plastic) and by
+    friction slip (w_friction) per automaton [J/m].
     """
     n = x.shape[0]
-    for i in prange(n):
-        mi = mid[i]
-        Gi = mat[mi, P.G]
-        lami = mat[mi, P.LAM]
-        mu_f = mat[mi, P.FRICTION]
-        km = mat[mi, P.C_MOMENT] * Gi * rad[i]
-        dth_i = th[i] - th_prev[i]
-        sxx = 0.0
-        syy = 0.0
-        sxy = 0.0
-        for k in range(i * cap, (i + 1) * cap):
-            s = st[k]
-            if s == P.FREE:
-                continue
-            j = nbr[k]
-            dx = x[j, 0] - x[i, 0]
-            dy = x[j, 1] - x[i, 1]
-            r = math.sqrt(dx * dx + dy * dy)
-            nx = dx / r
-            ny = dy / r
-            e = (r - r0[k]) / r0[k]
-            if s == P.CONTACT and e >= 0.0:  # open crack / separated bodies: state reset
-                if tau[k] != 0.0 or mom[k] != 0.0:  # energy left in the shear spring is lost
-                    w_friction[i] += area * r0[k] * tau[k] * tau[k] / (8.0 * Gi)
-                    if km > 0.0:
-                        w_friction[i] += area * mom[k] * mom[k] / (4.0 * km)
-                epl[k] = 0.0
-                tau[k] = 0.0
-                mom[k] = 0.0
-                nprev[k, 0] = nx
-                nprev[k, 1] = ny
-                continue
-            px = nprev[k, 0]
-            py = nprev[k, 1]
-            dphi = math.atan2(px * ny - py * nx, px * nx + py * ny)
-            qi = r * rad[i] / (rad[i] + rad[j])
-            qj = r - qi
-            dth_j = th[j] - th_prev[j]
-            dl = r * dphi - qi * dth_i - qj * dth_j
-            Gj = mat[mid[j], P.G]
-            # traction per unit slip [Pa/m] on the reference arms, so that the stored energy
-            # area r0 tau^2 / (8G) changes by exactly the work of the mean traction on the slip
-            q0i = r0[k] * rad[i] / (rad[i] + rad[j])
-            kt = 2.0 * Gi * Gj / ((r0[k] - q0i) * Gi + q0i * Gj)
-            t_new = tau[k] + kt * dl
-            m_new = mom[k] + km * (dth_j - dth_i)
-            g = 2.0 * Gi * (e - epl[k])
-            if s == P.CONTACT:
-                press = -_side_stress_2d(g, lami, ebar[i])
-                tcap = mu_f * press if press > 0.0 else 0.0
-                # friction cap; dissipation = work of the mid-step traction on the slip minus
-                # the change of stored energy: A r0 (t_old + t_cap)(t_trial - t_cap) / (8G)
-                if abs(t_new) > tcap:
-                    t_cap = tcap if t_new > 0.0 else -tcap
-                    w_friction[i] += area * r0[k] * (tau[k] + t_cap) * (t_new - t_cap) / (8.0 * Gi)
-                    t_new = t_cap
-                mcap = tcap * rad[i]
-                if abs(m_new) > mcap:
-                    m_cap = mcap if m_new > 0.0 else -mcap
-                    if km > 0.0:
-                        w_friction[i] += area * (mom[k] + m_cap) * (m_new - m_cap) / (4.0 * km)
-                    m_new = m_cap
-            tau[k] = t_new
-            mom[k] = m_new
+    nchunk = (n + CHUNK - 1) // CHUNK
+    for ch in prange(nchunk):
+        geo = np.empty((cap, 4))  # per slot: n, r, e of the current geometry
+        for i in range(ch * CHUNK, min(n, (ch + 1) * CHUNK)):
+            _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev,
+                        cap, area, n_c, ebar, zoff, back, eps_p, sig, sig_m, sig_eq, w_plastic,
+                        w_friction, geo)
+
+
+@njit(cache=True, inline="always")
+def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap,
+                area, n_c, ebar, zoff, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction,
+                geo):
+    mi = mid[i]
+    Gi = mat[mi, P.G]
+    lami = mat[mi, P.LAM]
+    mu_f = mat[mi, P.FRICTION]
+    km = mat[mi, P.C_MOMENT] * Gi * rad[i]
+    k0 = i * cap
+    acc = 0.0
+    for k in range(k0, k0 + cap):  # geometry and mean strain (as mean_strain)
+        s = st[k]
+        if s == P.FREE:
+            continue
+        j = nbr[k]
+        dx = x[j, 0] - x[i, 0]
+        dy = x[j, 1] - x[i, 1]
+        r = math.sqrt(dx * dx + dy * dy)
+        e = (r - r0[k]) / r0[k]
+        if s == P.LINKED or e < 0.0:
+            acc += e
+        c = k - k0
+        geo[c, 0] = dx / r  # a division, as in the stored n_prev: p x n is round-off sensitive
+        geo[c, 1] = dy / r
+        geo[c, 2] = r
+        geo[c, 3] = e
+    eb = acc / n_c
+    ebar[i] = eb
+    p_i = 2.0 * lami * eb
+    ri = rad[i]
+    dth_i = th[i] - th_prev[i]
+    sxx = 0.0
+    syy = 0.0
+    sxy = 0.0
+    for k in range(k0, k0 + cap):
+        s = st[k]
+        if s == P.FREE:
+            continue
+        c = k - k0
+        nx = geo[c, 0]
+        ny = geo[c, 1]
+        r = geo[c, 2]
+        e = geo[c, 3]
+        if s == P.CONTACT and e >= 0.0:  # open crack / separated bodies: state reset
+            if tau[k] != 0.0 or mom[k] != 0.0:  # energy left in the shear spring is lost
+                w_friction[i] += area * r0[k] * tau[k] * tau[k] / (8.0 * Gi)
+                if km > 0.0:
+                    w_friction[i] += area * mom[k] * mom[k] / (4.0 * km)
+            epl[k] = 0.0
+            tau[k] = 0.0
+            mom[k] = 0.0
             nprev[k, 0] = nx
             nprev[k, 1] = ny
-            sigma = _side_stress_2d(g, lami, ebar[i])
-            wq = qi * area
-            tx = -ny
-            ty = nx
-            sxx += wq * (sigma * nx * nx + t_new * tx * nx)
-            syy += wq * (sigma * ny * ny + t_new * ty * ny)
-            sxy += wq * (sigma * nx * ny + 0.5 * t_new * (tx * ny + ty * nx))
-        v = vol[i]
-        szz = 2.0 * lami * ebar[i] + zoff[i]
-        sig[i, 0] = sxx / v
-        sig[i, 1] = syy / v
-        sig[i, 2] = sxy / v
-        sig[i, 3] = szz
-        if mat[mi, P.YIELD] > 0.0:
-            _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar, zoff,
-                        back, eps_p, sig, w_plastic)
-        sm = (sig[i, 0] + sig[i, 1] + sig[i, 3]) / 3.0
-        sig_m[i] = sm
-        sig_eq[i] = von_mises(sig[i, 0], sig[i, 1], sig[i, 3], 0.0, 0.0, sig[i, 2])
+            continue
+        j = nbr[k]
+        px = nprev[k, 0]
+        py = nprev[k, 1]
+        dphi = _angle(px * ny - py * nx, px * nx + py * ny)
+        rj = rad[j]
+        frac = 0.5 if rj == ri else ri / (ri + rj)  # 0.5 is exact for equal radii
+        qi = r * frac
+        qj = r - qi
+        dth_j = th[j] - th_prev[j]
+        dl = r * dphi - qi * dth_i - qj * dth_j
+        mj = mid[j]
+        # traction per unit slip [Pa/m] on the reference arms, so that the stored energy
+        # area r0 tau^2 / (8G) changes by exactly the work of the mean traction on the slip
+        # (one material: 2G / r0)
+        if mj == mi:
+            kt = 2.0 * Gi / r0[k]
+        else:
+            Gj = mat[mj, P.G]
+            q0i = r0[k] * frac
+            kt = 2.0 * Gi * Gj / ((r0[k] - q0i) * Gi + q0i * Gj)
+        t_new = tau[k] + kt * dl
+        m_new = mom[k] + km * (dth_j - dth_i)
+        g = 2.0 * Gi * (e - epl[k])
+        if s == P.CONTACT:
+            press = -(g + p_i)
+            tcap = mu_f * press if press > 0.0 else 0.0
+            # friction cap; dissipation = work of the mid-step traction on the slip minus
+            # the change of stored energy: A r0 (t_old + t_cap)(t_trial - t_cap) / (8G)
+            if abs(t_new) > tcap:
+                t_cap = tcap if t_new > 0.0 else -tcap
+                w_friction[i] += area * r0[k] * (tau[k] + t_cap) * (t_new - t_cap) / (8.0 * Gi)
+                t_new = t_cap
+            mcap = tcap * ri
+            if abs(m_new) > mcap:
+                m_cap = mcap if m_new > 0.0 else -mcap
+                if km > 0.0:
+                    w_friction[i] += area * (mom[k] + m_cap) * (m_new - m_cap) / (4.0 * km)
+                m_new = m_cap
+        tau[k] = t_new
+        mom[k] = m_new
+        nprev[k, 0] = nx
+        nprev[k, 1] = ny
+        sigma = g + p_i
+        wq = qi * area
+        # wq (sigma n n + sym(t_new t n)), t = (-ny, nx)
+        a = wq * (sigma * nx - t_new * ny)
+        b = wq * (sigma * ny + t_new * nx)
+        sxx += a * nx
+        syy += b * ny
+        sxy += 0.5 * (a * ny + b * nx)
+    v = vol[i]
+    szz = p_i + zoff[i]
+    sig[i, 0] = sxx / v
+    sig[i, 1] = syy / v
+    sig[i, 2] = sxy / v
+    sig[i, 3] = szz
+    if mat[mi, P.YIELD] > 0.0:
+        _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar, zoff,
+                    back, eps_p, sig, w_plastic)
+    sm = (sig[i, 0] + sig[i, 1] + sig[i, 3]) / 3.0
+    sig_m[i] = sm
+    sig_eq[i] = von_mises(sig[i, 0], sig[i, 1], sig[i, 3], 0.0, 0.0, sig[i, 2])
 
 
 @njit(cache=True)
@@ -246,6 +304,16 @@ def pair_forces(
         Gi = mat[mi, P.G]
         lami = mat[mi, P.LAM]
         crit = int(mat[mi, P.CRIT])
+        strain_crit = crit == P.CRIT_STRAIN
+        # the strain criterion of law.pair_breaks with its constants taken out of the loop:
+        # cal^2 ((e - (2/3) ebar_pair)^2 + (|tau|/2G)^2) > eps_crit^2
+        cal = strain_calibration(DIM, mat[mi, P.NU])
+        cal2 = cal * cal
+        ecrit = mat[mi, P.CRIT_A]
+        ecrit2 = ecrit * ecrit
+        inv2g = 1.0 / (2.0 * Gi)
+        p_i = wi[i] * 2.0 * lami * ebar[i]
+        ri = rad[i]
         fx = 0.0
         fy = 0.0
         ti = 0.0
@@ -256,21 +324,23 @@ def pair_forces(
             if s == P.FREE:
                 continue
             j = nbr[k]
-            m = mir[k]
             dx = x[j, 0] - x[i, 0]
             dy = x[j, 1] - x[i, 1]
             r = math.sqrt(dx * dx + dy * dy)
-            nx = dx / r
-            ny = dy / r
             e = (r - r0[k]) / r0[k]
             if s == P.CONTACT and e >= 0.0:
                 continue
+            m = mir[k]
+            inv = 1.0 / r
+            nx = dx * inv
+            ny = dy * inv
             mj = mid[j]
-            Gj = mat[mj, P.G]
+            Gj = Gi if mj == mi else mat[mj, P.G]
+            lamj = lami if mj == mi else mat[mj, P.LAM]
             gi = 2.0 * Gi * (e - epl[k])
             gj = 2.0 * Gj * (e - epl[m])
-            swi = wp[k] * gi + wi[i] * 2.0 * lami * ebar[i]
-            swj = wp[k] * gj + wi[j] * 2.0 * mat[mj, P.LAM] * ebar[j]
+            swi = wp[k] * gi + p_i
+            swj = wp[k] * gj + wi[j] * 2.0 * lamj * ebar[j]
             fn = area * 0.5 * (swi + swj)
             if check and s == P.CONTACT and mat[mi, P.HEAL_P] > 0.0:
                 # healing: both sides see the same pair pressure, so they relink together
@@ -287,12 +357,20 @@ def pair_forces(
                 fn = 0.0
             tbar = 0.5 * (tau[k] + tau[m])
             ft = wp[k] * area * tbar
-            qi = r * rad[i] / (rad[i] + rad[j])
+            rj = rad[j]
+            qi = r * (0.5 if rj == ri else ri / (ri + rj))
             fx += fn * nx - ft * ny
             fy += fn * ny + ft * nx
             ti += qi * ft + wp[k] * area * 0.5 * (mom[k] - mom[m])
-            if check and s == P.LINKED and crit != P.CRIT_NONE:
-                sig_n = 0.5 * (gi + 2.0 * lami * ebar[i] + gj + 2.0 * mat[mj, P.LAM] * ebar[j])
+            if check and s == P.LINKED and strain_crit:
+                if e > 0.0:
+                    dev = e - DIM / 3.0 * (0.5 * (ebar[i] + ebar[j]))
+                    t2 = (tbar * tbar) * (inv2g * inv2g)
+                    if cal2 * (dev * dev + t2) > ecrit2:
+                        st[k] = BREAKING
+                        marked[i] += 1
+            elif check and s == P.LINKED and crit != P.CRIT_NONE:
+                sig_n = 0.5 * (gi + 2.0 * lami * ebar[i] + gj + 2.0 * lamj * ebar[j])
                 if pair_breaks(crit, mat[mi, P.CRIT_A], mat[mi, P.CRIT_B], DIM, mat[mi, P.NU],
                                Gi, e, 0.5 * (ebar[i] + ebar[j]), abs(tbar), sig_n,
                                0.5 * (sig_eq[i] + sig_eq[j]), 0.5 * (sig_m[i] + sig_m[j])):

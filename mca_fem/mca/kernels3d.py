@@ -4,8 +4,10 @@ Orientation: unit quaternions q (N,4) = (w, x, y, z); the incremental rotation s
 force evaluation is ``dR_i = q_i conj(q_prev_i)`` (exact, world frame). Per side the shear
 traction ``tau (N*cap, 3)`` is the traction on the owning automaton, tangent to the pair, and is
 carried objectively: the minimal rotation taking n_prev to n, then the twist about n of the
-pair's incremental rotations (the mean of the two twist angles). The moment ``mom (N*cap, 3)``
-(bending and twist) is carried the same way. Stress (N,6) in the order xx, yy, zz, yz, xz, xy.
+pair's incremental rotations (the mean of the two twist angles); the minimal rotation is applied
+as two reflections, and small angles go by series (exact to round-off). The moment
+``mom (N*cap, 3)`` (bending and twist) is carried the same way. Stress (N,6) in the order xx,
+yy, zz, yz, xz, xy.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 from numba import njit, prange
 
 from mca_fem.mca import params as P
-from mca_fem.mca.law import pair_breaks, return_factor, von_mises
+from mca_fem.mca.law import pair_breaks, return_factor, strain_calibration, von_mises
 
 BREAKING = 3
 DIM = 3
@@ -57,7 +59,7 @@ def _atan2_pos(y, x):
     t = y / x
     if abs(t) < 0.01:
         t2 = t * t
-        return t * (1.0 - t2 * (1.0 / 3.0 - t2 * (0.2 - t2 / 7.0)))
+        return t * (1.0 - t2 * (1.0 / 3.0 - t2 * (0.2 - t2 * (1.0 / 7.0))))
     return math.atan2(y, x)
 
 
@@ -66,42 +68,9 @@ def _cos_sin(a):
     """(cos a, sin a), by series for |a| < 0.01 (error < 1e-17)."""
     if abs(a) < 0.01:
         a2 = a * a
-        return (1.0 - a2 * (0.5 - a2 * (1.0 / 24.0 - a2 / 720.0)),
-                a * (1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0 - a2 / 5040.0))))
+        return (1.0 - a2 * (0.5 - a2 * (1.0 / 24.0 - a2 * (1.0 / 720.0))),
+                a * (1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0 - a2 * (1.0 / 5040.0)))))
     return math.cos(a), math.sin(a)
-
-
-@njit(cache=True, inline="always")
-def _twist(w, ux, uy, uz, nx, ny, nz):
-    """Twist angle [rad] about the unit axis n of the rotation (w, u), w >= 0."""
-    return 2.0 * _atan2_pos(ux * nx + uy * ny + uz * nz, w)
-
-
-@njit(cache=True, inline="always")
-def _carry(vx, vy, vz, px, py, pz, nx, ny, nz, psi, tangent):
-    """Carry a vector from the frame of n_prev = p to that of n: the minimal rotation p -> n,
-    then a rotation by psi about n. ``tangent=True`` also removes the normal component left by
-    round-off (shear tractions); moments keep their twist (normal) part."""
-    kx = py * nz - pz * ny
-    ky = pz * nx - px * nz
-    kz = px * ny - py * nx
-    c = px * nx + py * ny + pz * nz
-    kv = kx * vx + ky * vy + kz * vz
-    f = kv / (1.0 + c)
-    ax = vx * c + (ky * vz - kz * vy) + kx * f
-    ay = vy * c + (kz * vx - kx * vz) + ky * f
-    az = vz * c + (kx * vy - ky * vx) + kz * f
-    d = ax * nx + ay * ny + az * nz
-    if psi != 0.0:
-        cs, sn = _cos_sin(psi)
-        bx = ny * az - nz * ay
-        by = nz * ax - nx * az
-        bz = nx * ay - ny * ax
-        e = d * (1.0 - cs)
-        ax, ay, az = ax * cs + bx * sn + e * nx, ay * cs + by * sn + e * ny, az * cs + bz * sn + e * nz
-    if tangent:
-        return ax - d * nx, ay - d * ny, az - d * nz
-    return ax, ay, az
 
 
 @njit(cache=True, inline="always")
@@ -134,149 +103,259 @@ def mean_strain(x, nbr, st, r0, cap, n_c, ebar):
         ebar[i] = acc / n_c
 
 
+CHUNK = 64  # automata per parallel task of update_sides (each task owns a small scratch)
+
+
+@njit(cache=True, inline="always")
+def _small_rotvec_factor(s2):
+    """2 asin(s)/s for the vector part s = sqrt(s2) of a unit quaternion with w >= 0, by series
+    when s2 < 1e-4 (truncation < 1e-21); -1.0 otherwise (caller uses atan2)."""
+    if s2 < 1e-4:
+        return 2.0 + s2 * (1.0 / 3.0 + s2 * (0.15 + s2 * (5.0 / 56.0 + s2 * (35.0 / 576.0))))
+    return -1.0
+
+
 @njit(parallel=True, cache=True)
 def update_sides(
-    x, q, q_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, area, ebar,
-    back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction,
+    x, q, q_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, area, n_c, ebar,
+    back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq,
 ):
-    """3D counterpart of :func:`mca_fem.mca.kernels2d.update_sides` (no s_zz: full 3D stress)."""
+    """3D counterpart of :func:`mca_fem.mca.kernels2d.update_sides` (no s_zz: full 3D stress).
+
+    Also computes ``ebar`` (as :func:`mean_strain`, bit for bit) in the same pass: a side update
+    of automaton i needs only its own mean strain. ``dq (N,5)`` is scratch: the incremental
+    rotation of every automaton and 1/w."""
     n = x.shape[0]
-    dq = np.empty((n, 4))  # incremental rotations, once per automaton (not once per side)
-    for i in prange(n):
-        dq[i, 0], dq[i, 1], dq[i, 2], dq[i, 3] = _dq(q, q_prev, i)
-    for i in prange(n):
-        mi = mid[i]
-        Gi = mat[mi, P.G]
-        lami = mat[mi, P.LAM]
-        mu_f = mat[mi, P.FRICTION]
-        km = mat[mi, P.C_MOMENT] * Gi * rad[i]
-        iw, ix, iy, iz = dq[i, 0], dq[i, 1], dq[i, 2], dq[i, 3]
-        s0 = 0.0
-        s1 = 0.0
-        s2 = 0.0
-        s3 = 0.0
-        s4 = 0.0
-        s5 = 0.0
-        for k in range(i * cap, (i + 1) * cap):
-            s = st[k]
-            if s == P.FREE:
-                continue
-            j = nbr[k]
-            dx = x[j, 0] - x[i, 0]
-            dy = x[j, 1] - x[i, 1]
-            dz = x[j, 2] - x[i, 2]
-            r = math.sqrt(dx * dx + dy * dy + dz * dz)
-            nx = dx / r
-            ny = dy / r
-            nz = dz / r
-            e = (r - r0[k]) / r0[k]
-            if s == P.CONTACT and e >= 0.0:  # open: energy left in the shear spring is lost
-                t2 = tau[k, 0] ** 2 + tau[k, 1] ** 2 + tau[k, 2] ** 2
-                m2 = mom[k, 0] ** 2 + mom[k, 1] ** 2 + mom[k, 2] ** 2
-                if t2 > 0.0 or m2 > 0.0:
-                    w_friction[i] += area * r0[k] * t2 / (8.0 * Gi)
-                    if km > 0.0:
-                        w_friction[i] += area * m2 / (4.0 * km)
-                epl[k] = 0.0
-                for d in range(3):
-                    tau[k, d] = 0.0
-                    mom[k, d] = 0.0
-                nprev[k, 0] = nx
-                nprev[k, 1] = ny
-                nprev[k, 2] = nz
-                continue
-            px = nprev[k, 0]
-            py = nprev[k, 1]
-            pz = nprev[k, 2]
-            jw, jx, jy, jz = dq[j, 0], dq[j, 1], dq[j, 2], dq[j, 3]
-            qi = r * rad[i] / (rad[i] + rad[j])
-            qj = r - qi
-            aix, aiy, aiz = _rotate(iw, ix, iy, iz, px, py, pz)
-            ajx, ajy, ajz = _rotate(jw, jx, jy, jz, px, py, pz)
-            lx = r * nx - qi * aix - qj * ajx
-            ly = r * ny - qi * aiy - qj * ajy
-            lz = r * nz - qi * aiz - qj * ajz
-            ln = lx * nx + ly * ny + lz * nz
-            lx -= ln * nx
-            ly -= ln * ny
-            lz -= ln * nz
-            psi = 0.5 * (_twist(iw, ix, iy, iz, nx, ny, nz) + _twist(jw, jx, jy, jz, nx, ny, nz))
-            Gj = mat[mid[j], P.G]
-            # traction per unit slip [Pa/m] on the reference arms, so that the stored energy
-            # area r0 tau^2 / (8G) changes by exactly the work of the mean traction on the slip
-            q0i = r0[k] * rad[i] / (rad[i] + rad[j])
-            kt = 2.0 * Gi * Gj / ((r0[k] - q0i) * Gi + q0i * Gj)
-            tx, ty, tz = _carry(tau[k, 0], tau[k, 1], tau[k, 2], px, py, pz, nx, ny, nz, psi, True)
-            tx += kt * lx
-            ty += kt * ly
-            tz += kt * lz
-            mx, my, mz = _carry(mom[k, 0], mom[k, 1], mom[k, 2], px, py, pz, nx, ny, nz, psi, False)
-            # relative incremental rotation dR_j conj(dR_i): bending and twist
-            rw = jw * iw + jx * ix + jy * iy + jz * iz
-            rx = -jw * ix + jx * iw - jy * iz + jz * iy
-            ry = -jw * iy + jx * iz + jy * iw - jz * ix
-            rz = -jw * iz - jx * iy + jy * ix + jz * iw
-            if rw < 0.0:
-                rw, rx, ry, rz = -rw, -rx, -ry, -rz
-            vx, vy, vz = _rotvec(rw, rx, ry, rz)
-            mx += km * vx
-            my += km * vy
-            mz += km * vz
-            g = 2.0 * Gi * (e - epl[k])
-            if s == P.CONTACT:
-                press = -(g + 3.0 * lami * ebar[i])
-                tcap = mu_f * press if press > 0.0 else 0.0
-                tn = math.sqrt(tx * tx + ty * ty + tz * tz)
-                if tn > tcap:  # friction cap, dissipation as in kernels2d (mid-step traction)
-                    sc = tcap / tn
-                    ox, oy, oz = _carry(tau[k, 0], tau[k, 1], tau[k, 2], px, py, pz, nx, ny, nz,
-                                        psi, True)
-                    cx, cy, cz = tx * sc, ty * sc, tz * sc
-                    w_friction[i] += area * r0[k] * ((ox + cx) * (tx - cx) + (oy + cy) * (ty - cy)
-                                                     + (oz + cz) * (tz - cz)) / (8.0 * Gi)
-                    tx, ty, tz = cx, cy, cz
-                mn = math.sqrt(mx * mx + my * my + mz * mz)
-                mcap = tcap * rad[i]
-                if mn > mcap:
-                    sc = mcap / mn
-                    if km > 0.0:
-                        ox, oy, oz = _carry(mom[k, 0], mom[k, 1], mom[k, 2], px, py, pz, nx, ny,
-                                            nz, psi, False)
-                        cx, cy, cz = mx * sc, my * sc, mz * sc
-                        w_friction[i] += area * ((ox + cx) * (mx - cx) + (oy + cy) * (my - cy)
-                                                 + (oz + cz) * (mz - cz)) / (4.0 * km)
-                    mx *= sc
-                    my *= sc
-                    mz *= sc
-            tau[k, 0] = tx
-            tau[k, 1] = ty
-            tau[k, 2] = tz
-            mom[k, 0] = mx
-            mom[k, 1] = my
-            mom[k, 2] = mz
+    for i in prange(n):  # incremental rotations, once per automaton (not once per side)
+        w, a, b, c = _dq(q, q_prev, i)
+        dq[i, 0] = w
+        dq[i, 1] = a
+        dq[i, 2] = b
+        dq[i, 3] = c
+        dq[i, 4] = 1.0 / w if w > 0.0 else 0.0
+    nchunk = (n + CHUNK - 1) // CHUNK
+    for ch in prange(nchunk):
+        geo = np.empty((cap, 5))  # per slot: n, r, e of the current geometry
+        for i in range(ch * CHUNK, min(n, (ch + 1) * CHUNK)):
+            _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, area,
+                        n_c, ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq,
+                        geo)
+
+
+@njit(cache=True, inline="always")
+def _twist_dq(dq, i, nx, ny, nz):
+    """Twist angle about n of the incremental rotation dq[i] (as _twist, with the stored 1/w)."""
+    y = dq[i, 1] * nx + dq[i, 2] * ny + dq[i, 3] * nz
+    iw = dq[i, 4]
+    if iw > 0.0:
+        t = y * iw
+        if abs(t) < 0.01:
+            t2 = t * t
+            return 2.0 * t * (1.0 - t2 * (1.0 / 3.0 - t2 * (0.2 - t2 * (1.0 / 7.0))))
+    return 2.0 * math.atan2(y, dq[i, 0])
+
+
+@njit(cache=True, inline="always")
+def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, area, n_c,
+                ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq, geo):
+    mi = mid[i]
+    Gi = mat[mi, P.G]
+    lami = mat[mi, P.LAM]
+    mu_f = mat[mi, P.FRICTION]
+    km = mat[mi, P.C_MOMENT] * Gi * rad[i]
+    k0 = i * cap
+    acc = 0.0
+    for k in range(k0, k0 + cap):  # geometry and mean strain (as mean_strain)
+        s = st[k]
+        if s == P.FREE:
+            continue
+        j = nbr[k]
+        dx = x[j, 0] - x[i, 0]
+        dy = x[j, 1] - x[i, 1]
+        dz = x[j, 2] - x[i, 2]
+        r = math.sqrt(dx * dx + dy * dy + dz * dz)
+        e = (r - r0[k]) / r0[k]
+        if s == P.LINKED or e < 0.0:
+            acc += e
+        c = k - k0
+        geo[c, 0] = dx / r  # a division, as in the stored n_prev: p x n is round-off sensitive
+        geo[c, 1] = dy / r
+        geo[c, 2] = dz / r
+        geo[c, 3] = r
+        geo[c, 4] = e
+    eb = acc / n_c
+    ebar[i] = eb
+    p_i = 3.0 * lami * eb
+    iw, ix, iy, iz = dq[i, 0], dq[i, 1], dq[i, 2], dq[i, 3]
+    ri = rad[i]
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    s4 = 0.0
+    s5 = 0.0
+    for k in range(k0, k0 + cap):
+        s = st[k]
+        if s == P.FREE:
+            continue
+        c = k - k0
+        nx = geo[c, 0]
+        ny = geo[c, 1]
+        nz = geo[c, 2]
+        r = geo[c, 3]
+        e = geo[c, 4]
+        if s == P.CONTACT and e >= 0.0:  # open: energy left in the shear spring is lost
+            t2 = tau[k, 0] ** 2 + tau[k, 1] ** 2 + tau[k, 2] ** 2
+            m2 = mom[k, 0] ** 2 + mom[k, 1] ** 2 + mom[k, 2] ** 2
+            if t2 > 0.0 or m2 > 0.0:
+                w_friction[i] += area * r0[k] * t2 / (8.0 * Gi)
+                if km > 0.0:
+                    w_friction[i] += area * m2 / (4.0 * km)
+            epl[k] = 0.0
+            for d in range(3):
+                tau[k, d] = 0.0
+                mom[k, d] = 0.0
             nprev[k, 0] = nx
             nprev[k, 1] = ny
             nprev[k, 2] = nz
-            sigma = g + 3.0 * lami * ebar[i]
-            wq = qi * area
-            s0 += wq * (sigma * nx * nx + tx * nx)
-            s1 += wq * (sigma * ny * ny + ty * ny)
-            s2 += wq * (sigma * nz * nz + tz * nz)
-            s3 += wq * (sigma * ny * nz + 0.5 * (ty * nz + tz * ny))
-            s4 += wq * (sigma * nx * nz + 0.5 * (tx * nz + tz * nx))
-            s5 += wq * (sigma * nx * ny + 0.5 * (tx * ny + ty * nx))
-        v = vol[i]
-        sig[i, 0] = s0 / v
-        sig[i, 1] = s1 / v
-        sig[i, 2] = s2 / v
-        sig[i, 3] = s3 / v
-        sig[i, 4] = s4 / v
-        sig[i, 5] = s5 / v
-        if mat[mi, P.YIELD] > 0.0:
-            _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar, back,
-                        eps_p, sig, w_plastic)
-        sig_m[i] = (sig[i, 0] + sig[i, 1] + sig[i, 2]) / 3.0
-        sig_eq[i] = von_mises(sig[i, 0], sig[i, 1], sig[i, 2], sig[i, 3], sig[i, 4], sig[i, 5])
+            continue
+        j = nbr[k]
+        px = nprev[k, 0]
+        py = nprev[k, 1]
+        pz = nprev[k, 2]
+        jw, jx, jy, jz = dq[j, 0], dq[j, 1], dq[j, 2], dq[j, 3]
+        rj = rad[j]
+        frac = 0.5 if rj == ri else ri / (ri + rj)  # 0.5 is exact for equal radii
+        qi = r * frac
+        qj = r - qi
+        aix, aiy, aiz = _rotate(iw, ix, iy, iz, px, py, pz)
+        ajx, ajy, ajz = _rotate(jw, jx, jy, jz, px, py, pz)
+        # slip: the tangent part of r n - qi dR_i p - qj dR_j p (r n has none)
+        bx = qi * aix + qj * ajx
+        by = qi * aiy + qj * ajy
+        bz = qi * aiz + qj * ajz
+        bn = bx * nx + by * ny + bz * nz
+        lx = bn * nx - bx
+        ly = bn * ny - by
+        lz = bn * nz - bz
+        psi = 0.5 * (_twist_dq(dq, i, nx, ny, nz) + _twist_dq(dq, j, nx, ny, nz))
+        mj = mid[j]
+        # traction per unit slip [Pa/m] on the reference arms, so that the stored energy
+        # area r0 tau^2 / (8G) changes by exactly the work of the mean traction on the slip
+        # (one material: 2G / r0)
+        if mj == mi:
+            kt = 2.0 * Gi / r0[k]
+        else:
+            Gj = mat[mj, P.G]
+            q0i = r0[k] * frac
+            kt = 2.0 * Gi * Gj / ((r0[k] - q0i) * Gi + q0i * Gj)
+        # carry tau and mom: the minimal rotation p -> n (two reflections, about the planes
+        # normal to p and to p + n: R v = v + 2 (v.p) n - (v.(p + n)) / (1 + p.n) (p + n)),
+        # then the twist psi about n
+        hx = px + nx
+        hy = py + ny
+        hz = pz + nz
+        inv1c = 1.0 / (1.0 + (px * nx + py * ny + pz * nz))
+        cs, sn = _cos_sin(psi)
+        t0x, t0y, t0z = tau[k, 0], tau[k, 1], tau[k, 2]
+        vp = 2.0 * (t0x * px + t0y * py + t0z * pz)
+        vh = (t0x * hx + t0y * hy + t0z * hz) * inv1c
+        ax = t0x + vp * nx - vh * hx
+        ay = t0y + vp * ny - vh * hy
+        az = t0z + vp * nz - vh * hz
+        dd = ax * nx + ay * ny + az * nz  # round-off normal part: removed (tangent traction)
+        ax -= dd * nx
+        ay -= dd * ny
+        az -= dd * nz
+        ox = ax * cs + (ny * az - nz * ay) * sn
+        oy = ay * cs + (nz * ax - nx * az) * sn
+        oz = az * cs + (nx * ay - ny * ax) * sn
+        tx = ox + kt * lx
+        ty = oy + kt * ly
+        tz = oz + kt * lz
+        m0x, m0y, m0z = mom[k, 0], mom[k, 1], mom[k, 2]
+        vp = 2.0 * (m0x * px + m0y * py + m0z * pz)
+        vh = (m0x * hx + m0y * hy + m0z * hz) * inv1c
+        ax = m0x + vp * nx - vh * hx
+        ay = m0y + vp * ny - vh * hy
+        az = m0z + vp * nz - vh * hz
+        ee = (ax * nx + ay * ny + az * nz) * (1.0 - cs)  # the twist keeps the normal part
+        mcx = ax * cs + (ny * az - nz * ay) * sn + ee * nx
+        mcy = ay * cs + (nz * ax - nx * az) * sn + ee * ny
+        mcz = az * cs + (nx * ay - ny * ax) * sn + ee * nz
+        # relative incremental rotation dR_j conj(dR_i): bending and twist
+        rw = jw * iw + jx * ix + jy * iy + jz * iz
+        rx = -jw * ix + jx * iw - jy * iz + jz * iy
+        ry = -jw * iy + jx * iz + jy * iw - jz * ix
+        rz = -jw * iz - jx * iy + jy * ix + jz * iw
+        if rw < 0.0:
+            rw, rx, ry, rz = -rw, -rx, -ry, -rz
+        fr = _small_rotvec_factor(rx * rx + ry * ry + rz * rz)
+        if fr > 0.0:
+            vx, vy, vz = fr * rx, fr * ry, fr * rz
+        else:
+            vx, vy, vz = _rotvec(rw, rx, ry, rz)
+        mx = mcx + km * vx
+        my = mcy + km * vy
+        mz = mcz + km * vz
+        g = 2.0 * Gi * (e - epl[k])
+        if s == P.CONTACT:
+            press = -(g + p_i)
+            tcap = mu_f * press if press > 0.0 else 0.0
+            tn = math.sqrt(tx * tx + ty * ty + tz * tz)
+            if tn > tcap:  # friction cap, dissipation as in kernels2d (mid-step traction)
+                sc = tcap / tn
+                cx, cy, cz = tx * sc, ty * sc, tz * sc
+                w_friction[i] += area * r0[k] * ((ox + cx) * (tx - cx) + (oy + cy) * (ty - cy)
+                                                 + (oz + cz) * (tz - cz)) / (8.0 * Gi)
+                tx, ty, tz = cx, cy, cz
+            mn = math.sqrt(mx * mx + my * my + mz * mz)
+            mcap = tcap * ri
+            if mn > mcap:
+                sc = mcap / mn
+                if km > 0.0:
+                    cx, cy, cz = mx * sc, my * sc, mz * sc
+                    w_friction[i] += area * ((mcx + cx) * (mx - cx) + (mcy + cy) * (my - cy)
+                                             + (mcz + cz) * (mz - cz)) / (4.0 * km)
+                mx *= sc
+                my *= sc
+                mz *= sc
+        tau[k, 0] = tx
+        tau[k, 1] = ty
+        tau[k, 2] = tz
+        mom[k, 0] = mx
+        mom[k, 1] = my
+        mom[k, 2] = mz
+        nprev[k, 0] = nx
+        nprev[k, 1] = ny
+        nprev[k, 2] = nz
+        # Love-Weber: wq (sigma n n + sym(t n)) = sym(wq n u), u = sigma n + t
+        sigma = g + p_i
+        wq = qi * area
+        ux = sigma * nx + tx
+        uy = sigma * ny + ty
+        uz = sigma * nz + tz
+        wx = wq * nx
+        wy = wq * ny
+        wz = wq * nz
+        s0 += wx * ux
+        s1 += wy * uy
+        s2 += wz * uz
+        s3 += 0.5 * (wy * uz + wz * uy)
+        s4 += 0.5 * (wx * uz + wz * ux)
+        s5 += 0.5 * (wx * uy + wy * ux)
+    v = vol[i]
+    sig[i, 0] = s0 / v
+    sig[i, 1] = s1 / v
+    sig[i, 2] = s2 / v
+    sig[i, 3] = s3 / v
+    sig[i, 4] = s4 / v
+    sig[i, 5] = s5 / v
+    if mat[mi, P.YIELD] > 0.0:
+        _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar, back,
+                    eps_p, sig, w_plastic)
+    sig_m[i] = (sig[i, 0] + sig[i, 1] + sig[i, 2]) / 3.0
+    sig_eq[i] = von_mises(sig[i, 0], sig[i, 1], sig[i, 2], sig[i, 3], sig[i, 4], sig[i, 5])
 
 
 @njit(cache=True)
@@ -357,10 +436,31 @@ def pair_forces(
     n = x.shape[0]
     marked = np.zeros(n, dtype=np.int64)
     for i in prange(n):
+        marked[i] = _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, wp,
+                                cap, area, ebar, sig_m, sig_eq, f, trq, fclip, check, heal, dt)
+    return marked.sum()
+
+
+@njit(cache=True, inline="always")  # inlined: a call per automaton costs ~10 %
+def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, wp, cap, area, ebar,
+                sig_m, sig_eq, f, trq, fclip, check, heal, dt):
+    """Forces, torques, clipped forces and switching marks of automaton i; returns its marks."""
+    if True:
         mi = mid[i]
         Gi = mat[mi, P.G]
         lami = mat[mi, P.LAM]
         crit = int(mat[mi, P.CRIT])
+        strain_crit = crit == P.CRIT_STRAIN
+        # the strain criterion of law.pair_breaks with its constants taken out of the loop:
+        # cal^2 ((e - ebar_pair)^2 + (|tau|/2G)^2) > eps_crit^2
+        cal = strain_calibration(DIM, mat[mi, P.NU])
+        cal2 = cal * cal
+        ecrit = mat[mi, P.CRIT_A]
+        ecrit2 = ecrit * ecrit
+        inv2g = 1.0 / (2.0 * Gi)
+        p_i = wi[i] * 3.0 * lami * ebar[i]
+        ri = rad[i]
+        marks = 0
         fx = 0.0
         fy = 0.0
         fz = 0.0
@@ -375,23 +475,25 @@ def pair_forces(
             if s == P.FREE:
                 continue
             j = nbr[k]
-            m = mir[k]
             dx = x[j, 0] - x[i, 0]
             dy = x[j, 1] - x[i, 1]
             dz = x[j, 2] - x[i, 2]
             r = math.sqrt(dx * dx + dy * dy + dz * dz)
-            nx = dx / r
-            ny = dy / r
-            nz = dz / r
             e = (r - r0[k]) / r0[k]
             if s == P.CONTACT and e >= 0.0:
                 continue
+            m = mir[k]
+            inv = 1.0 / r
+            nx = dx * inv
+            ny = dy * inv
+            nz = dz * inv
             mj = mid[j]
-            Gj = mat[mj, P.G]
+            Gj = Gi if mj == mi else mat[mj, P.G]
+            lamj = lami if mj == mi else mat[mj, P.LAM]
             gi = 2.0 * Gi * (e - epl[k])
             gj = 2.0 * Gj * (e - epl[m])
-            swi = wp[k] * gi + wi[i] * 3.0 * lami * ebar[i]
-            swj = wp[k] * gj + wi[j] * 3.0 * mat[mj, P.LAM] * ebar[j]
+            swi = wp[k] * gi + p_i
+            swj = wp[k] * gj + wi[j] * 3.0 * lamj * ebar[j]
             fn = area * 0.5 * (swi + swj)
             if check and s == P.CONTACT and mat[mi, P.HEAL_P] > 0.0:
                 # healing: both sides see the same pair pressure, so they relink together
@@ -399,7 +501,7 @@ def pair_forces(
                     heal[k] += dt
                     if heal[k] >= mat[mi, P.HEAL_T]:
                         st[k] = P.HEALING
-                        marked[i] += 1
+                        marks += 1
                 else:
                     heal[k] = 0.0
             if s == P.CONTACT and fn > 0.0:
@@ -414,7 +516,8 @@ def pair_forces(
             ftx = a * hx
             fty = a * hy
             ftz = a * hz
-            qi = r * rad[i] / (rad[i] + rad[j])
+            rj = rad[j]
+            qi = r * (0.5 if rj == ri else ri / (ri + rj))
             fx += fn * nx + ftx
             fy += fn * ny + fty
             fz += fn * nz + ftz
@@ -422,13 +525,21 @@ def pair_forces(
             ty += qi * (nz * ftx - nx * ftz) + a * 0.5 * (mom[k, 1] - mom[m, 1])
             tz += qi * (nx * fty - ny * ftx) + a * 0.5 * (mom[k, 2] - mom[m, 2])
             if check and s == P.LINKED and crit != P.CRIT_NONE:
-                sig_n = 0.5 * (gi + 3.0 * lami * ebar[i] + gj + 3.0 * mat[mj, P.LAM] * ebar[j])
-                if pair_breaks(crit, mat[mi, P.CRIT_A], mat[mi, P.CRIT_B], DIM, mat[mi, P.NU],
-                               Gi, e, 0.5 * (ebar[i] + ebar[j]),
-                               math.sqrt(hx * hx + hy * hy + hz * hz), sig_n,
-                               0.5 * (sig_eq[i] + sig_eq[j]), 0.5 * (sig_m[i] + sig_m[j])):
-                    st[k] = BREAKING
-                    marked[i] += 1
+                if strain_crit:
+                    if e > 0.0:
+                        dev = e - 0.5 * (ebar[i] + ebar[j])
+                        t2 = (hx * hx + hy * hy + hz * hz) * (inv2g * inv2g)
+                        if cal2 * (dev * dev + t2) > ecrit2:
+                            st[k] = BREAKING
+                            marks += 1
+                else:
+                    sig_n = 0.5 * (gi + 3.0 * lami * ebar[i] + gj + 3.0 * lamj * ebar[j])
+                    if pair_breaks(crit, mat[mi, P.CRIT_A], mat[mi, P.CRIT_B], DIM,
+                                   mat[mi, P.NU], Gi, e, 0.5 * (ebar[i] + ebar[j]),
+                                   math.sqrt(hx * hx + hy * hy + hz * hz), sig_n,
+                                   0.5 * (sig_eq[i] + sig_eq[j]), 0.5 * (sig_m[i] + sig_m[j])):
+                        st[k] = BREAKING
+                        marks += 1
         f[i, 0] = fx
         f[i, 1] = fy
         f[i, 2] = fz
@@ -438,7 +549,7 @@ def pair_forces(
         fclip[i, 0] = cx
         fclip[i, 1] = cy
         fclip[i, 2] = cz
-    return marked.sum()
+    return marks
 
 
 @njit(parallel=True, cache=True)

@@ -335,20 +335,29 @@ class MCASolver:
         """Sum of a per-process accumulator over the region (hook for a distributed region)."""
         return value
 
+    def _scratch(self, name: str, shape: tuple) -> np.ndarray:
+        """A work array of the kernels, kept between steps (re-made when the layout changes)."""
+        cache = self.__dict__.setdefault("_work", {})
+        a = cache.get(name)
+        if a is None or a.shape != shape:
+            a = cache[name] = np.empty(shape)
+        return a
+
     def _forces(self) -> int:
         """Evaluate pair state, stresses and forces at the current positions; apply breaks."""
         s, m, k = self.state, self.model, self.k
         cap, area, n_c = m.capacity, m.packing.contact_area, m.packing.n_c
         self._sync("positions")
-        k.mean_strain(s.x, s.nbr, s.st, s.r0, cap, n_c, s.ebar)
+        # the mean strain is computed in the side pass (kernels: mean_strain, bit for bit)
         if m.dim == 2:
             k.update_sides(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, s.nbr, s.st, s.r0,
-                           s.epl, s.tau, s.mom, s.nprev, cap, area, s.ebar, s.zoff, s.back,
+                           s.epl, s.tau, s.mom, s.nprev, cap, area, n_c, s.ebar, s.zoff, s.back,
                            s.eps_p, s.sig, s.sig_m, s.sig_eq, s.w_plastic, s.w_friction)
         else:
             k.update_sides(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, s.nbr, s.st, s.r0,
-                           s.epl, s.tau, s.mom, s.nprev, cap, area, s.ebar, s.back, s.eps_p,
-                           s.sig, s.sig_m, s.sig_eq, s.w_plastic, s.w_friction)
+                           s.epl, s.tau, s.mom, s.nprev, cap, area, n_c, s.ebar, s.back, s.eps_p,
+                           s.sig, s.sig_m, s.sig_eq, s.w_plastic, s.w_friction,
+                           self._scratch("dq", (s.x.shape[0], 5)))
         self._sync("sides")
         args = (s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.tau, s.mom,
                 s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip)
@@ -392,14 +401,28 @@ class MCASolver:
         if self._bc_idx.size == 0:
             return
         s = self.state
-        kinds = np.array([g.kind for g in self._groups], np.int64)
-        values = np.array([g.value for g in self._groups])
-        scales = np.array([g.scale(t) for g in self._groups])
+        kinds, values, scales = self._bc_tables(t)
         n = self.model.n
         motion.apply_bcs(self._bc_idx, self._bc_grp, kinds, values, scales, s.x, self.model.x0,
                          s.v, self._om2(), s.rot.reshape(n, -1), s.rot_prev.reshape(n, -1), s.f,
                          self._inv_m, self._inv_j, 0.5 * self.dt, self.dt, moved, s.e_boundary,
                          self._fbc)
+
+    def _bc_tables(self, t: float):
+        """Group kinds, values and the history scales at time t, as arrays for apply_bcs; the
+        kinds are rebuilt only when the groups change, and only timed groups are evaluated."""
+        groups = self._groups
+        key = (len(groups), tuple(id(g) for g in groups))
+        cache = getattr(self, "_bc_cache", None)
+        if cache is None or cache[0] != key:
+            kinds = np.array([g.kind for g in groups], np.int64)
+            timed = [q for q, g in enumerate(groups) if g.history is not None]
+            cache = self._bc_cache = (key, kinds, timed, np.ones(len(groups)))
+        _, kinds, timed, scales = cache
+        values = np.array([g.value for g in groups])  # small; the arrays may be edited in place
+        for q in timed:
+            scales[q] = groups[q].scale(t)
+        return kinds, values, scales
 
     def _om2(self) -> np.ndarray:
         om = self.state.om
