@@ -1,0 +1,434 @@
+"""Multi-rate coupled stepping (issue #5): the FE region at its own step Δ, the automata
+subcycled k times per FE step with δ = Δ / k, the strong velocity constraint of
+:mod:`.constraint` kept at every fine step.
+
+The FE field's kinematics inside one of its steps are those of its velocity-Verlet step: the
+displacement is the linear interpolation between u_n and u_{n+1} (constant velocity v_{n+½}).
+The overlap automata are tied to that interpolated field at each fine step. Two ways to return
+the layer's reaction to the FE (``returns``):
+
+- ``"substep"`` (default): the constraint is the exact projection at every fine time, so the
+  layer's impulse of each substep goes into the FE velocity at once (only the layer dofs change
+  between FE steps; their extra displacement is added to u before the FE's own step). This is
+  the impulse multiple-time-step method on the constrained system: the FE stiffness force kicks
+  with Δ/2 at the FE step ends, the automata's pair forces (incl. those on the slaved layer
+  automata) with δ/2 at the fine step ends, all positions drift with δ. Symplectic and
+  time-reversible; k = 1 is :class:`mca_fem.coupling.CoupledSolver` (same operations).
+- ``"end"`` (classic subcycling): during the substeps the layer automata are driven
+  kinematically by the FE's step velocity (the FE side held fixed: infinite FE mass); the
+  impulses that took are accumulated and given to the FE velocity at the end of its step, where
+  the full projection closes the step. Momentum is kept; energy is not (measured, docs).
+
+One FE step (state between steps: compatible velocities; ``fe.state.a`` and ``mca.state.f``
+hold the free forces plus the constraint force of the next opening kicks, as in the common-step
+solver)::
+
+    v̂ = v_FE + Δ/2 a_FE                      (the FE's opening kick, a copy)
+    for j in 0 … k−1:
+        (j > 0) μ from the mismatch of [closing kick of j−1 + opening kick of j]; the MCA part
+                is carried into mca.state.f, the FE part into v̂ ("substep") or into the
+                accumulated impulse ("end")
+        mca.step(1)                           (kick, drift δ, forces, kick)
+        û += δ (v̂ − v_FE,n+½)                 (the layer dofs' extra drift)
+    fe.state.u += û; fe.step(1); fe.v += v̂ − v_FE,n+½ (or the accumulated impulse)
+    exact projection at T_{n+1}; carry the next opening kicks' constraint force
+
+Energy (the common-step book with each region's own half step)::
+
+    E = Σ_FE ½ m (v² − (Δ/2)² a²) + Σ_MCA ½ m (v² − (δ/2)² a²) + ½ uᵀKu + W_MCA
+
+total accelerations (constraint forces included), at the FE step times.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .layer import BoxZone
+from .stepper import CoupledSolver
+
+RETURNS = ("substep", "end")
+
+
+def substeps(dt_far: float, dt_fine: float) -> int:
+    """k = ceil(Δt_far / Δt_fine) (a relative 1e-12 of slack against round-off)."""
+    return max(1, int(math.ceil(dt_far / dt_fine * (1.0 - 1e-12))))
+
+
+@dataclass
+class MultiRateSolver:
+    """FE region at step Δ (``dt``), automata at δ = Δ / ``k`` (``dt_fine``), strong velocity
+    constraint at every fine step. Build with :meth:`create`.
+
+    Attributes: ``coupled`` (the :class:`CoupledSolver` holding regions, weights and
+    constraint; its ``step`` is not used), ``k``, ``dt``, ``dt_fine``, ``returns``,
+    ``mismatch_drift`` (largest constraint residual seen during any fine drift [m/s, rad/s];
+    recorded for k > 1 only, k = 1 is the common step's projection),
+    ``step_count`` (FE steps).
+    """
+
+    coupled: CoupledSolver
+    k: int
+    dt: float
+    returns: str = "substep"
+    mismatch_drift: float = 0.0
+    step_count: int = 0
+
+    @classmethod
+    def create(cls, fe, mca, zone: BoxZone, *, k: int | None = None, dt: float | None = None,
+               safety: float = 0.9, returns: str = "substep", **kw) -> "MultiRateSolver":
+        """Couple two unweighted solvers (as :meth:`CoupledSolver.create`, whose keywords
+        ``floor``, ``floor_energy``, ``inline_axis`` pass through).
+
+        Args:
+            dt: the FE step Δ [s]; default ``safety`` × the FE region's Δt_crit.
+            k: substeps of the automata per FE step; default ceil(Δ / (safety · Δt_crit,MCA)).
+                δ = Δ / k must not exceed the MCA region's Δt_crit.
+            returns: ``"substep"`` or ``"end"`` (module docstring).
+        """
+        if returns not in RETURNS:
+            raise ValueError(f"returns must be one of {RETURNS}, got {returns!r}")
+        fe_crit, mca_crit = fe.dt_crit, mca.dt_crit  # unweighted limits (before the weights)
+        dt = safety * fe_crit if dt is None else float(dt)
+        if not (math.isfinite(dt) and 0 < dt <= fe_crit):
+            raise ValueError(f"dt = {dt!r} s must lie in (0, {fe_crit:.6g}] s (FE Δt_crit)")
+        k = substeps(dt, safety * mca_crit) if k is None else int(k)
+        if k < 1 or dt / k > mca_crit:
+            raise ValueError(f"k = {k}: the fine step dt/k = {dt / max(k, 1):.6g} s must not "
+                             f"exceed the MCA Δt_crit {mca_crit:.6g} s (k >= "
+                             f"{substeps(dt, mca_crit)})")
+        cs = CoupledSolver.create(fe, mca, zone, dt=dt / k, record=False, **kw)
+        self = cls(cs, k, dt, returns)
+        self.initialise()
+        return self
+
+    # -- shortcuts -----------------------------------------------------------------------
+    @property
+    def fe(self):
+        return self.coupled.fe
+
+    @property
+    def mca(self):
+        return self.coupled.mca
+
+    @property
+    def constraint(self):
+        return self.coupled.constraint
+
+    @property
+    def dt_fine(self) -> float:
+        return self.dt / self.k
+
+    @property
+    def H(self) -> float:
+        """FE half step Δ/2 [s]."""
+        return 0.5 * self.dt
+
+    @property
+    def h(self) -> float:
+        """MCA half step δ/2 [s]."""
+        return 0.5 * self.dt_fine
+
+    def _mca_z(self) -> np.ndarray:
+        s = self.mca.state
+        return self.constraint.mca_vector(s.v, s.om)
+
+    def _mca_kick(self) -> np.ndarray:
+        """What the automata's next half kick adds to their constraint rows (δ/2 M⁻¹ F)."""
+        s, c = self.mca.state, self.constraint
+        return self.h * c.inv_mca * c.mca_vector(s.f, s.trq)
+
+    def _carry_mca(self, mu: np.ndarray) -> None:
+        """The impulse μ on the automata as a force for their next opening kick."""
+        f, t, _ = self.constraint.impulses(mu)
+        s, idx = self.mca.state, self.constraint.layer.automata
+        s.f[idx] += f / self.h
+        if s.trq.ndim == 1:
+            s.trq[idx] += t[:, 0] / self.h
+        else:
+            s.trq[idx] += t / self.h
+
+    def _correct_mca(self, mu: np.ndarray) -> None:
+        dv, dom, _ = self.constraint.corrections(mu)
+        s, idx = self.mca.state, self.constraint.layer.automata
+        s.v[idx] += dv
+        if s.om.ndim == 1:
+            s.om[idx] += dom[:, 0]
+        else:
+            s.om[idx] += dom
+
+    def _fe_dv(self, mu: np.ndarray) -> np.ndarray:
+        """FE velocity change −M⁻¹ G_FEᵀ μ of the impulse μ (ndof,)."""
+        return -(self.constraint.GfeT_minv @ mu)
+
+    def _kinematic(self, g: np.ndarray) -> np.ndarray:
+        """Impulses that cancel the mismatch g with the FE held fixed (the automata driven)."""
+        c = self.constraint
+        inv = c.inv_mca
+        return np.where(inv > 0, -g / np.where(inv > 0, inv, 1.0), 0.0)
+
+    def _carry_open(self) -> None:
+        """Constraint force of the next opening kicks (FE Δ/2, automata δ/2) into both regions'
+        force arrays, from compatible velocities (RATTLE for a linear constraint)."""
+        c = self.constraint
+        g = self._mca_kick() - self.H * (c.Gfe @ self.fe.state.a.x.array)
+        mu = c.multipliers(g)
+        self._carry_mca(mu)
+        dofs = self.coupled._fe_dofs
+        self.fe.state.a.x.array[dofs] += self._fe_dv(mu)[dofs] / self.H
+
+    def initialise(self) -> None:
+        """Set the regions to their steps, recompute the free forces, project the current
+        velocities onto the constraint (not booked) and carry the first opening kicks'
+        constraint force."""
+        fe, mca, c = self.fe, self.mca, self.constraint
+        fe.dt, mca.dt = self.dt, self.dt_fine
+        fe.initialise()  # free accelerations a(u) at the FE step
+        mca._forces()  # free forces f(x) (drops the carried constraint force)
+        g = c.mismatch(self._mca_z(), fe.state.v.x.array)
+        mu = c.multipliers(g)
+        self._correct_mca(mu)
+        dofs = self.coupled._fe_dofs
+        fe.correct_velocity(dofs, self._fe_dv(mu)[dofs])
+        self._carry_open()
+        self.e0 = self.energies()["total"]
+
+    # -- the step --------------------------------------------------------------------------
+    def step(self, n: int = 1) -> None:
+        """Advance n FE steps (n·k MCA substeps)."""
+        for _ in range(n):
+            self._one_step()
+
+    def _one_step(self) -> None:
+        fe, mca, c = self.fe, self.mca, self.constraint
+        dofs = self.coupled._fe_dofs
+        v_half = fe.state.v.x.array + self.H * fe.state.a.x.array  # FE opening kick (copy)
+        dv = np.zeros_like(v_half)  # layer-dof velocity change since the opening kick
+        du = np.zeros_like(v_half)  # extra FE displacement of the layer dofs
+        mu_end = np.zeros(c.Gfe.shape[0])
+        for j in range(self.k):
+            if j > 0:  # closing kick of j−1 (done) + opening kick of j (pending)
+                g = c.mismatch(self._mca_z(), v_half + dv) + self._mca_kick()
+                if self.returns == "substep":
+                    mu = c.multipliers(g)
+                    dv += self._fe_dv(mu)
+                else:
+                    mu = self._kinematic(g)
+                    mu_end += mu
+                self._carry_mca(mu)
+            mca.step(1)
+            if self.returns == "substep" and j > 0:
+                du += self.dt_fine * dv
+            if self.k > 1:  # drift residual: G v_{j+½} (velocity after the closing kick less it)
+                g_d = c.mismatch(self._mca_z() - self._mca_kick(), v_half + dv)
+                self.mismatch_drift = max(self.mismatch_drift, float(np.abs(g_d).max(initial=0)))
+        if self.returns == "substep":
+            fe.state.u.x.array[dofs] += du[dofs]
+        fe.step(1)
+        extra = dv if self.returns == "substep" else self._fe_dv(mu_end)
+        fe.correct_velocity(dofs, extra[dofs])
+        g = c.mismatch(self._mca_z(), fe.state.v.x.array)
+        mu = c.multipliers(g)
+        self._correct_mca(mu)
+        fe.correct_velocity(dofs, self._fe_dv(mu)[dofs])
+        self._carry_open()
+        self.step_count += 1
+
+    # -- diagnostics -------------------------------------------------------------------------
+    def energies(self) -> dict[str, float]:
+        """Energy book [J] (2D: J/m) at the FE step time: FE half-step kinetic (Δ/2), MCA
+        half-step kinetic (δ/2), FE strain, MCA stored, total."""
+        fe = self.fe
+        m, v, a = fe.mass, fe.state.v.x.array, fe.state.a.x.array
+        kin_fe = 0.5 * float(np.sum(m * (v * v - self.H**2 * a * a)))
+        u = fe.state.u.x.petsc_vec
+        ku = u.duplicate()
+        fe.K.mult(u, ku)
+        strain = 0.5 * float(ku.dot(u))
+        ku.destroy()
+        kin_mca = self.mca.kinetic_energy(half_step=True)
+        el_mca = self.mca.stored_energy()
+        return {"fe_kinetic": kin_fe, "fe_strain": strain, "mca_kinetic": kin_mca,
+                "mca_elastic": el_mca, "total": kin_fe + strain + kin_mca + el_mca}
+
+    def full_step_energy(self) -> float:
+        """½ vᵀMv + strain + stored energies [J] with the full-step velocities (no half-step
+        correction): the plain measure, O(Δ²) oscillating."""
+        fe = self.fe
+        v = fe.state.v.x.array
+        e = self.energies()
+        return (0.5 * float(np.sum(fe.mass * v * v)) + e["fe_strain"]
+                + self.mca.kinetic_energy(half_step=False) + e["mca_elastic"])
+
+    def momentum(self) -> np.ndarray:
+        """Linear momentum (dim,) [kg m/s] (2D: per unit thickness) of FE plus automata."""
+        fe, mca = self.fe, self.mca
+        dim = mca.model.dim
+        p = (fe.mass * fe.state.v.x.array).reshape(-1, dim).sum(axis=0)
+        inv_m, _ = mca.model.inverse_masses()
+        return p + (mca.state.v / inv_m[:, None]).sum(axis=0)
+
+    def displacement_mismatch(self) -> float:
+        """max |u_i − Σ N_I(x_i) u_I| over the overlap automata [m]."""
+        return self.coupled.displacement_mismatch()
+
+
+# -- measurements (tests, docs) --------------------------------------------------------------
+@dataclass
+class EnergyRun:
+    """One energy/stability run of :func:`energy_run`: book drift of E0 (largest |E − E0|/E0
+    at the check points, and at the end), momentum change (of |p0|), the largest constraint
+    residual during the drifts (of the peak velocity), status ``"stable"`` or ``"unstable"``
+    (|E − E0| > E0 or non-finite: the step it happened at is ``steps``)."""
+
+    k: int
+    returns: str
+    dt: float
+    dt_fine: float
+    steps: int
+    drift: float
+    final: float
+    momentum: float
+    mismatch: float
+    mca_share: float
+    status: str
+    seconds: float
+
+
+def pulse_strip(layout, k: int, *, dt: float | None = None, returns: str = "substep",
+                material=None) -> MultiRateSolver:
+    """The conforming strip of :mod:`.scenes` (plane strain) with the smooth P-like velocity
+    pulse of the common-step energy test (Gaussian in x centred at column 4, width 4 columns,
+    a 0.3 transverse part), as a :class:`MultiRateSolver` with k substeps."""
+    import dolfinx_solver  # noqa: F401  (before dolfinx)
+
+    from mca_fem.fem import ElasticModel, ExplicitSolver
+    from mca_fem.materials import STEEL
+    from mca_fem.mca.solver import MCASolver
+
+    from .scenes import strip_fe_mesh, strip_mca_model
+
+    material = STEEL if material is None else material
+    fe = ExplicitSolver(ElasticModel.create(strip_fe_mesh(layout), material, plane="strain"))
+    mca = MCASolver(strip_mca_model(layout, material))
+    s = MultiRateSolver.create(fe, mca, layout.zone(), k=k, dt=dt, inline_axis=0,
+                               returns=returns)
+    X = fe.model.V.tabulate_dof_coordinates()[:, :2]
+    bump = np.exp(-(((X[:, 0] - layout.x(4)) / (4 * layout.dx)) ** 2))
+    v = np.zeros_like(X)
+    v[:, 0] = bump
+    v[:, 1] = 0.3 * bump * np.sin(X[:, 1] / layout.height * np.pi)
+    fe.state.v.x.array[:] = v.ravel()
+    s.initialise()
+    return s
+
+
+def energy_run(layout, k: int, steps: int, *, dt: float | None = None,
+               returns: str = "substep", check: int = 50) -> EnergyRun:
+    """Run :func:`pulse_strip` for ``steps`` FE steps, checking the energy book every
+    ``check`` steps."""
+    import time
+
+    t0 = time.perf_counter()
+    s = pulse_strip(layout, k, dt=dt, returns=returns)
+    e0, p0 = s.e0, s.momentum()
+    vmax = float(np.abs(s.fe.state.v.x.array).max())
+    worst, done, status = 0.0, 0, "stable"
+    while done < steps:
+        n = min(check, steps - done)
+        s.step(n)
+        done += n
+        e = s.energies()["total"]
+        err = abs(e - e0) / e0
+        if not math.isfinite(err) or err > 1.0:
+            status = "unstable"
+            break
+        worst = max(worst, err)
+    book = s.energies()
+    dp = float(np.abs(s.momentum() - p0).max() / max(np.abs(p0).max(), 1e-300))
+    return EnergyRun(k, returns, s.dt, s.dt_fine, done, worst, (book["total"] - e0) / e0, dp,
+                     s.mismatch_drift / vmax, (book["mca_kinetic"] + book["mca_elastic"]) / e0,
+                     status, time.perf_counter() - t0)
+
+
+def measure_pwave_multirate(lam_d: float, k: int, *, dt: float | None = None,
+                            returns: str = "substep", radius: float = 5e-4, rows: int = 8,
+                            layer: int = 4, mca: int = 6, cycles: float = 2.0,
+                            strain: float = 1e-6, material=None):
+    """:func:`mca_fem.coupling.waves.measure_pwave` with the coupled run multi-rate (FE at
+    ``dt``, default the common step of the strip, automata at dt / k); the all-FE reference
+    advances with the FE step. Returns a :class:`mca_fem.coupling.waves.Transmission`."""
+    import time
+
+    import dolfinx_solver  # noqa: F401  (before dolfinx)
+
+    from mca_fem.fem import ElasticModel, ExplicitSolver
+    from mca_fem.fem.bcs import Traction
+    from mca_fem.materials import STEEL
+    from mca_fem.mca.solver import MCASolver
+
+    from . import waves
+    from .scenes import strip_fe_full_mesh, strip_fe_mesh, strip_mca_model
+
+    material = STEEL if material is None else material
+    t0 = time.perf_counter()
+    lay, tim = waves.wave_layout(lam_d, radius=radius, rows=rows, layer=layer, mca=mca,
+                                 cycles=cycles, material=material)
+    fe = ExplicitSolver(ElasticModel.create(strip_fe_mesh(lay), material, plane="strain"))
+    mcas = MCASolver(strip_mca_model(lay, material))
+    if dt is None:
+        dt = 0.9 * min(fe.dt_crit, mcas.dt_crit)
+    cs = MultiRateSolver.create(fe, mcas, lay.zone(), k=k, dt=dt, inline_axis=0,
+                                returns=returns)
+    f = waves.strip_speed(material) / tim.wavelength
+    amp = strain * material.E / (1.0 - material.nu**2)
+
+    def burst(t: float) -> float:
+        if t <= 0.0 or t >= tim.burst:
+            return 0.0
+        return math.sin(2 * math.pi * f * t) * math.sin(math.pi * t / tim.burst) ** 2
+
+    ref = ExplicitSolver(ElasticModel.create(strip_fe_full_mesh(lay), material, plane="strain"),
+                         [Traction("left", (amp, 0.0), burst)], dt=cs.dt, track_energy=False)
+    n_launch = int(math.ceil(tim.burst / cs.dt)) + 1
+    ref.step(n_launch)
+    x_lo, x_hi = lay.x(lay.a0), lay.x(lay.b1)
+    eps = 1e-6 * radius
+    ref_parts = waves.RegionEnergy(ref, x_lo - eps, x_hi + eps)
+    launch = ref_parts(cs.H)
+    leak = float(launch[1:].sum() / launch.sum())
+    Xr = ref.model.V.tabulate_dof_coordinates()
+    Xc = cs.fe.model.V.tabulate_dof_coordinates()
+    idx = waves._dof_map(Xr, Xc, 1e-6 * radius)
+    keep = np.repeat(Xc[:, 0] < x_lo - eps, 2)
+    src = (idx[:, None] * 2 + np.arange(2)).ravel()
+    cs.fe.set_initial(np.where(keep, ref.state.u.x.array[src], 0.0),
+                      np.where(keep, ref.state.v.x.array[src], 0.0))
+    cs.initialise()
+    parts = waves.RegionEnergy(cs.fe, x_lo - eps, x_hi + eps)
+    e0 = cs.energies()["total"]
+    n_meas = int(math.ceil((tim.t_measure - tim.burst) / cs.dt))
+    ref_e0 = float(launch.sum())
+    cs.step(n_meas)
+    ref.step(n_meas)
+    book = cs.energies()
+    e = parts(cs.H) + np.array([0.0, book["mca_kinetic"] + book["mca_elastic"], 0.0])
+    check = abs(e.sum() - book["total"]) / e0
+    if check > 1e-9:
+        raise RuntimeError(f"region energies do not add up to the energy book ({check:.2e} of E0)")
+    er = ref_parts(cs.H)
+    e_inc = ref_e0 - er[0]
+    sc = cs.fe.state
+    diff = [r.x.array[src] - a.x.array for r, a in
+            ((ref.state.u, sc.u), (ref.state.v, sc.v), (ref.state.a, sc.a))]
+    scattered = parts.field(*diff, cs.H)[0]
+    return waves.Transmission(
+        lam_d=float(lam_d), lam_h=float(lam_d), reflected=float((e[0] - er[0]) / e_inc),
+        scattered=float(scattered / e_inc), transmitted=float(e[2] / e_inc),
+        absorbed=float(e[1] / e_inc), total=float((e.sum() - er[0]) / e_inc),
+        ref_transmitted=float(er[2] / e_inc), ref_absorbed=float(er[1] / e_inc),
+        ref_behind=float(er[0] / ref_e0), leak=leak, e0=float(e0), steps=n_launch + n_meas,
+        n_automata=int(mcas.model.n), seconds=time.perf_counter() - t0)
