@@ -361,74 +361,15 @@ def measure_pwave_multirate(lam_d: float, k: int, *, dt: float | None = None,
     """:func:`mca_fem.coupling.waves.measure_pwave` with the coupled run multi-rate (FE at
     ``dt``, default the common step of the strip, automata at dt / k); the all-FE reference
     advances with the FE step. Returns a :class:`mca_fem.coupling.waves.Transmission`."""
-    import time
-
-    import dolfinx_solver  # noqa: F401  (before dolfinx)
-
-    from mca_fem.fem import ElasticModel, ExplicitSolver
-    from mca_fem.fem.bcs import Traction
     from mca_fem.materials import STEEL
-    from mca_fem.mca.solver import MCASolver
 
     from . import waves
-    from .scenes import strip_fe_full_mesh, strip_fe_mesh, strip_mca_model
 
-    material = STEEL if material is None else material
-    t0 = time.perf_counter()
-    lay, tim = waves.wave_layout(lam_d, radius=radius, rows=rows, layer=layer, mca=mca,
-                                 cycles=cycles, material=material)
-    fe = ExplicitSolver(ElasticModel.create(strip_fe_mesh(lay), material, plane="strain"))
-    mcas = MCASolver(strip_mca_model(lay, material))
-    if dt is None:
-        dt = 0.9 * min(fe.dt_crit, mcas.dt_crit)
-    cs = MultiRateSolver.create(fe, mcas, lay.zone(), k=k, dt=dt, inline_axis=0,
-                                returns=returns)
-    f = waves.strip_speed(material) / tim.wavelength
-    amp = strain * material.E / (1.0 - material.nu**2)
+    def couple(fe, mcas, lay):
+        step = 0.9 * min(fe.dt_crit, mcas.dt_crit) if dt is None else dt
+        return MultiRateSolver.create(fe, mcas, lay.zone(), k=k, dt=step, inline_axis=0,
+                                      returns=returns)
 
-    def burst(t: float) -> float:
-        if t <= 0.0 or t >= tim.burst:
-            return 0.0
-        return math.sin(2 * math.pi * f * t) * math.sin(math.pi * t / tim.burst) ** 2
-
-    ref = ExplicitSolver(ElasticModel.create(strip_fe_full_mesh(lay), material, plane="strain"),
-                         [Traction("left", (amp, 0.0), burst)], dt=cs.dt, track_energy=False)
-    n_launch = int(math.ceil(tim.burst / cs.dt)) + 1
-    ref.step(n_launch)
-    x_lo, x_hi = lay.x(lay.a0), lay.x(lay.b1)
-    eps = 1e-6 * radius
-    ref_parts = waves.RegionEnergy(ref, x_lo - eps, x_hi + eps)
-    launch = ref_parts(cs.H)
-    leak = float(launch[1:].sum() / launch.sum())
-    Xr = ref.model.V.tabulate_dof_coordinates()
-    Xc = cs.fe.model.V.tabulate_dof_coordinates()
-    idx = waves._dof_map(Xr, Xc, 1e-6 * radius)
-    keep = np.repeat(Xc[:, 0] < x_lo - eps, 2)
-    src = (idx[:, None] * 2 + np.arange(2)).ravel()
-    cs.fe.set_initial(np.where(keep, ref.state.u.x.array[src], 0.0),
-                      np.where(keep, ref.state.v.x.array[src], 0.0))
-    cs.initialise()
-    parts = waves.RegionEnergy(cs.fe, x_lo - eps, x_hi + eps)
-    e0 = cs.energies()["total"]
-    n_meas = int(math.ceil((tim.t_measure - tim.burst) / cs.dt))
-    ref_e0 = float(launch.sum())
-    cs.step(n_meas)
-    ref.step(n_meas)
-    book = cs.energies()
-    e = parts(cs.H) + np.array([0.0, book["mca_kinetic"] + book["mca_elastic"], 0.0])
-    check = abs(e.sum() - book["total"]) / e0
-    if check > 1e-9:
-        raise RuntimeError(f"region energies do not add up to the energy book ({check:.2e} of E0)")
-    er = ref_parts(cs.H)
-    e_inc = ref_e0 - er[0]
-    sc = cs.fe.state
-    diff = [r.x.array[src] - a.x.array for r, a in
-            ((ref.state.u, sc.u), (ref.state.v, sc.v), (ref.state.a, sc.a))]
-    scattered = parts.field(*diff, cs.H)[0]
-    return waves.Transmission(
-        lam_d=float(lam_d), lam_h=float(lam_d), reflected=float((e[0] - er[0]) / e_inc),
-        scattered=float(scattered / e_inc), transmitted=float(e[2] / e_inc),
-        absorbed=float(e[1] / e_inc), total=float((e.sum() - er[0]) / e_inc),
-        ref_transmitted=float(er[2] / e_inc), ref_absorbed=float(er[1] / e_inc),
-        ref_behind=float(er[0] / ref_e0), leak=leak, e0=float(e0), steps=n_launch + n_meas,
-        n_automata=int(mcas.model.n), seconds=time.perf_counter() - t0)
+    return waves.measure_pwave(lam_d, radius=radius, rows=rows, layer=layer, mca=mca,
+                               cycles=cycles, strain=strain, material=material or STEEL,
+                               couple=couple)

@@ -179,11 +179,13 @@ def _dof_map(src_x: np.ndarray, dst_x: np.ndarray, tol: float) -> np.ndarray:
 
 def measure_pwave(lam_d: float, *, radius: float = 5e-4, rows: int = 8, layer: int = 4,
                   mca: int = 6, cycles: float = 2.0, strain: float = 1e-6,
-                  material: Material = STEEL) -> Transmission:
+                  material: Material = STEEL, couple=None) -> Transmission:
     """Reflected / transmitted / absorbed energy fractions of a longitudinal packet of carrier
     wavelength λ = lam_d · d through the conforming coupled strip (h_FE = d): module docstring.
 
-    ``strain``: peak strain amplitude of the packet (the load is σ = strain · E / (1 − ν²))."""
+    ``strain``: peak strain amplitude of the packet (the load is σ = strain · E / (1 − ν²)).
+    ``couple(fe, mca, layout)``: builds the coupled solver (default: the common-step
+    :class:`CoupledSolver`); its ``dt`` is the FE step, which the all-FE reference also takes."""
     import dolfinx_solver  # noqa: F401  (before dolfinx)
 
     from mca_fem.fem import ElasticModel, ExplicitSolver
@@ -197,7 +199,11 @@ def measure_pwave(lam_d: float, *, radius: float = 5e-4, rows: int = 8, layer: i
                            cycles=cycles, material=material)
     fe = ExplicitSolver(ElasticModel.create(strip_fe_mesh(lay), material, plane="strain"))
     mcas = MCASolver(strip_mca_model(lay, material))
-    cs = CoupledSolver.create(fe, mcas, lay.zone(), inline_axis=0, record=False)
+    if couple is None:
+        cs = CoupledSolver.create(fe, mcas, lay.zone(), inline_axis=0, record=False)
+    else:
+        cs = couple(fe, mcas, lay)
+    fe_h = 0.5 * cs.dt  # the FE half step of the energy measure
     f = strip_speed(material) / tim.wavelength
     amp = strain * material.E / (1.0 - material.nu**2)
 
@@ -214,7 +220,7 @@ def measure_pwave(lam_d: float, *, radius: float = 5e-4, rows: int = 8, layer: i
     x_lo, x_hi = lay.x(lay.a0), lay.x(lay.b1)
     eps = 1e-6 * radius
     ref_parts = RegionEnergy(ref, x_lo - eps, x_hi + eps)
-    launch = ref_parts(cs.h)
+    launch = ref_parts(fe_h)
     leak = float(launch[1:].sum() / launch.sum())
     # copy the launched packet into the coupled FE region (α = 1 part only)
     Xr = ref.model.V.tabulate_dof_coordinates()
@@ -234,16 +240,16 @@ def measure_pwave(lam_d: float, *, radius: float = 5e-4, rows: int = 8, layer: i
     ref.step(n_meas)
 
     book = cs.energies()
-    e = parts(cs.h) + np.array([0.0, book["mca_kinetic"] + book["mca_elastic"], 0.0])
+    e = parts(fe_h) + np.array([0.0, book["mca_kinetic"] + book["mca_elastic"], 0.0])
     check = abs(e.sum() - book["total"]) / e0
     if check > 1e-9:
         raise RuntimeError(f"region energies do not add up to the energy book ({check:.2e} of E0)")
-    er = ref_parts(cs.h)
+    er = ref_parts(fe_h)
     e_inc = ref_e0 - er[0]
     sc = cs.fe.state
     diff = [ref_arr.x.array[src] - arr.x.array for ref_arr, arr in
             ((ref.state.u, sc.u), (ref.state.v, sc.v), (ref.state.a, sc.a))]
-    scattered = parts.field(*diff, cs.h)[0]
+    scattered = parts.field(*diff, fe_h)[0]
     return Transmission(
         lam_d=float(lam_d), lam_h=float(lam_d), reflected=float((e[0] - er[0]) / e_inc),
         scattered=float(scattered / e_inc), transmitted=float(e[2] / e_inc),
