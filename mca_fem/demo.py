@@ -23,9 +23,10 @@ import json
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from mca_fem.io.progress import RunProgress
 from mca_fem.materials import Material
 
 __all__ = ["DemoParams", "glass", "notched_plate", "broken_pairs", "check_output_folder",
@@ -187,43 +188,6 @@ def check_output_folder(out: str | Path, overwrite: bool) -> Path:
 # --------------------------------------------------------------------------- the run
 
 
-@dataclass
-class _Progress:
-    """Live progress (rich): simulated time, steps/s, ETA, energy residual."""
-
-    t_end: float
-    enabled: bool
-    _bar: object = field(default=None, repr=False)
-    _task: object = field(default=None, repr=False)
-
-    def __enter__(self) -> "_Progress":
-        if self.enabled:
-            from rich.progress import (BarColumn, Progress, TextColumn, TimeElapsedColumn,
-                                       TimeRemainingColumn)
-
-            self._bar = Progress(
-                TextColumn("[bold]{task.description}"), BarColumn(),
-                TextColumn("t = {task.fields[t_us]:7.2f} / {task.fields[end_us]:.2f} µs"),
-                TextColumn("{task.fields[rate]:>7.0f} steps/s"),
-                TextColumn("residual {task.fields[res]:+.2e}"),
-                TextColumn("broken {task.fields[broken]}"),
-                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
-                transient=False)
-            self._bar.__enter__()
-            self._task = self._bar.add_task("MCA", total=self.t_end, t_us=0.0,
-                                            end_us=self.t_end * 1e6, rate=0.0, res=0.0, broken=0)
-        return self
-
-    def update(self, t: float, rate: float, residual: float, broken: int) -> None:
-        if self._bar is not None:
-            self._bar.update(self._task, completed=min(t, self.t_end), t_us=t * 1e6, rate=rate,
-                             res=residual, broken=broken)
-
-    def __exit__(self, *exc) -> None:
-        if self._bar is not None:
-            self._bar.__exit__(*exc)
-
-
 def _warm_up() -> float:
     """Compile (or load from the Numba cache) every kernel the demo uses, on a tiny plate;
     returns the wall time [s]: the JIT time when the cache is cold."""
@@ -266,7 +230,7 @@ def _simulate(solver, p: DemoParams, log, series, progress: bool) -> dict:
         bar.update(s.state.t, s.state.step / (time.perf_counter() - wall0),
                    relative_residual(book), nb)
 
-    with _Progress(p.t_end, progress) as bar:
+    with RunProgress(p.t_end, progress, "MCA") as bar:
         solver.run(p.t_end, check_every=p.energy_every, on_check=on_check)
     if series.entries[-1][0] != solver.state.t:
         series.write(solver)

@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mca_fem.io.progress import RunProgress
+
 __all__ = ["run", "Result", "MODES", "check_output_folder", "add_arguments", "main"]
 
 MODES = ("mca", "fem", "coupled")
@@ -136,7 +138,7 @@ def _apply_loads(solver, scene, geo, band, taken):
     from mca_fem.mca.geometry_fill import boundary_automata, boundary_samples, nearest_shares
     from mca_fem.scene import history_function
 
-    r, x, dim = scene.mca.radius, solver.model.x0, solver.model.dim
+    r, x = scene.mca.radius, solver.model.x0
     groups, totals = {}, {}
     for load in scene.loads:
         idx = boundary_automata(geo, load.boundary, x, r, band)
@@ -274,40 +276,6 @@ class _LoadLog:
         return out
 
 
-class _Progress:
-    """Live progress (rich): simulated time, steps/s, ETA, energy residual."""
-
-    def __init__(self, t_end: float, enabled: bool, label: str):
-        self.t_end, self.enabled, self.label = t_end, enabled, label
-        self._bar = self._task = None
-
-    def __enter__(self) -> "_Progress":
-        if self.enabled:
-            from rich.progress import (BarColumn, Progress, TextColumn, TimeElapsedColumn,
-                                       TimeRemainingColumn)
-
-            self._bar = Progress(
-                TextColumn("[bold]{task.description}"), BarColumn(),
-                TextColumn("t = {task.fields[t_us]:8.3f} / {task.fields[end_us]:.3f} µs"),
-                TextColumn("{task.fields[rate]:>7.0f} steps/s"),
-                TextColumn("residual {task.fields[res]:+.2e}"),
-                TextColumn("broken {task.fields[broken]}"),
-                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
-            self._bar.__enter__()
-            self._task = self._bar.add_task(self.label, total=self.t_end, t_us=0.0,
-                                            end_us=self.t_end * 1e6, rate=0.0, res=0.0, broken=0)
-        return self
-
-    def update(self, t: float, rate: float, residual: float, broken: int) -> None:
-        if self._bar is not None:
-            self._bar.update(self._task, completed=min(t, self.t_end), t_us=t * 1e6, rate=rate,
-                             res=residual, broken=broken)
-
-    def __exit__(self, *exc) -> None:
-        if self._bar is not None:
-            self._bar.__exit__(*exc)
-
-
 # --------------------------------------------------------------------------- the run
 
 
@@ -334,7 +302,7 @@ def _simulate(solver, scene, log, series, loads, out: Path) -> dict:
         rate = (s.state.step - step0) / max(time.perf_counter() - wall0, 1e-9)
         bar.update(s.state.t, rate, relative_residual(book), broken_pairs(s))
 
-    with _Progress(scene.end_time, scene.output.progress, scene.name) as bar:
+    with RunProgress(scene.end_time, scene.output.progress, scene.name) as bar:
         try:
             solver.run(scene.end_time, check_every=every, on_check=on_check)
         except KeyboardInterrupt:
@@ -562,7 +530,7 @@ def _run_fem(scene, geo, out: Path, t0: float) -> Result:
     loads, status, message = _FemLoads(solver, scene), "completed", ""
     e_start = solver.energies.balance
     wall0 = time.perf_counter()
-    with FieldWriter(solver, out / "fields") as fw, _Progress(scene.end_time,
+    with FieldWriter(solver, out / "fields") as fw, RunProgress(scene.end_time,
                                                               scene.output.progress,
                                                               f"{scene.name} (fem)") as bar:
         fw.write()
