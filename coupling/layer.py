@@ -135,8 +135,10 @@ def compute_weights(fe_model, mca_model, mca_state, zone: BoxZone, floor: float 
         raise ValueError(f"floor must lie in (0, 1), got {floor!r}")
     space, mesh = fe_model.alpha.function_space, fe_model.mesh
     dim = mesh.topology.dim
-    coords = space.tabulate_dof_coordinates()[:, :dim]
-    alpha = zone.ramp(coords)
+    if hasattr(zone, "nodal_alpha"):  # a zone of gmsh groups (coupling.zones.GroupZone)
+        alpha = zone.nodal_alpha(fe_model)
+    else:
+        alpha = zone.ramp(space.tabulate_dof_coordinates()[:, :dim])
     if floor_energy:
         alpha = np.clip(alpha, floor, 1.0 - floor)
     x0 = np.asarray(mca_model.x0)

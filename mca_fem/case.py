@@ -14,7 +14,8 @@ from pathlib import Path
 
 from mca_fem.materials import Material
 from mca_fem.mca.response import Fracture
-from mca_fem.scene import (FlatPunch, Load, MCASettings, MeshBuilder, Output, Scene, Support)
+from mca_fem.scene import (FlatPunch, Load, MCASettings, MeshBuilder, Output, Projectile, Scene,
+                           Support)
 
 __all__ = ["CaseError", "load_case", "parse_case", "dump_case", "SCHEMA"]
 
@@ -30,16 +31,18 @@ NUM, INT, STR, BOOL, VEC, HIST, TABLE = "number", "integer", "string", "boolean"
 SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
     "": {"name": (STR, False), "end_time": (NUM, True), "geometry": (TABLE, True),
          "materials": (TABLE, True), "mca": (TABLE, True), "supports": ("list", False),
-         "loads": ("list", False), "impactors": ("list", False), "output": (TABLE, False)},
+         "loads": ("list", False), "impactors": ("list", False), "projectiles": ("list", False),
+         "output": (TABLE, False)},
     "geometry": {"builder": (STR, False), "args": (TABLE, False), "path": (STR, False)},
     "material": {"E": (NUM, True), "nu": (NUM, True), "rho": (NUM, True), "name": (STR, False),
                  "yield_stress": (NUM, False), "hardening": (NUM, False),
                  "kinematic": (BOOL, False), "friction": (NUM, False),
                  "healing_pressure": (NUM, False), "healing_time": (NUM, False),
-                 "fracture": (TABLE, False)},
+                 "contact_onset": (NUM, False), "fracture": (TABLE, False)},
     "fracture": {"kind": (STR, True), "eps_crit": (NUM, False), "sigma_crit": (NUM, False),
                  "sigma_t": (NUM, False), "sigma_c": (NUM, False)},
     "mca": {"radius": (NUM, True), "packing": (STR, False), "zone": (STR, False),
+            "layer": (STR, False), "layer_breakable": (BOOL, False),
             "band": (NUM, False), "c_moment": (NUM, False), "safety": (NUM, False)},
     "support": {"boundary": (STR, True), "kind": (STR, False), "velocity": (VEC, False),
                 "history": (HIST, False)},
@@ -47,6 +50,8 @@ SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
              "history": (HIST, False)},
     "impactor": {"kind": (STR, False), "name": (STR, False), "point": (VEC, True),
                  "normal": (VEC, True), "velocity": (VEC, True), "friction": (NUM, False)},
+    "projectile": {"name": (STR, False), "center": (VEC, True), "radius": (NUM, True),
+                   "velocity": (VEC, True), "material": (TABLE, True)},
     "output": {"frames": (INT, False), "energy_every": (INT, False), "progress": (BOOL, False)},
 }
 
@@ -152,11 +157,16 @@ def parse_case(text: str, source: str = "<case>", base: Path | None = None) -> S
             raise CaseError(f"{source}: [impactors[{k}]].kind must be 'flat_punch' (the only "
                             "impactor so far)")
         imps.append(_build(source, f"impactors[{k}]", lambda t=t: FlatPunch(**t)))
+    projs = []
+    for k, t in enumerate(data.get("projectiles", [])):
+        t = dict(_check(source, f"projectiles[{k}]", t, "projectile"))
+        t["material"] = _material(source, f"projectiles[{k}].material", t["material"])
+        projs.append(_build(source, f"projectiles[{k}]", lambda t=t: Projectile(**t)))
     out = _check(source, "output", data.get("output", {}), "output")
     out_rec = _build(source, "output", lambda: Output(**out))
     return _build(source, "scene", lambda: Scene(
         geometry, mats, mca_rec, data["end_time"], sups, loads, imps, out_rec,
-        data.get("name", Path(source).stem if source != "<case>" else "scene")))
+        data.get("name", Path(source).stem if source != "<case>" else "scene"), projs))
 
 
 def load_case(path: str | Path) -> Scene:
@@ -186,7 +196,8 @@ def _value(v) -> str:
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_value(x) for x in v) + "]"
     if isinstance(v, dict):
-        return "{" + ", ".join(f"{json.dumps(k)} = {_value(x)}" for k, x in v.items()) + "}"
+        return "{" + ", ".join(f"{json.dumps(k)} = {_value(x)}" for k, x in v.items()
+                               if x is not None) + "}"
     raise ValueError(f"cannot write {v!r} to TOML")
 
 
@@ -205,6 +216,18 @@ def _table(header: str, items: dict) -> list[str]:
     return lines + [""]
 
 
+def _material_table(m: Material) -> dict:
+    keys = ("E", "nu", "rho", "name", "yield_stress", "hardening", "kinematic", "friction",
+            "healing_pressure", "healing_time", "contact_onset")
+    t = {k: getattr(m, k) for k in keys}
+    if m.strength is not None:
+        s = m.strength
+        t["fracture"] = {k: getattr(s, k) for k in ("kind", "eps_crit", "sigma_crit",
+                                                     "sigma_t", "sigma_c")
+                         if getattr(s, k) is not None}
+    return t
+
+
 def dump_case(scene: Scene) -> str:
     """The TOML text of a scene (inverse of :func:`parse_case`). Geometries given as plain
     functions and histories given as functions cannot be written (ValueError)."""
@@ -219,17 +242,10 @@ def dump_case(scene: Scene) -> str:
     lines = [f"name = {_value(scene.name)}", f"end_time = {_value(float(scene.end_time))}", ""]
     lines += _table("[geometry]", geo)
     for group, m in scene.materials.items():
-        keys = ("E", "nu", "rho", "name", "yield_stress", "hardening", "kinematic", "friction",
-                "healing_pressure", "healing_time")
-        t = {k: getattr(m, k) for k in keys}
-        if m.strength is not None:
-            s = m.strength
-            t["fracture"] = {k: getattr(s, k) for k in ("kind", "eps_crit", "sigma_crit",
-                                                         "sigma_t", "sigma_c")
-                             if getattr(s, k) is not None}
-        lines += _table(f"[materials.{json.dumps(group)}]", t)
+        lines += _table(f"[materials.{json.dumps(group)}]", _material_table(m))
     c = scene.mca
     lines += _table("[mca]", {"radius": c.radius, "packing": c.packing, "zone": c.zone,
+                              "layer": c.layer, "layer_breakable": c.layer_breakable,
                               "band": c.band, "c_moment": c.c_moment, "safety": c.safety})
     for s in scene.supports:
         lines += _table("[[supports]]", {
@@ -245,6 +261,10 @@ def dump_case(scene: Scene) -> str:
         lines += _table("[[impactors]]", {"kind": "flat_punch", "name": i.name,
                                           "point": list(i.point), "normal": list(i.normal),
                                           "velocity": list(i.velocity), "friction": i.friction})
+    for p in scene.projectiles:
+        lines += _table("[[projectiles]]", {"name": p.name, "center": list(p.center),
+                                            "radius": p.radius, "velocity": list(p.velocity),
+                                            "material": _material_table(p.material)})
     o = scene.output
     lines += _table("[output]", {"frames": o.frames, "energy_every": o.energy_every,
                                  "progress": o.progress})

@@ -1,7 +1,14 @@
-"""The main job: a notched brittle plate pulled in tension, cracking from the notch tip (MCA only).
+"""The main job: ``mca-fem demo --out DIR``.
 
-Until the coupled FEM + MCA scene exists, ``mca-fem demo --out DIR`` runs this 2D (plane-strain)
-movable-cellular-automata scene and leaves in DIR:
+By default (``--scene impact``) it runs the coupled FEM + MCA scene
+:func:`mca_fem.scene.plate_impact`: a steel disc hits a glass plate at 20 m/s; automata fill
+the zone under the impact point and its handshake layer, the FE continuum carries the rest of
+the plate; the Hertzian cone crack grows in the zone. DIR then holds what ``mca-fem run`` writes
+in coupled mode (``damage.png``: FE stress and automata damage in one picture, ``energy.png``,
+``load_displacement.png`` when a support moves, ``energy.csv``, ``loads.csv``, the automata VTU
+series, the FE fields ``fields.bp``, ``summary.json`` with the JIT and set-up times).
+
+``--scene notched`` runs the MCA-only notched plate below instead, and leaves in DIR:
 
 * ``damage.png`` -- the automata coloured by damage: the crack;
 * ``energy.png``, ``energy.csv`` -- the energy history and balance residual;
@@ -302,9 +309,80 @@ def run_demo(out: str | Path, params: DemoParams | None = None, progress: bool =
 # --------------------------------------------------------------------------- command line
 
 
+def impact_scene(quick: bool = False):
+    """The default coupled scene of the demo: 80 x 40 mm glass plate, 30 x 15 mm MCA zone of
+    r = 0.15 mm automata, a 2.5 mm steel disc at 20 m/s, 25 µs (``quick``: the 60 x 30 mm plate
+    of r = 0.25 mm automata of :func:`mca_fem.scene.plate_impact`, 20 µs)."""
+    from mca_fem.scene import plate_impact
+
+    if quick:
+        return plate_impact(speed=20.0, frames=5)
+    return plate_impact(W=0.08, H=0.04, zone_w=0.03, zone_h=0.015, layer=2e-3, radius=1.5e-4,
+                        h=3e-3, R=2.5e-3, speed=20.0, end_time=25e-6, frames=25)
+
+
+def _warm_up_coupled() -> float:
+    """Compile (or load from the caches) the kernels and FE forms of a coupled run on a tiny
+    scene; returns the wall time [s] (the JIT time when the caches are cold)."""
+    import tempfile
+
+    from mca_fem.run import run
+    from mca_fem.scene import plate_impact
+
+    t0 = time.perf_counter()
+    tiny = plate_impact(W=0.012, H=0.006, zone_w=0.006, zone_h=0.003, layer=1e-3, radius=2.5e-4,
+                        h=1.5e-3, R=0.75e-3, speed=20.0, end_time=2e-7, frames=1)
+    with tempfile.TemporaryDirectory() as tmp:
+        run(tiny, "coupled", Path(tmp) / "warm", progress=False)
+    return time.perf_counter() - t0
+
+
+def run_impact_demo(out: str | Path, quick: bool = False, progress: bool = True,
+                    overwrite: bool = False) -> dict:
+    """Run the coupled impact scene into ``out``; returns the summary (``jit_s`` added)."""
+    import warnings
+
+    from mca_fem.io.atomic import atomic_write_text
+    from mca_fem.run import check_output_folder as check_run_folder
+    from mca_fem.run import run
+
+    out = check_run_folder(out, overwrite)  # refuse before compiling anything
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the warm-up's own warnings are not the user's
+        jit_s = _warm_up_coupled()
+    res = run(impact_scene(quick), "coupled", out, overwrite=True, progress=progress)
+    summary = dict(res.summary, jit_s=jit_s)
+    atomic_write_text(Path(out) / SUMMARY, json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _print_impact(s: dict, out) -> None:
+    e = s["energies_J_per_m"]
+    p = s["projectiles"].get("disc", {})
+    print(f"{s['status']}: {s['fe_steps']} FE steps x {s['subcycles']} automaton steps to "
+          f"t = {s['end_time_s'] * 1e6:.2f} µs in {s['wall_s']:.1f} s (JIT / kernel load "
+          f"{s['jit_s']:.1f} s, set-up {s['setup_s']:.1f} s)")
+    print(f"  {s['automata']} automata ({s['overlap_automata']} in the handshake layer), "
+          f"{s['fe_nodes']} FE nodes; {s['broken_pairs']} broken pairs, damaged area "
+          f"{s['damaged_area'] * 1e6:.1f} mm²")
+    if p:
+        print(f"  disc: {p['initial_velocity'][1]:+.1f} m/s -> {p['residual_velocity'][1]:+.2f} "
+              f"m/s (rebound)")
+    print(f"  energy [J/m]: kinetic {e['kinetic']:.4e}, elastic {e['elastic']:.4e}, broken "
+          f"{e['broken']:.4e}, friction {e['friction']:.4e}, residual {e['residual']:+.2e} "
+          f"({100 * s['residual_over_input']:+.3f} % of the input)")
+    for w in s.get("warnings", []):
+        print(f"  warning: {w}")
+    print(f"  pictures in {out}: damage.png (FE stress + automata damage), energy.png; data: "
+          f"energy.csv, loads.csv, automata.pvd, fields.bp, {SUMMARY}")
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``mca-fem demo``."""
     parser.add_argument("--out", required=True, type=Path, help="output folder")
+    parser.add_argument("--scene", choices=("impact", "notched"), default="impact",
+                        help="impact (default): the coupled disc impact on a glass plate; "
+                             "notched: the MCA-only notched plate in tension")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace a previous demo output in --out (only a folder holding "
                              f"its {SUMMARY})")
@@ -324,6 +402,17 @@ def main(args: argparse.Namespace) -> int:
     import numba
 
     numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
+    if args.scene == "impact":
+        sc = impact_scene(args.quick)
+        print(f"mca-fem demo: {sc.name}, coupled FEM + MCA, {sc.end_time * 1e6:g} µs -> "
+              f"{args.out}")
+        try:
+            s = run_impact_demo(args.out, args.quick, not args.no_progress, args.overwrite)
+        except FileExistsError as err:
+            print(f"mca-fem demo: {err}", file=sys.stderr)
+            return 2
+        _print_impact(s, args.out)
+        return 0 if s["status"] == "completed" else 1
     p = DemoParams.quick() if args.quick else DemoParams()
     print(f"mca-fem demo: notched glass plate {p.width * 1e3:g} x {p.height * 1e3:g} mm, "
           f"r = {p.radius * 1e3:g} mm, notch {p.notch_length * 1e3:g} mm, grips at "

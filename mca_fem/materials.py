@@ -28,6 +28,9 @@ class Material:
         healing_pressure: an unlinked pair pressed at least this hard [Pa] for ``healing_time``
             [s] without a break relinks (healing under sustained pressure); None = never.
         healing_time: duration [s] of the sustained pressure that heals.
+        contact_onset: pair compression e_s [-] over which an unlinked pair's normal stiffness
+            rises from 0 to the P-wave modulus lam + 2G (a C1 contact onset, so that rattling
+            debris does not gain energy in the explicit step; 0 = the linear law).
     """
 
     E: float
@@ -41,6 +44,7 @@ class Material:
     friction: float = 0.3
     healing_pressure: float | None = None
     healing_time: float = 0.0
+    contact_onset: float = 2e-3
 
     def __post_init__(self) -> None:
         _check_positive("E", self.E)
@@ -55,6 +59,10 @@ class Material:
             raise ValueError(f"friction must be a finite number >= 0, got {self.friction!r}")
         if self.healing_pressure is not None:
             _check_positive("healing_pressure", self.healing_pressure)
+        if not (isinstance(self.contact_onset, (int, float)) and math.isfinite(self.contact_onset)
+                and 0 <= self.contact_onset < 0.1):
+            raise ValueError(f"contact_onset must be a number in [0, 0.1) [-], got "
+                             f"{self.contact_onset!r}")
         if not (math.isfinite(self.healing_time) and self.healing_time >= 0):
             raise ValueError(f"healing_time must be a finite number >= 0 [s], got {self.healing_time!r}")
 

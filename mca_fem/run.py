@@ -15,8 +15,8 @@ cleanly on Ctrl-C or instability, with a checkpoint. ``out`` then holds:
   broken pairs, fragment count and sizes, peak loads on named boundaries.
 
 Mode ``"fem"`` runs the same scene as a P1 continuum with the explicit FE solver
-(one material, no impactors, no fracture); ``"coupled"`` raises
-NotImplementedError until the coupling lands.
+(one elastic material, no impactors, no fracture); ``"coupled"`` runs the MCA zone as automata
+and the rest as continuum, joined by the handshake layer (:mod:`mca_fem.coupled_run`).
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ PROGRAM = "mca-fem run"
 SUMMARY = "summary.json"
 _OUTPUT_GLOBS = ("fields.bp", "fields_stress.bp", "checkpoint", "damage.png", "energy.png", "energy.csv",
                  "loads.csv", "load_displacement.png",
-                 "automata.pvd", "automata_*.vtu", "checkpoint.npz", "unstable-step*.npz",
+                 "automata.pvd", "automata_*.vtu", "checkpoint.npz", "unstable-step*",
                  SUMMARY)
 
 
@@ -72,7 +72,8 @@ class Result:
 
 def _is_previous_run(out: Path) -> bool:
     try:
-        return json.loads((out / SUMMARY).read_text()).get("program") == PROGRAM
+        return json.loads((out / SUMMARY).read_text()).get("program") in (PROGRAM,
+                                                                           "mca-fem demo")
     except (OSError, ValueError, AttributeError):
         return False
 
@@ -105,23 +106,36 @@ def check_output_folder(out: str | Path, overwrite: bool) -> Path:
 # --------------------------------------------------------------------------- set-up
 
 
-def _materials_and_ids(scene, names, group):
-    mats = [scene.materials[n].with_(name=n) if scene.materials[n].name == "material"
-            else scene.materials[n] for n in names]
-    return mats, group.astype(np.int32)
+def _near_boundary(geo, name, x, r, band, optional: bool) -> np.ndarray:
+    """Automata near boundary group ``name``; with ``optional`` none is an empty answer (the
+    group lies on the FE region only) instead of an error."""
+    from mca_fem.mca.geometry_fill import boundary_automata
+
+    try:
+        return boundary_automata(geo, name, x, r, band)
+    except ValueError:
+        if optional:
+            return np.zeros(0, np.int64)
+        raise
 
 
-def _apply_supports(solver, scene, geo, band, taken):
+def _apply_supports(solver, scene, geo, band, taken, n_body=None, optional=False):
+    """Supports on the automata of their boundary groups (the first ``n_body`` automata: the
+    body, not the projectiles). ``taken`` marks automata that already carry a condition (or,
+    in coupled mode, are tied to the FE); ``optional``: a group without free automata is
+    skipped (coupled mode: the FE region carries it) instead of refused."""
     from mca_fem.mca.geometry_fill import boundary_automata
     from mca_fem.scene import history_function
 
-    r, x = scene.mca.radius, solver.model.x0
+    r, x = scene.mca.radius, solver.model.x0[:n_body]
     groups = {}
     order = sorted(scene.supports, key=lambda s: s.kind != "fixed")  # fixed corners win
     for sup in order:
-        idx = boundary_automata(geo, sup.boundary, x, r, band)
+        idx = _near_boundary(geo, sup.boundary, x, r, band, optional)
         idx = idx[~taken[idx]]  # an automaton on two groups keeps the first one
         taken[idx] = True
+        if idx.size == 0 and optional:
+            continue
         if idx.size == 0:
             raise ValueError(f"support on {sup.boundary!r}: all its automata already belong to "
                              "another support")
@@ -131,22 +145,28 @@ def _apply_supports(solver, scene, geo, band, taken):
     return groups
 
 
-def _apply_loads(solver, scene, geo, band, taken):
+def _apply_loads(solver, scene, geo, band, taken, n_body=None, keep_sample=None):
     """Tractions and pressures as forces on the boundary automata: the load on each quadrature
     point (spacing r/4) goes to the nearest automaton, so the total is exact. Automata with
-    equal forces share one force group."""
+    equal forces share one force group. ``keep_sample(points) -> bool``: the samples the
+    automata carry (coupled mode: those outside the FE region); a load with none is skipped."""
     from mca_fem.mca.geometry_fill import boundary_automata, boundary_samples, nearest_shares
     from mca_fem.scene import history_function
 
-    r, x = scene.mca.radius, solver.model.x0
+    r, x = scene.mca.radius, solver.model.x0[:n_body]
     groups, totals = {}, {}
     for load in scene.loads:
-        idx = boundary_automata(geo, load.boundary, x, r, band)
+        idx = _near_boundary(geo, load.boundary, x, r, band, keep_sample is not None)
         idx = idx[~taken[idx]]
+        pts, w, n = boundary_samples(geo, load.boundary, 0.25 * r)
+        if keep_sample is not None:
+            keep = keep_sample(pts)
+            pts, w, n = pts[keep], w[keep], n[keep]
+            if idx.size == 0 or pts.shape[0] == 0:
+                continue
         taken[idx] = True
         if idx.size == 0:
             raise ValueError(f"load on {load.boundary!r}: all its automata carry a support")
-        pts, w, n = boundary_samples(geo, load.boundary, 0.25 * r)
         trac = -load.value * n if load.kind == "pressure" else np.tile(load.value, (w.size, 1))
         force = nearest_shares(x, idx, pts, trac * w[:, None])
         key = np.round(force / max(np.abs(force).max(), 1e-300), 9)
@@ -173,23 +193,41 @@ def _apply_impactors(solver, scene):
         solver.add_wall(imp.point, imp.normal, imp.friction, imp.velocity)
 
 
-def build_mca(scene, geo, checkpoint_dir=None):
-    """The MCA solver of a scene in ``mca`` mode: (solver, groups, load totals)."""
+def body_model(scene, geo, names, materials=None):
+    """The automata of the cell groups ``names`` plus the scene's projectiles (the lattice
+    anchored at the lower corner of the whole mesh, so that ``mca`` and ``coupled`` runs of a
+    scene share their automata positions):
+    (MCAModel, number of body automata, :class:`~mca_fem.projectiles.ProjectileSet`).
+    ``materials``: the material per group name (default the scene's)."""
     from mca_fem.mca.geometry_fill import fill_groups
     from mca_fem.mca.model import build_model
+    from mca_fem.projectiles import add_projectiles
+
+    origin = geo.mesh.geometry.x[:, : geo.dim].min(axis=0)  # one lattice for every mode
+    pk, group = fill_groups(geo, names, scene.mca.radius, scene.mca.packing, origin=origin)
+    table = materials or scene.materials
+    mats = [table[n].with_(name=n) if table[n].name == "material" else table[n] for n in names]
+    mid = group.astype(np.int32)
+    n_body = pk.n
+    pk, pmid, proj = add_projectiles(pk, scene.projectiles, len(mats))
+    mats += [p.material for p in scene.projectiles]
+    model = build_model(pk, mats, mid=np.concatenate([mid, pmid]), c_moment=scene.mca.c_moment)
+    return model, n_body, proj
+
+
+def build_mca(scene, geo, checkpoint_dir=None):
+    """The MCA solver of a scene in ``mca`` mode: (solver, groups, load totals, projectiles)."""
     from mca_fem.mca.solver import MCASolver
 
-    names = sorted(scene.materials)
-    pk, group = fill_groups(geo, names, scene.mca.radius, scene.mca.packing)
-    mats, mid = _materials_and_ids(scene, names, group)
-    model = build_model(pk, mats, mid=mid, c_moment=scene.mca.c_moment)
+    model, n_body, proj = body_model(scene, geo, sorted(scene.materials))
     solver = MCASolver(model, safety=scene.mca.safety, checkpoint_dir=checkpoint_dir)
+    proj.set_velocities(solver.state.v)
     band, taken = scene.mca.band, np.zeros(model.n, bool)  # automata with a condition
-    groups = _apply_supports(solver, scene, geo, band, taken)
-    load_groups, totals = _apply_loads(solver, scene, geo, band, taken)
+    groups = _apply_supports(solver, scene, geo, band, taken, n_body)
+    load_groups, totals = _apply_loads(solver, scene, geo, band, taken, n_body)
     groups.update(load_groups)
     _apply_impactors(solver, scene)
-    return solver, groups, totals
+    return solver, groups, totals, proj
 
 
 # --------------------------------------------------------------------------- records
@@ -211,16 +249,19 @@ def relative_residual(book: dict[str, float]) -> float:
 class _LoadLog:
     """Force and displacement of every named boundary and impactor over time."""
 
-    def __init__(self, solver, scene, groups, totals):
+    def __init__(self, solver, scene, groups, totals, projectiles=None):
         self.solver, self.groups, self.totals = solver, groups, totals
-        self.supports = [s.boundary for s in scene.supports]
+        self.supports = [s.boundary for s in scene.supports if s.boundary in groups]
         self.impactors = list(scene.impactors)
+        self.projectiles = projectiles
         self.rows: list[list[float]] = []
         dim = solver.model.dim
         ax = "xyz"[:dim]
         names = self.supports + list(totals) + [i.name for i in self.impactors]
         self.columns = ["time"] + [f"{n}_{q}_{a}" for n in names for q in ("force", "disp")
                                    for a in ax]
+        if projectiles is not None:
+            self.columns += [f"{n}_vel_{a}" for n in projectiles.names for a in ax]
 
     def record(self) -> None:
         s, t = self.solver.state, self.solver.state.t
@@ -235,6 +276,9 @@ class _LoadLog:
             row += list(total * scale) + list((s.x[idx] - self.solver.model.x0[idx]).mean(0))
         for k, imp in enumerate(self.impactors):
             row += list(-self._wall_force(k)) + list(t * np.asarray(imp.velocity))
+        if self.projectiles is not None:
+            for name in self.projectiles.names:
+                row += list(self.projectiles.mean_velocity(name, s.v, self.solver.model.mass))
         self.rows.append(row)
 
     def _wall_force(self, k: int) -> np.ndarray:
@@ -348,6 +392,10 @@ def _plot_load_displacement(loads: dict, names: list[str], dim: int, path: Path,
         plt.close(fig)
 
 
+def _n_projectile(proj) -> int:
+    return 0 if proj is None else sum(int(v.size) for v in proj.index.values())
+
+
 def _fragment_sizes(solver) -> list[int]:
     return [int(v) for v in np.bincount(solver.fragments())]
 
@@ -358,8 +406,8 @@ def run(scene, mode: str = "mca", out: str | Path = "results/run", *, overwrite:
 
     Args:
         scene: the :class:`~mca_fem.scene.Scene`.
-        mode: "mca" (all automata), "fem" (P1 continuum: one material, no impactors);
-            "coupled" is not available yet.
+        mode: "mca" (all automata), "fem" (P1 continuum: one elastic material, no impactors),
+            "coupled" (automata in ``scene.mca.zone`` and its layer, continuum elsewhere).
         out: output folder (see :func:`check_output_folder`).
         overwrite: replace a previous run in ``out``.
         progress: live progress bar (default: ``scene.output.progress``).
@@ -369,9 +417,6 @@ def run(scene, mode: str = "mca", out: str | Path = "results/run", *, overwrite:
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    if mode == "coupled":
-        raise NotImplementedError("mode 'coupled' is not available yet: the FEM+MCA handshake "
-                                  "(mca_fem.coupling) is being built; run mode 'mca' meanwhile")
     import dolfinx_solver  # noqa: F401  (must precede dolfinx)
     from dataclasses import replace
 
@@ -386,13 +431,39 @@ def run(scene, mode: str = "mca", out: str | Path = "results/run", *, overwrite:
         _check_fem_scene(scene)
         out = check_output_folder(out, overwrite)
         return _run_fem(scene, geo, out, t0)
+    if mode == "coupled":
+        from mca_fem.coupled_run import run_coupled
+
+        if scene.mca.zone is None:
+            raise ValueError("mode 'coupled' needs mca.zone: the cell group of the MCA zone "
+                             f"(the mesh has {geo.describe_groups()})")
+        out = check_output_folder(out, overwrite)
+        return run_coupled(scene, geo, out, t0)
     out = check_output_folder(out, overwrite)
-    solver, groups, totals = build_mca(scene, geo, checkpoint_dir=out)
+    solver, groups, totals, proj = build_mca(scene, geo, checkpoint_dir=out)
     setup_s = time.perf_counter() - t0
-    return _run_and_report(scene, solver, groups, totals, out, setup_s)
+    return _run_and_report(scene, solver, groups, totals, out, setup_s, proj)
 
 
-def _run_and_report(scene, solver, groups, totals, out, setup_s) -> Result:
+def projectile_summary(proj, solver) -> dict:
+    """Per projectile: automata, initial and residual (final mean) velocity [m/s]."""
+    out = {}
+    for name in proj.names:
+        v = proj.mean_velocity(name, solver.state.v, solver.model.mass)
+        v0 = proj.velocity[name]
+        out[name] = {"automata": int(proj.index[name].size), "initial_velocity": v0.tolist(),
+                     "residual_velocity": v.tolist(),
+                     "residual_speed_along_initial": float(v @ v0 / np.linalg.norm(v0))}
+    return out
+
+
+def damaged_area(solver, n_body: int | None = None, threshold: float = 0.0) -> float:
+    """Area (2D, m^2) or volume (3D, m^3) of the body automata with damage > ``threshold``."""
+    d = solver.damage()[:n_body]
+    return float(solver.model.vol[:n_body][d > threshold].sum())
+
+
+def _run_and_report(scene, solver, groups, totals, out, setup_s, proj=None) -> Result:
     from mca_fem.io.atomic import atomic_write_text
     from mca_fem.io.automata import AutomataSeries
     from mca_fem.io.energy import EnergyLog
@@ -401,7 +472,7 @@ def _run_and_report(scene, solver, groups, totals, out, setup_s) -> Result:
     dim = solver.model.dim
     unit_e, unit_f = ("J/m", "N/m") if dim == 2 else ("J", "N")
     log, series = EnergyLog(out / "energy.csv"), AutomataSeries(out, "automata")
-    loads = _LoadLog(solver, scene, groups, totals)
+    loads = _LoadLog(solver, scene, groups, totals, proj)
     facts = _simulate(solver, scene, log, series, loads, out)
     loads.write(out / "loads.csv")
     book = solver.energies()
@@ -429,6 +500,8 @@ def _run_and_report(scene, solver, groups, totals, out, setup_s) -> Result:
         f"energies_{unit_e.replace('/', '_per_')}": book,
         "residual_over_input": relative_residual(book),
         "broken_pairs": nb, "fragments": len(sizes), "fragment_sizes": sorted(sizes)[::-1][:20],
+        "damaged_area": damaged_area(solver, solver.model.n - _n_projectile(proj)),
+        "projectiles": projectile_summary(proj, solver) if proj is not None else {},
         f"peak_loads_{unit_f.replace('/', '_per_')}": loads.peaks(),
         "boundary_automata": {k: int(v.size) for k, v in groups.items()},
         "vtu_frames": len(series.entries),
@@ -442,11 +515,14 @@ def _run_and_report(scene, solver, groups, totals, out, setup_s) -> Result:
 
 
 def _check_fem_scene(scene) -> None:
-    if len(scene.materials) != 1:
-        raise ValueError(f"mode 'fem' takes one material for now (the FE model has one), the "
-                         f"scene has {sorted(scene.materials)}")
-    if scene.impactors:
-        raise ValueError("mode 'fem' has no contact: impactors need mode 'mca'")
+    elastic = {(m.E, m.nu, m.rho) for m in scene.materials.values()}
+    if len(elastic) != 1:
+        raise ValueError(f"mode 'fem' takes one elastic material (the FE model has one; "
+                         f"strengths are ignored), the scene's groups differ: "
+                         f"{ {n: (m.E, m.nu, m.rho) for n, m in scene.materials.items()} }")
+    if scene.impactors or scene.projectiles:
+        raise ValueError("mode 'fem' has no contact: impactors and projectiles need mode 'mca' "
+                         "or 'coupled'")
 
 
 def _fem_records(scene):
@@ -468,11 +544,12 @@ class _FemLoads:
     """Support reactions (force of the body on the support, -K u summed over its dofs) and
     mean displacement of its dofs, for ``loads.csv``."""
 
-    def __init__(self, solver, scene):
+    def __init__(self, solver, scene, present=None):
         from mca_fem.fem.bcs import group_dofs
 
         self.solver, dim = solver, solver.model.dim
-        self.names = [s.boundary for s in scene.supports]
+        self.names = [s.boundary for s in scene.supports
+                      if present is None or s.boundary in present]
         self.dofs = {n: [group_dofs(solver.model, n, [c]) for c in range(dim)]
                      for n in self.names}
         self._ku = solver.m.duplicate()

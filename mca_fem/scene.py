@@ -22,9 +22,10 @@ import numpy as np
 
 from mca_fem.materials import Material
 
-__all__ = ["MeshBuilder", "Support", "Load", "FlatPunch", "MCASettings", "Output", "Scene",
+__all__ = ["MeshBuilder", "Support", "Load", "FlatPunch", "Projectile", "MCASettings", "Output",
+           "Scene",
            "history_function", "SUPPORT_KINDS", "LOAD_KINDS", "PACKINGS", "glass",
-           "bar_in_tension", "punch_on_block"]
+           "bar_in_tension", "punch_on_block", "plate_impact", "steel"]
 
 HistoryLike = Callable[[float], float] | Sequence[Sequence[float]] | None
 SUPPORT_KINDS = ("fixed", "velocity")
@@ -211,6 +212,44 @@ class FlatPunch:
 
 
 @dataclass(frozen=True)
+class Projectile:
+    """A deformable projectile: a disc (2D) or ball (3D) of automata, its own MCA body (no pair
+    linked to the target at the start), flying at ``velocity``.
+
+    Attributes:
+        center: (dim,) centre at t = 0 [m]; the projectile must start clear of the body.
+        radius: radius R of the disc/ball [m] (at least two automaton radii).
+        velocity: (dim,) initial velocity [m/s], pointing towards the body.
+        material: its :class:`Material` (fracture allowed: it may shatter too).
+        name: label in outputs (loads.csv columns ``<name>_vel_<x|y|z>``, summary.json).
+    """
+
+    center: Sequence[float]
+    radius: float
+    velocity: Sequence[float]
+    material: Material
+    name: str = "projectile"
+
+    def __post_init__(self) -> None:
+        where = f"projectile {self.name!r}"
+        for attr in ("center", "velocity"):
+            object.__setattr__(self, attr, _vector(f"{where}: {attr}", getattr(self, attr)))
+        if len(self.center) != len(self.velocity):
+            raise ValueError(f"{where}: center and velocity must have the same number of "
+                             "components")
+        _finite(f"{where}: radius [m]", self.radius, positive=True)
+        if not isinstance(self.material, Material):
+            raise ValueError(f"{where}: material must be a Material, got {self.material!r}")
+        if not any(self.velocity):
+            raise ValueError(f"{where}: velocity must be non-zero")
+
+    @property
+    def speed(self) -> float:
+        """|velocity| [m/s]."""
+        return math.sqrt(sum(v * v for v in self.velocity))
+
+
+@dataclass(frozen=True)
 class MCASettings:
     """How the body is filled with automata (``mca`` mode: all of it; ``coupled``: the zone).
 
@@ -218,6 +257,9 @@ class MCASettings:
         radius: automaton radius r [m].
         packing: lattice kind ("hex", "square" in 2D; "fcc", "hcp", "sc" in 3D).
         zone: cell group of the MCA zone (coupled mode), or None.
+        layer: cell group of the handshake layer around the zone (coupled mode).
+        layer_breakable: let the pairs in the handshake layer break (coupled mode); by default
+            the layer's automata keep the zone material without its fracture criterion.
         band: boundary groups act on the automata within ``band`` radii of the group's facets,
             measured from the nearest automaton [-] (default 1: the outer layer of a lattice).
         c_moment: moment stiffness coefficient of the pair law [-].
@@ -227,6 +269,8 @@ class MCASettings:
     radius: float
     packing: str = "hex"
     zone: str | None = None
+    layer: str = "handshake"
+    layer_breakable: bool = False
     band: float = 1.0
     c_moment: float = 0.25
     safety: float = 0.9
@@ -238,6 +282,9 @@ class MCASettings:
         s = _finite("mca.safety", self.safety, positive=True)
         if s > 1:
             raise ValueError(f"mca.safety must lie in (0, 1], got {s!r}")
+        if not isinstance(self.layer_breakable, bool):
+            raise ValueError(f"mca.layer_breakable must be true or false, got "
+                             f"{self.layer_breakable!r}")
         kinds = PACKINGS[2] + PACKINGS[3]
         if self.packing not in kinds:
             raise ValueError(f"mca.packing must be one of {kinds}, got {self.packing!r}")
@@ -282,6 +329,8 @@ class Scene:
         supports, loads: by boundary-group name.
         impactors: rigid flat punches (:class:`FlatPunch`).
         output: :class:`Output`.
+        projectiles: deformable projectiles (:class:`Projectile`), automata in every mode but
+            ``fem``.
         name: label in outputs.
     """
 
@@ -294,6 +343,7 @@ class Scene:
     impactors: Sequence[FlatPunch] = ()
     output: Output = field(default_factory=Output)
     name: str = "scene"
+    projectiles: Sequence[Projectile] = ()
 
     def __post_init__(self) -> None:
         _finite("end_time [s]", self.end_time, positive=True)
@@ -302,7 +352,8 @@ class Scene:
         for key, mat in self.materials.items():
             if not isinstance(mat, Material):
                 raise ValueError(f"materials[{key!r}] must be a Material, got {mat!r}")
-        for attr, cls in (("supports", Support), ("loads", Load), ("impactors", FlatPunch)):
+        for attr, cls in (("supports", Support), ("loads", Load), ("impactors", FlatPunch),
+                          ("projectiles", Projectile)):
             items = tuple(getattr(self, attr))
             bad = [x for x in items if not isinstance(x, cls)]
             if bad:
@@ -362,6 +413,30 @@ class Scene:
         x = geo.mesh.geometry.x[:, :dim]
         for imp in self.impactors:
             self._check_impactor(imp, x, dim)
+        for p in self.projectiles:
+            self._check_projectile(p, x, dim)
+        names = [i.name for i in self.impactors] + [p.name for p in self.projectiles]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"impactor/projectile name(s) {dup} are used more than once")
+
+    def _check_projectile(self, p: Projectile, x: np.ndarray, dim: int) -> None:
+        where = f"projectile {p.name!r}"
+        if len(p.center) != dim:
+            raise ValueError(f"{where}: vectors have {len(p.center)} components, the mesh is "
+                             f"{dim}D")
+        if p.radius < 2 * self.mca.radius:
+            raise ValueError(f"{where}: radius {p.radius:g} m is less than two automaton radii "
+                             f"(2 x mca.radius = {2 * self.mca.radius:g} m)")
+        # overlap with the body is checked against the automata when they are made
+        # (mca_fem.projectiles.add_projectiles); here only the reach
+        lo, hi = x.min(axis=0), x.max(axis=0)
+        c = np.asarray(p.center)
+        far = np.linalg.norm(np.maximum(np.maximum(lo - c, c - hi), 0.0)) - p.radius
+        if far > 0 and far / p.speed >= self.end_time:
+            raise ValueError(f"{where} does not reach the body before end_time = "
+                             f"{self.end_time:.4g} s ({far:.4g} m at {p.speed:.4g} m/s takes "
+                             f"{far / p.speed:.4g} s)")
 
     def _check_impactor(self, imp: FlatPunch, x: np.ndarray, dim: int) -> None:
         if len(imp.point) != dim:
@@ -430,3 +505,39 @@ def punch_on_block(W: float = 0.02, H: float = 0.01, radius: float = 2.5e-4, spe
                                       [0.0, -speed])],
                  output=Output(**{"frames": 5, "energy_every": 20, **output}),
                  name="flat punch on a block")
+
+
+def steel() -> Material:
+    """Steel-like projectile material E = 200 GPa, nu = 0.3, rho = 7800 kg/m^3, unbreakable."""
+    return Material(E=200e9, nu=0.3, rho=7800.0, name="steel")
+
+
+def plate_impact(W: float = 0.06, H: float = 0.03, zone_w: float = 0.02, zone_h: float = 0.01,
+                 layer: float = 0.002, radius: float = 2.5e-4, h: float = 3e-3,
+                 h_zone: float | None = None, speed: float = 30.0, R: float = 2e-3,
+                 eps_crit: float = 1e-3, end_time: float = 20e-6, **output) -> Scene:
+    """A glass plate [0, W] x [0, H] [m] held on 'bottom', hit at the middle of its top edge by
+    a steel disc of radius R [m] at ``speed`` [m/s] (2D plane strain).
+
+    The MCA zone 'mca_zone' is the box zone_w x zone_h under the impact point (top edge),
+    surrounded by the handshake layer 'handshake' of width ``layer``; the FE mesh is graded
+    from ``h_zone`` (default one automaton diameter) in zone and layer to ``h`` far away. The
+    disc's lowest automaton row starts 2.1 r above the plate's top row (clear, about to touch).
+    Runs the same as ``fem`` (no disc: the
+    fem mode has no contact), ``mca`` or ``coupled``."""
+    x0 = 0.5 * (W - zone_w)
+    zone = (x0, H - zone_h, x0 + zone_w, H)
+    geometry = MeshBuilder("rectangle", {"L": W, "H": H, "h": h, "zone": list(zone),
+                                         "layer": layer,
+                                         "h_zone": 2 * radius if h_zone is None else h_zone})
+    mat = glass(eps_crit)
+    elastic = glass(None)
+    top = math.floor(H / (math.sqrt(3.0) * radius) * (1 + 1e-12)) * math.sqrt(3.0) * radius
+    row = math.sqrt(3.0) * radius
+    lowest = math.floor(R / row * (1 + 1e-12)) * row  # the disc's lowest row below its centre
+    disc = Projectile([0.5 * W, top + 2.1 * radius + lowest], R, [0.0, -speed], steel(), "disc")
+    return Scene(geometry, {"mca_zone": mat, "handshake": elastic, "domain": elastic},
+                 MCASettings(radius=radius, zone="mca_zone"), end_time=end_time,
+                 supports=[Support("bottom")], projectiles=[disc],
+                 output=Output(**{"frames": 10, "energy_every": 20, **output}),
+                 name="disc impact on a glass plate")

@@ -225,3 +225,68 @@ def box_faces(lo: np.ndarray | list, hi: np.ndarray | list, tol: float = 1e-10) 
         out[names[ax][0]] = lambda x, a=ax, v=lo[ax]: np.isclose(x[a], v, atol=tol)
         out[names[ax][1]] = lambda x, a=ax, v=hi[ax]: np.isclose(x[a], v, atol=tol)
     return out
+
+
+def restrict(geo: Geometry, cell_groups: Iterable[str]) -> Geometry:
+    """The part of ``geo`` made of the cell groups ``cell_groups`` as its own mesh (a dolfinx
+    submesh), with the cell groups and the facet groups carried over.
+
+    A facet group keeps the facets that exist in the part (a group running along the whole body
+    keeps its piece on the part); facet groups with no facet left are dropped. The facets
+    between the part and the rest (the cut) get no group. Serial or distributed.
+    """
+    import dolfinx.mesh as dmesh
+
+    names = list(cell_groups)
+    geo.require(names)
+    tdim, mesh = geo.dim, geo.mesh
+    cells = np.unique(np.concatenate([geo.entities(n)[1] for n in names])).astype(np.int32)
+    sub, cell_map, vertex_map, _ = dmesh.create_submesh(mesh, tdim, cells)
+    for d in range(tdim + 1):
+        sub.topology.create_connectivity(d, tdim)
+    sub.topology.create_connectivity(tdim - 1, 0)
+    imap = sub.topology.index_map(tdim)
+    n_sub = imap.size_local + imap.num_ghosts
+    parent_cells = cell_map.sub_topology_to_topology(np.arange(n_sub, dtype=np.int32), False)
+    pmap = mesh.topology.index_map(tdim)
+    tag_of = np.full(pmap.size_local + pmap.num_ghosts, -1, np.int32)
+    tag_of[geo.cell_tags.indices] = geo.cell_tags.values
+    ctag = tag_of[parent_cells]
+    keep = np.flatnonzero(ctag >= 0).astype(np.int32)
+    cell_tags = dmesh.meshtags(sub, tdim, keep, ctag[keep])
+    facet_tags = _carry_facet_tags(geo, sub, vertex_map)
+    groups = {}
+    present_facets = set(np.unique(facet_tags.values).tolist())
+    for name, (d, tag) in geo.groups.items():
+        if (d == tdim and name in names) or (d == tdim - 1 and tag in present_facets):
+            groups[name] = (d, tag)
+    return Geometry(sub, cell_tags, facet_tags, groups, f"{geo.source} [{', '.join(names)}]")
+
+
+def _carry_facet_tags(geo: Geometry, sub, vertex_map):
+    """Facet tags of ``geo`` on the submesh ``sub`` (matched by their parent vertices)."""
+    import dolfinx.mesh as dmesh
+
+    tdim = geo.dim
+    fdim = tdim - 1
+    ftags = geo.facet_tags
+    fmap = sub.topology.index_map(fdim)
+    n_sub = fmap.size_local + fmap.num_ghosts
+    if ftags is None or ftags.indices.size == 0:
+        return dmesh.meshtags(sub, fdim, np.zeros(0, np.int32), np.zeros(0, np.int32))
+    geo.mesh.topology.create_connectivity(fdim, 0)
+    pf2v = geo.mesh.topology.connectivity(fdim, 0).array.reshape(-1, tdim)
+    parent_keys = np.sort(pf2v[ftags.indices], axis=1)
+    sf2v = sub.topology.connectivity(fdim, 0).array.reshape(-1, tdim)[:n_sub]
+    sub_vertices = vertex_map.sub_topology_to_topology(
+        np.arange(sub.topology.index_map(0).size_local + sub.topology.index_map(0).num_ghosts,
+                  dtype=np.int32), False)
+    sub_keys = np.sort(sub_vertices[sf2v], axis=1)
+    both = np.concatenate([parent_keys, sub_keys])
+    _, inverse = np.unique(both, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    code_tag = np.full(inverse.max() + 1, -1, np.int64)
+    code_tag[inverse[: len(parent_keys)]] = ftags.values
+    tags = code_tag[inverse[len(parent_keys):]]
+    keep = np.flatnonzero(tags >= 0).astype(np.int32)
+    return dmesh.meshtags(sub, fdim, keep, tags[keep].astype(np.int32))

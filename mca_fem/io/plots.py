@@ -14,7 +14,7 @@ import numpy as np
 
 from mca_fem.io.atomic import atomic_path
 
-__all__ = ["plot_damage", "plot_energy", "DISSIPATED"]
+__all__ = ["plot_damage", "plot_energy", "plot_coupled", "cell_von_mises_2d", "DISSIPATED"]
 
 DISSIPATED = ("broken", "plastic", "friction", "clipped", "absorbed")
 """Energy-book terms that leave the stored + kinetic energy for good."""
@@ -139,6 +139,81 @@ def plot_energy(energy: dict[str, np.ndarray], path: str | Path, *, energy_unit:
     axr.set_ylabel("residual / max input [%]")
     axr.set_xlabel("time [µs]")
     axr.grid(alpha=0.3)
+    fig.tight_layout()
+    try:
+        return _save(fig, path)
+    finally:
+        plt.close(fig)
+
+
+def cell_von_mises_2d(points: np.ndarray, triangles: np.ndarray, u: np.ndarray, E: float,
+                      nu: float) -> np.ndarray:
+    """Von Mises stress (C,) [Pa] of P1 triangles under plane strain.
+
+    Args:
+        points: (n, 2) node coordinates [m]; triangles (C, 3) node indices; u (n, 2) nodal
+            displacements [m]; E [Pa], nu [-].
+    """
+    x = points[triangles]  # (C, 3, 2)
+    J = np.stack([x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]], axis=2)  # columns
+    ginv = np.linalg.inv(J)  # rows: grad λ1, grad λ2
+    grads = np.concatenate([-ginv.sum(axis=1, keepdims=True), ginv], axis=1)  # (C, 3, 2)
+    du = np.einsum("cad,cak->cdk", u[triangles], grads)  # du_d / dx_k
+    exx, eyy, exy = du[:, 0, 0], du[:, 1, 1], 0.5 * (du[:, 0, 1] + du[:, 1, 0])
+    lam, mu = E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
+    tr = exx + eyy
+    sxx, syy, sxy = lam * tr + 2 * mu * exx, lam * tr + 2 * mu * eyy, 2 * mu * exy
+    szz = lam * tr
+    return np.sqrt(0.5 * ((sxx - syy) ** 2 + (syy - szz) ** 2 + (szz - sxx) ** 2) + 3 * sxy**2)
+
+
+def plot_coupled(fe_points: np.ndarray, triangles: np.ndarray, cell_stress: np.ndarray,
+                 points: np.ndarray, damage: np.ndarray, radius: np.ndarray | float,
+                 path: str | Path, *, title: str = "Coupled run", subtitle: str | None = None
+                 ) -> Path:
+    """A coupled 2D run in one picture: the FE region coloured by von Mises stress, the automata
+    on top as discs of their radius coloured by damage.
+
+    Args:
+        fe_points: (n, 2) FE node coordinates [m]; triangles (C, 3); cell_stress (C,) [Pa].
+        points: (N, 2|3) automaton centres [m]; damage (N,) [-]; radius (N,) or scalar [m].
+        path: PNG to write (atomically).
+    """
+    from matplotlib.collections import EllipseCollection
+
+    plt = _pyplot()
+    xy_fe = np.asarray(fe_points)[:, :2] * 1e3
+    p = np.asarray(points)[:, :2] * 1e3
+    d = np.asarray(damage, float)
+    r = np.broadcast_to(np.asarray(radius, float), d.shape) * 1e3
+    lo = np.minimum(xy_fe.min(axis=0), p.min(axis=0))
+    hi = np.maximum(xy_fe.max(axis=0), p.max(axis=0))
+    aspect = float((hi[1] - lo[1]) / max(hi[0] - lo[0], 1e-30))
+    fig, ax = plt.subplots(figsize=(10.0, max(3.0, min(9.0, 8.0 * aspect + 1.5))), dpi=130)
+    vm = np.asarray(cell_stress) / 1e6
+    top = max(float(np.percentile(vm, 99.5)) if vm.size else 1.0, 1e-12)
+    tpc = ax.tripcolor(xy_fe[:, 0], xy_fe[:, 1], triangles, facecolors=vm, cmap="viridis",
+                       vmin=0.0, vmax=top, edgecolors="none")
+    order = np.argsort(d, kind="stable")
+    coll = EllipseCollection(2 * r[order], 2 * r[order], np.zeros(d.size), units="xy",
+                             offsets=p[order], offset_transform=ax.transData, cmap="inferno_r",
+                             linewidths=0)
+    coll.set_array(d[order])
+    coll.set_clim(0.0, max(float(d.max(initial=0.0)), 0.05))
+    ax.add_collection(coll)
+    pad = 2 * float(r.max(initial=0.0))
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    heading = "\n".join(textwrap.wrap(title, 80) + (textwrap.wrap(subtitle, 90) if subtitle
+                                                      else []))
+    ax.set_title(heading, fontsize=10.5)
+    cb1 = fig.colorbar(tpc, ax=ax, shrink=0.8, pad=0.01, extend="max")
+    cb1.set_label("FE region: von Mises stress [MPa]")
+    cb2 = fig.colorbar(coll, ax=ax, shrink=0.8, pad=0.02)
+    cb2.set_label("automata: damage [-]")
     fig.tight_layout()
     try:
         return _save(fig, path)

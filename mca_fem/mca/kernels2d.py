@@ -4,8 +4,8 @@ A force evaluation is three passes over the automata (each parallel over automat
 automaton summing over its own slots in slot order, so results do not depend on the thread
 count):
 
-1. :func:`mean_strain` -- ``ebar_i`` from the current geometry (linked and compressed unlinked
-   pairs; empty slots count 0). In a step it is computed inside :func:`update_sides` (the side
+1. :func:`mean_strain` -- ``ebar_i`` from the current geometry (linked pairs; unlinked pairs
+   and empty slots count 0). In a step it is computed inside :func:`update_sides` (the side
    update of automaton i needs only ebar_i), bit for bit the same; the separate pass is for the
    forces after breaks.
 2. :func:`update_sides` -- per side: tangential traction (exact finite-rotation increment),
@@ -18,6 +18,13 @@ count):
 Shapes: N automata, slot capacity ``cap`` per automaton, slots of automaton i are
 ``i*cap .. (i+1)*cap - 1``. Positions x (N,2) [m], angle th (N,) [rad], per-slot arrays (N*cap,).
 Stress (N,4) in the order xx, yy, xy, zz [Pa]. Forces are per unit thickness [N/m].
+
+Unlinked pairs in contact (compressed, e < 0) carry their own normal law
+(:func:`mca_fem.mca.law.contact_stress`: the P-wave modulus M = lam + 2G reached over a small
+onset strain) and no share of the automaton's pressure (they are not in ebar). The force is
+then continuous, with a continuous stiffness, where a contact opens or closes (e = 0). Counting compressed contacts in ebar, as a
+first version did, makes the pressure term jump on and off with the contact and pumps energy
+into a compacted rubble (docs/theory-mca.md, tests/mca/test_contact_energy.py).
 """
 
 from __future__ import annotations
@@ -28,7 +35,8 @@ import numpy as np
 from numba import njit, prange
 
 from mca_fem.mca import params as P
-from mca_fem.mca.law import pair_breaks, return_factor, strain_calibration, von_mises
+from mca_fem.mca.law import (contact_energy, contact_stress, pair_breaks, return_factor,
+                              strain_calibration, von_mises)
 
 BREAKING = 3  # transient slot state: decided in pair_forces, applied in apply_breaks
 DIM = 2
@@ -47,9 +55,8 @@ def mean_strain(x, nbr, st, r0, cap, n_c, ebar):
             j = nbr[k]
             dx = x[j, 0] - x[i, 0]
             dy = x[j, 1] - x[i, 1]
-            e = (math.sqrt(dx * dx + dy * dy) - r0[k]) / r0[k]
-            if s == P.LINKED or e < 0.0:
-                acc += e
+            if s == P.LINKED:
+                acc += (math.sqrt(dx * dx + dy * dy) - r0[k]) / r0[k]
         ebar[i] = acc / n_c
 
 
@@ -114,7 +121,7 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mo
         dy = x[j, 1] - x[i, 1]
         r = math.sqrt(dx * dx + dy * dy)
         e = (r - r0[k]) / r0[k]
-        if s == P.LINKED or e < 0.0:
+        if s == P.LINKED:
             acc += e
         c = k - k0
         geo[c, 0] = dx / r  # a division, as in the stored n_prev: p x n is round-off sensitive
@@ -171,9 +178,9 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mo
             kt = 2.0 * Gi * Gj / ((r0[k] - q0i) * Gi + q0i * Gj)
         t_new = tau[k] + kt * dl
         m_new = mom[k] + km * (dth_j - dth_i)
-        g = 2.0 * Gi * (e - epl[k])
         if s == P.CONTACT:
-            press = -(g + p_i)
+            g = contact_stress(lami + 2.0 * Gi, e, mat[mi, P.CONTACT_ONSET])  # no pressure share
+            press = -g
             tcap = mu_f * press if press > 0.0 else 0.0
             # friction cap; dissipation = work of the mid-step traction on the slip minus
             # the change of stored energy: A r0 (t_old + t_cap)(t_trial - t_cap) / (8G)
@@ -187,11 +194,13 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mo
                 if km > 0.0:
                     w_friction[i] += area * (mom[k] + m_cap) * (m_new - m_cap) / (4.0 * km)
                 m_new = m_cap
+        else:
+            g = 2.0 * Gi * (e - epl[k])
         tau[k] = t_new
         mom[k] = m_new
         nprev[k, 0] = nx
         nprev[k, 1] = ny
-        sigma = g + p_i
+        sigma = g if s == P.CONTACT else g + p_i
         wq = qi * area
         # wq (sigma n n + sym(t_new t n)), t = (-ny, nx)
         a = wq * (sigma * nx - t_new * ny)
@@ -246,7 +255,7 @@ def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar
         nx = dx / r
         ny = dy / r
         e = (r - r0[k]) / r0[k]
-        if s == P.CONTACT and e >= 0.0:
+        if s == P.CONTACT:  # contacts are elastic (their own law)
             continue
         g = 2.0 * Gi * (e - epl[k])
         s_dev = g - two_thirds_2g * ebar[i]
@@ -337,10 +346,16 @@ def pair_forces(
             mj = mid[j]
             Gj = Gi if mj == mi else mat[mj, P.G]
             lamj = lami if mj == mi else mat[mj, P.LAM]
-            gi = 2.0 * Gi * (e - epl[k])
-            gj = 2.0 * Gj * (e - epl[m])
-            swi = wp[k] * gi + p_i
-            swj = wp[k] * gj + wi[j] * 2.0 * lamj * ebar[j]
+            if s == P.CONTACT:  # e < 0 here: the contact law, no pressure share
+                gi = contact_stress(lami + 2.0 * Gi, e, mat[mi, P.CONTACT_ONSET])
+                gj = contact_stress(lamj + 2.0 * Gj, e, mat[mj, P.CONTACT_ONSET])
+                swi = wp[k] * gi
+                swj = wp[k] * gj
+            else:
+                gi = 2.0 * Gi * (e - epl[k])
+                gj = 2.0 * Gj * (e - epl[m])
+                swi = wp[k] * gi + p_i
+                swj = wp[k] * gj + wi[j] * 2.0 * lamj * ebar[j]
             fn = area * 0.5 * (swi + swj)
             if check and s == P.CONTACT and mat[mi, P.HEAL_P] > 0.0:
                 # healing: both sides see the same pair pressure, so they relink together
@@ -398,8 +413,19 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap,
         km = mat[mi, P.C_MOMENT] * Gi * rad[i]
         d_ebar = 0.0
         released = 0.0
+        mod_c = lami + 2.0 * Gi  # contact modulus M
+        onset = mat[mi, P.CONTACT_ONSET]
         for k in range(i * cap, (i + 1) * cap):
-            if st[k] == P.HEALING:  # relinked in its contact geometry: no energy changes
+            if st[k] == P.HEALING:  # relinked in its contact geometry: contact law -> linked
+                j = nbr[k]
+                dx = x[j, 0] - x[i, 0]
+                dy = x[j, 1] - x[i, 1]
+                e_c = (math.sqrt(dx * dx + dy * dy) - r0[k]) / r0[k]
+                if e_c < 0.0:
+                    before = area * r0[k] * contact_energy(mod_c, e_c, onset)
+                    after = area * r0[k] * Gi * e_c * e_c / 2.0  # (2G e)^2 / (8G)
+                    released += wp[k] * (before - after)
+                d_ebar += e_c / n_c
                 st[k] = P.LINKED
                 heal[k] = 0.0
                 continue
@@ -417,12 +443,9 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap,
             r0[k] = rad[i] + rad[j]
             e_new = (r - r0[k]) / r0[k]
             after = 0.0
-            if e_new < 0.0:
-                g_new = 2.0 * Gi * e_new
-                after = area * r0[k] * g_new * g_new / (8.0 * Gi)
-                d_ebar += (e_new - e_old) / n_c
-            else:
-                d_ebar -= e_old / n_c
+            if e_new < 0.0:  # a compressed contact from now on
+                after = area * r0[k] * contact_energy(mod_c, e_new, onset)
+            d_ebar -= e_old / n_c  # the pair leaves the mean strain
             released += wp[k] * (before - after)
             st[k] = P.CONTACT
             epl[k] = 0.0
@@ -457,8 +480,13 @@ def stored_energy(x, th, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp,
             e = (math.sqrt(dx * dx + dy * dy) - r0[k]) / r0[k]
             if s == P.CONTACT and e >= 0.0:
                 continue
-            g = 2.0 * Gi * (e - epl[k])
-            side = area * r0[k] * (g * g + tau[k] * tau[k]) / (8.0 * Gi)
+            if s == P.CONTACT:
+                side = area * r0[k] * (contact_energy(mat[mi, P.LAM] + 2.0 * Gi, e,
+                                                      mat[mi, P.CONTACT_ONSET])
+                                       + tau[k] * tau[k] / (8.0 * Gi))
+            else:
+                g = 2.0 * Gi * (e - epl[k])
+                side = area * r0[k] * (g * g + tau[k] * tau[k]) / (8.0 * Gi)
             if km > 0.0:
                 side += area * mom[k] * mom[k] / (4.0 * km)
             acc += wp[k] * side

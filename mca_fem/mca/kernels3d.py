@@ -18,7 +18,8 @@ import numpy as np
 from numba import njit, prange
 
 from mca_fem.mca import params as P
-from mca_fem.mca.law import pair_breaks, return_factor, strain_calibration, von_mises
+from mca_fem.mca.law import (contact_energy, contact_stress, pair_breaks, return_factor,
+                              strain_calibration, von_mises)
 
 BREAKING = 3
 DIM = 3
@@ -97,9 +98,8 @@ def mean_strain(x, nbr, st, r0, cap, n_c, ebar):
             dx = x[j, 0] - x[i, 0]
             dy = x[j, 1] - x[i, 1]
             dz = x[j, 2] - x[i, 2]
-            e = (math.sqrt(dx * dx + dy * dy + dz * dz) - r0[k]) / r0[k]
-            if s == P.LINKED or e < 0.0:
-                acc += e
+            if s == P.LINKED:  # unlinked pairs carry their own contact law (kernels2d)
+                acc += (math.sqrt(dx * dx + dy * dy + dz * dz) - r0[k]) / r0[k]
         ebar[i] = acc / n_c
 
 
@@ -175,7 +175,7 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap
         dz = x[j, 2] - x[i, 2]
         r = math.sqrt(dx * dx + dy * dy + dz * dz)
         e = (r - r0[k]) / r0[k]
-        if s == P.LINKED or e < 0.0:
+        if s == P.LINKED:
             acc += e
         c = k - k0
         geo[c, 0] = dx / r  # a division, as in the stored n_prev: p x n is round-off sensitive
@@ -298,9 +298,9 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap
         mx = mcx + km * vx
         my = mcy + km * vy
         mz = mcz + km * vz
-        g = 2.0 * Gi * (e - epl[k])
         if s == P.CONTACT:
-            press = -(g + p_i)
+            g = contact_stress(lami + 2.0 * Gi, e, mat[mi, P.CONTACT_ONSET])  # no pressure share
+            press = -g
             tcap = mu_f * press if press > 0.0 else 0.0
             tn = math.sqrt(tx * tx + ty * ty + tz * tz)
             if tn > tcap:  # friction cap, dissipation as in kernels2d (mid-step traction)
@@ -320,6 +320,8 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap
                 mx *= sc
                 my *= sc
                 mz *= sc
+        else:
+            g = 2.0 * Gi * (e - epl[k])
         tau[k, 0] = tx
         tau[k, 1] = ty
         tau[k, 2] = tz
@@ -330,7 +332,7 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap
         nprev[k, 1] = ny
         nprev[k, 2] = nz
         # Love-Weber: wq (sigma n n + sym(t n)) = sym(wq n u), u = sigma n + t
-        sigma = g + p_i
+        sigma = g if s == P.CONTACT else g + p_i
         wq = qi * area
         ux = sigma * nx + tx
         uy = sigma * ny + ty
@@ -390,7 +392,7 @@ def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar
         ny = dy / r
         nz = dz / r
         e = (r - r0[k]) / r0[k]
-        if s == P.CONTACT and e >= 0.0:
+        if s == P.CONTACT:  # contacts are elastic (their own law)
             continue
         g = 2.0 * Gi * (e - epl[k])
         s_dev = g - 2.0 * Gi * ebar[i]
@@ -490,10 +492,16 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, wp, ca
             mj = mid[j]
             Gj = Gi if mj == mi else mat[mj, P.G]
             lamj = lami if mj == mi else mat[mj, P.LAM]
-            gi = 2.0 * Gi * (e - epl[k])
-            gj = 2.0 * Gj * (e - epl[m])
-            swi = wp[k] * gi + p_i
-            swj = wp[k] * gj + wi[j] * 3.0 * lamj * ebar[j]
+            if s == P.CONTACT:  # e < 0 here: the contact law, no pressure share
+                gi = contact_stress(lami + 2.0 * Gi, e, mat[mi, P.CONTACT_ONSET])
+                gj = contact_stress(lamj + 2.0 * Gj, e, mat[mj, P.CONTACT_ONSET])
+                swi = wp[k] * gi
+                swj = wp[k] * gj
+            else:
+                gi = 2.0 * Gi * (e - epl[k])
+                gj = 2.0 * Gj * (e - epl[m])
+                swi = wp[k] * gi + p_i
+                swj = wp[k] * gj + wi[j] * 3.0 * lamj * ebar[j]
             fn = area * 0.5 * (swi + swj)
             if check and s == P.CONTACT and mat[mi, P.HEAL_P] > 0.0:
                 # healing: both sides see the same pair pressure, so they relink together
@@ -564,8 +572,20 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap,
         km = mat[mi, P.C_MOMENT] * Gi * rad[i]
         d_ebar = 0.0
         released = 0.0
+        mod_c = lami + 2.0 * Gi  # contact modulus M
+        onset = mat[mi, P.CONTACT_ONSET]
         for k in range(i * cap, (i + 1) * cap):
-            if st[k] == P.HEALING:  # relinked in its contact geometry: no energy changes
+            if st[k] == P.HEALING:  # relinked in its contact geometry: contact law -> linked
+                j = nbr[k]
+                dx = x[j, 0] - x[i, 0]
+                dy = x[j, 1] - x[i, 1]
+                dz = x[j, 2] - x[i, 2]
+                e_c = (math.sqrt(dx * dx + dy * dy + dz * dz) - r0[k]) / r0[k]
+                if e_c < 0.0:
+                    before = area * r0[k] * contact_energy(mod_c, e_c, onset)
+                    after = area * r0[k] * Gi * e_c * e_c / 2.0  # (2G e)^2 / (8G)
+                    released += wp[k] * (before - after)
+                d_ebar += e_c / n_c
                 st[k] = P.LINKED
                 heal[k] = 0.0
                 continue
@@ -585,12 +605,9 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap,
             r0[k] = rad[i] + rad[j]
             e_new = (r - r0[k]) / r0[k]
             after = 0.0
-            if e_new < 0.0:
-                g_new = 2.0 * Gi * e_new
-                after = area * r0[k] * g_new * g_new / (8.0 * Gi)
-                d_ebar += (e_new - e_old) / n_c
-            else:
-                d_ebar -= e_old / n_c
+            if e_new < 0.0:  # a compressed contact from now on
+                after = area * r0[k] * contact_energy(mod_c, e_new, onset)
+            d_ebar -= e_old / n_c  # the pair leaves the mean strain
             released += wp[k] * (before - after)
             st[k] = P.CONTACT
             epl[k] = 0.0
@@ -625,9 +642,14 @@ def stored_energy(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap
             e = (math.sqrt(dx * dx + dy * dy + dz * dz) - r0[k]) / r0[k]
             if s == P.CONTACT and e >= 0.0:
                 continue
-            g = 2.0 * Gi * (e - epl[k])
             t2 = tau[k, 0] ** 2 + tau[k, 1] ** 2 + tau[k, 2] ** 2
-            side = area * r0[k] * (g * g + t2) / (8.0 * Gi)
+            if s == P.CONTACT:
+                side = area * r0[k] * (contact_energy(mat[mi, P.LAM] + 2.0 * Gi, e,
+                                                      mat[mi, P.CONTACT_ONSET])
+                                       + t2 / (8.0 * Gi))
+            else:
+                g = 2.0 * Gi * (e - epl[k])
+                side = area * r0[k] * (g * g + t2) / (8.0 * Gi)
             if km > 0.0:
                 side += area * (mom[k, 0] ** 2 + mom[k, 1] ** 2 + mom[k, 2] ** 2) / (4.0 * km)
             acc += wp[k] * side

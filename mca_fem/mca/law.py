@@ -16,6 +16,30 @@ from mca_fem.mca import params as P
 
 
 @njit(cache=True, inline="always")
+def contact_stress(mod: float, e: float, es: float) -> float:
+    """Normal stress [Pa] of one side of an unlinked pair in contact at pair strain e < 0.
+
+    The P-wave modulus ``mod`` = lam + 2G is reached after a compression ``es`` (C1 onset):
+    ``-mod e^2 / (2 es)`` for -es < e < 0, then ``mod (e + es/2)``; es = 0 gives ``mod e``.
+    No share of the automaton pressure: the force stays continuous where the contact opens.
+    """
+    if e > -es:
+        return -mod * e * e / (2.0 * es)
+    return mod * (e + 0.5 * es)
+
+
+@njit(cache=True, inline="always")
+def contact_energy(mod: float, e: float, es: float) -> float:
+    """Energy of one contact side per unit area and reference length [Pa]: half of
+    the integral of :func:`contact_stress` from 0 to e, so that a pair stores
+    ``area r0 (E_i + E_j)`` and its force is ``area (sigma_i + sigma_j) / 2``."""
+    if e > -es:
+        return -mod * e * e * e / (12.0 * es)
+    d = e + 0.5 * es
+    return 0.25 * mod * d * d + mod * es * es / 48.0
+
+
+@njit(cache=True, inline="always")
 def von_mises(sxx: float, syy: float, szz: float, syz: float, sxz: float, sxy: float) -> float:
     """Von Mises equivalent stress [Pa] of a symmetric 3x3 stress (any units, same out)."""
     m = (sxx + syy + szz) / 3.0

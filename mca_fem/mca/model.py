@@ -42,6 +42,7 @@ def material_table(materials: list[Material], c_moment: float) -> np.ndarray:
         row[P.C_MOMENT] = c_moment
         row[P.HEAL_P] = m.healing_pressure or 0.0
         row[P.HEAL_T] = m.healing_time
+        row[P.CONTACT_ONSET] = m.contact_onset
     return tab
 
 

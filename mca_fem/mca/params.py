@@ -26,7 +26,9 @@ C_MOMENT = 13
 # healing of unlinked pairs: pressure [Pa] (0 = off) sustained for a time [s]
 HEAL_P = 14
 HEAL_T = 15
-N_PARAM = 16
+# strain over which an unlinked contact's normal stiffness ramps from 0 to lam + 2G [-]
+CONTACT_ONSET = 16
+N_PARAM = 17
 
 # fracture criterion codes (column CRIT)
 CRIT_NONE = 0

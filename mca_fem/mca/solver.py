@@ -362,6 +362,8 @@ class MCASolver:
         args = (s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.tau, s.mom,
                 s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip)
         marked = k.pair_forces(*args, True, s.heal, self.dt if self._stepping else 0.0)
+        if marked:
+            marked += topology.mirror_breaks(s.st, s.mir, cap)
         marked = self._sync("marks", marked)
         self._add_wall_forces(update=True)
         if marked:

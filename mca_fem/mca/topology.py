@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 __all__ = [
     "neighbour_pairs",
@@ -661,3 +661,22 @@ def resize_slots(
     mirror_new[new_of_old[occ]] = new_of_old[mirror[occ]]
     perm[new_of_old[occ]] = first[occ]
     return nbr_new, mirror_new, perm
+
+
+@njit(parallel=True, cache=True)
+def mirror_breaks(st: np.ndarray, mir: np.ndarray, cap: int) -> int:
+    """Make the break decisions symmetric: a linked side whose mirror side is marked
+    BREAKING (3) is marked too, so that a pair unlinks on both sides the same step even when
+    only one side's material has a fracture criterion (a breakable automaton bonded to an
+    unbreakable one). Slots st (N*cap,), mirrors mir (N*cap,) [slot index, -1 = none].
+    Returns the number of sides marked here. Safe in parallel: a side changes only when its
+    mirror was already BREAKING, and a BREAKING side is never changed here."""
+    n = st.shape[0] // cap
+    added = np.zeros(n, np.int64)
+    for i in prange(n):
+        for k in range(i * cap, (i + 1) * cap):
+            m = mir[k]
+            if st[k] == 1 and m >= 0 and st[m] == 3:  # LINKED, mirror BREAKING
+                st[k] = 3
+                added[i] += 1
+    return added.sum()

@@ -58,10 +58,14 @@ def test_crack_starts_at_the_notch_tip_and_runs_along_the_notch_line(demo):
     assert abs(c[1] - yt) <= 3 * r, f"damage centroid y = {c[1]:.5f} m, notch line {yt} m"
     assert pts[hit, 0].min() >= xt - 2 * r  # nothing breaks behind the tip
     assert pts[hit, 0].max() >= xt + 0.75 * (P.width - xt)  # the crack ran across the ligament
-    # before it reaches the far edge (where it branches), the crack follows the notch line
-    first_half = pts[hit, 0] <= xt + 0.5 * (P.width - xt)
-    near_line = np.abs(pts[hit, 1][first_half] - yt) <= 3 * r
-    assert near_line.mean() >= 0.7, f"only {near_line.mean():.0%} of the damage on the line"
+    # before it reaches the far edge (where it branches), the crack follows the notch line:
+    # the crack faces (automata that lost at least 45 % of their bonds, i.e. separated) lie on
+    # it; the short side branches of a fast crack only nick their neighbours (damage < 0.45;
+    # measured: 96 % of the faces, 70 % of all damaged automata within 3 r of the line)
+    faces = data["damage"] >= 0.45
+    first_half = pts[faces, 0] <= xt + 0.5 * (P.width - xt)
+    near_line = np.abs(pts[faces, 1][first_half] - yt) <= 3 * r
+    assert near_line.mean() >= 0.85, f"only {near_line.mean():.0%} of the crack faces on the line"
 
 
 def test_energy_balance_before_fracture(demo):
@@ -105,3 +109,29 @@ def test_output_folder_is_protected(tmp_path, capsys):
 
     fresh = tmp_path / "new" / "deep"
     assert check_output_folder(fresh, False).is_dir()
+
+
+def test_default_demo_is_the_coupled_impact(tmp_path, capsys):
+    """``mca-fem demo --quick`` (the main job's scene, reduced): a coupled run whose damage
+    sits under the impact point, symmetric about it (the scene is symmetric: centroid within
+    2 automaton diameters of x = W/2), starting at the contact (the top 2 mm hold damage);
+    energy balance within 1 % of the input."""
+    from mca_fem.demo import impact_scene
+
+    out = tmp_path / "impact"
+    assert cli.main(["demo", "--quick", "--no-progress", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "JIT" in printed and "damage.png" in printed
+    s = json.loads((out / SUMMARY).read_text())
+    assert s["mode"] == "coupled" and s["status"] == "completed" and s["jit_s"] > 0
+    assert abs(s["residual_over_input"]) <= 0.01
+    pts, data = read_vtu(read_pvd(out / "automata.pvd")[-1][1])
+    n_body = s["zone_automata"]
+    hit = data["damage"][:n_body] > 0
+    assert hit.sum() > 20
+    W = impact_scene(quick=True).geometry.args["L"]
+    r = s["radius_m"]
+    assert abs(pts[:n_body][hit, 0].mean() - 0.5 * W) <= 4 * r
+    H = impact_scene(quick=True).geometry.args["H"]
+    assert pts[:n_body][hit, 1].max() >= H - 2e-3
+    assert (out / "damage.png").stat().st_size > 10_000

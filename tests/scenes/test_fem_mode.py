@@ -52,13 +52,14 @@ def test_fem_outputs_and_overwrite(fem_bar):
 
 
 def test_fem_mode_refuses_what_it_cannot_do(tmp_path):
-    with pytest.raises(ValueError, match="impactors need mode 'mca'"):
+    with pytest.raises(ValueError, match="impactors and projectiles need mode 'mca'"):
         run(punch_on_block(), mode="fem", out=tmp_path / "a")
-    with pytest.raises(ValueError, match="one material"):
-        zoned = MeshBuilder("rectangle", {"L": 0.024, "H": 0.004, "h": 0.002,
-                                          "zone": (0.01, 0.0, 0.014, 0.004)})
+    zoned = MeshBuilder("rectangle", {"L": 0.024, "H": 0.004, "h": 0.002,
+                                      "zone": (0.01, 0.0, 0.014, 0.004)})
+    with pytest.raises(ValueError, match="one elastic material"):
+        soft = glass().with_(E=50e9)
         run(replace(bar_in_tension(), geometry=zoned, materials={"domain": glass(),
-                                                                 "mca_zone": glass()}),
+                                                                 "mca_zone": soft}),
             mode="fem", out=tmp_path / "b")
 
 

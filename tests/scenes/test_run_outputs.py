@@ -149,8 +149,8 @@ def test_impactor_touching_automata_is_refused(tmp_path):
 
 
 def test_modes(tmp_path):
-    with pytest.raises(NotImplementedError, match="coupling"):
-        run(_small(), mode="coupled", out=tmp_path / "c")
+    with pytest.raises(ValueError, match="mode 'coupled' needs mca.zone"):
+        run(_small(), mode="coupled", out=tmp_path / "c")  # the bar has no MCA zone
     with pytest.raises(ValueError, match="mode must be one of"):
         run(_small(), mode="dem", out=tmp_path / "d")
 

@@ -1,0 +1,436 @@
+"""A scene in ``coupled`` mode: automata in the MCA zone and its handshake layer, a P1 continuum
+in the layer and beyond, stepping together (``run(scene, mode="coupled")``).
+
+Set-up (the groups are named by ``scene.mca``: ``zone`` and ``layer``, default 'handshake'):
+
+1. the continuum is the mesh without the zone cells (:func:`mca_fem.fem.geometry.restrict`),
+   with the one material of its cell groups (which must agree);
+2. the automata fill the zone and the layer (plus the scene's projectiles); the layer's
+   automata take the layer group's material without its fracture criterion unless
+   ``mca.layer_breakable``;
+3. supports and loads act on the FE region where their boundary group has FE facets, and on
+   the pure-zone automata (outside the FE mesh) near the group's facets; rigid punches and
+   projectiles meet the automata only;
+4. the weights α (FE) and 1 − α (automata) ramp across the layer
+   (:class:`mca_fem.coupling.zones.GroupZone`), the overlap automata are tied to the FE
+   velocity field (strong constraint), and :class:`mca_fem.coupling.MultiRateSolver` steps the
+   FE at its own stable step with the automata subcycled k times.
+
+Checks: a layer narrower than two automaton diameters, or an FE size in the layer outside
+[d/2, 8 d] (d = 2 r), is refused with the numbers; h/d above 4 draws a warning.
+
+Energy book (``energy.csv``): the coupled half-step kinetic and stored energies of both regions,
+the automata's dissipation (broken pairs, plasticity, friction, clipping), the work of the
+supports, loads and punches of both regions; ``residual`` = what is left over. A pair broken
+next to an overlap automaton (a crack reaching the layer) draws one warning and is reported in
+``summary.json``; the run goes on.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from mca_fem.io.progress import RunProgress
+
+__all__ = ["CoupledScene", "build_coupled", "run_coupled", "coupled_book", "LayerCrackWarning"]
+
+#: FE size / automaton diameter in the layer: warn above, refuse outside [MIN, MAX]
+H_OVER_D_WARN, H_OVER_D_MAX, H_OVER_D_MIN = 4.0, 8.0, 0.5
+#: the layer must be at least this many automaton diameters wide
+MIN_LAYER_DIAMETERS = 2.0
+
+
+class LayerCrackWarning(UserWarning):
+    """A crack reached the handshake layer (pairs broken next to automata tied to the FE)."""
+
+
+class CoupledScene:
+    """The built coupled scene.
+
+    Attributes:
+        coupler: :class:`mca_fem.coupling.MultiRateSolver`.
+        geo_fe: the FE region's Geometry; zone: the :class:`GroupZone`.
+        groups: boundary name -> zone automata under a support/load.
+        totals: load totals on automata (as in ``mca`` mode).
+        projectiles: :class:`mca_fem.projectiles.ProjectileSet`; n_body: body automata.
+        layer_h: mean FE cell size in the layer [m].
+    """
+
+    def __init__(self, coupler, geo_fe, zone, groups, totals, projectiles, n_body, layer_h):
+        self.coupler, self.geo_fe, self.zone = coupler, geo_fe, zone
+        self.groups, self.totals, self.projectiles = groups, totals, projectiles
+        self.n_body, self.layer_h = n_body, layer_h
+
+    @property
+    def fe(self):
+        return self.coupler.fe
+
+    @property
+    def mca(self):
+        return self.coupler.mca
+
+
+def _fe_material(scene, fe_names: list[str]):
+    mats = {n: scene.materials[n] for n in fe_names}
+    first = next(iter(mats.values()))
+    same = all((m.E, m.nu, m.rho) == (first.E, first.nu, first.rho) for m in mats.values())
+    if not same:
+        raise ValueError(f"mode 'coupled': the continuum cell groups {sorted(mats)} must share "
+                         f"one elastic material (E, nu, rho), got "
+                         f"{ {n: (m.E, m.nu, m.rho) for n, m in mats.items()} }")
+    return first.with_(strength=None)
+
+
+def _cell_size(geo, name: str) -> float:
+    """Mean cell diameter (longest edge) [m] of cell group ``name``."""
+    import dolfinx.mesh as dm
+
+    _, cells = geo.entities(name)
+    x = geo.mesh.geometry.x[dm.entities_to_geometry(geo.mesh, geo.dim, cells.astype(np.int32))]
+    x = x[:, :, : geo.dim]
+    nv = x.shape[1]
+    edges = [np.linalg.norm(x[:, a] - x[:, b], axis=1) for a in range(nv) for b in range(a)]
+    return float(np.max(edges, axis=0).mean())
+
+
+def _check_sizes(scene, zone, layer_h: float) -> None:
+    d = 2.0 * scene.mca.radius
+    if zone.width_min < MIN_LAYER_DIAMETERS * d * (1 - 1e-6):
+        raise ValueError(
+            f"mca.layer: the handshake layer {zone.layer!r} is {zone.width_min:.4g} m wide at "
+            f"its narrowest, less than {MIN_LAYER_DIAMETERS:g} automaton diameters "
+            f"({MIN_LAYER_DIAMETERS * d:.4g} m for mca.radius = {scene.mca.radius:g} m); "
+            f"widen the layer or use smaller automata")
+    ratio = layer_h / d
+    if not H_OVER_D_MIN <= ratio <= H_OVER_D_MAX:
+        raise ValueError(
+            f"mca.layer: the FE cells of {zone.layer!r} are {layer_h:.4g} m on average, "
+            f"{ratio:.3g} automaton diameters (d = {d:.4g} m); the handshake needs h/d in "
+            f"[{H_OVER_D_MIN:g}, {H_OVER_D_MAX:g}]: refine or coarsen the mesh in the layer")
+    if ratio > H_OVER_D_WARN:
+        warnings.warn(f"mca.layer: FE size / automaton diameter = {ratio:.3g} in "
+                      f"{zone.layer!r} (> {H_OVER_D_WARN:g}): the layer reflects short waves; "
+                      f"h ≈ d–2d is the design point", stacklevel=3)
+
+
+def _fe_bcs(scene, geo_fe):
+    from mca_fem.run import _fem_records
+
+    present = {n for n, (d, _) in geo_fe.groups.items() if d == geo_fe.dim - 1}
+    return [r for r in _fem_records(scene) if r.group in present]
+
+
+def build_coupled(scene, geo, checkpoint_dir: Path) -> CoupledScene:
+    """Build the coupled solver of ``scene`` on its loaded whole-scene ``geo``."""
+    from mca_fem.coupling.layer import locate_cells
+    from mca_fem.coupling.multirate import MultiRateSolver
+    from mca_fem.coupling.zones import GroupZone
+    from mca_fem.fem import ElasticModel, ExplicitSolver
+    from mca_fem.fem.geometry import restrict
+    from mca_fem.mca.solver import MCASolver
+    from mca_fem.run import _apply_impactors, _apply_loads, _apply_supports, body_model
+
+    c = scene.mca
+    if c.zone is None:
+        raise ValueError("mode 'coupled' needs mca.zone: the cell group of the MCA zone (and "
+                         f"mca.layer, default 'handshake', around it); the mesh has "
+                         f"{geo.describe_groups()}")
+    zone = GroupZone.create(geo, c.zone, c.layer)
+    layer_h = _cell_size(geo, c.layer)
+    _check_sizes(scene, zone, layer_h)
+    cells = sorted(n for n, (d, _) in geo.groups.items() if d == geo.dim)
+    fe_names = [n for n in cells if n != c.zone]
+    fe_mat = _fe_material(scene, fe_names)
+    geo_fe = restrict(geo, fe_names)
+    layer_mat = scene.materials[c.layer]
+    if not c.layer_breakable:
+        layer_mat = layer_mat.with_(strength=None)
+    model, n_body, proj = body_model(scene, geo, [c.zone, c.layer],
+                                     {c.zone: scene.materials[c.zone], c.layer: layer_mat})
+    mca = MCASolver(model, safety=c.safety, checkpoint_dir=checkpoint_dir)
+    proj.set_velocities(mca.state.v)
+    overlap = locate_cells(geo_fe.mesh, np.asarray(model.x0)) >= 0
+    taken = overlap.copy()  # tied to the FE: no condition of their own
+    groups = _apply_supports(mca, scene, geo, c.band, taken, n_body, optional=True)
+
+    def outside_fe(pts):
+        return locate_cells(geo_fe.mesh, pts) < 0
+
+    load_groups, totals = _apply_loads(mca, scene, geo, c.band, taken, n_body, outside_fe)
+    groups.update(load_groups)
+    _apply_impactors(mca, scene)
+    fe = ExplicitSolver(ElasticModel.create(geo_fe, fe_mat), _fe_bcs(scene, geo_fe),
+                        safety=c.safety)
+    k, dt = subcycling(fe.dt_crit, mca.dt_crit, c.safety)
+    coupler = MultiRateSolver.create(fe, mca, zone, k=k, dt=dt, safety=c.safety)
+    return CoupledScene(coupler, geo_fe, zone, groups, totals, proj, n_body, layer_h)
+
+
+def subcycling(dt_crit_fe: float, dt_crit_mca: float, safety: float) -> tuple[int, float]:
+    """(k, Δt_FE): k = floor(Δt_crit,FE / Δt_crit,MCA) (at least 1) automaton steps per FE
+    step, Δt_FE = safety · min(Δt_crit,FE, k Δt_crit,MCA). Rounding k down shortens the FE step
+    by less than a factor (k+1)/k instead of adding a whole round of automaton steps (ceil):
+    for equal limits k = 1 at the common step, not k = 2 at half of it."""
+    k = max(1, int(math.floor(dt_crit_fe / dt_crit_mca * (1 + 1e-12))))
+    return k, safety * min(dt_crit_fe, k * dt_crit_mca)
+
+
+# --------------------------------------------------------------------------- energy
+
+
+def coupled_book(cs: CoupledScene, initial: float | None) -> dict[str, float]:
+    """The energy book [J; J/m in 2D] of the coupled scene (module docstring)."""
+    cp = cs.coupler
+    e = cp.energies()
+    m = cs.mca.energies()
+    fe = cs.fe.energies
+    book = {"kinetic": e["fe_kinetic"] + e["mca_kinetic"],
+            "elastic": e["fe_strain"] + e["mca_elastic"],
+            "plastic": m["plastic"], "friction": m["friction"], "broken": m["broken"],
+            "clipped": m["clipped"], "absorbed": m["absorbed"] + fe.absorbed,
+            "boundary": m["boundary"] + fe.support_work, "external": m["external"]
+            + fe.external_work}
+    book["initial"] = book["kinetic"] + book["elastic"] if initial is None else initial
+    book["residual"] = (book["kinetic"] + book["elastic"] + book["plastic"] + book["friction"]
+                        + book["broken"] + book["clipped"] + book["absorbed"]
+                        - book["boundary"] - book["external"] - book["initial"])
+    return book
+
+
+def _layer_cracks(cs: CoupledScene) -> int:
+    """Broken initial bonds with an end on an overlap automaton."""
+    from mca_fem.mca import params as P
+
+    s, model = cs.mca.state, cs.mca.model
+    overlap = cs.coupler.coupled.weights.overlap
+    b = model.bonds
+    touch = overlap[b[:, 0]] | overlap[b[:, 1]]
+    if not touch.any():
+        return 0
+    cap = model.capacity
+    rows = np.repeat(np.arange(model.n), cap)
+    linked = (s.st == P.LINKED)
+    sel = linked & overlap[rows]
+    a, c = rows[sel], s.nbr[sel]
+    key_linked = np.unique(np.minimum(a, c) * model.n + np.maximum(a, c))
+    keys = b[touch, 0] * model.n + b[touch, 1]
+    return int(np.count_nonzero(~np.isin(keys, key_linked)))
+
+
+# --------------------------------------------------------------------------- the run
+
+
+class _Unstable(Exception):
+    pass
+
+
+def _finite(cs: CoupledScene) -> bool:
+    s = cs.mca.state
+    return bool(np.isfinite(s.x).all() and np.isfinite(s.v).all()
+                and np.isfinite(cs.fe.state.u.x.array).all())
+
+
+def _save_checkpoint(cs: CoupledScene, out: Path, stem: str) -> str:
+    from mca_fem.fem.output import save_checkpoint
+
+    folder = out / stem
+    folder.mkdir(parents=True, exist_ok=True)
+    cs.mca.save(folder / "automata.npz")
+    save_checkpoint(cs.fe, folder / "fe")
+    return str(folder)
+
+
+def _fe_picture_arrays(cs: CoupledScene):
+    """FE node coordinates (n, 2), triangles (C, 3), von Mises (C,) [Pa] (2D, P1)."""
+    from mca_fem.io.plots import cell_von_mises_2d
+
+    model = cs.fe.model
+    V = model.V
+    x = V.tabulate_dof_coordinates()[:, :2]
+    tri = V.dofmap.list
+    u = cs.fe.state.u.x.array.reshape(-1, 2)
+    mat = model.material
+    return x, tri, cell_von_mises_2d(x, tri, u, mat.E, mat.nu)
+
+
+def _simulate(cs: CoupledScene, scene, out: Path, log, series, fields, loads, fe_loads):
+    cp = cs.coupler
+    n_steps = max(1, int(math.ceil(scene.end_time / cp.dt - 0.5)))
+    every = max(1, scene.output.energy_every // cp.k)
+    frame_every = max(1, n_steps // scene.output.frames)
+    book = coupled_book(cs, None)
+    initial = book["initial"]
+    facts = {"status": "completed", "message": "", "checkpoint": None, "layer_cracks": 0,
+             "max_residual_over_input": 0.0}
+    step = 0
+
+    def record():
+        nonlocal book
+        book = coupled_book(cs, initial)
+        log.append(step, cs.mca.state.t, book)
+        loads.record()
+        fe_loads.record()
+        scale = abs(initial) + abs(book["boundary"]) + abs(book["external"])
+        rel = book["residual"] / scale if scale > 0 else 0.0
+        facts["max_residual_over_input"] = max(facts["max_residual_over_input"], abs(rel))
+        return rel, scale
+
+    record()
+    series.write(cs.mca)
+    fields.write(cs.fe.state.t)
+    wall0 = time.perf_counter()
+    with RunProgress(scene.end_time, scene.output.progress, f"{scene.name} (coupled)") as bar:
+        try:
+            while step < n_steps:
+                k = min(every, n_steps - step)
+                cp.step(k)
+                step += k
+                if not _finite(cs):
+                    raise _Unstable("non-finite positions or velocities")
+                rel, scale = record()
+                if scale > 0 and book["residual"] > 0.5 * scale:
+                    raise _Unstable(f"energy grew by {book['residual']:.3e} (balance scale "
+                                    f"{scale:.3e})")
+                cracks = _layer_cracks(cs)
+                if cracks and not facts["layer_cracks"]:
+                    warnings.warn(f"a crack reached the handshake layer {cs.zone.layer!r} at "
+                                  f"t = {cs.mca.state.t:.4g} s ({cracks} broken pairs at "
+                                  f"automata tied to the FE); the layer stays coupled",
+                                  LayerCrackWarning, stacklevel=2)
+                facts["layer_cracks"] = cracks
+                if step % frame_every < k or step >= n_steps:
+                    series.write(cs.mca)
+                    fields.write(cs.fe.state.t)
+                    log.write()
+                rate = step * cp.k / max(time.perf_counter() - wall0, 1e-9)
+                from mca_fem.run import broken_pairs
+
+                bar.update(cs.mca.state.t, rate, rel, broken_pairs(cs.mca))
+        except KeyboardInterrupt:
+            facts.update(status="interrupted",
+                         message=f"stopped by Ctrl-C at t = {cs.mca.state.t:.6g} s",
+                         checkpoint=_save_checkpoint(cs, out, "checkpoint"))
+        except _Unstable as err:
+            facts.update(status="unstable",
+                         message=f"coupled run unstable at FE step {step} (t = "
+                                 f"{cs.mca.state.t:.6g} s): {err}",
+                         checkpoint=_save_checkpoint(cs, out, f"unstable-step{step}"))
+    facts["wall_s"] = time.perf_counter() - wall0
+    facts["fe_steps"] = step
+    facts["book"] = book
+    log.write()
+    return facts
+
+
+class _MergedLoads:
+    """loads.csv of a coupled run: the automata's columns, then the FE region's (names of
+    the FE side suffixed ``@fe`` where a boundary acts on both)."""
+
+    def __init__(self, mca_log, fe_log):
+        self.a, self.b = mca_log, fe_log
+        taken = set(mca_log.columns)
+        self.columns = mca_log.columns + [c if c not in taken else c.replace("_", "@fe_", 1)
+                                          for c in fe_log.columns[1:]]
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        rows = [ra + rb[1:] for ra, rb in zip(self.a.rows, self.b.rows)]
+        data = np.array(rows) if rows else np.zeros((0, len(self.columns)))
+        return {c: data[:, k] for k, c in enumerate(self.columns)}
+
+    def write(self, path: Path) -> None:
+        from mca_fem.io.atomic import atomic_write_text
+
+        rows = [ra + rb[1:] for ra, rb in zip(self.a.rows, self.b.rows)]
+        lines = [",".join(self.columns)] + [",".join(repr(float(v)) for v in r) for r in rows]
+        atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def run_coupled(scene, geo, out: Path, t0: float):
+    """Run ``scene`` coupled into ``out`` (already checked); returns a
+    :class:`mca_fem.run.Result` whose ``solver`` is the :class:`CoupledScene`."""
+    from mca_fem.fem.output import FieldWriter
+    from mca_fem.io.atomic import atomic_write_text
+    from mca_fem.io.automata import AutomataSeries
+    from mca_fem.io.energy import EnergyLog
+    from mca_fem.io.plots import plot_coupled, plot_energy
+    from mca_fem.run import (PROGRAM, SUMMARY, Result, _FemLoads, _fragment_sizes, _LoadLog,
+                             _plot_load_displacement, broken_pairs, damaged_area,
+                             projectile_summary, relative_residual)
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        cs = build_coupled(scene, geo, out)
+        setup_s = time.perf_counter() - t0
+        dim = geo.dim
+        unit_e, unit_f = ("J/m", "N/m") if dim == 2 else ("J", "N")
+        log, series = EnergyLog(out / "energy.csv"), AutomataSeries(out, "automata")
+        loads = _LoadLog(cs.mca, scene, cs.groups, cs.totals, cs.projectiles)
+        fe_loads = _FemLoads(cs.fe, scene, present=set(cs.geo_fe.groups))
+        with FieldWriter(cs.fe, out / "fields") as fields:
+            facts = _simulate(cs, scene, out, log, series, fields, loads, fe_loads)
+    messages = [str(w.message) for w in caught]
+    for w in caught:  # shown to the user once, after the progress bar
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    merged = _MergedLoads(loads, fe_loads)
+    merged.write(out / "loads.csv")
+    mca, cp = cs.mca, cs.coupler
+    book = facts["book"]
+    nb, sizes = broken_pairs(mca), _fragment_sizes(mca)
+    n_proj = mca.model.n - cs.n_body
+    if dim == 2:
+        x, tri, vm = _fe_picture_arrays(cs)
+        plot_coupled(x, tri, vm, mca.state.x, mca.damage(), mca.model.rad, out / "damage.png",
+                     title=f"{scene.name} (coupled): t = {mca.state.t * 1e6:.2f} µs",
+                     subtitle=f"{mca.model.n} automata, {cs.fe.model.V.dofmap.index_map.size_global}"
+                              f" FE nodes, {nb} broken pairs, {len(sizes)} fragment(s), "
+                              f"status {facts['status']}")
+    plot_energy(log.as_arrays(), out / "energy.png", energy_unit=unit_e,
+                title=f"{scene.name} (coupled): energy balance")
+    arrays = merged.arrays()
+    moving = [s.boundary for s in scene.supports if s.kind == "velocity"
+              and f"{s.boundary}_disp_x" in arrays] + [i.name for i in scene.impactors]
+    ld = _plot_load_displacement(arrays, moving, dim, out / "load_displacement.png", unit_f)
+    summary = {
+        "program": PROGRAM, "scene": scene.name, "mode": "coupled", "status": facts["status"],
+        "message": facts["message"], "checkpoint": facts["checkpoint"], "dim": dim,
+        "automata": mca.model.n, "zone_automata": int(cs.n_body),
+        "overlap_automata": int(cp.coupled.weights.overlap.sum()),
+        "fe_nodes": int(cs.fe.model.V.dofmap.index_map.size_global),
+        "dofs": int(cs.fe.model.V.dofmap.index_map.size_global * dim),
+        "initial_bonds": int(mca.model.bonds.shape[0]), "radius_m": scene.mca.radius,
+        "packing": scene.mca.packing, "layer_width_m": [cs.zone.width_min, cs.zone.width_max],
+        "layer_fe_size_m": cs.layer_h, "layer_h_over_d": cs.layer_h / (2 * scene.mca.radius),
+        "subcycles": cp.k, "dt_fe_s": cp.dt, "dt_mca_s": cp.dt_fine,
+        "dt_crit_fe_s": cs.fe.dt_crit, "dt_crit_mca_s": mca.dt_crit,
+        "end_time_s": mca.state.t, "requested_end_time_s": scene.end_time,
+        "fe_steps": facts["fe_steps"], "steps": facts["fe_steps"] * cp.k,
+        "wall_s": facts["wall_s"], "setup_s": setup_s,
+        "steps_per_s": facts["fe_steps"] * cp.k / max(facts["wall_s"], 1e-9),
+        f"energies_{unit_e.replace('/', '_per_')}": book,
+        "residual_over_input": relative_residual(book),
+        "max_residual_over_input": facts["max_residual_over_input"],
+        "velocity_mismatch_max": cp.mismatch_drift,
+        "displacement_mismatch_m": cp.displacement_mismatch(),
+        "broken_pairs": nb, "layer_broken_pairs": facts["layer_cracks"],
+        "fragments": len(sizes) - (n_proj_fragments(mca, cs.n_body) if n_proj else 0),
+        "fragment_sizes": sorted(sizes)[::-1][:20],
+        "damaged_area": damaged_area(mca, cs.n_body),
+        "projectiles": projectile_summary(cs.projectiles, mca),
+        "warnings": messages, "load_displacement_png": ld is not None,
+        "fields": [p.name for p in fields.paths], "vtu_frames": len(series.entries),
+    }
+    atomic_write_text(out / SUMMARY, json.dumps(summary, indent=2) + "\n")
+    return Result(facts["status"], summary, out, cs, arrays, cs.groups)
+
+
+def n_proj_fragments(mca, n_body: int) -> int:
+    """Fragments made only of projectile automata (so the body's count can be reported)."""
+    frag = mca.fragments()
+    body = np.unique(frag[:n_body])
+    return int(np.setdiff1d(np.unique(frag[n_body:]), body).size)
