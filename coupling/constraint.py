@@ -65,7 +65,8 @@ class VelocityConstraint:
         return z_mca - self.Gfe @ v_fe
 
     def multipliers(self, g: np.ndarray) -> np.ndarray:
-        """Impulses μ with S μ = −g."""
+        """Impulses μ with S μ = −g; g (rows,) or (rows, k) for k right-hand sides at once
+        (one pass through the factor)."""
         return -self._lu.solve(g)
 
     def corrections(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

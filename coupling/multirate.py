@@ -170,12 +170,18 @@ class MultiRateSolver:
         inv = c.inv_mca
         return np.where(inv > 0, -g / np.where(inv > 0, inv, 1.0), 0.0)
 
-    def _carry_open(self) -> None:
-        """Constraint force of the next opening kicks (FE Δ/2, automata δ/2) into both regions'
-        force arrays, from compatible velocities (RATTLE for a linear constraint)."""
+    def _open_mismatch(self) -> np.ndarray:
+        """What the next opening kicks (FE Δ/2, automata δ/2) add to the constraint rows; it
+        depends on the forces only, not on the velocities."""
         c = self.constraint
-        g = self._mca_kick() - self.H * (c.Gfe @ self.fe.state.a.x.array)
-        mu = c.multipliers(g)
+        return self._mca_kick() - self.H * (c.Gfe @ self.fe.state.a.x.array)
+
+    def _carry_open(self, mu: np.ndarray | None = None) -> None:
+        """Constraint force of the next opening kicks into both regions' force arrays, from
+        compatible velocities (RATTLE for a linear constraint); ``mu``: its multipliers when
+        already solved for (:meth:`_one_step` solves them with the closing projection)."""
+        if mu is None:
+            mu = self.constraint.multipliers(self._open_mismatch())
         self._carry_mca(mu)
         dofs = self.coupled._fe_dofs
         self.fe.state.a.x.array[dofs] += self._fe_dv(mu)[dofs] / self.H
@@ -231,10 +237,12 @@ class MultiRateSolver:
         extra = dv if self.returns == "substep" else self._fe_dv(mu_end)
         fe.correct_velocity(dofs, extra[dofs])
         g = c.mismatch(self._mca_z(), fe.state.v.x.array)
-        mu = c.multipliers(g)
+        # the closing projection and the next opening kicks' constraint force, in one solve
+        mus = c.multipliers(np.column_stack([g, self._open_mismatch()]))
+        mu = np.ascontiguousarray(mus[:, 0])
         self._correct_mca(mu)
         fe.correct_velocity(dofs, self._fe_dv(mu)[dofs])
-        self._carry_open()
+        self._carry_open(np.ascontiguousarray(mus[:, 1]))
         self.step_count += 1
 
     # -- diagnostics -------------------------------------------------------------------------

@@ -20,6 +20,10 @@ _BENCHES: dict[str, tuple[str, str]] = {
     "mca": ("mca_fem.bench.mca", "Throughput of the MCA kernels (2D lattice, 3D cubes)."),
     "fem": ("mca_fem.bench.fem", "Throughput of the explicit FE step against a bare PETSc mat-vec."),
     "coupling": ("mca_fem.bench.coupling", "Cost of a coupled step against the two regions alone."),
+    "scaling": ("mca_fem.bench.scaling",
+                "Time per step and memory against size (MCA, FE, coupled)."),
+    "stability": ("mca_fem.bench.stability",
+                  "Stability map of the coupled scheme: step ratio, subcycles, layer width."),
 }
 
 

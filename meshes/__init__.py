@@ -6,8 +6,9 @@ Physical-group names are the contract between a scene and the solver: see
 
 from .scenes import box, cantilever, kalthoff_winkler_half, rectangle, strip_with_hole
 from .sizing import box_field, threshold, use_fields
+from .specimens import disc
 
 __all__ = [
-    "box", "box_field", "cantilever", "kalthoff_winkler_half", "rectangle", "strip_with_hole",
-    "threshold", "use_fields",
+    "box", "box_field", "cantilever", "disc", "kalthoff_winkler_half", "rectangle",
+    "strip_with_hole", "threshold", "use_fields",
 ]

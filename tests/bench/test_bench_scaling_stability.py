@@ -1,0 +1,99 @@
+"""Smoke tests of ``mca-fem bench scaling`` and ``mca-fem bench stability`` on tiny sizes.
+
+Nothing here depends on speed. What is checked:
+
+- stability (T = 100 Δt_crit,MCA): the common step (k = 1) at half the computed limit keeps
+  the energy book (for k = 1 it is the velocity-Verlet half-step book, exact but for round-off
+  and a bounded O(Δ²) oscillation: measured 6e-7; tolerance 1e-3) and is marked stable; at
+  1.2 × the limit it blows up (the highest mode's amplitude grows about 3.5 × per step at
+  ω Δt = 2.4, so E passes 2 E0 within a few tens of steps: measured at the second check, step
+  20, E = 2e8 E0) and is marked unstable, the benchmark going on; the displacement error at T
+  against a k = 1 run at 0.1 Δt_crit decreases with the step (measured 1.5e-3 at 0.5, 3.5e-4
+  at 0.25: second order); checked: it decreases and stays below 1e-2;
+- scaling: two tiny sizes of one MCA and one FE kind in fresh subprocesses give finite,
+  positive times, finite slopes and a peak RSS not below the RSS at the reset of the mark
+  (tiny models differ by less than the RSS noise, so the memory slope is only required to be
+  finite);
+- both commands are registered in ``mca-fem bench`` and reject bad options clearly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from mca_fem.bench import scaling, stability
+from mca_fem.cli import build_parser
+
+TINY = stability.Plan(ratios=(0.25, 0.5, 1.2), ks=(1,), layers=(), layer_ks=(),
+                      t_end=100.0, ref_ratio=0.1)
+
+
+@pytest.fixture(scope="module")
+def stab():
+    return stability.collect(TINY, quick=True, quiet=True)
+
+
+def _run(res: dict, k: int, ratio: float) -> dict:
+    hit = [r for r in res["runs"] if r["k"] == k and r["ratio_nominal"] == ratio
+           and r["layer"] == stability.BASE_LAYER]
+    assert len(hit) == 1
+    return hit[0]
+
+
+def test_common_step_below_the_limit_is_stable(stab):
+    r = _run(stab, 1, 0.5)
+    assert r["status"] == "stable"
+    assert r["steps"] == r["steps_planned"]
+    assert r["energy_residual"] < 1e-3
+    assert 0.49 < r["ratio"] <= 0.5 and r["binding"] == "MCA"
+
+
+def test_common_step_above_the_limit_is_caught_as_unstable(stab):
+    r = _run(stab, 1, 1.2)
+    assert r["status"] == "unstable"
+    assert r["steps"] < r["steps_planned"]  # stopped at the failing check
+    assert not math.isfinite(r["energy_residual"]) or r["energy_residual"] > 1.0
+    assert math.isnan(r["error"])
+
+
+def test_error_shrinks_with_the_step(stab):
+    e_half, e_quarter = _run(stab, 1, 0.5)["error"], _run(stab, 1, 0.25)["error"]
+    assert 0 < e_quarter < e_half < 1e-2
+
+
+def test_stability_figure_and_csv(stab, tmp_path):
+    png = stability.plot(stab, tmp_path / "map.png")
+    csv = stability.O.write_csv(stab["runs"], tmp_path / "map.csv")
+    assert png.stat().st_size > 1000
+    assert csv.read_text().count("\n") == len(stab["runs"]) + 1
+
+
+def test_scaling_tiny_sizes():
+    res = scaling.collect(["mca3d", "fe2d"], quick=True, quiet=True,
+                          sizes={"mca3d": (2, 4), "fe2d": (4, 16)})
+    for key in ("mca3d", "fe2d"):
+        rows = res["cases"][key]["rows"]
+        assert all(r["step_s"] > 0 and math.isfinite(r["step_s"]) for r in rows)
+        assert rows[1]["n"] > rows[0]["n"]
+        assert math.isfinite(res["slopes"][key])
+        assert all(r["peak_rss"] >= r["base_rss"] > 0 for r in rows)  # peak after the reset
+    assert res["cases"]["mca3d"]["rows"][0]["n"] == 4 * 2**3
+    assert res["cases"]["fe2d"]["rows"][1]["dofs"] == 2 * 17**2
+    assert math.isfinite(res["bytes_per_automaton_3d"]) and math.isfinite(res["bytes_per_dof_2d"])
+
+
+def test_commands_registered_and_bad_options():
+    parser = build_parser()
+    for name in ("scaling", "stability"):
+        args = parser.parse_args(["bench", name, "--quick", "--json", "--out", "x"])
+        assert args._module == f"mca_fem.bench.{name}" and args.quick and args.json
+    with pytest.raises(SystemExit):
+        parser.parse_args(["bench", "scaling", "--kinds", "nope"])
+    with pytest.raises(SystemExit, match="drop --quick"):
+        stability.main(parser.parse_args(["bench", "stability", "--quick", "--docs"]))
+    with pytest.raises(ValueError, match="ratios"):
+        stability.collect(stability.Plan((0.0,), (1,), (), (), 10.0, 0.1), quiet=True)
+    with pytest.raises(ValueError, match="unknown kinds"):
+        scaling.collect(["nope"], quiet=True)
