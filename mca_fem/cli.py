@@ -15,6 +15,7 @@ import sys
 _COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("mca_fem.demo", "The default impact/fracture scene with pictures."),
     "run": ("mca_fem.run", "Run a scene from a TOML case file (docs/scenes.md)."),
+    "restart": ("mca_fem.restart", "Continue a run stopped early (Ctrl-C) from its folder."),
 }
 _BENCHES: dict[str, tuple[str, str]] = {
     "mca": ("mca_fem.bench.mca", "Throughput of the MCA kernels (2D lattice, 3D cubes)."),
@@ -22,6 +23,8 @@ _BENCHES: dict[str, tuple[str, str]] = {
     "coupling": ("mca_fem.bench.coupling", "Cost of a coupled step against the two regions alone."),
     "scaling": ("mca_fem.bench.scaling",
                 "Time per step and memory against size (MCA, FE, coupled)."),
+    "chart": ("mca_fem.bench.chart",
+              "Speed against accuracy of the fem, mca and coupled modes (chart + CSV)."),
     "stability": ("mca_fem.bench.stability",
                   "Stability map of the coupled scheme: step ratio, subcycles, layer width."),
 }

@@ -230,3 +230,60 @@ def kalthoff_winkler_half(
             sizing.use_fields(model, [sizing.box_field(model, lo, hi, h_zone, h, 5 * h)])
 
     return build
+
+
+def plate_with_hole(
+    W: float, H: float, d: float, h: float, *, zone_radius: float | None = None,
+    layer: float = 0.0, h_zone: float | None = None,
+) -> Builder:
+    """Plate [−W/2, W/2] x [−H/2, H/2] with a central hole of diameter d; optional MCA zone: the
+    ring d/2 < ρ < ``zone_radius`` around the hole ('mca_zone'), the handshake ring of width
+    ``layer`` around it ('handshake'), the rest 'domain'. Element size h, graded to ``h_zone``
+    over the rings. Boundaries 'left', 'right', 'bottom', 'top' and 'hole'.
+    """
+    _check(W=W, H=H, d=d, h=h)
+    if d >= min(W, H):
+        raise ValueError(f"hole diameter d={d} must be smaller than the plate ({W} x {H})")
+    if zone_radius is not None:
+        _check(zone_radius=zone_radius)
+        if not (d / 2 < zone_radius and zone_radius + layer < 0.5 * min(W, H)):
+            raise ValueError(f"zone_radius={zone_radius} must lie between the hole radius "
+                             f"{d / 2} and the plate's half size less the layer")
+
+    def build(model) -> None:
+        occ = model.occ
+        plate = occ.addRectangle(-W / 2, -H / 2, 0, W, H)
+        rings = []
+        if zone_radius is not None:
+            rings = [(2, occ.addDisk(0, 0, 0, zone_radius, zone_radius))]
+            if layer > 0:
+                R = zone_radius + layer
+                rings.append((2, occ.addDisk(0, 0, 0, R, R)))
+            occ.fragment([(2, plate)], rings)
+        hole = occ.addDisk(0, 0, 0, d / 2, d / 2)
+        occ.cut(occ.getEntities(2), [(2, hole)])
+        occ.synchronize()
+        tol = max(1e-5 * max(W, H), 1e-6)
+
+        def within(radius):
+            return lambda bb: max(abs(bb[0]), abs(bb[1]), abs(bb[3]), abs(bb[4])) < radius + tol
+
+        cell_rules = {}
+        if zone_radius is not None:
+            cell_rules["mca_zone"] = within(zone_radius)
+            if layer > 0:
+                cell_rules["handshake"] = within(zone_radius + layer)
+        cell_rules["domain"] = lambda bb: True
+        add_groups(model, 2, classify(model, 2, [t for _, t in model.getEntities(2)],
+                                      cell_rules))
+        rules = {"hole": within(d / 2), "left": on_plane(0, -W / 2, tol),
+                 "right": on_plane(0, W / 2, tol), "bottom": on_plane(1, -H / 2, tol),
+                 "top": on_plane(1, H / 2, tol)}
+        add_groups(model, 1, classify(model, 1, outer_boundary(model, 2), rules))
+        model.mesh.setSize(model.getEntities(0), h)
+        if zone_radius is not None and h_zone is not None:
+            R = zone_radius + layer
+            f = sizing.box_field(model, [-R, -R], [R, R], h_zone, h, thickness=5 * h)
+            sizing.use_fields(model, [f])
+
+    return build
