@@ -125,3 +125,40 @@ def test_bad_input_names_the_group_and_the_numbers(tmp_path):
     with pytest.raises(ValueError, match="share one elastic material"):
         run(mixed, "coupled", tmp_path / "d", progress=False)
     assert not (tmp_path / "a").exists() or not any((tmp_path / "a").iterdir())
+
+
+@pytest.mark.parametrize("breakable", [False, True])
+def test_crack_reaching_the_layer_warns_and_energy_closes(tmp_path, breakable):
+    """A zone too small for the cone crack (8 x 4 mm): the crack reaches the handshake layer.
+    The run completes with one LayerCrackWarning, the energy book closes within 1 % of the
+    input, and with ``mca.layer_breakable`` (a breakable layer material) the layer's own pairs
+    break too (measured: 251 pairs at the layer against 33 when it is unbreakable)."""
+    from dataclasses import replace
+
+    from mca_fem.coupled_run import LayerCrackWarning
+
+    sc = plate_impact(speed=20.0, zone_w=0.008, zone_h=0.004, frames=2)
+    sc = replace(sc, mca=replace(sc.mca, layer_breakable=breakable),
+                 materials={**sc.materials, "handshake": sc.materials["mca_zone"]})
+    with pytest.warns(LayerCrackWarning, match="reached the handshake layer"):
+        res = run(sc, "coupled", tmp_path / "o", progress=False)
+    s = res.summary
+    assert res.status == "completed"
+    assert abs(s["residual_over_input"]) <= 0.01
+    assert s["layer_broken_pairs"] > 0 and s["warnings"]
+    if breakable:
+        assert s["layer_broken_pairs"] > 3 * 33  # the layer's own pairs break as well
+    else:
+        # no bond between two automata of the (unbreakable) layer material breaks; bonds of a
+        # zone automaton to a layer automaton do (the mirror rule)
+        from mca_fem.mca import params as P
+
+        cs = res.solver
+        st, nbr, cap = cs.mca.state.st, cs.mca.state.nbr, cs.mca.model.capacity
+        rows = np.repeat(np.arange(cs.mca.model.n), cap)
+        b = cs.mca.model.bonds
+        mid = cs.mca.model.mid  # 0: zone, 1: layer (build order), then projectiles
+        both_layer = (mid[b[:, 0]] == 1) & (mid[b[:, 1]] == 1)
+        assert both_layer.sum() > 100
+        linked = set(zip(rows[st == P.LINKED].tolist(), nbr[st == P.LINKED].tolist()))
+        assert all((int(i), int(j)) in linked for i, j in b[both_layer])
