@@ -15,8 +15,10 @@ its error is measured against the problem's trusted answer:
   strain, which the MCA reproduces exactly), the FE graded from one automaton diameter at the
   layer to H / 2; the all-MCA bar is softer by its free surfaces (converging with r / H).
 * ``fracture`` -- the disc impact on a glass plate (:func:`mca_fem.scene.plate_impact`,
-  20 m/s): the disc's rebound velocity and the damaged area against the finest all-MCA run;
-  error = the larger of the two relative errors. The pair strength is calibrated to one fracture
+  20 m/s): the disc's rebound velocity and the crack surface (broken pairs times the pair's
+  contact area S0: a length per unit thickness in 2D) against the finest all-MCA run; error =
+  the larger of the two relative errors. (The damaged area, the area of automata with a broken
+  bond, is listed too but does not converge: a crack of length ℓ damages an area ∝ ℓ r.) The pair strength is calibrated to one fracture
   energy at every automaton size: the critical pair strain scales as ε_c(r) = ε_ref √(r_ref / r)
   (a pair of size r that stores A r0 E ε_c² / 2 must carry the energy G_c A; MCA has no length
   scale of its own), so that the quantities converge with r (the chart's CSV shows it).
@@ -195,16 +197,16 @@ def run_elastic(plan: Plan, tmp: Path, log) -> list[dict]:
 
 def run_fracture(plan: Plan, tmp: Path, log) -> list[dict]:
     ref = _run(plate_scene(plan.plate_ref, None), "mca", tmp)
-    v_ref, a_ref = _rebound(ref), ref["damaged_area"]
+    v_ref, a_ref = _rebound(ref), ref["crack_surface"]
     rows = [_row("fracture", "mca", plan.plate_ref, None, ref, 0.0, rebound=v_ref,
-                 damaged_area=a_ref, reference=True)]
+                 damaged_area=ref["damaged_area"], crack_surface=a_ref, reference=True)]
     log(rows[-1])
     for r in plan.plate_radii:
         for mode, zone in [("mca", None)] + [("coupled", z) for z in plan.plate_zones]:
             s = _run(plate_scene(r, zone), mode, tmp)
-            err = max(abs(_rebound(s) / v_ref - 1.0), abs(s["damaged_area"] / a_ref - 1.0))
+            err = max(abs(_rebound(s) / v_ref - 1.0), abs(s["crack_surface"] / a_ref - 1.0))
             rows.append(_row("fracture", mode, r, zone, s, err, rebound=_rebound(s),
-                             damaged_area=s["damaged_area"]))
+                             damaged_area=s["damaged_area"], crack_surface=s["crack_surface"]))
             log(rows[-1])
     return rows
 
@@ -216,7 +218,8 @@ def _rebound(s: dict) -> float:
 def _row(problem, mode, radius, zone, s, error, **extra) -> dict:
     zone_s = "" if zone is None else (f"{zone * 1e3:g} mm" if isinstance(zone, float) else
                                       f"{zone[0] * 1e3:g}x{zone[1] * 1e3:g} mm")
-    extra = {"stiffness_ratio": None, "rebound": None, "damaged_area": None, **extra}
+    extra = {"stiffness_ratio": None, "rebound": None, "damaged_area": None,
+             "crack_surface": None, **extra}
     row = {"problem": problem, "mode": mode, "radius_mm": radius * 1e3, "zone": zone_s,
            "automata": int(s.get("automata", 0) or 0), "dofs": int(s.get("dofs", 0) or 0),
            "steps": int(s["steps"]), "setup_s": float(s["setup_s"]),
@@ -267,7 +270,7 @@ def plot(rows: list[dict], path: Path, machine: str) -> Path:
                              squeeze=False)
     style = {"fem": ("s", "C0"), "mca": ("o", "C3"), "coupled": ("^", "C2")}
     titles = {"elastic": "elastic bar: reaction history vs finest FEM",
-              "fracture": "disc impact: rebound + damaged area vs finest all-MCA"}
+              "fracture": "disc impact: rebound + crack surface vs finest all-MCA"}
     for ax, prob in zip(axes[0], problems):
         for mode in MODES:
             pts = [r for r in rows if r["problem"] == prob and r["mode"] == mode
