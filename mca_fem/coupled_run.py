@@ -236,13 +236,25 @@ def _finite(cs: CoupledScene) -> bool:
                 and np.isfinite(cs.fe.state.u.x.array).all())
 
 
+COUPLER_FILE = "coupler.npz"
+
+
 def _save_checkpoint(cs: CoupledScene, out: Path, stem: str) -> str:
+    """The folder ``out/stem``: ``automata.npz`` (the automata, carried constraint force
+    included in their forces), ``fe/`` (the FE state) and ``coupler.npz``: the FE acceleration
+    with the carried constraint force of the next opening kick (the FE checkpoint recomputes
+    only the free one) [m/s^2], the FE step count and the largest drift mismatch."""
     from mca_fem.fem.output import save_checkpoint
+    from mca_fem.io.atomic import atomic_path
 
     folder = out / stem
     folder.mkdir(parents=True, exist_ok=True)
     cs.mca.save(folder / "automata.npz")
     save_checkpoint(cs.fe, folder / "fe")
+    cp = cs.coupler
+    with atomic_path(folder / COUPLER_FILE) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, a=cs.fe.state.a.x.array, step_count=cp.step_count,
+                 mismatch_drift=cp.mismatch_drift)
     return str(folder)
 
 
@@ -259,16 +271,26 @@ def _fe_picture_arrays(cs: CoupledScene):
     return x, tri, cell_von_mises_2d(x, tri, u, mat.E, mat.nu)
 
 
-def _simulate(cs: CoupledScene, scene, out: Path, log, series, fields, loads, fe_loads):
+def _simulate(cs: CoupledScene, scene, out: Path, log, series, fields, loads, fe_loads,
+              initial: float, control):
+    """Step to the end time (FE steps of k automaton steps); returns status facts. Ctrl-C,
+    ``control.stop_after_steps`` and instability end it cleanly with a checkpoint.
+    ``initial``: the energy book's initial value [J; J/m in 2D] (of the state at t = 0)."""
+    from mca_fem.run import _Stop
+
     cp = cs.coupler
     n_steps = max(1, int(math.ceil(scene.end_time / cp.dt - 0.5)))
     every = max(1, scene.output.energy_every // cp.k)
     frame_every = max(1, n_steps // scene.output.frames)
-    book = coupled_book(cs, None)
-    initial = book["initial"]
-    facts = {"status": "completed", "message": "", "checkpoint": None, "layer_cracks": 0,
-             "max_residual_over_input": 0.0}
-    step = 0
+    book = coupled_book(cs, initial)
+    resume = control.resume
+    previous = resume.summary if resume is not None else {}
+    facts = {"status": "completed", "message": "", "checkpoint": None,
+             "layer_cracks": previous.get("layer_broken_pairs", 0),
+             "max_residual_over_input": previous.get("max_residual_over_input", 0.0),
+             "clean": True}
+    step = step0 = cp.step_count  # 0, or the restored count of a continued run
+    stopper = control.stopper(step0)
 
     def record():
         nonlocal book
@@ -281,11 +303,13 @@ def _simulate(cs: CoupledScene, scene, out: Path, log, series, fields, loads, fe
         facts["max_residual_over_input"] = max(facts["max_residual_over_input"], abs(rel))
         return rel, scale
 
-    record()
-    series.write(cs.mca)
-    fields.write(cs.fe.state.t)
+    if resume is None:
+        record()
+        series.write(cs.mca)
+        fields.write(cs.fe.state.t)
     wall0 = time.perf_counter()
-    with RunProgress(scene.end_time, scene.output.progress, f"{scene.name} (coupled)") as bar:
+    with RunProgress(scene.end_time, scene.output.progress, f"{scene.name} (coupled)") as bar, \
+            stopper:
         try:
             while step < n_steps:
                 k = min(every, n_steps - step)
@@ -308,21 +332,25 @@ def _simulate(cs: CoupledScene, scene, out: Path, log, series, fields, loads, fe
                     series.write(cs.mca)
                     fields.write(cs.fe.state.t)
                     log.write()
-                rate = step * cp.k / max(time.perf_counter() - wall0, 1e-9)
+                rate = (step - step0) * cp.k / max(time.perf_counter() - wall0, 1e-9)
                 from mca_fem.run import broken_pairs
 
                 bar.update(cs.mca.state.t, rate, rel, broken_pairs(cs.mca))
+                stopper.check(step, cs.mca.state.t, step >= n_steps)
+        except _Stop as stop:
+            facts.update(status="interrupted", message=str(stop),
+                         checkpoint=_save_checkpoint(cs, out, "checkpoint"))
         except KeyboardInterrupt:
             facts.update(status="interrupted",
                          message=f"stopped by Ctrl-C at t = {cs.mca.state.t:.6g} s",
-                         checkpoint=_save_checkpoint(cs, out, "checkpoint"))
+                         checkpoint=_save_checkpoint(cs, out, "checkpoint"), clean=False)
         except _Unstable as err:
             facts.update(status="unstable",
                          message=f"coupled run unstable at FE step {step} (t = "
                                  f"{cs.mca.state.t:.6g} s): {err}",
                          checkpoint=_save_checkpoint(cs, out, f"unstable-step{step}"))
     facts["wall_s"] = time.perf_counter() - wall0
-    facts["fe_steps"] = step
+    facts["fe_steps"], facts["steps_done"] = step, step - step0
     facts["book"] = book
     log.write()
     return facts
@@ -351,30 +379,41 @@ class _MergedLoads:
         atomic_write_text(path, "\n".join(lines) + "\n")
 
 
-def run_coupled(scene, geo, out: Path, t0: float):
+def run_coupled(scene, geo, out: Path, t0: float, control=None):
     """Run ``scene`` coupled into ``out`` (already checked); returns a
-    :class:`mca_fem.run.Result` whose ``solver`` is the :class:`CoupledScene`."""
+    :class:`mca_fem.run.Result` whose ``solver`` is the :class:`CoupledScene`. ``control``:
+    clean stops and the continuation of a stopped run (``mca_fem.run._RunControl``)."""
     from mca_fem.fem.output import FieldWriter
     from mca_fem.io.atomic import atomic_write_text
     from mca_fem.io.automata import AutomataSeries
     from mca_fem.io.energy import EnergyLog
     from mca_fem.io.plots import plot_coupled, plot_energy
     from mca_fem.run import (PROGRAM, SUMMARY, Result, _FemLoads, _fragment_sizes, _LoadLog,
-                             _plot_load_displacement, broken_pairs, damaged_area,
-                             projectile_summary, relative_residual)
+                             _plot_load_displacement, _restart_fields, _RunControl, broken_pairs,
+                             damaged_area, projectile_summary, relative_residual)
 
+    control = control or _RunControl()
+    resume = control.resume
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         cs = build_coupled(scene, geo, out)
         setup_s = time.perf_counter() - t0
+        initial = coupled_book(cs, None)["initial"]  # of the state at t = 0
         dim = geo.dim
         unit_e, unit_f = ("J/m", "N/m") if dim == 2 else ("J", "N")
         log, series = EnergyLog(out / "energy.csv"), AutomataSeries(out, "automata")
         loads = _LoadLog(cs.mca, scene, cs.groups, cs.totals, cs.projectiles)
         fe_loads = _FemLoads(cs.fe, scene, present=set(cs.geo_fe.groups))
-        with FieldWriter(cs.fe, out / "fields") as fields:
-            facts = _simulate(cs, scene, out, log, series, fields, loads, fe_loads)
+        if resume is not None:  # the state, records and frames of the stopped run
+            resume.coupled(cs, log, series, loads, fe_loads)
+        stem = "fields" if resume is None else resume.fields_stem
+        with FieldWriter(cs.fe, out / stem) as fields:
+            facts = _simulate(cs, scene, out, log, series, fields, loads, fe_loads, initial,
+                              control)
     messages = [str(w.message) for w in caught]
+    if resume is not None:  # the stopped run's warnings first, each once
+        old = list(resume.summary.get("warnings", []))
+        messages = old + [m for m in messages if m not in old]
     for w in caught:  # shown to the user once, after the progress bar
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     merged = _MergedLoads(loads, fe_loads)
@@ -411,7 +450,7 @@ def run_coupled(scene, geo, out: Path, t0: float):
         "end_time_s": mca.state.t, "requested_end_time_s": scene.end_time,
         "fe_steps": facts["fe_steps"], "steps": facts["fe_steps"] * cp.k,
         "wall_s": facts["wall_s"], "setup_s": setup_s,
-        "steps_per_s": facts["fe_steps"] * cp.k / max(facts["wall_s"], 1e-9),
+        "steps_per_s": facts["steps_done"] * cp.k / max(facts["wall_s"], 1e-9),
         f"energies_{unit_e.replace('/', '_per_')}": book,
         "residual_over_input": relative_residual(book),
         "max_residual_over_input": facts["max_residual_over_input"],
@@ -421,9 +460,12 @@ def run_coupled(scene, geo, out: Path, t0: float):
         "fragments": len(sizes) - (n_proj_fragments(mca, cs.n_body) if n_proj else 0),
         "fragment_sizes": sorted(sizes)[::-1][:20],
         "damaged_area": damaged_area(mca, cs.n_body),
+        "crack_surface": nb * mca.model.packing.contact_area,
         "projectiles": projectile_summary(cs.projectiles, mca),
         "warnings": messages, "load_displacement_png": ld is not None,
-        "fields": [p.name for p in fields.paths], "vtu_frames": len(series.entries),
+        "fields": ([] if resume is None else resume.fields) + [p.name for p in fields.paths],
+        "vtu_frames": len(series.entries),
+        **_restart_fields(facts, control, has_contacts=bool(mca._has_contacts)),  # noqa: SLF001
     }
     atomic_write_text(out / SUMMARY, json.dumps(summary, indent=2) + "\n")
     return Result(facts["status"], summary, out, cs, arrays, cs.groups)

@@ -11,8 +11,18 @@ cleanly on Ctrl-C or instability, with a checkpoint. ``out`` then holds:
   and its displacement [m] (see :class:`Result`);
 * ``damage.png``; ``load_displacement.png`` when a support or impactor moves;
 * ``checkpoint.npz`` when the run was interrupted or went unstable;
+* ``scene.toml`` -- the scene as a case file, from which ``mca-fem restart`` rebuilds the run
+  (:mod:`mca_fem.restart`); a scene that cannot be written (a Python-function geometry or
+  history) leaves none, and ``summary.json`` says why restart is unavailable;
 * ``summary.json`` (written last): status, end time, steps, wall time, energies and residual,
-  broken pairs, fragment count and sizes, peak loads on named boundaries.
+  broken pairs, fragment count and sizes, peak loads on named boundaries, ``restart``
+  (available or not, and why) and ``restarts`` (how many times the run was continued).
+
+Ctrl-C stops the run at its next energy record (``output.energy_every`` steps at most) with a
+checkpoint from which :mod:`mca_fem.restart` continues it bit for bit; a second Ctrl-C stops at
+once (the checkpoint may then hold part of a step and is not offered for restart).
+``stop_after_steps`` (for tests and batch queues) makes the same clean stop after a given
+number of steps.
 
 Mode ``"fem"`` runs the same scene as a P1 continuum with the explicit FE solver
 (one elastic material, no impactors, no fracture); ``"coupled"`` runs the MCA zone as automata
@@ -23,7 +33,9 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,10 +49,11 @@ __all__ = ["run", "Result", "MODES", "check_output_folder", "add_arguments", "ma
 MODES = ("mca", "fem", "coupled")
 PROGRAM = "mca-fem run"
 SUMMARY = "summary.json"
+SCENE_FILE = "scene.toml"
 _OUTPUT_GLOBS = ("fields.bp", "fields_stress.bp", "checkpoint", "damage.png", "energy.png", "energy.csv",
                  "loads.csv", "load_displacement.png",
                  "automata.pvd", "automata_*.vtu", "checkpoint.npz", "unstable-step*",
-                 SUMMARY)
+                 SCENE_FILE, "fields-restart*", SUMMARY)
 
 
 @dataclass
@@ -48,7 +61,7 @@ class Result:
     """What a run returns.
 
     Attributes:
-        status: "completed", "interrupted" (Ctrl-C) or "unstable".
+        status: "completed", "interrupted" (Ctrl-C or ``stop_after_steps``) or "unstable".
         summary: the content of ``summary.json``.
         out: the output folder.
         solver: the :class:`~mca_fem.mca.solver.MCASolver` in its final state.
@@ -101,6 +114,123 @@ def check_output_folder(out: str | Path, overwrite: bool) -> Path:
         for f in out.glob(pattern):
             shutil.rmtree(f) if f.is_dir() else f.unlink()  # the .bp outputs are folders
     return out
+
+
+# --------------------------------------------------------------------------- stops, restart
+
+
+class _Stop(Exception):
+    """A clean stop at a record point (Ctrl-C or ``stop_after_steps``); the message says why."""
+
+
+class _Stopper:
+    """Stops a run at a record point: after the first Ctrl-C (a second one raises
+    KeyboardInterrupt at once, as without this), or once ``limit`` steps of this call are done.
+    Use as a context manager around the stepping (it owns SIGINT in the main thread there).
+    ``comm``: the MPI communicator of a distributed region, whose ranks must stop together."""
+
+    def __init__(self, limit: int | None, step0: int, comm=None):
+        self.limit, self.step0, self.requested = limit, step0, False
+        self.comm = comm if comm is not None and comm.size > 1 else None
+        self._previous, self._installed = None, False
+
+    def __enter__(self) -> "_Stopper":
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._on_sigint)
+            self._installed = True
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._installed:
+            signal.signal(signal.SIGINT, self._previous if self._previous is not None
+                          else signal.default_int_handler)
+
+    def _on_sigint(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print("\nCtrl-C: stopping at the next record with a checkpoint (Ctrl-C again: at once)",
+              file=sys.stderr)
+
+    def check(self, step: int, t: float, finished: bool) -> None:
+        """Called at each record point (``step``: the run's step counter, ``t`` [s]); raises
+        :class:`_Stop` when a stop is due and the run is not ``finished``."""
+        if finished:
+            return
+        if self.comm is not None:  # a Ctrl-C seen by any rank stops all of them here
+            from mpi4py import MPI
+
+            self.requested = self.comm.allreduce(self.requested, op=MPI.LOR)
+        if self.requested:
+            raise _Stop(f"stopped by Ctrl-C at t = {t:.6g} s")
+        if self.limit is not None and step - self.step0 >= self.limit:
+            raise _Stop(f"stopped after {step - self.step0} steps (stop_after_steps = "
+                        f"{self.limit}) at t = {t:.6g} s")
+
+
+@dataclass
+class _RunControl:
+    """What a run needs beyond its scene (set by :func:`run` and :mod:`mca_fem.restart`).
+
+    Attributes:
+        stop_after_steps: stop cleanly after this many steps of this call (None: run on).
+        restart_note: why the run cannot be restarted ("" when it can).
+        resume: the :class:`mca_fem.restart.Resume` of a continued run (None: a new run).
+    """
+
+    stop_after_steps: int | None = None
+    restart_note: str = ""
+    resume: object | None = None
+
+    def stopper(self, step0: int, comm=None) -> _Stopper:
+        return _Stopper(self.stop_after_steps, step0, comm)
+
+
+def _write_scene(scene, out: Path) -> str:
+    """Write ``scene.toml`` (a geometry path made absolute) for a later restart; returns "" or
+    why the run cannot be restarted (the scene has no case file, or it does not read back
+    equal)."""
+    import os
+    from dataclasses import replace
+
+    from mca_fem.case import dump_case, parse_case
+    from mca_fem.io.atomic import atomic_write_text
+
+    if isinstance(scene.geometry, (str, os.PathLike)):
+        scene = replace(scene, geometry=str(Path(scene.geometry).resolve()))
+    try:
+        text = dump_case(scene) + "\n"
+    except (ValueError, TypeError) as err:
+        return f"the scene cannot be written as a case file: {err}"
+    try:
+        same = parse_case(text, SCENE_FILE, out) == scene
+    except ValueError:
+        same = False
+    if not same:
+        return "the scene does not read back equal from its case file"
+    atomic_write_text(out / SCENE_FILE, text)
+    return ""
+
+
+def _restart_fields(facts: dict, control: _RunControl, **state) -> dict:
+    """``restart`` (available or not and why; what a restart needs) and ``restarts`` (how
+    many times this run was continued) for summary.json. ``state``: solver flags to restore."""
+    if facts["status"] == "completed":
+        why = "the run completed"
+    elif facts["status"] == "unstable":
+        why = ("the run went unstable: continuing from its checkpoint repeats the blow-up; run "
+               "the scene again with a smaller mca.safety")
+    elif control.restart_note:
+        why = control.restart_note
+    elif not facts["clean"] or not facts["checkpoint"]:
+        why = ("stopped at once by a second Ctrl-C (or an exception inside a step): the "
+               "checkpoint may hold part of a step")
+    else:
+        why = ""
+    info = {"available": not why, "reason": why}
+    if not why:
+        info.update(scene=SCENE_FILE, checkpoint=Path(facts["checkpoint"]).name, **state)
+    return {"restart": info, "restarts": 0 if control.resume is None else control.resume.count}
 
 
 # --------------------------------------------------------------------------- set-up
@@ -323,19 +453,22 @@ class _LoadLog:
 # --------------------------------------------------------------------------- the run
 
 
-def _simulate(solver, scene, log, series, loads, out: Path) -> dict:
-    """Step to the end time; returns status facts. Ctrl-C and instability end it cleanly."""
+def _simulate(solver, scene, log, series, loads, out: Path, control: _RunControl) -> dict:
+    """Step to the end time; returns status facts. Ctrl-C, ``stop_after_steps`` and
+    instability end it cleanly; a continued run (``control.resume``) has its first records."""
     from mca_fem.mca.solver import UnstableRunError
 
     every = scene.output.energy_every
     n_steps = max(1, int(math.ceil(scene.end_time / solver.dt - 0.5)))
     frame_every = max(1, n_steps // scene.output.frames)
-    log.record(solver)
-    loads.record()
-    series.write(solver)
+    if control.resume is None:
+        log.record(solver)
+        loads.record()
+        series.write(solver)
     wall0 = time.perf_counter()
     step0 = solver.state.step
-    status, message, checkpoint = "completed", "", None
+    status, message, checkpoint, clean = "completed", "", None, True
+    stopper = control.stopper(step0)
 
     def on_check(s) -> None:
         book = log.record(s)
@@ -345,20 +478,25 @@ def _simulate(solver, scene, log, series, loads, out: Path) -> dict:
             log.write()
         rate = (s.state.step - step0) / max(time.perf_counter() - wall0, 1e-9)
         bar.update(s.state.t, rate, relative_residual(book), broken_pairs(s))
+        stopper.check(s.state.step, s.state.t, s.state.t >= scene.end_time - 0.5 * s.dt)
 
-    with RunProgress(scene.end_time, scene.output.progress, scene.name) as bar:
+    with RunProgress(scene.end_time, scene.output.progress, scene.name) as bar, stopper:
         try:
             solver.run(scene.end_time, check_every=every, on_check=on_check)
+        except _Stop as stop:
+            status, message = "interrupted", str(stop)
+            checkpoint = solver.save(out / "checkpoint.npz")
         except KeyboardInterrupt:
             status, message = "interrupted", f"stopped by Ctrl-C at t = {solver.state.t:.6g} s"
-            checkpoint = solver.save(out / "checkpoint.npz")
+            checkpoint, clean = solver.save(out / "checkpoint.npz"), False
         except UnstableRunError as err:
             status, message, checkpoint = "unstable", str(err), err.checkpoint
     if status == "completed" and series.entries[-1][0] != solver.state.t:
         series.write(solver)
     log.write()
     return {"status": status, "message": message, "wall_s": time.perf_counter() - wall0,
-            "checkpoint": str(checkpoint) if checkpoint else None}
+            "checkpoint": str(checkpoint) if checkpoint else None, "clean": clean,
+            "steps_done": solver.state.step - step0}
 
 
 def _plot_load_displacement(loads: dict, names: list[str], dim: int, path: Path,
@@ -401,7 +539,7 @@ def _fragment_sizes(solver) -> list[int]:
 
 
 def run(scene, mode: str = "mca", out: str | Path = "results/run", *, overwrite: bool = False,
-        progress: bool | None = None) -> Result:
+        progress: bool | None = None, stop_after_steps: int | None = None) -> Result:
     """Run a scene and write its outputs into ``out``.
 
     Args:
@@ -411,12 +549,32 @@ def run(scene, mode: str = "mca", out: str | Path = "results/run", *, overwrite:
         out: output folder (see :func:`check_output_folder`).
         overwrite: replace a previous run in ``out``.
         progress: live progress bar (default: ``scene.output.progress``).
+        stop_after_steps: for tests and batch queues: stop at the first record point after
+            this many steps (automata steps in mode "mca", FE steps in "fem" and "coupled"),
+            as Ctrl-C does: status "interrupted", a checkpoint, and ``mca-fem restart out``
+            continues the run (:mod:`mca_fem.restart`).
 
     Returns:
         The :class:`Result`; ``status`` says whether it completed.
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    return _execute(scene, mode, out, progress, _RunControl(_checked_stop(stop_after_steps)),
+                    overwrite=overwrite)
+
+
+def _checked_stop(stop_after_steps: int | None) -> int | None:
+    if stop_after_steps is not None and (isinstance(stop_after_steps, bool) or not isinstance(
+            stop_after_steps, int) or stop_after_steps < 1):
+        raise ValueError(f"stop_after_steps must be an integer >= 1 or None, got "
+                         f"{stop_after_steps!r}")
+    return stop_after_steps
+
+
+def _execute(scene, mode: str, out: str | Path, progress: bool | None, control: _RunControl,
+             overwrite: bool = False) -> Result:
+    """Build and run ``scene`` in ``mode``: a new run into a checked folder (``scene.toml``
+    written there), or with ``control.resume`` the continuation of the run in ``out``."""
     import dolfinx_solver  # noqa: F401  (must precede dolfinx)
     from dataclasses import replace
 
@@ -429,20 +587,28 @@ def run(scene, mode: str = "mca", out: str | Path = "results/run", *, overwrite:
     scene.check(geo)
     if mode == "fem":
         _check_fem_scene(scene)
+    if mode == "coupled" and scene.mca.zone is None:
+        raise ValueError("mode 'coupled' needs mca.zone: the cell group of the MCA zone "
+                         f"(the mesh has {geo.describe_groups()})")
+    if control.resume is None:
         out = check_output_folder(out, overwrite)
-        return _run_fem(scene, geo, out, t0)
-    if mode == "coupled":
-        from mca_fem.coupled_run import run_coupled
+        control.restart_note = _write_scene(scene, out)
+    out = Path(out)
+    try:
+        if mode == "fem":
+            return _run_fem(scene, geo, out, t0, control)
+        if mode == "coupled":
+            from mca_fem.coupled_run import run_coupled
 
-        if scene.mca.zone is None:
-            raise ValueError("mode 'coupled' needs mca.zone: the cell group of the MCA zone "
-                             f"(the mesh has {geo.describe_groups()})")
-        out = check_output_folder(out, overwrite)
-        return run_coupled(scene, geo, out, t0)
-    out = check_output_folder(out, overwrite)
-    solver, groups, totals, proj = build_mca(scene, geo, checkpoint_dir=out)
-    setup_s = time.perf_counter() - t0
-    return _run_and_report(scene, solver, groups, totals, out, setup_s, proj)
+            return run_coupled(scene, geo, out, t0, control)
+        solver, groups, totals, proj = build_mca(scene, geo, checkpoint_dir=out)
+        setup_s = time.perf_counter() - t0
+        return _run_and_report(scene, solver, groups, totals, out, setup_s, proj, control)
+    except BaseException:
+        # a scene refused while building leaves the new folder as it found it (empty)
+        if control.resume is None and not (out / SUMMARY).exists():
+            (out / SCENE_FILE).unlink(missing_ok=True)
+        raise
 
 
 def projectile_summary(proj, solver) -> dict:
@@ -463,7 +629,8 @@ def damaged_area(solver, n_body: int | None = None, threshold: float = 0.0) -> f
     return float(solver.model.vol[:n_body][d > threshold].sum())
 
 
-def _run_and_report(scene, solver, groups, totals, out, setup_s, proj=None) -> Result:
+def _run_and_report(scene, solver, groups, totals, out, setup_s, proj=None,
+                    control: _RunControl | None = None) -> Result:
     from mca_fem.io.atomic import atomic_write_text
     from mca_fem.io.automata import AutomataSeries
     from mca_fem.io.energy import EnergyLog
@@ -473,7 +640,10 @@ def _run_and_report(scene, solver, groups, totals, out, setup_s, proj=None) -> R
     unit_e, unit_f = ("J/m", "N/m") if dim == 2 else ("J", "N")
     log, series = EnergyLog(out / "energy.csv"), AutomataSeries(out, "automata")
     loads = _LoadLog(solver, scene, groups, totals, proj)
-    facts = _simulate(solver, scene, log, series, loads, out)
+    control = control or _RunControl()
+    if control.resume is not None:  # the state, records and frames of the stopped run
+        control.resume.mca(solver, log, series, loads)
+    facts = _simulate(solver, scene, log, series, loads, out, control)
     loads.write(out / "loads.csv")
     book = solver.energies()
     nb, sizes = broken_pairs(solver), _fragment_sizes(solver)
@@ -496,16 +666,18 @@ def _run_and_report(scene, solver, groups, totals, out, setup_s, proj=None) -> R
         "dt_s": solver.dt, "dt_crit_s": solver.dt_crit, "end_time_s": solver.state.t,
         "requested_end_time_s": scene.end_time, "steps": solver.state.step,
         "wall_s": facts["wall_s"], "setup_s": setup_s,
-        "steps_per_s": solver.state.step / max(facts["wall_s"], 1e-9),
+        "steps_per_s": facts["steps_done"] / max(facts["wall_s"], 1e-9),
         f"energies_{unit_e.replace('/', '_per_')}": book,
         "residual_over_input": relative_residual(book),
         "broken_pairs": nb, "fragments": len(sizes), "fragment_sizes": sorted(sizes)[::-1][:20],
         "damaged_area": damaged_area(solver, solver.model.n - _n_projectile(proj)),
+        "crack_surface": nb * solver.model.packing.contact_area,
         "projectiles": projectile_summary(proj, solver) if proj is not None else {},
         f"peak_loads_{unit_f.replace('/', '_per_')}": loads.peaks(),
         "boundary_automata": {k: int(v.size) for k, v in groups.items()},
         "vtu_frames": len(series.entries),
         "load_displacement_png": ld is not None,
+        **_restart_fields(facts, control, has_contacts=bool(solver._has_contacts)),  # noqa: SLF001
     }
     atomic_write_text(out / SUMMARY, json.dumps(summary, indent=2) + "\n")
     return Result(facts["status"], summary, out, solver, arrays, groups)
@@ -589,7 +761,7 @@ def _fem_energy_columns(solver, e_start: float) -> dict[str, np.ndarray]:
             "residual": bal - e_start}
 
 
-def _run_fem(scene, geo, out: Path, t0: float) -> Result:
+def _run_fem(scene, geo, out: Path, t0: float, control: _RunControl | None = None) -> Result:
     """The scene as a P1 plane-strain (2D) or 3D continuum, explicit, no fracture."""
     from mca_fem.fem import ElasticModel, ExplicitSolver
     from mca_fem.fem.output import FieldWriter, save_checkpoint
@@ -604,14 +776,21 @@ def _run_fem(scene, geo, out: Path, t0: float) -> Result:
     unit_e, unit_f = ("J/m", "N/m") if dim == 2 else ("J", "N")
     n_steps = max(1, int(math.ceil(scene.end_time / solver.dt - 0.5)))
     every, frames = scene.output.energy_every, max(1, n_steps // scene.output.frames)
-    loads, status, message = _FemLoads(solver, scene), "completed", ""
-    e_start = solver.energies.balance
+    loads, status, message, clean = _FemLoads(solver, scene), "completed", "", True
+    e_start = solver.energies.balance  # of the initial state (also when continuing)
+    control = control or _RunControl()
+    resume = control.resume
+    if resume is not None:  # the state and load records of the stopped run
+        resume.fem(solver, loads)
+    step0 = solver.state.step
+    stopper = control.stopper(step0, solver.model.mesh.comm)
     wall0 = time.perf_counter()
-    with FieldWriter(solver, out / "fields") as fw, RunProgress(scene.end_time,
-                                                              scene.output.progress,
-                                                              f"{scene.name} (fem)") as bar:
-        fw.write()
-        loads.record()
+    with FieldWriter(solver, out / ("fields" if resume is None else resume.fields_stem)) as fw, \
+            RunProgress(scene.end_time, scene.output.progress, f"{scene.name} (fem)") as bar, \
+            stopper:
+        if resume is None:
+            fw.write()
+            loads.record()
         try:
             while solver.state.step < n_steps:
                 k = min(every, n_steps - solver.state.step)
@@ -625,10 +804,14 @@ def _run_fem(scene, geo, out: Path, t0: float) -> Result:
                 res_rel = (solver.energies.balance - e_start) / max(
                     abs(e_start) + abs(solver.energies.support_work)
                     + abs(solver.energies.external_work), 1e-300)
-                bar.update(solver.state.t, solver.state.step / (time.perf_counter() - wall0),
-                           res_rel, 0)
+                bar.update(solver.state.t, (solver.state.step - step0)
+                           / (time.perf_counter() - wall0), res_rel, 0)
+                stopper.check(solver.state.step, solver.state.t, solver.state.step >= n_steps)
+        except _Stop as stop:
+            status, message = "interrupted", str(stop)
         except KeyboardInterrupt:
             status, message = "interrupted", f"stopped by Ctrl-C at t = {solver.state.t:.6g} s"
+            clean = False
     checkpoint = None
     if status != "completed":  # the FE checkpoint is a folder of one .npz per rank
         checkpoint = str(save_checkpoint(solver, out / "checkpoint"))
@@ -655,12 +838,15 @@ def _run_fem(scene, geo, out: Path, t0: float) -> Result:
                                                     * dim),
         "dt_s": solver.dt, "dt_crit_s": solver.dt_crit, "end_time_s": solver.state.t,
         "requested_end_time_s": scene.end_time, "steps": solver.state.step, "wall_s": wall,
-        "setup_s": setup_s, "steps_per_s": solver.state.step / max(wall, 1e-9),
+        "setup_s": setup_s, "steps_per_s": (solver.state.step - step0) / max(wall, 1e-9),
         f"energies_{unit_e.replace('/', '_per_')}": book,
         "residual_over_input": book["residual"] / scale if scale > 0 else 0.0,
         "broken_pairs": 0, "fragments": 1,
         f"peak_loads_{unit_f.replace('/', '_per_')}": loads.peaks(),
-        "fields": [p.name for p in fw.paths], "load_displacement_png": ld is not None,
+        "fields": (resume.fields if resume is not None else []) + [p.name for p in fw.paths],
+        "load_displacement_png": ld is not None,
+        **_restart_fields({"status": status, "clean": clean, "checkpoint": checkpoint},
+                          control),
     }
     atomic_write_text(out / SUMMARY, json.dumps(summary, indent=2) + "\n")
     return Result(status, summary, out, solver, arrays, {})
@@ -701,10 +887,15 @@ def main(args) -> int:
         print(f"mca-fem run: {err}", file=sys.stderr)
         return 2
     s = res.summary
+    size = (f"{s['automata']} automata" if "automata" in s else f"{s['dofs']} dofs")
+    if s.get("mode") == "coupled":
+        size += f" + {s['dofs']} FE dofs (k = {s['subcycles']})"
     print(f"{s['status']}: {s['steps']} steps to t = {s['end_time_s'] * 1e6:.3f} µs in "
-          f"{s['wall_s']:.1f} s ({s['steps_per_s']:.0f} steps/s), {s['automata']} automata, "
+          f"{s['wall_s']:.1f} s ({s['steps_per_s']:.0f} steps/s), {size}, "
           f"{s['broken_pairs']} broken pairs, {s['fragments']} fragment(s), energy residual "
           f"{100 * s['residual_over_input']:+.3f} % of the input -> {res.out}")
     if s["message"]:
         print(f"  {s['message']}")
+    if s["restart"]["available"]:
+        print(f"  continue it with: mca-fem restart {res.out}")
     return 0 if res.status == "completed" else 1
