@@ -282,6 +282,10 @@ def plot(rows: list[dict], path: Path, machine: str) -> Path:
                 label = mode + (f" (zone {z})" if z else "")
                 ax.loglog([r["wall_s"] for r in sel], [r["error"] for r in sel], marker=m,
                           color=c, ls="-" if k == 0 else "--", label=label)
+        from matplotlib.ticker import NullFormatter
+
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.yaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("wall time (set-up + run) [s]")
         ax.set_ylabel("error [-]")
         ax.set_title(titles[prob], fontsize=10)
