@@ -252,6 +252,9 @@ def restart(folder: str | Path, *, progress: bool | None = None, end_time: float
     folder = Path(folder)
     summary, checkpoint = check_restartable(folder)
     stop = _checked_stop(stop_after_steps)
+    from mca_fem.run import check_ranks
+
+    check_ranks(summary["mode"])  # the same refusal as the first run's
     scene = load_case(folder / SCENE_FILE)
     text = None
     if end_time is not None:

@@ -559,6 +559,7 @@ def run(scene, mode: str = "mca", out: str | Path = "results/run", *, overwrite:
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    check_ranks(mode)
     return _execute(scene, mode, out, progress, _RunControl(_checked_stop(stop_after_steps)),
                     overwrite=overwrite)
 
@@ -609,6 +610,22 @@ def _execute(scene, mode: str, out: str | Path, progress: bool | None, control: 
         if control.resume is None and not (out / SUMMARY).exists():
             (out / SCENE_FILE).unlink(missing_ok=True)
         raise
+
+
+def check_ranks(mode: str) -> None:
+    """Refuse a scene run in mode ``mca`` or ``coupled`` on more than one MPI rank (the same
+    answer on every rank, so none hangs): their automata are built on one rank for now. The
+    distributed automata solver exists (:class:`mca_fem.mca.parallel.ParallelMCASolver`, serial
+    results bit for bit), but scenes do not drive it yet; mode ``fem`` runs distributed."""
+    from mpi4py import MPI
+
+    size = MPI.COMM_WORLD.size
+    if mode != "fem" and size > 1:
+        raise ValueError(
+            f"mode {mode!r} of a scene runs on one MPI rank for now (this run has {size}): "
+            "the scene's automata are not distributed yet. Run it without mpiexec, run mode "
+            "'fem' under mpiexec, or drive mca_fem.mca.parallel.ParallelMCASolver from Python "
+            "(docs/mpi.md)")
 
 
 def projectile_summary(proj, solver) -> dict:
