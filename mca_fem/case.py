@@ -14,7 +14,8 @@ from pathlib import Path
 
 from mca_fem.materials import Material
 from mca_fem.mca.response import Fracture
-from mca_fem.scene import (FlatPunch, Load, MCASettings, MeshBuilder, Output, Projectile, Scene,
+from mca_fem.scene import (FlatPunch, Load, MCASettings, MeshBuilder, Output, Projectile,
+                           RigidBall, Scene,
                            Support)
 
 __all__ = ["CaseError", "load_case", "parse_case", "dump_case", "SCHEMA"]
@@ -50,6 +51,8 @@ SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
              "history": (HIST, False)},
     "impactor": {"kind": (STR, False), "name": (STR, False), "point": (VEC, True),
                  "normal": (VEC, True), "velocity": (VEC, True), "friction": (NUM, False)},
+    "ball": {"kind": (STR, False), "name": (STR, False), "center": (VEC, True),
+             "radius": (NUM, True), "velocity": (VEC, True)},
     "projectile": {"name": (STR, False), "center": (VEC, True), "radius": (NUM, True),
                    "velocity": (VEC, True), "material": (TABLE, True)},
     "output": {"frames": (INT, False), "energy_every": (INT, False), "progress": (BOOL, False)},
@@ -152,11 +155,15 @@ def parse_case(text: str, source: str = "<case>", base: Path | None = None) -> S
                     Load(**t)) for k, t in enumerate(data.get("loads", []))]
     imps = []
     for k, t in enumerate(data.get("impactors", [])):
-        t = dict(_check(source, f"impactors[{k}]", t, "impactor"))
-        if t.pop("kind", "flat_punch") != "flat_punch":
-            raise CaseError(f"{source}: [impactors[{k}]].kind must be 'flat_punch' (the only "
-                            "impactor so far)")
-        imps.append(_build(source, f"impactors[{k}]", lambda t=t: FlatPunch(**t)))
+        kind = t.get("kind", "flat_punch") if isinstance(t, dict) else "flat_punch"
+        if kind not in ("flat_punch", "ball"):
+            raise CaseError(f"{source}: [impactors[{k}]].kind must be 'flat_punch' or 'ball', "
+                            f"got {kind!r}")
+        t = dict(_check(source, f"impactors[{k}]", t,
+                        "impactor" if kind == "flat_punch" else "ball"))
+        t.pop("kind", None)
+        rec = FlatPunch if kind == "flat_punch" else RigidBall
+        imps.append(_build(source, f"impactors[{k}]", lambda t=t, rec=rec: rec(**t)))
     projs = []
     for k, t in enumerate(data.get("projectiles", [])):
         t = dict(_check(source, f"projectiles[{k}]", t, "projectile"))
@@ -258,6 +265,11 @@ def dump_case(scene: Scene) -> str:
             "value": list(ld.value) if isinstance(ld.value, tuple) else ld.value,
             "history": _history(f"load on {ld.boundary!r}", ld.history)})
     for i in scene.impactors:
+        if isinstance(i, RigidBall):
+            lines += _table("[[impactors]]", {"kind": "ball", "name": i.name,
+                                              "center": list(i.center), "radius": i.radius,
+                                              "velocity": list(i.velocity)})
+            continue
         lines += _table("[[impactors]]", {"kind": "flat_punch", "name": i.name,
                                           "point": list(i.point), "normal": list(i.normal),
                                           "velocity": list(i.velocity), "friction": i.friction})

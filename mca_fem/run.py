@@ -2,8 +2,8 @@
 
 Mode ``"mca"`` fills the whole body with automata (materials by cell group), puts the supports
 and loads on the automata of their boundary groups (:mod:`mca_fem.mca.geometry_fill`), the
-impactors as moving rigid walls, and runs to the end time with a live progress bar. It stops
-cleanly on Ctrl-C or instability, with a checkpoint. ``out`` then holds:
+impactors as moving rigid walls or balls, and runs to the end time with a live progress bar. It
+stops cleanly on Ctrl-C or instability, with a checkpoint. ``out`` then holds:
 
 * ``automata.pvd`` + ``automata_*.vtu`` -- the point-cloud series (ParaView);
 * ``energy.csv``, ``energy.png`` -- the energy book and its balance residual;
@@ -312,8 +312,19 @@ def _apply_loads(solver, scene, geo, band, taken, n_body=None, keep_sample=None)
 
 
 def _apply_impactors(solver, scene):
+    from mca_fem.scene import RigidBall
+
     x, r = solver.model.x0, scene.mca.radius
     for imp in scene.impactors:
+        if isinstance(imp, RigidBall):
+            gap = np.linalg.norm(x - np.asarray(imp.center), axis=1) - imp.radius - solver.model.rad
+            if gap.min() < -1e-9 * r:
+                raise ValueError(
+                    f"impactor {imp.name!r}: the ball (centre {imp.center}, radius "
+                    f"{imp.radius:g} m) overlaps the automata by {-gap.min():.4g} m (it would "
+                    "start pressed into the body); start it clear of the body")
+            solver.add_ball(imp.center, imp.radius, imp.velocity)
+            continue
         gap = (x - np.asarray(imp.point)) @ np.asarray(imp.normal)
         if gap.min() < r * (1 - 1e-9):
             raise ValueError(
@@ -404,8 +415,14 @@ class _LoadLog:
             idx = self.groups[name]
             scale = 1.0 if hist is None else hist(t)
             row += list(total * scale) + list((s.x[idx] - self.solver.model.x0[idx]).mean(0))
+        balls = 0
         for k, imp in enumerate(self.impactors):
-            row += list(-self._wall_force(k)) + list(t * np.asarray(imp.velocity))
+            if hasattr(imp, "radius"):  # a RigidBall: the solver's balls in the scene's order
+                force = self.solver.ball_force(balls)
+                balls += 1
+            else:
+                force = -self._wall_force(k)
+            row += list(force) + list(t * np.asarray(imp.velocity))
         if self.projectiles is not None:
             for name in self.projectiles.names:
                 row += list(self.projectiles.mean_velocity(name, s.v, self.solver.model.mass))
@@ -415,7 +432,7 @@ class _LoadLog:
         """Force of wall k on the automata [N] (the solver keeps the wall forces of all walls
         summed; with one impactor that is its force)."""
         fw = self.solver._fwall  # noqa: SLF001  (no public accessor yet)
-        if len(self.impactors) > 1:
+        if sum(not hasattr(i, "radius") for i in self.impactors) > 1:
             imp = self.impactors[k]
             gap = (self.solver.state.x - np.asarray(imp.point) - self.solver.state.t
                    * np.asarray(imp.velocity)) @ np.asarray(imp.normal)

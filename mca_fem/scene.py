@@ -22,7 +22,8 @@ import numpy as np
 
 from mca_fem.materials import Material
 
-__all__ = ["MeshBuilder", "Support", "Load", "FlatPunch", "Projectile", "MCASettings", "Output",
+__all__ = ["MeshBuilder", "Support", "Load", "FlatPunch", "RigidBall", "Projectile", "MCASettings",
+           "Output",
            "Scene",
            "history_function", "SUPPORT_KINDS", "LOAD_KINDS", "PACKINGS", "glass",
            "bar_in_tension", "punch_on_block", "plate_impact", "steel"]
@@ -212,6 +213,38 @@ class FlatPunch:
 
 
 @dataclass(frozen=True)
+class RigidBall:
+    """A rigid frictionless ball (2D: a disc/cylinder, 3D: a sphere) moving at a constant
+    velocity (kinematic, infinite mass, like :class:`FlatPunch`); see :mod:`mca_fem.mca.balls`.
+
+    Attributes:
+        center: (dim,) centre at t = 0 [m]; the ball must start clear of the body.
+        radius: radius R [m], > 0.
+        velocity: (dim,) constant velocity [m/s], non-zero; it must reach the body before the
+            end time.
+        name: label of its force in outputs (loads.csv ``<name>_force_<x|y|z>``: the force of
+            the body on the ball; ``<name>_disp_*``: its travel).
+    """
+
+    center: Sequence[float]
+    radius: float
+    velocity: Sequence[float]
+    name: str = "ball"
+
+    def __post_init__(self) -> None:
+        where = f"impactor {self.name!r}"
+        for attr in ("center", "velocity"):
+            object.__setattr__(self, attr, _vector(f"{where}: {attr}", getattr(self, attr)))
+        if len(self.center) != len(self.velocity):
+            raise ValueError(f"{where}: center and velocity must have the same number of "
+                             "components")
+        object.__setattr__(self, "radius", _finite(f"{where}: radius [m]", self.radius,
+                                                   positive=True))
+        if not any(self.velocity):
+            raise ValueError(f"{where}: velocity must be non-zero")
+
+
+@dataclass(frozen=True)
 class Projectile:
     """A deformable projectile: a disc (2D) or ball (3D) of automata, its own MCA body (no pair
     linked to the target at the start), flying at ``velocity``.
@@ -327,7 +360,7 @@ class Scene:
         mca: automaton size and packing (:class:`MCASettings`).
         end_time: simulated time [s], > 0.
         supports, loads: by boundary-group name.
-        impactors: rigid flat punches (:class:`FlatPunch`).
+        impactors: rigid flat punches (:class:`FlatPunch`) and rigid balls (:class:`RigidBall`).
         output: :class:`Output`.
         projectiles: deformable projectiles (:class:`Projectile`), automata in every mode but
             ``fem``.
@@ -340,7 +373,7 @@ class Scene:
     end_time: float
     supports: Sequence[Support] = ()
     loads: Sequence[Load] = ()
-    impactors: Sequence[FlatPunch] = ()
+    impactors: Sequence[FlatPunch | RigidBall] = ()
     output: Output = field(default_factory=Output)
     name: str = "scene"
     projectiles: Sequence[Projectile] = ()
@@ -352,12 +385,13 @@ class Scene:
         for key, mat in self.materials.items():
             if not isinstance(mat, Material):
                 raise ValueError(f"materials[{key!r}] must be a Material, got {mat!r}")
-        for attr, cls in (("supports", Support), ("loads", Load), ("impactors", FlatPunch),
-                          ("projectiles", Projectile)):
+        for attr, cls in (("supports", Support), ("loads", Load),
+                          ("impactors", (FlatPunch, RigidBall)), ("projectiles", Projectile)):
             items = tuple(getattr(self, attr))
             bad = [x for x in items if not isinstance(x, cls)]
             if bad:
-                raise ValueError(f"{attr} must hold {cls.__name__} records, got {bad[0]!r}")
+                kinds = " or ".join(c.__name__ for c in (cls if isinstance(cls, tuple) else (cls,)))
+                raise ValueError(f"{attr} must hold {kinds} records, got {bad[0]!r}")
             object.__setattr__(self, attr, items)
         object.__setattr__(self, "materials", dict(self.materials))
         if not isinstance(self.mca, MCASettings):
@@ -438,7 +472,37 @@ class Scene:
                              f"{self.end_time:.4g} s ({far:.4g} m at {p.speed:.4g} m/s takes "
                              f"{far / p.speed:.4g} s)")
 
-    def _check_impactor(self, imp: FlatPunch, x: np.ndarray, dim: int) -> None:
+    def _check_ball(self, b: RigidBall, x: np.ndarray, dim: int) -> None:
+        where = f"impactor {b.name!r}"
+        if len(b.center) != dim:
+            raise ValueError(f"{where}: vectors have {len(b.center)} components, the mesh is "
+                             f"{dim}D")
+        c, v = np.asarray(b.center), np.asarray(b.velocity)
+        gap = np.linalg.norm(x - c, axis=1) - b.radius  # mesh nodes (automata: at the run)
+        tol = 1e-9 * float(np.ptp(x, axis=0).max())
+        if gap.min() < -tol:
+            raise ValueError(f"{where}: the ball (centre {b.center}, radius {b.radius:g} m) "
+                             f"overlaps the body by {-gap.min():.4g} m; start it outside the "
+                             "domain")
+        # first time a mesh node comes within R + r of the centre: |x - c - t v| = R + r
+        reach_r = b.radius + self.mca.radius
+        dx = x - c
+        vv = float(v @ v)
+        bq = dx @ v
+        disc = bq * bq - vv * ((dx * dx).sum(axis=1) - reach_r * reach_r)
+        hit = disc >= 0
+        t_hit = (bq[hit] - np.sqrt(disc[hit])) / vv
+        t_hit = t_hit[t_hit >= 0]
+        if t_hit.size == 0 or t_hit.min() >= self.end_time:
+            when = "never" if t_hit.size == 0 else f"only at t = {t_hit.min():.4g} s"
+            raise ValueError(f"{where} does not reach the body before end_time = "
+                             f"{self.end_time:.4g} s (moving at {b.velocity} m/s it reaches "
+                             f"the mesh {when})")
+
+    def _check_impactor(self, imp: FlatPunch | RigidBall, x: np.ndarray, dim: int) -> None:
+        if isinstance(imp, RigidBall):
+            self._check_ball(imp, x, dim)
+            return
         if len(imp.point) != dim:
             raise ValueError(f"impactor {imp.name!r}: vectors have {len(imp.point)} components, "
                              f"the mesh is {dim}D")

@@ -16,7 +16,7 @@ from numba import njit
 
 from mca_fem.mca import kernels2d, kernels3d, motion
 from mca_fem.mca import params as P
-from mca_fem.mca import topology, walls
+from mca_fem.mca import balls, topology, walls
 from mca_fem.mca.model import MCAModel
 from mca_fem.mca.state import MCAState, initial_state, load_state, save_state
 
@@ -52,6 +52,13 @@ class _Wall:
     normal: np.ndarray
     velocity: np.ndarray
     friction: float
+
+
+@dataclass
+class _Ball:
+    center: np.ndarray
+    radius: float
+    velocity: np.ndarray
 
 
 @njit(cache=True)
@@ -179,6 +186,8 @@ class MCASolver:
         self._stepping = False
         self._fwall = np.zeros((0, model.dim))
         self._twall = np.zeros(0)
+        self._balls: list[_Ball] = []
+        self._fball = np.zeros((0, 0, model.dim))  # (N, B, dim) ball forces on the automata
         self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir else Path.cwd()
         self.refresh_weights()
         self._forces()
@@ -287,6 +296,43 @@ class MCASolver:
         self._forces()
         return len(self._walls) - 1
 
+    def add_ball(self, center, radius: float, velocity=None) -> int:
+        """Add a rigid frictionless ball (2D: disc) of radius [m] with centre ``center``
+        (dim,) at t = 0 [m], moving at the constant ``velocity`` (dim,) [m/s] (default at
+        rest); returns its index (see :mod:`mca_fem.mca.balls`)."""
+        dim = self.model.dim
+        c = np.asarray(center, float).reshape(dim)
+        vel = np.zeros(dim) if velocity is None else np.asarray(velocity, float).reshape(dim)
+        if not (np.isfinite(c).all() and np.isfinite(vel).all()):
+            raise ValueError("ball center and velocity must be finite")
+        if not (math.isfinite(radius) and radius > 0):
+            raise ValueError(f"ball radius must be a finite number > 0 [m], got {radius!r}")
+        self._balls.append(_Ball(c, float(radius), vel))
+        self._fball = np.zeros((self.model.n, len(self._balls), dim))
+        self._forces()
+        return len(self._balls) - 1
+
+    def ball_force(self, k: int) -> np.ndarray:
+        """Force of the automata on ball k (dim,) [N; N/m in 2D] at the last force pass."""
+        return -self._fball[:, k].sum(axis=0)
+
+    def _add_ball_forces(self, update: bool) -> None:
+        """Ball forces into f; ``update`` recomputes them (once a step) and books the work."""
+        if not self._balls:
+            return
+        s, m = self.state, self.model
+        if update or self._fball.shape[0] != m.n:
+            if self._fball.shape[0] != m.n:
+                self._fball = np.zeros((m.n, len(self._balls), m.dim))
+            t = s.t + self.dt if self._stepping else s.t
+            kern = balls.ball_forces_2d if m.dim == 2 else balls.ball_forces_3d
+            kern(s.x, m.rad, m.mid, m.mat, m.packing.contact_area,
+                 np.array([b.center + t * b.velocity for b in self._balls]),
+                 np.array([b.radius for b in self._balls]),
+                 np.array([b.velocity for b in self._balls]),
+                 self.dt if self._stepping and update else 0.0, self._fball, s.w_walls)
+        s.f += self._fball.sum(axis=1)
+
     def correct_velocities(self, automata: np.ndarray, dv: np.ndarray,
                            domega: np.ndarray | None = None) -> None:
         """Velocity-correction entry point (coupling constraints): add dv (M,dim) [m/s] and
@@ -366,6 +412,7 @@ class MCASolver:
             marked += topology.mirror_breaks(s.st, s.mir, cap)
         marked = self._sync("marks", marked)
         self._add_wall_forces(update=True)
+        self._add_ball_forces(update=True)
         if marked:
             k.apply_breaks(s.x, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0, s.epl, s.tau,
                            s.mom, s.wp, cap, area, n_c, s.ebar, s.w_broken, s.heal)
@@ -392,6 +439,7 @@ class MCASolver:
                       s.mom, s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip,
                       False, s.heal, 0.0)
         self._add_wall_forces(update=False)
+        self._add_ball_forces(update=False)
         h2 = 0.25 * self.dt * self.dt
         n = m.n
         da = ((s.f**2).sum(axis=1) - (f_pre**2).sum(axis=1)) * self._inv_m
@@ -530,6 +578,12 @@ class MCASolver:
             pts, nrm, _, _ = self._wall_arrays(s.t)
             kern = walls.wall_energy_2d if m.dim == 2 else walls.wall_energy_3d
             kern(s.x, m.rad, m.mid, m.mat, m.packing.contact_area, pts, nrm, s.wtau, out)
+            total += self._sum(out)
+        if self._balls:
+            kern = balls.ball_energy_2d if m.dim == 2 else balls.ball_energy_3d
+            kern(s.x, m.rad, m.mid, m.mat, m.packing.contact_area,
+                 np.array([b.center + s.t * b.velocity for b in self._balls]),
+                 np.array([b.radius for b in self._balls]), out)
             total += self._sum(out)
         return total
 

@@ -85,8 +85,10 @@ def test_relative_geometry_path_is_taken_from_the_case_folder(tmp_path):
     (lambda s: s.replace("[materials.domain]", "[materials.domain.fracture]\nkind = \"strain\"\n"
                          "[materials.domain]"), "Fracture('strain') needs eps_crit > 0"),
     (lambda s: s + "[output]\nframes = 2.5\n", "[output].frames must be a integer"),
+    (lambda s: s + "[[impactors]]\nkind = \"wedge\"\npoint = [0, 0]\nnormal = [1, 0]\n"
+                   "velocity = [1, 0]\n", "kind must be 'flat_punch' or 'ball'"),
     (lambda s: s + "[[impactors]]\nkind = \"ball\"\npoint = [0, 0]\nnormal = [1, 0]\n"
-                   "velocity = [1, 0]\n", "kind must be 'flat_punch'"),
+                   "velocity = [1, 0]\n", "unknown key 'point' in [impactors[0]]"),
     (lambda s: s + "[[impactors]]\npoint = [0, 0]\nnormal = [0, 0]\nvelocity = [1, 0]\n",
      "normal must be non-zero"),
     (lambda s: s + "[[supports]]\nboundary = \"left\"\n", "have more than one support"),
