@@ -125,12 +125,16 @@ class CoupledSolver:
             self._dofs_cache = np.unique(self.constraint.Gfe.indices).astype(np.int32)
         return self._dofs_cache
 
-    def _force_part(self) -> tuple[np.ndarray, np.ndarray]:
-        """(g_f, μ_f): mismatch h G M⁻¹ F of the current forces and the impulse cancelling it."""
+    def _force_mismatch(self) -> np.ndarray:
+        """g_f = h G M⁻¹ F: the mismatch the current forces' half kick makes."""
         s, c = self.mca.state, self.constraint
         acc = c.inv_mca * c.mca_vector(s.f, s.trq)
-        g_f = self.h * (acc - c.Gfe @ self.fe.state.a.x.array)
-        return g_f, c.multipliers(g_f)
+        return self.h * (acc - c.Gfe @ self.fe.state.a.x.array)
+
+    def _force_part(self) -> tuple[np.ndarray, np.ndarray]:
+        """(g_f, μ_f): mismatch h G M⁻¹ F of the current forces and the impulse cancelling it."""
+        g_f = self._force_mismatch()
+        return g_f, self.constraint.multipliers(g_f)
 
     def _carry(self, mu_f: np.ndarray) -> None:
         """Add the constraint force μ_f / h to the regions' force arrays (next opening kick)."""
@@ -154,16 +158,19 @@ class CoupledSolver:
         self._carry(mu_f)
         self.e0 = self.energies()["total"]
 
-    def constrain(self) -> StepRecord:
+    def constrain(self) -> StepRecord | None:
         """Correct both regions' velocities after their closing kicks; book the work."""
         c = self.constraint
         g = c.mismatch(*self._z())
-        mu = c.multipliers(g)
-        g_f, mu_f = self._force_part()
+        g_f = self._force_mismatch()
+        mus = c.multipliers(np.column_stack([g, g_f]))  # both in one pass through the factor
+        mu, mu_f = np.ascontiguousarray(mus[:, 0]), np.ascontiguousarray(mus[:, 1])
         g_half = g - g_f  # G v_{n+1/2}: what the opening kick left
         self.w_multiplier += float(np.dot(mu + self._mu_f, g_half))
         self._apply_velocity(mu)
         self._carry(mu_f)
+        if not self.record:  # the diagnostics cost a product and three reductions
+            return None
         after = c.mismatch(*self._z())
         return StepRecord(float(np.abs(g).max(initial=0.0)), float(np.abs(g_half).max(initial=0.0)),
                           float(np.abs(after).max(initial=0.0)))

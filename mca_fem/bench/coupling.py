@@ -44,7 +44,7 @@ def measure(rows: int, cols: int, steps: int, reps: int = 3) -> dict:
         return fe, MCASolver(strip_mca_model(layout, STEEL))
 
     fe, mca = regions()
-    cs = CoupledSolver.create(fe, mca, layout.zone(), inline_axis=0)
+    cs = CoupledSolver.create(fe, mca, layout.zone(), inline_axis=0, record=False)
     dt = cs.dt
     fe_alone, mca_alone = regions()
     fe_alone.dt = mca_alone.dt = dt
