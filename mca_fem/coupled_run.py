@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from mca_fem.io.progress import RunProgress
+from mca_fem.run import _LoadLog, broken_pairs
 
 __all__ = ["CoupledScene", "build_coupled", "run_coupled", "coupled_book", "LayerCrackWarning"]
 
@@ -333,8 +334,6 @@ def _simulate(cs: CoupledScene, scene, out: Path, log, series, fields, loads, fe
                     fields.write(cs.fe.state.t)
                     log.write()
                 rate = (step - step0) * cp.k / max(time.perf_counter() - wall0, 1e-9)
-                from mca_fem.run import broken_pairs
-
                 bar.update(cs.mca.state.t, rate, rel, broken_pairs(cs.mca))
                 stopper.check(step, cs.mca.state.t, step >= n_steps)
         except _Stop as stop:
@@ -366,17 +365,11 @@ class _MergedLoads:
         self.columns = mca_log.columns + [c if c not in taken else c.replace("_", "@fe_", 1)
                                           for c in fe_log.columns[1:]]
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        rows = [ra + rb[1:] for ra, rb in zip(self.a.rows, self.b.rows)]
-        data = np.array(rows) if rows else np.zeros((0, len(self.columns)))
-        return {c: data[:, k] for k, c in enumerate(self.columns)}
+    @property
+    def rows(self) -> list[list[float]]:
+        return [ra + rb[1:] for ra, rb in zip(self.a.rows, self.b.rows)]
 
-    def write(self, path: Path) -> None:
-        from mca_fem.io.atomic import atomic_write_text
-
-        rows = [ra + rb[1:] for ra, rb in zip(self.a.rows, self.b.rows)]
-        lines = [",".join(self.columns)] + [",".join(repr(float(v)) for v in r) for r in rows]
-        atomic_write_text(path, "\n".join(lines) + "\n")
+    arrays, write = _LoadLog.arrays, _LoadLog.write
 
 
 def run_coupled(scene, geo, out: Path, t0: float, control=None):
@@ -388,8 +381,8 @@ def run_coupled(scene, geo, out: Path, t0: float, control=None):
     from mca_fem.io.automata import AutomataSeries
     from mca_fem.io.energy import EnergyLog
     from mca_fem.io.plots import plot_coupled, plot_energy
-    from mca_fem.run import (PROGRAM, SUMMARY, Result, _FemLoads, _fragment_sizes, _LoadLog,
-                             _plot_load_displacement, _restart_fields, _RunControl, broken_pairs,
+    from mca_fem.run import (PROGRAM, SUMMARY, Result, _FemLoads,
+                             _plot_load_displacement, _restart_fields, _RunControl,
                              damaged_area, projectile_summary, relative_residual)
 
     control = control or _RunControl()
@@ -420,8 +413,8 @@ def run_coupled(scene, geo, out: Path, t0: float, control=None):
     merged.write(out / "loads.csv")
     mca, cp = cs.mca, cs.coupler
     book = facts["book"]
-    nb, sizes = broken_pairs(mca), _fragment_sizes(mca)
-    n_proj = mca.model.n - cs.n_body
+    frag = mca.fragments()
+    nb, sizes = broken_pairs(mca), [int(v) for v in np.bincount(frag)]
     if dim == 2:
         x, tri, vm = _fe_picture_arrays(cs)
         plot_coupled(x, tri, vm, mca.state.x, mca.damage(), mca.model.rad, out / "damage.png",
@@ -457,7 +450,7 @@ def run_coupled(scene, geo, out: Path, t0: float, control=None):
         "velocity_mismatch_max": cp.mismatch_drift,
         "displacement_mismatch_m": cp.displacement_mismatch(),
         "broken_pairs": nb, "layer_broken_pairs": facts["layer_cracks"],
-        "fragments": len(sizes) - (n_proj_fragments(mca, cs.n_body) if n_proj else 0),
+        "fragments": int(np.unique(frag[: cs.n_body]).size),  # of the body (not projectiles)
         "fragment_sizes": sorted(sizes)[::-1][:20],
         "damaged_area": damaged_area(mca, cs.n_body),
         "crack_surface": nb * mca.model.packing.contact_area,
@@ -470,9 +463,3 @@ def run_coupled(scene, geo, out: Path, t0: float, control=None):
     atomic_write_text(out / SUMMARY, json.dumps(summary, indent=2) + "\n")
     return Result(facts["status"], summary, out, cs, arrays, cs.groups)
 
-
-def n_proj_fragments(mca, n_body: int) -> int:
-    """Fragments made only of projectile automata (so the body's count can be reported)."""
-    frag = mca.fragments()
-    body = np.unique(frag[:n_body])
-    return int(np.setdiff1d(np.unique(frag[n_body:]), body).size)

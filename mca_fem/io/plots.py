@@ -14,7 +14,8 @@ import numpy as np
 
 from mca_fem.io.atomic import atomic_path
 
-__all__ = ["plot_damage", "plot_energy", "plot_coupled", "cell_von_mises_2d", "DISSIPATED"]
+__all__ = ["plot_damage", "plot_energy", "plot_coupled", "cell_stress_2d",
+           "cell_von_mises_2d", "DISSIPATED"]
 
 DISSIPATED = ("broken", "plastic", "friction", "clipped", "absorbed")
 """Energy-book terms that leave the stored + kinetic energy for good."""
@@ -36,6 +37,34 @@ def _save(fig, path: str | Path) -> Path:
     return path
 
 
+def _draw_automata(ax, xy_mm: np.ndarray, damage: np.ndarray, r_mm: np.ndarray, top: float):
+    """Automata as discs of their radius (mm) coloured by damage, damaged ones on top;
+    returns the collection (for its colour bar)."""
+    from matplotlib.collections import EllipseCollection
+
+    order = np.argsort(damage, kind="stable")  # damaged automata drawn last, on top
+    coll = EllipseCollection(2 * r_mm[order], 2 * r_mm[order], np.zeros(damage.size),
+                             units="xy", offsets=xy_mm[order], offset_transform=ax.transData,
+                             cmap="inferno_r", linewidths=0)
+    coll.set_array(damage[order])
+    coll.set_clim(0.0, top)
+    ax.add_collection(coll)
+    return coll
+
+
+def _frame(ax, lo: np.ndarray, hi: np.ndarray, pad: float, title: str,
+           subtitle: str | None) -> None:
+    """Limits [lo − pad, hi + pad] (mm), equal aspect, axis labels and the wrapped heading."""
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    heading = "\n".join(textwrap.wrap(title, 80) + (textwrap.wrap(subtitle, 90) if subtitle
+                                                       else []))
+    ax.set_title(heading, fontsize=10.5)
+
+
 def plot_damage(points: np.ndarray, damage: np.ndarray, radius: np.ndarray | float,
                 path: str | Path, *, title: str = "Damage", subtitle: str | None = None,
                 vmax: float | None = None) -> Path:
@@ -50,8 +79,6 @@ def plot_damage(points: np.ndarray, damage: np.ndarray, radius: np.ndarray | flo
         vmax: top of the colour scale (default: the largest damage, at least 0.05), so a crack,
             whose faces lose 1/3 to 1/2 of their bonds, stands out dark on an intact plate.
     """
-    from matplotlib.collections import EllipseCollection
-
     p = np.asarray(points, dtype=np.float64)
     d = np.asarray(damage, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] not in (2, 3):
@@ -67,22 +94,8 @@ def plot_damage(points: np.ndarray, damage: np.ndarray, radius: np.ndarray | flo
     span = np.ptp(xy, axis=0) + 4 * r.max() * 1e3
     aspect = float(span[1] / max(span[0], 1e-30))
     fig, ax = plt.subplots(figsize=(9.0, max(2.5, min(9.0, 7.5 * aspect + 1.2))), dpi=130)
-    order = np.argsort(d, kind="stable")  # damaged automata drawn last, on top
-    coll = EllipseCollection(2e3 * r[order], 2e3 * r[order], np.zeros(d.size), units="xy",
-                             offsets=xy[order], offset_transform=ax.transData, cmap="inferno_r",
-                             linewidths=0)
-    coll.set_array(d[order])
-    coll.set_clim(0.0, top)
-    ax.add_collection(coll)
-    pad = 2 * r.max() * 1e3
-    ax.set_xlim(xy[:, 0].min() - pad, xy[:, 0].max() + pad)
-    ax.set_ylim(xy[:, 1].min() - pad, xy[:, 1].max() + pad)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
-    heading = "\n".join(textwrap.wrap(title, 80) + (textwrap.wrap(subtitle, 90) if subtitle
-                                                      else []))
-    ax.set_title(heading, fontsize=10.5)
+    coll = _draw_automata(ax, xy, d, 1e3 * r, top)
+    _frame(ax, xy.min(axis=0), xy.max(axis=0), 2 * r.max() * 1e3, title, subtitle)
     cb = fig.colorbar(coll, ax=ax, shrink=0.85, extend="max" if d.max(initial=0) > top else
                       "neither")
     cb.set_label("damage: fraction of initial bonds broken [-]")
@@ -146,9 +159,9 @@ def plot_energy(energy: dict[str, np.ndarray], path: str | Path, *, energy_unit:
         plt.close(fig)
 
 
-def cell_von_mises_2d(points: np.ndarray, triangles: np.ndarray, u: np.ndarray, E: float,
-                      nu: float) -> np.ndarray:
-    """Von Mises stress (C,) [Pa] of P1 triangles under plane strain.
+def cell_stress_2d(points: np.ndarray, triangles: np.ndarray, u: np.ndarray, E: float,
+                   nu: float) -> tuple[np.ndarray, ...]:
+    """Stress (sxx, syy, sxy, szz) (C,) each [Pa] of P1 triangles under plane strain.
 
     Args:
         points: (n, 2) node coordinates [m]; triangles (C, 3) node indices; u (n, 2) nodal
@@ -163,7 +176,14 @@ def cell_von_mises_2d(points: np.ndarray, triangles: np.ndarray, u: np.ndarray, 
     lam, mu = E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
     tr = exx + eyy
     sxx, syy, sxy = lam * tr + 2 * mu * exx, lam * tr + 2 * mu * eyy, 2 * mu * exy
-    szz = lam * tr
+    return sxx, syy, sxy, lam * tr
+
+
+def cell_von_mises_2d(points: np.ndarray, triangles: np.ndarray, u: np.ndarray, E: float,
+                      nu: float) -> np.ndarray:
+    """Von Mises stress (C,) [Pa] of P1 triangles under plane strain (see
+    :func:`cell_stress_2d` for the arguments)."""
+    sxx, syy, sxy, szz = cell_stress_2d(points, triangles, u, E, nu)
     return np.sqrt(0.5 * ((sxx - syy) ** 2 + (syy - szz) ** 2 + (szz - sxx) ** 2) + 3 * sxy**2)
 
 
@@ -179,8 +199,6 @@ def plot_coupled(fe_points: np.ndarray, triangles: np.ndarray, cell_stress: np.n
         points: (N, 2|3) automaton centres [m]; damage (N,) [-]; radius (N,) or scalar [m].
         path: PNG to write (atomically).
     """
-    from matplotlib.collections import EllipseCollection
-
     plt = _pyplot()
     xy_fe = np.asarray(fe_points)[:, :2] * 1e3
     p = np.asarray(points)[:, :2] * 1e3
@@ -194,22 +212,8 @@ def plot_coupled(fe_points: np.ndarray, triangles: np.ndarray, cell_stress: np.n
     top = max(float(np.percentile(vm, 99.5)) if vm.size else 1.0, 1e-12)
     tpc = ax.tripcolor(xy_fe[:, 0], xy_fe[:, 1], triangles, facecolors=vm, cmap="viridis",
                        vmin=0.0, vmax=top, edgecolors="none")
-    order = np.argsort(d, kind="stable")
-    coll = EllipseCollection(2 * r[order], 2 * r[order], np.zeros(d.size), units="xy",
-                             offsets=p[order], offset_transform=ax.transData, cmap="inferno_r",
-                             linewidths=0)
-    coll.set_array(d[order])
-    coll.set_clim(0.0, max(float(d.max(initial=0.0)), 0.05))
-    ax.add_collection(coll)
-    pad = 2 * float(r.max(initial=0.0))
-    ax.set_xlim(lo[0] - pad, hi[0] + pad)
-    ax.set_ylim(lo[1] - pad, hi[1] + pad)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
-    heading = "\n".join(textwrap.wrap(title, 80) + (textwrap.wrap(subtitle, 90) if subtitle
-                                                      else []))
-    ax.set_title(heading, fontsize=10.5)
+    coll = _draw_automata(ax, p, d, r, max(float(d.max(initial=0.0)), 0.05))
+    _frame(ax, lo, hi, 2 * float(r.max(initial=0.0)), title, subtitle)
     cb1 = fig.colorbar(tpc, ax=ax, shrink=0.8, pad=0.01, extend="max")
     cb1.set_label("FE region: von Mises stress [MPa]")
     cb2 = fig.colorbar(coll, ax=ax, shrink=0.8, pad=0.02)

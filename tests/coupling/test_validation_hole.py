@@ -81,7 +81,7 @@ def test_fe_region_displacement_matches_pure_fem(runs):
 
 @pytest.mark.validation
 def test_zone_mean_stress_matches_pure_fem(runs):
-    from mca_fem.io.plots import cell_von_mises_2d  # noqa: F401  (module import check)
+    from mca_fem.io.plots import cell_stress_2d
 
     c, f = runs
     cs = c.solver
@@ -96,15 +96,8 @@ def test_zone_mean_stress_matches_pure_fem(runs):
     x = V.tabulate_dof_coordinates()[:, :2]
     tri = V.dofmap.list[cells]
     u = f.solver.state.u.x.array.reshape(-1, 2)
-    p = x[tri]
-    J = np.stack([p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]], axis=2)
-    ginv = np.linalg.inv(J)
-    grads = np.concatenate([-ginv.sum(axis=1, keepdims=True), ginv], axis=1)
-    du = np.einsum("cad,cak->cdk", u[tri], grads)
-    mat = model.material
-    lam, mu = mat.lam, mat.G
-    sxx = lam * (du[:, 0, 0] + du[:, 1, 1]) + 2 * mu * du[:, 0, 0]
-    area = 0.5 * np.abs(np.linalg.det(J))
+    sxx = cell_stress_2d(x, tri, u, model.material.E, model.material.nu)[0]
+    _, area = _node_areas(x, tri)
     s_fem = float((sxx * area).sum() / area.sum())
     print(f"zone mean sigma_xx: coupled {s_mca:.5e} Pa, pure FEM {s_fem:.5e} Pa")
     assert s_mca == pytest.approx(s_fem, rel=0.02)
