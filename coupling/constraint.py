@@ -18,8 +18,8 @@ Why strong and not weak/L2 with lumping: the lumped weak form leaves a velocity 
 step that integrates into a displacement mismatch (spurious stress in the layer) and its
 correction is not a projection, so it does work; the exact projection does no work on the
 compatible velocities (the multipliers' work is booked and stays at round-off) and its cost here
-is one sparse triangular solve on the layer (a few hundred unknowns). The price is a layer solve,
-which under MPI needs a distributed (but banded, layer-local) factorisation or CG: TODO.
+is one sparse triangular solve on the layer (a few hundred unknowns). Under MPI the same rows are
+gathered and the factor replicated (:mod:`.distributed`).
 """
 
 from __future__ import annotations
@@ -59,6 +59,26 @@ class VelocityConstraint:
                              options={"SymmetricMode": True})
         self.GfeT_minv = (sp.diags(self.minv_fe) @ self.Gfe.T).tocsr()
 
+    @property
+    def n_rows(self) -> int:
+        """Constraint rows L·(dim + nrot)."""
+        return self.Gfe.shape[0]
+
+    @property
+    def fe_dofs(self) -> np.ndarray:
+        """FE unrolled dofs (int32) that any row touches."""
+        if not hasattr(self, "_fe_dofs"):
+            self._fe_dofs = np.unique(self.Gfe.indices).astype(np.int32)
+        return self._fe_dofs
+
+    def fe_rows(self, a: np.ndarray) -> np.ndarray:
+        """G_FE a for an FE dof vector a (ndof,): the rows' FE part."""
+        return self.Gfe @ a
+
+    def displacement_mismatch(self, u_auto: np.ndarray, u_fe: np.ndarray) -> float:
+        """max |u_i − Σ N_I(x_i) u_I| [m]; ``u_auto`` (L, dim) of the overlap automata."""
+        return float(np.abs(u_auto.ravel() - self.layer.N @ u_fe).max(initial=0.0))
+
     def mca_vector(self, v: np.ndarray, om: np.ndarray) -> np.ndarray:
         """(v_L, ω_L) of the overlap automata flattened like the constraint rows."""
         idx = self.layer.automata
@@ -66,7 +86,7 @@ class VelocityConstraint:
 
     def mismatch(self, z_mca: np.ndarray, v_fe: np.ndarray) -> np.ndarray:
         """g = (v_L, ω_L) − G_FE v_FE, (L·(dim+nrot),) [m/s, rad/s]."""
-        return z_mca - self.Gfe @ v_fe
+        return z_mca - self.fe_rows(v_fe)
 
     def multipliers(self, g: np.ndarray) -> np.ndarray:
         """Impulses μ with S μ = −g; g (rows,) or (rows, k) for k right-hand sides at once

@@ -174,7 +174,7 @@ class MultiRateSolver:
         """What the next opening kicks (FE Δ/2, automata δ/2) add to the constraint rows; it
         depends on the forces only, not on the velocities."""
         c = self.constraint
-        return self._mca_kick() - self.H * (c.Gfe @ self.fe.state.a.x.array)
+        return self._mca_kick() - self.H * c.fe_rows(self.fe.state.a.x.array)
 
     def _carry_open(self, mu: np.ndarray | None = None) -> None:
         """Constraint force of the next opening kicks into both regions' force arrays, from
@@ -193,6 +193,7 @@ class MultiRateSolver:
         fe, mca, c = self.fe, self.mca, self.constraint
         fe.dt, mca.dt = self.dt, self.dt_fine
         fe.initialise()  # free accelerations a(u) at the FE step
+        self._sync_fe()
         mca._forces()  # free forces f(x) (drops the carried constraint force)
         g = c.mismatch(self._mca_z(), fe.state.v.x.array)
         mu = c.multipliers(g)
@@ -201,6 +202,13 @@ class MultiRateSolver:
         fe.correct_velocity(dofs, self._fe_dv(mu)[dofs])
         self._carry_open()
         self.e0 = self.energies()["total"]
+
+    def _sync_fe(self) -> None:
+        """Current ghost values of the FE velocity and acceleration (the FE step updates the
+        owned dofs; the constraint rows of a distributed run read ghosts). Serial: nothing."""
+        if self.fe.model.mesh.comm.size > 1:
+            self.fe.state.v.x.scatter_forward()
+            self.fe.state.a.x.scatter_forward()
 
     # -- the step --------------------------------------------------------------------------
     def step(self, n: int = 1) -> None:
@@ -214,7 +222,7 @@ class MultiRateSolver:
         v_half = fe.state.v.x.array + self.H * fe.state.a.x.array  # FE opening kick (copy)
         dv = np.zeros_like(v_half)  # layer-dof velocity change since the opening kick
         du = np.zeros_like(v_half)  # extra FE displacement of the layer dofs
-        mu_end = np.zeros(c.Gfe.shape[0])
+        mu_end = np.zeros(c.n_rows)
         for j in range(self.k):
             if j > 0:  # closing kick of j−1 (done) + opening kick of j (pending)
                 g = c.mismatch(self._mca_z(), v_half + dv) + self._mca_kick()
@@ -234,6 +242,7 @@ class MultiRateSolver:
         if self.returns == "substep":
             fe.state.u.x.array[dofs] += du[dofs]
         fe.step(1)
+        self._sync_fe()
         extra = dv if self.returns == "substep" else self._fe_dv(mu_end)
         fe.correct_velocity(dofs, extra[dofs])
         g = c.mismatch(self._mca_z(), fe.state.v.x.array)
@@ -250,8 +259,9 @@ class MultiRateSolver:
         """Energy book [J] (2D: J/m) at the FE step time: FE half-step kinetic (Δ/2), MCA
         half-step kinetic (δ/2), FE strain, MCA stored, total."""
         fe = self.fe
-        m, v, a = fe.mass, fe.state.v.x.array, fe.state.a.x.array
-        kin_fe = 0.5 * float(np.sum(m * (v * v - self.H**2 * a * a)))
+        n = self._owned_dofs()
+        m, v, a = fe.mass[:n], fe.state.v.x.array[:n], fe.state.a.x.array[:n]
+        kin_fe = self._fe_sum(0.5 * float(np.sum(m * (v * v - self.H**2 * a * a))))
         u = fe.state.u.x.petsc_vec
         ku = u.duplicate()
         fe.K.mult(u, ku)
@@ -262,22 +272,35 @@ class MultiRateSolver:
         return {"fe_kinetic": kin_fe, "fe_strain": strain, "mca_kinetic": kin_mca,
                 "mca_elastic": el_mca, "total": kin_fe + strain + kin_mca + el_mca}
 
+    def _owned_dofs(self) -> int:
+        """Owned unrolled FE dofs on this rank (they come first in the local arrays)."""
+        dm = self.fe.model.V.dofmap
+        return dm.index_map.size_local * dm.index_map_bs
+
+    def _fe_sum(self, value):
+        """Sum of a per-rank FE quantity (float or array) over the ranks."""
+        comm = self.fe.model.mesh.comm
+        return value if comm.size == 1 else comm.allreduce(value)
+
     def full_step_energy(self) -> float:
         """½ vᵀMv + strain + stored energies [J] with the full-step velocities (no half-step
         correction): the plain measure, O(Δ²) oscillating."""
         fe = self.fe
-        v = fe.state.v.x.array
+        n = self._owned_dofs()
+        v = fe.state.v.x.array[:n]
         e = self.energies()
-        return (0.5 * float(np.sum(fe.mass * v * v)) + e["fe_strain"]
+        return (self._fe_sum(0.5 * float(np.sum(fe.mass[:n] * v * v))) + e["fe_strain"]
                 + self.mca.kinetic_energy(half_step=False) + e["mca_elastic"])
 
     def momentum(self) -> np.ndarray:
         """Linear momentum (dim,) [kg m/s] (2D: per unit thickness) of FE plus automata."""
         fe, mca = self.fe, self.mca
         dim = mca.model.dim
-        p = (fe.mass * fe.state.v.x.array).reshape(-1, dim).sum(axis=0)
-        inv_m, _ = mca.model.inverse_masses()
-        return p + (mca.state.v / inv_m[:, None]).sum(axis=0)
+        n = self._owned_dofs()
+        p = self._fe_sum((fe.mass[:n] * fe.state.v.x.array[:n]).reshape(-1, dim).sum(axis=0))
+        v = mca.snapshot(("v",)).state.v  # the whole region (gathered when distributed)
+        whole_inv_m, _ = mca.whole_model.inverse_masses()
+        return p + (v / whole_inv_m[:, None]).sum(axis=0)
 
     def displacement_mismatch(self) -> float:
         """max |u_i − Σ N_I(x_i) u_I| over the overlap automata [m]."""

@@ -121,15 +121,13 @@ class CoupledSolver:
 
     @property
     def _fe_dofs(self) -> np.ndarray:
-        if not hasattr(self, "_dofs_cache"):
-            self._dofs_cache = np.unique(self.constraint.Gfe.indices).astype(np.int32)
-        return self._dofs_cache
+        return self.constraint.fe_dofs
 
     def _force_mismatch(self) -> np.ndarray:
         """g_f = h G M⁻¹ F: the mismatch the current forces' half kick makes."""
         s, c = self.mca.state, self.constraint
         acc = c.inv_mca * c.mca_vector(s.f, s.trq)
-        return self.h * (acc - c.Gfe @ self.fe.state.a.x.array)
+        return self.h * (acc - c.fe_rows(self.fe.state.a.x.array))
 
     def _force_part(self) -> tuple[np.ndarray, np.ndarray]:
         """(g_f, μ_f): mismatch h G M⁻¹ F of the current forces and the impulse cancelling it."""
@@ -207,7 +205,6 @@ class CoupledSolver:
 
     def displacement_mismatch(self) -> float:
         """max |u_i − Σ N_I(x_i) u_I| over the overlap automata [m]."""
-        idx, N = self.constraint.layer.automata, self.constraint.layer.N
-        m = self.mca
-        u_l = (m.state.x[idx] - np.asarray(m.model.x0)[idx]).ravel()
-        return float(np.abs(u_l - N @ self.fe.state.u.x.array).max(initial=0.0))
+        idx, m = self.constraint.layer.automata, self.mca
+        u_l = m.state.x[idx] - np.asarray(m.model.x0)[idx]
+        return self.constraint.displacement_mismatch(u_l, self.fe.state.u.x.array)

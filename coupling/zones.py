@@ -12,7 +12,10 @@ continuum, a linear ramp across a layer of constant width (a box ring, the ring 
 and a smooth partition of unity in the corners. Nodes on the outer interface belong to both
 kinds of cells and get 1 either way. Automata outside the FE mesh (the pure zone) keep w = 1.
 
-Serial (the facets of both interfaces must be on this rank).
+The interfaces need both cells of each facet on this rank: a distributed coupled run builds
+the zone from the whole mesh loaded on every rank (:func:`mca_fem.coupled_run.build_coupled`);
+:meth:`GroupZone.nodal_alpha` works on a distributed FE model (its value at a node does not
+depend on which cells of the node a rank holds).
 """
 
 from __future__ import annotations

@@ -36,14 +36,16 @@ polycrystal average.
 
 **What is measured** (from the broken pairs: pairs of the initial packing no longer linked,
 each placed at the midpoint of its two automata, and timed at the record, every 10 steps, in
-which it broke):
+which it broke; ``mca_fem.crack``, the same code as the ``crack`` entry of a scene's
+summary.json):
 
 * the crack starts at the notch tip: among the pairs of the first record with a break, one lies
   within 4 r of the tip (50, 25) mm, in every orientation (measured 0.5-3.0 r);
-* the crack direction: per orientation, the median polar angle about the tip of the broken
-  pairs 4-16 mm from it [degrees from +x, positive towards +y]. The reference is
-  60-75 degrees (validation.md). The check is the mean over the six orientations: measured
-  68.3 degrees (spread 14 degrees) with ``--ci``;
+* the crack direction: per orientation, the crack angle of ``mca_fem.crack.crack_report``:
+  the straight line fitted to the crack's path within 16 mm of the tip, measured from the
+  notch line (+x) [degrees, positive towards +y]. The reference is 60-75 degrees
+  (validation.md). The check is the mean over the six orientations (figures in
+  docs/examples.md);
 * the crack speed: the slope of the distance from the tip of the farthest broken pair against
   time, up to 16 mm. It must stay below c_R = 2803 m/s in every orientation (measured
   1200-1600 m/s, about 0.5 c_R). The first breaks come at 28-32 µs.
@@ -67,6 +69,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mca_fem.crack import BreakTimes
 from mca_fem.materials import Material
 from mca_fem.mca.response import Fracture
 
@@ -75,7 +78,7 @@ TIP = (0.05, 0.025)  # notch tip [m]
 IMPACT_SPEED, RAMP, END_TIME = 16.5, 1e-6, 90e-6  # [m/s], [s], [s]
 G_C, C_HEX = 2.2e4, 0.93  # fracture energy [J/m^2], G_c rule constant of the hex packing [-]
 #: crack-direction quadrant [deg] (validation.md), distances from the tip [m] for the angle
-ANGLE_BAND, ANGLE_RANGE = (60.0, 75.0), (4e-3, 16e-3)
+ANGLE_BAND, ANGLE_FIT = (60.0, 75.0), 16e-3
 C_RAYLEIGH = 2803.0  # [m/s] of the steel (validation.md)
 START_RADII = 4.0  # the first broken pairs include one within this many radii of the tip
 #: lattice orientations [deg]: one period of the hexagonal lattice (its rows repeat every 60°)
@@ -123,55 +126,37 @@ def build(radius: float, out: Path, rotation_deg: float = 0.0):
     return solver, impact
 
 
-class BrokenPairs:
-    """Break time [s] of every pair of the initial packing (NaN while linked), updated from the
-    slot states with numpy at each record."""
+def crack_figures(model, t_break: np.ndarray, radius: float) -> dict:
+    """Start, direction and speed of the crack from the broken pairs timed in ``t_break`` (P,)
+    [s] (NaN: linked) of ``model.bonds`` (module docstring). The start and the direction are
+    those of :func:`mca_fem.crack.crack_report` (of the crack that reaches the notch tip, else
+    the largest); the speed is fitted here."""
+    from mca_fem.crack import crack_report
 
-    def __init__(self, solver):
-        from mca_fem.mca import params
-
-        self.linked = params.LINKED
-        self.n = solver.model.n
-        b = np.sort(solver.model.bonds, axis=1)
-        self.keys = b[:, 0].astype(np.int64) * self.n + b[:, 1]
-        self.midpoints = 0.5 * (solver.model.x0[b[:, 0]] + solver.model.x0[b[:, 1]])
-        self.t_break = np.full(b.shape[0], np.nan)
-
-    def update(self, solver) -> None:
-        s, cap = solver.state, solver.model.capacity
-        rows = np.repeat(np.arange(self.n, dtype=np.int64), cap)
-        keep = s.st == self.linked
-        i, j = rows[keep], s.nbr[keep].astype(np.int64)
-        linked = np.minimum(i, j) * self.n + np.maximum(i, j)
-        broken = ~np.isin(self.keys, linked) & np.isnan(self.t_break)
-        self.t_break[broken] = s.t
-
-
-def crack_figures(pairs: BrokenPairs, radius: float) -> dict:
-    """Start, direction and speed of the crack from the broken pairs (module docstring)."""
-    done = ~np.isnan(pairs.t_break)
+    done = ~np.isnan(t_break)
     if not done.any():
         return {"broken_pairs": 0}
-    t, p = pairs.t_break[done], pairs.midpoints[done]
-    rel = p - np.asarray(TIP)
-    dist = np.linalg.norm(rel, axis=1)
+    rep = crack_report(model.x0, model.bonds, done, radius, TIP, (1.0, 0.0), t_break=t_break,
+                       fit_radii=ANGLE_FIT / radius, start_radii=START_RADII)
+    crack = rep["notch_crack"] or rep["main"]
+    b = model.bonds[done]
+    t, p = t_break[done], 0.5 * (model.x0[b[:, 0]] + model.x0[b[:, 1]])
+    dist = np.linalg.norm(p - np.asarray(TIP), axis=1)
     first = t == t.min()
-    angle = np.degrees(np.arctan2(rel[:, 1], rel[:, 0]))
-    ring = (dist >= ANGLE_RANGE[0]) & (dist <= ANGLE_RANGE[1])
     order = np.argsort(t, kind="stable")
     reach = np.maximum.accumulate(dist[order])  # crack length against time
-    near = reach <= ANGLE_RANGE[1]
+    near = reach <= ANGLE_FIT
     speed = float("nan")
     if near.sum() >= 2 and np.ptp(t[order][near]) > 0:
         speed = float(np.polyfit(t[order][near], reach[near], 1)[0])
+    angle = crack["angle_deg"]
     return {"broken_pairs": int(done.sum()), "t_first_s": float(t.min()),
             "first_pairs": int(first.sum()),
             "first_min_distance_over_r": float(dist[first].min() / radius),
             "first_max_distance_over_r": float(dist[first].max() / radius),
-            "pairs_for_angle": int(ring.sum()),
-            "angle_deg": float(np.median(angle[ring])) if ring.any() else float("nan"),
-            "angle_iqr_deg": [float(v) for v in np.percentile(angle[ring], [25, 75])]
-            if ring.any() else [],
+            "from_notch": crack["from_notch"], "angle_fit_points": crack["angle_fit_points"],
+            "angle_deg": float("nan") if angle is None else angle,
+            "crack_length_m": crack["length_m"],
             "crack_speed_m_per_s": speed, "reach_m": float(dist.max())}
 
 
@@ -187,7 +172,7 @@ def run_orientation(radius: float, rotation_deg: float, out: Path, frames: int =
     t0 = time.perf_counter()
     solver, impact = build(radius, out, rotation_deg)
     setup = time.perf_counter() - t0
-    pairs = BrokenPairs(solver)
+    times = BreakTimes(solver)
     log, series = EnergyLog(out / "energy.csv"), AutomataSeries(out, "automata")
     every = 10
     frame_every = max(1, int(END_TIME / solver.dt / every) // frames)
@@ -195,7 +180,7 @@ def run_orientation(radius: float, rotation_deg: float, out: Path, frames: int =
 
     def record(s) -> None:
         log.record(s)
-        pairs.update(s)
+        times.update(s)
         checks[0] += 1
         if checks[0] % frame_every == 0:
             series.write(s)
@@ -206,7 +191,7 @@ def run_orientation(radius: float, rotation_deg: float, out: Path, frames: int =
     solver.run(END_TIME, check_every=every, on_check=record)
     wall = time.perf_counter() - wall0
     log.write()
-    figs = crack_figures(pairs, radius)
+    figs = crack_figures(solver.model, times.t_break, radius)
     model, book = solver.model, solver.energies()
     residual = book["residual"] / max(abs(book["boundary"]), 1e-300)
     plot_damage(solver.state.x, solver.damage(), model.rad, out / "damage.png",
@@ -216,8 +201,10 @@ def run_orientation(radius: float, rotation_deg: float, out: Path, frames: int =
                          f"{figs['broken_pairs']} broken pairs, crack direction "
                          f"{figs.get('angle_deg', float('nan')):.1f}°")
     plot_energy(log.as_arrays(), out / "energy.png", title="Kalthoff-Winkler: energy balance")
-    done = ~np.isnan(pairs.t_break)
-    rows = np.column_stack([pairs.t_break[done], pairs.midpoints[done]])
+    done = ~np.isnan(times.t_break)
+    b = model.bonds[done]
+    mid = 0.5 * (model.x0[b[:, 0]] + model.x0[b[:, 1]])
+    rows = np.column_stack([times.t_break[done], mid])
     np.savetxt(out / "crack.csv", rows[np.argsort(rows[:, 0], kind="stable")], delimiter=",",
                header="t_break_s,x_m,y_m", comments="")
     facts = {"rotation_deg": rotation_deg, "automata": model.n, "steps": solver.state.step,

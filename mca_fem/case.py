@@ -14,7 +14,7 @@ from pathlib import Path
 
 from mca_fem.materials import Material
 from mca_fem.mca.response import Fracture
-from mca_fem.scene import (FlatPunch, Load, MCASettings, MeshBuilder, Output, Projectile,
+from mca_fem.scene import (FlatPunch, Load, MCASettings, MeshBuilder, Notch, Output, Projectile,
                            RigidBall, Scene,
                            Support)
 
@@ -33,7 +33,7 @@ SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
     "": {"name": (STR, False), "end_time": (NUM, True), "geometry": (TABLE, True),
          "materials": (TABLE, True), "mca": (TABLE, True), "supports": ("list", False),
          "loads": ("list", False), "impactors": ("list", False), "projectiles": ("list", False),
-         "output": (TABLE, False)},
+         "output": (TABLE, False), "notch": (TABLE, False)},
     "geometry": {"builder": (STR, False), "args": (TABLE, False), "path": (STR, False)},
     "material": {"E": (NUM, True), "nu": (NUM, True), "rho": (NUM, True), "name": (STR, False),
                  "yield_stress": (NUM, False), "hardening": (NUM, False),
@@ -56,6 +56,7 @@ SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
     "projectile": {"name": (STR, False), "center": (VEC, True), "radius": (NUM, True),
                    "velocity": (VEC, True), "material": (TABLE, True)},
     "output": {"frames": (INT, False), "energy_every": (INT, False), "progress": (BOOL, False)},
+    "notch": {"name": (STR, False), "tip": (VEC, True), "direction": (VEC, True)},
 }
 
 
@@ -171,9 +172,13 @@ def parse_case(text: str, source: str = "<case>", base: Path | None = None) -> S
         projs.append(_build(source, f"projectiles[{k}]", lambda t=t: Projectile(**t)))
     out = _check(source, "output", data.get("output", {}), "output")
     out_rec = _build(source, "output", lambda: Output(**out))
+    notch = None
+    if "notch" in data:
+        nt = {"name": "notch", **_check(source, "notch", data["notch"], "notch")}
+        notch = _build(source, "notch", lambda: Notch(**nt))
     return _build(source, "scene", lambda: Scene(
         geometry, mats, mca_rec, data["end_time"], sups, loads, imps, out_rec,
-        data.get("name", Path(source).stem if source != "<case>" else "scene"), projs))
+        data.get("name", Path(source).stem if source != "<case>" else "scene"), projs, notch))
 
 
 def load_case(path: str | Path) -> Scene:
@@ -277,6 +282,10 @@ def dump_case(scene: Scene) -> str:
         lines += _table("[[projectiles]]", {"name": p.name, "center": list(p.center),
                                             "radius": p.radius, "velocity": list(p.velocity),
                                             "material": _material_table(p.material)})
+    if scene.notch is not None:
+        n = scene.notch
+        lines += _table("[notch]", {"name": n.name, "tip": list(n.tip),
+                                    "direction": list(n.direction)})
     o = scene.output
     lines += _table("[output]", {"frames": o.frames, "energy_every": o.energy_every,
                                  "progress": o.progress})

@@ -127,50 +127,140 @@ def _fe_bcs(scene, geo_fe):
     return [r for r in _fem_records(scene) if r.group in present]
 
 
-def build_coupled(scene, geo, checkpoint_dir: Path) -> CoupledScene:
-    """Build the coupled solver of ``scene`` on its loaded whole-scene ``geo``."""
+def build_coupled(scene, geo, checkpoint_dir: Path, geo_whole=None) -> CoupledScene:
+    """Build the coupled solver of ``scene`` on its loaded whole-scene ``geo`` (distributed
+    under MPI). ``geo_whole``: the whole mesh on this rank (COMM_SELF) for the automata set-up
+    of a distributed run (default ``geo``: serial)."""
     from mca_fem.coupling.layer import locate_cells
-    from mca_fem.coupling.multirate import MultiRateSolver
     from mca_fem.coupling.zones import GroupZone
     from mca_fem.fem import ElasticModel, ExplicitSolver
     from mca_fem.fem.geometry import restrict
-    from mca_fem.mca.solver import MCASolver
-    from mca_fem.run import _apply_impactors, _apply_loads, _apply_supports, body_model
+    from mca_fem.run import body_model
 
     c = scene.mca
+    geo_w = geo if geo_whole is None else geo_whole
     if c.zone is None:
         raise ValueError("mode 'coupled' needs mca.zone: the cell group of the MCA zone (and "
                          f"mca.layer, default 'handshake', around it); the mesh has "
                          f"{geo.describe_groups()}")
-    zone = GroupZone.create(geo, c.zone, c.layer)
-    layer_h = _cell_size(geo, c.layer)
+    zone = GroupZone.create(geo_w, c.zone, c.layer)
+    layer_h = _cell_size(geo_w, c.layer)
     _check_sizes(scene, zone, layer_h)
     cells = sorted(n for n, (d, _) in geo.groups.items() if d == geo.dim)
     fe_names = [n for n in cells if n != c.zone]
     fe_mat = _fe_material(scene, fe_names)
     geo_fe = restrict(geo, fe_names)
+    geo_fe_w = geo_fe if geo_w is geo else restrict(geo_w, fe_names)
     layer_mat = scene.materials[c.layer]
     if not c.layer_breakable:
         layer_mat = layer_mat.with_(strength=None)
-    model, n_body, proj = body_model(scene, geo, [c.zone, c.layer],
+    model, n_body, proj = body_model(scene, geo_w, [c.zone, c.layer],
                                      {c.zone: scene.materials[c.zone], c.layer: layer_mat})
-    mca = MCASolver(model, safety=c.safety, checkpoint_dir=checkpoint_dir)
-    proj.set_velocities(mca.state.v)
-    overlap = locate_cells(geo_fe.mesh, np.asarray(model.x0)) >= 0
-    taken = overlap.copy()  # tied to the FE: no condition of their own
-    groups = _apply_supports(mca, scene, geo, c.band, taken, n_body, optional=True)
-
-    def outside_fe(pts):
-        return locate_cells(geo_fe.mesh, pts) < 0
-
-    load_groups, totals = _apply_loads(mca, scene, geo, c.band, taken, n_body, outside_fe)
-    groups.update(load_groups)
-    _apply_impactors(mca, scene)
+    overlap = locate_cells(geo_fe_w.mesh, np.asarray(model.x0)) >= 0
     fe = ExplicitSolver(ElasticModel.create(geo_fe, fe_mat), _fe_bcs(scene, geo_fe),
                         safety=c.safety)
+    parts = (scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_body, fe, checkpoint_dir)
+    if geo.comm.size == 1:
+        coupler, groups, totals = _serial_coupler(*parts)
+    else:
+        coupler, groups, totals = _distributed_coupler(*parts, geo)
+    return CoupledScene(coupler, geo_fe, zone, groups, totals, proj, n_body, layer_h)
+
+
+def _conditions(mca, scene, geo_w, geo_fe_w, overlap, n_body):
+    """Supports, loads and impactors on the automata (those tied to the FE take none)."""
+    from mca_fem.coupling.layer import locate_cells
+    from mca_fem.run import _apply_impactors, _apply_loads, _apply_supports
+
+    band = scene.mca.band
+    taken = overlap.copy()  # tied to the FE: no condition of their own
+    groups = _apply_supports(mca, scene, geo_w, band, taken, n_body, optional=True)
+
+    def outside_fe(pts):
+        return locate_cells(geo_fe_w.mesh, pts) < 0
+
+    load_groups, totals = _apply_loads(mca, scene, geo_w, band, taken, n_body, outside_fe)
+    groups.update(load_groups)
+    _apply_impactors(mca, scene)
+    return groups, totals
+
+
+def _serial_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_body, fe,
+                    checkpoint_dir):
+    from mca_fem.coupling.multirate import MultiRateSolver
+    from mca_fem.mca.solver import MCASolver
+
+    c = scene.mca
+    mca = MCASolver(model, safety=c.safety, checkpoint_dir=checkpoint_dir)
+    proj.set_velocities(mca.state.v)
+    groups, totals = _conditions(mca, scene, geo_w, geo_fe_w, overlap, n_body)
     k, dt = subcycling(fe.dt_crit, mca.dt_crit, c.safety)
     coupler = MultiRateSolver.create(fe, mca, zone, k=k, dt=dt, safety=c.safety)
-    return CoupledScene(coupler, geo_fe, zone, groups, totals, proj, n_body, layer_h)
+    return coupler, groups, totals
+
+
+def _distributed_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_body, fe,
+                         checkpoint_dir, geo):
+    """The coupled solver with the automata distributed by the rank owning their cell of the
+    distributed mesh ``geo`` (:mod:`mca_fem.coupling.distributed`): the same steps, weights and
+    constraint rows as a serial run. The weights are computed on the whole mesh (every rank),
+    put into the whole model before it is distributed."""
+    from types import SimpleNamespace
+
+    import dolfinx.fem as dfem
+
+    from mca_fem.coupling.distributed import DistributedConstraint, cell_owners
+    from mca_fem.coupling.layer import compute_weights
+    from mca_fem.coupling.multirate import MultiRateSolver
+    from mca_fem.coupling.stepper import CoupledSolver
+    from mca_fem.mca.parallel import ParallelMCASolver
+    from mca_fem.mca.solver import model_critical_time_step
+    from mca_fem.mca.state import initial_state
+
+    c, comm = scene.mca, geo.comm
+    dt_crit_mca = model_critical_time_step(model)  # unweighted, as the serial run's
+    k, dt = subcycling(fe.dt_crit, dt_crit_mca, c.safety)
+    whole_fe = SimpleNamespace(alpha=dfem.Function(dfem.functionspace(geo_fe_w.mesh,
+                                                                       ("Lagrange", 1))),
+                               geometry=geo_fe_w, mesh=geo_fe_w.mesh)
+    state = initial_state(model)
+    weights = compute_weights(whole_fe, model, state, zone)
+    model.wi, model.wm = weights.wi.copy(), weights.wm.copy()
+    state.wp[:] = weights.wp
+    proj.set_velocities(state.v)
+    owner = cell_owners(geo.mesh, np.asarray(model.x0))
+    owner[owner < 0] = 0  # outside the mesh (projectiles): rank 0
+    counts = np.bincount(owner, minlength=comm.size)
+    if counts.min() == 0:
+        raise ValueError(
+            f"mode 'coupled' on {comm.size} MPI ranks: rank(s) "
+            f"{np.flatnonzero(counts == 0).tolist()} own no cell of the MCA zone "
+            f"{c.zone!r} or its layer {c.layer!r} (automata per rank {counts.tolist()}); the "
+            f"automata go with the FE cell they sit in. Use fewer ranks or a larger zone")
+    mca = ParallelMCASolver(model, comm, dt=dt / k, safety=c.safety, allow_unsafe=True,
+                            checkpoint_dir=checkpoint_dir, owner=owner, state=state)
+    mca.allow_unsafe = False
+    mca._dt_crit_g = dt_crit_mca  # noqa: SLF001  (the unweighted limit, as reported serially)
+    groups, totals = _conditions(mca, scene, geo_w, geo_fe_w, overlap, n_body)
+    fe.dt = dt / k
+    fe.model.alpha.x.array[:] = zone.nodal_alpha(fe.model)
+    fe.model.alpha.x.scatter_forward()
+    unsafe, fe.allow_unsafe = fe.allow_unsafe, True
+    try:
+        fe.reassemble()
+    finally:
+        fe.allow_unsafe = unsafe
+    inv_m, inv_j = model.inverse_masses()
+    kinematic = mca.gather(mca._constrained.astype(float)) > 0.5  # noqa: SLF001
+    minv = np.where(fe.mass > 0, 1.0 / np.where(fe.mass > 0, fe.mass, 1.0), 0.0)
+    minv[fe.constrained_dofs] = 0.0
+    con = DistributedConstraint(fe.model, mca, overlap, np.where(kinematic, 0.0, inv_m),
+                                np.where(kinematic, 0.0, inv_j), minv, model.dim)
+    cs = CoupledSolver(fe, mca, weights, con, dt / k, record=False)
+    cs.initialise()
+    coupler = MultiRateSolver(cs, k, dt)
+    coupler.initialise()
+    return coupler, groups, totals
 
 
 def subcycling(dt_crit_fe: float, dt_crit_mca: float, safety: float) -> tuple[int, float]:
@@ -191,12 +281,16 @@ def coupled_book(cs: CoupledScene, initial: float | None) -> dict[str, float]:
     e = cp.energies()
     m = cs.mca.energies()
     fe = cs.fe.energies
+    # the FE's load work up to t_n, the time of the coupled measure (not its half step)
+    shift = cs.fe.half_step_external_work(cp.H)
+    if initial is None:
+        cs.load_shift0 = shift
+    external = fe.external_work + shift - getattr(cs, "load_shift0", 0.0)
     book = {"kinetic": e["fe_kinetic"] + e["mca_kinetic"],
             "elastic": e["fe_strain"] + e["mca_elastic"],
             "plastic": m["plastic"], "friction": m["friction"], "broken": m["broken"],
             "clipped": m["clipped"], "absorbed": m["absorbed"] + fe.absorbed,
-            "boundary": m["boundary"] + fe.support_work, "external": m["external"]
-            + fe.external_work}
+            "boundary": m["boundary"] + fe.support_work, "external": m["external"] + external}
     book["initial"] = book["kinetic"] + book["elastic"] if initial is None else initial
     book["residual"] = (book["kinetic"] + book["elastic"] + book["plastic"] + book["friction"]
                         + book["broken"] + book["clipped"] + book["absorbed"]
@@ -208,7 +302,8 @@ def _layer_cracks(cs: CoupledScene) -> int:
     """Broken initial bonds with an end on an overlap automaton."""
     from mca_fem.mca import params as P
 
-    s, model = cs.mca.state, cs.mca.model
+    view = cs.mca.snapshot(("st", "nbr"))  # the whole region (gathered when distributed)
+    s, model = view.state, view.model
     overlap = cs.coupler.coupled.weights.overlap
     b = model.bonds
     touch = overlap[b[:, 0]] | overlap[b[:, 1]]
@@ -232,12 +327,22 @@ class _Unstable(Exception):
 
 
 def _finite(cs: CoupledScene) -> bool:
+    """Finite positions, velocities and FE displacements on every rank (collective)."""
+    from mca_fem.run import _any_rank
+
     s = cs.mca.state
-    return bool(np.isfinite(s.x).all() and np.isfinite(s.v).all()
-                and np.isfinite(cs.fe.state.u.x.array).all())
+    ok = bool(np.isfinite(s.x).all() and np.isfinite(s.v).all()
+              and np.isfinite(cs.fe.state.u.x.array).all())
+    return not _any_rank(not ok)
 
 
 COUPLER_FILE = "coupler.npz"
+
+
+def coupler_file(comm) -> str:
+    """The coupler part of a checkpoint: ``coupler.npz``, one per rank under MPI (the FE
+    acceleration it holds is the rank's local array)."""
+    return COUPLER_FILE if comm.size == 1 else f"coupler.rank{comm.rank}-of-{comm.size}.npz"
 
 
 def _save_checkpoint(cs: CoupledScene, out: Path, stem: str) -> str:
@@ -250,10 +355,12 @@ def _save_checkpoint(cs: CoupledScene, out: Path, stem: str) -> str:
 
     folder = out / stem
     folder.mkdir(parents=True, exist_ok=True)
+    cs.fe.model.mesh.comm.Barrier()  # the folder exists before any rank writes into it
     cs.mca.save(folder / "automata.npz")
     save_checkpoint(cs.fe, folder / "fe")
     cp = cs.coupler
-    with atomic_path(folder / COUPLER_FILE) as tmp, open(tmp, "wb") as fh:
+    with atomic_path(folder / coupler_file(cs.fe.model.mesh.comm)) as tmp, \
+            open(tmp, "wb") as fh:
         np.savez(fh, a=cs.fe.state.a.x.array, step_count=cp.step_count,
                  mismatch_drift=cp.mismatch_drift)
     return str(folder)
@@ -265,11 +372,22 @@ def _fe_picture_arrays(cs: CoupledScene):
 
     model = cs.fe.model
     V = model.V
+    cs.fe.state.u.x.scatter_forward()  # the ghost nodes' displacements (MPI)
     x = V.tabulate_dof_coordinates()[:, :2]
     tri = V.dofmap.list
     u = cs.fe.state.u.x.array.reshape(-1, 2)
     mat = model.material
-    return x, tri, cell_von_mises_2d(x, tri, u, mat.E, mat.nu)
+    vm = cell_von_mises_2d(x, tri, u, mat.E, mat.nu)
+    comm = model.mesh.comm
+    if comm.size == 1:
+        return x, tri, vm
+    parts = comm.gather((x, tri, vm), root=0)  # rank 0 draws the picture
+    if comm.rank != 0:
+        return None
+    offsets = np.cumsum([0] + [p[0].shape[0] for p in parts[:-1]])
+    return (np.concatenate([p[0] for p in parts]),
+            np.concatenate([p[1] + o for p, o in zip(parts, offsets)]),
+            np.concatenate([p[2] for p in parts]))
 
 
 def _simulate(cs: CoupledScene, scene, out: Path, log, series, fields, loads, fe_loads,
@@ -291,7 +409,7 @@ def _simulate(cs: CoupledScene, scene, out: Path, log, series, fields, loads, fe
              "max_residual_over_input": previous.get("max_residual_over_input", 0.0),
              "clean": True}
     step = step0 = cp.step_count  # 0, or the restored count of a continued run
-    stopper = control.stopper(step0)
+    stopper = control.stopper(step0, cs.fe.model.mesh.comm)
 
     def record():
         nonlocal book
@@ -306,7 +424,7 @@ def _simulate(cs: CoupledScene, scene, out: Path, log, series, fields, loads, fe
 
     if resume is None:
         record()
-        series.write(cs.mca)
+        series.write(cs.mca.snapshot())
         fields.write(cs.fe.state.t)
     wall0 = time.perf_counter()
     with RunProgress(scene.end_time, scene.output.progress, f"{scene.name} (coupled)") as bar, \
@@ -330,7 +448,7 @@ def _simulate(cs: CoupledScene, scene, out: Path, log, series, fields, loads, fe
                                   LayerCrackWarning, stacklevel=2)
                 facts["layer_cracks"] = cracks
                 if step % frame_every < k or step >= n_steps:
-                    series.write(cs.mca)
+                    series.write(cs.mca.snapshot())
                     fields.write(cs.fe.state.t)
                     log.write()
                 rate = (step - step0) * cp.k / max(time.perf_counter() - wall0, 1e-9)
@@ -381,20 +499,30 @@ def run_coupled(scene, geo, out: Path, t0: float, control=None):
     from mca_fem.io.automata import AutomataSeries
     from mca_fem.io.energy import EnergyLog
     from mca_fem.io.plots import plot_coupled, plot_energy
-    from mca_fem.run import (PROGRAM, SUMMARY, Result, _FemLoads,
-                             _plot_load_displacement, _restart_fields, _RunControl,
-                             damaged_area, projectile_summary, relative_residual)
+    from mca_fem.io.ranks import is_root
+    from mca_fem.run import (PROGRAM, SUMMARY, Result, _any_rank, _FemLoads,
+                             _plot_load_displacement, _ranks_entry, _restart_fields,
+                             _RunControl, damaged_area, projectile_summary, relative_residual)
 
     control = control or _RunControl()
     resume = control.resume
+    root = is_root()
+    geo_whole = None
+    if geo.comm.size > 1:  # the automata are set up from the whole mesh on every rank
+        from mpi4py import MPI
+
+        from mca_fem.fem.geometry import load
+
+        geo_whole = load(scene.geometry, MPI.COMM_SELF)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        cs = build_coupled(scene, geo, out)
+        cs = build_coupled(scene, geo, out, geo_whole)
         setup_s = time.perf_counter() - t0
         initial = coupled_book(cs, None)["initial"]  # of the state at t = 0
         dim = geo.dim
         unit_e, unit_f = ("J/m", "N/m") if dim == 2 else ("J", "N")
-        log, series = EnergyLog(out / "energy.csv"), AutomataSeries(out, "automata")
+        log = EnergyLog(out / "energy.csv", root)
+        series = AutomataSeries(out, "automata", root)
         loads = _LoadLog(cs.mca, scene, cs.groups, cs.totals, cs.projectiles)
         fe_loads = _FemLoads(cs.fe, scene, present=set(cs.geo_fe.groups))
         if resume is not None:  # the state, records and frames of the stopped run
@@ -407,27 +535,34 @@ def run_coupled(scene, geo, out: Path, t0: float, control=None):
     if resume is not None:  # the stopped run's warnings first, each once
         old = list(resume.summary.get("warnings", []))
         messages = old + [m for m in messages if m not in old]
-    for w in caught:  # shown to the user once, after the progress bar
+    for w in caught if root else ():  # shown to the user once, after the progress bar
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     merged = _MergedLoads(loads, fe_loads)
     merged.write(out / "loads.csv")
-    mca, cp = cs.mca, cs.coupler
-    book = facts["book"]
+    cp, book = cs.coupler, facts["book"]
+    nb = broken_pairs(cs.mca)
+    has_contacts = _any_rank(cs.mca._has_contacts)  # noqa: SLF001
+    mismatch = cp.displacement_mismatch()
+    picture = _fe_picture_arrays(cs) if dim == 2 else None
+    mca = cs.mca.snapshot()  # the whole region, serial-shaped (gathered when distributed)
     frag = mca.fragments()
-    nb, sizes = broken_pairs(mca), [int(v) for v in np.bincount(frag)]
-    if dim == 2:
-        x, tri, vm = _fe_picture_arrays(cs)
+    sizes = [int(v) for v in np.bincount(frag)]
+    ld = None
+    if root and dim == 2:
+        x, tri, vm = picture
         plot_coupled(x, tri, vm, mca.state.x, mca.damage(), mca.model.rad, out / "damage.png",
                      title=f"{scene.name} (coupled): t = {mca.state.t * 1e6:.2f} µs",
                      subtitle=f"{mca.model.n} automata, {cs.fe.model.V.dofmap.index_map.size_global}"
                               f" FE nodes, {nb} broken pairs, {len(sizes)} fragment(s), "
                               f"status {facts['status']}")
-    plot_energy(log.as_arrays(), out / "energy.png", energy_unit=unit_e,
-                title=f"{scene.name} (coupled): energy balance")
     arrays = merged.arrays()
     moving = [s.boundary for s in scene.supports if s.kind == "velocity"
               and f"{s.boundary}_disp_x" in arrays] + [i.name for i in scene.impactors]
-    ld = _plot_load_displacement(arrays, moving, dim, out / "load_displacement.png", unit_f)
+    if root:
+        plot_energy(log.as_arrays(), out / "energy.png", energy_unit=unit_e,
+                    title=f"{scene.name} (coupled): energy balance")
+        ld = _plot_load_displacement(arrays, moving, dim, out / "load_displacement.png",
+                                     unit_f)
     summary = {
         "program": PROGRAM, "scene": scene.name, "mode": "coupled", "status": facts["status"],
         "message": facts["message"], "checkpoint": facts["checkpoint"], "dim": dim,
@@ -448,18 +583,21 @@ def run_coupled(scene, geo, out: Path, t0: float, control=None):
         "residual_over_input": relative_residual(book),
         "max_residual_over_input": facts["max_residual_over_input"],
         "velocity_mismatch_max": cp.mismatch_drift,
-        "displacement_mismatch_m": cp.displacement_mismatch(),
+        "displacement_mismatch_m": mismatch,
         "broken_pairs": nb, "layer_broken_pairs": facts["layer_cracks"],
         "fragments": int(np.unique(frag[: cs.n_body]).size),  # of the body (not projectiles)
         "fragment_sizes": sorted(sizes)[::-1][:20],
         "damaged_area": damaged_area(mca, cs.n_body),
         "crack_surface": nb * mca.model.packing.contact_area,
+        "crack": scene.crack_summary(mca, cs.n_body),
         "projectiles": projectile_summary(cs.projectiles, mca),
-        "warnings": messages, "load_displacement_png": ld is not None,
+        "warnings": messages, "load_displacement_png": _any_rank(ld is not None),
         "fields": ([] if resume is None else resume.fields) + [p.name for p in fields.paths],
         "vtu_frames": len(series.entries),
-        **_restart_fields(facts, control, has_contacts=bool(mca._has_contacts)),  # noqa: SLF001
+        "ranks": _ranks_entry(),
+        **_restart_fields(facts, control, has_contacts=has_contacts),
     }
-    atomic_write_text(out / SUMMARY, json.dumps(summary, indent=2) + "\n")
+    if root:
+        atomic_write_text(out / SUMMARY, json.dumps(summary, indent=2) + "\n")
     return Result(facts["status"], summary, out, cs, arrays, cs.groups)
 

@@ -118,12 +118,12 @@ class Resume:
     def coupled(self, cs, log, series, loads, fe_loads) -> None:
         """Restore a :class:`mca_fem.coupled_run.CoupledScene`: automata, FE region, the
         multi-rate solver's carried FE constraint force and counters; and the records."""
-        from mca_fem.coupled_run import COUPLER_FILE
+        from mca_fem.coupled_run import coupler_file
         from mca_fem.fem.output import load_checkpoint
 
         self._restore_automata(cs.mca, self.checkpoint / "automata.npz")
         load_checkpoint(cs.fe, self.checkpoint / "fe")
-        path = self.checkpoint / COUPLER_FILE
+        path = self.checkpoint / coupler_file(cs.fe.model.mesh.comm)
         if not path.is_file():
             raise RestartError(f"{path} is missing: the coupled checkpoint is incomplete")
         a = cs.fe.state.a.x.array
@@ -172,7 +172,9 @@ class Resume:
         series.entries = [(t, p.name) for t, p in read_pvd(series.pvd_path)]
 
     def _commit(self) -> None:
-        if self.scene_text is not None:
+        from mca_fem.io.ranks import is_root
+
+        if self.scene_text is not None and is_root():
             from mca_fem.io.atomic import atomic_write_text
             from mca_fem.run import SCENE_FILE
 
@@ -224,9 +226,31 @@ def check_restartable(folder: str | Path) -> tuple[dict, Path]:
     if not (folder / SCENE_FILE).is_file():
         raise RestartError(f"{folder / SCENE_FILE} is missing: the scene cannot be rebuilt")
     checkpoint = folder / str(info.get("checkpoint", ""))
-    if not info.get("checkpoint") or not checkpoint.exists():
+    ranks = int(summary.get("ranks", 1))
+    if not info.get("checkpoint") or not _checkpoint_exists(checkpoint, ranks):
         raise RestartError(f"{folder}: the checkpoint {info.get('checkpoint')!r} is missing")
+    from mca_fem.io.ranks import world
+
+    if world().size != ranks:
+        raise RestartError(f"{folder}: the run used {ranks} MPI rank(s), this restart has "
+                           f"{world().size}; its checkpoint holds one part per rank: restart it "
+                           f"with {'mpiexec -n ' + str(ranks) + ' ' if ranks > 1 else ''}"
+                           f"mca-fem restart (bit for bit on the same rank count)")
     return summary, checkpoint
+
+
+def _rank_file(path: Path, rank: int, size: int) -> Path:
+    """The part of rank ``rank`` of an automata checkpoint written on ``size`` ranks
+    (:meth:`mca_fem.mca.parallel.ParallelMCASolver.save`)."""
+    stem = path.name[:-4] if path.name.endswith(".npz") else path.name
+    return path.with_name(f"{stem}.rank{rank}-of-{size}.npz")
+
+
+def _checkpoint_exists(checkpoint: Path, ranks: int) -> bool:
+    """A file or folder checkpoint, or (an mca-mode run on several ranks) its parts."""
+    if checkpoint.exists():
+        return True
+    return ranks > 1 and all(_rank_file(checkpoint, r, ranks).is_file() for r in range(ranks))
 
 
 # --------------------------------------------------------------------------- restart
@@ -252,9 +276,6 @@ def restart(folder: str | Path, *, progress: bool | None = None, end_time: float
     folder = Path(folder)
     summary, checkpoint = check_restartable(folder)
     stop = _checked_stop(stop_after_steps)
-    from mca_fem.run import check_ranks
-
-    check_ranks(summary["mode"])  # the same refusal as the first run's
     scene = load_case(folder / SCENE_FILE)
     text = None
     if end_time is not None:
@@ -268,8 +289,13 @@ def restart(folder: str | Path, *, progress: bool | None = None, end_time: float
     resume = Resume(folder, summary, checkpoint, int(summary.get("restarts", 0)) + 1, text)
     res = _execute(scene, summary["mode"], folder, progress, _RunControl(stop, "", resume))
     if res.status == "completed":  # the checkpoint it started from is stale now
+        from mca_fem.io.ranks import world
+
+        comm = world()
         if checkpoint.is_dir():  # (every rank of an MPI run may get here)
             shutil.rmtree(checkpoint, ignore_errors=True)
+        elif comm.size > 1:  # each rank its own part
+            _rank_file(checkpoint, comm.rank, comm.size).unlink(missing_ok=True)
         else:
             checkpoint.unlink(missing_ok=True)
     return res
@@ -292,9 +318,10 @@ def add_arguments(parser) -> None:
 def main(args) -> int:
     """Run ``mca-fem restart``; exit code 0 (completed), 1 (stopped early again), 2 (refused)."""
     from mca_fem.case import CaseError
+    from mca_fem.io.ranks import say
 
     if args.threads < 1:
-        print(f"{PROGRAM}: --threads must be >= 1, got {args.threads}", file=sys.stderr)
+        say(f"{PROGRAM}: --threads must be >= 1, got {args.threads}", file=sys.stderr)
         return 2
     try:
         check_restartable(args.dir)  # refuse before importing the kernels
@@ -304,13 +331,13 @@ def main(args) -> int:
         res = restart(args.dir, progress=False if args.no_progress else None,
                       end_time=args.end_time)
     except (CaseError, ValueError, FileExistsError, NotImplementedError) as err:
-        print(f"{PROGRAM}: {err}", file=sys.stderr)
+        say(f"{PROGRAM}: {err}", file=sys.stderr)
         return 2
     s = res.summary
-    print(f"{s['status']} (restart {s['restarts']}): {s['steps']} steps to t = "
+    say(f"{s['status']} (restart {s['restarts']}): {s['steps']} steps to t = "
           f"{s['end_time_s'] * 1e6:.3f} µs, {s['wall_s']:.1f} s for this part, "
           f"{s.get('broken_pairs', 0)} broken pairs, energy residual "
           f"{100 * s['residual_over_input']:+.3f} % of the input -> {res.out}")
     if s["message"]:
-        print(f"  {s['message']}")
+        say(f"  {s['message']}")
     return 0 if res.status == "completed" else 1

@@ -257,7 +257,7 @@ def _apply_supports(solver, scene, geo, band, taken, n_body=None, optional=False
     from mca_fem.mca.geometry_fill import boundary_automata
     from mca_fem.scene import history_function
 
-    r, x = scene.mca.radius, solver.model.x0[:n_body]
+    r, x = scene.mca.radius, solver.whole_model.x0[:n_body]
     groups = {}
     order = sorted(scene.supports, key=lambda s: s.kind != "fixed")  # fixed corners win
     for sup in order:
@@ -283,7 +283,7 @@ def _apply_loads(solver, scene, geo, band, taken, n_body=None, keep_sample=None)
     from mca_fem.mca.geometry_fill import boundary_automata, boundary_samples, nearest_shares
     from mca_fem.scene import history_function
 
-    r, x = scene.mca.radius, solver.model.x0[:n_body]
+    r, x = scene.mca.radius, solver.whole_model.x0[:n_body]
     groups, totals = {}, {}
     for load in scene.loads:
         idx = _near_boundary(geo, load.boundary, x, r, band, keep_sample is not None)
@@ -314,10 +314,11 @@ def _apply_loads(solver, scene, geo, band, taken, n_body=None, keep_sample=None)
 def _apply_impactors(solver, scene):
     from mca_fem.scene import RigidBall
 
-    x, r = solver.model.x0, scene.mca.radius
+    whole = solver.whole_model
+    x, r = whole.x0, scene.mca.radius
     for imp in scene.impactors:
         if isinstance(imp, RigidBall):
-            gap = np.linalg.norm(x - np.asarray(imp.center), axis=1) - imp.radius - solver.model.rad
+            gap = np.linalg.norm(x - np.asarray(imp.center), axis=1) - imp.radius - whole.rad
             if gap.min() < -1e-9 * r:
                 raise ValueError(
                     f"impactor {imp.name!r}: the ball (centre {imp.center}, radius "
@@ -356,13 +357,39 @@ def body_model(scene, geo, names, materials=None):
     return model, n_body, proj
 
 
-def build_mca(scene, geo, checkpoint_dir=None):
-    """The MCA solver of a scene in ``mca`` mode: (solver, groups, load totals, projectiles)."""
+def make_mca_solver(model, safety: float, checkpoint_dir, set_velocities=None, owner=None):
+    """The automata solver of a scene: :class:`~mca_fem.mca.solver.MCASolver` on one rank,
+    :class:`~mca_fem.mca.parallel.ParallelMCASolver` (the same trajectory, distributed) under
+    ``mpiexec``. ``set_velocities(v)`` sets initial velocities (N, dim) [m/s] in place;
+    ``owner`` (N,) the rank of each automaton (default: recursive bisection)."""
+    from mca_fem.io.ranks import world
     from mca_fem.mca.solver import MCASolver
 
+    comm = world()
+    if comm.size == 1:
+        solver = MCASolver(model, safety=safety, checkpoint_dir=checkpoint_dir)
+        if set_velocities is not None:
+            set_velocities(solver.state.v)
+        return solver
+    from mca_fem.mca.parallel import ParallelMCASolver
+    from mca_fem.mca.state import initial_state
+
+    if model.n < comm.size:
+        raise ValueError(f"{comm.size} MPI ranks for {model.n} automata: every rank needs "
+                         f"automata; run on at most {model.n} ranks or use smaller automata "
+                         f"(mca.radius)")
+    state = initial_state(model)
+    if set_velocities is not None:
+        set_velocities(state.v)
+    return ParallelMCASolver(model, comm, safety=safety, checkpoint_dir=checkpoint_dir,
+                             owner=owner, state=state)
+
+
+def build_mca(scene, geo, checkpoint_dir=None):
+    """The MCA solver of a scene in ``mca`` mode: (solver, groups, load totals, projectiles)."""
+
     model, n_body, proj = body_model(scene, geo, sorted(scene.materials))
-    solver = MCASolver(model, safety=scene.mca.safety, checkpoint_dir=checkpoint_dir)
-    proj.set_velocities(solver.state.v)
+    solver = make_mca_solver(model, scene.mca.safety, checkpoint_dir, proj.set_velocities)
     band, taken = scene.mca.band, np.zeros(model.n, bool)  # automata with a condition
     groups = _apply_supports(solver, scene, geo, band, taken, n_body)
     load_groups, totals = _apply_loads(solver, scene, geo, band, taken, n_body)
@@ -376,9 +403,7 @@ def build_mca(scene, geo, checkpoint_dir=None):
 
 def broken_pairs(solver) -> int:
     """Number of initial bonds that are no longer linked."""
-    from mca_fem.mca import params as P
-
-    return int(solver.model.bonds.shape[0] - int((solver.state.st == P.LINKED).sum()) // 2)
+    return int(solver.whole_model.bonds.shape[0] - solver.linked_sides() // 2)
 
 
 def relative_residual(book: dict[str, float]) -> float:
@@ -396,7 +421,7 @@ class _LoadLog:
         self.impactors = list(scene.impactors)
         self.projectiles = projectiles
         self.rows: list[list[float]] = []
-        dim = solver.model.dim
+        dim = solver.whole_model.dim
         ax = "xyz"[:dim]
         names = self.supports + list(totals) + [i.name for i in self.impactors]
         self.columns = ["time"] + [f"{n}_{q}_{a}" for n in names for q in ("force", "disp")
@@ -405,38 +430,39 @@ class _LoadLog:
             self.columns += [f"{n}_vel_{a}" for n in projectiles.names for a in ax]
 
     def record(self) -> None:
-        s, t = self.solver.state, self.solver.state.t
+        """Append one row (collective for a distributed region: every rank calls it)."""
+        view = self.solver.snapshot(("x", "v", "f"))
+        s, t, whole = view.state, view.state.t, view.model
         row = [t]
         for name in self.supports:  # reaction: the force the body exerts on the support
             idx = self.groups[name]
-            row += list(s.f[idx].sum(axis=0)) + list((s.x[idx] - self.solver.model.x0[idx])
-                                                     .mean(axis=0))
+            row += list(s.f[idx].sum(axis=0)) + list((s.x[idx] - whole.x0[idx]).mean(axis=0))
         for name, (total, hist) in self.totals.items():
             idx = self.groups[name]
             scale = 1.0 if hist is None else hist(t)
-            row += list(total * scale) + list((s.x[idx] - self.solver.model.x0[idx]).mean(0))
+            row += list(total * scale) + list((s.x[idx] - whole.x0[idx]).mean(0))
         balls = 0
         for k, imp in enumerate(self.impactors):
             if hasattr(imp, "radius"):  # a RigidBall: the solver's balls in the scene's order
                 force = self.solver.ball_force(balls)
                 balls += 1
             else:
-                force = -self._wall_force(k)
+                force = -self._wall_force(k, view)
             row += list(force) + list(t * np.asarray(imp.velocity))
         if self.projectiles is not None:
             for name in self.projectiles.names:
-                row += list(self.projectiles.mean_velocity(name, s.v, self.solver.model.mass))
+                row += list(self.projectiles.mean_velocity(name, s.v, whole.mass))
         self.rows.append(row)
 
-    def _wall_force(self, k: int) -> np.ndarray:
+    def _wall_force(self, k: int, view) -> np.ndarray:
         """Force of wall k on the automata [N] (the solver keeps the wall forces of all walls
         summed; with one impactor that is its force)."""
-        fw = self.solver._fwall  # noqa: SLF001  (no public accessor yet)
+        fw = self.solver.wall_forces()
         if sum(not hasattr(i, "radius") for i in self.impactors) > 1:
             imp = self.impactors[k]
-            gap = (self.solver.state.x - np.asarray(imp.point) - self.solver.state.t
+            gap = (view.state.x - np.asarray(imp.point) - view.state.t
                    * np.asarray(imp.velocity)) @ np.asarray(imp.normal)
-            near = gap < 1.5 * float(self.solver.model.rad.max())
+            near = gap < 1.5 * float(view.model.rad.max())
             return fw[near].sum(axis=0)
         return fw.sum(axis=0)
 
@@ -446,7 +472,10 @@ class _LoadLog:
 
     def write(self, path: Path) -> None:
         from mca_fem.io.atomic import atomic_write_text
+        from mca_fem.io.ranks import is_root
 
+        if not is_root():
+            return
         lines = [",".join(self.columns)] + [",".join(repr(float(v)) for v in r)
                                            for r in self.rows]
         atomic_write_text(path, "\n".join(lines) + "\n")
@@ -455,7 +484,7 @@ class _LoadLog:
         """Per name: peak force magnitude [N] and the component of the peak."""
         out = {}
         a = self.arrays()
-        dim = self.solver.model.dim
+        dim = self.solver.whole_model.dim
         for name in self.supports + list(self.totals) + [i.name for i in self.impactors]:
             f = np.stack([a[f"{name}_force_{c}"] for c in "xyz"[:dim]], axis=1)
             if f.shape[0] == 0:
@@ -481,17 +510,18 @@ def _simulate(solver, scene, log, series, loads, out: Path, control: _RunControl
     if control.resume is None:
         log.record(solver)
         loads.record()
-        series.write(solver)
+        series.write(solver.snapshot())
     wall0 = time.perf_counter()
     step0 = solver.state.step
     status, message, checkpoint, clean = "completed", "", None, True
-    stopper = control.stopper(step0)
+    stopper = control.stopper(step0, getattr(solver, "comm", None))
+    checkpoint_file = out / "checkpoint.npz"  # one file per rank under MPI (the solver names them)
 
     def on_check(s) -> None:
         book = log.record(s)
         loads.record()
         if s.state.step % frame_every < every or s.state.step >= n_steps:
-            series.write(s)
+            series.write(s.snapshot())
             log.write()
         rate = (s.state.step - step0) / max(time.perf_counter() - wall0, 1e-9)
         bar.update(s.state.t, rate, relative_residual(book), broken_pairs(s))
@@ -502,14 +532,16 @@ def _simulate(solver, scene, log, series, loads, out: Path, control: _RunControl
             solver.run(scene.end_time, check_every=every, on_check=on_check)
         except _Stop as stop:
             status, message = "interrupted", str(stop)
-            checkpoint = solver.save(out / "checkpoint.npz")
+            solver.save(checkpoint_file)
+            checkpoint = checkpoint_file
         except KeyboardInterrupt:
             status, message = "interrupted", f"stopped by Ctrl-C at t = {solver.state.t:.6g} s"
-            checkpoint, clean = solver.save(out / "checkpoint.npz"), False
+            solver.save(checkpoint_file)
+            checkpoint, clean = checkpoint_file, False
         except UnstableRunError as err:
             status, message, checkpoint = "unstable", str(err), err.checkpoint
     if status == "completed" and series.entries[-1][0] != solver.state.t:
-        series.write(solver)
+        series.write(solver.snapshot())
     log.write()
     return {"status": status, "message": message, "wall_s": time.perf_counter() - wall0,
             "checkpoint": str(checkpoint) if checkpoint else None, "clean": clean,
@@ -547,6 +579,21 @@ def _plot_load_displacement(loads: dict, names: list[str], dim: int, path: Path,
         plt.close(fig)
 
 
+def _any_rank(flag: bool) -> bool:
+    """``flag`` true on any MPI rank (collective; serial: ``flag``)."""
+    from mca_fem.io.ranks import world
+
+    comm = world()
+    return bool(flag) if comm.size == 1 else bool(comm.allreduce(bool(flag)))
+
+
+def _ranks_entry() -> int:
+    """The MPI rank count for summary.json."""
+    from mca_fem.io.ranks import world
+
+    return int(world().size)
+
+
 def _n_projectile(proj) -> int:
     return 0 if proj is None else sum(int(v.size) for v in proj.index.values())
 
@@ -576,7 +623,6 @@ def run(scene, mode: str = "mca", out: str | Path = "results/run", *, overwrite:
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    check_ranks(mode)
     return _execute(scene, mode, out, progress, _RunControl(_checked_stop(stop_after_steps)),
                     overwrite=overwrite)
 
@@ -597,11 +643,14 @@ def _execute(scene, mode: str, out: str | Path, progress: bool | None, control: 
     from dataclasses import replace
 
     from mca_fem.fem.geometry import load
+    from mca_fem.io.ranks import is_root, on_root, world
 
     if progress is not None:
         scene = replace(scene, output=replace(scene.output, progress=bool(progress)))
     t0 = time.perf_counter()
-    geo = load(scene.geometry)
+    # mode mca builds its automata from the whole mesh on every rank (the same model as a
+    # serial run, then distributed by ParallelMCASolver); fem and coupled distribute the mesh
+    geo = load(scene.geometry, _mesh_comm(mode))
     scene.check(geo)
     if mode == "fem":
         _check_fem_scene(scene)
@@ -609,40 +658,38 @@ def _execute(scene, mode: str, out: str | Path, progress: bool | None, control: 
         raise ValueError("mode 'coupled' needs mca.zone: the cell group of the MCA zone "
                          f"(the mesh has {geo.describe_groups()})")
     if control.resume is None:
-        out = check_output_folder(out, overwrite)
-        control.restart_note = _write_scene(scene, out)
+        out = on_root(check_output_folder, out, overwrite)
+        control.restart_note = on_root(_write_scene, scene, out)
     out = Path(out)
     try:
         if mode == "fem":
-            return _run_fem(scene, geo, out, t0, control)
-        if mode == "coupled":
+            result = _run_fem(scene, geo, out, t0, control)
+        elif mode == "coupled":
             from mca_fem.coupled_run import run_coupled
 
-            return run_coupled(scene, geo, out, t0, control)
-        solver, groups, totals, proj = build_mca(scene, geo, checkpoint_dir=out)
-        setup_s = time.perf_counter() - t0
-        return _run_and_report(scene, solver, groups, totals, out, setup_s, proj, control)
+            result = run_coupled(scene, geo, out, t0, control)
+        else:
+            solver, groups, totals, proj = build_mca(scene, geo, checkpoint_dir=out)
+            setup_s = time.perf_counter() - t0
+            result = _run_and_report(scene, solver, groups, totals, out, setup_s, proj, control)
+        world().Barrier()  # every rank returns once rank 0 has written the outputs
+        return result
     except BaseException:
         # a scene refused while building leaves the new folder as it found it (empty)
         if control.resume is None and not (out / SUMMARY).exists():
-            (out / SCENE_FILE).unlink(missing_ok=True)
+            if is_root():
+                (out / SCENE_FILE).unlink(missing_ok=True)
         raise
 
 
-def check_ranks(mode: str) -> None:
-    """Refuse a scene run in mode ``mca`` or ``coupled`` on more than one MPI rank (the same
-    answer on every rank, so none hangs): their automata are built on one rank for now. The
-    distributed automata solver exists (:class:`mca_fem.mca.parallel.ParallelMCASolver`, serial
-    results bit for bit), but scenes do not drive it yet; mode ``fem`` runs distributed."""
+def _mesh_comm(mode: str):
+    """The communicator a scene's mesh is loaded on: every rank holds the whole mesh in mode
+    ``mca`` (COMM_SELF), the mesh is distributed in ``fem`` and ``coupled`` (COMM_WORLD)."""
     from mpi4py import MPI
 
-    size = MPI.COMM_WORLD.size
-    if mode != "fem" and size > 1:
-        raise ValueError(
-            f"mode {mode!r} of a scene runs on one MPI rank for now (this run has {size}): "
-            "the scene's automata are not distributed yet. Run it without mpiexec, run mode "
-            "'fem' under mpiexec, or drive mca_fem.mca.parallel.ParallelMCASolver from Python "
-            "(docs/mpi.md)")
+    from mca_fem.io.ranks import world
+
+    return MPI.COMM_SELF if mode == "mca" else world()
 
 
 def projectile_summary(proj, solver) -> dict:
@@ -669,10 +716,12 @@ def _run_and_report(scene, solver, groups, totals, out, setup_s, proj=None,
     from mca_fem.io.automata import AutomataSeries
     from mca_fem.io.energy import EnergyLog
     from mca_fem.io.plots import plot_damage, plot_energy
+    from mca_fem.io.ranks import is_root
 
+    root = is_root()
     dim = solver.model.dim
     unit_e, unit_f = ("J/m", "N/m") if dim == 2 else ("J", "N")
-    log, series = EnergyLog(out / "energy.csv"), AutomataSeries(out, "automata")
+    log, series = EnergyLog(out / "energy.csv", root), AutomataSeries(out, "automata", root)
     loads = _LoadLog(solver, scene, groups, totals, proj)
     control = control or _RunControl()
     if control.resume is not None:  # the state, records and frames of the stopped run
@@ -680,18 +729,23 @@ def _run_and_report(scene, solver, groups, totals, out, setup_s, proj=None,
     facts = _simulate(solver, scene, log, series, loads, out, control)
     loads.write(out / "loads.csv")
     book = solver.energies()
-    nb, sizes = broken_pairs(solver), _fragment_sizes(solver)
-    if dim == 2:
-        plot_damage(solver.state.x, solver.damage(), solver.model.rad, out / "damage.png",
-                    title=f"{scene.name}: damage at t = {solver.state.t * 1e6:.2f} µs",
-                    subtitle=f"{solver.model.n} automata, {nb} broken pairs, {len(sizes)} "
-                             f"fragment(s), status {facts['status']}")
-    plot_energy(log.as_arrays(), out / "energy.png", energy_unit=unit_e,
-                title=f"{scene.name}: energy balance")
+    has_contacts = _any_rank(solver._has_contacts)  # noqa: SLF001
+    nb = broken_pairs(solver)
+    live, solver = solver, solver.snapshot()  # the whole region, serial-shaped, for the report
+    sizes = _fragment_sizes(solver)
     arrays = loads.arrays()
     moving = [s.boundary for s in scene.supports if s.kind == "velocity"]
     moving += list(totals) + [i.name for i in scene.impactors]
-    ld = _plot_load_displacement(arrays, moving, dim, out / "load_displacement.png", unit_f)
+    ld = None
+    if root:
+        if dim == 2:
+            plot_damage(solver.state.x, solver.damage(), solver.model.rad, out / "damage.png",
+                        title=f"{scene.name}: damage at t = {solver.state.t * 1e6:.2f} µs",
+                        subtitle=f"{solver.model.n} automata, {nb} broken pairs, {len(sizes)} "
+                                 f"fragment(s), status {facts['status']}")
+        plot_energy(log.as_arrays(), out / "energy.png", energy_unit=unit_e,
+                    title=f"{scene.name}: energy balance")
+        ld = _plot_load_displacement(arrays, moving, dim, out / "load_displacement.png", unit_f)
     summary = {
         "program": PROGRAM, "scene": scene.name, "mode": "mca", "status": facts["status"],
         "message": facts["message"], "checkpoint": facts["checkpoint"], "dim": dim,
@@ -706,15 +760,18 @@ def _run_and_report(scene, solver, groups, totals, out, setup_s, proj=None,
         "broken_pairs": nb, "fragments": len(sizes), "fragment_sizes": sorted(sizes)[::-1][:20],
         "damaged_area": damaged_area(solver, solver.model.n - _n_projectile(proj)),
         "crack_surface": nb * solver.model.packing.contact_area,
+        "crack": scene.crack_summary(solver, solver.model.n - _n_projectile(proj)),
         "projectiles": projectile_summary(proj, solver) if proj is not None else {},
         f"peak_loads_{unit_f.replace('/', '_per_')}": loads.peaks(),
         "boundary_automata": {k: int(v.size) for k, v in groups.items()},
         "vtu_frames": len(series.entries),
-        "load_displacement_png": ld is not None,
-        **_restart_fields(facts, control, has_contacts=bool(solver._has_contacts)),  # noqa: SLF001
+        "load_displacement_png": _any_rank(ld is not None),
+        "ranks": _ranks_entry(),
+        **_restart_fields(facts, control, has_contacts=has_contacts),
     }
-    atomic_write_text(out / SUMMARY, json.dumps(summary, indent=2) + "\n")
-    return Result(facts["status"], summary, out, solver, arrays, groups)
+    if root:
+        atomic_write_text(out / SUMMARY, json.dumps(summary, indent=2) + "\n")
+    return Result(facts["status"], summary, out, live, arrays, groups)
 
 
 # --------------------------------------------------------------------------- fem mode
@@ -765,13 +822,25 @@ class _FemLoads:
         self.rows: list[list[float]] = []
 
     def record(self) -> None:
+        """Append one row (collective under MPI: sums over the owned dofs of every rank)."""
         s = self.solver.state
         self.solver.K.mult(s.u.x.petsc_vec, self._ku)
         ku, u = self._ku.array_r, s.u.x.array
-        row = [s.t]
+        n_owned = ku.size
+        sums = []  # per name and component: reaction, displacement sum, dof count
         for n in self.names:
-            row += [-float(ku[d].sum()) for d in self.dofs[n]]
-            row += [float(u[d].mean()) for d in self.dofs[n]]
+            owned = [d[d < n_owned] for d in self.dofs[n]]
+            sums += [-ku[d].sum() for d in owned] + [u[d].sum() for d in owned]
+            sums += [float(d.size) for d in owned]
+        tot = np.array(sums, dtype=float)
+        comm = self.solver.model.mesh.comm
+        if comm.size > 1:
+            comm.Allreduce(MPI_IN_PLACE(), tot)
+        row, dim, k = [s.t], self.solver.model.dim, 0
+        for _ in self.names:
+            react, usum, count = tot[k:k + dim], tot[k + dim:k + 2 * dim], tot[k + 2 * dim:k + 3 * dim]
+            row += [float(v) for v in react] + [float(v) for v in usum / np.maximum(count, 1)]
+            k += 3 * dim
         self.rows.append(row)
 
     arrays, write = _LoadLog.arrays, _LoadLog.write
@@ -783,6 +852,13 @@ class _FemLoads:
             k = int(np.argmax(np.linalg.norm(f, axis=1)))
             out[n] = {"peak_force": float(np.linalg.norm(f[k])), "time": float(a["time"][k])}
         return out
+
+
+def MPI_IN_PLACE():
+    """mpi4py's IN_PLACE (imported late)."""
+    from mpi4py import MPI
+
+    return MPI.IN_PLACE
 
 
 def _fem_energy_columns(solver, e_start: float) -> dict[str, np.ndarray]:
@@ -801,6 +877,7 @@ def _run_fem(scene, geo, out: Path, t0: float, control: _RunControl | None = Non
     from mca_fem.fem.output import FieldWriter, save_checkpoint
     from mca_fem.io.atomic import atomic_write_text
     from mca_fem.io.plots import plot_energy
+    from mca_fem.io.ranks import is_root
 
     mat = next(iter(scene.materials.values()))
     solver = ExplicitSolver(ElasticModel.create(geo, mat), _fem_records(scene),
@@ -853,17 +930,20 @@ def _run_fem(scene, geo, out: Path, t0: float, control: _RunControl | None = Non
     from mca_fem.io.energy import EnergyLog
 
     cols = _fem_energy_columns(solver, e_start)
-    log = EnergyLog(out / "energy.csv")
+    root = is_root()
+    log = EnergyLog(out / "energy.csv", root)
     for r in range(cols["time"].size):
         log.append(r, float(cols["time"][r]), {k: float(v[r]) for k, v in cols.items()
                                                if k != "time"})
     log.write()
-    plot_energy(cols, out / "energy.png", energy_unit=unit_e,
-                title=f"{scene.name} (fem): energy balance")
+    if root:
+        plot_energy(cols, out / "energy.png", energy_unit=unit_e,
+                    title=f"{scene.name} (fem): energy balance")
     loads.write(out / "loads.csv")
     arrays = loads.arrays()
     moving = [s.boundary for s in scene.supports if s.kind == "velocity"]
-    ld = _plot_load_displacement(arrays, moving, dim, out / "load_displacement.png", unit_f)
+    ld = (_plot_load_displacement(arrays, moving, dim, out / "load_displacement.png", unit_f)
+          if root else None)
     book = {k: float(v[-1]) for k, v in cols.items() if k != "time"}
     scale = abs(e_start) + abs(book["boundary"]) + abs(book["external"])
     summary = {
@@ -878,11 +958,12 @@ def _run_fem(scene, geo, out: Path, t0: float, control: _RunControl | None = Non
         "broken_pairs": 0, "fragments": 1,
         f"peak_loads_{unit_f.replace('/', '_per_')}": loads.peaks(),
         "fields": (resume.fields if resume is not None else []) + [p.name for p in fw.paths],
-        "load_displacement_png": ld is not None,
+        "load_displacement_png": _any_rank(ld is not None),
         **_restart_fields({"status": status, "clean": clean, "checkpoint": checkpoint},
                           control),
     }
-    atomic_write_text(out / SUMMARY, json.dumps(summary, indent=2) + "\n")
+    if root:
+        atomic_write_text(out / SUMMARY, json.dumps(summary, indent=2) + "\n")
     return Result(status, summary, out, solver, arrays, {})
 
 
@@ -906,9 +987,10 @@ def add_arguments(parser) -> None:
 def main(args) -> int:
     """Run ``mca-fem run``; exit code 0 (completed), 1 (stopped early), 2 (refused input)."""
     from mca_fem.case import CaseError, load_case
+    from mca_fem.io.ranks import say
 
     if args.threads < 1:
-        print(f"mca-fem run: --threads must be >= 1, got {args.threads}", file=sys.stderr)
+        say(f"mca-fem run: --threads must be >= 1, got {args.threads}", file=sys.stderr)
         return 2
     import numba
 
@@ -918,18 +1000,18 @@ def main(args) -> int:
         res = run(scene, args.mode, args.out, overwrite=args.overwrite,
                   progress=False if args.no_progress else None)
     except (CaseError, ValueError, FileExistsError, NotImplementedError) as err:
-        print(f"mca-fem run: {err}", file=sys.stderr)
+        say(f"mca-fem run: {err}", file=sys.stderr)
         return 2
     s = res.summary
     size = (f"{s['automata']} automata" if "automata" in s else f"{s['dofs']} dofs")
     if s.get("mode") == "coupled":
         size += f" + {s['dofs']} FE dofs (k = {s['subcycles']})"
-    print(f"{s['status']}: {s['steps']} steps to t = {s['end_time_s'] * 1e6:.3f} µs in "
+    say(f"{s['status']}: {s['steps']} steps to t = {s['end_time_s'] * 1e6:.3f} µs in "
           f"{s['wall_s']:.1f} s ({s['steps_per_s']:.0f} steps/s), {size}, "
           f"{s['broken_pairs']} broken pairs, {s['fragments']} fragment(s), energy residual "
           f"{100 * s['residual_over_input']:+.3f} % of the input -> {res.out}")
     if s["message"]:
-        print(f"  {s['message']}")
+        say(f"  {s['message']}")
     if s["restart"]["available"]:
-        print(f"  continue it with: mca-fem restart {res.out}")
+        say(f"  continue it with: mca-fem restart {res.out}")
     return 0 if res.status == "completed" else 1

@@ -23,7 +23,7 @@ import numpy as np
 from mca_fem.materials import Material
 
 __all__ = ["MeshBuilder", "Support", "Load", "FlatPunch", "RigidBall", "Projectile", "MCASettings",
-           "Output",
+           "Output", "Notch",
            "Scene",
            "history_function", "SUPPORT_KINDS", "LOAD_KINDS", "PACKINGS", "glass",
            "bar_in_tension", "punch_on_block", "plate_impact", "steel"]
@@ -346,6 +346,41 @@ class Output:
             raise ValueError(f"output.progress must be true or false, got {self.progress!r}")
 
 
+@dataclass(frozen=True)
+class Notch:
+    """A named notch (or pre-crack) of the geometry, for the crack report of
+    :mod:`mca_fem.crack`; it changes nothing in the run itself (the notch is cut in the mesh).
+
+    Attributes:
+        name: label in outputs.
+        tip: (dim,) position of the notch tip [m]; it must lie within the mesh's bounds.
+        direction: (dim,) the notch line at the tip, pointing into the body [-] (any length
+            > 0; kept as given, :attr:`unit` is the normalised vector). The crack angle is
+            measured from it.
+    """
+
+    name: str
+    tip: Sequence[float]
+    direction: Sequence[float]
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"notch.name must be a non-empty string, got {self.name!r}")
+        for attr in ("tip", "direction"):
+            object.__setattr__(self, attr, _vector(f"notch.{attr}", getattr(self, attr)))
+        if len(self.tip) != len(self.direction):
+            raise ValueError(f"notch.tip and notch.direction must have the same number of "
+                             f"components, got {len(self.tip)} and {len(self.direction)}")
+        if not any(self.direction):
+            raise ValueError("notch.direction must be non-zero")
+
+    @property
+    def unit(self) -> np.ndarray:
+        """The unit notch direction (dim,) [-]."""
+        d = np.asarray(self.direction, float)
+        return d / np.linalg.norm(d)
+
+
 GeometrySource = MeshBuilder | str | os.PathLike | Callable[[object], None]
 
 
@@ -365,6 +400,8 @@ class Scene:
         projectiles: deformable projectiles (:class:`Projectile`), automata in every mode but
             ``fem``.
         name: label in outputs.
+        notch: the geometry's :class:`Notch`, or None; with one, summary.json reports the
+            crack path and angle from it (:func:`mca_fem.crack.crack_summary`).
     """
 
     geometry: GeometrySource
@@ -377,6 +414,7 @@ class Scene:
     output: Output = field(default_factory=Output)
     name: str = "scene"
     projectiles: Sequence[Projectile] = ()
+    notch: Notch | None = None
 
     def __post_init__(self) -> None:
         _finite("end_time [s]", self.end_time, positive=True)
@@ -398,6 +436,8 @@ class Scene:
             raise ValueError(f"mca must be an MCASettings record, got {self.mca!r}")
         if not isinstance(self.output, Output):
             raise ValueError(f"output must be an Output record, got {self.output!r}")
+        if self.notch is not None and not isinstance(self.notch, Notch):
+            raise ValueError(f"notch must be a Notch record or None, got {self.notch!r}")
         if isinstance(self.geometry, (str, os.PathLike)):
             suffix = Path(self.geometry).suffix.lower()
             if suffix not in (".geo", ".msh"):
@@ -453,6 +493,27 @@ class Scene:
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ValueError(f"impactor/projectile name(s) {dup} are used more than once")
+        if self.notch is not None:
+            self._check_notch(self.notch, x, dim)
+
+    def _check_notch(self, notch: Notch, x: np.ndarray, dim: int) -> None:
+        if len(notch.tip) != dim:
+            raise ValueError(f"notch.tip {notch.tip} has {len(notch.tip)} components, the mesh "
+                             f"is {dim}D")
+        lo, hi = x.min(axis=0), x.max(axis=0)
+        tol = 1e-9 * float(np.ptp(x, axis=0).max())
+        tip = np.asarray(notch.tip)
+        if np.any(tip < lo - tol) or np.any(tip > hi + tol):
+            raise ValueError(f"notch.tip {notch.tip} of notch {notch.name!r} lies outside the "
+                             f"mesh bounds {tuple(lo.tolist())} .. {tuple(hi.tolist())} [m]")
+
+    def crack_summary(self, solver, n_body: int | None = None) -> dict | None:
+        """The ``crack`` entry of summary.json: :func:`mca_fem.crack.crack_summary` of the
+        solver's final state (the first ``n_body`` automata are the body); None without a
+        notch."""
+        from mca_fem.crack import crack_summary
+
+        return crack_summary(self, solver, n_body)
 
     def _check_projectile(self, p: Projectile, x: np.ndarray, dim: int) -> None:
         where = f"projectile {p.name!r}"

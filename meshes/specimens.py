@@ -74,3 +74,59 @@ def disc(D: float, h: float, *, flat: float = 0.0,
         model.mesh.setSize(model.getEntities(0), h)
 
     return build
+
+
+def notched_beam(L: float, H: float, h: float, *, notch_x: float, notch_depth: float,
+                 notch_width: float, bottom_points: Sequence[float] = (),
+                 top_points: Sequence[float] = ()) -> Builder:
+    """A beam [0, L] x [0, H] [m] (2D) with a straight edge notch cut up from its bottom edge:
+    the slot [notch_x -+ notch_width/2] x [0, notch_depth], flat-ended; element size h [m].
+
+    Args:
+        notch_x: x of the notch centre line [m], at least one notch width from either end.
+        notch_depth: depth a [m], 0 < a < H.
+        notch_width: slot width [m] (at least about 2.2 automaton radii, so that every lattice
+            row loses an automaton and no bond spans the slot).
+        bottom_points, top_points: x [m] of extra mesh nodes on the bottom and top edges, e.g.
+            where supports and a loading nose touch (a rigid ball's reach is checked against
+            the mesh nodes).
+
+    Groups: cells 'domain'; boundaries 'bottom' (both sides of the notch), 'notch' (its two
+    faces and its end at y = notch_depth; the tip is (notch_x, notch_depth)), 'top', 'left',
+    'right'. The outline is drawn point by point, so every corner is a mesh node and the
+    groups come from the drawing, not from a classification.
+    """
+    _check(L=L, H=H, h=h, notch_depth=notch_depth, notch_width=notch_width)
+    a, w = float(notch_depth), float(notch_width)
+    x0, x1 = notch_x - w / 2, notch_x + w / 2
+    if not a < H:
+        raise ValueError(f"notch_depth = {a} must be less than the depth H = {H} [m]")
+    if not (w <= notch_x <= L - w):
+        raise ValueError(f"notch_x = {notch_x} must lie in [notch_width, L - notch_width] = "
+                         f"[{w}, {L - w}] [m]")
+    bottom = sorted(float(x) for x in bottom_points)
+    top = sorted((float(x) for x in top_points), reverse=True)
+    if any(not (0 < x < L) or x0 <= x <= x1 for x in bottom) or any(not 0 < x < L for x in top):
+        raise ValueError(f"bottom_points {bottom} and top_points {top} must lie inside (0, {L}) "
+                         f"[m], the bottom ones off the notch [{x0}, {x1}]")
+
+    def build(model) -> None:
+        occ = model.occ
+        left = [(x, 0.0, "bottom") for x in bottom if x < x0]
+        right = [(x, 0.0, "bottom") for x in bottom if x > x1]
+        corners = ([(0.0, 0.0, "bottom")] + left + [(x0, 0.0, "notch"), (x0, a, "notch"),
+                                                    (x1, a, "notch"), (x1, 0.0, "bottom")]
+                   + right + [(L, 0.0, "right"), (L, H, "top")]
+                   + [(x, H, "top") for x in top] + [(0.0, H, "left")])
+        pts = [occ.addPoint(x, y, 0.0) for x, y, _ in corners]
+        lines = [occ.addLine(pts[k], pts[(k + 1) % len(pts)]) for k in range(len(pts))]
+        occ.addPlaneSurface([occ.addCurveLoop(lines)])
+        occ.synchronize()
+        add_groups(model, 2, {"domain": [t for _, t in model.getEntities(2)]})
+        groups: dict[str, list[int]] = {}
+        for (_, _, name), line in zip(corners, lines):  # the line from this corner on
+            groups.setdefault(name, []).append(line)
+        add_groups(model, 1, groups)
+        model.mesh.setSize(model.getEntities(0), h)
+
+    return build

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
 
@@ -60,10 +61,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``mca-fem bench coupling``."""
     parser.add_argument("--quick", action="store_true", help="a small strip (CI)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--ranks", type=str, default=None, metavar="R1,R2",
+                        help="instead: the main job's coupled scene on these MPI rank counts "
+                             "(mpiexec, one thread per rank), time per FE step and speed-up")
 
 
 def main(args: argparse.Namespace) -> int:
     """Run the benchmark; returns the exit code."""
+    if args.ranks:
+        from mca_fem.bench import coupled_mpi
+
+        try:
+            ranks = [int(r) for r in args.ranks.split(",")]
+        except ValueError:
+            print(f"mca-fem bench coupling: --ranks must be integers like 1,2, got "
+                  f"{args.ranks!r}", file=sys.stderr)
+            return 2
+        rows = coupled_mpi.run_ranks(ranks, args.quick, 40 if args.quick else 200)
+        print(json.dumps(rows) if args.json else coupled_mpi.report(rows))
+        return 0
     r = measure(8, 20, 50) if args.quick else measure(40, 150, 200)
     if args.json:
         print(json.dumps(r))

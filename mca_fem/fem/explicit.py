@@ -306,6 +306,18 @@ class ExplicitSolver:
         for c in self._driven:
             arr[c.dofs] = c.values * (1.0 if c.history is None else float(c.history(t)))
 
+    def half_step_external_work(self, h: float) -> float:
+        """h f_ext(t_n) · v_{n−½} [J] with v_{n−½} = v_n − h a_n: what the load does from the half
+        step to t_n in the trapezoidal account. ``external_work`` books F_n · (u_{n+1} − u_{n−1})/2
+        at each step (the account of the staggered measure at t_{n−½}); a measure taken at t_n,
+        ½ m (v_n² − h² a_n²), needs this term added (and its value at the start taken off).
+        0 without loads. Collective under MPI."""
+        if not self.bcs.loads:
+            return 0.0
+        s, w = self.state, self._w
+        w.tmp.waxpy(-h, s.a.x.petsc_vec, s.v.x.petsc_vec)
+        return h * w.fext.dot(w.tmp)
+
     # -- coupling hooks ----------------------------------------------------------------------
     def correct_velocity(self, dofs: np.ndarray, dv: np.ndarray) -> None:
         """v[dofs] += dv [m/s] (local unrolled dofs incl. ghosts; the coupling's constraint step).

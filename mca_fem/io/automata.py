@@ -106,17 +106,20 @@ class AutomataSeries:
     Args:
         folder: output folder (created if missing).
         stem: file-name stem (letters, digits, ``_-``).
+        root: whether it writes files (False on the MPI ranks that do not write).
 
     A new series starts empty: the PVD is rewritten (atomically) after every
     :meth:`write`, listing the files written so far by this object.
     """
 
-    def __init__(self, folder: str | Path, stem: str = "automata"):
+    def __init__(self, folder: str | Path, stem: str = "automata", root: bool = True):
         if not stem or not all(c.isalnum() or c in "_-" for c in stem):
             raise ValueError(f"stem must be a non-empty name of letters, digits, '_' or '-', "
                              f"got {stem!r}")
         self.folder = Path(folder)
-        self.folder.mkdir(parents=True, exist_ok=True)
+        self.root = root  # False: count the outputs, write nothing (another MPI rank writes)
+        if root:
+            self.folder.mkdir(parents=True, exist_ok=True)
         self.stem = stem
         self.entries: list[tuple[float, str]] = []
 
@@ -138,9 +141,12 @@ class AutomataSeries:
         if self.entries and t < self.entries[-1][0]:
             raise ValueError(f"t = {t!r} s is before the last output time {self.entries[-1][0]!r}")
         name = f"{self.stem}_{len(self.entries):05d}.vtu"
-        path = write_vtu(self.folder / name, points, data)
+        path = self.folder / name
+        if self.root:
+            write_vtu(path, points, data)
         self.entries.append((t, name))
-        self._write_pvd()
+        if self.root:
+            self._write_pvd()
         return path
 
     def _write_pvd(self) -> None:

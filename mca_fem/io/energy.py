@@ -26,12 +26,14 @@ class EnergyLog:
     Args:
         path: where :meth:`write` puts the CSV (``energy.csv`` in a run folder), or None to
             give it to :meth:`write`.
+        root: whether :meth:`write` writes (False on the MPI ranks that do not write files).
 
     The columns are fixed by the first row: ``step``, ``time`` and the book's keys in order.
     """
 
-    def __init__(self, path: str | Path | None = None):
+    def __init__(self, path: str | Path | None = None, root: bool = True):
         self.path = Path(path) if path is not None else None
+        self.root = root  # False: keep the rows, write nothing (another MPI rank writes)
         self.columns: list[str] = []
         self.rows: list[list[float]] = []
 
@@ -88,6 +90,8 @@ class EnergyLog:
             raise ValueError("path must be given (here or to EnergyLog(path))")
         if not self.columns:
             raise ValueError("the energy log is empty: record() at least one row first")
+        if not self.root:
+            return target
         return atomic_write_text(target, self.to_csv())
 
 

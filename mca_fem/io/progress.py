@@ -7,7 +7,10 @@ class RunProgress:
     """Live progress (rich): simulated time, steps/s, ETA, energy residual."""
 
     def __init__(self, t_end: float, enabled: bool, label: str):
-        self.t_end, self.enabled, self.label = t_end, enabled, label
+        from mca_fem.io.ranks import is_root
+
+        # one bar per run: an MPI run shows it on rank 0
+        self.t_end, self.enabled, self.label = t_end, enabled and is_root(), label
         self._bar = self._task = None
 
     def __enter__(self) -> "RunProgress":

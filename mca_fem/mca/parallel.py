@@ -56,6 +56,8 @@ from mca_fem.mca.topology import find_new_contacts
 _PER_RANK = ("e_boundary", "w_clip")  # per-process accumulators, summed over ranks
 _TOPOLOGY = ("nbr", "mir", "count")  # rebuilt from global ids at every re-layout
 _SWITCHING = (P.BREAKING, P.HEALING)
+#: the state fields a :meth:`ParallelMCASolver.snapshot` gathers by default
+SNAPSHOT_FIELDS = ("x", "v", "om", "f", "trq", "sig_m", "sig_eq", "st", "nbr")
 
 
 def threads_per_rank(comm: MPI.Comm) -> int:
@@ -97,6 +99,8 @@ class ParallelMCASolver(MCASolver):
             (default one radius).
         owner: optional ownership (N,) int of the automata instead of the RCB partition (no
             migration then).
+        state: the whole region's starting state (global order, the same on every rank;
+            default the unstressed one), e.g. with initial velocities set.
         Other arguments as :class:`MCASolver` (``dt``, ``safety``, ``allow_unsafe``,
         ``contacts``, ``contact_skin``, ``checkpoint_dir``).
 
@@ -108,7 +112,8 @@ class ParallelMCASolver(MCASolver):
                  safety: float = DEFAULT_SAFETY, allow_unsafe: bool = False,
                  contacts: bool | None = None, contact_skin: float | None = None,
                  checkpoint_dir: str | Path | None = None, threads: int | None = None,
-                 margin: float | None = None, owner: np.ndarray | None = None):
+                 margin: float | None = None, owner: np.ndarray | None = None,
+                 state: MCAState | None = None):
         self.comm = MPI.COMM_WORLD if comm is None else comm
         self.rank, self.size = self.comm.Get_rank(), self.comm.Get_size()
         self.global_model = model
@@ -123,7 +128,7 @@ class ParallelMCASolver(MCASolver):
         self._switching = bool(np.any(model.mat[:, P.CRIT] != P.CRIT_NONE)
                                or np.any(model.mat[:, P.HEAL_P] > 0))
         self.asymmetric_switches = 0
-        g_state = initial_state(model)
+        g_state = initial_state(model) if state is None else state
         self._auto_names, self._slot_names = field_kinds(model, g_state)
         rows = self._initial_rows(g_state, np.flatnonzero(self._owner0 == self.rank))
         self._install(rows, self._directory(rows), None, first=True, t=0.0, step=0,
@@ -503,6 +508,59 @@ class ParallelMCASolver(MCASolver):
         mine = np.stack([self.gid[k // cap], self.gid[s.nbr[k]], s.st[k].astype(np.int64)], 1)
         allp = allgather_rows(self.comm, np.ascontiguousarray(mine, np.int64))
         return allp[np.lexsort((allp[:, 1], allp[:, 0]))]
+
+    @property
+    def whole_model(self) -> MCAModel:
+        return self.global_model
+
+    def snapshot(self, names: tuple[str, ...] | None = None) -> MCASolver:
+        """A serial-shaped :class:`MCASolver` view of the whole region (collective): ``model``
+        the whole model (with the current slot capacity), ``state`` the named fields (default
+        :data:`SNAPSHOT_FIELDS`) gathered in global order, slot fields in the serial slot
+        layout with global neighbour indices. Read-only: stepping it is meaningless. Its
+        :meth:`~MCASolver.damage` and :meth:`~MCASolver.fragments` work from the gathered
+        ``st``/``nbr``."""
+        from types import SimpleNamespace
+
+        names = SNAPSHOT_FIELDS if names is None else tuple(names)
+        s, n, cap = self.state, self.n_own, self._cap
+        view_state = SimpleNamespace(t=s.t, step=s.step)
+        for name in names:
+            if name == "nbr":
+                nb = s.nbr[: n * cap]
+                local = np.where(nb >= 0, self.gid[np.maximum(nb, 0)], -1).reshape(n, cap)
+                view_state.nbr = self._gather_slots(local).astype(np.int32)
+            elif name == "st":
+                view_state.st = self._gather_slots(s.st[: n * cap].reshape(n, cap)).astype(np.int8)
+            else:
+                setattr(view_state, name, self.gather(name))
+        view = MCASolver.__new__(MCASolver)
+        view.model = replace(self.global_model, capacity=cap)
+        view.state = view_state
+        view.dt, view._dt_crit = self.dt, self.dt_crit
+        return view
+
+    def _gather_slots(self, owned: np.ndarray) -> np.ndarray:
+        """Owned slot rows (n_own, cap) -> (N·cap,) in global order."""
+        pad = np.zeros((self.model.n, owned.shape[1]))
+        pad[: owned.shape[0]] = owned
+        return self.gather(pad).ravel()
+
+    def wall_forces(self) -> np.ndarray:
+        return self.gather(self._fwall)
+
+    def linked_sides(self) -> int:
+        n, cap = self.n_own, self._cap
+        buf = np.array([np.count_nonzero(self.state.st[: n * cap] == P.LINKED)], np.int64)
+        self.comm.Allreduce(MPI.IN_PLACE, buf, op=MPI.SUM)
+        return int(buf[0])
+
+    def ball_force(self, k: int) -> np.ndarray:
+        """Force of the automata on ball k (dim,) [N; N/m in 2D], summed over the owned
+        automata of every rank (collective)."""
+        f = np.ascontiguousarray(-self._fball[: self.n_own, k].sum(axis=0))
+        self.comm.Allreduce(MPI.IN_PLACE, f, op=MPI.SUM)
+        return f
 
     def add_bc(self, automata: np.ndarray, kind: str, value=None, history=None,
                name: str | None = None) -> int:

@@ -659,6 +659,27 @@ class MCASolver:
 
     # ------------------------------------------------------------------ results and i/o
 
+    @property
+    def whole_model(self) -> MCAModel:
+        """The model of the whole region in global automaton order (a distributed region holds
+        only its local rows in ``model``)."""
+        return self.model
+
+    def snapshot(self, names: tuple[str, ...] | None = None) -> "MCASolver":
+        """A solver-shaped view of the whole region for results and records (``model``: the
+        whole model, ``state``: the named state arrays in global order). Serial: the solver
+        itself; a distributed region gathers (:meth:`ParallelMCASolver.snapshot`)."""
+        return self
+
+    def wall_forces(self) -> np.ndarray:
+        """Force of the rigid walls on each automaton (N, dim) [N; N/m in 2D] at the last
+        force pass (all walls summed), global order."""
+        return self._fwall
+
+    def linked_sides(self) -> int:
+        """Pair sides in the linked state over the whole region (each linked pair counts 2)."""
+        return int(np.count_nonzero(self.state.st == P.LINKED))
+
     def damage(self) -> np.ndarray:
         """Fraction of each automaton's initial bonds that are no longer linked (N,)."""
         s = self.state

@@ -5,6 +5,7 @@ CI runs them with ``--ci``)."""
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -155,18 +156,92 @@ def test_case_files_fit_their_geometry(case):
 
 
 def test_kalthoff_crack_figures_on_a_straight_crack():
-    """A crack of pairs laid along 65 degrees from the notch tip at 1500 m/s: the figures give
-    its direction (1e-9), start (the first pair at 1 r) and speed (1e-9 relative)."""
+    """A crack of pairs laid along 65 degrees from the notch tip at 1500 m/s (each pair two
+    automata 2 r apart across the line, its midpoint on it): the figures give its direction
+    (1e-9), start (the first pair at 1 r, from the notch) and speed (1e-9 relative)."""
     import kalthoff_winkler as kw
 
     r, a, speed = 5e-4, math.radians(65.0), 1500.0
     dist = np.arange(1, 50) * r
-    pairs = type("Pairs", (), {})()
-    pairs.midpoints = np.asarray(kw.TIP) + dist[:, None] * [math.cos(a), math.sin(a)]
-    pairs.t_break = 30e-6 + dist / speed
-    pairs.t_break[-5:] = np.nan  # still linked
-    figs = kw.crack_figures(pairs, r)
-    assert figs["broken_pairs"] == 44 and figs["first_pairs"] == 1
+    line = np.asarray(kw.TIP) + dist[:, None] * [math.cos(a), math.sin(a)]
+    normal = r * np.array([-math.sin(a), math.cos(a)])
+    x0 = np.concatenate([line - normal, line + normal])
+    model = type("Model", (), {"x0": x0, "bonds": np.column_stack([np.arange(49),
+                                                                  np.arange(49) + 49])})()
+    t_break = 30e-6 + dist / speed
+    t_break[-5:] = np.nan  # still linked
+    figs = kw.crack_figures(model, t_break, r)
+    assert figs["broken_pairs"] == 44 and figs["first_pairs"] == 1 and figs["from_notch"]
     assert figs["first_min_distance_over_r"] == pytest.approx(1.0, rel=1e-12)
     assert figs["angle_deg"] == pytest.approx(65.0, abs=1e-9)
     assert figs["crack_speed_m_per_s"] == pytest.approx(speed, rel=1e-9)
+
+
+@pytest.mark.parametrize("rows", [18, 22])
+def test_three_point_bending_beam_on_the_lattice(rows):
+    """The example's beam: depth 76.2 mm and notch depth H/4 (1e-12 m); the top and bottom
+    rows on the faces; every row below the notch end loses an automaton at the slot and no
+    bond crosses it; the rows next to the end lie half a row spacing from it; each roller
+    touches its automaton ((R + r)(1 + 1e-9) apart, straight above / below); the notch offset
+    within r / (S/2) of gamma S/2."""
+    import three_point_bending as tpb
+
+    scene, g = tpb.beam_scene(rows, 0.82)
+    r, row = g["radius"], math.sqrt(3.0) * g["radius"]
+    assert g["H"] == pytest.approx(tpb.DEPTH, abs=1e-12)
+    assert g["depth"] == pytest.approx(tpb.DEPTH / 4, abs=1e-12)
+    assert abs(g["offset_ratio"] - 0.82) <= r / g["half_span"] + 1e-12
+    geo = load(scene.geometry)
+    scene.check(geo)
+    pk, _ = gf.fill_groups(geo, ["domain"], r, "hex",
+                           origin=geo.mesh.geometry.x[:, :2].min(axis=0))
+    x = pk.points
+    assert x[:, 1].min() == pytest.approx(0.0, abs=1e-12)
+    assert x[:, 1].max() == pytest.approx(g["H"], abs=1e-12)
+    assert np.abs(np.abs(x[:, 1] - g["depth"]) - row / 2).min() == pytest.approx(0.0, abs=1e-12)
+    below = x[:, 1] < g["depth"]
+    for y in np.unique(np.round(x[below, 1], 9)):  # each cut row has a gap > 2r at the slot
+        xs = np.sort(x[np.isclose(x[:, 1], y), 0])
+        assert np.diff(xs).max() > 2.5 * r
+    b = pk.bonds()
+    left = x[:, 0] < g["x_notch"]
+    crossing = (left[b[:, 0]] != left[b[:, 1]]) & (np.minimum(x[b[:, 0], 1], x[b[:, 1], 1])
+                                                  < g["depth"])
+    assert not crossing.any()
+    for ball in scene.impactors:
+        d = np.linalg.norm(x - np.asarray(ball.center), axis=1)
+        k = int(np.argmin(d))
+        assert d[k] == pytest.approx((ball.radius + r) * (1 + 1e-9), rel=1e-12)
+        assert x[k, 0] == pytest.approx(ball.center[0], abs=1e-12)
+
+
+def test_three_point_bending_sites_and_case_file():
+    """initiation_site: the notch end within 4 r, mid-span within S/20 of the load line in the
+    lower third, else elsewhere; the case file is the --ci beam at gamma = 0.82, float for
+    float, and reads back through dump_case."""
+    import three_point_bending as tpb
+
+    from mca_fem.case import dump_case, parse_case
+
+    scene, g = tpb.beam_scene(tpb.ROWS_CI, 0.82)
+    r = g["radius"]
+    assert tpb.initiation_site([g["x_notch"] + 3.9 * r, g["depth"]], g) == "notch"
+    assert tpb.initiation_site([g["x_load"] + 0.09 * g["half_span"], 0.0], g) == "mid-span"
+    assert tpb.initiation_site([g["x_load"], g["H"] / 2], g) == "elsewhere"
+    case = load_case(CASES / "three_point_bending.toml")
+    assert case == scene
+    assert parse_case(dump_case(scene)) == scene
+
+
+@pytest.mark.parametrize("kw, message", [
+    ({"notch_depth": 0.08}, "notch_depth = 0.08 must be less than the depth"),
+    ({"notch_x": 0.001}, "notch_x = 0.001 must lie in"),
+    ({"bottom_points": [0.1]}, "the bottom ones off the notch"),
+    ({"top_points": [0.3]}, "must lie inside (0, 0.228)"),
+    ({"notch_width": 0.0}, "notch_width must be a number > 0"),
+])
+def test_notched_beam_bad_input(kw, message):
+    args = {"L": 0.228, "H": 0.0762, "h": 4e-3, "notch_x": 0.1, "notch_depth": 0.019,
+            "notch_width": 6e-3, **kw}
+    with pytest.raises(ValueError, match=re.escape(message)):
+        meshes.notched_beam(**args)

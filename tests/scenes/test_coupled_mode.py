@@ -162,21 +162,3 @@ def test_crack_reaching_the_layer_warns_and_energy_closes(tmp_path, breakable):
         assert both_layer.sum() > 100
         linked = set(zip(rows[st == P.LINKED].tolist(), nbr[st == P.LINKED].tolist()))
         assert all((int(i), int(j)) in linked for i, j in b[both_layer])
-
-
-def test_automata_modes_refuse_several_ranks(monkeypatch, tmp_path):
-    """Under mpiexec the scene's automata would be built per rank: refused, on every rank
-    alike (no hang), before anything is written; mode 'fem' is not refused."""
-    from mpi4py import MPI
-
-    from mca_fem.run import check_ranks
-
-    class TwoRanks:
-        size = 2
-
-    monkeypatch.setattr(MPI, "COMM_WORLD", TwoRanks())
-    for mode in ("mca", "coupled"):
-        with pytest.raises(ValueError, match=f"mode '{mode}' of a scene runs on one MPI rank"):
-            run(plate_impact(), mode, tmp_path / mode, progress=False)
-        assert not (tmp_path / mode).exists()
-    check_ranks("fem")

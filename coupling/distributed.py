@@ -1,0 +1,215 @@
+"""The strong velocity constraint of :mod:`.constraint` with both regions distributed over MPI
+ranks (``mpiexec``): the FE region by dolfinx, the automata by the rank that owns the FE cell
+they sit in (:func:`cell_owners`), so that each overlap automaton's row of G = [N; R] is built
+from local cells on its own rank.
+
+The constraint rows stay those of the serial run: the overlap automata in global-id order,
+translations first, then rotations. What is distributed and what is replicated:
+
+* row values of G v (FE side) and of the automata's (v, ω): computed by the owning rank for its
+  own rows and gathered into the full row vector on every rank (one ``Allgatherv`` of a few
+  thousand numbers);
+* S = diag(1/m, 1/J) + G M⁻¹ Gᵀ: assembled from the gathered triplets of G (set-up) and
+  factorised on every rank. It is the serial matrix (the same rows, the FE columns in global
+  dof numbering), so the multipliers are the serial ones up to round-off in the FE sums. A
+  replicated factor of the layer system is cheap up to ~10⁵ rows; beyond that a distributed
+  solve (PETSc, the layer rows as a parallel matrix) is the next step (docs/mpi.md);
+* corrections: every rank applies the impulses to its owned automata and to all its local FE
+  dofs (owned and ghost), from the full multiplier vector, so ghost values stay consistent
+  without a scatter.
+
+The FE velocities and accelerations must have current ghost values when the rows are taken
+(:meth:`sync_fe`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from mpi4py import MPI
+
+from .layer import LayerMap, build_layer_map, locate_cells
+
+
+def cell_owners(mesh, points: np.ndarray) -> np.ndarray:
+    """The rank (N,) int32 owning the cell of ``mesh`` (distributed) that holds each point
+    (N, dim) [m], −1 for points outside the mesh (collective; every rank passes the same
+    points). The cell is the one :func:`mca_fem.coupling.layer.locate_cells` picks (the best
+    barycentric score of the nudged point), so the owner holds the cell a serial run ties the
+    automaton to; equal scores on two ranks go to the lower rank.
+
+    Each rank scores its owned cells; two ``Allreduce`` (MAX of the score, MIN of the rank)
+    settle the owner.
+    (``dolfinx.geometry.determine_point_ownership`` answers for the points a rank *sends*; with
+    every rank sending the same points its ``src_owner`` came back −1 for points inside other
+    ranks' cells in dolfinx 0.11, so the rule is written out.)"""
+    comm = mesh.comm
+    _, score = locate_cells(mesh, points, owned_only=True, with_score=True)
+    best = score.copy()
+    comm.Allreduce(MPI.IN_PLACE, best, op=MPI.MAX)
+    mine = np.isfinite(score) & (score == best)
+    owner = np.where(mine, comm.rank, comm.size).astype(np.int32)
+    comm.Allreduce(MPI.IN_PLACE, owner, op=MPI.MIN)
+    owner[owner == comm.size] = -1
+    return owner
+
+
+class _RowGather:
+    """Own rows of this rank -> the full row vector on every rank (``Allgatherv``)."""
+
+    def __init__(self, comm: MPI.Comm, own_rows: np.ndarray, n_rows: int):
+        self.comm, self.n_rows = comm, n_rows
+        self.own_rows = np.asarray(own_rows, np.int64)
+        counts = np.array(comm.allgather(self.own_rows.size), np.int64)
+        self.counts = counts
+        self.displs = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        order = np.concatenate(comm.allgather(self.own_rows))
+        if order.size != n_rows or np.unique(order).size != n_rows:
+            raise RuntimeError(f"the constraint rows are not owned once each: {order.size} "
+                               f"gathered, {np.unique(order).size} distinct, {n_rows} rows")
+        self.order = order
+        self._buf = np.empty(n_rows)
+
+    def __call__(self, own_values: np.ndarray) -> np.ndarray:
+        send = np.ascontiguousarray(own_values, np.float64)
+        self.comm.Allgatherv([send, MPI.DOUBLE],
+                             [self._buf, (self.counts, self.displs), MPI.DOUBLE])
+        out = np.empty(self.n_rows)
+        out[self.order] = self._buf
+        return out
+
+
+class DistributedConstraint:
+    """:class:`mca_fem.coupling.constraint.VelocityConstraint` over MPI ranks (module docstring).
+
+    Args:
+        fe_model: the distributed P1 FE model (local cells).
+        mca: the :class:`mca_fem.mca.parallel.ParallelMCASolver` (owned automata first, in
+            global-id order).
+        overlap (N,) bool: the overlap automata, global order (the same on every rank).
+        inv_m (N,), inv_j (N,): weighted inverse masses and inertias of all automata [1/kg,
+            1/(kg m²)], global order; 0 where the automaton is under a kinematic condition.
+        minv_fe (ndof_local,): inverse lumped FE masses per local unrolled dof (owned values
+            are used); 0 at constrained dofs.
+        dim: 2 or 3.
+
+    Attributes as the serial constraint where the stepping reads them: ``layer.automata``
+    (local indices of this rank's overlap automata), ``inv_mca`` (all rows), ``n_rows``,
+    ``fe_dofs`` (local FE dofs touched by any row), ``minv_fe`` (ndof_local,), ``GfeT_minv``
+    (ndof_local × rows).
+    """
+
+    def __init__(self, fe_model, mca, overlap: np.ndarray, inv_m: np.ndarray,
+                 inv_j: np.ndarray, minv_fe: np.ndarray, dim: int):
+        comm = mca.comm
+        self.comm, self.dim = comm, dim
+        self.nrot = nrot = 1 if dim == 2 else 3
+        gids_overlap = np.flatnonzero(overlap)  # global ids, the serial row order
+        self.L = L = gids_overlap.size
+        self.n_rows = L * (dim + nrot)
+        # this rank's overlap automata: local indices and positions among the rows
+        own_gid = mca.gid[: mca.n_own]
+        mine = overlap[own_gid]
+        local = np.flatnonzero(mine).astype(np.int64)
+        pos = np.searchsorted(gids_overlap, own_gid[mine])
+        x0 = np.asarray(mca.model.x0)[local]
+        cells = locate_cells(fe_model.mesh, x0)
+        lost = np.count_nonzero(cells < 0)
+        if comm.allreduce(lost) > 0:
+            raise RuntimeError(f"{lost} overlap automata of rank {comm.rank} lie in no local FE "
+                               "cell: the automata must be owned by the rank of their FE cell")
+        lmap = build_layer_map(fe_model, x0, local, cells)
+        self.layer = LayerMap(local, lmap.N, lmap.R)
+        own_rows = np.concatenate([(pos[:, None] * dim + np.arange(dim)).ravel(),
+                                   (L * dim + pos[:, None] * nrot + np.arange(nrot)).ravel()])
+        self._gather = _RowGather(comm, own_rows, self.n_rows)
+        self._G_own = lmap.G  # (own rows, ndof_local), own-row order of own_rows
+        self._own_rows = own_rows
+        self._n_own_t = local.size * dim
+        # global triplets of G: rows (global), FE columns (global unrolled dofs)
+        V = fe_model.V
+        imap, bs = V.dofmap.index_map, V.dofmap.index_map_bs
+        n_loc_blocks = imap.size_local + imap.num_ghosts
+        glob_block = imap.local_to_global(np.arange(n_loc_blocks, dtype=np.int32))
+        coo = lmap.G.tocoo()
+        g_cols = glob_block[coo.col // bs].astype(np.int64) * bs + coo.col % bs
+        trip = [np.concatenate(a) for a in zip(*comm.allgather(
+            (own_rows[coo.row], g_cols, coo.data)))]
+        rows_g, cols_g, vals_g = trip
+        layer_cols, col_index = np.unique(cols_g, return_inverse=True)
+        # the owners' inverse masses of the layer dofs
+        glob_of_local = (np.repeat(glob_block.astype(np.int64) * bs, bs)
+                         + np.tile(np.arange(bs), n_loc_blocks))
+        n_owned = imap.size_local * bs
+        sorter = np.argsort(glob_of_local)
+        at = np.minimum(np.searchsorted(glob_of_local, layer_cols, sorter=sorter),
+                        glob_of_local.size - 1)
+        local_of_layer = np.where(glob_of_local[sorter[at]] == layer_cols, sorter[at], -1)
+        owned = (local_of_layer >= 0) & (local_of_layer < n_owned)
+        minv_layer = np.zeros(layer_cols.size)
+        minv_layer[owned] = np.asarray(minv_fe)[local_of_layer[owned]]
+        comm.Allreduce(MPI.IN_PLACE, minv_layer, op=MPI.SUM)  # one owner per dof
+        Gc = sp.csr_matrix((vals_g, (rows_g, col_index)), shape=(self.n_rows, layer_cols.size))
+        rows_overlap = gids_overlap
+        self.inv_mca = np.concatenate([np.repeat(inv_m[rows_overlap], dim),
+                                       np.repeat(inv_j[rows_overlap], nrot)])
+        S = sp.diags(self.inv_mca) + Gc @ sp.diags(minv_layer) @ Gc.T
+        self._lu = spla.splu(S.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                             options={"SymmetricMode": True})
+        # G on this rank's local FE dofs (every row, the columns this rank holds)
+        here = local_of_layer[col_index] >= 0
+        ndof_local = n_loc_blocks * bs
+        self._G_loc = sp.csr_matrix((vals_g[here], (rows_g[here],
+                                                    local_of_layer[col_index[here]])),
+                                    shape=(self.n_rows, ndof_local))
+        minv_cols = np.zeros(ndof_local)
+        has = local_of_layer >= 0
+        minv_cols[local_of_layer[has]] = minv_layer[has]
+        self.minv_fe = minv_cols  # the owners' values on every local layer dof, 0 elsewhere
+        self.GfeT_minv = (sp.diags(minv_cols) @ self._G_loc.T).tocsr()
+        self.fe_dofs = np.unique(self._G_loc.indices).astype(np.int32)
+
+    # -- rows ------------------------------------------------------------------------------
+    def mca_vector(self, v: np.ndarray, om: np.ndarray) -> np.ndarray:
+        """(v_L, ω_L) of all overlap automata in row order (collective) [m/s, rad/s]."""
+        idx = self.layer.automata
+        own = np.concatenate([v[idx].ravel(), om.reshape(om.shape[0], -1)[idx].ravel()])
+        return self._gather(own)
+
+    def fe_rows(self, a: np.ndarray) -> np.ndarray:
+        """G a for a local FE dof vector a (ndof_local,) with current ghosts, all rows."""
+        return self._gather(self._G_own @ a)
+
+    def mismatch(self, z_mca: np.ndarray, v_fe: np.ndarray) -> np.ndarray:
+        """g = (v_L, ω_L) − G v_FE over all rows (z_mca from :meth:`mca_vector`)."""
+        return z_mca - self.fe_rows(v_fe)
+
+    def multipliers(self, g: np.ndarray) -> np.ndarray:
+        """Impulses μ with S μ = −g (the replicated factor; g (rows,) or (rows, k))."""
+        return -self._lu.solve(g)
+
+    # -- back to the regions -----------------------------------------------------------------
+    def _own(self, full: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        own = full[self._own_rows]
+        n = self._n_own_t
+        L = self.layer.automata.size
+        return own[:n].reshape(L, self.dim), own[n:].reshape(L, self.nrot)
+
+    def corrections(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Velocity changes: this rank's overlap automata (L_own, dim), (L_own, nrot) and its
+        local FE dofs (ndof_local,), owned and ghost."""
+        dv, dom = self._own(self.inv_mca * mu)
+        return dv, dom, -(self.GfeT_minv @ mu)
+
+    def impulses(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Constraint impulses on this rank's overlap automata and its local FE dofs [N s]."""
+        f, t = self._own(mu)
+        return f, t, -(self._G_loc.T @ mu)
+
+    def displacement_mismatch(self, u_auto: np.ndarray, u_fe: np.ndarray) -> float:
+        """max |u_i − Σ N_I u_I| over all overlap automata [m] (collective); ``u_auto``
+        (L_own, dim) of this rank's overlap automata, ``u_fe`` local FE dofs."""
+        n = self._n_own_t
+        mine = np.abs(u_auto.ravel() - (self._G_own @ u_fe)[:n]).max(initial=0.0)
+        return float(self.comm.allreduce(mine, op=MPI.MAX))

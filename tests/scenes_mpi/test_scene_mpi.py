@@ -1,0 +1,217 @@
+"""Scenes under ``mpiexec -n 2``: the distributed run gives the serial answer.
+
+Run with ``mpiexec -n 2 python -m pytest -m mpi tests/scenes_mpi``. The serial reference runs
+on rank 0 alone (the scene machinery pointed at COMM_SELF), into its own folder. Mode ``mca``
+distributes the automata with :class:`mca_fem.mca.parallel.ParallelMCASolver`, whose trajectory
+is the serial one bit for bit; the tolerances are issue #4's (1e-8 relative for the
+positions, the same broken pairs and fragment count after fracture).
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+import mca_fem.io.ranks as ranks
+from mca_fem.restart import restart
+from mca_fem.run import run
+from mca_fem.scene import plate_impact
+
+pytestmark = pytest.mark.mpi
+COMM = MPI.COMM_WORLD
+
+
+def _scene():
+    """A 12 x 6 mm glass plate hit by a 0.75 mm steel disc at 40 m/s (350 automata; it
+    breaks ~190 bonds into ~47 fragments in 4 µs)."""
+    return plate_impact(W=0.012, H=0.006, zone_w=0.006, zone_h=0.003, layer=1e-3,
+                        radius=2.5e-4, h=1.5e-3, R=0.75e-3, speed=40.0, end_time=4e-6, frames=2)
+
+
+@pytest.fixture
+def shared_dir():
+    """One temporary folder, the same path on every rank."""
+    path = tempfile.mkdtemp(prefix="mca-fem-mpi-") if COMM.rank == 0 else None
+    yield Path(COMM.bcast(path, root=0))
+
+
+def _serial_on_root(fn, monkeypatch):
+    """``fn()`` on rank 0 with the scene machinery on COMM_SELF (a serial run); None elsewhere."""
+    out = None
+    if COMM.rank == 0:
+        with monkeypatch.context() as m:
+            m.setattr(ranks, "world", lambda: MPI.COMM_SELF)
+            out = fn()
+    COMM.Barrier()
+    return out
+
+
+def _positions(res) -> np.ndarray:
+    return res.solver.snapshot(("x",)).state.x
+
+
+def test_mca_scene_distributed_equals_serial(shared_dir, monkeypatch):
+    res = run(_scene(), "mca", shared_dir / "par", progress=False)
+    x_par = _positions(res)
+    counts = res.solver.counts()
+    print(f"\nper-rank automata: {counts.tolist()}")
+    assert counts.sum() == res.summary["automata"] and counts.min() > 0
+    ref = _serial_on_root(lambda: run(_scene(), "mca", shared_dir / "ser", progress=False),
+                          monkeypatch)
+    if COMM.rank == 0:
+        x_ser = _positions(ref)
+        x0 = ref.solver.model.x0
+        rel = np.abs(x_par - x_ser).max() / np.abs(x_ser - x0).max()
+        print(f"max position difference / max displacement: {rel:.3e}")
+        assert rel <= 1e-8
+        assert res.summary["broken_pairs"] == ref.summary["broken_pairs"] > 50
+        assert res.summary["fragments"] == ref.summary["fragments"]
+        assert res.summary["ranks"] == 2
+        written = json.loads((shared_dir / "par" / "summary.json").read_text())
+        assert written["broken_pairs"] == res.summary["broken_pairs"]
+        assert (shared_dir / "par" / "damage.png").is_file()
+
+
+def test_mca_scene_restart_on_two_ranks_is_bit_for_bit(shared_dir):
+    whole = run(_scene(), "mca", shared_dir / "whole", progress=False)
+    part = run(_scene(), "mca", shared_dir / "part", progress=False, stop_after_steps=30)
+    assert part.status == "interrupted"
+    done = restart(shared_dir / "part", progress=False)
+    assert done.status == "completed"
+    diff = np.abs(_positions(done) - _positions(whole)).max()
+    assert diff == 0.0  # the same rank count: bit for bit
+    assert done.summary["broken_pairs"] == whole.summary["broken_pairs"]
+
+
+# --------------------------------------------------------------------------- coupled mode
+
+
+def _coupled_scene(speed: float, end_time: float):
+    """The plate of :func:`_scene` as a coupled scene: a 6 x 3 mm MCA zone with a 1 mm layer,
+    P1 elements of 1 mm (155 automata, 237 FE nodes)."""
+    return plate_impact(W=0.012, H=0.006, zone_w=0.006, zone_h=0.003, layer=1e-3,
+                        radius=2.5e-4, h=1e-3, R=0.75e-3, speed=speed, end_time=end_time,
+                        frames=2)
+
+
+def _coupled_positions(res) -> np.ndarray:
+    return res.solver.mca.snapshot(("x",)).state.x
+
+
+def _book(res) -> dict:
+    return res.summary["energies_J_per_m"]
+
+
+def test_coupled_scene_distributed_equals_serial(shared_dir, monkeypatch):
+    """Elastic impact at 3 m/s for 12 µs (no bond breaks): the automata owned by the rank of
+    their FE cell, the layer rows gathered; positions within 1e-8 of the displacement scale and
+    the energy book within 1e-10 relative (measured: 0.0 for the positions: every automaton
+    is tied to the same cell as serially, by a geometric rule, and the rows are the same)."""
+    scene = _coupled_scene(3.0, 12e-6)
+    res = run(scene, "coupled", shared_dir / "par", progress=False)
+    counts = res.solver.mca.counts()
+    print(f"\nper-rank automata (coupled, by FE cell): {counts.tolist()}")
+    assert counts.min() > 0 and counts.sum() == res.summary["automata"]
+    x_par = _coupled_positions(res)
+    ref = _serial_on_root(lambda: run(scene, "coupled", shared_dir / "ser", progress=False),
+                          monkeypatch)
+    if COMM.rank == 0:
+        x_ser = _coupled_positions(ref)
+        x0 = ref.solver.mca.model.x0
+        scale = np.abs(x_ser - x0).max()
+        rel = np.abs(x_par - x_ser).max() / scale
+        print(f"coupled: max position difference / max displacement {rel:.3e} "
+              f"(displacement {scale:.3e} m)")
+        assert scale > 1e-6 and rel <= 1e-8
+        assert ref.summary["broken_pairs"] == res.summary["broken_pairs"] == 0
+        for key in ("kinetic", "elastic"):
+            a, b = _book(res)[key], _book(ref)[key]
+            assert abs(a - b) <= 1e-10 * abs(b), key
+        assert res.summary["ranks"] == 2 and (shared_dir / "par" / "damage.png").is_file()
+
+
+def test_coupled_fracture_on_two_ranks(shared_dir, monkeypatch):
+    """Fracture at 40 m/s for 4 µs: the run completes with the serial number of broken pairs
+    within 2 % (the fragmentation amplifies round-off; measured: the same 191) and its energy
+    book closed within 3 % of the input, as the serial one."""
+    scene = _coupled_scene(40.0, 4e-6)
+    res = run(scene, "coupled", shared_dir / "par", progress=False)
+    ref = _serial_on_root(lambda: run(scene, "coupled", shared_dir / "ser", progress=False),
+                          monkeypatch)
+    assert res.status == "completed" and abs(res.summary["residual_over_input"]) < 0.03
+    if COMM.rank == 0:
+        a, b = res.summary["broken_pairs"], ref.summary["broken_pairs"]
+        print(f"\nbroken pairs: 2 ranks {a}, serial {b}")
+        assert b > 100 and abs(a - b) <= 0.02 * b
+
+
+def test_coupled_restart_on_two_ranks_is_bit_for_bit(shared_dir):
+    scene = _coupled_scene(3.0, 12e-6)
+    whole = run(scene, "coupled", shared_dir / "whole", progress=False)
+    part = run(scene, "coupled", shared_dir / "part", progress=False, stop_after_steps=100)
+    assert part.status == "interrupted"
+    done = restart(shared_dir / "part", progress=False)
+    assert done.status == "completed"
+    assert np.abs(_coupled_positions(done) - _coupled_positions(whole)).max() == 0.0
+    u_done, u_whole = done.solver.fe.state.u.x.array, whole.solver.fe.state.u.x.array
+    assert np.abs(u_done - u_whole).max() == 0.0
+
+
+def test_coupled_refuses_a_rank_without_zone_cells(shared_dir):
+    """A 1 x 1 mm zone in the corner of a 100 x 10 mm strip meshed at 1 mm: the mesh partition
+    leaves one rank without a cell of the zone or its layer, hence without automata. Refused
+    on both ranks alike with the counts (no hang), before anything but scene.toml is kept."""
+    from dataclasses import replace
+
+    from mca_fem.scene import MCASettings, MeshBuilder, Scene, Support, glass
+
+    geometry = MeshBuilder("rectangle", {"L": 0.1, "H": 0.01, "h": 0.001,
+                                         "zone": [0.002, 0.002, 0.004, 0.004], "layer": 0.001,
+                                         "h_zone": 0.001})
+    mat = glass(None)
+    scene = Scene(geometry, {"mca_zone": mat, "handshake": mat, "domain": mat},
+                  MCASettings(radius=2.5e-4, zone="mca_zone"), end_time=1e-7,
+                  supports=[Support("bottom")], name="corner zone")
+    scene = replace(scene, output=replace(scene.output, progress=False))
+    with pytest.raises(ValueError, match=r"own no cell of the MCA zone 'mca_zone'"):
+        run(scene, "coupled", shared_dir / "refused", progress=False)
+    COMM.Barrier()
+    if COMM.rank == 0:
+        assert not (shared_dir / "refused" / "summary.json").exists()
+
+
+def test_coupled_3d_distributed_equals_serial(shared_dir, monkeypatch):
+    """The loaded 3D block of tests/scenes/test_coupled_loaded.py (FCC automata, tetrahedra),
+    4 µs: positions within 1e-8 of the displacement scale on 2 ranks (automata by FE cell;
+    measured 5.6e-11). Before the geometric choice of an automaton's cell
+    (``coupling.layer.locate_cells``) the two runs tied some layer automata to different
+    neighbouring cells and differed by 5e-4."""
+    from mca_fem.scene import Load, MCASettings, MeshBuilder, Output, Scene, Support, glass
+
+    r = 2.5e-4
+    geo = MeshBuilder("box", {"Lx": 0.008, "Ly": 0.008, "Lz": 0.004, "h": 0.001,
+                              "zone": [0.0025, 0.0025, 0.001, 0.0055, 0.0055, 0.003],
+                              "layer": 0.001, "h_zone": 2 * r})
+    mat = glass(None)
+    scene = Scene(geo, {"mca_zone": mat, "handshake": mat, "domain": mat},
+                  MCASettings(radius=r, zone="mca_zone", packing="fcc"), end_time=4e-6,
+                  supports=[Support("bottom")],
+                  loads=[Load("top", "pressure", 1e6, [[0.0, 0.0], [4e-6, 1.0]])],
+                  output=Output(frames=1, energy_every=20, progress=False))
+    res = run(scene, "coupled", shared_dir / "par3", progress=False)
+    counts = res.solver.mca.counts()
+    print(f"\nper-rank automata (3D coupled): {counts.tolist()}")
+    x_par = _coupled_positions(res)
+    ref = _serial_on_root(lambda: run(scene, "coupled", shared_dir / "ser3", progress=False),
+                          monkeypatch)
+    if COMM.rank == 0:
+        x_ser = _coupled_positions(ref)
+        scale = np.abs(x_ser - ref.solver.mca.model.x0).max()
+        rel = np.abs(x_par - x_ser).max() / scale
+        print(f"3D coupled: max position difference / max displacement {rel:.3e}")
+        assert scale > 1e-9 and rel <= 1e-8 and counts.min() > 0
