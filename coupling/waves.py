@@ -58,6 +58,22 @@ def strip_speed(material: Material) -> float:
     return math.sqrt(material.E / ((1.0 - material.nu**2) * material.rho))
 
 
+def shear_speed(material: Material) -> float:
+    """Shear-wave speed sqrt(G/ρ) = sqrt(E/(2(1+ν)ρ)) [m/s]."""
+    return math.sqrt(material.E / (2.0 * (1.0 + material.nu) * material.rho))
+
+
+WAVE_KINDS = ("P", "S")
+
+
+def wave_speed(kind: str, material: Material) -> float:
+    """The speed [m/s] a packet of ``kind`` travels at: "P" the strip's longitudinal speed
+    (:func:`strip_speed`), "S" the shear speed (:func:`shear_speed`)."""
+    if kind not in WAVE_KINDS:
+        raise ValueError(f"kind must be one of {WAVE_KINDS}, got {kind!r}")
+    return strip_speed(material) if kind == "P" else shear_speed(material)
+
+
 @dataclass
 class WaveTiming:
     """Lengths [m] and times [s] of one transmission run (see :func:`wave_layout`)."""
@@ -68,17 +84,17 @@ class WaveTiming:
 
 
 def wave_layout(lam_d: float, *, radius: float = 5e-4, rows: int = 8, layer: int = 4,
-                mca: int = 6, cycles: float = 2.0,
-                material: Material = STEEL) -> tuple[StripLayout, WaveTiming]:
+                mca: int = 6, cycles: float = 2.0, material: Material = STEEL,
+                kind: str = "P") -> tuple[StripLayout, WaveTiming]:
     """Strip layout and timing for a packet of carrier wavelength λ = lam_d · d (d = 2r).
 
     Packet length L_p = cycles · λ; middle M = x_b1 − x_a0; margin 4 d. The left FE piece holds
     the launched packet (front at c_p) and is long enough that the first reflection, after
     bouncing off the free left end, has not re-entered the layer at t_m; the right piece likewise
-    for the transmitted front."""
+    for the transmitted front. ``kind``: "P" or "S" (:func:`wave_speed` sets λ and the times)."""
     d = 2.0 * radius
     dx = math.sqrt(3.0) * radius
-    c_s = strip_speed(material)
+    c_s = wave_speed(kind, material)
     fast = material.c_p / c_s
     lam = lam_d * d
     lp = cycles * lam
@@ -179,13 +195,15 @@ def _dof_map(src_x: np.ndarray, dst_x: np.ndarray, tol: float) -> np.ndarray:
 
 def measure_pwave(lam_d: float, *, radius: float = 5e-4, rows: int = 8, layer: int = 4,
                   mca: int = 6, cycles: float = 2.0, strain: float = 1e-6,
-                  material: Material = STEEL, couple=None) -> Transmission:
+                  material: Material = STEEL, couple=None, kind: str = "P") -> Transmission:
     """Reflected / transmitted / absorbed energy fractions of a longitudinal packet of carrier
     wavelength λ = lam_d · d through the conforming coupled strip (h_FE = d): module docstring.
 
     ``strain``: peak strain amplitude of the packet (the load is σ = strain · E / (1 − ν²)).
     ``couple(fe, mca, layout)``: builds the coupled solver (default: the common-step
-    :class:`CoupledSolver`); its ``dt`` is the FE step, which the all-FE reference also takes."""
+    :class:`CoupledSolver`); its ``dt`` is the FE step, which the all-FE reference also takes.
+    ``kind="S"``: a shear packet instead, launched by a traction σ_xy(t) = strain · G on the left
+    end (λ = c_S / f, c_S = sqrt(G/ρ)); the same regions and fractions."""
     import dolfinx_solver  # noqa: F401  (before dolfinx)
 
     from mca_fem.fem import ElasticModel, ExplicitSolver
@@ -196,7 +214,7 @@ def measure_pwave(lam_d: float, *, radius: float = 5e-4, rows: int = 8, layer: i
 
     t0 = time.perf_counter()
     lay, tim = wave_layout(lam_d, radius=radius, rows=rows, layer=layer, mca=mca,
-                           cycles=cycles, material=material)
+                           cycles=cycles, material=material, kind=kind)
     fe = ExplicitSolver(ElasticModel.create(strip_fe_mesh(lay), material, plane="strain"))
     mcas = MCASolver(strip_mca_model(lay, material))
     if couple is None:
@@ -204,8 +222,11 @@ def measure_pwave(lam_d: float, *, radius: float = 5e-4, rows: int = 8, layer: i
     else:
         cs = couple(fe, mcas, lay)
     fe_h = 0.5 * cs.dt  # the FE half step of the energy measure
-    f = strip_speed(material) / tim.wavelength
-    amp = strain * material.E / (1.0 - material.nu**2)
+    f = wave_speed(kind, material) / tim.wavelength
+    if kind == "P":
+        load = (strain * material.E / (1.0 - material.nu**2), 0.0)
+    else:  # σ_xy = G γ with the engineering shear strain γ = strain
+        load = (0.0, strain * material.E / (2.0 * (1.0 + material.nu)))
 
     def burst(t: float) -> float:
         if t <= 0.0 or t >= tim.burst:
@@ -213,7 +234,7 @@ def measure_pwave(lam_d: float, *, radius: float = 5e-4, rows: int = 8, layer: i
         return math.sin(2 * math.pi * f * t) * math.sin(math.pi * t / tim.burst) ** 2
 
     ref = ExplicitSolver(ElasticModel.create(strip_fe_full_mesh(lay), material, plane="strain"),
-                         [Traction("left", (amp, 0.0), burst)], dt=cs.dt, track_energy=False)
+                         [Traction("left", load, burst)], dt=cs.dt, track_energy=False)
     n_launch = int(math.ceil(tim.burst / cs.dt)) + 1
     ref.step(n_launch)
 

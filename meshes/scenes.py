@@ -287,3 +287,32 @@ def plate_with_hole(
             sizing.use_fields(model, [f])
 
     return build
+
+
+def kalthoff_winkler_turned(
+    rotation_deg: float, h: float = 2e-3, *, h_zone: float | None = 5e-4,
+    notch_width: float = 3e-4, zone: Sequence[float] | None = (0.045, 0.02, 0.1, 0.1),
+    layer: float = 4e-3,
+) -> Builder:
+    """:func:`kalthoff_winkler_half` turned by ``rotation_deg`` [deg] (counter-clockwise) about
+    the plate corner (0, 0): the same groups, zone, layer and sizes, in the turned frame.
+
+    An automata lattice fills a mesh along the global axes, so turning the plate by −θ is the
+    same as turning the lattice by +θ against the plate (the material is isotropic). The
+    mesh is generated here, in the plate's own frame (its classification by bounding box and
+    the axis-aligned size box need that), and its nodes are then turned; ``zone`` and
+    ``layer`` are given in the plate's frame. A point p of the plate frame sits at R(θ) p.
+    """
+    import math
+
+    base = kalthoff_winkler_half(h, h_zone=h_zone, notch_width=notch_width, zone=zone,
+                                 layer=layer)
+    c, s = math.cos(math.radians(rotation_deg)), math.sin(math.radians(rotation_deg))
+
+    def build(model) -> None:
+        base(model)
+        model.occ.synchronize()
+        model.mesh.generate(2)
+        model.mesh.affineTransform([c, -s, 0.0, 0.0, s, c, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0])
+
+    return build

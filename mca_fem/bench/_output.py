@@ -57,9 +57,11 @@ def json_safe(obj):
 
 
 def write_csv(rows: list[dict], path: Path) -> Path:
-    """Rows (dicts with the same keys) as CSV; floats with 6 significant digits."""
+    """Rows (dicts) as CSV: the union of their keys in first-seen order (a row without a key
+    leaves its cell empty); floats with 6 significant digits."""
+    keys = list(dict.fromkeys(k for r in rows for k in r))
     with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w = csv.DictWriter(fh, fieldnames=keys, restval="")
         w.writeheader()
         for r in rows:
             w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})

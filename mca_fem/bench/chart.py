@@ -18,20 +18,29 @@ its error is measured against the problem's trusted answer:
   20 m/s): the disc's rebound velocity and the crack surface (broken pairs times the pair's
   contact area S0: a length per unit thickness in 2D) against the finest all-MCA run; error =
   the larger of the two relative errors. (The damaged area, the area of automata with a broken
-  bond, is listed too but does not converge: a crack of length ℓ damages an area ∝ ℓ r.) The pair strength is calibrated to one fracture
-  energy at every automaton size: the critical pair strain scales as ε_c(r) = ε_ref √(r_ref / r)
-  (a pair of size r that stores A r0 E ε_c² / 2 must carry the energy G_c A; MCA has no length
-  scale of its own), so that the quantities converge with r (the chart's CSV shows it).
+  bond, is listed too but does not converge: a crack of length ℓ damages an area ∝ ℓ r.)
+  The pair strength is calibrated to one fracture energy at every automaton size: the
+  critical pair strain scales as ε_c(r) = ε_ref √(r_ref / r) (a pair of size r that stores
+  A r0 E ε_c² / 2 must carry the energy G_c A; MCA has no length scale of its own), so that
+  the quantities converge with r (the chart's CSV shows it).
+* ``kalthoff`` -- the Kalthoff–Winkler edge-notched plate impact (:mod:`mca_fem.bench.kalthoff`):
+  the crack angle to the notch line, the mean over lattice orientations, all-MCA and coupled
+  (a box zone of 20 or 30 % of the plate around the notch tip and the crack path). Error: the
+  relative difference of that mean angle from the finest all-MCA run's (same orientations);
+  the CSV also lists the spread over the orientations, the per-orientation angles, the mean
+  per-orientation difference from the reference and the difference from the experiment's 70°.
 
 Output (``--out DIR``, default results/bench/chart): ``chart.csv`` (one row per run), ``chart.png``
 (log–log error against wall time, a marker per mode, one panel per problem), the printed
 table, and with ``--json`` one JSON object; ``--docs`` copies the full run's figure and CSV
 into docs/figures. The machine and core count are recorded. ``--quick`` (CI) is the reduced
-suite (under two minutes); the full suite takes about 15 minutes on one core.
+suite (under two minutes; one Kalthoff–Winkler orientation at r = 1 and 0.75 mm); the full
+suite takes about 12–15 minutes on one core (8 of them Kalthoff–Winkler).
 
-The targets (issue #7) are reported as measured ratios, never asserted: on the fracture problem
-the time the coupled mode needs to reach the all-MCA error, and on the elastic problem the
-coupled time against pure FEM at equal error.
+The targets (issue #7) are reported as measured ratios, never asserted: on the fracture and
+Kalthoff–Winkler problems the time the coupled mode needs to reach the all-MCA error (and, for
+Kalthoff–Winkler, the all-MCA over coupled time at each resolution), and on the elastic problem
+the coupled time against pure FEM at equal error.
 """
 
 from __future__ import annotations
@@ -63,6 +72,12 @@ class Plan:
         bar_zones: coupled MCA-zone lengths along the bar [m].
         plate_radii: automaton radii of the impact runs [m]; the reference is ``plate_ref``.
         plate_zones: coupled (zone width, zone height) [m].
+        bar_ref: radius of the reference FE bar [m] (default: the smallest of ``bar_radii``;
+            it then runs in the other modes too).
+        kw_radii: automaton radii of the Kalthoff–Winkler runs [m] (all-MCA and coupled at
+            each); the reference is the all-MCA run at ``kw_ref``.
+        kw_zones: coupled zones, names of :data:`mca_fem.bench.kalthoff.ZONES`.
+        kw_rotations: lattice orientations [deg] each configuration is averaged over.
     """
 
     bar_radii: tuple[float, ...]
@@ -70,13 +85,21 @@ class Plan:
     plate_radii: tuple[float, ...]
     plate_ref: float
     plate_zones: tuple[tuple[float, float], ...]
+    bar_ref: float | None = None
+    kw_radii: tuple[float, ...] = ()
+    kw_ref: float | None = None
+    kw_zones: tuple[str, ...] = ()
+    kw_rotations: tuple[float, ...] = (0.0,)
 
 
-QUICK = Plan(bar_radii=(4e-4, 2e-4, 1e-4), bar_zones=(4e-3,),
-             plate_radii=(5e-4, 3.5e-4), plate_ref=2.5e-4, plate_zones=((0.02, 0.01),))
+QUICK = Plan(bar_radii=(4e-4, 2e-4), bar_ref=1e-4, bar_zones=(4e-3,),
+             plate_radii=(5e-4, 3.5e-4), plate_ref=2.5e-4, plate_zones=((0.02, 0.01),),
+             kw_radii=(1e-3,), kw_ref=7.5e-4, kw_zones=("30%",), kw_rotations=(0.0,))
 FULL = Plan(bar_radii=(4e-4, 2.8e-4, 2e-4, 1.4e-4, 1e-4, 7e-5), bar_zones=(4e-3, 8e-3),
             plate_radii=(5e-4, 3.5e-4, 2.5e-4, 1.8e-4), plate_ref=1.25e-4,
-            plate_zones=((0.02, 0.01), (0.03, 0.015)))
+            plate_zones=((0.02, 0.01), (0.03, 0.015)),
+            kw_radii=(1e-3, 8e-4, 6.5e-4, 5e-4), kw_ref=3.5e-4, kw_zones=("20%", "30%"),
+            kw_rotations=(0.0, 15.0, 30.0, 45.0))
 
 #: the fracture strain at the reference size, and that size [m]
 EPS_REF, R_REF = 1e-3, 2.5e-4
@@ -176,7 +199,7 @@ def history_error(run: dict, ref: dict) -> float:
 
 
 def run_elastic(plan: Plan, tmp: Path, log) -> list[dict]:
-    r_ref = min(plan.bar_radii)
+    r_ref = plan.bar_ref or min(plan.bar_radii)
     sc_ref = bar_scene(r_ref, None)
     ref = _run(sc_ref, "fem", tmp)
     rows = [_row("elastic", "fem", r_ref, None, ref, 0.0,
@@ -211,15 +234,59 @@ def run_fracture(plan: Plan, tmp: Path, log) -> list[dict]:
     return rows
 
 
+def run_kalthoff(plan: Plan, tmp: Path, log) -> list[dict]:
+    """The Kalthoff–Winkler rows: the all-MCA reference at ``kw_ref``, then all-MCA and each
+    coupled zone at every radius, each averaged over ``kw_rotations``."""
+    import numpy as np
+
+    from mca_fem.bench import kalthoff as K
+
+    def row(r, zone, ref=None):
+        c = K.run_config(r, None if zone is None else K.ZONES[zone], plan.kw_rotations, tmp)
+        s = {"automata": c["automata"], "dofs": c["dofs"], "steps": c["steps"],
+             "setup_s": c["setup_s"], "wall_s": c["wall_s"] - c["setup_s"],
+             "residual_over_input": c["energy_residual"], "status": c["status"]}
+        ang = c["angle_deg"]
+        angles = [o["angle_deg"] for o in c["runs"]]
+        err, per = 0.0, 0.0
+        if ref is not None:
+            err = abs(ang / ref["angle_deg"] - 1.0)
+            per = float(np.nanmean(np.abs(np.subtract(angles, ref["angles"]))))
+        label = None if zone is None else f"{zone} " + "x".join(
+            f"{(b - a) * 1e3:g}" for a, b in zip(K.ZONES[zone][:2], K.ZONES[zone][2:])) + " mm"
+        out = _row("kalthoff", "mca" if zone is None else "coupled", r, label, s, err,
+                   angle_deg=ang, angle_spread_deg=c["angle_spread_deg"],
+                   angles_deg="/".join(f"{a:.1f}" for a in angles),
+                   orientation_error_deg=per,
+                   error_vs_experiment=abs(ang / K.EXPERIMENT_DEG - 1.0),
+                   layer_broken_pairs=c["layer_broken_pairs"], cpu_s=c["cpu_s"],
+                   reference=ref is None)
+        out["angles"] = angles
+        log(out)
+        return out
+
+    ref = row(plan.kw_ref, None)
+    rows = [ref]
+    for r in plan.kw_radii:
+        for zone in (None, *plan.kw_zones):
+            rows.append(row(r, zone, ref))
+    for r in rows:
+        r.pop("angles")
+    return rows
+
+
 def _rebound(s: dict) -> float:
     return s["projectiles"]["disc"]["residual_velocity"][1]
 
 
 def _row(problem, mode, radius, zone, s, error, **extra) -> dict:
-    zone_s = "" if zone is None else (f"{zone * 1e3:g} mm" if isinstance(zone, float) else
+    zone_s = "" if zone is None else (zone if isinstance(zone, str) else
+                                      f"{zone * 1e3:g} mm" if isinstance(zone, float) else
                                       f"{zone[0] * 1e3:g}x{zone[1] * 1e3:g} mm")
     extra = {"stiffness_ratio": None, "rebound": None, "damaged_area": None,
-             "crack_surface": None, **extra}
+             "crack_surface": None, "angle_deg": None, "angle_spread_deg": None,
+             "angles_deg": None, "orientation_error_deg": None, "error_vs_experiment": None,
+             "layer_broken_pairs": None, "cpu_s": None, **extra}
     row = {"problem": problem, "mode": mode, "radius_mm": radius * 1e3, "zone": zone_s,
            "automata": int(s.get("automata", 0) or 0), "dofs": int(s.get("dofs", 0) or 0),
            "steps": int(s["steps"]), "setup_s": float(s["setup_s"]),
@@ -233,25 +300,40 @@ def _row(problem, mode, radius, zone, s, error, **extra) -> dict:
 # --------------------------------------------------------------------------- summary
 
 
-def gains(rows: list[dict]) -> dict[str, float | None]:
+def gains(rows: list[dict]) -> dict:
     """The issue's ratios, from the measured points:
 
-    * ``fracture_coupled_speedup``: wall time of the all-MCA run with the smallest error (the
-      reference excluded) over that of the fastest coupled run with an error no larger;
+    * ``fracture_coupled_speedup`` (and ``kalthoff_coupled_speedup``): wall time of the
+      all-MCA run with the smallest error (the reference excluded) over that of the fastest
+      coupled run with an error no larger;
+    * ``kalthoff_time_ratio_by_r`` (``kalthoff_cpu_ratio_by_r``): per coupled zone and radius
+      [mm], all-MCA over coupled wall time (process CPU time of the whole runs, outputs
+      included) at the same resolution;
     * ``elastic_coupled_over_fem``: wall time of the fastest coupled run over that of the
       fastest FE run with an error no larger than it (≤ 1.5 is the target)."""
     def pick(problem, mode):
         return [r for r in rows if r["problem"] == problem and r["mode"] == mode
                 and not r["reference"] and r["status"] == "completed"]
 
-    out: dict[str, float | None] = {"fracture_coupled_speedup": None,
-                                    "elastic_coupled_over_fem": None}
-    mca, cpl = pick("fracture", "mca"), pick("fracture", "coupled")
-    if mca and cpl:
+    def speedup(problem):
+        mca, cpl = pick(problem, "mca"), pick(problem, "coupled")
+        if not (mca and cpl):
+            return None
         best = min(mca, key=lambda r: r["error"])
         ok = [r for r in cpl if r["error"] <= best["error"]]
-        if ok:
-            out["fracture_coupled_speedup"] = best["wall_s"] / min(r["wall_s"] for r in ok)
+        return best["wall_s"] / min(r["wall_s"] for r in ok) if ok else None
+
+    out: dict = {"fracture_coupled_speedup": speedup("fracture"),
+                 "kalthoff_coupled_speedup": speedup("kalthoff"),
+                 "kalthoff_time_ratio_by_r": {}, "kalthoff_cpu_ratio_by_r": {},
+                 "elastic_coupled_over_fem": None}
+    mca = {r["radius_mm"]: r for r in pick("kalthoff", "mca")}
+    for r in pick("kalthoff", "coupled"):
+        if r["radius_mm"] in mca:
+            for key, col in (("kalthoff_time_ratio_by_r", "wall_s"),
+                             ("kalthoff_cpu_ratio_by_r", "cpu_s")):
+                out[key].setdefault(r["zone"], {})[f"{r['radius_mm']:g}"] = \
+                    mca[r["radius_mm"]][col] / r[col]
     fem, cpl = pick("elastic", "fem"), pick("elastic", "coupled")
     if fem and cpl:
         c = min(cpl, key=lambda r: r["wall_s"])
@@ -265,27 +347,36 @@ def plot(rows: list[dict], path: Path, machine: str) -> Path:
     from mca_fem.io.plots import _pyplot, _save
 
     plt = _pyplot()
-    problems = [p for p in ("elastic", "fracture") if any(r["problem"] == p for r in rows)]
+    problems = [p for p in ("elastic", "fracture", "kalthoff")
+                if any(r["problem"] == p for r in rows)]
     fig, axes = plt.subplots(1, len(problems), figsize=(6.2 * len(problems), 4.8), dpi=130,
                              squeeze=False)
     style = {"fem": ("s", "C0"), "mca": ("o", "C3"), "coupled": ("^", "C2")}
     titles = {"elastic": "elastic bar: reaction history vs finest FEM",
-              "fracture": "disc impact: rebound + crack surface vs finest all-MCA"}
+              "fracture": "disc impact: rebound + crack surface vs finest all-MCA",
+              "kalthoff": _kalthoff_title(rows)}
     for ax, prob in zip(axes[0], problems):
+        mine = [r for r in rows if r["problem"] == prob and not r["reference"]]
+        positive = [r["error"] for r in mine if r["error"] > 0]
+        floor = min(positive) / 3 if positive else 1e-4  # where an error of 0 is drawn
         for mode in MODES:
-            pts = [r for r in rows if r["problem"] == prob and r["mode"] == mode
-                   and not r["reference"] and r["error"] > 0]
+            pts = [r for r in mine if r["mode"] == mode and r["error"] >= 0]
             zones = sorted({r["zone"] for r in pts})
             for k, z in enumerate(zones):
                 sel = sorted((r for r in pts if r["zone"] == z), key=lambda r: r["wall_s"])
                 m, c = style[mode]
                 label = mode + (f" (zone {z})" if z else "")
-                ax.loglog([r["wall_s"] for r in sel], [r["error"] for r in sel], marker=m,
-                          color=c, ls="-" if k == 0 else "--", label=label)
+                ax.loglog([r["wall_s"] for r in sel], [max(r["error"], floor) for r in sel],
+                          marker=m, color=c, ls="-" if k == 0 else "--", label=label)
+        if any(r["error"] == 0 for r in mine):
+            ax.axhline(floor, color="0.6", lw=0.6, ls=":")
+            ax.text(0.01, 0.01, f"error 0 drawn at {floor:.1e}", transform=ax.transAxes,
+                    fontsize=7, color="0.4")
         from matplotlib.ticker import NullFormatter
 
-        ax.xaxis.set_minor_formatter(NullFormatter())
-        ax.yaxis.set_minor_formatter(NullFormatter())
+        for axis, (lo, hi) in ((ax.xaxis, ax.get_xlim()), (ax.yaxis, ax.get_ylim())):
+            if hi > 10 * lo:  # within one decade the minor labels are the only ones
+                axis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("wall time (set-up + run) [s]")
         ax.set_ylabel("error [-]")
         ax.set_title(titles[prob], fontsize=10)
@@ -297,6 +388,16 @@ def plot(rows: list[dict], path: Path, machine: str) -> Path:
         return _save(fig, path)
     finally:
         plt.close(fig)
+
+
+def _kalthoff_title(rows: list[dict]) -> str:
+    ref = next((r for r in rows if r["problem"] == "kalthoff" and r["reference"]), None)
+    if ref is None:
+        return "Kalthoff-Winkler"
+    n = len(ref["angles_deg"].split("/"))
+    return (f"Kalthoff-Winkler: crack angle (mean of {n} lattice orientation"
+            f"{'s' if n > 1 else ''})\nvs finest all-MCA (r = {ref['radius_mm']:g} mm: "
+            f"{ref['angle_deg']:.1f}°, spread {ref['angle_spread_deg']:.1f}°)")
 
 
 def machine() -> str:
@@ -323,17 +424,19 @@ def collect(plan: Plan, quiet: bool = False) -> dict:
         _run(bar_scene(4e-4, None), "mca", tmp)
         rows += run_elastic(plan, tmp, log)
         rows += run_fracture(plan, tmp, log)
+        if plan.kw_radii:
+            rows += run_kalthoff(plan, tmp, log)
     return {"machine": machine(), "cores": os.cpu_count(), "runs": rows,
             "gains": gains(rows), "total_s": time.perf_counter() - t0}
 
 
 def print_table(res: dict) -> None:
     print(f"Speed against accuracy on {res['machine']} ({res['total_s']:.0f} s)")
-    print(f"{'problem':9s}{'mode':8s}{'r [mm]':>8s}{'zone':>12s}{'automata':>9s}{'dofs':>7s}"
+    print(f"{'problem':9s}{'mode':8s}{'r [mm]':>8s}{'zone':>16s}{'automata':>9s}{'dofs':>7s}"
           f"{'wall [s]':>10s}{'error':>11s}{'energy res':>11s}")
     for r in res["runs"]:
         ref = " (reference)" if r["reference"] else ""
-        print(f"{r['problem']:9s}{r['mode']:8s}{r['radius_mm']:8.3g}{r['zone']:>12s}"
+        print(f"{r['problem']:9s}{r['mode']:8s}{r['radius_mm']:8.3g}{r['zone']:>16s}"
               f"{r['automata']:9d}{r['dofs']:7d}{r['wall_s']:10.2f}{r['error']:11.3e}"
               f"{r['energy_residual']:+11.2e}{ref}")
     g = res["gains"]
@@ -343,6 +446,22 @@ def print_table(res: dict) -> None:
 
     print(f"fracture: all-MCA time / coupled time at equal error = "
           f"{show(g['fracture_coupled_speedup'])} (target >= 5)")
+    kw = [r for r in res["runs"] if r["problem"] == "kalthoff"]
+    if kw:
+        print("Kalthoff-Winkler crack angle [deg] (mean over the lattice orientations, spread; "
+              "per orientation; experiment ~70):")
+        for r in kw:
+            print(f"  {r['mode']:8s}{r['radius_mm']:6.3g} mm {r['zone']:>18s}  "
+                  f"{r['angle_deg']:6.1f} ± {r['angle_spread_deg']:4.1f}  ({r['angles_deg']})"
+                  + ("  reference" if r["reference"] else
+                     f"  per-orientation |Δ| {r['orientation_error_deg']:.1f}"))
+        print(f"kalthoff: all-MCA time / coupled time at equal error = "
+              f"{show(g['kalthoff_coupled_speedup'])} (cap ~3 for a 20-30 % zone); at equal "
+              "resolution (wall; CPU): " + "; ".join(
+                  f"{z}: " + ", ".join(
+                      f"r = {k} mm {v:.2f}; {g['kalthoff_cpu_ratio_by_r'][z][k]:.2f}"
+                      for k, v in d.items())
+                  for z, d in g["kalthoff_time_ratio_by_r"].items()))
     print(f"elastic: coupled time / FEM time at equal error = "
           f"{show(g['elastic_coupled_over_fem'])} (target <= 1.5)")
 

@@ -14,8 +14,13 @@ Axes:
   and δ <= Δt_crit,MCA. For k = 1 the automata bind (Δt_crit,MCA), for k >= 2 the FE does.
 * subcycles k = 1 ... 8 (overlap of 4 columns);
 * overlap (layer) width 1 ... 7 columns = 0.87 ... 6.1 automaton diameters (column spacing
-  √3 r), k = 1 (and k = 2 in the full run). The FE size is not an axis: the conforming strip
-  builder only makes h_FE = d (FE nodes on every automaton centre).
+  √3 r), k = 1 (and k = 2 in the full run). The conforming strip builder only makes
+  h_FE = d (FE nodes on every automaton centre), so
+* the FE size h/d (1 ... 8) and the layer width in automaton diameters (1 ... 6 d, below the
+  coupled mode's minimum of 2 d in the benchmark's explicit unsafe mode) are swept on a second
+  scene, the strip of the scenes' ``coupled`` mode (zone and layer from gmsh groups, any FE
+  mesh): :mod:`mca_fem.bench.stability_axes` (``axes`` of the plan; rows with ``axis``
+  "h_over_d" / "layer" in the CSV, the JSON's ``axes`` entry, panels (d)-(f)).
 
 Steps above the limit are run by building the solver at a permitted step and then setting
 Δ and k on it before its ``initialise()`` (the coupled solvers have no ``allow_unsafe``).
@@ -43,6 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from mca_fem.bench import _output as O
+from mca_fem.bench import stability_axes as AX
 
 RADIUS = 5e-4  # automaton radius [m]
 ROWS, FE_LEFT, MCA_COLS, FE_RIGHT = 8, 8, 6, 8  # the strip of the coupling energy tests
@@ -64,6 +70,7 @@ class Plan:
     t_end: float  # run length T / Δt_crit,MCA
     ref_ratio: float  # Δt / Δt_crit of the k = 1 reference run (error measure)
     check: int = 10  # FE steps between energy checks
+    axes: AX.AxisPlan | None = None  # the h/d and layer-width sweeps (None: not run)
 
     def validate(self) -> None:
         """Clear errors for a plan the strip cannot run."""
@@ -79,9 +86,9 @@ class Plan:
 
 FULL = Plan(ratios=(0.1, 0.2, 0.3, 0.5, 0.7, 0.8, 0.9, 0.95, 1.0, 1.02, 1.05, 1.1, 1.2),
             ks=tuple(range(1, 9)), layers=(1, 2, 3, 4, 5, 6, 7), layer_ks=(1, 2),
-            t_end=300.0, ref_ratio=0.05)
+            t_end=300.0, ref_ratio=0.05, axes=AX.FULL)
 QUICK = Plan(ratios=(0.25, 0.5, 0.9, 1.0, 1.05, 1.2), ks=(1, 2, 4, 8), layers=(1, 2, 4, 6),
-             layer_ks=(1,), t_end=100.0, ref_ratio=0.1)
+             layer_ks=(1,), t_end=100.0, ref_ratio=0.1, axes=AX.QUICK)
 
 
 @dataclass
@@ -252,11 +259,22 @@ def collect(plan: Plan = FULL, quick: bool = False, quiet: bool = False) -> dict
         _log(f"  [{i + 1}/{len(todo)}] layer {w}, k = {k}, Δt/Δt_crit = {run.ratio:.3f}: "
              f"{run.status}, residual {run.energy_residual:.2e}, error {run.error:.2e} "
              f"({run.steps} steps, {run.seconds:.1f} s)", quiet)
-    return {"quick": quick, "plan": asdict(plan), "criterion": CRITERION,
-            "fe_over_d": 1.0, "base_layer": BASE_LAYER,
-            "dt_crit": {str(w): {"fe": v[0], "mca": v[1]} for w, v in lims.items()},
-            "references": [refs[w].row() for w in refs], "runs": [r.row() for r in runs],
-            "largest_stable": largest_stable(runs), "wall_s": time.perf_counter() - t0}
+    res = {"quick": quick, "plan": asdict(plan), "criterion": CRITERION,
+           "fe_over_d": 1.0, "base_layer": BASE_LAYER,
+           "dt_crit": {str(w): {"fe": v[0], "mca": v[1]} for w, v in lims.items()},
+           "references": [refs[w].row() for w in refs], "runs": [r.row() for r in runs],
+           "largest_stable": largest_stable(runs)}
+    if plan.axes is not None:
+        _log("  the h/d and layer-width axes (gmsh-group strip of the coupled mode)", quiet)
+        res["axes"] = AX.collect(plan.axes, quiet)
+    res["wall_s"] = time.perf_counter() - t0
+    return res
+
+
+def csv_rows(res: dict) -> list[dict]:
+    """The CSV rows: the strip map's runs (``axis`` "strip", h/d = 1) and the axes' runs."""
+    rows = [{"axis": "strip", "h_over_d": 1.0, **r} for r in res["runs"]]
+    return rows + list(res.get("axes", {}).get("runs", []))
 
 
 def largest_stable(runs: list[Run]) -> dict[str, float | None]:
@@ -298,7 +316,7 @@ def print_report(res: dict) -> None:
     """Printed tables: status and energy residual, then displacement error, per axis."""
     runs, p = res["runs"], res["plan"]
     print(f"mca-fem bench stability{' --quick' if res['quick'] else ''}: coupled strip "
-          f"(h_FE = d only), T = {p['t_end']:g} Δt_crit,MCA, {len(runs)} runs, "
+          f"(h_FE = d), T = {p['t_end']:g} Δt_crit,MCA, {len(runs)} runs, "
           f"{res['wall_s']:.0f} s")
     print(f"criterion: {res['criterion']}")
     print("Δt_crit(k) = min(Δt_crit,FE, k Δt_crit,MCA); " + "; ".join(
@@ -315,12 +333,15 @@ def print_report(res: dict) -> None:
     print("\nlargest stable Δt/Δt_crit: " + ", ".join(
         f"{k} {v:.3f}" if v is not None else f"{k} none" for k, v in
         res["largest_stable"].items()))
+    if "axes" in res:
+        AX.print_axes(res["axes"])
 
 
 def plot(res: dict, path: Path) -> Path:
     """Map figure: (a) k × ratio, (b) overlap width × ratio (each k of the layer axis side by
     side), marker o stable / x unstable, colour log10 energy residual; (c) displacement
-    error of the stable runs against the ratio."""
+    error of the stable runs against the ratio; with the axes a second row (d)-(f)
+    (:func:`mca_fem.bench.stability_axes.plot_axes`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -329,7 +350,10 @@ def plot(res: dict, path: Path) -> Path:
 
     runs, p = res["runs"], res["plan"]
     norm = LogNorm(vmin=1e-7, vmax=1e1)
-    fig, (ax_k, ax_w, ax_e) = plt.subplots(1, 3, figsize=(15.5, 4.8), layout="constrained")
+    rows = 2 if "axes" in res else 1
+    fig, grid = plt.subplots(rows, 3, figsize=(15.5, 4.8 * rows), layout="constrained",
+                             squeeze=False)
+    ax_k, ax_w, ax_e = grid[0]
     sc = None
 
     def scatter(ax, sel, y, dy=0.0):
@@ -359,7 +383,7 @@ def plot(res: dict, path: Path) -> Path:
     ax_w.set_ylabel("overlap width [automaton diameters d]")
     ks = ", ".join(f"k = {k}" + (f" (y {dy:+.2f})" if n_k > 1 else "")
                    for k, dy in zip(p["layer_ks"], shifts))
-    ax_w.set_title(f"(b) overlap width, h_FE = d (the only FE size built); {ks}", fontsize=9)
+    ax_w.set_title(f"(b) overlap width, conforming strip (h_FE = d); {ks}", fontsize=9)
     for ax in (ax_k, ax_w):
         ax.axvline(1.0, color="r", lw=0.8, ls="--")
         ax.set_xlabel("Δt / Δt_crit(k)")
@@ -380,9 +404,16 @@ def plot(res: dict, path: Path) -> Path:
     ax_e.set_title("(c) stable runs of (a)", fontsize=9)
     ax_e.grid(True, which="major", lw=0.3)
     ax_e.legend(fontsize=7, ncol=2)
+    if "axes" in res:
+        sc2 = AX.plot_axes(res["axes"], grid[1], norm)
+        if sc2 is not None:
+            fig.colorbar(sc2, ax=grid[1][1], label="energy residual max|E − E0| / E0")
     fig.suptitle("mca-fem bench stability" + (" --quick" if res["quick"] else "")
                  + f": coupled strip with a velocity pulse, T = {p['t_end']:g} Δt_crit,MCA; "
-                 "Δt_crit(k) = min(Δt_crit,FE, k Δt_crit,MCA)", fontsize=10)
+                 "Δt_crit(k) = min(Δt_crit,FE, k Δt_crit,MCA)"
+                 + ("\n(a)-(c) conforming strip; (d)-(f) the coupled mode's gmsh-group strip, "
+                    f"T = {res['axes']['plan']['t_end']:g} Δt_crit,MCA" if "axes" in res else ""),
+                 fontsize=10)
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
@@ -410,7 +441,7 @@ def main(args: argparse.Namespace) -> int:
     out = O.out_dir(args.out)
     numba.set_num_threads(1)
     res = collect(QUICK if args.quick else FULL, args.quick)
-    res["csv"] = str(O.write_csv(res["runs"], out / "stability_map.csv"))
+    res["csv"] = str(O.write_csv(csv_rows(res), out / "stability_map.csv"))
     res["png"] = str(plot(res, out / "stability_map.png"))
     if args.docs:
         res["docs"] = [str(p) for p in O.copy_to_docs(

@@ -1,4 +1,4 @@
-"""P-wave packet FE → overlap → MCA → overlap → FE through the conforming strip (issue #5).
+"""P- and S-wave packets FE → overlap → MCA → overlap → FE through the conforming strip (issue #5).
 
 Set-up and the definitions of R (reflected), R_s (scattered), T (transmitted), A (absorbed):
 :mod:`mca_fem.coupling.waves` (energies per region at the measurement time, of the incident
@@ -70,3 +70,39 @@ def test_pwave_sweep_writes_curve():
         assert abs(r.total - 1.0) <= 1e-3, r
         if r.lam_d >= 30:
             assert r.scattered <= 0.01 and r.reflected <= 0.01, r
+
+
+@pytest.mark.parametrize("lam_d", [10, 20])
+def test_pwave_targets_at_lambda_over_h_10_in_a_wide_strip(lam_d):
+    """The catalogue target at λ/h_FE ≥ 10 (h_FE = d): R ≤ 1 %, T ≥ 98 %, R + T + A = 1 ± 1e-3.
+
+    In the 8-row strip the packet at λ/d = 10–20 couples to the strip's lateral modes, so the
+    all-FE reference itself carries only 77–88 % through by the measurement time. In a strip of
+    384 rows (332 d high, ≫ λ) the packet travels as a plane P wave away from the free faces;
+    their edge disturbance, which both runs share, falls as 1/rows (reference T at λ/d = 10:
+    89.9 % at 48 rows, 95.3 % at 96, 98.3 % at 256; at λ/d = 20, 256 rows: 97.97 %, the
+    coupled run 97.99 %). Measured at 384 rows: λ/d = 10: R = 0.15 %, T = 98.8 % (reference
+    98.9 %); λ/d = 20: R = 0.04 %, T = 98.7 % (reference 98.7 %). The coupled run transmits
+    what the continuum itself transmits (|T − T_ref| ≤ 0.1 % at every width);
+    R + T + A − 1 ≤ 3e-9."""
+    r = waves.measure_pwave(lam_d, rows=384)
+    _show(r)
+    assert abs(r.total - 1.0) <= 1e-3
+    assert r.reflected <= 0.01 and r.scattered <= 0.01
+    assert r.transmitted >= 0.98
+    assert abs(r.transmitted - r.ref_transmitted) <= 0.002
+
+
+@pytest.mark.parametrize("lam_d", [10, 20])
+def test_swave_reflection(lam_d):
+    """An S packet (σ_xy end traction, λ = c_S/f) FE → MCA → FE: reflected ≤ 2 % for λ ≥ 10 d
+    (catalogue), nothing amplified (R + T + A = 1 ± 1e-3). The shear packet turns the automata,
+    so this also exercises the rotation rows of the constraint. 96 rows (the narrow 8-row strip
+    reflects 2.6 % at λ/d = 10 through its lateral modes). Measured at 96 rows: λ/d = 10:
+    R = 0.31 %, T = 99.5 % (reference 99.8 %); λ/d = 20: R = 0.12 %, T = 99.6 %; at 384 rows
+    0.15 % and 0.03 %. R + T + A − 1 ≤ 1.1e-9."""
+    r = waves.measure_pwave(lam_d, rows=96, kind="S")
+    _show(r)
+    assert abs(r.total - 1.0) <= 1e-3
+    assert r.reflected <= 0.02 and r.scattered <= 0.02
+    assert abs(r.transmitted - r.ref_transmitted) <= 0.01
