@@ -100,8 +100,12 @@ def _cell_size(geo, name: str) -> float:
     return float(np.max(edges, axis=0).mean())
 
 
-def _check_sizes(scene, zone, layer_h: float) -> None:
+def _check_sizes(scene, zone, layer_h: float, unsafe: bool = False) -> None:
+    """Refuse a layer narrower than 2 d or an FE size outside [d/2, 8 d] (``unsafe``: let
+    them through, for stability studies); warn above h/d = 4."""
     d = 2.0 * scene.mca.radius
+    if unsafe:
+        return
     if zone.width_min < MIN_LAYER_DIAMETERS * d * (1 - 1e-6):
         raise ValueError(
             f"mca.layer: the handshake layer {zone.layer!r} is {zone.width_min:.4g} m wide at "
@@ -127,10 +131,13 @@ def _fe_bcs(scene, geo_fe):
     return [r for r in _fem_records(scene) if r.group in present]
 
 
-def build_coupled(scene, geo, checkpoint_dir: Path, geo_whole=None) -> CoupledScene:
+def build_coupled(scene, geo, checkpoint_dir: Path, geo_whole=None, *,
+                  unsafe: bool = False) -> CoupledScene:
     """Build the coupled solver of ``scene`` on its loaded whole-scene ``geo`` (distributed
     under MPI). ``geo_whole``: the whole mesh on this rank (COMM_SELF) for the automata set-up
-    of a distributed run (default ``geo``: serial)."""
+    of a distributed run (default ``geo``: serial). ``unsafe``: skip the refusal of a layer
+    narrower than two diameters or of an FE size outside [d/2, 8 d] (the stability map's
+    explicit unsafe mode, ``mca-fem bench stability``; not offered in scenes)."""
     from mca_fem.coupling.layer import locate_cells
     from mca_fem.coupling.zones import GroupZone
     from mca_fem.fem import ElasticModel, ExplicitSolver
@@ -145,7 +152,7 @@ def build_coupled(scene, geo, checkpoint_dir: Path, geo_whole=None) -> CoupledSc
                          f"{geo.describe_groups()}")
     zone = GroupZone.create(geo_w, c.zone, c.layer)
     layer_h = _cell_size(geo_w, c.layer)
-    _check_sizes(scene, zone, layer_h)
+    _check_sizes(scene, zone, layer_h, unsafe)
     cells = sorted(n for n, (d, _) in geo.groups.items() if d == geo.dim)
     fe_names = [n for n in cells if n != c.zone]
     fe_mat = _fe_material(scene, fe_names)

@@ -30,8 +30,8 @@ layer width change in the answer, time stepping apart.
 
 **Unsafe points.** The coupled mode refuses a layer narrower than 2 d and h/d outside
 [1/2, 8] (``coupled_run.MIN_LAYER_DIAMETERS``, ``H_OVER_D_MIN/MAX``). Points outside those
-limits run only when the plan says ``unsafe`` (both standard plans do); the benchmark then lifts
-the limits for that one build (:func:`unsafe_limits`) and marks the row ``unsafe``. Without it
+limits run only when the plan says ``unsafe`` (both standard plans do); the benchmark then builds
+them with ``build_coupled(..., unsafe=True)`` and marks the row ``unsafe``. Without it
 the point is recorded as ``refused`` with the coupled mode's message.
 """
 
@@ -42,7 +42,6 @@ import sys
 import tempfile
 import time
 import warnings
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -101,7 +100,7 @@ class AxisRun:
     h_over_d_measured: float  # the coupled mode's measure: mean longest edge of layer cells / d
     layer_d: float  # nominal layer width [d]
     layer_d_measured: float  # narrowest layer width [d] (GroupZone.width_min)
-    unsafe: bool  # outside the coupled mode's limits (run with unsafe_limits)
+    unsafe: bool  # outside the coupled mode's limits (built with unsafe=True)
     k: int
     ratio_nominal: float
     ratio: float = math.nan  # Δ / Δt_crit(k) run
@@ -148,23 +147,6 @@ def strip_scene(h_over_d: float, layer_d: float, t_end: float = 1e-5):
                  output=Output(frames=1, energy_every=10, progress=False), name="coupled strip")
 
 
-@contextmanager
-def unsafe_limits(enabled: bool = True):
-    """Lift the coupled mode's layer checks (width >= 2 d, h/d in [1/2, 8]) while building;
-    the benchmark's explicit unsafe switch (coupled_run has none of its own)."""
-    from mca_fem import coupled_run as C
-
-    names = ("MIN_LAYER_DIAMETERS", "H_OVER_D_MIN", "H_OVER_D_MAX")
-    saved = {n: getattr(C, n) for n in names}
-    if enabled:
-        C.MIN_LAYER_DIAMETERS, C.H_OVER_D_MIN, C.H_OVER_D_MAX = 0.0, 0.0, math.inf
-    try:
-        yield
-    finally:
-        for n, v in saved.items():
-            setattr(C, n, v)
-
-
 class Layout:
     """One (h/d, layer) strip: its mesh (loaded once), its limits, and whether the coupled
     mode accepts it (``refusal``: its message when it does not)."""
@@ -188,8 +170,8 @@ class Layout:
 
     def build(self, unsafe: bool):
         """The coupled scene as the coupled mode builds it, or None when the mode refuses the
-        layer and ``unsafe`` is off. A refused layer is built again inside
-        :func:`unsafe_limits` when ``unsafe``. Sets ``refusal``, the measured h/d and width,
+        layer and ``unsafe`` is off. A refused layer is built again with
+        ``build_coupled(..., unsafe=True)`` when ``unsafe``. Sets ``refusal``, the measured h/d and width,
         and on the first build ``lims``."""
         from mca_fem.coupled_run import build_coupled
         from mca_fem.fem import ElasticModel, ExplicitSolver
@@ -206,8 +188,7 @@ class Layout:
                         raise
                     self.refusal = str(err)
             if cs is None and unsafe:
-                with unsafe_limits():
-                    cs = build_coupled(self.scene, self.geo, self.tmp)
+                cs = build_coupled(self.scene, self.geo, self.tmp, unsafe=True)
         if cs is None:
             return None
         self.h_measured = cs.layer_h / D
