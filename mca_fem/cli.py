@@ -27,6 +27,8 @@ _BENCHES: dict[str, tuple[str, str]] = {
               "Speed against accuracy of the fem, mca and coupled modes (chart + CSV)."),
     "stability": ("mca_fem.bench.stability",
                   "Stability map of the coupled scheme: step ratio, subcycles, layer width."),
+    "modes": ("mca_fem.bench.modes",
+              "One scene in fem, mca and coupled side by side, pulled to failure."),
 }
 
 

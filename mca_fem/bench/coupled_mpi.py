@@ -1,9 +1,10 @@
 """A coupled scene on 1 and 2 MPI ranks: ``mca-fem bench coupling --ranks 1,2``.
 
 The driver starts ``mpiexec -n R python -m mca_fem.bench.coupled_mpi --child`` once per rank
-count R (one Numba thread per rank) on the main job's scene (:func:`mca_fem.demo.impact_scene`:
-the disc impact on the glass plate, 7,630 automata and 3,696 FE nodes; ``--quick``: the small
-plate of the quick demo). Each child builds the coupled scene, steps it a few FE steps to
+count R (one Numba thread per rank) on the main job's scene made large
+(:func:`large_scene`: the disc impact on the 80 × 40 mm glass plate of
+:func:`mca_fem.demo.impact_scene` with automata of r = 75 µm, about 30,000 in the zone and its
+layer; ``--quick``: the small plate of the quick demo). Each child builds the coupled scene, steps it a few FE steps to
 compile and warm up, then times ``steps`` FE steps (k automaton steps each) of the impact,
 fracture and contact searches included, no output. Printed per R: the wall time per FE step,
 the speed-up against the 1-rank run, automata and FE nodes per rank. Figures only.
@@ -20,6 +21,15 @@ import tempfile
 from pathlib import Path
 
 
+def large_scene():
+    """The main job's coupled disc impact with half the automaton radius (r = 75 µm, FE size
+    2 r in zone and layer): four times the automata, the same physics."""
+    from mca_fem.scene import plate_impact
+
+    return plate_impact(W=0.08, H=0.04, zone_w=0.03, zone_h=0.015, layer=1e-3, radius=7.5e-5,
+                        h=3e-3, R=2.5e-3, speed=20.0, end_time=25e-6, frames=25)
+
+
 def child(quick: bool, steps: int) -> dict:
     """Run under mpiexec: build and time the scene; figures on every rank (rank 0 prints)."""
     import dolfinx_solver  # noqa: F401  (before dolfinx)
@@ -31,7 +41,7 @@ def child(quick: bool, steps: int) -> dict:
     from mca_fem.fem.geometry import load
 
     comm = MPI.COMM_WORLD
-    scene = impact_scene(quick=quick)
+    scene = impact_scene(quick=True) if quick else large_scene()
     t0 = MPI.Wtime()
     geo = load(scene.geometry, comm)
     whole = load(scene.geometry, MPI.COMM_SELF) if comm.size > 1 else None
