@@ -82,7 +82,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import shutil
 import time
 from pathlib import Path
 
@@ -308,18 +307,9 @@ def plot_load(res, sigma_cal: float, geo: dict, path: Path) -> Path:
 
 def prepare_out(out: Path) -> Path:
     """An empty folder, or one holding a previous run of this example (replaced)."""
-    out = Path(out)
-    if out.exists() and any(out.iterdir()):
-        try:
-            mine = json.loads((out / "brazilian.json").read_text()).get("program") == PROGRAM
-        except (OSError, ValueError, AttributeError):
-            mine = False
-        if not mine:
-            raise SystemExit(f"--out {out} is not empty and holds no run of {PROGRAM}; choose a "
-                             "new or empty folder")
-        shutil.rmtree(out)
-    (out / "calibration").mkdir(parents=True)
-    return out
+    from mca_fem.io.folders import prepare_example_out
+
+    return prepare_example_out(out, "brazilian.json", PROGRAM)
 
 
 def main() -> None:

@@ -79,7 +79,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import shutil
 import time
 from pathlib import Path
 
@@ -312,18 +311,9 @@ def plot_beams(runs: list[dict], path: Path) -> Path:
 
 def prepare_out(out: Path) -> Path:
     """An empty folder, or one holding a previous run of this example (replaced)."""
-    out = Path(out)
-    if out.exists() and any(out.iterdir()):
-        try:
-            mine = json.loads((out / "bending.json").read_text()).get("program") == PROGRAM
-        except (OSError, ValueError, AttributeError):
-            mine = False
-        if not mine:
-            raise SystemExit(f"--out {out} is not empty and holds no run of {PROGRAM}; choose a "
-                             "new or empty folder")
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
-    return out
+    from mca_fem.io.folders import prepare_example_out
+
+    return prepare_example_out(out, "bending.json", PROGRAM)
 
 
 def _line(run: dict) -> str:

@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -68,16 +66,10 @@ def child(quick: bool, steps: int) -> dict:
 def run_ranks(ranks: list[int], quick: bool, steps: int) -> list[dict]:
     """The child once per rank count; one figure dict per rank count, with
     ``speedup_vs_serial`` (1-rank time per step over this one's)."""
-    mpiexec = Path(sys.executable).with_name("mpiexec")
-    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    out = []
-    for r in ranks:
-        cmd = [str(mpiexec), "-n", str(r), sys.executable, "-m", "mca_fem.bench.coupled_mpi",
-               "--child", "--steps", str(steps)] + (["--quick"] if quick else [])
-        proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1800)
-        if proc.returncode != 0:
-            raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stderr[-2000:]}")
-        out.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    from mca_fem.bench._mpi import run_children
+
+    out = run_children("mca_fem.bench.coupled_mpi", ranks,
+                       ["--steps", str(steps)] + (["--quick"] if quick else []))
     base = out[0]["fe_step_s"]
     for r in out:
         r["speedup_vs_serial"] = base / r["fe_step_s"]

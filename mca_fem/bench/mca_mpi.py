@@ -10,11 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
-import time
-from pathlib import Path
 
 
 def child(dim: int, cells: int, steps: int) -> dict:
@@ -55,16 +51,10 @@ def child(dim: int, cells: int, steps: int) -> dict:
 
 def run_ranks(ranks: list[int], dim: int, cells: int, steps: int) -> list[dict]:
     """Run the child once per rank count; returns one figure dict per rank count."""
-    mpiexec = Path(sys.executable).with_name("mpiexec")
-    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    out = []
-    for r in ranks:
-        cmd = [str(mpiexec), "-n", str(r), sys.executable, "-m", "mca_fem.bench.mca_mpi",
-               "--child", "--dim", str(dim), "--cells", str(cells), "--steps", str(steps)]
-        proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1800)
-        if proc.returncode != 0:
-            raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stderr[-2000:]}")
-        out.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    from mca_fem.bench._mpi import run_children
+
+    out = run_children("mca_fem.bench.mca_mpi", ranks,
+                       ["--dim", str(dim), "--cells", str(cells), "--steps", str(steps)])
     base = out[0]["automaton_steps_per_s"]
     for r in out:
         r["speedup_vs_serial"] = r["automaton_steps_per_s"] / base
