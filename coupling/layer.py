@@ -5,10 +5,14 @@ Weights (docs/coupling.md, bridging domain method):
 - α is the scalar P1 field the FE model carries inside its mass and stiffness integrals
   (``ElasticModel.alpha``). Its nodal values are a ramp of the distance d to the pure-MCA zone:
   α = clip(d / width, 0, 1): 0 on the zone boundary, 1 at one layer width and beyond.
-- The MCA weights are read from the *same* P1 field, so α + w = 1 holds pointwise: w_i = 1 − α_h(x_i)
-  on automata (``model.wi``: mass and pressure term), w_p = 1 − α_h(midpoint) per pair side
-  (``state.wp``: deviatoric, shear, moment). Automata outside the FE mesh keep w = 1; FE cells
-  away from the zone keep α = 1.
+- The MCA weights are read from the *same* P1 field: w_i = 1 − α_h(x_i) on automata
+  (``model.wi``: mass and pressure term), w_p = 1 − α_h(midpoint) per pair side (``state.wp``:
+  deviatoric, shear, moment), so α + w = 1 holds at those points. Automata outside the FE mesh
+  keep w = 1; FE cells away from the zone keep α = 1. On a non-conforming layer (automata
+  anywhere inside unstructured cells) these midpoint weights leave ghost forces of 0.07–0.3 of
+  one pair's force; ``pair_rule="consistent"`` (the default) corrects the layer's pair and
+  pressure weights so that a uniform strain has none (:mod:`mca_fem.coupling.consistency`,
+  where the layer has enough automata per FE node, h ≳ 2d), keeping the mass weights.
 - The floor. Automata on the layer's FE-side edge have w = 0: no energy (their missing
   neighbours on the FE side make their mean strain wrong, so their pressure term must carry
   weight 0) but also no mass. The floor therefore acts on the **mass weight only** and only in
@@ -145,11 +149,17 @@ class LayerWeights:
 
     Attributes:
         alpha (n_nodes,): nodal α of the FE model's P1 field.
-        wi (N,): automaton energy weight (mass and pressure term), 1 − α(x_i).
-        wm (N,): automaton mass weight, wi floored in the overlap.
-        wp (N·cap,): pair-side weight 1 − α(midpoint) (slots without a neighbour: 1).
+        wi (N,): automaton energy weight (pressure term; the mass too unless ``wm`` differs),
+            1 − α(x_i) (corrected by the "consistent" rule).
+        wm (N,): automaton mass weight, 1 − α(x_i) floored in the overlap.
+        wp (N·cap,): pair-side weight (slots without a neighbour: 1): 1 − α at the pair
+            midpoint, or the rule ``pair_rule``.
         overlap (N,) bool: automata inside the FE mesh (the constrained ones).
         cells (N,) int32: FE cell of each automaton (−1 outside the FE mesh).
+        pair_rule: how ``wp`` (and, for "consistent", the pressure part of ``wi``) were
+            read from α (:func:`compute_weights`).
+        report: :class:`mca_fem.coupling.consistency.ConsistencyReport` of the consistent
+            rule (None for the others).
     """
 
     alpha: np.ndarray
@@ -158,10 +168,17 @@ class LayerWeights:
     wp: np.ndarray
     overlap: np.ndarray
     cells: np.ndarray
+    pair_rule: str = "midpoint"
+    report: object = None
+
+
+PAIR_RULES = ("midpoint", "segment", "consistent")
+#: the rule :func:`compute_weights` uses when none is given (docs/coupling.md, weights)
+DEFAULT_PAIR_RULE = "consistent"
 
 
 def compute_weights(fe_model, mca_model, mca_state, zone: BoxZone, floor: float = 1e-3,
-                    floor_energy: bool = False) -> LayerWeights:
+                    floor_energy: bool = False, pair_rule: str | None = None) -> LayerWeights:
     """Weights of the FE model and the automata for the pure-MCA ``zone``.
 
     Args:
@@ -171,7 +188,20 @@ def compute_weights(fe_model, mca_model, mca_state, zone: BoxZone, floor: float 
         floor: mass-weight floor ε of overlap automata (0 < ε < 1).
         floor_energy: also floor the energy weights, α ∈ [ε, 1 − ε] in the overlap (what
             docs/coupling.md warns against; kept to measure the ghost force it makes).
+        pair_rule: how the pair weights are read from α (default :data:`DEFAULT_PAIR_RULE`):
+
+            * ``"midpoint"``: w_p = 1 − α_h(½(x_i + x_j));
+            * ``"segment"``: w_p = 1 − (1/|b_p|) ∫_{b_p} α_h ds, the exact mean along the bond
+              b_p = [x_i, x_j] (pieces outside the FE mesh count α = 0);
+            * ``"consistent"``: the midpoint weights plus the smallest change of the pair and
+              pressure weights that makes the linearised ghost force of every uniform strain
+              vanish (:mod:`mca_fem.coupling.consistency`), where that can be met (h ≳ 2d;
+              else the midpoint weights, ``report.applied`` False); the mass weights stay
+              1 − α_h(x_i), floored.
     """
+    rule = DEFAULT_PAIR_RULE if pair_rule is None else pair_rule
+    if rule not in PAIR_RULES:
+        raise ValueError(f"pair_rule must be one of {PAIR_RULES}, got {pair_rule!r}")
     if not 0.0 < floor < 1.0:
         raise ValueError(f"floor must lie in (0, 1), got {floor!r}")
     space, mesh = fe_model.alpha.function_space, fe_model.mesh
@@ -191,11 +221,23 @@ def compute_weights(fe_model, mca_model, mca_state, zone: BoxZone, floor: float 
     nbr = mca_state.nbr
     rows = np.repeat(np.arange(mca_model.n), cap)
     used = nbr >= 0
-    mid = 0.5 * (x0[rows[used]] + x0[nbr[used]])
     wp = np.ones(nbr.shape[0])
-    mcells = locate_cells(mesh, mid)
-    wp[used] = 1.0 - interpolate_p1(space, mesh, mcells, mid, alpha)
-    return LayerWeights(alpha, wi, wm, wp, overlap, cells)
+    report = None
+    if rule == "segment":
+        from .segment import segment_mean
+
+        once = np.flatnonzero(used & (rows < nbr))  # each pair once, copied to its mirror
+        wp[once] = 1.0 - segment_mean(space, mesh, alpha, x0[rows[once]], x0[nbr[once]])
+        wp[mca_state.mir[once]] = wp[once]
+    else:
+        mid = 0.5 * (x0[rows[used]] + x0[nbr[used]])
+        wp[used] = 1.0 - interpolate_p1(space, mesh, locate_cells(mesh, mid), mid, alpha)
+    if rule == "consistent":
+        from .consistency import consistent_weights
+
+        wp, wi, report = consistent_weights(fe_model, mca_model, mca_state, alpha, overlap,
+                                            cells, wp, wi)
+    return LayerWeights(alpha, wi, wm, wp, overlap, cells, rule, report)
 
 
 def balance_inline_pairs(weights: LayerWeights, mca_model, mca_state, axis: int,
@@ -210,7 +252,13 @@ def balance_inline_pairs(weights: LayerWeights, mca_model, mca_state, axis: int,
     w_v = ½(w̄_L + w̄_R), a missing side counting 0 (the FE-side edge), cancels it; under
     affine strain the in-column pairs' forces cancel pairwise, so the force balance is unchanged
     (ghost ≤ 4e-8 for a general strain of 1e-7, measured). Conforming column layouts only;
-    a general rule for curved or corner layers is TODO (docs/coupling.md)."""
+    a general rule for curved or corner layers is TODO (docs/coupling.md).
+
+    Weights the consistent rule has corrected (``weights.report.applied``) are left as they
+    are: they have no ghost torque already, and averaging their in-column pairs would undo the
+    correction."""
+    if getattr(weights.report, "applied", False):
+        return
     x0 = np.asarray(mca_model.x0)
     cap, nbr, wp = mca_model.capacity, mca_state.nbr, weights.wp
     tol = tol * float(mca_model.rad.max())

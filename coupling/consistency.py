@@ -1,0 +1,488 @@
+"""Quadrature-consistent weights of a handshake layer: the pair rules beyond the midpoint.
+
+Why the midpoint weights leave ghost forces on a non-conforming layer
+---------------------------------------------------------------------
+Put a uniform strain ε on both regions, the overlap automata slaved to the P1 field
+(v_i = Σ_I N_I(x_i) v_I, ω_i = ½ curl v(x_i)). The ghost force on a generalized degree of
+freedom (a component of an FE node, or of a free automaton of the zone) is minus the gradient
+of the coupled energy there, linear in the weights::
+
+    g_I(ε) = − ∫ α σ(ε) · ∇φ_I dΩ  +  Σ_p w_p b_{p,I}(ε)  +  Σ_i w_i c_{i,I}(ε)         (1)
+
+b_{p,I}: the force of pair p at unit weight (normal 2Ḡ e_p A n, shear A τ_p, their torques
+q n × A τ_p) carried to I by the slaving map; c_{i,I}: that of automaton i's pressure term.
+The unweighted lattice is in equilibrium, Σ_p b_{p,I} + Σ_i c_{i,I} = 0 in the interior, so
+g = 0 asks the pairs to integrate the FE's share exactly: Σ_p (1 − w_p) b_{p,I} +
+Σ_i (1 − w_i) c_{i,I} = −∫ α σ · ∇φ_I for every P1 test function. That is a quadrature
+condition on the weights (the *integration constraint* of meshfree Galerkin methods, whose
+variationally consistent integration corrects the quadrature the same way). Any rule that
+reads 1 − α pair by pair misses it by O(d/W) (d automaton diameter, W layer width):
+
+* the lattice samples the hat functions: with a linear α every automaton feels the body force
+  −V0 σ ∇α, which node I collects as σ ∇α Σ_i V0 φ_I(x_i) instead of σ ∇α ∫ φ_I; on the
+  unstructured mesh at h/d = 2.5 the lattice sum misses ∫ φ_I by up to 5.5 % (rms 1.6 %),
+  which alone is a ghost of order 0.1 E ε A at W = 5d;
+* the inner interface (α = 0) crosses lattice rows: the free automata next to it have pairs
+  of weight below 1, and the FE's α > 0 between the interface and the first slaved row has no
+  automata under it;
+* the outer edge (α = 1): the lattice stops a fraction of d inside it, so the last automata
+  have w > 0 and an incomplete neighbourhood (a wrong mean strain).
+
+Measured (tests/coupling/test_patch_nonconforming.py, h/d = 2.5, W = 5d): midpoint weights
+0.07–0.24 E ε A, halving when W doubles. The exact mean of 1 − α along each bond
+(``pair_rule="segment"``, :mod:`mca_fem.coupling.segment`) differs from the midpoint only where
+a bond crosses a kink of the P1 field and fixes none of the three (measured: 5–36 % larger on
+the FE nodes, up to 1.9× on the free automata).
+The per-element identity Σ_p w_p A |b_p ∩ e| n_p ⊗ n_p = (∫_e (1 − α)) I of the design note is
+not the criterion in 2D: the unweighted lattice, which has no ghost force, misses it by
+17–21 % rms per triangle (a triangle is not a union of lattice cells), the zero-ghost weights
+below by 9 %.
+
+The consistent rule (``pair_rule="consistent"``)
+------------------------------------------------
+Keep the midpoint weights as the estimate w⁰ and add the smallest change δ (Euclidean norm
+over the pair and pressure weights) that makes (1) vanish for the strains of a basis (3 in 2D,
+6 in 3D) on every constrained row::
+
+    M δ = r,    r = −g(w⁰),    δ = lim Mᵀ (M Mᵀ + μ² I)⁻¹ r                               (2)
+
+Rows: the FE node components and the free automata's forces and torques / r, per basis
+strain, in units of E A per unit strain; columns: the pairs with a slaved end and the
+pressure weights of the slaved automata. (2) is solved by iterated Tikhonov on one sparse
+factorisation (:func:`_solve`) to a ghost of 1e-6 E ε A. Rows left out: the body's own surface
+(FE nodes on exterior facets other than the zone interface or touching slaved automata that
+miss a neighbour outside the FE mesh; free automata that are not deep inside the zone), where
+an affine state is not an equilibrium of either region. The correction is kept only when (2)
+can be met: fewer rows than unknowns, which needs h ≳ 2d (at h ≈ d every FE node has about
+four unknowns for six rows), the ghost cut at least tenfold, the weights inside [−1, 2];
+otherwise the midpoint weights stay (``report.applied`` False). 2D only for now: the code is
+dimension-generic, but on a 3D block the correction needed weights below −1
+(:func:`consistent_weights`).
+
+What it keeps and what it gives up: the mass weights are untouched, 1 − α_h(x_i) floored, so
+the kinetic energy is split exactly; the zone's own pairs and automata keep w = 1; with no
+ghost force the stored energy of a uniform strain is W(ε)|Ω| exactly (measured ≤ 1e-8,
+against −0.5…−0.9e-3 with midpoint weights). The pointwise α + w = 1 of the energy weights is
+given up: the change is 5–8 % rms at W = 5d (1.6 % at 10d), and the pressure weights of some
+automata within 2d of the α = 1 edge (where the FE carries the energy) go below 0, down to
+−0.16 (hole) and −0.63 (box) at h/d = 2.5, with α_h + w ≥ 0.33 everywhere; the coupled
+stiffness stays positive definite (its lowest non-rigid eigenvalue moves by 0.06 %).
+
+Shapes: points (N, dim) [m]; per-side arrays (N·cap,) as ``state.wp``. Serial.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from mca_fem.mca import params as P
+
+from .layer import barycentric, locate_cells
+
+__all__ = ["ConsistencyReport", "ConsistencySystem", "linked_pairs", "affine_columns",
+           "consistency_system", "consistent_weights"]
+
+
+# --------------------------------------------------------------------------- the linear law
+
+
+def linked_pairs(mca_model, mca_state) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Linked pairs counted once: automata (i, j), i < j, and their slots (k on i, m on j)."""
+    cap = mca_model.capacity
+    nbr, st = mca_state.nbr, mca_state.st
+    owner = np.repeat(np.arange(mca_model.n), cap)
+    k = np.flatnonzero((nbr >= 0) & (st == P.LINKED))
+    k = k[owner[k] < nbr[k]]
+    return owner[k], nbr[k].astype(np.int64), k, mca_state.mir[k].astype(np.int64)
+
+
+def _cross(n: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """n × v per row: (P,) in 2D (the z component), (P, 3) in 3D."""
+    if n.shape[1] == 2:
+        return n[:, 0] * v[:, 1] - n[:, 1] * v[:, 0]
+    return np.cross(n, v)
+
+
+def affine_columns(mca_model, pairs, grad: np.ndarray) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """Generalized forces of the automata under the affine displacement u = grad·x (grad
+    symmetric (dim, dim), no rotations), linearised, per unit weight.
+
+    Returns (B_pair (N·nd, P), B_auto (N·nd, N)) with nd = dim + nrot rows per automaton
+    (force [N or N/m], then torque / r [same units]): column p is the force of pair p at
+    w_p = 1 (normal 2Ḡ e n, shear A τ, their torques q n × A τ), column i that of automaton i's
+    pressure term at w_i = 1 (A (dim/2) λ_i ē_i n on i, the opposite on each neighbour). The
+    MCA kernels give the same to O(ε²) (tests/coupling/test_patch_nonconforming.py)."""
+    i, j = pairs[0], pairs[1]
+    m = mca_model
+    x0 = np.asarray(m.x0)
+    n_a, dim = x0.shape
+    nrot = 1 if dim == 2 else 3
+    nd = dim + nrot
+    area, n_c = m.packing.contact_area, m.packing.n_c
+    rscale = 1.0 / float(m.rad.max())
+    G, lam = m.mat[m.mid, P.G], m.mat[m.mid, P.LAM]
+    dx = x0[j] - x0[i]
+    r0 = np.linalg.norm(dx, axis=1)
+    n = dx / r0[:, None]
+    gn = n @ grad.T  # grad · n
+    e = (n * gn).sum(axis=1)
+    ri, rj = m.rad[i], m.rad[j]
+    qi = r0 * ri / (ri + rj)
+    Gi, Gj = G[i], G[j]
+    kt_r0 = 2.0 * Gi * Gj * r0 / ((r0 - qi) * Gi + qi * Gj)  # traction per unit shear strain
+    tau = kt_r0[:, None] * (gn - e[:, None] * n)  # (P, dim): A-free shear traction
+    force = area * ((Gi + Gj) * e)[:, None] * n + area * tau  # on i at w_p = 1
+    arm = _cross(n, area * tau).reshape(len(i), nrot) * rscale  # (n × Aτ) / r
+    npair = len(i)
+    cols = np.arange(npair)
+    rows, cols_, vals = [], [], []
+    for c in range(dim):
+        rows += [i * nd + c, j * nd + c]
+        vals += [force[:, c], -force[:, c]]
+        cols_ += [cols, cols]
+    for c in range(nrot):  # q_i n × Aτ on i, q_j n × Aτ on j: the same sign
+        rows += [i * nd + dim + c, j * nd + dim + c]
+        vals += [qi * arm[:, c], (r0 - qi) * arm[:, c]]
+        cols_ += [cols, cols]
+    Bp = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols_))),
+                       shape=(n_a * nd, npair))
+    ebar = (np.bincount(i, e, n_a) + np.bincount(j, e, n_a)) / n_c
+    fi = (area * 0.5 * dim * lam[i] * ebar[i])[:, None] * n  # automaton i's term on pair (i,j)
+    fj = (area * 0.5 * dim * lam[j] * ebar[j])[:, None] * n  # automaton j's term
+    rows, cols_, vals = [], [], []
+    for c in range(dim):
+        rows += [i * nd + c, j * nd + c, j * nd + c, i * nd + c]
+        cols_ += [i, i, j, j]
+        vals += [fi[:, c], -fi[:, c], -fj[:, c], fj[:, c]]
+    Ba = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols_))),
+                       shape=(n_a * nd, n_a))
+    return Bp, Ba
+
+
+# --------------------------------------------------------------------------- the correction
+
+
+@dataclass
+class ConsistencyReport:
+    """What the consistent rule did (forces relative to E A per unit strain: the force of one
+    pair side, contact area A, Young's modulus E, at strain 1).
+
+    Attributes:
+        ghost_before, ghost_after: largest linearised ghost force over the constrained rows
+            and the basis strains, with the estimate w⁰ and with the corrected weights.
+        rows, unknowns: size of the system (2).
+        change_max, change_rms: the weight change δ (pair and pressure weights).
+        w_min, w_max: the range of the corrected weights (below 0 only where the FE carries
+            most of the energy; module docstring).
+        applied: False when (2) could not be met and the estimates were kept
+            (:func:`consistent_weights`; in 3D the ghost figures are NaN: not computed).
+    """
+
+    ghost_before: float
+    ghost_after: float
+    rows: int
+    unknowns: int
+    change_max: float
+    change_rms: float
+    w_min: float
+    w_max: float
+    applied: bool
+
+
+def _basis(dim: int) -> list[np.ndarray]:
+    """Unit symmetric strains (dim, dim): the normal ones, then the shears ε_ab = ε_ba = 1."""
+    out = []
+    for a in range(dim):
+        e = np.zeros((dim, dim))
+        e[a, a] = 1.0
+        out.append(e)
+    for a in range(dim):
+        for b in range(a + 1, dim):
+            e = np.zeros((dim, dim))
+            e[a, b] = e[b, a] = 1.0
+            out.append(e)
+    return out
+
+
+def _slaving_map(space, mesh, x0, overlap, cells, rscale) -> tuple[sp.csr_matrix, int, np.ndarray]:
+    """Pᵀ-ready map (N·nd, n_gen) of the automata's forces and torques/r onto the generalized
+    degrees of freedom: FE nodes · dim (slaved automata: N_I, ½ curl rows), then nd per free
+    automaton. Returns (map, number of FE rows, free automata)."""
+    n_a, dim = x0.shape
+    nrot = 1 if dim == 2 else 3
+    nd = dim + nrot
+    nnode = space.dofmap.index_map.size_local + space.dofmap.index_map.num_ghosts
+    nfe = nnode * dim
+    sl = np.flatnonzero(overlap)
+    free = np.flatnonzero(~overlap)
+    vals, grads = barycentric(mesh, cells[sl], x0[sl])
+    nodes = space.dofmap.list[cells[sl]]  # (L, nv)
+    nv = nodes.shape[1]
+    a_rep = np.repeat(sl, nv)
+    rows, cols, data = [], [], []
+    for c in range(dim):
+        rows.append(a_rep * nd + c)
+        cols.append(nodes.ravel() * dim + c)
+        data.append(vals.ravel())
+    terms = [(0, 0, 1, 1.0), (0, 1, 0, -1.0)] if dim == 2 else [
+        (0, 1, 2, 1.0), (0, 2, 1, -1.0), (1, 2, 0, 1.0), (1, 0, 2, -1.0),
+        (2, 0, 1, 1.0), (2, 1, 0, -1.0)]
+    for comp, jd, kd, sign in terms:  # ω_comp = ½ Σ sign ∂_j v_k; the torque row holds T / r
+        rows.append(a_rep * nd + dim + comp)
+        cols.append(nodes.ravel() * dim + kd)
+        data.append(0.5 * sign * grads[:, :, jd].ravel() / rscale)
+    fr = np.arange(free.size)
+    for c in range(nd):
+        rows.append(free * nd + c)
+        cols.append(nfe + fr * nd + c)
+        data.append(np.ones(free.size))
+    Pm = sp.csr_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))),
+                       shape=(n_a * nd, nfe + free.size * nd))
+    return Pm, nfe, free
+
+
+def _fe_forces(space, mesh, alpha, mu: float, lam: float, grad: np.ndarray) -> np.ndarray:
+    """FE internal force (n_nodes·dim,) [N or N/m] of u = grad·x: −Σ_e (∫_e α) σ ∇φ_I|_e
+    (P1: ∇φ constant per cell, α linear, so ∫_e α = |e| · mean nodal α)."""
+    tdim = mesh.topology.dim
+    ncell = mesh.topology.index_map(tdim).size_local + mesh.topology.index_map(tdim).num_ghosts
+    cells = np.arange(ncell, dtype=np.int32)
+    x = mesh.geometry.x[:, :tdim][mesh.geometry.dofmaps[0][cells]]
+    vol = np.abs(np.linalg.det(x[:, 1:] - x[:, :1])) / np.prod(np.arange(1, tdim + 1))
+    _, grads = barycentric(mesh, cells, x.mean(axis=1))  # (C, nv, dim)
+    dofs = space.dofmap.list[cells]
+    w = vol * alpha[dofs].mean(axis=1)
+    sig = 2.0 * mu * grad + lam * np.trace(grad) * np.eye(tdim)
+    f = -(w[:, None, None] * (grads @ sig.T))  # (C, nv, dim): σ ∇φ per vertex
+    nnode = space.dofmap.index_map.size_local + space.dofmap.index_map.num_ghosts
+    out = np.zeros((nnode, tdim))
+    for c in range(tdim):
+        np.add.at(out[:, c], dofs.ravel(), f[:, :, c].ravel())
+    return out.ravel()
+
+
+def _surface_nodes(space, mesh, alpha, tol: float = 1e-9) -> np.ndarray:
+    """FE nodes (bool (n_nodes,)) on exterior facets of the FE mesh other than the zone
+    interface (where every node of the facet has α = 0, to ``tol``): the body's own surface."""
+    import dolfinx.mesh as dm
+
+    tdim = mesh.topology.dim
+    mesh.topology.create_connectivity(tdim - 1, tdim)
+    facets = dm.exterior_facet_indices(mesh.topology)
+    nnode = space.dofmap.index_map.size_local + space.dofmap.index_map.num_ghosts
+    out = np.zeros(nnode, bool)
+    if facets.size == 0:
+        return out
+    # facet -> nodes through a cell: the dofs of the cell's vertices on the facet
+    f2c = mesh.topology.connectivity(tdim - 1, tdim)
+    mesh.topology.create_connectivity(tdim, tdim - 1)
+    c2f = mesh.topology.connectivity(tdim, tdim - 1).array.reshape(-1, tdim + 1)
+    cell = f2c.array[f2c.offsets[facets]]
+    local = np.argmax(c2f[cell] == facets[:, None], axis=1)  # facet k is opposite vertex k
+    dofs = space.dofmap.list[cell]  # (F, nv)
+    keep = np.arange(tdim + 1)[None, :] != local[:, None]
+    fn = dofs[keep].reshape(len(facets), tdim)
+    interface = (alpha[fn] <= tol).all(axis=1)
+    out[fn[~interface].ravel()] = True
+    return out
+
+
+def _deep(mca_model, mca_state) -> np.ndarray:
+    """Automata (bool (N,)) with a full lattice neighbourhood whose neighbours have one too."""
+    cap, n_c = mca_model.capacity, mca_model.packing.n_c
+    st = mca_state.st.reshape(mca_model.n, cap)
+    nbr = mca_state.nbr.reshape(mca_model.n, cap)
+    linked = st == P.LINKED
+    full = linked.sum(axis=1) >= n_c
+    return full & np.where(linked, full[np.maximum(nbr, 0)], True).all(axis=1)
+
+
+def _body_surface(mesh, mca_model, mca_state, pairs) -> np.ndarray:
+    """Automata (bool (N,)) on the body's own surface: a lattice neighbour is missing and its
+    place lies outside the FE mesh (inside the mesh it is the layer's outer edge, where the
+    continuum takes over; the zone itself is filled). The lattice directions are those of the
+    bonds; a place counts as missing when no bond of the automaton points within 10° of it."""
+    i, j = pairs[0], pairs[1]
+    x0 = np.asarray(mca_model.x0)
+    n_a, dim = x0.shape
+    cap, n_c = mca_model.capacity, mca_model.packing.n_c
+    st = mca_state.st.reshape(n_a, cap)
+    incomplete = np.flatnonzero((st == P.LINKED).sum(axis=1) < n_c)
+    out = np.zeros(n_a, bool)
+    if incomplete.size == 0 or i.size == 0:
+        return out
+    bond = x0[j] - x0[i]
+    length = float(np.median(np.linalg.norm(bond, axis=1)))
+    unit = bond / np.linalg.norm(bond, axis=1)[:, None]
+    key = np.round(np.vstack([unit, -unit]) * 8.0)  # the lattice's bond directions, ±
+    dirs = np.unique(key, axis=0, return_index=True)[1]
+    dirs = np.vstack([unit, -unit])[dirs]
+    # per incomplete automaton: which directions have a bond
+    own = np.zeros((n_a, len(dirs)), bool)
+    for side, sign in ((i, 1.0), (j, -1.0)):
+        hit = np.argmax((sign * unit) @ dirs.T, axis=1)
+        ok = ((sign * unit) * dirs[hit]).sum(axis=1) > np.cos(np.radians(10.0))
+        own[side[ok], hit[ok]] = True
+    a_idx, d_idx = np.nonzero(~own[incomplete])
+    if a_idx.size == 0:
+        return out
+    a_idx = incomplete[a_idx]
+    places = x0[a_idx] + length * dirs[d_idx]
+    outside = locate_cells(mesh, places) < 0
+    out[a_idx[outside]] = True
+    return out
+
+
+def _solve(M: sp.csr_matrix, r: np.ndarray, damping: float, tol: float,
+           iterations: int) -> np.ndarray:
+    """The weight change δ of (2): iterated Tikhonov on the row space, δ ← δ + Mᵀ (M Mᵀ +
+    μ² I)⁻¹ (r − M δ), μ² = damping · mean diag(M Mᵀ), one sparse factorisation; the iterates
+    tend to the smallest-norm solution, and stopping when max |r − M δ| ≤ tol leaves the
+    directions the rows hardly constrain (nearly dependent rows) alone."""
+    A = (M @ M.T).tocsc()
+    mu2 = damping * float(A.diagonal().mean())
+    lu = spla.splu(A + mu2 * sp.identity(A.shape[0], format="csc"), permc_spec="MMD_AT_PLUS_A")
+    MT = M.T.tocsr()
+    delta = np.zeros(M.shape[1])
+    for _ in range(iterations):
+        res = r - M @ delta
+        if np.abs(res).max() <= tol:
+            break
+        delta = delta + MT @ lu.solve(res)
+    return delta
+
+
+@dataclass
+class ConsistencySystem:
+    """The linear system (2) of one configuration.
+
+    Attributes:
+        M (R, U) CSR: rows = constrained generalized components × basis strains, in units of
+            E A per unit strain; columns = the unknown weights (pairs, then automata).
+        r (R,): −(ghost force with the estimate w⁰), same units.
+        w0 (U,): the estimate of the unknowns.
+        alpha0 (U,): 1 − w⁰, the FE share where each unknown sits.
+        sides (Pu,), mirrors (Pu,): the slots of the unknown pairs (both carry the weight).
+        automata (Au,): the automata whose pressure weight is unknown.
+        untouched: the largest |r| on rows no unknown reaches (not correctable).
+    """
+
+    M: sp.csr_matrix
+    r: np.ndarray
+    w0: np.ndarray
+    alpha0: np.ndarray
+    sides: np.ndarray
+    mirrors: np.ndarray
+    automata: np.ndarray
+    untouched: float
+
+    def weights(self, delta: np.ndarray, wp: np.ndarray, wi: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """(wp, wi) with the unknowns at w⁰ + δ (copies)."""
+        wp, wi = wp.copy(), wi.copy()
+        npu = self.sides.size
+        wp[self.sides] = self.w0[:npu] + delta[:npu]
+        wp[self.mirrors] = wp[self.sides]
+        wi[self.automata] = self.w0[npu:] + delta[npu:]
+        return wp, wi
+
+
+def consistency_system(fe_model, mca_model, mca_state, alpha: np.ndarray, overlap: np.ndarray,
+                       cells: np.ndarray, wp: np.ndarray, wi: np.ndarray) -> ConsistencySystem:
+    """Assemble (2) for the estimates ``wp`` (per side) and ``wi`` (:func:`consistent_weights`)."""
+    space, mesh = fe_model.alpha.function_space, fe_model.mesh
+    x0 = np.asarray(mca_model.x0)
+    dim = x0.shape[1]
+    nd = dim + (1 if dim == 2 else 3)
+    pairs = linked_pairs(mca_model, mca_state)
+    i, j, k, m = pairs
+    rscale = 1.0 / float(mca_model.rad.max())
+    Pm, nfe, free = _slaving_map(space, mesh, x0, overlap, cells, rscale)
+    PT = Pm.T.tocsr()
+    if hasattr(fe_model, "lame"):
+        mu, lam = fe_model.lame()
+    else:  # the material of the first slaved automaton (the layer's)
+        first = int(np.argmax(overlap))
+        mu = float(mca_model.mat[mca_model.mid[first], P.G])
+        lam = float(mca_model.mat[mca_model.mid[first], P.LAM])
+    scale = mca_model.packing.contact_area * float(mca_model.mat[:, P.E].max())
+    # rows left out: the body's own surface (FE nodes on its facets or touching automata on
+    # it, free automata that are not deep inside the zone)
+    surface = _surface_nodes(space, mesh, alpha)
+    on_body = _body_surface(mesh, mca_model, mca_state, pairs) & overlap
+    if on_body.any():
+        surface[np.unique(space.dofmap.list[cells[on_body]])] = True
+    deep_free = np.repeat(_deep(mca_model, mca_state)[free], nd)
+    keep_row = np.concatenate([~np.repeat(surface, dim), deep_free])
+    col_p = overlap[i] | overlap[j]
+    col_a = np.flatnonzero(overlap)
+    blocks, rhs = [], []
+    for g in _basis(dim):
+        Bp, Ba = affine_columns(mca_model, pairs, g)
+        Mp = (PT @ Bp).tocsr()[keep_row] / scale
+        Ma = (PT @ Ba).tocsr()[keep_row] / scale
+        g0 = (np.concatenate([_fe_forces(space, mesh, alpha, mu, lam, g),
+                              np.zeros(free.size * nd)])[keep_row] / scale
+              + Mp @ wp[k] + Ma @ wi)
+        blocks.append(sp.hstack([Mp[:, col_p], Ma[:, col_a]]).tocsr())
+        rhs.append(-g0)
+    M = sp.vstack(blocks).tocsr()
+    r = np.concatenate(rhs)
+    touched = np.diff(M.indptr) > 0
+    untouched = float(np.abs(r[~touched]).max()) if (~touched).any() else 0.0
+    w0 = np.concatenate([wp[k[col_p]], wi[col_a]])
+    return ConsistencySystem(M[touched], r[touched], w0, 1.0 - w0, k[col_p], m[col_p], col_a,
+                             untouched)
+
+
+def consistent_weights(fe_model, mca_model, mca_state, alpha: np.ndarray, overlap: np.ndarray,
+                       cells: np.ndarray, wp: np.ndarray, wi: np.ndarray, *,
+                       damping: float = 1e-6, tol: float = 1e-6, iterations: int = 32,
+                       accept: float = 0.1, bounds: tuple[float, float] = (-1.0, 2.0),
+                       dims: tuple[int, ...] = (2,)
+                       ) -> tuple[np.ndarray, np.ndarray, ConsistencyReport]:
+    """The consistent pair (per side, (N·cap,)) and pressure ((N,)) weights closest to the
+    estimates ``wp``, ``wi`` (module docstring, (2)).
+
+    The correction is kept only where (2) can be met: fewer rows than unknowns (an FE size of
+    about two automaton diameters or more; at h ≈ d every FE node has too few pairs), the
+    largest ghost force cut to ``accept`` × its value or below, and every weight inside
+    ``bounds``. Otherwise the estimates are returned unchanged (``report.applied`` False).
+    Only in the dimensions ``dims``: in 3D (measured on one tetrahedral block, h/d = 3.3,
+    2,000 automata) the ghost force falls from 1.0 to 1e-5 only with weights below −1, and the
+    direct solve takes 30 s; 3D is left to the midpoint weights until that is worked out.
+
+    Args:
+        fe_model: the FE model (its P1 ``alpha`` space and mesh; ``lame()`` for σ when it has
+            one, else the automata's own λ, G: the plane-strain continuum they represent).
+        alpha (n_nodes,): nodal α. overlap (N,) bool, cells (N,) int32: the slaved automata and
+            their FE cells (:func:`mca_fem.coupling.layer.compute_weights`).
+        damping, tol, iterations: of the solve (:func:`_solve`); tol is the target of the
+            largest linearised ghost force, relative to E A per unit strain.
+        accept, bounds, dims: when the correction is kept (above).
+    """
+    if np.asarray(mca_model.x0).shape[1] not in dims:
+        return wp.copy(), wi.copy(), ConsistencyReport(float("nan"), float("nan"), 0, 0, 0.0,
+                                                       0.0, 1.0, 1.0, False)
+    system = consistency_system(fe_model, mca_model, mca_state, alpha, overlap, cells, wp, wi)
+    M, r, w0 = system.M, system.r, system.w0
+    before = max(float(np.abs(r).max()) if r.size else 0.0, system.untouched)
+    solvable = 0 < M.shape[0] <= M.shape[1]
+    delta = _solve(M, r, damping, tol, iterations) if solvable else np.zeros(M.shape[1])
+    after = max(float(np.abs(M @ delta - r).max()) if r.size else 0.0, system.untouched)
+    w = w0 + delta
+    applied = (solvable and after <= accept * before
+               and bool(np.all((w >= bounds[0]) & (w <= bounds[1]))))
+    if not applied:
+        delta, w, after = np.zeros_like(delta), w0, before
+    wp_new, wi_new = system.weights(delta, wp, wi)
+    report = ConsistencyReport(before, after, int(M.shape[0]), int(M.shape[1]),
+                               float(np.abs(delta).max()) if delta.size else 0.0,
+                               float(np.sqrt((delta**2).mean())) if delta.size else 0.0,
+                               float(w.min()) if w.size else 1.0,
+                               float(w.max()) if w.size else 1.0, applied)
+    return wp_new, wi_new, report
