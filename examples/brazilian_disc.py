@@ -309,7 +309,9 @@ def prepare_out(out: Path) -> Path:
     """An empty folder, or one holding a previous run of this example (replaced)."""
     from mca_fem.io.folders import prepare_example_out
 
-    return prepare_example_out(out, "brazilian.json", PROGRAM)
+    out = prepare_example_out(out, "brazilian.json", PROGRAM)
+    (out / "calibration").mkdir()
+    return out
 
 
 def main() -> None:
