@@ -151,9 +151,8 @@ class DistributedConstraint:
         minv_layer[owned] = np.asarray(minv_fe)[local_of_layer[owned]]
         comm.Allreduce(MPI.IN_PLACE, minv_layer, op=MPI.SUM)  # one owner per dof
         Gc = sp.csr_matrix((vals_g, (rows_g, col_index)), shape=(self.n_rows, layer_cols.size))
-        rows_overlap = gids_overlap
-        self.inv_mca = np.concatenate([np.repeat(inv_m[rows_overlap], dim),
-                                       np.repeat(inv_j[rows_overlap], nrot)])
+        self.inv_mca = np.concatenate([np.repeat(inv_m[gids_overlap], dim),
+                                       np.repeat(inv_j[gids_overlap], nrot)])
         S = sp.diags(self.inv_mca) + Gc @ sp.diags(minv_layer) @ Gc.T
         self._lu = spla.splu(S.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                              options={"SymmetricMode": True})

@@ -27,7 +27,8 @@ function values N_I(x_i) and the ½ curl row (the continuum rotation) as sparse 
 FE vector dofs (unrolled: node · dim + component). P1 only (the explicit region's element).
 
 Points: (N, dim) arrays in this module; dolfinx's point location gets them padded to (N, 3).
-Serial; every point must lie on this rank (MPI: TODO, docs/coupling.md).
+Points outside this rank's cells map to no cell; a distributed run builds each automaton's row on
+the rank that owns its cell (:mod:`.distributed`).
 """
 
 from __future__ import annotations
@@ -107,7 +108,7 @@ def locate_cells(mesh, points: np.ndarray, owned_only: bool = False,
     if links.size:
         rows = np.repeat(np.arange(len(points)), counts)
         vals, _ = barycentric(mesh, links.astype(np.int32),
-                              nudged(mesh, pts)[rows][:, : mesh.geometry.dim][:, :tdim])
+                              nudged(mesh, pts)[rows][:, :tdim])
         cand_score = vals.min(axis=1)
         order = np.lexsort((-cand_score, rows))  # by point, best candidate first
         first = order[np.unique(rows[order], return_index=True)[1]]

@@ -349,7 +349,9 @@ COUPLER_FILE = "coupler.npz"
 def coupler_file(comm) -> str:
     """The coupler part of a checkpoint: ``coupler.npz``, one per rank under MPI (the FE
     acceleration it holds is the rank's local array)."""
-    return COUPLER_FILE if comm.size == 1 else f"coupler.rank{comm.rank}-of-{comm.size}.npz"
+    from mca_fem.io.ranks import rank_part
+
+    return COUPLER_FILE if comm.size == 1 else rank_part(COUPLER_FILE, comm.rank, comm.size).name
 
 
 def _save_checkpoint(cs: CoupledScene, out: Path, stem: str) -> str:

@@ -239,18 +239,13 @@ def check_restartable(folder: str | Path) -> tuple[dict, Path]:
     return summary, checkpoint
 
 
-def _rank_file(path: Path, rank: int, size: int) -> Path:
-    """The part of rank ``rank`` of an automata checkpoint written on ``size`` ranks
-    (:meth:`mca_fem.mca.parallel.ParallelMCASolver.save`)."""
-    stem = path.name[:-4] if path.name.endswith(".npz") else path.name
-    return path.with_name(f"{stem}.rank{rank}-of-{size}.npz")
-
-
 def _checkpoint_exists(checkpoint: Path, ranks: int) -> bool:
     """A file or folder checkpoint, or (an mca-mode run on several ranks) its parts."""
     if checkpoint.exists():
         return True
-    return ranks > 1 and all(_rank_file(checkpoint, r, ranks).is_file() for r in range(ranks))
+    from mca_fem.io.ranks import rank_part
+
+    return ranks > 1 and all(rank_part(checkpoint, r, ranks).is_file() for r in range(ranks))
 
 
 # --------------------------------------------------------------------------- restart
@@ -289,13 +284,13 @@ def restart(folder: str | Path, *, progress: bool | None = None, end_time: float
     resume = Resume(folder, summary, checkpoint, int(summary.get("restarts", 0)) + 1, text)
     res = _execute(scene, summary["mode"], folder, progress, _RunControl(stop, "", resume))
     if res.status == "completed":  # the checkpoint it started from is stale now
-        from mca_fem.io.ranks import world
+        from mca_fem.io.ranks import rank_part, world
 
         comm = world()
         if checkpoint.is_dir():  # (every rank of an MPI run may get here)
             shutil.rmtree(checkpoint, ignore_errors=True)
         elif comm.size > 1:  # each rank its own part
-            _rank_file(checkpoint, comm.rank, comm.size).unlink(missing_ok=True)
+            rank_part(checkpoint, comm.rank, comm.size).unlink(missing_ok=True)
         else:
             checkpoint.unlink(missing_ok=True)
     return res

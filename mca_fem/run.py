@@ -826,19 +826,22 @@ class _FemLoads:
         s = self.solver.state
         self.solver.K.mult(s.u.x.petsc_vec, self._ku)
         ku, u = self._ku.array_r, s.u.x.array
-        n_owned = ku.size
+        if not hasattr(self, "_owned"):  # each group's owned dofs (ghosts are another's)
+            self._owned = {n: [d[d < ku.size] for d in self.dofs[n]] for n in self.names}
         sums = []  # per name and component: reaction, displacement sum, dof count
         for n in self.names:
-            owned = [d[d < n_owned] for d in self.dofs[n]]
+            owned = self._owned[n]
             sums += [-ku[d].sum() for d in owned] + [u[d].sum() for d in owned]
             sums += [float(d.size) for d in owned]
         tot = np.array(sums, dtype=float)
         comm = self.solver.model.mesh.comm
         if comm.size > 1:
-            comm.Allreduce(MPI_IN_PLACE(), tot)
+            from mpi4py import MPI
+
+            comm.Allreduce(MPI.IN_PLACE, tot)
         row, dim, k = [s.t], self.solver.model.dim, 0
         for _ in self.names:
-            react, usum, count = tot[k:k + dim], tot[k + dim:k + 2 * dim], tot[k + 2 * dim:k + 3 * dim]
+            react, usum, count = (tot[k + j * dim:k + (j + 1) * dim] for j in range(3))
             row += [float(v) for v in react] + [float(v) for v in usum / np.maximum(count, 1)]
             k += 3 * dim
         self.rows.append(row)
@@ -852,13 +855,6 @@ class _FemLoads:
             k = int(np.argmax(np.linalg.norm(f, axis=1)))
             out[n] = {"peak_force": float(np.linalg.norm(f[k])), "time": float(a["time"][k])}
         return out
-
-
-def MPI_IN_PLACE():
-    """mpi4py's IN_PLACE (imported late)."""
-    from mpi4py import MPI
-
-    return MPI.IN_PLACE
 
 
 def _fem_energy_columns(solver, e_start: float) -> dict[str, np.ndarray]:

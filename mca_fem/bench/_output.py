@@ -4,9 +4,11 @@ numbers, the copy of a full run's figure into ``docs/figures``."""
 from __future__ import annotations
 
 import csv
+import json
 import math
 import shutil
 from pathlib import Path
+from typing import Callable
 
 DOCS_FIGURES = Path(__file__).resolve().parents[2] / "docs" / "figures"
 
@@ -38,6 +40,24 @@ def copy_to_docs(files: dict[str, Path]) -> list[Path]:
         shutil.copyfile(src, dst)
         done.append(dst)
     return done
+
+
+def finish(res: dict, args, csv_path: Path, png_path: Path,
+           print_report: Callable[[dict], None]) -> int:
+    """The end of a benchmark that writes a figure and its data: their paths into ``res``, the
+    ``--docs`` copy (under their own names), then ``res`` as one JSON object (``--json``) or the
+    report and where the files went. Returns the exit code 0."""
+    res["csv"], res["png"] = str(csv_path), str(png_path)
+    if args.docs:
+        res["docs"] = [str(q) for q in copy_to_docs({png_path.name: png_path,
+                                                     csv_path.name: csv_path})]
+    if args.json:
+        print(json.dumps(json_safe(res)))
+        return 0
+    print_report(res)
+    print(f"wrote {csv_path} and {png_path}"
+          + (f"; copied to {', '.join(res['docs'])}" if args.docs else ""))
+    return 0
 
 
 def finite_or_none(value):

@@ -46,7 +46,6 @@ the coupled time against pure FEM at equal error.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import platform
@@ -485,12 +484,4 @@ def main(args: argparse.Namespace) -> int:
     res = collect(QUICK if args.quick else FULL, quiet=args.json)
     csv = O.write_csv(res["runs"], out / "chart.csv")
     png = plot(res["runs"], out / "chart.png", res["machine"])
-    res["csv"], res["png"] = str(csv), str(png)
-    if args.docs:
-        res["docs"] = [str(p) for p in O.copy_to_docs({"chart.png": png, "chart.csv": csv})]
-    if args.json:
-        print(json.dumps(O.json_safe(res)))
-    else:
-        print_table(res)
-        print(f"chart: {png}; data: {csv}")
-    return 0
+    return O.finish(res, args, csv, png, print_table)

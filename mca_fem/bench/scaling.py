@@ -394,18 +394,8 @@ def main(args: argparse.Namespace) -> int:
     O.check_docs_option(args.quick, args.docs)
     out = O.out_dir(args.out)
     res = collect(args.kinds, args.quick, quiet=False)
-    res["csv"] = str(O.write_csv(csv_rows(res), out / "scaling.csv"))
-    res["png"] = str(plot(res, out / "scaling.png"))
-    if args.docs:
-        res["docs"] = [str(p) for p in O.copy_to_docs({"scaling.png": Path(res["png"]),
-                                                       "scaling.csv": Path(res["csv"])})]
-    if args.json:
-        print(json.dumps(O.json_safe(res)))
-    else:
-        print_report(res)
-        print(f"wrote {res['csv']} and {res['png']}"
-              + (f"; copied to {', '.join(res['docs'])}" if args.docs else ""))
-    return 0
+    csv = O.write_csv(csv_rows(res), out / "scaling.csv")
+    return O.finish(res, args, csv, Path(plot(res, out / "scaling.png")), print_report)
 
 
 if __name__ == "__main__":

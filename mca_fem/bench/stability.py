@@ -38,7 +38,6 @@ layout.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
@@ -441,18 +440,8 @@ def main(args: argparse.Namespace) -> int:
     out = O.out_dir(args.out)
     numba.set_num_threads(1)
     res = collect(QUICK if args.quick else FULL, args.quick)
-    res["csv"] = str(O.write_csv(csv_rows(res), out / "stability_map.csv"))
-    res["png"] = str(plot(res, out / "stability_map.png"))
-    if args.docs:
-        res["docs"] = [str(p) for p in O.copy_to_docs(
-            {"stability_map.png": Path(res["png"]), "stability_map.csv": Path(res["csv"])})]
-    if args.json:
-        print(json.dumps(O.json_safe(res)))
-    else:
-        print_report(res)
-        print(f"wrote {res['csv']} and {res['png']}"
-              + (f"; copied to {', '.join(res['docs'])}" if args.docs else ""))
-    return 0
+    csv = O.write_csv(csv_rows(res), out / "stability_map.csv")
+    return O.finish(res, args, csv, Path(plot(res, out / "stability_map.png")), print_report)
 
 
 if __name__ == "__main__":

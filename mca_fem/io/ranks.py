@@ -43,3 +43,13 @@ def say(*args, **kwargs) -> None:
     """``print`` on rank 0 only (the command-line messages of an MPI run appear once)."""
     if is_root():
         print(*args, **kwargs)
+
+
+def rank_part(path, rank: int, size: int):
+    """The part of rank ``rank`` of a checkpoint file written on ``size`` ranks:
+    ``<stem>.rank<r>-of-<size>.npz`` beside ``path`` (``<stem>.npz``) -> Path."""
+    from pathlib import Path
+
+    p = Path(path)
+    stem = p.name[:-4] if p.name.endswith(".npz") else p.name
+    return p.with_name(f"{stem}.rank{rank}-of-{size}.npz")

@@ -599,9 +599,9 @@ class ParallelMCASolver(MCASolver):
     # ------------------------------------------------------------------ checkpoints
 
     def _rank_path(self, path: str | Path) -> Path:
-        p = Path(path)
-        stem = p.name[:-4] if p.name.endswith(".npz") else p.name
-        return p.with_name(f"{stem}.rank{self.rank}-of-{self.size}.npz")
+        from mca_fem.io.ranks import rank_part
+
+        return rank_part(path, self.rank, self.size)
 
     def save(self, path: str | Path) -> Path:
         """Checkpoint (collective): one file per rank, ``<path>.rank<r>-of-<size>.npz``;
