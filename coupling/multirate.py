@@ -19,6 +19,14 @@ the layer's reaction to the FE (``returns``):
   impulses that took are accumulated and given to the FE velocity at the end of its step, where
   the full projection closes the step. Momentum is kept; energy is not (measured, docs).
 
+Element groups (:meth:`MultiRateSolver.use_element_groups`, :mod:`.graded`): on a graded mesh
+the FE stiffness splits into the fine cells' part (the layer and the cells next to it), which
+kicks with the automata at every fine step (δ/2 a_fine at each fine step end, on the fine dofs),
+and the far field's, which kicks with Δ/2 at the FE step ends; every dof drifts with its
+current velocity, so the far-field nodes move linearly inside a step (their kinematics
+interpolated at the group boundary). The same impulse method with one more force group; k = 1
+is again the common step. The book's FE kinetic term becomes ½ m (v² − (Δ/2 a + δ/2 a_fine)²).
+
 One FE step (state between steps: compatible velocities; ``fe.state.a`` and ``mca.state.f``
 hold the free forces plus the constraint force of the next opening kicks, as in the common-step
 solver)::
@@ -47,6 +55,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import graded
 from .layer import BoxZone
 from .stepper import CoupledSolver
 
@@ -76,10 +85,13 @@ class MultiRateSolver:
     returns: str = "substep"
     mismatch_drift: float = 0.0
     step_count: int = 0
+    groups: graded.ElementGroups | None = None
+    fine_crit: float = math.nan
 
     @classmethod
     def create(cls, fe, mca, zone: BoxZone, *, k: int | None = None, dt: float | None = None,
-               safety: float = 0.9, returns: str = "substep", **kw) -> "MultiRateSolver":
+               safety: float = 0.9, returns: str = "substep", fine_ratio: float | None = None,
+               **kw) -> "MultiRateSolver":
         """Couple two unweighted solvers (as :meth:`CoupledSolver.create`, whose keywords
         ``floor``, ``floor_energy``, ``inline_axis`` pass through).
 
@@ -88,9 +100,14 @@ class MultiRateSolver:
             k: substeps of the automata per FE step; default ceil(Δ / (safety · Δt_crit,MCA)).
                 δ = Δ / k must not exceed the MCA region's Δt_crit.
             returns: ``"substep"`` or ``"end"`` (module docstring).
+            fine_ratio: put the layer's elements and those up to this height ratio into the
+                fine group (:meth:`use_element_groups`); then ``dt`` is ignored and ``k`` is
+                the forced substep count (default: from the groups' limits).
         """
         if returns not in RETURNS:
             raise ValueError(f"returns must be one of {RETURNS}, got {returns!r}")
+        if fine_ratio is not None:
+            return cls._create_graded(fe, mca, zone, k, safety, returns, fine_ratio, kw)
         fe_crit, mca_crit = fe.dt_crit, mca.dt_crit  # unweighted limits (before the weights)
         dt = safety * fe_crit if dt is None else float(dt)
         if not (math.isfinite(dt) and 0 < dt <= fe_crit):
@@ -105,6 +122,59 @@ class MultiRateSolver:
         self.initialise()
         return self
 
+    @classmethod
+    def _create_graded(cls, fe, mca, zone, k, safety, returns, ratio, kw) -> "MultiRateSolver":
+        mca_crit = mca.dt_crit  # unweighted (before the weights)
+        common = safety * min(fe.dt_crit, mca_crit)
+        cs = CoupledSolver.create(fe, mca, zone, dt=common, record=False, **kw)
+        self = cls(cs, 1, common, returns)
+        self.use_element_groups(ratio, safety=safety, k=k, mca_crit=mca_crit)
+        return self
+
+    def use_element_groups(self, ratio: float = graded.DEFAULT_RATIO, *, safety: float = 0.9,
+                           k: int | None = None, mca_crit: float | None = None,
+                           coarse_safety: float = graded.COARSE_SAFETY) -> bool:
+        """Step the FE region in two element groups (:mod:`mca_fem.coupling.graded`): the
+        layer's cells and those up to ``ratio`` × its height with the automata at δ, the rest
+        (the far field) at Δ = k δ. k: default floor(Δt_crit,coarse / Δt_crit,fine) with
+        Δt_crit,fine = min(FE fine group, automata) and Δ = safety · min(Δt_crit,coarse,
+        k Δt_crit,fine); a forced k gives Δ = min(k · safety · Δt_crit,fine, safety ·
+        Δt_crit,coarse). ``mca_crit``: the automata's unweighted limit [s] (default
+        ``mca.dt_crit``). Returns False (nothing changed) when every cell is fine.
+
+        Call after the weights are applied (on a :meth:`create`-d solver); re-initialises.
+        """
+        fe = self.fe
+        if self.returns != "substep":
+            raise ValueError("element groups need returns='substep'")
+        if fe.internal_force != "matvec" or fe.rayleigh[1] != 0.0:
+            raise ValueError("element groups need the stored stiffness (internal_force="
+                             "'matvec') and no stiffness-proportional Rayleigh damping "
+                             f"(got {fe.internal_force!r}, a1 = {fe.rayleigh[1]!r})")
+        groups = graded.split(fe.model, ratio)
+        if not groups.has_coarse:
+            groups.K_fine.destroy()
+            groups.K_coarse.destroy()
+            return False
+        mca_crit = self.mca.dt_crit if mca_crit is None else float(mca_crit)
+        fine_crit = min(mca_crit, groups.dt_crit_fine)
+        if k is None:
+            k, dt = graded.substep_count(coarse_safety * groups.dt_crit_coarse,
+                                         safety * fine_crit)
+        else:
+            k = int(k)
+            if k < 1:
+                raise ValueError(f"k = {k}: the substep count must be >= 1")
+            dt = min(k * safety * fine_crit, coarse_safety * groups.dt_crit_coarse)
+        fe.K.destroy()
+        fe.K = groups.K_coarse
+        fe.dt_crit = groups.dt_crit_coarse
+        self.groups, self.k, self.dt = groups, k, dt
+        self.fine_crit = fine_crit
+        self._fine_setup()
+        self.initialise()
+        return True
+
     # -- shortcuts -----------------------------------------------------------------------
     @property
     def fe(self):
@@ -117,6 +187,10 @@ class MultiRateSolver:
     @property
     def constraint(self):
         return self.coupled.constraint
+
+    @property
+    def weights(self):
+        return self.coupled.weights
 
     @property
     def dt_fine(self) -> float:
@@ -171,10 +245,53 @@ class MultiRateSolver:
         return np.where(inv > 0, -g / np.where(inv > 0, inv, 1.0), 0.0)
 
     def _open_mismatch(self) -> np.ndarray:
-        """What the next opening kicks (FE Δ/2, automata δ/2) add to the constraint rows; it
-        depends on the forces only, not on the velocities."""
+        """What the next opening kicks (FE Δ/2, automata and fine elements δ/2) add to the
+        constraint rows; it depends on the forces only, not on the velocities."""
         c = self.constraint
-        return self._mca_kick() - self.H * c.fe_rows(self.fe.state.a.x.array)
+        return self._mca_kick() - c.fe_rows(self._fe_open_kick())
+
+    def _fe_open_kick(self) -> np.ndarray:
+        """The FE velocity change of the next opening kicks: Δ/2 a (+ δ/2 a_fine) (ndof,)."""
+        a = self.fe.state.a.x.array
+        if self.groups is None:
+            return self.H * a
+        return self.H * a + self.h * self._a_fine
+
+    # -- the fine element group ------------------------------------------------------------
+    def _fine_setup(self) -> None:
+        """Work functions of the fine group's force: the displacement it is evaluated at and
+        its acceleration (ghosted, dolfinx Functions on the FE space)."""
+        import dolfinx.fem as dfem
+
+        V = self.fe.model.V
+        self._u_fine = dfem.Function(V)
+        self._af_fn = dfem.Function(V)
+        self._a_fine = np.zeros_like(self.fe.state.u.x.array)
+        bs = V.dofmap.index_map_bs
+        nodes = np.unique(V.dofmap.list[self.groups.fine].ravel())
+        #: unrolled local dofs of the fine cells (the fine force reads only these), sorted
+        self._fine_dofs = (nodes[:, None] * bs + np.arange(bs)).ravel()
+        self._held = self.fe.constrained_dofs  # supports and driven dofs: no fine kick
+
+    def _fine_acceleration(self, u: np.ndarray) -> np.ndarray:
+        """a_fine = −M⁻¹ K_fine u [m/s²] (local dofs incl. ghosts; 0 at supported and driven
+        dofs) for the local displacement array ``u`` [m]."""
+        fd = self._fine_dofs
+        self._u_fine.x.array[fd] = u[fd]
+        out = self._af_fn.x.petsc_vec
+        self.groups.K_fine.mult(self._u_fine.x.petsc_vec, out)
+        out.pointwiseMult(out, self.fe.minv)
+        out.scale(-1.0)
+        self._af_fn.x.scatter_forward()
+        a = self._af_fn.x.array.copy()
+        a[self._held] = 0.0
+        return a
+
+    def refresh_fine_forces(self) -> None:
+        """Recompute the fine group's acceleration from the current FE displacement (after a
+        state was loaded: a restart). Nothing without element groups."""
+        if self.groups is not None:
+            self._a_fine = self._fine_acceleration(self.fe.state.u.x.array)
 
     def _carry_open(self, mu: np.ndarray | None = None) -> None:
         """Constraint force of the next opening kicks into both regions' force arrays, from
@@ -192,8 +309,9 @@ class MultiRateSolver:
         constraint force."""
         fe, mca, c = self.fe, self.mca, self.constraint
         fe.dt, mca.dt = self.dt, self.dt_fine
-        fe.initialise()  # free accelerations a(u) at the FE step
+        fe.initialise()  # free accelerations a(u) at the FE step (the coarse group's)
         self._sync_fe()
+        self.refresh_fine_forces()
         mca._forces()  # free forces f(x) (drops the carried constraint force)
         g = c.mismatch(self._mca_z(), fe.state.v.x.array)
         mu = c.multipliers(g)
@@ -218,13 +336,22 @@ class MultiRateSolver:
 
     def _one_step(self) -> None:
         fe, mca, c = self.fe, self.mca, self.constraint
-        dofs = self.coupled._fe_dofs
+        fine = self.groups is not None
+        # with element groups every dof of a fine cell changes between FE steps, else only
+        # the layer dofs
+        dofs = slice(None) if fine else self.coupled._fe_dofs
+        u_n = fe.state.u.x.array
         v_half = fe.state.v.x.array + self.H * fe.state.a.x.array  # FE opening kick (copy)
-        dv = np.zeros_like(v_half)  # layer-dof velocity change since the opening kick
-        du = np.zeros_like(v_half)  # extra FE displacement of the layer dofs
+        dv = np.zeros_like(v_half)  # velocity change since the opening kick (fine/layer dofs)
+        du = np.zeros_like(v_half)  # their extra FE displacement
+        if fine:
+            dv += self.h * self._a_fine  # the fine elements' opening kick
         mu_end = np.zeros(c.n_rows)
         for j in range(self.k):
             if j > 0:  # closing kick of j−1 (done) + opening kick of j (pending)
+                if fine:
+                    self._a_fine = self._fine_acceleration(u_n + (j * self.dt_fine) * v_half + du)
+                    dv += self.dt_fine * self._a_fine
                 g = c.mismatch(self._mca_z(), v_half + dv) + self._mca_kick()
                 if self.returns == "substep":
                     mu = c.multipliers(g)
@@ -234,7 +361,7 @@ class MultiRateSolver:
                     mu_end += mu
                 self._carry_mca(mu)
             mca.step(1)
-            if self.returns == "substep" and j > 0:
+            if self.returns == "substep" and (j > 0 or fine):
                 du += self.dt_fine * dv
             if self.k > 1:  # drift residual: G v_{j+½} (velocity after the closing kick less it)
                 g_d = c.mismatch(self._mca_z() - self._mca_kick(), v_half + dv)
@@ -244,13 +371,17 @@ class MultiRateSolver:
         fe.step(1)
         self._sync_fe()
         extra = dv if self.returns == "substep" else self._fe_dv(mu_end)
+        if fine:  # the fine elements' closing kick at u_{n+1}
+            self._a_fine = self._fine_acceleration(fe.state.u.x.array)
+            extra = extra + self.h * self._a_fine
         fe.correct_velocity(dofs, extra[dofs])
         g = c.mismatch(self._mca_z(), fe.state.v.x.array)
         # the closing projection and the next opening kicks' constraint force, in one solve
         mus = c.multipliers(np.column_stack([g, self._open_mismatch()]))
         mu = np.ascontiguousarray(mus[:, 0])
         self._correct_mca(mu)
-        fe.correct_velocity(dofs, self._fe_dv(mu)[dofs])
+        layer = self.coupled._fe_dofs
+        fe.correct_velocity(layer, self._fe_dv(mu)[layer])
         self._carry_open(np.ascontiguousarray(mus[:, 1]))
         self.step_count += 1
 
@@ -260,17 +391,26 @@ class MultiRateSolver:
         half-step kinetic (δ/2), FE strain, MCA stored, total."""
         fe = self.fe
         n = self._owned_dofs()
-        m, v, a = fe.mass[:n], fe.state.v.x.array[:n], fe.state.a.x.array[:n]
-        kin_fe = self._fe_sum(0.5 * float(np.sum(m * (v * v - self.H**2 * a * a))))
-        u = fe.state.u.x.petsc_vec
-        ku = u.duplicate()
-        fe.K.mult(u, ku)
-        strain = 0.5 * float(ku.dot(u))
-        ku.destroy()
+        m, v = fe.mass[:n], fe.state.v.x.array[:n]
+        kick = self._fe_open_kick()[:n]  # Δ/2 a (+ δ/2 a_fine)
+        kin_fe = self._fe_sum(0.5 * float(np.sum(m * (v * v - kick * kick))))
+        strain = self._strain_energy()
         kin_mca = self.mca.kinetic_energy(half_step=True)
         el_mca = self.mca.stored_energy()
         return {"fe_kinetic": kin_fe, "fe_strain": strain, "mca_kinetic": kin_mca,
                 "mca_elastic": el_mca, "total": kin_fe + strain + kin_mca + el_mca}
+
+    def _strain_energy(self) -> float:
+        """½ uᵀ K u [J] of the FE region (both element groups)."""
+        u = self.fe.state.u.x.petsc_vec
+        ku = u.duplicate()
+        strain = 0.0
+        for K in (self.fe.K,) if self.groups is None else (self.groups.K_coarse,
+                                                            self.groups.K_fine):
+            K.mult(u, ku)
+            strain += 0.5 * float(ku.dot(u))
+        ku.destroy()
+        return strain
 
     def _owned_dofs(self) -> int:
         """Owned unrolled FE dofs on this rank (they come first in the local arrays)."""

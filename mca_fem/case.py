@@ -44,7 +44,8 @@ SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
                  "sigma_t": (NUM, False), "sigma_c": (NUM, False)},
     "mca": {"radius": (NUM, True), "packing": (STR, False), "zone": (STR, False),
             "layer": (STR, False), "layer_breakable": (BOOL, False),
-            "band": (NUM, False), "c_moment": (NUM, False), "safety": (NUM, False)},
+            "band": (NUM, False), "c_moment": (NUM, False), "safety": (NUM, False),
+            "fine_ratio": (NUM, False)},
     "support": {"boundary": (STR, True), "kind": (STR, False), "velocity": (VEC, False),
                 "history": (HIST, False)},
     "load": {"boundary": (STR, True), "kind": (STR, True), "value": ("number or vector", True),
@@ -258,7 +259,8 @@ def dump_case(scene: Scene) -> str:
     c = scene.mca
     lines += _table("[mca]", {"radius": c.radius, "packing": c.packing, "zone": c.zone,
                               "layer": c.layer, "layer_breakable": c.layer_breakable,
-                              "band": c.band, "c_moment": c.c_moment, "safety": c.safety})
+                              "band": c.band, "c_moment": c.c_moment, "safety": c.safety,
+                              "fine_ratio": c.fine_ratio})
     for s in scene.supports:
         lines += _table("[[supports]]", {
             "boundary": s.boundary, "kind": s.kind,

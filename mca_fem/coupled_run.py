@@ -201,9 +201,18 @@ def _serial_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_body, 
     mca = MCASolver(model, safety=c.safety, checkpoint_dir=checkpoint_dir)
     proj.set_velocities(mca.state.v)
     groups, totals = _conditions(mca, scene, geo_w, geo_fe_w, overlap, n_body)
-    k, dt = subcycling(fe.dt_crit, mca.dt_crit, c.safety)
+    mca_crit = mca.dt_crit  # unweighted
+    k, dt = subcycling(fe.dt_crit, mca_crit, c.safety)
     coupler = MultiRateSolver.create(fe, mca, zone, k=k, dt=dt, safety=c.safety)
+    _element_groups(coupler, c, mca_crit)
     return coupler, groups, totals
+
+
+def _element_groups(coupler, c, mca_crit: float) -> None:
+    """Multi-rate with element groups when ``mca.fine_ratio`` is set (the far field at its own
+    step); nothing when every FE cell falls into the fine group."""
+    if c.fine_ratio is not None:
+        coupler.use_element_groups(c.fine_ratio, safety=c.safety, mca_crit=mca_crit)
 
 
 def _distributed_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_body, fe,
@@ -267,6 +276,7 @@ def _distributed_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_b
     cs.initialise()
     coupler = MultiRateSolver(cs, k, dt)
     coupler.initialise()
+    _element_groups(coupler, c, dt_crit_mca)
     return coupler, groups, totals
 
 
@@ -352,6 +362,16 @@ def coupler_file(comm) -> str:
     from mca_fem.io.ranks import rank_part
 
     return COUPLER_FILE if comm.size == 1 else rank_part(COUPLER_FILE, comm.rank, comm.size).name
+
+
+def _fine_group_facts(cp) -> dict | None:
+    """The element groups of the multi-rate step for ``summary.json`` (None: one FE step)."""
+    g = cp.groups
+    if g is None:
+        return None
+    return {"fine_cells": g.n_fine_global, "cells": g.n_cells_global,
+            "dt_crit_fine_s": g.dt_crit_fine, "dt_crit_coarse_s": g.dt_crit_coarse,
+            "fine_step_limit_s": cp.fine_crit}
 
 
 def _save_checkpoint(cs: CoupledScene, out: Path, stem: str) -> str:
@@ -584,6 +604,7 @@ def run_coupled(scene, geo, out: Path, t0: float, control=None):
         "layer_fe_size_m": cs.layer_h, "layer_h_over_d": cs.layer_h / (2 * scene.mca.radius),
         "subcycles": cp.k, "dt_fe_s": cp.dt, "dt_mca_s": cp.dt_fine,
         "dt_crit_fe_s": cs.fe.dt_crit, "dt_crit_mca_s": mca.dt_crit,
+        "fine_group": _fine_group_facts(cp),
         "end_time_s": mca.state.t, "requested_end_time_s": scene.end_time,
         "fe_steps": facts["fe_steps"], "steps": facts["fe_steps"] * cp.k,
         "wall_s": facts["wall_s"], "setup_s": setup_s,

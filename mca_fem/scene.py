@@ -297,6 +297,10 @@ class MCASettings:
             measured from the nearest automaton [-] (default 1: the outer layer of a lattice).
         c_moment: moment stiffness coefficient of the pair law [-].
         safety: time step as a fraction of the computed stable step [-], in (0, 1].
+        fine_ratio: coupled mode, multi-rate with element groups: the layer's FE cells and
+            those up to ``fine_ratio`` times their height step with the automata, the far field
+            at its own stable step (:mod:`mca_fem.coupling.graded`); None (default): every FE
+            cell at the step of the smallest (>= 1 when given) [-].
     """
 
     radius: float
@@ -307,9 +311,14 @@ class MCASettings:
     band: float = 1.0
     c_moment: float = 0.25
     safety: float = 0.9
+    fine_ratio: float | None = None
 
     def __post_init__(self) -> None:
         _finite("mca.radius [m]", self.radius, positive=True)
+        if self.fine_ratio is not None and _finite("mca.fine_ratio", self.fine_ratio,
+                                                   positive=True) < 1:
+            raise ValueError(f"mca.fine_ratio must be >= 1 (a height ratio), got "
+                             f"{self.fine_ratio!r}")
         _finite("mca.band [radii]", self.band, positive=True)
         _finite("mca.c_moment", self.c_moment, nonneg=True)
         s = _finite("mca.safety", self.safety, positive=True)

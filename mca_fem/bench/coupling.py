@@ -4,8 +4,16 @@ The conforming coupled strip (``mca_fem.coupling.scenes``: FE | overlap | MCA | 
 plane strain, steel) is stepped three ways at the same sizes and the same time step: the
 coupled solver (both regions plus the constraint correction), the FE solver alone and the MCA
 solver alone (each built the same way, without the coupling). ``overhead_fraction`` is
-``coupled / (fe + mca) - 1`` (target <= 15 %). Common step only (k = 1): multi-rate stepping is
-not implemented yet. Figures only; nothing is asserted.
+``coupled / (fe + mca) - 1`` (target <= 15 %) at the common step (k = 1).
+
+The default k (``graded`` in the JSON): the elastic plate of ``plate_impact`` with its FE mesh
+graded from h = d at the layer to a coarse far field, in three ways: the plain multi-rate step
+(every FE cell at the step of the smallest, the automata at theirs), the multi-rate step with
+element groups (:mod:`mca_fem.coupling.graded`: the far field at its own step Δ, the layer's
+cells with the automata, k substeps), and the two regions alone (one FE step of the whole mesh +
+k automaton steps). Reported: seconds per simulated microsecond of both coupled ways (their
+ratio is the gain of the far field's own step) and the overhead of one element-group step
+against FE + k MCA steps alone. Figures only; nothing is asserted.
 """
 
 from __future__ import annotations
@@ -57,6 +65,43 @@ def measure(rows: int, cols: int, steps: int, reps: int = 3) -> dict:
             "n_automata": mca.model.n, "ndofs": int(fe.state.u.x.array.size), "dt_s": dt}
 
 
+def measure_graded(quick: bool, steps: int, reps: int = 3) -> dict:
+    """The default-k figures (module docstring) on a plate with a coarse far field."""
+    import tempfile
+    from pathlib import Path
+
+    import numba
+
+    from mca_fem.coupling.graded import launch_pulse, pulse_scene
+    from mca_fem.fem import ElasticModel, ExplicitSolver
+    from mca_fem.mca.solver import MCASolver
+
+    numba.set_num_threads(1)
+    plate = ({} if quick else {"W": 0.4, "H": 0.2, "h": 4e-3})
+    tmp = Path(tempfile.mkdtemp(prefix="bench-graded-"))
+    plain = pulse_scene(1.0, tmp / "plain", plate=plate)
+    launch_pulse(plain)
+    groups = pulse_scene(1.0, tmp / "groups", plate=plate)
+    groups.coupler.use_element_groups()
+    launch_pulse(groups)
+    cp, pp = groups.coupler, plain.coupler
+    fe_alone = ExplicitSolver(ElasticModel.create(groups.geo_fe, groups.fe.model.material))
+    mca_alone = MCASolver(groups.mca.model)
+    coupled_s = _best(cp.step, reps, steps)
+    plain_s = _best(pp.step, reps, steps * cp.k // max(pp.k, 1))
+    fe_s = _best(fe_alone.step, reps, steps)
+    mca_s = _best(mca_alone.step, reps, steps * cp.k)
+    g = cp.groups
+    return {"coupled_step_s": coupled_s, "fe_step_s": fe_s, "mca_step_s": mca_s,
+            "overhead_fraction": coupled_s / (fe_s + cp.k * mca_s) - 1.0, "subcycles": cp.k,
+            "n_automata": groups.mca.model.n, "ndofs": int(groups.fe.state.u.x.array.size),
+            "fine_cells": g.n_fine_global, "cells": g.n_cells_global, "dt_s": cp.dt,
+            "dt_fine_s": cp.dt_fine, "plain_subcycles": pp.k, "plain_dt_s": pp.dt,
+            "s_per_us_groups": coupled_s / cp.dt * 1e-6,
+            "s_per_us_plain": plain_s / pp.dt * 1e-6,
+            "gain": (plain_s / pp.dt) / (coupled_s / cp.dt)}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``mca-fem bench coupling``."""
     parser.add_argument("--quick", action="store_true", help="a small strip (CI)")
@@ -81,6 +126,7 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps(rows) if args.json else coupled_mpi.report(rows))
         return 0
     r = measure(8, 20, 50) if args.quick else measure(40, 150, 200)
+    r["graded"] = measure_graded(args.quick, 10 if args.quick else 40)
     if args.json:
         print(json.dumps(r))
         return 0
@@ -89,4 +135,13 @@ def main(args: argparse.Namespace) -> int:
     print(f"  coupled step {1e3 * r['coupled_step_s']:.3f} ms; FE alone "
           f"{1e3 * r['fe_step_s']:.3f} ms + MCA alone {1e3 * r['mca_step_s']:.3f} ms")
     print(f"  overhead of the coupling: {100 * r['overhead_fraction']:.1f} % (target <= 15 %)")
+    g = r["graded"]
+    print(f"graded plate: {g['n_automata']} automata, {g['ndofs']} FE dofs, fine group "
+          f"{g['fine_cells']} of {g['cells']} cells, default k = {g['subcycles']} "
+          f"(plain step: k = {g['plain_subcycles']})")
+    print(f"  element groups {g['s_per_us_groups']:.3f} s per simulated µs, plain "
+          f"{g['s_per_us_plain']:.3f} s: gain {g['gain']:.2f}x")
+    print(f"  one FE step (k = {g['subcycles']}) {1e3 * g['coupled_step_s']:.3f} ms; FE alone "
+          f"{1e3 * g['fe_step_s']:.3f} ms + {g['subcycles']} x MCA alone "
+          f"{1e3 * g['mca_step_s']:.3f} ms: overhead {100 * g['overhead_fraction']:.1f} %")
     return 0

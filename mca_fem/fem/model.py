@@ -89,25 +89,46 @@ class ElasticModel:
         eps = ufl.sym(ufl.grad(u))
         return 2.0 * mu * eps + lam * ufl.tr(eps) * ufl.Identity(self.dim)
 
-    def stiffness_form(self, u=None, w=None):
-        """UFL form ∫ α σ(u) : ε(w) dΩ (bilinear with trial/test, or linear if u is a Function)."""
+    def stiffness_form(self, u=None, w=None, *, dx=None, weighted: bool = True):
+        """UFL form ∫ α σ(u) : ε(w) dΩ (bilinear with trial/test, or linear if u is a Function).
+
+        ``dx``: the cell measure (default ``ufl.dx``: every cell); ``weighted=False`` drops α."""
         import ufl
 
         u = ufl.TrialFunction(self.V) if u is None else u
         w = ufl.TestFunction(self.V) if w is None else w
-        return self.alpha * ufl.inner(self.sigma(u), ufl.sym(ufl.grad(w))) * ufl.dx
+        dx = ufl.dx if dx is None else dx
+        inner = ufl.inner(self.sigma(u), ufl.sym(ufl.grad(w)))
+        return (self.alpha * inner if weighted else inner) * dx
 
-    def assemble_stiffness(self):
-        """K as an assembled PETSc matrix (no boundary conditions), [N/m]."""
+    def cell_measure(self, cells: np.ndarray):
+        """The UFL cell measure over the local cells ``cells`` only (local indices; the
+        assembled matrix then holds the entries of those cells only, its sparsity included)."""
+        import dolfinx.mesh as dmesh
+        import ufl
+
+        tdim = self.mesh.topology.dim
+        n = self.mesh.topology.index_map(tdim)
+        n_local = n.size_local + n.num_ghosts
+        marker = np.zeros(n_local, dtype=np.int32)
+        marker[np.asarray(cells, dtype=np.int64)] = 1
+        tags = dmesh.meshtags(self.mesh, tdim, np.arange(n_local, dtype=np.int32), marker)
+        return ufl.Measure("dx", domain=self.mesh, subdomain_data=tags, subdomain_id=1)
+
+    def assemble_stiffness(self, cells: np.ndarray | None = None, *, weighted: bool = True):
+        """K as an assembled PETSc matrix (no boundary conditions), [N/m]; ``cells``: only
+        those local cells' contributions (default all); ``weighted=False``: without α."""
         import dolfinx.fem as fem
         import dolfinx.fem.petsc as fpetsc
 
-        K = fpetsc.assemble_matrix(fem.form(self.stiffness_form()))
+        dx = None if cells is None else self.cell_measure(cells)
+        K = fpetsc.assemble_matrix(fem.form(self.stiffness_form(dx=dx, weighted=weighted)))
         K.assemble()
         return K
 
-    def lumped_mass(self):
-        """Diagonal lumped mass [kg] as a ghosted PETSc vector (ghost values up to date)."""
+    def lumped_mass(self, *, weighted: bool = True):
+        """Diagonal lumped mass [kg] as a ghosted PETSc vector (ghost values up to date);
+        ``weighted=False``: without α (the unweighted region's mass)."""
         import dolfinx.fem as fem
         import dolfinx.fem.petsc as fpetsc
         import ufl
@@ -116,7 +137,8 @@ class ElasticModel:
         rho = fem.Constant(self.mesh, float(self.material.rho))
         w = ufl.TestFunction(self.V)
         ones = fem.Constant(self.mesh, np.ones(self.dim))
-        m = fpetsc.assemble_vector(fem.form(self.alpha * rho * ufl.inner(ones, w) * ufl.dx))
+        density = self.alpha * rho if weighted else rho
+        m = fpetsc.assemble_vector(fem.form(density * ufl.inner(ones, w) * ufl.dx))
         m.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         if self.degree == 2:
             m = self._hrz(m, rho)

@@ -150,6 +150,30 @@ def test_coupled_fracture_on_two_ranks(shared_dir, monkeypatch):
         assert b > 100 and abs(a - b) <= 0.02 * b
 
 
+def test_coupled_element_groups_distributed_equals_serial(shared_dir, monkeypatch):
+    """Element groups (``mca.fine_ratio`` = 2: the far field at its own step, k = 3) on a
+    30 x 15 mm plate graded to 4 mm, the disc at 10 m/s for 16 µs: positions within 1e-8 of
+    the displacement scale, the same k and fine cells as serially."""
+    import dataclasses
+
+    sc = plate_impact(W=0.03, H=0.015, zone_w=0.006, zone_h=0.003, layer=1e-3, radius=2.5e-4,
+                      h=4e-3, R=0.75e-3, speed=10.0, end_time=16e-6, frames=2)
+    scene = dataclasses.replace(sc, mca=dataclasses.replace(sc.mca, fine_ratio=2.0))
+    res = run(scene, "coupled", shared_dir / "par", progress=False)
+    x_par = _coupled_positions(res)
+    ref = _serial_on_root(lambda: run(scene, "coupled", shared_dir / "ser", progress=False),
+                          monkeypatch)
+    if COMM.rank == 0:
+        x_ser = _coupled_positions(ref)
+        scale = np.abs(x_ser - ref.solver.mca.model.x0).max()
+        rel = np.abs(x_par - x_ser).max() / scale
+        print(f"\nelement groups: k = {res.summary['subcycles']}, fine cells "
+              f"{res.summary['fine_group']['fine_cells']}; position difference {rel:.3e}")
+        assert res.summary["subcycles"] == ref.summary["subcycles"] >= 2
+        assert res.summary["fine_group"]["fine_cells"] == ref.summary["fine_group"]["fine_cells"]
+        assert scale > 1e-7 and rel <= 1e-8
+
+
 def test_coupled_restart_on_two_ranks_is_bit_for_bit(shared_dir):
     scene = _coupled_scene(3.0, 12e-6)
     whole = run(scene, "coupled", shared_dir / "whole", progress=False)

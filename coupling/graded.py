@@ -1,0 +1,218 @@
+"""The FE region split into a fine and a coarse element group for multi-rate stepping.
+
+On a mesh graded from h ≈ d–2d at the handshake layer to large far-field elements, the far
+field can step far larger than the automata. The elements are split in two groups:
+
+* **fine**: every cell of the layer (a vertex with α < 1) and every cell whose height is at most
+  ``ratio`` × the tallest layer cell's (the grading ramp next to the layer);
+* **coarse**: the rest (all vertices α = 1).
+
+The stiffness splits accordingly, K = K_fine + K_coarse (each assembled over its own cells, so
+each matrix holds only its group's entries). The fine part kicks with the automata at δ, the
+coarse part with the far-field step Δ = k δ (:class:`mca_fem.coupling.MultiRateSolver`).
+
+Stable steps (of the unweighted region, as the common step uses): Δt_crit,fine from the fine
+stiffness with the unweighted lumped masses, Δt_crit,coarse from the coarse stiffness with the
+same masses (the nodes on the group boundary carry both groups' masses: a node's mass is not
+split). The height of a simplex is its shortest altitude, dim·|e| / (largest facet measure).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: default height ratio: the fine group takes cells up to twice the tallest layer cell
+DEFAULT_RATIO = 2.0
+#: default safety of the far-field step on its Verlet limit (lower than the common 0.9: a coarse
+#: element with a node on the fine clock is less stable than alone; docs/coupling.md)
+COARSE_SAFETY = 0.7
+
+
+def cell_heights(mesh) -> np.ndarray:
+    """Shortest altitude [m] of every local cell (owned and ghost) of a simplex mesh, (n_cells,)."""
+    import dolfinx.mesh as dm
+
+    tdim = mesh.topology.dim
+    imap = mesh.topology.index_map(tdim)
+    cells = np.arange(imap.size_local + imap.num_ghosts, dtype=np.int32)
+    x = mesh.geometry.x[dm.entities_to_geometry(mesh, tdim, cells)][:, :, :tdim]
+    e = x[:, 1:] - x[:, :1]  # edge vectors from vertex 0, (n, tdim, tdim)
+    volume = np.abs(np.linalg.det(e)) / math.factorial(tdim)
+    facets = [np.delete(x, j, axis=1) for j in range(tdim + 1)]  # (n, tdim, tdim) each
+    areas = np.stack([_simplex_measure(f) for f in facets], axis=1)
+    return tdim * volume / areas.max(axis=1)
+
+
+def _simplex_measure(x: np.ndarray) -> np.ndarray:
+    """Measure of (n, m+1, dim) simplices of dimension m = dim − 1 (edges in 2D, triangles in 3D)."""
+    e = x[:, 1:] - x[:, :1]
+    if e.shape[1] == 1:
+        return np.linalg.norm(e[:, 0], axis=1)
+    return 0.5 * np.linalg.norm(np.cross(e[:, 0], e[:, 1]), axis=1)
+
+
+def layer_cells(fe_model) -> np.ndarray:
+    """Local cells with a vertex of α < 1 (the FE region's part of the overlap), (n,) int32."""
+    dm = fe_model.alpha.function_space.dofmap
+    tdim = fe_model.mesh.topology.dim
+    imap = fe_model.mesh.topology.index_map(tdim)
+    n = imap.size_local + imap.num_ghosts
+    dofs = dm.list[:n]
+    alpha = fe_model.alpha.x.array
+    return np.flatnonzero(alpha[dofs].min(axis=1) < 1.0 - 1e-12).astype(np.int32)
+
+
+def fine_cells(fe_model, ratio: float = DEFAULT_RATIO) -> np.ndarray:
+    """The fine group (module docstring): layer cells and cells no taller than ``ratio`` × the
+    tallest layer cell (over all ranks). Local cell indices, sorted, (n,) int32."""
+    from mpi4py import MPI
+
+    if not (math.isfinite(ratio) and ratio >= 1.0):
+        raise ValueError(f"fine-group ratio must be a number >= 1, got {ratio!r}")
+    heights = cell_heights(fe_model.mesh)
+    layer = layer_cells(fe_model)
+    comm = fe_model.mesh.comm
+    tallest = comm.allreduce(float(heights[layer].max(initial=0.0)), op=MPI.MAX)
+    if tallest <= 0.0:
+        raise ValueError("the FE region has no layer cell (no vertex with alpha < 1): apply "
+                         "the handshake weights before splitting the element groups")
+    fine = heights <= ratio * tallest * (1.0 + 1e-9)
+    fine[layer] = True
+    return np.flatnonzero(fine).astype(np.int32)
+
+
+@dataclass
+class ElementGroups:
+    """The split of the FE region (module docstring).
+
+    Attributes: ``fine`` / ``coarse`` (local cell indices), ``K_fine`` / ``K_coarse``
+    (weighted PETSc matrices, K_fine + K_coarse = K), ``dt_crit_fine`` / ``dt_crit_coarse``
+    (unweighted limits [s]), ``n_fine_global`` / ``n_cells_global`` (owned cells over the ranks).
+    """
+
+    fine: np.ndarray
+    coarse: np.ndarray
+    K_fine: object
+    K_coarse: object
+    dt_crit_fine: float
+    dt_crit_coarse: float
+    n_fine_global: int
+    n_cells_global: int
+
+    @property
+    def has_coarse(self) -> bool:
+        return self.n_fine_global < self.n_cells_global
+
+
+def split(fe_model, ratio: float = DEFAULT_RATIO) -> ElementGroups:
+    """Split the (weighted) FE model's elements and stiffness, with both groups' stable steps."""
+    from mca_fem.fem import stable
+
+    fine = fine_cells(fe_model, ratio)
+    tdim = fe_model.mesh.topology.dim
+    imap = fe_model.mesh.topology.index_map(tdim)
+    is_fine = np.zeros(imap.size_local + imap.num_ghosts, bool)
+    is_fine[fine] = True
+    coarse = np.flatnonzero(~is_fine).astype(np.int32)
+    comm = fe_model.mesh.comm
+    n_fine = comm.allreduce(int(is_fine[: imap.size_local].sum()))
+    n_all = imap.size_global
+    K_fine = fe_model.assemble_stiffness(fine)
+    K_coarse = fe_model.assemble_stiffness(coarse)
+    m = fe_model.lumped_mass(weighted=False)
+    K_fine_unweighted = fe_model.assemble_stiffness(fine, weighted=False)
+    dt_fine = stable.critical_dt(stable.max_frequency(K_fine_unweighted, m))
+    K_fine_unweighted.destroy()
+    dt_coarse = (stable.critical_dt(stable.max_frequency(K_coarse, m)) if n_fine < n_all
+                 else math.inf)  # the coarse cells have α = 1: weighted = unweighted
+    m.destroy()
+    return ElementGroups(fine, coarse, K_fine, K_coarse, dt_fine, dt_coarse, n_fine, n_all)
+
+
+def substep_count(dt_coarse_max: float, dt_fine_max: float) -> tuple[int, float]:
+    """(k, Δ): k = floor(Δ_max / δ_max) fine steps per far-field step (≥ 1) and Δ = k δ_max
+    (≤ Δ_max), so the fine group steps at its largest safe step δ_max [s]."""
+    k = max(1, int(math.floor(dt_coarse_max / dt_fine_max * (1 + 1e-12))))
+    return k, k * dt_fine_max if k > 1 else min(dt_coarse_max, dt_fine_max)
+
+
+# -- measurements (tests, docs) ----------------------------------------------------------------
+@dataclass
+class GradedRun:
+    """One run of :func:`pulse_run`: the element-group split, the steps, the energy book's
+    largest and final deviation from E0 (of E0), status ``"stable"``/``"unstable"`` (|E − E0|
+    > E0 or non-finite), and the FE displacement at the end (local array) [m]."""
+
+    h_over_d: float
+    k: int
+    dt: float
+    dt_fine: float
+    fine_fraction: float
+    k_auto: int
+    fe_steps: int
+    drift: float
+    final: float
+    status: str
+    u: np.ndarray
+
+
+def pulse_scene(h_over_d: float, tmp, *, radius: float = 2.5e-4, plate: dict | None = None):
+    """The elastic plate of :func:`mca_fem.scene.plate_impact` (its disc at rest, far away in
+    time), layer FE size ``h_over_d`` × d, far field 3 mm, built in coupled mode (plain step).
+    ``plate``: other ``plate_impact`` geometry arguments (W, H, h, zone_w, zone_h, layer)."""
+    import warnings
+
+    import dolfinx_solver  # noqa: F401  (before dolfinx)
+
+    from mca_fem.coupled_run import build_coupled
+    from mca_fem.fem.geometry import load
+    from mca_fem.scene import plate_impact
+
+    sc = plate_impact(speed=1e-9, eps_crit=1.0, radius=radius, h_zone=h_over_d * 2 * radius,
+                      **(plate or {}))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return build_coupled(sc, load(sc.geometry), tmp)
+
+
+def launch_pulse(cs, centre=(0.010, 0.022), width: float = 3e-3) -> None:
+    """A Gaussian x-velocity bump [1 m/s peak] in the FE region at ``centre`` [m] heading for
+    the zone; re-initialises the coupler (the velocities projected onto the constraint)."""
+    X = cs.fe.model.V.tabulate_dof_coordinates()[:, :2]
+    bump = np.exp(-((X[:, 0] - centre[0]) ** 2 + (X[:, 1] - centre[1]) ** 2) / width**2)
+    v = np.zeros_like(X)
+    v[:, 0] = bump
+    cs.fe.state.v.x.array[:] = v.ravel()
+    cs.coupler.initialise()
+
+
+def pulse_run(h_over_d: float, k: int | None, tmp, *, ratio: float | None = DEFAULT_RATIO,
+              safety: float = 0.9, coarse_safety: float = COARSE_SAFETY,
+              end_time: float = 12e-6, check: int = 5) -> GradedRun:
+    """:func:`launch_pulse` in :func:`pulse_scene`, stepped to ``end_time`` [s] with element
+    groups (``ratio``; None: the plain step with every cell fine) and ``k`` substeps (None:
+    from the limits), the energy book checked every ``check`` FE steps."""
+    cs = pulse_scene(h_over_d, tmp)
+    cp = cs.coupler
+    k_auto, fraction = cp.k, 1.0
+    if ratio is not None:
+        ok = cp.use_element_groups(ratio, safety=safety, coarse_safety=coarse_safety)
+        k_auto = cp.k
+        if ok and k is not None:
+            cp.use_element_groups(ratio, safety=safety, k=k, coarse_safety=coarse_safety)
+        fraction = cp.groups.n_fine_global / cp.groups.n_cells_global if ok else 1.0
+    launch_pulse(cs)
+    e0 = cp.energies()["total"]
+    worst, status = 0.0, "stable"
+    while cp.fe.state.t < end_time * (1 - 1e-9):
+        cp.step(check)
+        err = cp.energies()["total"] / e0 - 1.0
+        if not math.isfinite(err) or abs(err) > 1.0:
+            status = "unstable"
+            break
+        worst = max(worst, abs(err))
+    return GradedRun(h_over_d, cp.k, cp.dt, cp.dt_fine, fraction, k_auto, cp.step_count, worst,
+                     err, status, cs.fe.state.u.x.array.copy())

@@ -1,0 +1,82 @@
+"""Coupled scenes with element groups (``mca.fine_ratio``): the far field at its own step.
+
+Scene: a 30 x 15 mm glass plate graded from h = d at a 6 x 3 mm zone (1 mm layer) to 4 mm, hit
+by a 0.75 mm steel disc at 10 m/s (elastic), 16 µs: the contact, then waves through the layer.
+
+References and tolerances:
+* the plain multi-rate step of the same scene (every FE cell at the smallest cell's step, k = 1
+  here): disc velocity within 1 % of the impact speed, automata displacements within 2 % of the
+  largest (the two schemes differ by O(Δ²));
+* the energy book closes within 2e-2 of the input: the plain run's contact book (measured
+  −6.1e-3 at this step) plus the bounded O(Δ²) error of the multi-rate book at Δ = 2δ
+  (docs/coupling.md; measured −1.24e-2 in all);
+* a restart from a mid-run checkpoint continues bit for bit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from mca_fem.restart import restart
+from mca_fem.run import run
+from mca_fem.scene import plate_impact
+
+
+def graded_scene(fine_ratio: float | None):
+    sc = plate_impact(W=0.03, H=0.015, zone_w=0.006, zone_h=0.003, layer=1e-3, radius=2.5e-4,
+                      h=4e-3, R=0.75e-3, speed=10.0, end_time=16e-6, frames=2)
+    return dataclasses.replace(sc, mca=dataclasses.replace(sc.mca, fine_ratio=fine_ratio))
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("groups")
+    return (run(graded_scene(None), "coupled", tmp / "plain", progress=False),
+            run(graded_scene(2.0), "coupled", tmp / "groups", progress=False), tmp)
+
+
+def _disc_velocity(res) -> np.ndarray:
+    s = res.solver
+    return s.projectiles.mean_velocity("disc", s.mca.state.v, s.mca.model.mass)
+
+
+def test_groups_step_the_far_field_at_its_own_step(runs):
+    plain, groups, _ = runs
+    g = groups.summary["fine_group"]
+    print(f"\nplain k = {plain.summary['subcycles']}, groups k = {groups.summary['subcycles']}, "
+          f"fine cells {g['fine_cells']} of {g['cells']}; book residual plain "
+          f"{plain.summary['residual_over_input']:+.2e}, groups "
+          f"{groups.summary['residual_over_input']:+.2e}")
+    assert plain.summary["fine_group"] is None
+    assert groups.summary["subcycles"] >= 2 * plain.summary["subcycles"]
+    assert g["fine_cells"] < g["cells"]
+    assert groups.summary["dt_fe_s"] == pytest.approx(
+        groups.summary["subcycles"] * groups.summary["dt_mca_s"], rel=1e-12)
+    assert groups.summary["energies_J_per_m"]["elastic"] > 0.0  # the disc has hit
+    assert abs(groups.summary["residual_over_input"]) <= 2e-2
+
+
+def test_groups_agree_with_the_plain_step(runs):
+    plain, groups, _ = runs
+    dv = np.abs(_disc_velocity(groups) - _disc_velocity(plain)).max()
+    x0 = plain.solver.mca.model.x0
+    u_p, u_g = plain.solver.mca.state.x - x0, groups.solver.mca.state.x - x0
+    n = min(len(u_p), len(u_g))
+    rel = np.abs(u_g[:n] - u_p[:n]).max() / np.abs(u_p[:n]).max()
+    print(f"\ndisc velocity difference {dv:.3e} m/s; automata displacement difference {rel:.2e}")
+    assert dv <= 0.01 * 10.0
+    assert rel <= 2e-2
+
+
+def test_groups_restart_bit_for_bit(runs):
+    _, groups, tmp = runs
+    part = run(graded_scene(2.0), "coupled", tmp / "part", progress=False,
+               stop_after_steps=30)
+    assert part.status == "interrupted"
+    done = restart(tmp / "part", progress=False)
+    assert done.status == "completed"
+    assert np.abs(done.solver.mca.state.x - groups.solver.mca.state.x).max() == 0.0
+    assert np.abs(done.solver.fe.state.u.x.array - groups.solver.fe.state.u.x.array).max() == 0.0
