@@ -1,10 +1,12 @@
 """Wave transmission through the coupled strip: FE → overlap → MCA → overlap → FE (issue #5).
 
-Set-up (:func:`measure_pwave`). The conforming strip of :mod:`.scenes` (plane strain, h_FE = d
-at the layer, free lateral faces, ``rows`` automata high), long FE pieces on both sides. A
-longitudinal tone burst (carrier wavelength λ, ``cycles`` periods under a sin² window) is
-launched by a traction σ_xx(t) on the left end of an **all-FE reference strip** of the same
-columns (:func:`mca_fem.coupling.scenes.strip_fe_full_mesh`); when the load has ended, the
+Set-up (:func:`measure_pwave`). The strip of :mod:`.scenes` (plane strain, free lateral faces,
+``rows`` automata high), long FE pieces on both sides; FE size ``fe_size`` · d everywhere
+(1: conforming, the FE nodes on the automaton centres; 2: the coarse sub-lattice mesh, a
+non-conforming layer). A longitudinal tone burst (carrier wavelength λ, ``cycles`` periods
+under a sin² window) is launched by a traction σ_xx(t) on the left end of an **all-FE
+reference strip** of the same columns and FE size
+(:func:`mca_fem.coupling.scenes.strip_fe_full_mesh`); when the load has ended, the
 reference state is copied into the coupled FE region (the packet lies inside the left α = 1
 region then: checked) and both runs advance in lockstep with the same Δt. A narrow strip with
 free faces carries the strip's longitudinal (S0) mode, whose long-wave speed is
@@ -31,7 +33,12 @@ velocity Verlet conserves, ½ m (v² − (Δt/2)² a²) + strain energy):
   λ ≲ 3 h the P1 lumped mesh cannot carry the carrier and most of the launch stays near the
   end). The coupling's own reflection is R − R_ref.
 
-Run ``python -m mca_fem.coupling.waves`` for the λ/d sweep (CSV + PNG into docs/figures).
+Weights: the coupled solver's default (:data:`mca_fem.coupling.layer.DEFAULT_PAIR_RULE`), or
+``pair_rule`` (:func:`couple_with_rule`); ``Transmission.weights_applied`` says whether the
+consistent rule's correction was kept.
+
+Run ``python -m mca_fem.coupling.waves`` for the λ/d sweep (CSV + PNG into docs/figures;
+``--fe-size 2`` for h_FE = 2d).
 Lengths in metres, energies per unit thickness [J/m].
 """
 
@@ -83,15 +90,22 @@ class WaveTiming:
     t_measure: float  # t_m, counted from the start of the launch [s]
 
 
+def _round_up(n: int, step: int) -> int:
+    """The smallest multiple of ``step`` that is ≥ n."""
+    return -(-n // step) * step
+
+
 def wave_layout(lam_d: float, *, radius: float = 5e-4, rows: int = 8, layer: int = 4,
                 mca: int = 6, cycles: float = 2.0, material: Material = STEEL,
-                kind: str = "P") -> tuple[StripLayout, WaveTiming]:
+                kind: str = "P", fe_size: int = 1) -> tuple[StripLayout, WaveTiming]:
     """Strip layout and timing for a packet of carrier wavelength λ = lam_d · d (d = 2r).
 
     Packet length L_p = cycles · λ; middle M = x_b1 − x_a0; margin 4 d. The left FE piece holds
     the launched packet (front at c_p) and is long enough that the first reflection, after
     bouncing off the free left end, has not re-entered the layer at t_m; the right piece likewise
-    for the transmitted front. ``kind``: "P" or "S" (:func:`wave_speed` sets λ and the times)."""
+    for the transmitted front. ``kind``: "P" or "S" (:func:`wave_speed` sets λ and the times).
+    ``fe_size``: h_FE / d (:class:`StripLayout`); at 2 the FE column counts are rounded up to
+    even ones (``layer`` and ``mca`` must be even)."""
     d = 2.0 * radius
     dx = math.sqrt(3.0) * radius
     c_s = wave_speed(kind, material)
@@ -104,14 +118,14 @@ def wave_layout(lam_d: float, *, radius: float = 5e-4, rows: int = 8, layer: int
     # t_m = T_b + (x_a0 + 2M + margin) / (C_SLOW c_s); need 3 x_a0 > c_p t_m + margin
     k = fast / C_SLOW
     x_a0 = max(fast * lp + margin, (fast * lp + k * (2 * mid + margin) + margin) / (3.0 - k))
-    fe_left = int(math.ceil(x_a0 / dx))
+    fe_left = _round_up(int(math.ceil(x_a0 / dx)), fe_size)
     x_a0 = fe_left * dx
     t_m = burst + (x_a0 + 2 * mid + margin) / (C_SLOW * c_s)
     x_b1 = x_a0 + mid
     right = 0.5 * (material.c_p * t_m - x_b1) + margin
-    fe_right = int(math.ceil(right / dx))
+    fe_right = _round_up(int(math.ceil(right / dx)), fe_size)
     lay = StripLayout(radius=radius, rows=rows, fe_left=fe_left, layer=layer, mca=mca,
-                      fe_right=fe_right)
+                      fe_right=fe_right, fe_size=fe_size)
     return lay, WaveTiming(lam, burst, t_m)
 
 
@@ -167,7 +181,7 @@ class Transmission:
     docstring); ``ref_*``: the all-FE reference run's own fractions of E_inc."""
 
     lam_d: float
-    lam_h: float
+    lam_h: float  # λ / h_FE
     reflected: float  # R = (E_left − E_left_ref) / E_inc
     scattered: float  # R_s = E_left[u − u_ref] / E_inc (energy of the difference field)
     transmitted: float  # T = E_right / E_inc
@@ -181,6 +195,11 @@ class Transmission:
     steps: int
     n_automata: int
     seconds: float
+    fe_size: int = 1  # h_FE / d
+    rows: int = 8  # automata rows of the strip
+    weights_applied: bool = False  # the consistent rule's correction was kept
+    ghost_before: float = float("nan")  # consistent rule: largest ghost force of w⁰ [E A ε]
+    ghost_after: float = float("nan")  # … and of the weights used (= before if not applied)
 
 
 def _dof_map(src_x: np.ndarray, dst_x: np.ndarray, tol: float) -> np.ndarray:
@@ -193,15 +212,44 @@ def _dof_map(src_x: np.ndarray, dst_x: np.ndarray, tol: float) -> np.ndarray:
     return idx
 
 
+def couple_with_rule(fe, mca, layout: StripLayout, pair_rule: str | None = None,
+                     inline_axis: int | None = 0):
+    """The common-step :class:`CoupledSolver` of the strip with the pair weights of
+    ``pair_rule`` (None: the default rule) and the in-column balance along ``inline_axis``
+    (None: off; a no-op where the consistent correction was kept).
+
+    ``CoupledSolver.create`` always uses the default rule; another rule is put in afterwards:
+    its weights are computed, balanced, applied, and the constraint kept, which is valid as the
+    rules share α and the mass weights (checked; so the constraint's masses are unchanged)."""
+    from .layer import apply_weights, balance_inline_pairs, compute_weights
+    from .stepper import CoupledSolver
+
+    zone = layout.zone()
+    cs = CoupledSolver.create(fe, mca, zone, inline_axis=inline_axis, record=False)
+    if pair_rule is None or pair_rule == cs.weights.pair_rule:
+        return cs
+    w = compute_weights(fe.model, mca.model, mca.state, zone, pair_rule=pair_rule)
+    if not (np.array_equal(w.alpha, cs.weights.alpha) and np.array_equal(w.wm, cs.weights.wm)):
+        raise RuntimeError("the pair rules disagree on α or the mass weights")
+    if inline_axis is not None:
+        balance_inline_pairs(w, mca.model, mca.state, inline_axis)
+    apply_weights(w, fe, mca)
+    cs.weights = w
+    cs.initialise()
+    return cs
+
+
 def measure_pwave(lam_d: float, *, radius: float = 5e-4, rows: int = 8, layer: int = 4,
                   mca: int = 6, cycles: float = 2.0, strain: float = 1e-6,
-                  material: Material = STEEL, couple=None, kind: str = "P") -> Transmission:
+                  material: Material = STEEL, couple=None, kind: str = "P", fe_size: int = 1,
+                  pair_rule: str | None = None, inline_axis: int | None = 0) -> Transmission:
     """Reflected / transmitted / absorbed energy fractions of a longitudinal packet of carrier
-    wavelength λ = lam_d · d through the conforming coupled strip (h_FE = d): module docstring.
+    wavelength λ = lam_d · d through the coupled strip (h_FE = fe_size · d): module docstring.
 
     ``strain``: peak strain amplitude of the packet (the load is σ = strain · E / (1 − ν²)).
     ``couple(fe, mca, layout)``: builds the coupled solver (default: the common-step
-    :class:`CoupledSolver`); its ``dt`` is the FE step, which the all-FE reference also takes.
+    :class:`CoupledSolver` by :func:`couple_with_rule` with ``pair_rule`` and ``inline_axis``);
+    its ``dt`` is the FE step, which the all-FE reference also takes.
     ``kind="S"``: a shear packet instead, launched by a traction σ_xy(t) = strain · G on the left
     end (λ = c_S / f, c_S = sqrt(G/ρ)); the same regions and fractions."""
     import dolfinx_solver  # noqa: F401  (before dolfinx)
@@ -210,15 +258,13 @@ def measure_pwave(lam_d: float, *, radius: float = 5e-4, rows: int = 8, layer: i
     from mca_fem.fem.bcs import Traction
     from mca_fem.mca.solver import MCASolver
 
-    from .stepper import CoupledSolver
-
     t0 = time.perf_counter()
     lay, tim = wave_layout(lam_d, radius=radius, rows=rows, layer=layer, mca=mca,
-                           cycles=cycles, material=material, kind=kind)
+                           cycles=cycles, material=material, kind=kind, fe_size=fe_size)
     fe = ExplicitSolver(ElasticModel.create(strip_fe_mesh(lay), material, plane="strain"))
     mcas = MCASolver(strip_mca_model(lay, material))
     if couple is None:
-        cs = CoupledSolver.create(fe, mcas, lay.zone(), inline_axis=0, record=False)
+        cs = couple_with_rule(fe, mcas, lay, pair_rule, inline_axis)
     else:
         cs = couple(fe, mcas, lay)
     fe_h = 0.5 * cs.dt  # the FE half step of the energy measure
@@ -271,13 +317,17 @@ def measure_pwave(lam_d: float, *, radius: float = 5e-4, rows: int = 8, layer: i
     diff = [ref_arr.x.array[src] - arr.x.array for ref_arr, arr in
             ((ref.state.u, sc.u), (ref.state.v, sc.v), (ref.state.a, sc.a))]
     scattered = parts.field(*diff, fe_h)[0]
+    rep = getattr(cs.weights, "report", None)
     return Transmission(
-        lam_d=float(lam_d), lam_h=float(lam_d), reflected=float((e[0] - er[0]) / e_inc),
+        lam_d=float(lam_d), lam_h=float(lam_d) / fe_size, reflected=float((e[0] - er[0]) / e_inc),
         scattered=float(scattered / e_inc), transmitted=float(e[2] / e_inc),
         absorbed=float(e[1] / e_inc), total=float((e.sum() - er[0]) / e_inc),
         ref_transmitted=float(er[2] / e_inc), ref_absorbed=float(er[1] / e_inc),
         ref_behind=float(er[0] / ref_e0), leak=leak, e0=float(e0), steps=n_launch + n_meas,
-        n_automata=int(mcas.model.n), seconds=time.perf_counter() - t0)
+        n_automata=int(mcas.model.n), seconds=time.perf_counter() - t0, fe_size=fe_size,
+        rows=rows, weights_applied=bool(getattr(rep, "applied", False)),
+        ghost_before=float(getattr(rep, "ghost_before", float("nan"))),
+        ghost_after=float(getattr(rep, "ghost_after", float("nan"))))
 
 
 def sweep_pwave(lams=SWEEP, **kw) -> list[Transmission]:
@@ -312,11 +362,12 @@ def plot(rows: list[Transmission], path: str | Path, title: str) -> Path:
     ax.semilogy(lam, [max(1 - r.ref_transmitted, 1e-7) for r in rows], "s--", color="grey",
                 label="all-FE reference: 1 − T_ref")
     ax.axhline(1e-2, color="k", lw=0.6, ls=":")
-    ax.axvline(10, color="k", lw=0.6, ls=":")
+    ax.axvline(10 * rows[0].fe_size, color="k", lw=0.6, ls=":")
     ax.set_xscale("log")
     ax.set_xticks([2, 3, 4, 6, 10, 20, 40], ["2", "3", "4", "6", "10", "20", "40"])
     ax.minorticks_off()
-    ax.set_xlabel("λ / d  (h_FE = d)")
+    size = rows[0].fe_size
+    ax.set_xlabel(f"λ / d  (h_FE = {'' if size == 1 else size}d)")
     ax.set_ylabel("energy fraction")
     ax.set_title(title)
     ax.legend(fontsize=7)
@@ -328,18 +379,29 @@ def plot(rows: list[Transmission], path: str | Path, title: str) -> Path:
     return path
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    """The λ/d sweep at 8 rows (``--fe-size``, ``--rows`` to change), CSV + PNG into
+    docs/figures (``coupling_pwave`` at h = d, ``coupling_pwave_h2d`` at h = 2d)."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--fe-size", type=int, default=1, choices=(1, 2), help="h_FE / d")
+    ap.add_argument("--rows", type=int, default=8)
+    args = ap.parse_args(argv)
     root = Path(__file__).resolve().parents[1] / "docs" / "figures"
+    stem = "coupling_pwave" if args.fe_size == 1 else f"coupling_pwave_h{args.fe_size}d"
+    if args.rows != 8:
+        stem += f"_{args.rows}rows"
     rows = []
     for lam in SWEEP:
-        r = measure_pwave(lam)
+        r = measure_pwave(lam, fe_size=args.fe_size, rows=args.rows)
         rows.append(r)
         print(f"λ/d = {lam:5.1f}: R = {r.reflected:+.2e}  R_s = {r.scattered:.2e}  "
               f"T = {r.transmitted:.5f}  A = {r.absorbed:.2e}  R+T+A−1 = {r.total - 1:+.1e}  | "
               f"ref T {r.ref_transmitted:.5f} A {r.ref_absorbed:.1e} behind {r.ref_behind:.1e} | "
               f"{r.steps} steps {r.seconds:.1f} s", flush=True)
-    write_csv(rows, root / "coupling_pwave.csv")
-    plot(rows, root / "coupling_pwave.png", "P packet FE → MCA → FE, plane strain, ν = 0.3")
+    write_csv(rows, root / f"{stem}.csv")
+    plot(rows, root / f"{stem}.png", "P packet FE → MCA → FE, plane strain, ν = 0.3")
 
 
 if __name__ == "__main__":
