@@ -46,18 +46,25 @@ over the pair and pressure weights) that makes (1) vanish for the strains of a b
 
     M δ = r,    r = −g(w⁰),    δ = lim Mᵀ (M Mᵀ + μ² I)⁻¹ r                               (2)
 
-Rows: the FE node components and the free automata's forces and torques / r, per basis
-strain, in units of E A per unit strain; columns: the pairs with a slaved end and the
-pressure weights of the slaved automata. (2) is solved by iterated Tikhonov on one sparse
-factorisation (:func:`_solve`) to a ghost of 1e-6 E ε A. Rows left out: the body's own surface
-(FE nodes on exterior facets other than the zone interface or touching slaved automata that
-miss a neighbour outside the FE mesh; free automata that are not deep inside the zone), where
-an affine state is not an equilibrium of either region. The correction is kept only when (2)
-can be met: fewer rows than unknowns, which needs h ≳ 2d (at h ≈ d every FE node has about
-four unknowns for six rows), the ghost cut at least tenfold, the weights inside [−1, 2];
-otherwise the midpoint weights stay (``report.applied`` False). 2D only for now: the code is
-dimension-generic, but on a 3D block the correction needed weights below −1
-(:func:`consistent_weights`).
+Rows: the FE node components and the free automata's forces and torques / r, per basis strain,
+in units of E A per unit strain; columns: the pairs with a slaved end and the pressure weights
+of the slaved automata. (2) is solved by iterated Tikhonov on one sparse factorisation
+(:func:`_solve`: SuperLU in 2D, MUMPS Cholesky in 3D) to a ghost of 1e-6 E ε A. Rows left out:
+the body's own surface (FE nodes on exterior facets other than the zone interface or touching
+slaved automata that miss a neighbour outside the FE mesh; free automata that are not deep
+inside the zone), where an affine state is not an equilibrium of either region. The correction
+is kept only when (2) can be met: fewer rows than unknowns in 2D, which needs h ≳ 2d (at h ≈ d
+every FE node has about four unknowns for six rows), at most 0.6 rows per unknown in 3D
+(:data:`MAX_ROW_RATIO`: a tetrahedral node carries 18 rows, 3 components × 6 strains, and an
+FCC automaton about 7 unknowns, 6 pairs and its pressure weight), the ghost cut at least
+tenfold, the weights inside [−1, 2]; otherwise the midpoint weights stay (``report.applied``
+False).
+
+3D (tests/coupling/test_patch_nonconforming_3d.py: tetrahedra of gmsh size 2.5d, mean longest
+edge 3.7d, box ring 5d wide, 4,620 automata): ghost 0.26–0.65 E ε A with midpoint weights,
+≤ 8.6e-7 with the consistent ones (weights −0.24 … 1.02, change 2.9 % rms), 9,867 rows for
+28,995 unknowns, 6–9 s. Nearer square systems are not met: at gmsh size 1.5d (0.88 rows per
+unknown) the ghost stays at 3.6e-2 with weights −9 … 11.
 
 What it keeps and what it gives up: the mass weights are untouched, 1 − α_h(x_i) floored, so
 the kinetic energy is split exactly; the zone's own pairs and automata keep w = 1; with no
@@ -66,13 +73,15 @@ against −0.5…−0.9e-3 with midpoint weights). The pointwise α + w = 1 of t
 given up: the change is 5–8 % rms at W = 5d (1.6 % at 10d), and the pressure weights of some
 automata within 2d of the α = 1 edge (where the FE carries the energy) go below 0, down to
 −0.16 (hole) and −0.63 (box) at h/d = 2.5, with α_h + w ≥ 0.33 everywhere; the coupled
-stiffness stays positive definite (its lowest non-rigid eigenvalue moves by 0.06 %).
+stiffness stays positive definite (its lowest non-rigid eigenvalue moves by 0.06 %, 2D and
+3D).
 
 Shapes: points (N, dim) [m]; per-side arrays (N·cap,) as ``state.wp``. Serial.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -179,7 +188,7 @@ class ConsistencyReport:
         w_min, w_max: the range of the corrected weights (below 0 only where the FE carries
             most of the energy; module docstring).
         applied: False when (2) could not be met and the estimates were kept
-            (:func:`consistent_weights`; in 3D the ghost figures are NaN: not computed).
+            (:func:`consistent_weights`; NaN ghost figures: a dimension outside ``dims``).
     """
 
     ghost_before: float
@@ -337,22 +346,80 @@ def _body_surface(mesh, mca_model, mca_state, pairs) -> np.ndarray:
     return out
 
 
+def _splu_solve(A: sp.csc_matrix) -> Callable[[np.ndarray], np.ndarray]:
+    """Solve with A (R, R): SuperLU with the symmetric minimum-degree order (the 2D solver:
+    0.9 s at 6,700 unknowns)."""
+    return spla.splu(A, permc_spec="MMD_AT_PLUS_A").solve
+
+
+def _cholesky_solve(A: sp.csr_matrix, ordering: int = 4) -> Callable[[np.ndarray], np.ndarray]:
+    """Solve with the SPD matrix A (R, R): MUMPS sparse Cholesky through PETSc on this process
+    (COMM_SELF), fill-reducing ``ordering`` (MUMPS ICNTL(7); 4 = PORD). The 3D solver: M Mᵀ
+    has ~570 entries per row there (a tetrahedral node's 18 rows share pairs with its second
+    neighbours), where SuperLU's factorisation took 49 s at 9,900 rows and this one 4–7 s."""
+    from petsc4py import PETSc
+
+    A = A.tocsr()
+    A.sort_indices()
+    mat = PETSc.Mat().createAIJ(A.shape, csr=(A.indptr.astype(PETSc.IntType),
+                                              A.indices.astype(PETSc.IntType), A.data),
+                                comm=PETSc.COMM_SELF)
+    mat.setOption(PETSc.Mat.Option.SPD, True)
+    ksp = PETSc.KSP().create(PETSc.COMM_SELF)
+    ksp.setOperators(mat)
+    ksp.setType("preonly")
+    pc = ksp.getPC()
+    pc.setType("cholesky")
+    pc.setFactorSolverType("mumps")
+    pc.setFactorSetUpSolverType()
+    pc.getFactorMatrix().setMumpsIcntl(7, ordering)
+    ksp.setUp()
+    b, x = mat.createVecLeft(), mat.createVecRight()
+
+    def solve(rhs: np.ndarray) -> np.ndarray:
+        b.array[:] = rhs
+        ksp.solve(b, x)
+        return x.array.copy()
+
+    solve.objects = (ksp, mat, b, x)  # kept alive with the closure
+    return solve
+
+
+#: the factorisation of (2) per dimension (:func:`_solve`)
+SOLVERS = {2: "splu", 3: "cholesky"}
+
+#: (2) is solved only with rows ≤ this × unknowns, per dimension. 2D: fewer rows than unknowns
+#: (h ≳ 2d). 3D, measured on the tetrahedral patch (W = 5d): 0.34 rows per unknown (gmsh size
+#: 2.5d) ghost 8.6e-7; 0.51 (2d) 2.2e-5; 0.88 (1.5d) stuck at 3.6e-2 with weights −9 … 11
+#: after a 104 s factorisation: not met, and too costly to try
+MAX_ROW_RATIO = {2: 1.0, 3: 0.6}
+
+
 def _solve(M: sp.csr_matrix, r: np.ndarray, damping: float, tol: float,
-           iterations: int) -> np.ndarray:
+           iterations: int, solver: str = "splu") -> np.ndarray:
     """The weight change δ of (2): iterated Tikhonov on the row space, δ ← δ + Mᵀ (M Mᵀ +
-    μ² I)⁻¹ (r − M δ), μ² = damping · mean diag(M Mᵀ), one sparse factorisation; the iterates
-    tend to the smallest-norm solution, and stopping when max |r − M δ| ≤ tol leaves the
-    directions the rows hardly constrain (nearly dependent rows) alone."""
+    μ² I)⁻¹ (r − M δ), μ² = damping · mean diag(M Mᵀ), one sparse factorisation (``solver``:
+    "splu" or "cholesky", :data:`SOLVERS`); the iterates tend to the smallest-norm solution,
+    and stopping when max |r − M δ| ≤ tol leaves the directions the rows hardly constrain
+    (nearly dependent rows) alone. Krylov solvers are no substitute here: CG on M Mᵀ and LSMR
+    on M both stopped at a residual of 1e-5–1e-4 after 20,000 iterations on the 3D patch
+    (9,900 rows), the nearly dependent rows make M Mᵀ that ill-conditioned."""
     A = (M @ M.T).tocsc()
     mu2 = damping * float(A.diagonal().mean())
-    lu = spla.splu(A + mu2 * sp.identity(A.shape[0], format="csc"), permc_spec="MMD_AT_PLUS_A")
+    A = A + mu2 * sp.identity(A.shape[0], format="csc")
+    if solver == "splu":
+        apply_inverse = _splu_solve(A)
+    elif solver == "cholesky":
+        apply_inverse = _cholesky_solve(A)
+    else:
+        raise ValueError(f"solver must be 'splu' or 'cholesky', got {solver!r}")
     MT = M.T.tocsr()
     delta = np.zeros(M.shape[1])
     for _ in range(iterations):
         res = r - M @ delta
         if np.abs(res).max() <= tol:
             break
-        delta = delta + MT @ lu.solve(res)
+        delta = delta + MT @ apply_inverse(res)
     return delta
 
 
@@ -443,7 +510,7 @@ def consistent_weights(fe_model, mca_model, mca_state, alpha: np.ndarray, overla
                        cells: np.ndarray, wp: np.ndarray, wi: np.ndarray, *,
                        damping: float = 1e-6, tol: float = 1e-6, iterations: int = 32,
                        accept: float = 0.1, bounds: tuple[float, float] = (-1.0, 2.0),
-                       dims: tuple[int, ...] = (2,)
+                       dims: tuple[int, ...] = (2, 3), solver: str | None = None
                        ) -> tuple[np.ndarray, np.ndarray, ConsistencyReport]:
     """The consistent pair (per side, (N·cap,)) and pressure ((N,)) weights closest to the
     estimates ``wp``, ``wi`` (module docstring, (2)).
@@ -452,9 +519,9 @@ def consistent_weights(fe_model, mca_model, mca_state, alpha: np.ndarray, overla
     about two automaton diameters or more; at h ≈ d every FE node has too few pairs), the
     largest ghost force cut to ``accept`` × its value or below, and every weight inside
     ``bounds``. Otherwise the estimates are returned unchanged (``report.applied`` False).
-    Only in the dimensions ``dims``: in 3D (measured on one tetrahedral block, h/d = 3.3,
-    2,000 automata) the ghost force falls from 1.0 to 1e-5 only with weights below −1, and the
-    direct solve takes 30 s; 3D is left to the midpoint weights until that is worked out.
+    Only in the dimensions ``dims`` (both by default). The system is solved only when the rows
+    are at most :data:`MAX_ROW_RATIO` × the unknowns (3D: 0.6; a near-square 3D system is
+    neither met nor cheap to try, module docstring).
 
     Args:
         fe_model: the FE model (its P1 ``alpha`` space and mesh; ``lame()`` for σ when it has
@@ -463,6 +530,8 @@ def consistent_weights(fe_model, mca_model, mca_state, alpha: np.ndarray, overla
             their FE cells (:func:`mca_fem.coupling.layer.compute_weights`).
         damping, tol, iterations: of the solve (:func:`_solve`); tol is the target of the
             largest linearised ghost force, relative to E A per unit strain.
+        solver: "splu" or "cholesky" (default :data:`SOLVERS` of the dimension: SuperLU in
+            2D, MUMPS Cholesky in 3D).
         accept, bounds, dims: when the correction is kept (above).
     """
     if np.asarray(mca_model.x0).shape[1] not in dims:
@@ -471,8 +540,11 @@ def consistent_weights(fe_model, mca_model, mca_state, alpha: np.ndarray, overla
     system = consistency_system(fe_model, mca_model, mca_state, alpha, overlap, cells, wp, wi)
     M, r, w0 = system.M, system.r, system.w0
     before = max(float(np.abs(r).max()) if r.size else 0.0, system.untouched)
-    solvable = 0 < M.shape[0] <= M.shape[1]
-    delta = _solve(M, r, damping, tol, iterations) if solvable else np.zeros(M.shape[1])
+    dim = np.asarray(mca_model.x0).shape[1]
+    solvable = 0 < M.shape[0] <= MAX_ROW_RATIO[dim] * M.shape[1]
+    solver = SOLVERS[dim] if solver is None else solver
+    delta = (_solve(M, r, damping, tol, iterations, solver) if solvable
+             else np.zeros(M.shape[1]))
     after = max(float(np.abs(M @ delta - r).max()) if r.size else 0.0, system.untouched)
     w = w0 + delta
     applied = (solvable and after <= accept * before
