@@ -75,6 +75,14 @@ class VelocityConstraint:
         """G_FE a for an FE dof vector a (ndof,): the rows' FE part."""
         return self.Gfe @ a
 
+    def on_dofs(self, dofs: np.ndarray):
+        """(rows, dv) for the FE dof subset ``dofs`` (local unrolled, sorted): rows(x) = G_FE x
+        for x given on ``dofs`` only, dv(μ) = −(M⁻¹ G_FEᵀ μ)[dofs]; every FE dof the rows touch
+        must be in ``dofs``."""
+        G = self.Gfe[:, dofs].tocsr()
+        A = self.GfeT_minv[dofs].tocsr()
+        return (lambda x: G @ x), (lambda mu: -(A @ mu))
+
     def displacement_mismatch(self, u_auto: np.ndarray, u_fe: np.ndarray) -> float:
         """max |u_i − Σ N_I(x_i) u_I| [m]; ``u_auto`` (L, dim) of the overlap automata."""
         return float(np.abs(u_auto.ravel() - self.layer.N @ u_fe).max(initial=0.0))
@@ -93,15 +101,19 @@ class VelocityConstraint:
         (one pass through the factor)."""
         return -self._lu.solve(g)
 
-    def corrections(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Velocity changes M⁻¹ Gᵀ μ: (dv_L (L, dim), dω_L (L, nrot), dv_FE (ndof,))."""
+    def corrections(self, mu: np.ndarray, fe: bool = True
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Velocity changes M⁻¹ Gᵀ μ: (dv_L (L, dim), dω_L (L, nrot), dv_FE (ndof,); None
+        with ``fe=False``)."""
         dz = self.inv_mca * mu
         n = self.L * self.dim
         return (dz[:n].reshape(self.L, self.dim), dz[n:].reshape(self.L, self.nrot),
-                -(self.GfeT_minv @ mu))
+                -(self.GfeT_minv @ mu) if fe else None)
 
-    def impulses(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Constraint impulses Gᵀ μ [N s]: on the automata (L, dim), (L, nrot), on the FE (ndof,)."""
+    def impulses(self, mu: np.ndarray, fe: bool = True
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Constraint impulses Gᵀ μ [N s]: on the automata (L, dim), (L, nrot), on the FE (ndof,;
+        None with ``fe=False``)."""
         n = self.L * self.dim
         return (mu[:n].reshape(self.L, self.dim), mu[n:].reshape(self.L, self.nrot),
-                -(self.Gfe.T @ mu))
+                -(self.Gfe.T @ mu) if fe else None)

@@ -180,6 +180,13 @@ class DistributedConstraint:
         """G a for a local FE dof vector a (ndof_local,) with current ghosts, all rows."""
         return self._gather(self._G_own @ a)
 
+    def on_dofs(self, dofs: np.ndarray):
+        """(rows, dv) for the local FE dof subset ``dofs`` (as
+        :meth:`mca_fem.coupling.constraint.VelocityConstraint.on_dofs`; rows() is collective)."""
+        G = self._G_own[:, dofs].tocsr()
+        A = self.GfeT_minv[dofs].tocsr()
+        return (lambda x: self._gather(G @ x)), (lambda mu: -(A @ mu))
+
     def mismatch(self, z_mca: np.ndarray, v_fe: np.ndarray) -> np.ndarray:
         """g = (v_L, ω_L) − G v_FE over all rows (z_mca from :meth:`mca_vector`)."""
         return z_mca - self.fe_rows(v_fe)
@@ -195,16 +202,19 @@ class DistributedConstraint:
         L = self.layer.automata.size
         return own[:n].reshape(L, self.dim), own[n:].reshape(L, self.nrot)
 
-    def corrections(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def corrections(self, mu: np.ndarray, fe: bool = True
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Velocity changes: this rank's overlap automata (L_own, dim), (L_own, nrot) and its
-        local FE dofs (ndof_local,), owned and ghost."""
+        local FE dofs (ndof_local,), owned and ghost (None with ``fe=False``)."""
         dv, dom = self._own(self.inv_mca * mu)
-        return dv, dom, -(self.GfeT_minv @ mu)
+        return dv, dom, -(self.GfeT_minv @ mu) if fe else None
 
-    def impulses(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Constraint impulses on this rank's overlap automata and its local FE dofs [N s]."""
+    def impulses(self, mu: np.ndarray, fe: bool = True
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Constraint impulses on this rank's overlap automata and its local FE dofs [N s]
+        (the FE part None with ``fe=False``)."""
         f, t = self._own(mu)
-        return f, t, -(self._G_loc.T @ mu)
+        return f, t, -(self._G_loc.T @ mu) if fe else None
 
     def displacement_mismatch(self, u_auto: np.ndarray, u_fe: np.ndarray) -> float:
         """max |u_i − Σ N_I u_I| over all overlap automata [m] (collective); ``u_auto``

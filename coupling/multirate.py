@@ -74,8 +74,8 @@ class MultiRateSolver:
 
     Attributes: ``coupled`` (the :class:`CoupledSolver` holding regions, weights and
     constraint; its ``step`` is not used), ``k``, ``dt``, ``dt_fine``, ``returns``,
-    ``mismatch_drift`` (largest constraint residual seen during any fine drift [m/s, rad/s];
-    recorded for k > 1 only, k = 1 is the common step's projection),
+    ``mismatch_drift`` (largest constraint residual of the last fine drift of each FE step
+    [m/s, rad/s]; recorded for k > 1 only, k = 1 is the common step's projection),
     ``step_count`` (FE steps).
     """
 
@@ -217,7 +217,7 @@ class MultiRateSolver:
 
     def _carry_mca(self, mu: np.ndarray) -> None:
         """The impulse μ on the automata as a force for their next opening kick."""
-        f, t, _ = self.constraint.impulses(mu)
+        f, t, _ = self.constraint.impulses(mu, fe=False)
         s, idx = self.mca.state, self.constraint.layer.automata
         s.f[idx] += f / self.h
         if s.trq.ndim == 1:
@@ -226,7 +226,7 @@ class MultiRateSolver:
             s.trq[idx] += t / self.h
 
     def _correct_mca(self, mu: np.ndarray) -> None:
-        dv, dom, _ = self.constraint.corrections(mu)
+        dv, dom, _ = self.constraint.corrections(mu, fe=False)
         s, idx = self.mca.state, self.constraint.layer.automata
         s.v[idx] += dv
         if s.om.ndim == 1:
@@ -235,8 +235,9 @@ class MultiRateSolver:
             s.om[idx] += dom
 
     def _fe_dv(self, mu: np.ndarray) -> np.ndarray:
-        """FE velocity change −M⁻¹ G_FEᵀ μ of the impulse μ (ndof,)."""
-        return -(self.constraint.GfeT_minv @ mu)
+        """FE velocity change −M⁻¹ G_FEᵀ μ of the impulse μ on the layer dofs
+        (``coupled._fe_dofs``)."""
+        return self.coupled._layer_dv(mu)
 
     def _kinematic(self, g: np.ndarray) -> np.ndarray:
         """Impulses that cancel the mismatch g with the FE held fixed (the automata driven)."""
@@ -271,27 +272,31 @@ class MultiRateSolver:
         nodes = np.unique(V.dofmap.list[self.groups.fine].ravel())
         #: unrolled local dofs of the fine cells (the fine force reads only these), sorted
         self._fine_dofs = (nodes[:, None] * bs + np.arange(bs)).ravel()
-        self._held = self.fe.constrained_dofs  # supports and driven dofs: no fine kick
+        minv = np.where(self.fe.mass > 0, 1.0 / np.where(self.fe.mass > 0, self.fe.mass, 1.0),
+                        0.0)
+        minv[self.fe.constrained_dofs] = 0.0  # supports and driven dofs: no fine kick
+        self._minus_minv_fine = -minv[self._fine_dofs]
+        self._a_zero = np.zeros_like(self._a_fine)
 
-    def _fine_acceleration(self, u: np.ndarray) -> np.ndarray:
-        """a_fine = −M⁻¹ K_fine u [m/s²] (local dofs incl. ghosts; 0 at supported and driven
-        dofs) for the local displacement array ``u`` [m]."""
+    def _fine_acceleration(self, u_fine: np.ndarray) -> np.ndarray:
+        """a_fine = −M⁻¹ K_fine u [m/s²] on the fine dofs (0 at supported and driven dofs) for
+        the displacement ``u_fine`` [m] given on the fine dofs (both (n_fine_dofs,))."""
         fd = self._fine_dofs
-        self._u_fine.x.array[fd] = u[fd]
-        out = self._af_fn.x.petsc_vec
-        self.groups.K_fine.mult(self._u_fine.x.petsc_vec, out)
-        out.pointwiseMult(out, self.fe.minv)
-        out.scale(-1.0)
-        self._af_fn.x.scatter_forward()
-        a = self._af_fn.x.array.copy()
-        a[self._held] = 0.0
-        return a
+        self._u_fine.x.array[fd] = u_fine
+        self.groups.K_fine.mult(self._u_fine.x.petsc_vec, self._af_fn.x.petsc_vec)
+        self._af_fn.x.scatter_forward()  # K_fine u on the ghosts too
+        return self._af_fn.x.array[fd] * self._minus_minv_fine
+
+    def _store_fine(self, a_fine: np.ndarray) -> None:
+        """Keep the fine acceleration as a local dof vector (the book and the opening kick)."""
+        self._a_fine = self._a_zero.copy()
+        self._a_fine[self._fine_dofs] = a_fine
 
     def refresh_fine_forces(self) -> None:
         """Recompute the fine group's acceleration from the current FE displacement (after a
         state was loaded: a restart). Nothing without element groups."""
         if self.groups is not None:
-            self._a_fine = self._fine_acceleration(self.fe.state.u.x.array)
+            self._store_fine(self._fine_acceleration(self.fe.state.u.x.array[self._fine_dofs]))
 
     def _carry_open(self, mu: np.ndarray | None = None) -> None:
         """Constraint force of the next opening kicks into both regions' force arrays, from
@@ -301,7 +306,7 @@ class MultiRateSolver:
             mu = self.constraint.multipliers(self._open_mismatch())
         self._carry_mca(mu)
         dofs = self.coupled._fe_dofs
-        self.fe.state.a.x.array[dofs] += self._fe_dv(mu)[dofs] / self.H
+        self.fe.state.a.x.array[dofs] += self._fe_dv(mu) / self.H
 
     def initialise(self) -> None:
         """Set the regions to their steps, recompute the free forces, project the current
@@ -317,7 +322,7 @@ class MultiRateSolver:
         mu = c.multipliers(g)
         self._correct_mca(mu)
         dofs = self.coupled._fe_dofs
-        fe.correct_velocity(dofs, self._fe_dv(mu)[dofs])
+        fe.correct_velocity(dofs, self._fe_dv(mu))
         self._carry_open()
         self.e0 = self.energies()["total"]
 
@@ -328,6 +333,18 @@ class MultiRateSolver:
             self.fe.state.v.x.scatter_forward()
             self.fe.state.a.x.scatter_forward()
 
+    def _active_setup(self) -> None:
+        """The FE dofs whose velocity changes between FE steps (the layer's; with element
+        groups also the fine cells'), the constraint restricted to them, and where the fine
+        dofs sit among them."""
+        c = self.constraint
+        act = c.fe_dofs if self.groups is None else np.union1d(self._fine_dofs, c.fe_dofs)
+        self._act = np.asarray(act, dtype=np.int32)
+        self._rows_act, self._dv_act = c.on_dofs(self._act)
+        if self.groups is not None:
+            self._fine_in_act = np.searchsorted(self._act, self._fine_dofs)
+        self._act_key = (id(c), self.groups is None)
+
     # -- the step --------------------------------------------------------------------------
     def step(self, n: int = 1) -> None:
         """Advance n FE steps (n·k MCA substeps)."""
@@ -337,25 +354,29 @@ class MultiRateSolver:
     def _one_step(self) -> None:
         fe, mca, c = self.fe, self.mca, self.constraint
         fine = self.groups is not None
-        # with element groups every dof of a fine cell changes between FE steps, else only
-        # the layer dofs
-        dofs = slice(None) if fine else self.coupled._fe_dofs
-        u_n = fe.state.u.x.array
+        if getattr(self, "_act_key", None) != (id(c), not fine):
+            self._active_setup()
+        act, rows, dv_of = self._act, self._rows_act, self._dv_act
+        # only the active dofs (layer; with element groups the fine cells') change between FE
+        # steps: their velocity change dv and extra displacement du live on them
         v_half = fe.state.v.x.array + self.H * fe.state.a.x.array  # FE opening kick (copy)
-        dv = np.zeros_like(v_half)  # velocity change since the opening kick (fine/layer dofs)
-        du = np.zeros_like(v_half)  # their extra FE displacement
+        g_half = c.fe_rows(v_half)  # the rows' FE part at the opening velocity
+        dv = np.zeros(act.size)
+        du = np.zeros(act.size)
         if fine:
-            dv += self.h * self._a_fine  # the fine elements' opening kick
+            fi, fd = self._fine_in_act, self._fine_dofs
+            u_fine, vh_fine = fe.state.u.x.array[fd], v_half[fd]
+            dv[fi] += self.h * self._a_fine[fd]  # the fine elements' opening kick
         mu_end = np.zeros(c.n_rows)
         for j in range(self.k):
             if j > 0:  # closing kick of j−1 (done) + opening kick of j (pending)
                 if fine:
-                    self._a_fine = self._fine_acceleration(u_n + (j * self.dt_fine) * v_half + du)
-                    dv += self.dt_fine * self._a_fine
-                g = c.mismatch(self._mca_z(), v_half + dv) + self._mca_kick()
+                    a_f = self._fine_acceleration(u_fine + (j * self.dt_fine) * vh_fine + du[fi])
+                    dv[fi] += self.dt_fine * a_f
+                g = self._mca_z() - (g_half + rows(dv)) + self._mca_kick()
                 if self.returns == "substep":
                     mu = c.multipliers(g)
-                    dv += self._fe_dv(mu)
+                    dv += dv_of(mu)
                 else:
                     mu = self._kinematic(g)
                     mu_end += mu
@@ -363,25 +384,28 @@ class MultiRateSolver:
             mca.step(1)
             if self.returns == "substep" and (j > 0 or fine):
                 du += self.dt_fine * dv
-            if self.k > 1:  # drift residual: G v_{j+½} (velocity after the closing kick less it)
-                g_d = c.mismatch(self._mca_z() - self._mca_kick(), v_half + dv)
+            if self.k > 1 and j == self.k - 1:
+                # drift residual G v_{j+½} of the last fine drift (velocity after the closing
+                # kick less it), a sample per FE step
+                g_d = self._mca_z() - self._mca_kick() - (g_half + rows(dv))
                 self.mismatch_drift = max(self.mismatch_drift, float(np.abs(g_d).max(initial=0)))
         if self.returns == "substep":
-            fe.state.u.x.array[dofs] += du[dofs]
+            fe.state.u.x.array[act] += du
         fe.step(1)
         self._sync_fe()
-        extra = dv if self.returns == "substep" else self._fe_dv(mu_end)
+        extra = dv if self.returns == "substep" else dv_of(mu_end)
         if fine:  # the fine elements' closing kick at u_{n+1}
-            self._a_fine = self._fine_acceleration(fe.state.u.x.array)
-            extra = extra + self.h * self._a_fine
-        fe.correct_velocity(dofs, extra[dofs])
+            a_f = self._fine_acceleration(fe.state.u.x.array[fd])
+            self._store_fine(a_f)
+            extra[fi] += self.h * a_f
+        fe.correct_velocity(act, extra)
         g = c.mismatch(self._mca_z(), fe.state.v.x.array)
         # the closing projection and the next opening kicks' constraint force, in one solve
         mus = c.multipliers(np.column_stack([g, self._open_mismatch()]))
         mu = np.ascontiguousarray(mus[:, 0])
         self._correct_mca(mu)
         layer = self.coupled._fe_dofs
-        fe.correct_velocity(layer, self._fe_dv(mu)[layer])
+        fe.correct_velocity(layer, self._fe_dv(mu))
         self._carry_open(np.ascontiguousarray(mus[:, 1]))
         self.step_count += 1
 

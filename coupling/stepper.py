@@ -109,15 +109,21 @@ class CoupledSolver:
         return self.constraint.mca_vector(s.v, s.om), self.fe.state.v.x.array
 
     def _apply_velocity(self, mu: np.ndarray) -> None:
-        dv, dom, dvf = self.constraint.corrections(mu)
+        dv, dom, _ = self.constraint.corrections(mu, fe=False)
         s, idx = self.mca.state, self.constraint.layer.automata
         s.v[idx] += dv
         if s.om.ndim == 1:
             s.om[idx] += dom[:, 0]
         else:
             s.om[idx] += dom
-        dofs = self._fe_dofs
-        self.fe.correct_velocity(dofs, dvf[dofs])
+        self.fe.correct_velocity(self._fe_dofs, self._layer_dv(mu))
+
+    def _layer_dv(self, mu: np.ndarray) -> np.ndarray:
+        """−(M⁻¹ G_FEᵀ μ) on the layer dofs (the FE part of the correction by the impulse μ)."""
+        if getattr(self, "_dv_key", None) is not self.constraint:
+            self._dv_key = self.constraint
+            self._dv_on_layer = self.constraint.on_dofs(self._fe_dofs)[1]
+        return self._dv_on_layer(mu)
 
     @property
     def _fe_dofs(self) -> np.ndarray:
@@ -136,15 +142,14 @@ class CoupledSolver:
 
     def _carry(self, mu_f: np.ndarray) -> None:
         """Add the constraint force μ_f / h to the regions' force arrays (next opening kick)."""
-        f, t, ffe = self.constraint.impulses(mu_f)
+        f, t, _ = self.constraint.impulses(mu_f, fe=False)
         s, idx = self.mca.state, self.constraint.layer.automata
         s.f[idx] += f / self.h
         if s.trq.ndim == 1:
             s.trq[idx] += t[:, 0] / self.h
         else:
             s.trq[idx] += t / self.h
-        dofs = self._fe_dofs
-        self.fe.state.a.x.array[dofs] += (self.constraint.minv_fe * ffe)[dofs] / self.h
+        self.fe.state.a.x.array[self._fe_dofs] += self._layer_dv(mu_f) / self.h
         self._mu_f = mu_f
 
     def initialise(self) -> None:

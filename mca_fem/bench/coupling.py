@@ -4,7 +4,10 @@ The conforming coupled strip (``mca_fem.coupling.scenes``: FE | overlap | MCA | 
 plane strain, steel) is stepped three ways at the same sizes and the same time step: the
 coupled solver (both regions plus the constraint correction), the FE solver alone and the MCA
 solver alone (each built the same way, without the coupling). ``overhead_fraction`` is
-``coupled / (fe + mca) - 1`` (target <= 15 %) at the common step (k = 1).
+``coupled / (fe + mca) - 1`` (target <= 15 %) at the common step (k = 1). Each region alone
+runs in its own loop and so has the caches to itself; ``overhead_vs_alternated`` compares with
+the two regions stepped alternately in one loop (no coupling), which is what the coupled step's
+regions cost before any coupling work.
 
 The default k (``graded`` in the JSON): the elastic plate of ``plate_impact`` with its FE mesh
 graded from h = d at the layer to a coarse far field, in three ways: the plain multi-rate step
@@ -57,12 +60,19 @@ def measure(rows: int, cols: int, steps: int, reps: int = 3) -> dict:
     dt = cs.dt
     fe_alone, mca_alone = regions()
     fe_alone.dt = mca_alone.dt = dt
+    def alternated(n: int) -> None:
+        for _ in range(n):
+            fe_alone.step(1)
+            mca_alone.step(1)
+
     coupled = _best(cs.step, reps, steps)
     fe_s = _best(fe_alone.step, reps, steps)
     mca_s = _best(mca_alone.step, reps, steps)
+    both = _best(alternated, reps, steps)
     return {"coupled_step_s": coupled, "fe_step_s": fe_s, "mca_step_s": mca_s,
             "overhead_fraction": coupled / (fe_s + mca_s) - 1.0, "subcycles": 1,
-            "n_automata": mca.model.n, "ndofs": int(fe.state.u.x.array.size), "dt_s": dt}
+            "n_automata": mca.model.n, "ndofs": int(fe.state.u.x.array.size), "dt_s": dt,
+            "alternated_step_s": both, "overhead_vs_alternated": coupled / both - 1.0}
 
 
 def measure_graded(quick: bool, steps: int, reps: int = 3) -> dict:
@@ -134,7 +144,9 @@ def main(args: argparse.Namespace) -> int:
           f"(k = 1), one thread")
     print(f"  coupled step {1e3 * r['coupled_step_s']:.3f} ms; FE alone "
           f"{1e3 * r['fe_step_s']:.3f} ms + MCA alone {1e3 * r['mca_step_s']:.3f} ms")
-    print(f"  overhead of the coupling: {100 * r['overhead_fraction']:.1f} % (target <= 15 %)")
+    print(f"  overhead of the coupling: {100 * r['overhead_fraction']:.1f} % (target <= 15 %); "
+          f"against both regions alternated in one loop ({1e3 * r['alternated_step_s']:.3f} "
+          f"ms): {100 * r['overhead_vs_alternated']:.1f} %")
     g = r["graded"]
     print(f"graded plate: {g['n_automata']} automata, {g['ndofs']} FE dofs, fine group "
           f"{g['fine_cells']} of {g['cells']} cells, default k = {g['subcycles']} "
