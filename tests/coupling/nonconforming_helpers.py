@@ -90,8 +90,10 @@ def couple(cfg: Config, rule: str):
 
 
 def affine_state(cfg: Config, grad: np.ndarray) -> None:
-    """u = grad·x on every FE node and automaton (from the reference pair state)."""
-    X = cfg.fe.model.V.tabulate_dof_coordinates()[:, :2]
+    """u = grad·x on every FE node and automaton (from the reference pair state); grad
+    (dim, dim)."""
+    dim = grad.shape[0]
+    X = cfg.fe.model.V.tabulate_dof_coordinates()[:, :dim]
     cfg.fe.state.u.x.array[:] = (X @ grad.T).ravel()
     m = cfg.mca.model
     cfg.reset()
@@ -100,21 +102,24 @@ def affine_state(cfg: Config, grad: np.ndarray) -> None:
 
 
 def generalized_forces(cfg: Config, lm, grad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(FE nodes (n, 2): −K u + Nᵀ f + Rᵀ T of the slaved automata; automata (N, 3): f, T/r)."""
+    """(FE nodes (n, dim): −K u + Nᵀ f + Rᵀ T of the slaved automata; automata
+    (N, dim + nrot): f, T/r) at the affine state of ``grad`` (dim, dim)."""
     fe, mca = cfg.fe, cfg.mca
+    dim = grad.shape[0]
     affine_state(cfg, grad)
     ku = fe.state.u.x.petsc_vec.duplicate()
     fe.K.mult(fe.state.u.x.petsc_vec, ku)
     idx = lm.automata
-    g_fe = -ku.array + lm.N.T @ mca.state.f[idx].ravel() + lm.R.T @ mca.state.trq[idx]
-    g_mca = np.column_stack([mca.state.f, mca.state.trq / float(mca.model.rad.max())])
-    return g_fe.reshape(-1, 2), g_mca
+    trq = mca.state.trq.reshape(mca.model.n, -1)
+    g_fe = -ku.array + lm.N.T @ mca.state.f[idx].ravel() + lm.R.T @ trq[idx].ravel()
+    return g_fe.reshape(-1, dim), np.column_stack([mca.state.f, trq / float(mca.model.rad.max())])
 
 
 def measured_rows(cfg: Config, weights) -> tuple[np.ndarray, np.ndarray]:
-    """FE nodes off the plate's outer edges; free automata with a full neighbourhood whose
-    neighbours have one too (the hole's surface rows are left out)."""
-    X = cfg.fe.model.V.tabulate_dof_coordinates()[:, :2]
+    """FE nodes off the body's outer edges (faces); free automata with a full neighbourhood
+    whose neighbours have one too (the hole's surface rows are left out)."""
+    dim = cfg.fe.model.dim
+    X = cfg.fe.model.V.tabulate_dof_coordinates()[:, :dim]
     lo, hi = X.min(axis=0), X.max(axis=0)
     fe_rows = ~((np.abs(X - lo) < 1e-9) | (np.abs(X - hi) < 1e-9)).any(axis=1)
     m, s = cfg.mca.model, cfg.mca.state
@@ -125,53 +130,20 @@ def measured_rows(cfg: Config, weights) -> tuple[np.ndarray, np.ndarray]:
     return fe_rows, ~weights.overlap & deep
 
 
-def ghost(cfg: Config, weights, lm, case: str) -> tuple[float, float]:
-    """Largest ghost force (FE nodes, free automata) of strain ``case``, in units of E ε A."""
-    grad = AMP * np.array(STRAINS[case], float)
+def ghost(cfg: Config, weights, lm, case: str, strains: dict | None = None
+          ) -> tuple[float, float]:
+    """Largest ghost force (FE nodes, free automata) of strain ``case`` of ``strains``
+    (default :data:`STRAINS`, 2D), in units of E ε A."""
+    grad = AMP * np.array((STRAINS if strains is None else strains)[case], float)
     fp, mp = generalized_forces(cfg, lm, grad)
     fm, mm = generalized_forces(cfg, lm, -grad)
-    g_fe, g_mca = 0.5 * (fp - fm), 0.5 * (mp - mm)
     fe_rows, mca_rows = measured_rows(cfg, weights)
     scale = GLASS.E * AMP * cfg.mca.model.packing.contact_area
-    return (float(np.abs(g_fe[fe_rows]).max() / scale),
-            float(np.abs(g_mca[mca_rows]).max() / scale))
+    return (float(np.abs(0.5 * (fp - fm)[fe_rows]).max() / scale),
+            float(np.abs(0.5 * (mp - mm)[mca_rows]).max() / scale))
 
 
-def generalized_stiffness(cfg: Config, weights) -> np.ndarray:
-    """Dense stiffness (n_gen, n_gen) of the coupled system on its own degrees of freedom (FE
-    node components, then force/rotation·r of each free automaton): K_FE(α) + Aᵀ K_MCA(w) A,
-    A the slaving map, K_MCA the linearised weighted law (:mod:`mca_fem.mca.linear`'s factors,
-    pair weights on the pair terms, w_i on the mean-strain term)."""
-    import scipy.sparse as sp
-
-    from mca_fem.coupling.consistency import _slaving_map, linked_pairs
-    from mca_fem.mca.linear import _factors
-
-    m, s = cfg.mca.model, cfg.mca.state
-    x0, n = np.asarray(m.x0), m.n
-    i, j, k, _ = linked_pairs(m, s)
-    factors, ndof = _factors(x0, np.column_stack([i, j]), m.packing, GLASS,
-                             float(m.mat[0, P.C_MOMENT]), None)
-    K = sp.csr_matrix((ndof, ndof))
-    for B, c in factors:
-        w = weights.wi if B.shape[0] == n else np.repeat(weights.wp[k], B.shape[0] // i.size)
-        K = K + B.T @ sp.diags(c * w) @ B
-    # linear.py orders u (interleaved) then θ; the slaving map uses (u, θ r) per automaton
-    r = float(m.rad.max())
-    rows = np.concatenate([(np.arange(2 * n) // 2) * 3 + np.arange(2 * n) % 2,
-                           np.arange(n) * 3 + 2])
-    Q = sp.csr_matrix((np.concatenate([np.ones(2 * n), np.full(n, 1.0 / r)]),
-                       (np.arange(ndof), rows)), shape=(ndof, 3 * n))
-    Pm, nfe, _ = _slaving_map(cfg.fe.model.alpha.function_space, cfg.fe.model.mesh, x0,
-                              weights.overlap, weights.cells, 1.0 / r)
-    A = (Q @ Pm).tocsr()
-    kg = (A.T @ K @ A).toarray()
-    ai, aj, av = cfg.fe.K.getValuesCSR()
-    kg[:nfe, :nfe] += sp.csr_matrix((av, aj, ai), shape=cfg.fe.K.getSize()).toarray()
-    return 0.5 * (kg + kg.T)
-
-
-# --------------------------------------------------------------------------- 3D (additions)
+# --------------------------------------------------------------------------- 3D
 
 #: the six unit strains of 3D (normal, then shear ε_ab = ε_ba = 1)
 STRAINS_3D = {name: np.array(g, float) for name, g in {
@@ -215,61 +187,18 @@ def build_3d(r: float = 2.5e-4, h_over_d: float = 2.5, layer_d: float = 5.0,
     return Config("box3d", fe, mca, zone, float(edge.mean() / (2 * r)), ref)
 
 
-def _affine_state_nd(cfg: Config, grad: np.ndarray) -> None:
-    """:func:`affine_state` in any dimension (grad (dim, dim))."""
-    dim = grad.shape[0]
-    X = cfg.fe.model.V.tabulate_dof_coordinates()[:, :dim]
-    cfg.fe.state.u.x.array[:] = (X @ grad.T).ravel()
-    m = cfg.mca.model
-    cfg.reset()
-    cfg.mca.state.x[:] = m.x0 + m.x0 @ grad.T
-    cfg.mca._forces()
-
-
-def generalized_forces_nd(cfg: Config, lm, grad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`generalized_forces` in any dimension: (FE nodes (n, dim), automata
-    (N, dim + nrot): f, T/r)."""
-    fe, mca = cfg.fe, cfg.mca
-    dim = grad.shape[0]
-    _affine_state_nd(cfg, grad)
-    ku = fe.state.u.x.petsc_vec.duplicate()
-    fe.K.mult(fe.state.u.x.petsc_vec, ku)
-    idx = lm.automata
-    trq = mca.state.trq.reshape(mca.model.n, -1)
-    g_fe = -ku.array + lm.N.T @ mca.state.f[idx].ravel() + lm.R.T @ trq[idx].ravel()
-    return g_fe.reshape(-1, dim), np.column_stack([mca.state.f, trq / float(mca.model.rad.max())])
-
-
-def measured_rows_nd(cfg: Config, weights) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`measured_rows` in any dimension: FE nodes off the body's outer faces, free
-    automata with a full neighbourhood whose neighbours have one too."""
-    dim = cfg.fe.model.dim
-    X = cfg.fe.model.V.tabulate_dof_coordinates()[:, :dim]
-    lo, hi = X.min(axis=0), X.max(axis=0)
-    fe_rows = ~((np.abs(X - lo) < 1e-9) | (np.abs(X - hi) < 1e-9)).any(axis=1)
-    m, s = cfg.mca.model, cfg.mca.state
-    st, nbr = s.st.reshape(m.n, -1), s.nbr.reshape(m.n, -1)
-    linked = st == P.LINKED
-    full = linked.sum(axis=1) >= m.packing.n_c
-    deep = full & np.where(linked, full[np.maximum(nbr, 0)], True).all(axis=1)
-    return fe_rows, ~weights.overlap & deep
-
-
 def ghost_3d(cfg: Config, weights, lm, case: str) -> tuple[float, float]:
     """:func:`ghost` of the 3D unit strain ``case`` (:data:`STRAINS_3D`, amplitude
     :data:`AMP`): (FE nodes, free automata), in units of E ε A (A = √2 r², FCC)."""
-    grad = AMP * STRAINS_3D[case]
-    fp, mp = generalized_forces_nd(cfg, lm, grad)
-    fm, mm = generalized_forces_nd(cfg, lm, -grad)
-    fe_rows, mca_rows = measured_rows_nd(cfg, weights)
-    scale = GLASS.E * AMP * cfg.mca.model.packing.contact_area
-    return (float(np.abs(0.5 * (fp - fm)[fe_rows]).max() / scale),
-            float(np.abs(0.5 * (mp - mm)[mca_rows]).max() / scale))
+    return ghost(cfg, weights, lm, case, STRAINS_3D)
 
 
-def generalized_stiffness_nd(cfg: Config, weights) -> np.ndarray:
-    """:func:`generalized_stiffness` in any dimension: dense (n_gen, n_gen), FE node
-    components then (u, θ·r) of each free automaton (dim + nrot each)."""
+def generalized_stiffness(cfg: Config, weights) -> np.ndarray:
+    """Dense stiffness (n_gen, n_gen) of the coupled system on its own degrees of freedom (FE
+    node components, then (u, θ·r) of each free automaton, dim + nrot each): K_FE(α) +
+    Aᵀ K_MCA(w) A, A the slaving map, K_MCA the linearised weighted law
+    (:mod:`mca_fem.mca.linear`'s factors, pair weights on the pair terms, w_i on the
+    mean-strain term). 2D and 3D."""
     import scipy.sparse as sp
 
     from mca_fem.coupling.consistency import _slaving_map, linked_pairs

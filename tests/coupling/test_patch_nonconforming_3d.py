@@ -29,7 +29,7 @@ import time
 import numpy as np
 import pytest
 
-from nonconforming_helpers import (AMP, STRAINS_3D, _affine_state_nd, build_3d, couple,
+from nonconforming_helpers import (AMP, STRAINS_3D, affine_state, build_3d, couple,
                                    ghost_3d)
 
 RULES = ("midpoint", "consistent")
@@ -39,7 +39,7 @@ SIDE = 0.012  # the cube [m]
 def _energy_error(cfg, grad: np.ndarray) -> float:
     """Stored energy of the uniform strain ``grad`` (both regions) / (W(ε) |Ω|) − 1."""
     mu, lam = cfg.fe.model.lame()
-    _affine_state_nd(cfg, grad)
+    affine_state(cfg, grad)
     u = cfg.fe.state.u.x.petsc_vec
     ku = u.duplicate()
     cfg.fe.K.mult(u, ku)
@@ -112,13 +112,13 @@ def test_coupled_stiffness_3d_stays_positive_definite():
     """The coupled stiffness on the system's own degrees of freedom (FE node components, free
     automata's translations and rotations · r) with the consistent weights: 6 rigid modes at 0,
     the rest > 0; the lowest non-rigid eigenvalue within 1 % of the midpoint weights'."""
-    from nonconforming_helpers import generalized_stiffness_nd
+    from nonconforming_helpers import generalized_stiffness
 
     cfg = build_3d()
     low = {}
     for rule in RULES:
         w, _ = couple(cfg, rule)
-        ev = np.linalg.eigvalsh(generalized_stiffness_nd(cfg, w))
+        ev = np.linalg.eigvalsh(generalized_stiffness(cfg, w))
         ev /= np.abs(ev).max()
         assert np.all(np.abs(ev[:6]) < 1e-10) and ev[6] > 0
         low[rule] = ev[6]

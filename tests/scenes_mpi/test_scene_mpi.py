@@ -107,24 +107,32 @@ def _book(res) -> dict:
     return res.summary["energies_J_per_m"]
 
 
+def _coupled_against_serial(scene, shared_dir, monkeypatch, tag: str):
+    """Run ``scene`` coupled on all ranks and serially on rank 0: (distributed result, serial
+    result or None, on rank 0 the largest position difference / the largest displacement and
+    that displacement [m], else None, None)."""
+    res = run(scene, "coupled", shared_dir / f"par{tag}", progress=False)
+    x_par = _coupled_positions(res)
+    ref = _serial_on_root(lambda: run(scene, "coupled", shared_dir / f"ser{tag}",
+                                      progress=False), monkeypatch)
+    if COMM.rank != 0:
+        return res, None, None, None
+    x_ser = _coupled_positions(ref)
+    scale = float(np.abs(x_ser - ref.solver.mca.model.x0).max())
+    return res, ref, float(np.abs(x_par - x_ser).max()) / scale, scale
+
+
 def test_coupled_scene_distributed_equals_serial(shared_dir, monkeypatch):
     """Elastic impact at 3 m/s for 12 µs (no bond breaks): the automata owned by the rank of
     their FE cell, the layer rows gathered; positions within 1e-8 of the displacement scale and
     the energy book within 1e-10 relative (measured: 0.0 for the positions: every automaton
     is tied to the same cell as serially, by a geometric rule, and the rows are the same)."""
-    scene = _coupled_scene(3.0, 12e-6)
-    res = run(scene, "coupled", shared_dir / "par", progress=False)
+    res, ref, rel, scale = _coupled_against_serial(_coupled_scene(3.0, 12e-6), shared_dir,
+                                                   monkeypatch, "")
     counts = res.solver.mca.counts()
     print(f"\nper-rank automata (coupled, by FE cell): {counts.tolist()}")
     assert counts.min() > 0 and counts.sum() == res.summary["automata"]
-    x_par = _coupled_positions(res)
-    ref = _serial_on_root(lambda: run(scene, "coupled", shared_dir / "ser", progress=False),
-                          monkeypatch)
     if COMM.rank == 0:
-        x_ser = _coupled_positions(ref)
-        x0 = ref.solver.mca.model.x0
-        scale = np.abs(x_ser - x0).max()
-        rel = np.abs(x_par - x_ser).max() / scale
         print(f"coupled: max position difference / max displacement {rel:.3e} "
               f"(displacement {scale:.3e} m)")
         assert scale > 1e-6 and rel <= 1e-8
@@ -159,14 +167,8 @@ def test_coupled_element_groups_distributed_equals_serial(shared_dir, monkeypatc
     sc = plate_impact(W=0.03, H=0.015, zone_w=0.006, zone_h=0.003, layer=1e-3, radius=2.5e-4,
                       h=4e-3, R=0.75e-3, speed=10.0, end_time=16e-6, frames=2)
     scene = dataclasses.replace(sc, mca=dataclasses.replace(sc.mca, fine_ratio=2.0))
-    res = run(scene, "coupled", shared_dir / "par", progress=False)
-    x_par = _coupled_positions(res)
-    ref = _serial_on_root(lambda: run(scene, "coupled", shared_dir / "ser", progress=False),
-                          monkeypatch)
+    res, ref, rel, scale = _coupled_against_serial(scene, shared_dir, monkeypatch, "g")
     if COMM.rank == 0:
-        x_ser = _coupled_positions(ref)
-        scale = np.abs(x_ser - ref.solver.mca.model.x0).max()
-        rel = np.abs(x_par - x_ser).max() / scale
         print(f"\nelement groups: k = {res.summary['subcycles']}, fine cells "
               f"{res.summary['fine_group']['fine_cells']}; position difference {rel:.3e}")
         assert res.summary["subcycles"] == ref.summary["subcycles"] >= 2
@@ -227,15 +229,9 @@ def test_coupled_3d_distributed_equals_serial(shared_dir, monkeypatch):
                   supports=[Support("bottom")],
                   loads=[Load("top", "pressure", 1e6, [[0.0, 0.0], [4e-6, 1.0]])],
                   output=Output(frames=1, energy_every=20, progress=False))
-    res = run(scene, "coupled", shared_dir / "par3", progress=False)
+    res, ref, rel, scale = _coupled_against_serial(scene, shared_dir, monkeypatch, "3")
     counts = res.solver.mca.counts()
     print(f"\nper-rank automata (3D coupled): {counts.tolist()}")
-    x_par = _coupled_positions(res)
-    ref = _serial_on_root(lambda: run(scene, "coupled", shared_dir / "ser3", progress=False),
-                          monkeypatch)
     if COMM.rank == 0:
-        x_ser = _coupled_positions(ref)
-        scale = np.abs(x_ser - ref.solver.mca.model.x0).max()
-        rel = np.abs(x_par - x_ser).max() / scale
         print(f"3D coupled: max position difference / max displacement {rel:.3e}")
         assert scale > 1e-9 and rel <= 1e-8 and counts.min() > 0
