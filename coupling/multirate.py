@@ -87,6 +87,7 @@ class MultiRateSolver:
     step_count: int = 0
     groups: graded.ElementGroups | None = None
     fine_crit: float = math.nan
+    external_work: float = 0.0
 
     @classmethod
     def create(cls, fe, mca, zone: BoxZone, *, k: int | None = None, dt: float | None = None,
@@ -151,6 +152,10 @@ class MultiRateSolver:
             raise ValueError("element groups need the stored stiffness (internal_force="
                              "'matvec') and no stiffness-proportional Rayleigh damping "
                              f"(got {fe.internal_force!r}, a1 = {fe.rayleigh[1]!r})")
+        if fe._driven:  # noqa: SLF001
+            raise ValueError("element groups: the FE region has supports with a prescribed "
+                             "velocity, whose work the split step does not book; use fixed "
+                             "supports or one FE step for all cells (no fine_ratio)")
         groups = graded.split(fe.model, ratio)
         if not groups.has_coarse:
             groups.K_fine.destroy()
@@ -292,6 +297,17 @@ class MultiRateSolver:
         self._a_fine = self._a_zero.copy()
         self._a_fine[self._fine_dofs] = a_fine
 
+    def half_step_external_work(self) -> float:
+        """The loads' work from the last drift to T_n, Δ/2 F_n · (v_n − kick) [J]: what the
+        book at T_n adds to :attr:`external_work` (element groups; the FE solver's own account
+        otherwise, :meth:`mca_fem.fem.ExplicitSolver.half_step_external_work`). Collective."""
+        fe = self.fe
+        if not fe.bcs.loads:
+            return 0.0
+        n = self._owned_dofs()
+        v_last = fe.state.v.x.array[:n] - self._fe_open_kick()[:n]
+        return self._fe_sum(self.H * float(np.dot(fe._w.fext.array[:n], v_last)))  # noqa: SLF001
+
     def refresh_fine_forces(self) -> None:
         """Recompute the fine group's acceleration from the current FE displacement (after a
         state was loaded: a restart). Nothing without element groups."""
@@ -357,6 +373,8 @@ class MultiRateSolver:
         if getattr(self, "_act_key", None) != (id(c), not fine):
             self._active_setup()
         act, rows, dv_of = self._act, self._rows_act, self._dv_act
+        if fine and fe.bcs.loads:  # the load's kick at T_n does Δ F_n · v_n (symmetric kicks)
+            self.external_work += self.dt * fe._w.fext.dot(fe.state.v.x.petsc_vec)  # noqa: SLF001
         # only the active dofs (layer; with element groups the fine cells') change between FE
         # steps: their velocity change dv and extra displacement du live on them
         v_half = fe.state.v.x.array + self.H * fe.state.a.x.array  # FE opening kick (copy)

@@ -298,11 +298,15 @@ def coupled_book(cs: CoupledScene, initial: float | None) -> dict[str, float]:
     e = cp.energies()
     m = cs.mca.energies()
     fe = cs.fe.energies
-    # the FE's load work up to t_n, the time of the coupled measure (not its half step)
-    shift = cs.fe.half_step_external_work(cp.H)
+    # the FE's load work up to t_n, the time of the coupled measure (not its half step); with
+    # element groups the coupler books it (the FE solver sees only the coarse kicks)
+    if cp.groups is None:
+        shift, booked = cs.fe.half_step_external_work(cp.H), fe.external_work
+    else:
+        shift, booked = cp.half_step_external_work(), cp.external_work
     if initial is None:
         cs.load_shift0 = shift
-    external = fe.external_work + shift - getattr(cs, "load_shift0", 0.0)
+    external = booked + shift - getattr(cs, "load_shift0", 0.0)
     book = {"kinetic": e["fe_kinetic"] + e["mca_kinetic"],
             "elastic": e["fe_strain"] + e["mca_elastic"],
             "plastic": m["plastic"], "friction": m["friction"], "broken": m["broken"],
@@ -378,7 +382,8 @@ def _save_checkpoint(cs: CoupledScene, out: Path, stem: str) -> str:
     """The folder ``out/stem``: ``automata.npz`` (the automata, carried constraint force
     included in their forces), ``fe/`` (the FE state) and ``coupler.npz``: the FE acceleration
     with the carried constraint force of the next opening kick (the FE checkpoint recomputes
-    only the free one) [m/s^2], the FE step count and the largest drift mismatch."""
+    only the free one) [m/s^2], the FE step count, the largest drift mismatch and the load work
+    the coupler books with element groups [J]."""
     from mca_fem.fem.output import save_checkpoint
     from mca_fem.io.atomic import atomic_path
 
@@ -391,7 +396,7 @@ def _save_checkpoint(cs: CoupledScene, out: Path, stem: str) -> str:
     with atomic_path(folder / coupler_file(cs.fe.model.mesh.comm)) as tmp, \
             open(tmp, "wb") as fh:
         np.savez(fh, a=cs.fe.state.a.x.array, step_count=cp.step_count,
-                 mismatch_drift=cp.mismatch_drift)
+                 mismatch_drift=cp.mismatch_drift, external_work=cp.external_work)
     return str(folder)
 
 

@@ -134,6 +134,7 @@ class Resume:
             a[:] = d["a"]  # free acceleration + the carried constraint force of the next kick
             cs.coupler.step_count = int(d["step_count"])
             cs.coupler.mismatch_drift = float(d["mismatch_drift"])
+            cs.coupler.external_work = float(d["external_work"]) if "external_work" in d else 0.0
         cs.coupler.refresh_fine_forces()  # the fine element group's force of the loaded u
         self._energy(log, cs.coupler.step_count)
         self._series(series)

@@ -80,3 +80,70 @@ def test_groups_restart_bit_for_bit(runs):
     assert done.status == "completed"
     assert np.abs(done.solver.mca.state.x - groups.solver.mca.state.x).max() == 0.0
     assert np.abs(done.solver.fe.state.u.x.array - groups.solver.fe.state.u.x.array).max() == 0.0
+
+
+def _loaded_square(fine_ratio: float | None, supports=None):
+    """A 24 mm glass square graded from d at a 3 mm zone (1 mm layer) to 3 mm, held on
+    'bottom', a pressure of 1 MPa on 'top' ramped over 2 µs, 8 µs."""
+    from mca_fem.scene import Load, MCASettings, MeshBuilder, Output, Scene, Support, glass
+
+    r = 2.5e-4
+    geo = MeshBuilder("rectangle", {"L": 0.024, "H": 0.024, "h": 0.003,
+                                    "zone": [0.0105, 0.0105, 0.0135, 0.0135], "layer": 0.001,
+                                    "h_zone": 2 * r})
+    mat = glass(None)
+    return Scene(geo, {"mca_zone": mat, "handshake": mat, "domain": mat},
+                 MCASettings(radius=r, zone="mca_zone", fine_ratio=fine_ratio), end_time=8e-6,
+                 supports=supports or [Support("bottom")],
+                 loads=[Load("top", "pressure", 1e6, [[0.0, 0.0], [2e-6, 1.0], [20e-6, 1.0]])],
+                 output=Output(frames=1, energy_every=20, progress=False))
+
+
+def test_groups_book_the_load_work(tmp_path):
+    """A pressure on fine and coarse dofs: with element groups the coupler books the loads'
+    work itself (Δ F_n · v_n per FE step: the FE solver sees only the coarse kicks; with its
+    account the residual was −0.30 of the input on a 3D block). Reference: the energy book
+    closes within 5e-3 of the load work (the plain step: 7.5e-10; measured with groups at
+    k = 2: −1.8e-3, the bounded O(Δ²) error of the multi-rate book)."""
+    res = run(_loaded_square(2.0), "coupled", tmp_path / "loaded", progress=False)
+    assert res.summary["fine_group"] is not None and res.summary["subcycles"] >= 2
+    assert abs(res.summary["residual_over_input"]) <= 5e-3
+
+
+def test_groups_refuse_moving_supports(tmp_path):
+    from mca_fem.scene import Support
+
+    scene = _loaded_square(2.0, [Support("bottom"),
+                                 Support("left", "velocity", [0.0, 0.1])])
+    with pytest.raises(ValueError, match="prescribed velocity"):
+        run(scene, "coupled", tmp_path / "moving", progress=False)
+
+
+def test_groups_in_3d(tmp_path):
+    """A loaded 3D block (16 x 16 x 8 mm glass graded from d at a 3 x 3 x 2 mm zone to 3 mm,
+    FCC, 1 MPa on 'top' over 2 µs, 6 µs): element groups step the far field at 3x the
+    automata. References: the plain step of the same scene, FE displacement within 2 % (L2;
+    measured 0.6 %); the book closes within 5e-3 of the load work (measured −6.8e-4)."""
+    from mca_fem.scene import Load, MCASettings, MeshBuilder, Output, Scene, Support, glass
+
+    r = 2.5e-4
+    geo = MeshBuilder("box", {"Lx": 0.016, "Ly": 0.016, "Lz": 0.008, "h": 0.003,
+                              "zone": [0.0065, 0.0065, 0.003, 0.0095, 0.0095, 0.005],
+                              "layer": 0.001, "h_zone": 2 * r})
+    mat = glass(None)
+    u = {}
+    for ratio in (None, 2.0):
+        scene = Scene(geo, {"mca_zone": mat, "handshake": mat, "domain": mat},
+                      MCASettings(radius=r, zone="mca_zone", packing="fcc", fine_ratio=ratio),
+                      end_time=6e-6, supports=[Support("bottom")],
+                      loads=[Load("top", "pressure", 1e6, [[0.0, 0.0], [2e-6, 1.0],
+                                                           [20e-6, 1.0]])],
+                      output=Output(frames=1, energy_every=20, progress=False))
+        res = run(scene, "coupled", tmp_path / str(ratio), progress=False)
+        u[ratio] = res.solver.fe.state.u.x.array.copy()
+    print(f"\n3D groups: k = {res.summary['subcycles']}, residual "
+          f"{res.summary['residual_over_input']:+.2e}, FE displacement vs plain "
+          f"{np.linalg.norm(u[2.0] - u[None]) / np.linalg.norm(u[None]):.2e}")
+    assert res.summary["fine_group"] is not None and res.summary["subcycles"] >= 2
+    assert abs(res.summary["residual_over_input"]) <= 5e-3
+    assert np.linalg.norm(u[2.0] - u[None]) <= 0.02 * np.linalg.norm(u[None])
