@@ -30,7 +30,8 @@ boundary = "left"
 
 def _full_scene() -> Scene:
     base = bar_in_tension(material=glass(1.2e-3))
-    return Scene(base.geometry, base.materials, MCASettings(radius=1e-4, band=1.5, safety=0.8),
+    return Scene(base.geometry, base.materials, MCASettings(radius=1e-4, band=1.5, safety=0.8,
+                                                            fine_ratio=2.5),
                  base.end_time, base.supports,
                  loads=[Load("top", "pressure", 1e6, [[0, 0], [1e-6, 1]]),
                         Load("bottom", "traction", [0.0, -2e5])],
@@ -75,6 +76,8 @@ def test_relative_geometry_path_is_taken_from_the_case_folder(tmp_path):
      "mca.safety must lie in (0, 1]"),
     (lambda s: s.replace("radius = 1e-4", 'radius = 1e-4\npacking = "cubic"'),
      "mca.packing must be one of"),
+    (lambda s: s.replace("radius = 1e-4", "radius = 1e-4\nfine_ratio = 0.5"),
+     "mca.fine_ratio must be >= 1"),
     (lambda s: s + 'kind = "glued"\n', "kind must be one of ('fixed', 'velocity')"),
     (lambda s: s + 'kind = "velocity"\n', "kind 'velocity' needs velocity"),
     (lambda s: s + "history = [[1e-6, 1], [0, 0]]\n", "strictly increasing"),
