@@ -210,9 +210,15 @@ def _serial_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_body, 
 
 def _element_groups(coupler, c, mca_crit: float) -> None:
     """Multi-rate with element groups when ``mca.fine_ratio`` is set (the far field at its own
-    step); nothing when every FE cell falls into the fine group."""
-    if c.fine_ratio is not None:
-        coupler.use_element_groups(c.fine_ratio, safety=c.safety, mca_crit=mca_crit)
+    step); a warning and one FE step when every FE cell falls into the fine group."""
+    if c.fine_ratio is None:
+        return
+    if not coupler.use_element_groups(c.fine_ratio, safety=c.safety, mca_crit=mca_crit):
+        warnings.warn(f"mca.fine_ratio = {c.fine_ratio:g}: every FE cell is at most "
+                      f"{c.fine_ratio:g} x the height of the layer {c.layer!r}'s tallest cell, "
+                      "so there is no far field to step on its own; all cells step with the "
+                      "automata (grade the mesh coarser away from the layer, or lower the "
+                      "ratio)", UserWarning, stacklevel=2)
 
 
 def _distributed_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_body, fe,

@@ -147,3 +147,17 @@ def test_groups_in_3d(tmp_path):
     assert res.summary["fine_group"] is not None and res.summary["subcycles"] >= 2
     assert abs(res.summary["residual_over_input"]) <= 5e-3
     assert np.linalg.norm(u[2.0] - u[None]) <= 0.02 * np.linalg.norm(u[None])
+
+
+def test_groups_on_an_ungraded_mesh_warn(tmp_path):
+    """Every cell within the ratio of the layer's height (a uniform 1 mm mesh, layer h = 2d):
+    no far field to split off; the run warns, names the ratio and the layer, and steps as one
+    group."""
+    from mca_fem.scene import plate_impact
+
+    sc = plate_impact(W=0.012, H=0.006, zone_w=0.006, zone_h=0.003, layer=1e-3, radius=2.5e-4,
+                      h=1e-3, h_zone=1e-3, R=0.75e-3, speed=1.0, end_time=1e-6, frames=1)
+    scene = dataclasses.replace(sc, mca=dataclasses.replace(sc.mca, fine_ratio=4.0))
+    with pytest.warns(UserWarning, match=r"mca.fine_ratio = 4: every FE cell .* 'handshake'"):
+        res = run(scene, "coupled", tmp_path / "uniform", progress=False)
+    assert res.summary["fine_group"] is None
