@@ -381,7 +381,6 @@ def _cholesky_solve(A: sp.csr_matrix, ordering: int = 4) -> Callable[[np.ndarray
         ksp.solve(b, x)
         return x.array.copy()
 
-    solve.objects = (ksp, mat, b, x)  # kept alive with the closure
     return solve
 
 

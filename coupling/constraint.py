@@ -101,19 +101,14 @@ class VelocityConstraint:
         (one pass through the factor)."""
         return -self._lu.solve(g)
 
-    def corrections(self, mu: np.ndarray, fe: bool = True
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """Velocity changes M⁻¹ Gᵀ μ: (dv_L (L, dim), dω_L (L, nrot), dv_FE (ndof,); None
-        with ``fe=False``)."""
+    def corrections(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The automata's velocity changes M⁻¹ Gᵀ μ: dv_L (L, dim), dω_L (L, nrot); the FE's
+        come from :meth:`on_dofs`."""
         dz = self.inv_mca * mu
         n = self.L * self.dim
-        return (dz[:n].reshape(self.L, self.dim), dz[n:].reshape(self.L, self.nrot),
-                -(self.GfeT_minv @ mu) if fe else None)
+        return dz[:n].reshape(self.L, self.dim), dz[n:].reshape(self.L, self.nrot)
 
-    def impulses(self, mu: np.ndarray, fe: bool = True
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """Constraint impulses Gᵀ μ [N s]: on the automata (L, dim), (L, nrot), on the FE (ndof,;
-        None with ``fe=False``)."""
+    def impulses(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Constraint impulses Gᵀ μ on the automata [N s]: (L, dim), (L, nrot)."""
         n = self.L * self.dim
-        return (mu[:n].reshape(self.L, self.dim), mu[n:].reshape(self.L, self.nrot),
-                -(self.Gfe.T @ mu) if fe else None)
+        return mu[:n].reshape(self.L, self.dim), mu[n:].reshape(self.L, self.nrot)

@@ -202,19 +202,14 @@ class DistributedConstraint:
         L = self.layer.automata.size
         return own[:n].reshape(L, self.dim), own[n:].reshape(L, self.nrot)
 
-    def corrections(self, mu: np.ndarray, fe: bool = True
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """Velocity changes: this rank's overlap automata (L_own, dim), (L_own, nrot) and its
-        local FE dofs (ndof_local,), owned and ghost (None with ``fe=False``)."""
-        dv, dom = self._own(self.inv_mca * mu)
-        return dv, dom, -(self.GfeT_minv @ mu) if fe else None
+    def corrections(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Velocity changes of this rank's overlap automata: (L_own, dim), (L_own, nrot); the
+        FE's come from :meth:`on_dofs`."""
+        return self._own(self.inv_mca * mu)
 
-    def impulses(self, mu: np.ndarray, fe: bool = True
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """Constraint impulses on this rank's overlap automata and its local FE dofs [N s]
-        (the FE part None with ``fe=False``)."""
-        f, t = self._own(mu)
-        return f, t, -(self._G_loc.T @ mu) if fe else None
+    def impulses(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Constraint impulses on this rank's overlap automata [N s]."""
+        return self._own(mu)
 
     def displacement_mismatch(self, u_auto: np.ndarray, u_fe: np.ndarray) -> float:
         """max |u_i − Σ N_I u_I| over all overlap automata [m] (collective); ``u_auto``

@@ -177,6 +177,7 @@ class MultiRateSolver:
         self.groups, self.k, self.dt = groups, k, dt
         self.fine_crit = fine_crit
         self._fine_setup()
+        self._act = None  # the active dofs now include the fine cells' dofs
         self.initialise()
         return True
 
@@ -222,7 +223,7 @@ class MultiRateSolver:
 
     def _carry_mca(self, mu: np.ndarray) -> None:
         """The impulse μ on the automata as a force for their next opening kick."""
-        f, t, _ = self.constraint.impulses(mu, fe=False)
+        f, t = self.constraint.impulses(mu)
         s, idx = self.mca.state, self.constraint.layer.automata
         s.f[idx] += f / self.h
         if s.trq.ndim == 1:
@@ -231,7 +232,7 @@ class MultiRateSolver:
             s.trq[idx] += t / self.h
 
     def _correct_mca(self, mu: np.ndarray) -> None:
-        dv, dom, _ = self.constraint.corrections(mu, fe=False)
+        dv, dom = self.constraint.corrections(mu)
         s, idx = self.mca.state, self.constraint.layer.automata
         s.v[idx] += dv
         if s.om.ndim == 1:
@@ -359,7 +360,6 @@ class MultiRateSolver:
         self._rows_act, self._dv_act = c.on_dofs(self._act)
         if self.groups is not None:
             self._fine_in_act = np.searchsorted(self._act, self._fine_dofs)
-        self._act_key = (id(c), self.groups is None)
 
     # -- the step --------------------------------------------------------------------------
     def step(self, n: int = 1) -> None:
@@ -370,7 +370,7 @@ class MultiRateSolver:
     def _one_step(self) -> None:
         fe, mca, c = self.fe, self.mca, self.constraint
         fine = self.groups is not None
-        if getattr(self, "_act_key", None) != (id(c), not fine):
+        if getattr(self, "_act", None) is None:  # on the first step, and after grouping
             self._active_setup()
         act, rows, dv_of = self._act, self._rows_act, self._dv_act
         if fine and fe.bcs.loads:  # the load's kick at T_n does Δ F_n · v_n (symmetric kicks)
@@ -443,12 +443,11 @@ class MultiRateSolver:
                 "mca_elastic": el_mca, "total": kin_fe + strain + kin_mca + el_mca}
 
     def _strain_energy(self) -> float:
-        """½ uᵀ K u [J] of the FE region (both element groups)."""
+        """½ uᵀ K u [J] of the FE region (with element groups fe.K is the coarse part)."""
         u = self.fe.state.u.x.petsc_vec
         ku = u.duplicate()
         strain = 0.0
-        for K in (self.fe.K,) if self.groups is None else (self.groups.K_coarse,
-                                                            self.groups.K_fine):
+        for K in (self.fe.K,) if self.groups is None else (self.fe.K, self.groups.K_fine):
             K.mult(u, ku)
             strain += 0.5 * float(ku.dot(u))
         ku.destroy()

@@ -109,7 +109,7 @@ class CoupledSolver:
         return self.constraint.mca_vector(s.v, s.om), self.fe.state.v.x.array
 
     def _apply_velocity(self, mu: np.ndarray) -> None:
-        dv, dom, _ = self.constraint.corrections(mu, fe=False)
+        dv, dom = self.constraint.corrections(mu)
         s, idx = self.mca.state, self.constraint.layer.automata
         s.v[idx] += dv
         if s.om.ndim == 1:
@@ -120,8 +120,7 @@ class CoupledSolver:
 
     def _layer_dv(self, mu: np.ndarray) -> np.ndarray:
         """−(M⁻¹ G_FEᵀ μ) on the layer dofs (the FE part of the correction by the impulse μ)."""
-        if getattr(self, "_dv_key", None) is not self.constraint:
-            self._dv_key = self.constraint
+        if not hasattr(self, "_dv_on_layer"):  # the constraint is fixed once built
             self._dv_on_layer = self.constraint.on_dofs(self._fe_dofs)[1]
         return self._dv_on_layer(mu)
 
@@ -142,7 +141,7 @@ class CoupledSolver:
 
     def _carry(self, mu_f: np.ndarray) -> None:
         """Add the constraint force μ_f / h to the regions' force arrays (next opening kick)."""
-        f, t, _ = self.constraint.impulses(mu_f, fe=False)
+        f, t = self.constraint.impulses(mu_f)
         s, idx = self.mca.state, self.constraint.layer.automata
         s.f[idx] += f / self.h
         if s.trq.ndim == 1:
