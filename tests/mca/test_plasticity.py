@@ -9,12 +9,15 @@ All automata follow an affine deformation; the interior automata (complete neigh
 share one stress state, which must follow the continuum J2 model with linear hardening:
 - 3D uniaxial stress (lateral stresses held at zero by a secant iteration on the lateral
   strain): the bilinear law sigma = E eps, then sigma_y + E_t (eps - eps_y) with
-  E_t = E H / (E + H), within 2 %; unloading slope E within 2 %.
+  E_t = E H / (E + H), within 2e-6 sigma_y (measured 1.7e-7: the secant iteration stops at
+  1e-7 sigma_y of lateral stress); unloading slope E within 1e-5 (measured 1e-6).
 - 2D plane strain (eps_zz = 0) along an in-plane path: against a NumPy material-point radial
-  return map of the same model, all four stress components within 1e-5 of sigma_y.
+  return map of the same model, all four stress components within 1e-5 of sigma_y (measured
+  9.6e-7).
 - Linear kinematic hardening under strain cycles +-3 eps_y (3D uniaxial stress): the loop closes
-  after the first cycle (cycles 2 and 3 coincide within 1e-5 sigma_y) and the loop width at zero
-  stress matches the closed form of the bilinear kinematic model within 1 %.
+  after the first cycle (cycles 2 and 3 coincide within 2e-6 sigma_y, measured 1.9e-7) and the
+  loop width at zero stress matches the closed form of the bilinear kinematic model within
+  1e-6 (measured 7e-8).
 """
 
 import numpy as np
@@ -85,9 +88,10 @@ def test_uniaxial_tension_3d_follows_bilinear_law():
     sig = uniaxial_stress_path(solver, c, np.r_[load, unload])
     err = np.abs(sig[: load.size] - bilinear(load)).max() / SY
     slope = (sig[-1] - sig[load.size - 1]) / (unload[-1] - load[-1])
-    print(f"3D uniaxial: max |sigma - bilinear| = {err:.1e} sigma_y, unloading slope {slope / E:.6f} E")
-    assert err <= 0.02
-    assert slope == pytest.approx(E, rel=0.02)
+    print(f"3D uniaxial: max |sigma - bilinear| = {err:.1e} sigma_y, unloading slope "
+          f"{slope / E - 1:.1e} E off E")
+    assert err <= 2e-6
+    assert slope == pytest.approx(E, rel=1e-5)
 
 
 def plane_strain_return_map(path):
@@ -153,7 +157,8 @@ def test_kinematic_hardening_loop_closes():
     else:
         eps_zero = amp - 2 * SY / E - (smax - 2 * SY) / et
     width_closed = 2 * eps_zero
-    print(f"kinematic: loop closure {closure:.1e} sigma_y, width {width:.4e} vs closed form "
-          f"{width_closed:.4e}, sigma_max {smax / SY:.4f} sigma_y")
-    assert closure <= 1e-5
-    assert width == pytest.approx(width_closed, rel=0.01)
+    print(f"kinematic: loop closure {closure:.1e} sigma_y, width {width:.6e} vs closed form "
+          f"{width_closed:.6e} (rel {width / width_closed - 1:.1e}), sigma_max {smax / SY:.4f} "
+          "sigma_y")
+    assert closure <= 2e-6
+    assert width == pytest.approx(width_closed, rel=1e-6)
