@@ -2,10 +2,12 @@
 
 3D, nu = 0.25, uniaxial stress (elastic, lateral strain -nu eps) along two lattice directions
 ([100] and [111] of the FCC packing), in tension and in compression: the first interior pair
-unlinks at sigma_t and at sigma_c within 5 % (the criterion acts on the mean of the two
+unlinks at sigma_t and at sigma_c within REL = 5e-4 (the criterion acts on the mean of the two
 automata's von Mises and mean stresses; pair-level invariants would give 0.54-1.92 sigma_c).
 2D plane strain along an in-plane path: the onset load factor equals that of the continuum
-Drucker--Prager function on the plane-strain Hooke stress (with sigma_zz) within 5 %.
+Drucker--Prager function on the plane-strain Hooke stress (with sigma_zz; closed form, the function
+is linear in the load factor) within REL. The onset is located on 300 load steps, then on 100
+sub-steps of the bracketing step.
 The strains are small (1e-6) so that the small-strain references hold to 1e-6.
 """
 
@@ -21,6 +23,8 @@ from mca_fem.mca.solver import MCASolver
 
 E, NU = 1e9, 0.25
 ST, SC = 1e3, 3e3  # strengths [Pa]: onset strains ~1e-6
+REL = 5e-4  # onset tolerance: the located onset is at most one refined load step above the
+# true one (5e-5 of sigma_c uniaxial, 1.2e-4 of the plane-strain factor); measured 0, 5e-5, 8.6e-5
 
 
 def first_interior_break(solver, grads):
@@ -40,6 +44,17 @@ def first_interior_break(solver, grads):
     raise AssertionError("no interior pair broke along the path")
 
 
+def onset(factory, grad_of, t_max, n=300, refine=100):
+    """Load factor t at which the first interior pair unlinks along grad_of(t), located on n
+    steps up to t_max, then on `refine` sub-steps of the bracketing step (fresh solvers): the
+    result lies within t_max / (n * refine) above the true onset."""
+    ts = np.linspace(0, t_max, n + 1)[1:]
+    k = first_interior_break(factory(), [grad_of(t) for t in ts])
+    assert k > 0, "broke at the first load step: the path starts too high"
+    fine = np.linspace(ts[k - 1], ts[k], refine + 1)[1:]
+    return fine[first_interior_break(factory(), [grad_of(t) for t in fine])]
+
+
 def make(kind, cells):
     mat = Material(E=E, nu=NU, rho=1000.0,
                    strength=Fracture("drucker_prager", sigma_t=ST, sigma_c=SC))
@@ -57,12 +72,12 @@ def axis_rotation(axis):
 @pytest.mark.parametrize("sign,strength", [(1.0, ST), (-1.0, SC)])
 def test_uniaxial_onset_3d(axis, sign, strength):
     rot = axis_rotation(axis)
-    steps = np.linspace(0, 1.5 * strength / E, 301)[1:]
-    grads = [rot @ np.diag([sign * e, -NU * sign * e, -NU * sign * e]) @ rot.T for e in steps]
-    k = first_interior_break(make("fcc", (3, 3, 3)), grads)
-    onset = E * steps[k]
-    print(f"axis {axis} {'tension' if sign > 0 else 'compression'}: onset {onset:.1f} Pa vs {strength:.1f}")
-    assert onset == pytest.approx(strength, rel=0.05)
+    e = onset(lambda: make("fcc", (3, 3, 3)),
+              lambda e: rot @ np.diag([sign * e, -NU * sign * e, -NU * sign * e]) @ rot.T,
+              1.5 * strength / E)
+    print(f"axis {axis} {'tension' if sign > 0 else 'compression'}: onset {E * e:.4f} Pa vs "
+          f"{strength:.1f} (rel {E * e / strength - 1:.1e})")
+    assert E * e == pytest.approx(strength, rel=REL)
 
 
 def test_plane_strain_onset_matches_continuum():
@@ -82,8 +97,8 @@ def test_plane_strain_onset_matches_continuum():
         a = SC / ST
         return 0.5 * (a + 1) * seq + 1.5 * (a - 1) * m
 
-    ts = np.linspace(0, 3, 601)[1:]
-    continuum = ts[np.argmax([dp(t) > SC for t in ts])]
-    k = first_interior_break(make("hex", (10, 10)), [t * base for t in ts])
-    print(f"2D plane strain: onset load factor {ts[k]:.3f} vs continuum {continuum:.3f}")
-    assert ts[k] == pytest.approx(continuum, rel=0.05)
+    continuum = SC / dp(1.0)  # the stresses, and so dp, are linear in the load factor
+    t = onset(lambda: make("hex", (10, 10)), lambda t: t * base, 3.0)
+    print(f"2D plane strain: onset load factor {t:.6f} vs continuum {continuum:.6f} "
+          f"(rel {t / continuum - 1:.1e})")
+    assert t == pytest.approx(continuum, rel=REL)
