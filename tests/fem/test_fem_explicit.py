@@ -27,8 +27,10 @@ def _random_v(solver, seed=1):
 @pytest.mark.parametrize("dim", [2, 3])
 def test_half_step_energy_conserved(dim):
     """Undamped, unforced, broadband initial velocities, Δt = 0.9 Δt_crit, 10⁴ steps: the
-    half-step energy stays within 1e-4 of E0 (measured ~1e-14; the scheme conserves it
-    exactly up to round-off)."""
+    half-step energy stays within 3e-14 of E0 (measured 1.2e-15 in 2D, 2.5e-15 in 3D: the scheme
+    conserves it exactly, so what remains is the round-off of the two quadratic forms; any
+    inconsistency between the energy and the update shows at the scale of the full-step energy,
+    which oscillates by 0.61 (2D) and 0.14 (3D) of E0 for this broadband start at 0.9 Δt_crit)."""
     model = _rect() if dim == 2 else ElasticModel.create(
         load(meshes.box(0.4, 0.2, 0.2, 0.1)), STEEL)
     solver = ExplicitSolver(model, [bcs.Fixed("left")])
@@ -36,8 +38,12 @@ def test_half_step_energy_conserved(dim):
     e0 = solver.energies.half_step
     res = solver.run(10_000, record_every=100)
     hist = np.array(solver.history)
+    drift = np.max(np.abs(hist[1:, 3] - e0)) / e0
+    full = hist[:, 1] + hist[:, 2]  # the full-step energy is conserved only to O(dt^2)
+    print(f"{dim}D half-step energy drift over 10^4 steps: {drift:.1e} of E0; full-step "
+          f"energy oscillation {np.ptp(full) / e0:.1e}")
     assert res.status == "ok"
-    assert np.max(np.abs(hist[1:, 3] - e0)) / e0 < 1e-4
+    assert drift < 3e-14
 
 
 def test_critical_step_is_sharp():
