@@ -3,8 +3,10 @@
 References: a rigid translation is stress free (exact: the velocities stay uniform and the
 automaton stresses stay at the round-off of the positions); the half-step energy of the
 coupled velocity-Verlet scheme with an exact velocity projection is conserved (velocity Verlet
-on the constrained linear system) up to the MCA law's geometric nonlinearity. Tolerances:
-1e-10 relative (rigid), 1e-3 of E0 (energy, the brief's target; measured ~1e-9).
+on the constrained linear system) up to the MCA law's geometric nonlinearity. Tolerances
+(measured): velocity deviation 1e-10 (3.1e-11), MCA stress 2e-12 of E u/d (1.7e-13),
+displacement mismatch 5e-12 u (4.7e-13); energy drift 1e-5 of E0 (9.0e-7 over 2000 steps;
+1.8e-6 in issue 13), velocity mismatch 1e-10 (1.4e-11).
 """
 
 import numpy as np
@@ -31,8 +33,8 @@ def test_rigid_translation_is_stress_free():
     print(f"rigid translation: velocity deviation {dv:.2e}, MCA stress {sig:.2e} of E u/d, "
           f"displacement mismatch {cs.displacement_mismatch() / u:.2e} of u")
     assert dv <= 1e-10
-    assert sig <= 1e-10
-    assert cs.displacement_mismatch() <= 1e-10 * u
+    assert sig <= 2e-12
+    assert cs.displacement_mismatch() <= 5e-12 * u
 
 
 def test_coupled_energy_conserved():
@@ -59,5 +61,5 @@ def test_coupled_energy_conserved():
           f"{(book['mca_kinetic'] + book['mca_elastic']) / e0:.3f}; multiplier work "
           f"{book['multiplier_work'] / e0:.1e}; velocity mismatch after correction {mismatch:.1e}")
     assert book["mca_kinetic"] + book["mca_elastic"] > 1e-3 * e0  # the pulse reached the automata
-    assert worst <= 1e-3
+    assert worst <= 1e-5
     assert mismatch <= 1e-10
