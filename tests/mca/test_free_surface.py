@@ -5,7 +5,8 @@ Reference: the continuum uniaxial-stress state (3D: sigma_xx = E eps, other comp
 at both ends carry the exact continuum displacement; the lateral faces are free; the rest is
 solved to equilibrium on the linearised operator and the stresses evaluated by the kernels
 (odd part of +-z, see test_patch). At nu = 0.3 every automaton >= 5 d deep (from the free faces
-and from the loaded ends) lies within 1e-3 of the reference (relative to sigma_xx); the error
+and from the loaded ends) lies within 5e-4 (2D) and 1e-3 (3D) of the reference (relative to
+sigma_xx); the error
 by depth is printed for nu = 0.3, 0.4 and 0.49 (3D: nu = 0.4, 0.49 in the validation stage).
 
 Measured (34 x 30 hex; 10 x 9 x 9 FCC): 5 d deep 1.5e-4 (2D) and 3.7e-4 (3D) at nu = 0.3. What
@@ -22,6 +23,7 @@ from mca_fem.mca.scenes import block
 from mca_fem.mca.solver import MCASolver
 
 EPS = 1e-7
+DEEP_TOL = {"hex": 5e-4, "fcc": 1e-3}  # measured 1.5e-4 and 3.7e-4: 3x, the end-mismatch floor
 
 
 def stress_error_by_depth(kind, cells, nu):
@@ -69,4 +71,5 @@ def test_error_by_depth(kind, cells, nus):
               + ", ".join(f"{b:.0f}: {e:.1e}" for b, e in curve))
         worst[nu] = err[depth >= 5].max()
         assert (depth >= 5).sum() >= 3
-    assert worst[0.3] <= 1e-3
+    print(f"{kind} nu=0.3: worst error >= 5 d deep {worst[0.3]:.2e} (tolerance {DEEP_TOL[kind]:g})")
+    assert worst[0.3] <= DEEP_TOL[kind]
