@@ -241,6 +241,39 @@ def compute_weights(fe_model, mca_model, mca_state, zone: BoxZone, floor: float 
     return LayerWeights(alpha, wi, wm, wp, overlap, cells, rule, report)
 
 
+@dataclass(frozen=True)
+class _AlphaCarrier:
+    """The α field of a region given by its geometry only (no FE model): the P1 Function
+    ``alpha`` on ``geometry.mesh``; no material (the consistent rule then takes the automata's
+    own λ, G)."""
+
+    alpha: object
+    geometry: object
+
+    @property
+    def mesh(self):
+        return self.geometry.mesh
+
+
+def compute_weights_on(geometry, mca_model, mca_state, zone, floor: float = 1e-3,
+                       floor_energy: bool = False, pair_rule: str | None = None) -> LayerWeights:
+    """:func:`compute_weights` on the FE geometry directly, without an FE model: the α field is
+    the P1 field on ``geometry.mesh`` (e.g. the whole mesh loaded on every rank of a
+    distributed run, before the automata are distributed). The consistent rule takes the
+    automata's own λ, G for the continuum's stress (there is no FE material here).
+
+    Args:
+        geometry: :class:`mca_fem.fem.geometry.Geometry` of the FE region (``mesh``, cell
+            groups for a :class:`mca_fem.coupling.zones.GroupZone`).
+        mca_model, mca_state, zone, floor, floor_energy, pair_rule: as :func:`compute_weights`.
+    """
+    import dolfinx.fem as dfem
+
+    alpha = dfem.Function(dfem.functionspace(geometry.mesh, ("Lagrange", 1)))
+    return compute_weights(_AlphaCarrier(alpha, geometry), mca_model, mca_state, zone, floor,
+                           floor_energy, pair_rule)
+
+
 def balance_inline_pairs(weights: LayerWeights, mca_model, mca_state, axis: int,
                          tol: float = 1e-6) -> None:
     """Torque-balanced weights for the pairs lying *along* an α kink line of a slab layer
@@ -298,7 +331,7 @@ def apply_weights(weights: LayerWeights, fe_solver, mca_solver) -> None:
     m.wm = weights.wm.copy()
     mca_solver.state.wp[:] = weights.wp
     mca_solver.refresh_weights()
-    mca_solver._forces()  # the engine's force pass at the current positions (new weights)
+    mca_solver.compute_forces()  # the engine's force pass at the current positions (new weights)
 
 
 @dataclass

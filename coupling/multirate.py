@@ -152,7 +152,7 @@ class MultiRateSolver:
             raise ValueError("element groups need the stored stiffness (internal_force="
                              "'matvec') and no stiffness-proportional Rayleigh damping "
                              f"(got {fe.internal_force!r}, a1 = {fe.rayleigh[1]!r})")
-        if fe._driven:  # noqa: SLF001
+        if fe.has_driven_supports:
             raise ValueError("element groups: the FE region has supports with a prescribed "
                              "velocity, whose work the split step does not book; use fixed "
                              "supports or one FE step for all cells (no fine_ratio)")
@@ -221,30 +221,6 @@ class MultiRateSolver:
         s, c = self.mca.state, self.constraint
         return self.h * c.inv_mca * c.mca_vector(s.f, s.trq)
 
-    def _carry_mca(self, mu: np.ndarray) -> None:
-        """The impulse μ on the automata as a force for their next opening kick."""
-        f, t = self.constraint.impulses(mu)
-        s, idx = self.mca.state, self.constraint.layer.automata
-        s.f[idx] += f / self.h
-        if s.trq.ndim == 1:
-            s.trq[idx] += t[:, 0] / self.h
-        else:
-            s.trq[idx] += t / self.h
-
-    def _correct_mca(self, mu: np.ndarray) -> None:
-        dv, dom = self.constraint.corrections(mu)
-        s, idx = self.mca.state, self.constraint.layer.automata
-        s.v[idx] += dv
-        if s.om.ndim == 1:
-            s.om[idx] += dom[:, 0]
-        else:
-            s.om[idx] += dom
-
-    def _fe_dv(self, mu: np.ndarray) -> np.ndarray:
-        """FE velocity change −M⁻¹ G_FEᵀ μ of the impulse μ on the layer dofs
-        (``coupled._fe_dofs``)."""
-        return self.coupled._layer_dv(mu)
-
     def _kinematic(self, g: np.ndarray) -> np.ndarray:
         """Impulses that cancel the mismatch g with the FE held fixed (the automata driven)."""
         c = self.constraint
@@ -307,7 +283,7 @@ class MultiRateSolver:
             return 0.0
         n = self._owned_dofs()
         v_last = fe.state.v.x.array[:n] - self._fe_open_kick()[:n]
-        return self._fe_sum(self.H * float(np.dot(fe._w.fext.array[:n], v_last)))  # noqa: SLF001
+        return self._fe_sum(self.H * float(np.dot(fe.external_force.array[:n], v_last)))
 
     def refresh_fine_forces(self) -> None:
         """Recompute the fine group's acceleration from the current FE displacement (after a
@@ -321,9 +297,7 @@ class MultiRateSolver:
         already solved for (:meth:`_one_step` solves them with the closing projection)."""
         if mu is None:
             mu = self.constraint.multipliers(self._open_mismatch())
-        self._carry_mca(mu)
-        dofs = self.coupled._fe_dofs
-        self.fe.state.a.x.array[dofs] += self._fe_dv(mu) / self.H
+        self.coupled.transfer.carry(mu, self.h, self.H)
 
     def initialise(self) -> None:
         """Set the regions to their steps, recompute the free forces, project the current
@@ -334,12 +308,9 @@ class MultiRateSolver:
         fe.initialise()  # free accelerations a(u) at the FE step (the coarse group's)
         self._sync_fe()
         self.refresh_fine_forces()
-        mca._forces()  # free forces f(x) (drops the carried constraint force)
+        mca.compute_forces()  # free forces f(x) (drops the carried constraint force)
         g = c.mismatch(self._mca_z(), fe.state.v.x.array)
-        mu = c.multipliers(g)
-        self._correct_mca(mu)
-        dofs = self.coupled._fe_dofs
-        fe.correct_velocity(dofs, self._fe_dv(mu))
+        self.coupled.transfer.correct(c.multipliers(g))
         self._carry_open()
         self.e0 = self.energies()["total"]
 
@@ -374,7 +345,7 @@ class MultiRateSolver:
             self._active_setup()
         act, rows, dv_of = self._act, self._rows_act, self._dv_act
         if fine and fe.bcs.loads:  # the load's kick at T_n does Δ F_n · v_n (symmetric kicks)
-            self.external_work += self.dt * fe._w.fext.dot(fe.state.v.x.petsc_vec)  # noqa: SLF001
+            self.external_work += self.dt * fe.external_force.dot(fe.state.v.x.petsc_vec)
         # only the active dofs (layer; with element groups the fine cells') change between FE
         # steps: their velocity change dv and extra displacement du live on them
         v_half = fe.state.v.x.array + self.H * fe.state.a.x.array  # FE opening kick (copy)
@@ -398,7 +369,7 @@ class MultiRateSolver:
                 else:
                     mu = self._kinematic(g)
                     mu_end += mu
-                self._carry_mca(mu)
+                self.coupled.transfer.carry_mca(mu, self.h)
             mca.step(1)
             if self.returns == "substep" and (j > 0 or fine):
                 du += self.dt_fine * dv
@@ -420,10 +391,7 @@ class MultiRateSolver:
         g = c.mismatch(self._mca_z(), fe.state.v.x.array)
         # the closing projection and the next opening kicks' constraint force, in one solve
         mus = c.multipliers(np.column_stack([g, self._open_mismatch()]))
-        mu = np.ascontiguousarray(mus[:, 0])
-        self._correct_mca(mu)
-        layer = self.coupled._fe_dofs
-        fe.correct_velocity(layer, self._fe_dv(mu))
+        self.coupled.transfer.correct(np.ascontiguousarray(mus[:, 0]))
         self._carry_open(np.ascontiguousarray(mus[:, 1]))
         self.step_count += 1
 

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .constraint import VelocityConstraint
+from .transfer import ConstraintTransfer
 from .layer import (BoxZone, LayerWeights, apply_weights, balance_inline_pairs, build_layer_map,
                     compute_weights)
 
@@ -49,7 +50,8 @@ class CoupledSolver:
     Build with :meth:`create`. Attributes: ``fe`` (:class:`mca_fem.fem.ExplicitSolver`),
     ``mca`` (:class:`mca_fem.mca.solver.MCASolver`), ``weights``, ``constraint``, ``dt`` [s],
     ``w_multiplier`` (multipliers' work [J]), ``records`` (one :class:`StepRecord` per step when
-    ``record=True``).
+    ``record=True``), ``transfer`` (the :class:`ConstraintTransfer` of the multipliers into
+    both regions).
     """
 
     fe: object
@@ -61,6 +63,10 @@ class CoupledSolver:
     w_multiplier: float = 0.0
     records: list = field(default_factory=list)
     step_count: int = 0
+    transfer: ConstraintTransfer = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.transfer = ConstraintTransfer(self.constraint, self.fe, self.mca)
 
     @classmethod
     def create(cls, fe, mca, zone: BoxZone, *, dt: float | None = None, safety: float = 0.9,
@@ -90,7 +96,7 @@ class CoupledSolver:
         idx = np.flatnonzero(weights.overlap)
         layer = build_layer_map(fe.model, np.asarray(mca.model.x0)[idx], idx, weights.cells[idx])
         inv_m, inv_j = mca.model.inverse_masses()
-        kinematic = getattr(mca, "_constrained", np.zeros(mca.model.n, bool))[idx]
+        kinematic = mca.constrained[idx]
         minv = np.where(fe.mass > 0, 1.0 / fe.mass, 0.0)
         minv[fe.constrained_dofs] = 0.0
         con = VelocityConstraint(layer, np.where(kinematic, 0.0, inv_m[idx]),
@@ -108,26 +114,6 @@ class CoupledSolver:
         s = self.mca.state
         return self.constraint.mca_vector(s.v, s.om), self.fe.state.v.x.array
 
-    def _apply_velocity(self, mu: np.ndarray) -> None:
-        dv, dom = self.constraint.corrections(mu)
-        s, idx = self.mca.state, self.constraint.layer.automata
-        s.v[idx] += dv
-        if s.om.ndim == 1:
-            s.om[idx] += dom[:, 0]
-        else:
-            s.om[idx] += dom
-        self.fe.correct_velocity(self._fe_dofs, self._layer_dv(mu))
-
-    def _layer_dv(self, mu: np.ndarray) -> np.ndarray:
-        """−(M⁻¹ G_FEᵀ μ) on the layer dofs (the FE part of the correction by the impulse μ)."""
-        if not hasattr(self, "_dv_on_layer"):  # the constraint is fixed once built
-            self._dv_on_layer = self.constraint.on_dofs(self._fe_dofs)[1]
-        return self._dv_on_layer(mu)
-
-    @property
-    def _fe_dofs(self) -> np.ndarray:
-        return self.constraint.fe_dofs
-
     def _force_mismatch(self) -> np.ndarray:
         """g_f = h G M⁻¹ F: the mismatch the current forces' half kick makes."""
         s, c = self.mca.state, self.constraint
@@ -141,21 +127,14 @@ class CoupledSolver:
 
     def _carry(self, mu_f: np.ndarray) -> None:
         """Add the constraint force μ_f / h to the regions' force arrays (next opening kick)."""
-        f, t = self.constraint.impulses(mu_f)
-        s, idx = self.mca.state, self.constraint.layer.automata
-        s.f[idx] += f / self.h
-        if s.trq.ndim == 1:
-            s.trq[idx] += t[:, 0] / self.h
-        else:
-            s.trq[idx] += t / self.h
-        self.fe.state.a.x.array[self._fe_dofs] += self._layer_dv(mu_f) / self.h
+        self.transfer.carry(mu_f, self.h, self.h)
         self._mu_f = mu_f
 
     def initialise(self) -> None:
         """Project the current velocities onto the constraint (initial condition, not booked)
         and set the carried constraint force for the first opening kick."""
         g = self.constraint.mismatch(*self._z())
-        self._apply_velocity(self.constraint.multipliers(g))
+        self.transfer.correct(self.constraint.multipliers(g))
         _, mu_f = self._force_part()
         self._carry(mu_f)
         self.e0 = self.energies()["total"]
@@ -169,7 +148,7 @@ class CoupledSolver:
         mu, mu_f = np.ascontiguousarray(mus[:, 0]), np.ascontiguousarray(mus[:, 1])
         g_half = g - g_f  # G v_{n+1/2}: what the opening kick left
         self.w_multiplier += float(np.dot(mu + self._mu_f, g_half))
-        self._apply_velocity(mu)
+        self.transfer.correct(mu)
         self._carry(mu_f)
         if not self.record:  # the diagnostics cost a product and three reductions
             return None

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mca_fem.mca.geometry_fill import _facet_distance
+from mca_fem.mca.geometry_fill import facet_distance
 
 __all__ = ["GroupZone", "interface_facets"]
 
@@ -68,7 +68,7 @@ def distance_to_facets(points: np.ndarray, facets: np.ndarray, chunk: int = 256)
         p = points[s:s + chunk]
         pp = np.repeat(p, nf, axis=0)
         ff = np.tile(facets, (p.shape[0], 1, 1))
-        out[s:s + chunk] = _facet_distance(pp, ff).reshape(p.shape[0], nf).min(axis=1)
+        out[s:s + chunk] = facet_distance(pp, ff).reshape(p.shape[0], nf).min(axis=1)
     return out
 
 

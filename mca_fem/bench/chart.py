@@ -56,7 +56,7 @@ import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from mca_fem.bench import _output as O
+from mca_fem.bench import output as O
 
 DEFAULT_OUT = "results/bench/chart"
 MODES = ("fem", "mca", "coupled")
@@ -343,9 +343,12 @@ def gains(rows: list[dict]) -> dict:
 
 
 def plot(rows: list[dict], path: Path, machine: str) -> Path:
-    from mca_fem.io.plots import _pyplot, _save
+    """One log-log panel per problem of ``rows``: error [-] against wall time (set-up + run)
+    [s], per mode and zone; written as PNG to ``path`` (returned). ``machine``: the title's
+    description of the computer."""
+    from mca_fem.io.plots import pyplot, save_figure
 
-    plt = _pyplot()
+    plt = pyplot()
     problems = [p for p in ("elastic", "fracture", "kalthoff")
                 if any(r["problem"] == p for r in rows)]
     fig, axes = plt.subplots(1, len(problems), figsize=(6.2 * len(problems), 4.8), dpi=130,
@@ -384,7 +387,7 @@ def plot(rows: list[dict], path: Path, machine: str) -> Path:
     fig.suptitle(f"Speed against accuracy ({machine})", fontsize=10)
     fig.tight_layout()
     try:
-        return _save(fig, path)
+        return save_figure(fig, path)
     finally:
         plt.close(fig)
 

@@ -66,7 +66,7 @@ def child(quick: bool, steps: int) -> dict:
 def run_ranks(ranks: list[int], quick: bool, steps: int) -> list[dict]:
     """The child once per rank count; one figure dict per rank count, with
     ``speedup_vs_serial`` (1-rank time per step over this one's)."""
-    from mca_fem.bench._mpi import run_children
+    from mca_fem.bench.children import run_children
 
     out = run_children("mca_fem.bench.coupled_mpi", ranks,
                        ["--steps", str(steps)] + (["--quick"] if quick else []))
@@ -90,6 +90,7 @@ def report(rows: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``python -m mca_fem.bench.coupled_mpi [--child] ...``; returns the exit code."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--child", action="store_true")
     p.add_argument("--quick", action="store_true")

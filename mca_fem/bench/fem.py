@@ -13,6 +13,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import TYPE_CHECKING
+
+from mca_fem.bench.children import peak_rss
+
+if TYPE_CHECKING:
+    from mca_fem.fem import ExplicitSolver
 
 SIZES = {  # dim -> (cells per side of the full mesh, of the small mesh)
     False: {2: (400, 200), 3: (40, 20)},
@@ -30,22 +36,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=argparse.SUPPRESS)
 
 
-def _peak_rss_bytes() -> int:
-    """Peak resident memory [B] of this process image (VmHWM; ru_maxrss would carry the
-    parent's peak across fork + exec)."""
-    try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    import resource
-
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux: KiB
-
-
-def _solver(dim: int, n: int):
+def wave_solver(dim: int, n: int) -> ExplicitSolver:
+    """The benchmark's FE region: the unit square (``dim`` 2: ``n`` x ``n`` cells, P1
+    triangles, plane strain) or cube (3: ``n``^3 cells, P1 tetrahedra) of steel on
+    ``MPI.COMM_WORLD``, fixed on the left face (x = 0), with the initial velocity field
+    sin(50 x) cos(30 y) [m/s] in every component (x, y [m]); lumped mass, stored K, energy
+    book off. Its dofs: dim x (nodes), in ``solver.state.u.x.array``."""
     import dolfinx.mesh as dmesh
     import numpy as np
     from mpi4py import MPI
@@ -103,7 +99,7 @@ def _measure(dim: int, n: int, steps: int, rounds: int = 3) -> dict:
     from mpi4py import MPI
 
     comm = MPI.COMM_WORLD
-    solver = _solver(dim, n)
+    solver = wave_solver(dim, n)
     ndofs = solver.model.V.dofmap.index_map.size_global * dim
     bare = _bare(solver)
     t_step = t_bare = float("inf")
@@ -126,10 +122,10 @@ def _rss_worker(dim: int, n: int) -> dict:
     """Build and step one mesh; its ndofs and this process's peak RSS [B] (summed over ranks)."""
     from mpi4py import MPI
 
-    s = _solver(dim, n)
+    s = wave_solver(dim, n)
     s.step(3)
     ndofs = s.model.V.dofmap.index_map.size_global * dim
-    return {"ndofs": ndofs, "peak": MPI.COMM_WORLD.allreduce(_peak_rss_bytes())}
+    return {"ndofs": ndofs, "peak": MPI.COMM_WORLD.allreduce(peak_rss())}
 
 
 def _bytes_per_dof(dim: int, sizes: tuple[int, int]) -> tuple[float, int]:

@@ -23,17 +23,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
-import subprocess
 import sys
 import tempfile
 import time
 from dataclasses import dataclass
 
+from mca_fem.bench.children import peak_rss, reset_peak_rss, run_child
+from mca_fem.bench.lattice import (  # noqa: F401  (RADIUS, bench_material: re-exported)
+    RADIUS, STARTUP_CELLS, bench_material, bench_model, excite)
+
 _T_IMPORT = time.perf_counter()
 
-RADIUS = 1e-3  # automaton radius of the benchmark lattices [m]
 ENERGY_EVERY = 100  # steps between energy books (the output cadence)
 WARM_STEPS = 5  # untimed steps before timing (kernels loaded, contact search done)
 TARGETS = {
@@ -60,54 +61,6 @@ FULL = [Case("", 2, 200, 1000), Case("_3d", 3, 11, 1000), Case("_3d_large", 3, 3
 QUICK = [Case("", 2, 40, 200), Case("_3d", 3, 6, 200)]  # the large cube: same code path
 MEMORY_CELLS = {False: {2: (50, 100, 150), 3: (12, 18, 24)}, True: {2: (30, 60), 3: (6, 12)}}
 BUDGET_S = {False: 90.0, True: 3.0}  # wall-time cap of one timing run [s]
-STARTUP_CELLS = {2: 10, 3: 3}  # the tiny model of --startup-only
-
-
-# --------------------------------------------------------------------------- the lattices
-
-
-def bench_material():
-    """Steel-like material (E = 190 GPa, nu = 0.3, rho = 8000) with the strain criterion at
-    eps_crit = 1: evaluated on every pair every step, never met."""
-    from mca_fem.materials import Material
-    from mca_fem.mca.response import Fracture
-
-    return Material(E=190e9, nu=0.3, rho=8000.0, name="bench steel",
-                    strength=Fracture("strain", eps_crit=1.0))
-
-
-def bench_model(dim: int, cells: int):
-    """The benchmark lattice as a bonded :class:`~mca_fem.mca.model.MCAModel` (c_moment default).
-
-    2D: ``cells`` x ``cells`` cells of the LAMMPS ``lattice hex`` (a x sqrt(3) a, two sites
-    each, a = 2r) with the sites on the far faces: (cells+1)^2 + cells^2 automata, 80,401 for
-    200. 3D: ``cells``^3 conventional FCC cubes (edge 2 sqrt(2) r),
-    half-open so that every cube holds 4 automata: 5,324 for 11.
-    """
-    from mca_fem.mca.model import build_model
-    from mca_fem.mca.packing import box, fill_region
-    from mca_fem.mca.scenes import block
-
-    if dim not in (2, 3):
-        raise ValueError(f"dim must be 2 or 3, got {dim!r}")
-    if not (isinstance(cells, int) and cells >= 1):
-        raise ValueError(f"cells must be an integer >= 1, got {cells!r}")
-    if dim == 2:  # scenes.block counts hex rows (sqrt(3) r high): two per LAMMPS cell
-        return block("hex", (cells, 2 * cells), RADIUS, bench_material())
-    edge = (cells - 0.25) * 2.0 * math.sqrt(2.0) * RADIUS  # last plane of sites at cells - 1/2
-    lo, hi = [0.0] * 3, [edge] * 3
-    return build_model(fill_region("fcc", RADIUS, box(lo, hi), lo, hi), bench_material())
-
-
-def excite(solver, seed: int = 0) -> None:
-    """Small random velocities and spins (strain ~1e-5): every term of the law is active."""
-    import numpy as np
-
-    rng = np.random.default_rng(seed)
-    s, m = solver.state, solver.model
-    v = 1e-5 * m.materials[0].c_p
-    s.v[:] = v * rng.standard_normal(s.v.shape)
-    s.om[:] = (v / RADIUS) * rng.standard_normal(s.om.shape)
 
 
 # --------------------------------------------------------------------------- measurements
@@ -180,18 +133,6 @@ def throughput(case: Case, threads: list[int], budget_s: float, quiet: bool) -> 
     return out
 
 
-def _run_child(argv: list[str], env: dict[str, str] | None = None, timeout: float = 1800.0
-               ) -> dict:
-    """Run ``python <argv>`` and parse the JSON object on its last stdout line."""
-    run = subprocess.run([sys.executable, *argv], capture_output=True, text=True,
-                         timeout=timeout, env=env)
-    lines = run.stdout.strip().splitlines()
-    if run.returncode != 0 or not lines:
-        tail = " | ".join(run.stderr.strip().splitlines()[-3:])
-        raise RuntimeError(f"benchmark child {argv[:4]} failed (exit {run.returncode}): {tail}")
-    return json.loads(lines[-1])
-
-
 _MEMORY_CHILD = ("import sys; from mca_fem.bench.mca import memory_child; "
                  "memory_child(*sys.argv[1:])")
 
@@ -210,7 +151,7 @@ def memory_child(dim: str, cells: str, steps: str = "20") -> None:
     dim_, cells_ = int(dim), int(cells)
     _warm_kernels(dim_)
     dt_small = S.model_critical_time_step(bench_model(dim_, STARTUP_CELLS[dim_]))
-    _reset_peak_rss()
+    reset_peak_rss()
     real = getattr(S, "model_critical_time_step", None)
     if real is None:
         raise RuntimeError("mca_fem.mca.solver.model_critical_time_step is gone: update the "
@@ -230,40 +171,6 @@ def memory_child(dim: str, cells: str, steps: str = "20") -> None:
                       "dt_crit_setup_s": setup_s}))
 
 
-def peak_rss() -> int:
-    """Peak resident set size of this process [bytes].
-
-    ``VmHWM`` of ``/proc/self/status`` where available: ``getrusage(RUSAGE_SELF).ru_maxrss``
-    is the same figure on Linux, except that a child started by fork + exec inherits the
-    parent's RSS at the fork in it (a 250 MB benchmark parent would hide a small model).
-    """
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    import resource
-
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-
-
-def _reset_peak_rss() -> None:
-    """Return freed heap to the OS (glibc ``malloc_trim``) and reset the peak-RSS mark, so that
-    a model's memory is not absorbed by memory already resident; no-op where unsupported."""
-    import ctypes
-    import gc
-
-    gc.collect()
-    try:
-        ctypes.CDLL("libc.so.6").malloc_trim(0)
-        with open("/proc/self/clear_refs", "w") as fh:
-            fh.write("5")
-    except (OSError, AttributeError):
-        pass
-
-
 def _slope(n: list[float], y: list[float]) -> float:
     """Least-squares slope dy/dn."""
     mn, my = sum(n) / len(n), sum(y) / len(y)
@@ -278,7 +185,7 @@ def memory(dim: int, quick: bool, quiet: bool) -> dict:
     arrays alive, not what the heap happened to keep.
     """
     env = {**os.environ, "NUMBA_NUM_THREADS": "1", "MALLOC_MMAP_THRESHOLD_": "131072"}
-    rows = [_run_child(["-c", _MEMORY_CHILD, str(dim), str(c)], env)
+    rows = [run_child(["-c", _MEMORY_CHILD, str(dim), str(c)], env)
             for c in MEMORY_CELLS[quick][dim]]
     n = [r["n"] for r in rows]
     out = {"run": _slope(n, [r["peak_run"] for r in rows]),
@@ -322,8 +229,8 @@ def jit_and_startup(dim: int, quiet: bool) -> dict:
     argv = ["-m", "mca_fem.cli", "bench", "mca", "--startup-only", "--json", "--dim", str(dim)]
     with tempfile.TemporaryDirectory(prefix="mca-fem-jit-") as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        cold = _run_child(argv, env)
-        warm = _run_child(argv, env)
+        cold = run_child(argv, env)
+        warm = run_child(argv, env)
     jit = cold["since_process_start_s"] - warm["since_process_start_s"]
     _log(f"  JIT {dim}D: first step {cold['since_process_start_s']:.1f} s after process start "
          f"with an empty cache, {warm['since_process_start_s']:.2f} s warm -> JIT {jit:.1f} s",

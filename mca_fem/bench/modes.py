@@ -114,9 +114,9 @@ def run_modes(radius: float, speed: float, out: Path) -> dict:
 
 def plot(result: dict, path: Path) -> Path:
     """Three end states and the load–pull curves in one PNG."""
-    from mca_fem.io.plots import _pyplot, _save
+    from mca_fem.io.plots import pyplot, save_figure
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 4, figsize=(17, 4.3), dpi=110,
                              gridspec_kw={"width_ratios": [1, 1, 1, 1.25]})
     vmax = max(float(np.percentile(p[0][2], 99)) for p in result["pictures"].values()
@@ -148,15 +148,17 @@ def plot(result: dict, path: Path) -> Path:
     fig.suptitle(f"Plate with a hole pulled to failure, r = {result['radius_m'] * 1e3:g} mm",
                  fontsize=10)
     try:
-        return _save(fig, path)
+        return save_figure(fig, path)
     finally:
         plt.close(fig)
 
 
 def write_csv(rows: list[dict], path: Path) -> Path:
-    from mca_fem.bench._output import write_csv as _write
+    """The rows (dicts) as CSV at ``path`` (:func:`mca_fem.bench.output.write_csv`); returns
+    ``path``."""
+    from mca_fem.bench.output import write_csv as write
 
-    return _write(rows, path)
+    return write(rows, path)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

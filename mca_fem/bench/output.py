@@ -1,5 +1,8 @@
 """Small helpers shared by the benchmarks that write files: output folder, CSV, JSON-safe
-numbers, the copy of a full run's figure into ``docs/figures``."""
+numbers, the copy of a full run's figure into ``docs/figures``, least-squares slopes.
+
+Imported by the benchmark modules as ``from mca_fem.bench import output as O``.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +10,9 @@ import csv
 import json
 import math
 import shutil
+from argparse import Namespace
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 DOCS_FIGURES = Path(__file__).resolve().parents[2] / "docs" / "figures"
 
@@ -42,11 +46,12 @@ def copy_to_docs(files: dict[str, Path]) -> list[Path]:
     return done
 
 
-def finish(res: dict, args, csv_path: Path, png_path: Path,
+def finish(res: dict, args: Namespace, csv_path: Path, png_path: Path,
            print_report: Callable[[dict], None]) -> int:
     """The end of a benchmark that writes a figure and its data: their paths into ``res``, the
     ``--docs`` copy (under their own names), then ``res`` as one JSON object (``--json``) or the
-    report and where the files went. Returns the exit code 0."""
+    report and where the files went. ``args`` needs ``docs`` and ``json`` (bool). Returns the
+    exit code 0."""
     res["csv"], res["png"] = str(csv_path), str(png_path)
     if args.docs:
         res["docs"] = [str(q) for q in copy_to_docs({png_path.name: png_path,
@@ -60,14 +65,14 @@ def finish(res: dict, args, csv_path: Path, png_path: Path,
     return 0
 
 
-def finite_or_none(value):
+def finite_or_none(value: Any) -> Any:
     """``value`` unchanged unless it is a non-finite float (then None: strict JSON)."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
 
 
-def json_safe(obj):
+def json_safe(obj: Any) -> Any:
     """A copy of dicts/lists with non-finite floats as None (``json.dumps`` would write NaN)."""
     if isinstance(obj, dict):
         return {k: json_safe(v) for k, v in obj.items()}
@@ -77,8 +82,8 @@ def json_safe(obj):
 
 
 def write_csv(rows: list[dict], path: Path) -> Path:
-    """Rows (dicts) as CSV: the union of their keys in first-seen order (a row without a key
-    leaves its cell empty); floats with 6 significant digits."""
+    """Rows (dicts) as CSV at ``path``: the union of their keys in first-seen order (a row
+    without a key leaves its cell empty); floats with 6 significant digits. Returns ``path``."""
     keys = list(dict.fromkeys(k for r in rows for k in r))
     with path.open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys, restval="")
@@ -89,13 +94,15 @@ def write_csv(rows: list[dict], path: Path) -> Path:
 
 
 def loglog_slope(x: list[float], y: list[float]) -> float:
-    """Least-squares slope of log y against log x (NaN with fewer than two valid points)."""
+    """Least-squares slope of log y against log x, over the pairs with x > 0 and y > 0
+    (dimensionless; NaN with fewer than two valid points)."""
     pts = [(math.log(a), math.log(b)) for a, b in zip(x, y) if a > 0 and b > 0]
     return linear_slope([p[0] for p in pts], [p[1] for p in pts])
 
 
 def linear_slope(x: list[float], y: list[float]) -> float:
-    """Least-squares slope dy/dx (NaN with fewer than two distinct x)."""
+    """Least-squares slope dy/dx [unit of y per unit of x] (NaN with fewer than two distinct
+    x)."""
     if len(x) < 2:
         return math.nan
     mx, my = sum(x) / len(x), sum(y) / len(y)

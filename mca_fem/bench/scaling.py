@@ -37,7 +37,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from mca_fem.bench import _output as O
+from mca_fem.bench import output as O
+from mca_fem.bench.children import reset_peak_rss, run_child
 
 BLOCK_S = {False: 0.3, True: 0.05}  # minimum wall time of one timed block [s]
 BLOCKS = 5  # timed blocks per size (the best is kept: shared machines)
@@ -120,7 +121,7 @@ def _per_step(step, block_s: float) -> tuple[float, float, int]:
 def _lattice_limit(dim: int) -> float:
     """Δt_crit [s] of a small bench lattice of ``dim`` (computed once per process, in the
     warm-up: its eigen-solve and imports stay out of the measured peak)."""
-    from mca_fem.bench.mca import STARTUP_CELLS, bench_model
+    from mca_fem.bench.lattice import STARTUP_CELLS, bench_model
     from mca_fem.mca.solver import model_critical_time_step
 
     return model_critical_time_step(bench_model(dim, STARTUP_CELLS[dim]))
@@ -129,7 +130,7 @@ def _lattice_limit(dim: int) -> float:
 def _mca_solver(dim: int, cells: int):
     """The bench lattice stepping at the default safety times a small same-lattice model's
     Δt_crit (the big model's eigen-solve is skipped: its memory is not stepping memory)."""
-    from mca_fem.bench.mca import bench_model, excite
+    from mca_fem.bench.lattice import bench_model, excite
     from mca_fem.mca.solver import MCASolver
 
     class KnownLimit(MCASolver):
@@ -150,9 +151,9 @@ def _mca_solver(dim: int, cells: int):
 
 
 def _fe_solver(dim: int, n: int):
-    from mca_fem.bench.fem import _solver
+    from mca_fem.bench.fem import wave_solver
 
-    solver = _solver(dim, n)
+    solver = wave_solver(dim, n)
     ndofs = int(solver.state.u.x.array.size)
     return solver, {"automata": 0, "dofs": ndofs, "n": ndofs}
 
@@ -208,11 +209,9 @@ def child(kind: str, size: int, quick: bool) -> dict:
         import dolfinx_solver  # noqa: F401  (before dolfinx)
     import numba
 
-    from mca_fem.bench.mca import _reset_peak_rss
-
     numba.set_num_threads(1)
     _warm(kind)
-    _reset_peak_rss()
+    reset_peak_rss()
     base = _vm_field("VmRSS") or 0
     t0 = time.perf_counter()
     solver, counts = _build(kind, size)
@@ -234,13 +233,11 @@ def _log(msg: str, quiet: bool) -> None:
 
 def measure_kind(kind: Kind, sizes: tuple[int, ...], quick: bool, quiet: bool) -> dict:
     """Run one child per size of ``kind``; returns the rows and the fitted slopes."""
-    from mca_fem.bench.mca import _run_child
-
     env = {**os.environ, **CHILD_ENV}
     rows = []
     for size in sizes:
         argv = ["-m", "mca_fem.bench.scaling", "--child", kind.key, str(size)]
-        r = _run_child(argv + (["--quick"] if quick else []), env, timeout=900.0)
+        r = run_child(argv + (["--quick"] if quick else []), env, timeout=900.0)
         rows.append(r)
         _log(f"  {kind.key} size {size}: N = {r['n']:,}, {1e3 * r['step_s']:.4g} ms/step CPU "
              f"({1e3 * r['wall_step_s']:.4g} wall), "

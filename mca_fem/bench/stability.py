@@ -46,13 +46,13 @@ from pathlib import Path
 
 import numpy as np
 
-from mca_fem.bench import _output as O
+from mca_fem.bench import output as O
 from mca_fem.bench import stability_axes as AX
+from mca_fem.bench.energy_check import GROWTH, advance, displacements  # noqa: F401  (GROWTH)
 
 RADIUS = 5e-4  # automaton radius [m]
 ROWS, FE_LEFT, MCA_COLS, FE_RIGHT = 8, 8, 6, 8  # the strip of the coupling energy tests
 BASE_LAYER = 4  # overlap width [columns] of the k axis
-GROWTH = 1.0  # unstable when |E - E0| > GROWTH * E0
 DEFAULT_OUT = "results/bench/stability"
 CRITERION = ("unstable: energy book non-finite or |E - E0| > E0 at a check (every `check` FE "
              "steps), or a step raised; stable: neither within T")
@@ -168,34 +168,6 @@ def pulse_solver(lay, k: int, dt: float):
     return s, fe_crit, mca_crit
 
 
-def _displacements(s) -> np.ndarray:
-    """FE dofs and automata displacements at the current time, one vector [m]."""
-    m = s.mca
-    return np.concatenate([s.fe.state.u.x.array.copy(),
-                           (m.state.x - np.asarray(m.model.x0)).ravel()])
-
-
-def _advance(s, steps: int, check: int) -> tuple[str, int, float, str]:
-    """Step with energy checks; (status, steps done, residual, note)."""
-    e0, done, worst = float(s.e0), 0, 0.0
-    with np.errstate(all="ignore"):
-        while done < steps:
-            n = min(check, steps - done)
-            try:
-                s.step(n)
-                e = float(s.energies()["total"])
-            except (ArithmeticError, ValueError, RuntimeError, np.linalg.LinAlgError) as err:
-                return "unstable", done + n, math.inf, f"{type(err).__name__}: {err}"[:120]
-            done += n
-            res = abs(e - e0) / e0
-            if not math.isfinite(res):
-                return "unstable", done, math.inf, "non-finite energy"
-            worst = max(worst, res)
-            if res > GROWTH:
-                return "unstable", done, res, f"|E - E0| > {GROWTH:g} E0"
-    return "stable", done, worst, ""
-
-
 def run_case(layer: int, k: int, ratio: float, t_end: float, check: int = 10,
              lims: tuple[float, float] | None = None) -> Run:
     """One run: ``ratio`` × Δt_crit(k), k substeps, for T = ``t_end`` × Δt_crit,MCA."""
@@ -207,12 +179,12 @@ def run_case(layer: int, k: int, ratio: float, t_end: float, check: int = 10,
     steps = max(1, int(math.ceil(T / (ratio * lim) * (1 - 1e-12))))
     dt = T / steps
     s, fe_crit, mca_crit = pulse_solver(lay, k, dt)
-    status, done, res, note = _advance(s, steps, check)
+    status, done, res, note = advance(s, steps, check)
     e_end = math.nan
     u = None
     if status == "stable":
         e_end = (float(s.energies()["total"]) - float(s.e0)) / float(s.e0)
-        u = _displacements(s)
+        u = displacements(s)
     return Run(layer=layer, layer_d=layer * math.sqrt(3) / 2, k=k, ratio_nominal=ratio,
                ratio=dt / lim, dt=dt, dt_fine=dt / k, fe_ratio=dt / fe_crit,
                mca_ratio=dt / k / mca_crit, binding="FE" if fe_crit <= k * mca_crit else "MCA",

@@ -47,6 +47,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mca_fem.bench.energy_check import advance, displacements
+
 RADIUS = 5e-4  # automaton radius [m]
 D = 2 * RADIUS
 L_D, H_D, ZONE_D = 96.0, 24.0, 8.0  # strip length, height, zone width [d]
@@ -218,8 +220,6 @@ def _pulse(cs) -> None:
 
 def run_point(lay: Layout, axis: str, k: int, ratio: float, plan: AxisPlan) -> AxisRun:
     """One run of layout ``lay`` at k substeps and ``ratio`` x Δt_crit(k)."""
-    from mca_fem.bench.stability import _advance, _displacements
-
     t0 = time.perf_counter()
     cs = lay.build(plan.unsafe)
     run = AxisRun(axis=axis, h_over_d=lay.h_over_d, h_over_d_measured=lay.h_measured,
@@ -236,7 +236,7 @@ def run_point(lay: Layout, axis: str, k: int, ratio: float, plan: AxisPlan) -> A
     cp.k, cp.dt = int(k), T / steps
     _pulse(cs)
     cp.initialise()
-    status, done, res, note = _advance(cp, steps, plan.check)
+    status, done, res, note = advance(cp, steps, plan.check)
     run.ratio, run.dt, run.dt_fine = cp.dt / lim, cp.dt, cp.dt / k
     run.dt_crit_fe, run.dt_crit_mca = fe_crit, mca_crit
     run.binding = "FE" if fe_crit <= k * mca_crit else "MCA"
@@ -245,7 +245,7 @@ def run_point(lay: Layout, axis: str, k: int, ratio: float, plan: AxisPlan) -> A
     run.energy_residual, run.note = res, note
     if status == "stable":
         run.energy_end = (float(cp.energies()["total"]) - float(cp.e0)) / float(cp.e0)
-        run.u = _displacements(cp)
+        run.u = displacements(cp)
         pure = ~cp.coupled.weights.overlap
         m = cs.mca
         run.zone_x0 = np.asarray(m.model.x0)[pure]

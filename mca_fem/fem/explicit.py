@@ -162,7 +162,7 @@ class ExplicitSolver:
         self._w.extras.pop("m_local", None)
         self.dt_crit = self.critical_dt()
         self.dt = self._check_dt(self.dt)
-        self._acceleration(self.state.t, self._w.v_prev)
+        self.compute_acceleration(self.state.t, self._w.v_prev)
 
     def _check_dt(self, dt: float | None) -> float:
         safe = self.safety * self.dt_crit
@@ -184,6 +184,41 @@ class ExplicitSolver:
         return fx.astype(np.int32), driven
 
     @property
+    def driven_supports(self) -> tuple:
+        """The support records with a prescribed non-zero or timed velocity
+        (:class:`mca_fem.fem.bcs` constraints; ``dofs``, ``values``, ``history``)."""
+        return tuple(self._driven)
+
+    @property
+    def has_driven_supports(self) -> bool:
+        """True when some support prescribes a non-zero or timed velocity (its reaction does
+        work, booked in ``energies.support_work``)."""
+        return bool(self._driven)
+
+    @property
+    def external_force(self):
+        """PETSc Vec (the layout of the lumped mass, owned dofs) of the external loads
+        f_ext(t) [N; N/m in 2D] at the last :meth:`compute_acceleration` (unset without
+        loads)."""
+        return self._w.fext
+
+    @property
+    def previous_velocity(self):
+        """PETSc Vec of v_{n−½} [m/s] (the velocity of the last drift): the damping force and
+        the works of the next step use it; a checkpoint stores it."""
+        return self._w.v_prev
+
+    @property
+    def initial_energy(self) -> float:
+        """Full-step kinetic plus strain energy [J; J/m in 2D] at :meth:`initialise` (the
+        instability check's scale); a checkpoint restores it."""
+        return self._e0
+
+    @initial_energy.setter
+    def initial_energy(self, value: float) -> None:
+        self._e0 = float(value)
+
+    @property
     def constrained_dofs(self) -> np.ndarray:
         """Local unrolled dofs (incl. ghosts) with a support or a prescribed velocity."""
         return np.unique(np.concatenate([self._fixed] + [c.dofs for c in self._driven]))
@@ -201,7 +236,7 @@ class ExplicitSolver:
         s, w = self.state, self._w
         self._impose(s.v, s.t)
         s.u.x.array[self._fixed] = 0.0
-        self._acceleration(s.t, s.v.x.petsc_vec)
+        self.compute_acceleration(s.t, s.v.x.petsc_vec)
         u, v = s.u.x.petsc_vec, s.v.x.petsc_vec
         v.copy(w.v_prev)
         w.v_prev.axpy(-0.5 * self.dt, s.a.x.petsc_vec)  # v_{-1/2}
@@ -230,7 +265,7 @@ class ExplicitSolver:
         s.t += dt
         s.step += 1
         v.copy(self._w.v_prev)  # v_{n+1/2}: damping force and works of the next step
-        self._acceleration(s.t, v)
+        self.compute_acceleration(s.t, v)
         self.half_kick(v, a, s.t)
 
     def half_kick(self, v, a, t: float) -> None:
@@ -242,8 +277,14 @@ class ExplicitSolver:
         """u += Δt v."""
         u.axpy(self.dt, v)
 
-    def _acceleration(self, t: float, v_half) -> None:
-        """a = M^-1 (f_ext(t) − K u − C v_half); zero at constrained dofs."""
+    def compute_acceleration(self, t: float, v_half) -> None:
+        """The force pass: ``state.a`` = M⁻¹ (f_ext(t) − K u − C v_half) [m/s²] at the current
+        displacement ``state.u``, zero at constrained dofs; also sets :attr:`external_force`.
+
+        Args:
+            t: time [s] of the loads' histories.
+            v_half: PETSc Vec of the velocity [m/s] the damping force acts on (v_{n+½}).
+        """
         w, s = self._w, self.state
         self._internal(s.u, w.ku)
         w.f.set(0.0)

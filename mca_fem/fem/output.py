@@ -94,12 +94,12 @@ def save_checkpoint(solver: ExplicitSolver, path: str | Path) -> Path:
     if comm.rank == 0:
         path.mkdir(parents=True, exist_ok=True)
     comm.barrier()
-    s, w = solver.state, solver._w
-    with w.v_prev.localForm() as vp:
+    s = solver.state
+    with solver.previous_velocity.localForm() as vp:
         v_prev = vp.array.copy()
     e = asdict(solver.energies)
     np.savez(_rank_file(path, comm), u=s.u.x.array, v=s.v.x.array, v_prev=v_prev,
-             t=s.t, step=s.step, dt=solver.dt, e0=solver._e0, fingerprint=_fingerprint(solver),
+             t=s.t, step=s.step, dt=solver.dt, e0=solver.initial_energy, fingerprint=_fingerprint(solver),
              history=np.array(solver.history), **{f"energy_{k}": v for k, v in e.items()})
     comm.barrier()
     return path
@@ -121,14 +121,14 @@ def load_checkpoint(solver: ExplicitSolver, path: str | Path) -> None:
         raise ValueError(f"{f}: written for a different mesh or partition")
     if float(d["dt"]) != solver.dt:
         raise ValueError(f"{f}: written with dt = {float(d['dt'])}, the solver has {solver.dt}")
-    s, w = solver.state, solver._w
+    s = solver.state
     s.u.x.array[:] = d["u"]
     s.v.x.array[:] = d["v"]
-    with w.v_prev.localForm() as vp:
+    with solver.previous_velocity.localForm() as vp:
         vp.array[:] = d["v_prev"]
     s.t, s.step = float(d["t"]), int(d["step"])
-    solver._e0 = float(d["e0"])
+    solver.initial_energy = float(d["e0"])
     solver.energies = Energies(**{fl.name: float(d[f"energy_{fl.name}"])
                                   for fl in fields(Energies)})
     solver.history = [tuple(r) for r in d["history"]]
-    solver._acceleration(s.t, w.v_prev)  # forces at t_n from the restored state
+    solver.compute_acceleration(s.t, solver.previous_velocity)  # forces at t_n from the restored state

@@ -9,19 +9,25 @@ from __future__ import annotations
 
 import textwrap
 from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mca_fem.io.atomic import atomic_path
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 __all__ = ["plot_damage", "plot_energy", "plot_coupled", "cell_stress_2d",
-           "cell_von_mises_2d", "DISSIPATED"]
+           "cell_von_mises_2d", "DISSIPATED", "pyplot", "save_figure"]
 
 DISSIPATED = ("broken", "plastic", "friction", "clipped", "absorbed")
 """Energy-book terms that leave the stored + kinetic energy for good."""
 
 
-def _pyplot():
+def pyplot() -> ModuleType:
+    """``matplotlib.pyplot`` on the non-interactive Agg backend (forced: no display needed)."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -30,11 +36,19 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path: str | Path) -> Path:
+def save_figure(fig: Figure, path: str | Path) -> Path:
+    """Write ``fig`` as PNG at its own dpi to ``path``, atomically (a temporary file renamed
+    into place: no half-written picture). Returns ``path`` as a Path. Does not close ``fig``."""
     path = Path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=fig.dpi, format="png")
     return path
+
+
+# Private aliases kept until every caller uses the public names (mca_fem/run.py still imports
+# them); remove them then.
+_pyplot = pyplot
+_save = save_figure
 
 
 def _draw_automata(ax, xy_mm: np.ndarray, damage: np.ndarray, r_mm: np.ndarray, top: float):
@@ -90,7 +104,7 @@ def plot_damage(points: np.ndarray, damage: np.ndarray, radius: np.ndarray | flo
         raise ValueError("radius must be finite and > 0 [m]")
     xy = p[:, :2] * 1e3  # mm
     top = float(vmax) if vmax is not None else max(float(d.max(initial=0.0)), 0.05)
-    plt = _pyplot()
+    plt = pyplot()
     span = np.ptp(xy, axis=0) + 4 * r.max() * 1e3
     aspect = float(span[1] / max(span[0], 1e-30))
     fig, ax = plt.subplots(figsize=(9.0, max(2.5, min(9.0, 7.5 * aspect + 1.2))), dpi=130)
@@ -101,7 +115,7 @@ def plot_damage(points: np.ndarray, damage: np.ndarray, radius: np.ndarray | flo
     cb.set_label("damage: fraction of initial bonds broken [-]")
     fig.tight_layout()
     try:
-        return _save(fig, path)
+        return save_figure(fig, path)
     finally:
         plt.close(fig)
 
@@ -129,7 +143,7 @@ def plot_energy(energy: dict[str, np.ndarray], path: str | Path, *, energy_unit:
     zero = np.zeros_like(t)
     dissipated = sum((col.get(k, zero) for k in DISSIPATED), zero)
     put_in = col.get("initial", zero) + col["boundary"] + col.get("external", zero)
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax, axr) = plt.subplots(2, 1, figsize=(8.0, 6.5), dpi=130, sharex=True,
                                   gridspec_kw={"height_ratios": [3, 1.3]})
     ax.plot(t, put_in, "k-", lw=2.0, label="work put in (boundary + external + initial)")
@@ -154,7 +168,7 @@ def plot_energy(energy: dict[str, np.ndarray], path: str | Path, *, energy_unit:
     axr.grid(alpha=0.3)
     fig.tight_layout()
     try:
-        return _save(fig, path)
+        return save_figure(fig, path)
     finally:
         plt.close(fig)
 
@@ -199,7 +213,7 @@ def plot_coupled(fe_points: np.ndarray, triangles: np.ndarray, cell_stress: np.n
         points: (N, 2|3) automaton centres [m]; damage (N,) [-]; radius (N,) or scalar [m].
         path: PNG to write (atomically).
     """
-    plt = _pyplot()
+    plt = pyplot()
     xy_fe = np.asarray(fe_points)[:, :2] * 1e3
     p = np.asarray(points)[:, :2] * 1e3
     d = np.asarray(damage, float)
@@ -220,6 +234,6 @@ def plot_coupled(fe_points: np.ndarray, triangles: np.ndarray, cell_stress: np.n
     cb2.set_label("automata: damage [-]")
     fig.tight_layout()
     try:
-        return _save(fig, path)
+        return save_figure(fig, path)
     finally:
         plt.close(fig)

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
+from mca_fem.mca.rank_files import rank_part  # noqa: F401  (re-exported: the engine names its files)
+
 
 def world():
     """MPI.COMM_WORLD (imported late: mpi4py initialises MPI)."""
@@ -43,13 +45,3 @@ def say(*args, **kwargs) -> None:
     """``print`` on rank 0 only (the command-line messages of an MPI run appear once)."""
     if is_root():
         print(*args, **kwargs)
-
-
-def rank_part(path, rank: int, size: int):
-    """The part of rank ``rank`` of a checkpoint file written on ``size`` ranks:
-    ``<stem>.rank<r>-of-<size>.npz`` beside ``path`` (``<stem>.npz``) -> Path."""
-    from pathlib import Path
-
-    p = Path(path)
-    stem = p.name[:-4] if p.name.endswith(".npz") else p.name
-    return p.with_name(f"{stem}.rank{rank}-of-{size}.npz")

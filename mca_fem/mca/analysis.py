@@ -92,4 +92,4 @@ def impose(solver: MCASolver, z: np.ndarray) -> None:
         s.rot[:] = th[:, 0]
     else:
         s.rot[:] = quaternions(th)
-    solver._forces()
+    solver.compute_forces()

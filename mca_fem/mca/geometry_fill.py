@@ -119,7 +119,7 @@ def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray
     return np.linalg.norm(p - (a + s[:, None] * ab), axis=1)
 
 
-def _facet_distance(p: np.ndarray, xf: np.ndarray) -> np.ndarray:
+def facet_distance(p: np.ndarray, xf: np.ndarray) -> np.ndarray:
     """Distance of points p (K, dim) to facets xf (K, dim, dim), row by row (exact)."""
     if xf.shape[1] == 2:
         return _segment_distance(p, xf[:, 0], xf[:, 1])
@@ -159,7 +159,7 @@ def boundary_automata(geo, name: str, points: np.ndarray, radius: float,
     if pi.size == 0:
         raise ValueError(f"boundary group {name!r}: no automaton within {band + 2:g} radii of "
                          f"its facets")
-    d = _facet_distance(points[pi], xf[fi])
+    d = facet_distance(points[pi], xf[fi])
     dist = np.full(points.shape[0], np.inf)
     np.minimum.at(dist, pi, d)
     limit = (dist.min() + band * radius) * (1 + 1e-6) + 1e-12 * radius

@@ -50,6 +50,7 @@ from mca_fem.mca.model import MCAModel
 from mca_fem.mca.partition import in_box, part_of, rcb
 from mca_fem.mca.rows import Rows, allgather_rows, route
 from mca_fem.mca.solver import DEFAULT_SAFETY, MCASolver, UnstableRunError
+from mca_fem.mca.rank_files import rank_part
 from mca_fem.mca.state import MCAState, initial_state, load_state, save_state
 from mca_fem.mca.topology import find_new_contacts
 
@@ -101,6 +102,9 @@ class ParallelMCASolver(MCASolver):
             migration then).
         state: the whole region's starting state (global order, the same on every rank;
             default the unstressed one), e.g. with initial velocities set.
+        dt_crit: the critical step [s] the region reports (:attr:`dt_crit`) and checks ``dt``
+            against; default the linearised limit of ``model`` (an eigen-solve on rank 0),
+            e.g. a coupled run passes the unweighted limit it reports serially.
         Other arguments as :class:`MCASolver` (``dt``, ``safety``, ``allow_unsafe``,
         ``contacts``, ``contact_skin``, ``checkpoint_dir``).
 
@@ -113,7 +117,7 @@ class ParallelMCASolver(MCASolver):
                  contacts: bool | None = None, contact_skin: float | None = None,
                  checkpoint_dir: str | Path | None = None, threads: int | None = None,
                  margin: float | None = None, owner: np.ndarray | None = None,
-                 state: MCAState | None = None):
+                 state: MCAState | None = None, dt_crit: float | None = None):
         self.comm = MPI.COMM_WORLD if comm is None else comm
         self.rank, self.size = self.comm.Get_rank(), self.comm.Get_size()
         self.global_model = model
@@ -123,7 +127,7 @@ class ParallelMCASolver(MCASolver):
         self._owner0, self._boxes = self._partition(model, owner)
         self._margin = float(model.rad.max()) if margin is None else float(margin)
         self._cap = model.capacity
-        self._dt_fixed, self._dt_crit_g = self._global_dt(dt, safety, allow_unsafe)
+        self._dt_fixed, self._dt_crit_g = self._global_dt(dt, safety, allow_unsafe, dt_crit)
         self._bc_of_g = np.full(model.n, -1, np.int32)
         self._switching = bool(np.any(model.mat[:, P.CRIT] != P.CRIT_NONE)
                                or np.any(model.mat[:, P.HEAL_P] > 0))
@@ -160,23 +164,29 @@ class ParallelMCASolver(MCASolver):
             raise ValueError(f"the partition leaves rank(s) {empty.tolist()} without automata")
         return own, None
 
-    def _global_dt(self, dt, safety, allow_unsafe) -> tuple[float, float]:
+    def _global_dt(self, dt, safety, allow_unsafe, dt_crit=None) -> tuple[float, float]:
         """The step and stable step of the whole model, from rank 0 (the same error on every
-        rank)."""
+        rank); ``dt_crit`` given: that limit, no eigen-solve."""
         result = None
         if self.rank == 0:
-            probe = MCASolver.__new__(MCASolver)
-            probe.model, probe._dt_crit, probe.allow_unsafe = self.global_model, None, allow_unsafe
+            model, memo = self.global_model, [None if dt_crit is None else float(dt_crit)]
+
+            def crit() -> float:
+                if memo[0] is None:
+                    memo[0] = _solver.model_critical_time_step(model)
+                return memo[0]
+
             try:
                 if not (0 < safety <= 1):
                     raise ValueError(f"safety must lie in (0, 1], got {safety!r}")
-                result = (probe._checked_dt(dt, safety), probe.dt_crit, None)
+                result = (_solver.checked_time_step(model, dt, safety, allow_unsafe, crit),
+                          crit(), None)
             except ValueError as err:
                 result = (None, None, str(err))
-        dt_ok, crit, err = self.comm.bcast(result, root=0)
+        dt_ok, crit_g, err = self.comm.bcast(result, root=0)
         if err is not None:
             raise ValueError(err)
-        return dt_ok, crit
+        return dt_ok, crit_g
 
     def _checked_dt(self, dt, safety) -> float:
         self._dt_crit = self._dt_crit_g
@@ -599,8 +609,6 @@ class ParallelMCASolver(MCASolver):
     # ------------------------------------------------------------------ checkpoints
 
     def _rank_path(self, path: str | Path) -> Path:
-        from mca_fem.io.ranks import rank_part
-
         return rank_part(path, self.rank, self.size)
 
     def save(self, path: str | Path) -> Path:

@@ -143,6 +143,26 @@ def model_safe_time_step(model: MCAModel) -> float:
     return gershgorin_time_step(*_linearised(model))
 
 
+def checked_time_step(model: MCAModel, dt: float | None, safety: float, allow_unsafe: bool,
+                      dt_crit: Callable[[], float]) -> float:
+    """The step [s] a solver of ``model`` runs at: ``safety * dt_crit()`` when ``dt`` is None,
+    else ``dt`` checked (finite, > 0, and <= dt_crit() unless ``allow_unsafe``; a step below
+    the cheap Gershgorin bound needs no eigen-solve, so ``dt_crit`` is called only when
+    needed). Raises ValueError with the ratio to the limit."""
+    if dt is None:
+        return safety * dt_crit()
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a finite number > 0 [s], got {dt!r}")
+    if dt <= model_safe_time_step(model):  # below a bound: no eigen-solve needed
+        return float(dt)
+    crit = dt_crit()
+    if dt > crit and not allow_unsafe:
+        raise ValueError(
+            f"dt = {dt:.6g} s exceeds the stable limit dt_crit = {crit:.6g} s of this "
+            f"model (ratio {dt / crit:.3f}); use dt <= dt_crit or allow_unsafe=True")
+    return float(dt)
+
+
 class MCASolver:
     """Explicit dynamics of one MCA region.
 
@@ -196,6 +216,22 @@ class MCASolver:
 
     # ------------------------------------------------------------------ set-up
 
+    @property
+    def constrained(self) -> np.ndarray:
+        """(N,) bool, read-only: the automata under a kinematic condition ("fixed" or
+        "velocity" boundary groups), whose velocities the boundary conditions set (a
+        distributed region: its local rows, owned then ghosts; ghosts False)."""
+        view = self._constrained.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def has_contacts(self) -> bool:
+        """True once the region may hold contact pairs (a pair in the contact state, or a
+        break or a contact insertion happened since the start): the step then books the work
+        of the clipped tensile contact forces. Saved and restored with the checkpoint."""
+        return self._has_contacts
+
     def refresh_weights(self) -> None:
         """Recompute the inverse masses after the coupling changed ``model.wi``."""
         self._inv_m, self._inv_j = self.model.inverse_masses()
@@ -208,17 +244,7 @@ class MCASolver:
         return self._dt_crit
 
     def _checked_dt(self, dt: float | None, safety: float) -> float:
-        if dt is None:
-            return safety * self.dt_crit
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt must be a finite number > 0 [s], got {dt!r}")
-        if dt <= model_safe_time_step(self.model):  # below a bound: no eigen-solve needed
-            return float(dt)
-        if dt > self.dt_crit and not self.allow_unsafe:
-            raise ValueError(
-                f"dt = {dt:.6g} s exceeds the stable limit dt_crit = {self.dt_crit:.6g} s of this "
-                f"model (ratio {dt / self.dt_crit:.3f}); use dt <= dt_crit or allow_unsafe=True")
-        return float(dt)
+        return checked_time_step(self.model, dt, safety, self.allow_unsafe, lambda: self.dt_crit)
 
     def add_bc(self, automata: np.ndarray, kind: str, value=None, history: History | None = None,
                name: str | None = None) -> int:
@@ -335,12 +361,25 @@ class MCASolver:
 
     def correct_velocities(self, automata: np.ndarray, dv: np.ndarray,
                            domega: np.ndarray | None = None) -> None:
-        """Velocity-correction entry point (coupling constraints): add dv (M,dim) [m/s] and
-        optionally domega (M,) or (M,3) [rad/s] to the listed automata (M,)."""
-        idx = np.asarray(automata, np.int64)
-        self.state.v[idx] += dv
+        """Velocity correction (coupling constraints): ``state.v[automata] += dv`` (M, dim)
+        [m/s] and, when given, ``state.om[automata] += domega`` [rad/s], domega (M,) or
+        (M, 1) in 2D, (M, 3) in 3D; ``automata`` (M,) int indices (local rows of a
+        distributed region)."""
+        s = self.state
+        s.v[automata] += dv
         if domega is not None:
-            self.state.om[idx] += domega
+            s.om[automata] += domega.reshape((len(automata),) + s.om.shape[1:])
+
+    def add_forces(self, automata: np.ndarray, force: np.ndarray,
+                   torque: np.ndarray | None = None) -> None:
+        """Add forces to the force arrays the next opening kick uses (a coupling constraint's
+        force, carried over the step): ``state.f[automata] += force`` (M, dim) [N; N/m in 2D]
+        and ``state.trq[automata] += torque`` (M,) or (M, 1) in 2D, (M, 3) in 3D [N m]. The
+        next force pass overwrites them."""
+        s = self.state
+        s.f[automata] += force
+        if torque is not None:
+            s.trq[automata] += torque.reshape((len(automata),) + s.trq.shape[1:])
 
     def _wall_arrays(self, t: float):
         pts = np.array([w.point + t * w.velocity for w in self._walls])
@@ -389,8 +428,15 @@ class MCASolver:
             a = cache[name] = np.empty(shape)
         return a
 
+    def compute_forces(self) -> int:
+        """The force pass at the current positions: pair states, stresses, the forces
+        ``state.f`` (N, dim) [N; N/m in 2D] and torques ``state.trq`` [N m], wall and ball
+        forces, then this pass's pair breaks. Returns the number of pair sides that switched
+        (marked) in this pass (summed over the ranks of a distributed region)."""
+        return self._forces()
+
     def _forces(self) -> int:
-        """Evaluate pair state, stresses and forces at the current positions; apply breaks."""
+        """:meth:`compute_forces` (the step calls this name; a test hooks it)."""
         s, m, k = self.state, self.model, self.k
         cap, area, n_c = m.capacity, m.packing.contact_area, m.packing.n_c
         self._sync("positions")
@@ -707,7 +753,8 @@ class MCASolver:
     def save(self, path: str | Path) -> Path:
         """Checkpoint the state (bit-exact) with the run settings needed to restart."""
         meta = {"dt": self.dt, "e0": self.e0, "capacity": self.model.capacity,
-                "next_search": self._next_search, "dim": self.model.dim, "n": self.model.n}
+                "next_search": self._next_search, "dim": self.model.dim, "n": self.model.n,
+                "has_contacts": self._has_contacts}
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         return save_state(self.state, path, meta)
 
@@ -722,4 +769,7 @@ class MCASolver:
         self.dt = float(meta["dt"])
         self.e0 = float(meta["e0"])
         self._next_search = int(meta["next_search"])
-        self._has_contacts = bool(np.any(state.st == P.CONTACT))
+        # a checkpoint without the flag (older files): derived from the pair states
+        flag = meta.get("has_contacts")
+        self._has_contacts = (bool(np.any(state.st == P.CONTACT)) if flag is None
+                              else bool(flag))

@@ -24,6 +24,7 @@ import math
 import pytest
 
 from mca_fem.bench import scaling, stability
+from mca_fem.bench.output import write_csv
 from mca_fem.cli import build_parser
 
 TINY = stability.Plan(ratios=(0.25, 0.5, 1.2), ks=(1,), layers=(), layer_ks=(),
@@ -65,7 +66,7 @@ def test_error_shrinks_with_the_step(stab):
 
 def test_stability_figure_and_csv(stab, tmp_path):
     png = stability.plot(stab, tmp_path / "map.png")
-    csv = stability.O.write_csv(stab["runs"], tmp_path / "map.csv")
+    csv = write_csv(stab["runs"], tmp_path / "map.csv")
     assert png.stat().st_size > 1000
     assert csv.read_text().count("\n") == len(stab["runs"]) + 1
 
