@@ -326,11 +326,7 @@ def apply_weights(weights: LayerWeights, fe_solver, mca_solver) -> None:
         fe_solver.reassemble()
     finally:
         fe_solver.allow_unsafe = unsafe
-    m = mca_solver.model
-    m.wi = weights.wi.copy()
-    m.wm = weights.wm.copy()
-    mca_solver.state.wp[:] = weights.wp
-    mca_solver.refresh_weights()
+    mca_solver.set_weights(weights.wi, weights.wm, weights.wp)
     mca_solver.compute_forces()  # the engine's force pass at the current positions (new weights)
 
 

@@ -582,6 +582,12 @@ class ParallelMCASolver(MCASolver):
         self._remap_bcs()
         return group
 
+    def set_weights(self, wi, wm, wp) -> None:
+        """Not for a distributed region: put the weights into the whole model and the state
+        before distributing (``ParallelMCASolver(model, state=...)``)."""
+        raise NotImplementedError("ParallelMCASolver.set_weights: build the whole model with "
+                                  "its weights and pass the state with wp instead")
+
     def damage(self) -> np.ndarray:
         """Fraction of each automaton's initial bonds no longer linked (N,), global order."""
         s, n, cap = self.state, self.n_own, self._cap

@@ -7,7 +7,7 @@ Python only orchestrates here: every loop over automata or pairs is a Numba kern
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -166,6 +166,9 @@ def checked_time_step(model: MCAModel, dt: float | None, safety: float, allow_un
 class MCASolver:
     """Explicit dynamics of one MCA region.
 
+    The model is not changed by a run: what changes lives in ``state`` or the solver (slots
+    grown by the contact search and coupling weights give the solver a new ``model``, a copy).
+
     Args:
         model: the automata (see :func:`mca_fem.mca.model.build_model`).
         dt: time step [s]; default ``safety * dt_crit``.
@@ -233,8 +236,19 @@ class MCASolver:
         return self._has_contacts
 
     def refresh_weights(self) -> None:
-        """Recompute the inverse masses after the coupling changed ``model.wi``."""
+        """Recompute the inverse masses from ``model.wi`` / ``model.wm``."""
         self._inv_m, self._inv_j = self.model.inverse_masses()
+
+    def set_weights(self, wi: np.ndarray, wm: np.ndarray | None, wp: np.ndarray) -> None:
+        """Put coupling weights into the region: energy weights ``wi`` (N,) and mass weights
+        ``wm`` (N,) (None: ``wi``) on the automata, pair-side weights ``wp`` (N·cap,) into
+        ``state.wp``; the inverse masses are refreshed (the forces are not re-evaluated: call
+        :meth:`compute_forces`). ``model`` becomes a copy carrying the weights; the model the
+        solver was built with is not changed."""
+        self.model = replace(self.model, wi=np.array(wi, dtype=float),
+                             wm=None if wm is None else np.array(wm, dtype=float))
+        self.state.wp[:] = wp
+        self.refresh_weights()
 
     @property
     def dt_crit(self) -> float:
@@ -603,7 +617,7 @@ class MCASolver:
             arr[used] = old[perm[used]]
             setattr(s, name, arr)
         s.nbr, s.mir = nbr, mir
-        self.model.capacity = new_cap
+        self.model = replace(self.model, capacity=new_cap)  # the caller's model is not changed
 
     # ------------------------------------------------------------------ energy and checks
 
@@ -765,7 +779,8 @@ class MCASolver:
             raise ValueError(f"checkpoint {path} is for n={meta.get('n')}, dim={meta.get('dim')}, "
                              f"not this model (n={self.model.n}, dim={self.model.dim})")
         self.state = state
-        self.model.capacity = int(meta["capacity"])
+        if int(meta["capacity"]) != self.model.capacity:
+            self.model = replace(self.model, capacity=int(meta["capacity"]))
         self.dt = float(meta["dt"])
         self.e0 = float(meta["e0"])
         self._next_search = int(meta["next_search"])
