@@ -90,7 +90,7 @@ import scipy.sparse.linalg as spla
 
 from mca_fem.mca import params as P
 
-from .layer import barycentric, locate_cells
+from .cells import barycentric, locate_cells
 
 __all__ = ["ConsistencyReport", "ConsistencySystem", "linked_pairs", "affine_columns",
            "consistency_system", "consistent_weights"]

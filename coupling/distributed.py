@@ -29,7 +29,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from mpi4py import MPI
 
-from .layer import LayerMap, build_layer_map, locate_cells
+from .cells import locate_cells
+from .layer import LayerMap, build_layer_map
 
 
 def cell_owners(mesh, points: np.ndarray) -> np.ndarray:

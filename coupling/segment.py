@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .layer import barycentric, locate_cells
+from .cells import barycentric, locate_cells
 
 __all__ = ["segment_mean"]
 

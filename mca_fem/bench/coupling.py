@@ -82,7 +82,7 @@ def measure_graded(quick: bool, steps: int, reps: int = 3) -> dict:
 
     import numba
 
-    from mca_fem.coupling.graded import launch_pulse, pulse_scene
+    from mca_fem.bench.graded import launch_pulse, pulse_scene
     from mca_fem.fem import ElasticModel, ExplicitSolver
     from mca_fem.mca.solver import MCASolver
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mca_fem.coupling.graded import pulse_run
+from mca_fem.bench.graded import pulse_run
 
 
 def _rel(a: np.ndarray, b: np.ndarray) -> float:

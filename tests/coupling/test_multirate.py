@@ -2,7 +2,7 @@
 
 Set-up: the conforming strip of the common-step energy test (8 rows, overlaps of 4 columns,
 6 pure-MCA columns, plane strain, steel) with the same smooth velocity pulse started at the
-left FE part, overlapping the layer (:func:`multirate.pulse_strip`).
+left FE part, overlapping the layer (:func:`mca_fem.bench.multirate_runs.pulse_strip`).
 
 References and tolerances (figures: docs/coupling.md, "Multi-rate stepping"):
 - k = 1 is the common-step solver (the same operations in another order): state to 1e-8 of
@@ -25,6 +25,7 @@ References and tolerances (figures: docs/coupling.md, "Multi-rate stepping"):
 import numpy as np
 import pytest
 
+from mca_fem.bench import multirate_runs
 from mca_fem.coupling import multirate
 from mca_fem.coupling.scenes import StripLayout
 
@@ -47,7 +48,7 @@ def _common_pulse():
 
 def test_k1_reproduces_common_step():
     cs = _common_pulse()
-    mr = multirate.pulse_strip(LAYOUT, 1, dt=cs.dt)
+    mr = multirate_runs.pulse_strip(LAYOUT, 1, dt=cs.dt)
     assert mr.dt == cs.dt and mr.dt_fine == cs.dt
     cs.step(200)
     mr.step(200)
@@ -64,7 +65,7 @@ def test_k1_reproduces_common_step():
 @pytest.mark.parametrize("k", [2, 4])
 def test_multirate_energy_bounded(k):
     dt = _common_dt()
-    r = multirate.energy_run(LAYOUT, k, 500, dt=dt)
+    r = multirate_runs.energy_run(LAYOUT, k, 500, dt=dt)
     print(f"k = {k}: {r.steps} FE steps ({r.steps * k} MCA), energy book {r.drift:.2e} of E0 "
           f"(end {r.final:+.2e}), momentum {r.momentum:.1e}, drift residual {r.mismatch:.1e}, "
           f"MCA share {r.mca_share:.2f}, {r.seconds:.1f} s")
@@ -77,7 +78,7 @@ def test_multirate_energy_bounded(k):
 
 def test_classic_end_returns_gain_energy():
     """Returning the layer's impulses at the end of the FE step delays them: energy grows."""
-    r = multirate.energy_run(LAYOUT, 2, 30, dt=_common_dt(), returns="end", check=10)
+    r = multirate_runs.energy_run(LAYOUT, 2, 30, dt=_common_dt(), returns="end", check=10)
     print(f"k = 2, end returns: energy {r.final:+.2e} of E0 after {r.steps} FE steps")
     assert r.final > 1e-2
 
@@ -85,14 +86,14 @@ def test_classic_end_returns_gain_energy():
 def test_fine_step_must_be_stable():
     """Δ = 0.9 Δt_crit,FE exceeds the automata's limit here: k = 1 is refused, k = 2 chosen."""
     with pytest.raises(ValueError, match="must not exceed the MCA"):
-        multirate.pulse_strip(LAYOUT, 1)
-    mr = multirate.pulse_strip(LAYOUT, None)
+        multirate_runs.pulse_strip(LAYOUT, 1)
+    mr = multirate_runs.pulse_strip(LAYOUT, None)
     assert mr.k == multirate.substeps(mr.dt, 0.9 * mr.mca.dt_crit) == 2
 
 
 def test_pwave_k2_transmits_like_k1():
-    r1 = multirate.measure_pwave_multirate(40, 1)
-    r2 = multirate.measure_pwave_multirate(40, 2)
+    r1 = multirate_runs.measure_pwave_multirate(40, 1)
+    r2 = multirate_runs.measure_pwave_multirate(40, 2)
     print(f"λ/d = 40: k = 1 T {r1.transmitted:.5f} R {r1.reflected:.2e}; "
           f"k = 2 T {r2.transmitted:.5f} R {r2.reflected:.2e} (R+T+A−1 {r2.total - 1:+.1e})")
     assert abs(r2.total - 1.0) <= 1e-3
@@ -118,11 +119,11 @@ def test_multirate_sweep():
     dt = _common_dt()
     rows = []
     for k in range(1, 9):
-        rows.append(multirate.energy_run(LAYOUT, k, 4000, dt=dt))
+        rows.append(multirate_runs.energy_run(LAYOUT, k, 4000, dt=dt))
     for k in range(2, 9):
-        rows.append(multirate.energy_run(LAYOUT, k, 2000))
+        rows.append(multirate_runs.energy_run(LAYOUT, k, 2000))
     for k in range(2, 9):
-        rows.append(multirate.energy_run(LAYOUT, k, 200, dt=dt, returns="end", check=10))
+        rows.append(multirate_runs.energy_run(LAYOUT, k, 200, dt=dt, returns="end", check=10))
     for r in rows:
         print(f"{r.returns:7s} k = {r.k}  Δ = {r.dt:.4g} s  δ = {r.dt_fine:.4g} s: {r.status} "
               f"after {r.steps} steps, energy {r.drift:.2e} (end {r.final:+.2e}), momentum "
@@ -134,7 +135,7 @@ def test_multirate_sweep():
             assert r.final > 1e-2 or r.status == "unstable", r
     assert rows[0].drift <= 1e-5  # k = 1: the common step's exact book
     for lam in (10, 40):
-        ts = {k: multirate.measure_pwave_multirate(lam, k) for k in (1, 2, 4)}
+        ts = {k: multirate_runs.measure_pwave_multirate(lam, k) for k in (1, 2, 4)}
         for k, r in ts.items():
             print(f"λ/d = {lam}, k = {k}: R {r.reflected:+.2e} R_s {r.scattered:.2e} "
                   f"T {r.transmitted:.5f} A {r.absorbed:.2e} R+T+A−1 {r.total - 1:+.1e}",

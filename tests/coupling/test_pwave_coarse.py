@@ -21,7 +21,7 @@ The measured figures are in docs/_draft_waves_h2d.md (to be merged into docs/cou
 import numpy as np
 import pytest
 
-from mca_fem.coupling import waves
+from mca_fem.bench import waves
 from mca_fem.coupling.layer import locate_cells
 from mca_fem.coupling.scenes import fe_piece, strip_fe_mesh, strip_mca_model
 from mca_fem.materials import STEEL

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from mca_fem.coupling import waves
+from mca_fem.bench import waves
 
 
 def _show(r):

@@ -37,7 +37,7 @@ Weights: the coupled solver's default (:data:`mca_fem.coupling.layer.DEFAULT_PAI
 ``pair_rule`` (:func:`couple_with_rule`); ``Transmission.weights_applied`` says whether the
 consistent rule's correction was kept.
 
-Run ``python -m mca_fem.coupling.waves`` for the λ/d sweep (CSV + PNG into docs/figures;
+Run ``python -m mca_fem.bench.waves`` for the λ/d sweep (CSV + PNG into docs/figures;
 ``--fe-size 2`` for h_FE = 2d).
 Lengths in metres, energies per unit thickness [J/m].
 """
@@ -54,7 +54,7 @@ import numpy as np
 
 from mca_fem.materials import STEEL, Material
 
-from .scenes import StripLayout, strip_fe_full_mesh, strip_fe_mesh, strip_mca_model
+from mca_fem.coupling.scenes import StripLayout, strip_fe_full_mesh, strip_fe_mesh, strip_mca_model
 
 C_SLOW = 0.85  # packet tail speed / c_strip used for the measurement time
 SWEEP = (2, 3, 4, 6, 8, 10, 15, 20, 30, 40)
@@ -221,8 +221,8 @@ def couple_with_rule(fe, mca, layout: StripLayout, pair_rule: str | None = None,
     ``CoupledSolver.create`` always uses the default rule; another rule is put in afterwards:
     its weights are computed, balanced, applied, and the constraint kept, which is valid as the
     rules share α and the mass weights (checked; so the constraint's masses are unchanged)."""
-    from .layer import apply_weights, balance_inline_pairs, compute_weights
-    from .stepper import CoupledSolver
+    from mca_fem.coupling.layer import apply_weights, balance_inline_pairs, compute_weights
+    from mca_fem.coupling.stepper import CoupledSolver
 
     zone = layout.zone()
     cs = CoupledSolver.create(fe, mca, zone, inline_axis=inline_axis, record=False)
