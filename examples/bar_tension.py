@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mca_fem.run import run
+from mca_fem import run
 from mca_fem.scene import bar_in_tension
 
 #: the CI figure: stiffness over E' A / L_free; measured 0.983 (the held ends also stop the

@@ -322,7 +322,7 @@ def main() -> None:
 
     import numba
 
-    from mca_fem.run import run
+    from mca_fem import run
 
     numba.set_num_threads(1)  # small scenes: one thread is fastest on a shared machine
     out = prepare_out(args.out)

@@ -39,7 +39,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from mca_fem.run import run
+from mca_fem import run
 from mca_fem.scene import plate_impact
 
 #: the issue's band on residual velocity, damaged area and broken pairs (relative)

@@ -195,7 +195,7 @@ def run_beam(rows: int, gamma: float, out: Path) -> dict:
     from mca_fem.crack import BreakTimes, crack_summary
     from mca_fem.fem.geometry import load
     from mca_fem.io.plots import plot_damage
-    from mca_fem.run import build_mca
+    from mca_fem.runner.automata_setup import build_mca
 
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

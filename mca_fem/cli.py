@@ -14,7 +14,7 @@ import sys
 # the function takes the parsed namespace and returns an exit code.
 _COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("mca_fem.demo", "The default impact/fracture scene with pictures."),
-    "run": ("mca_fem.run", "Run a scene from a TOML case file (docs/scenes.md)."),
+    "run": ("mca_fem.runner.command", "Run a scene from a TOML case file (docs/scenes.md)."),
     "restart": ("mca_fem.restart", "Continue a run stopped early (Ctrl-C) from its folder."),
 }
 _BENCHES: dict[str, tuple[str, str]] = {

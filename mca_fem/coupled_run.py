@@ -28,18 +28,15 @@ next to an overlap automaton (a crack reaching the layer) draws one warning and 
 
 from __future__ import annotations
 
-import json
 import math
-import time
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-from mca_fem.io.progress import RunProgress
-from mca_fem.run import _LoadLog, broken_pairs
 
-__all__ = ["CoupledScene", "build_coupled", "run_coupled", "coupled_book", "LayerCrackWarning"]
+__all__ = ["CoupledScene", "build_coupled", "subcycling", "coupled_book", "layer_cracks",
+           "finite_state", "coupler_file", "save_coupled_checkpoint", "LayerCrackWarning"]
 
 #: FE size / automaton diameter in the layer: warn above, refuse outside [MIN, MAX]
 H_OVER_D_WARN, H_OVER_D_MAX, H_OVER_D_MIN = 4.0, 8.0, 0.5
@@ -125,10 +122,10 @@ def _check_sizes(scene, zone, layer_h: float, unsafe: bool = False) -> None:
 
 
 def _fe_bcs(scene, geo_fe):
-    from mca_fem.run import _fem_records
+    from mca_fem.runner.fem_setup import fem_records
 
     present = {n for n, (d, _) in geo_fe.groups.items() if d == geo_fe.dim - 1}
-    return [r for r in _fem_records(scene) if r.group in present]
+    return [r for r in fem_records(scene) if r.group in present]
 
 
 def build_coupled(scene, geo, checkpoint_dir: Path, geo_whole=None, *,
@@ -142,7 +139,7 @@ def build_coupled(scene, geo, checkpoint_dir: Path, geo_whole=None, *,
     from mca_fem.coupling.zones import GroupZone
     from mca_fem.fem import ElasticModel, ExplicitSolver
     from mca_fem.fem.geometry import restrict
-    from mca_fem.run import body_model
+    from mca_fem.runner.automata_setup import body_model
 
     c = scene.mca
     geo_w = geo if geo_whole is None else geo_whole
@@ -177,18 +174,18 @@ def build_coupled(scene, geo, checkpoint_dir: Path, geo_whole=None, *,
 def _conditions(mca, scene, geo_w, geo_fe_w, overlap, n_body):
     """Supports, loads and impactors on the automata (those tied to the FE take none)."""
     from mca_fem.coupling.layer import locate_cells
-    from mca_fem.run import _apply_impactors, _apply_loads, _apply_supports
+    from mca_fem.runner.automata_setup import apply_impactors, apply_loads, apply_supports
 
     band = scene.mca.band
     taken = overlap.copy()  # tied to the FE: no condition of their own
-    groups = _apply_supports(mca, scene, geo_w, band, taken, n_body, optional=True)
+    groups = apply_supports(mca, scene, geo_w, band, taken, n_body, optional=True)
 
     def outside_fe(pts):
         return locate_cells(geo_fe_w.mesh, pts) < 0
 
-    load_groups, totals = _apply_loads(mca, scene, geo_w, band, taken, n_body, outside_fe)
+    load_groups, totals = apply_loads(mca, scene, geo_w, band, taken, n_body, outside_fe)
     groups.update(load_groups)
-    _apply_impactors(mca, scene)
+    apply_impactors(mca, scene)
     return groups, totals
 
 
@@ -325,7 +322,7 @@ def coupled_book(cs: CoupledScene, initial: float | None) -> dict[str, float]:
     return book
 
 
-def _layer_cracks(cs: CoupledScene) -> int:
+def layer_cracks(cs: CoupledScene) -> int:
     """Broken initial bonds with an end on an overlap automaton."""
     from mca_fem.mca import params as P
 
@@ -346,21 +343,17 @@ def _layer_cracks(cs: CoupledScene) -> int:
     return int(np.count_nonzero(~np.isin(keys, key_linked)))
 
 
-# --------------------------------------------------------------------------- the run
+# --------------------------------------------------------------------------- checks, checkpoint
 
 
-class _Unstable(Exception):
-    pass
-
-
-def _finite(cs: CoupledScene) -> bool:
+def finite_state(cs: CoupledScene) -> bool:
     """Finite positions, velocities and FE displacements on every rank (collective)."""
-    from mca_fem.run import _any_rank
+    from mca_fem.runner.records import any_rank
 
     s = cs.mca.state
     ok = bool(np.isfinite(s.x).all() and np.isfinite(s.v).all()
               and np.isfinite(cs.fe.state.u.x.array).all())
-    return not _any_rank(not ok)
+    return not any_rank(not ok)
 
 
 COUPLER_FILE = "coupler.npz"
@@ -374,7 +367,7 @@ def coupler_file(comm) -> str:
     return COUPLER_FILE if comm.size == 1 else rank_part(COUPLER_FILE, comm.rank, comm.size).name
 
 
-def _fine_group_facts(cp) -> dict | None:
+def fine_group_facts(cp) -> dict | None:
     """The element groups of the multi-rate step for ``summary.json`` (None: one FE step)."""
     g = cp.groups
     if g is None:
@@ -384,7 +377,7 @@ def _fine_group_facts(cp) -> dict | None:
             "fine_step_limit_s": cp.fine_crit}
 
 
-def _save_checkpoint(cs: CoupledScene, out: Path, stem: str) -> str:
+def save_coupled_checkpoint(cs: CoupledScene, out: Path, stem: str) -> str:
     """The folder ``out/stem``: ``automata.npz`` (the automata, carried constraint force
     included in their forces), ``fe/`` (the FE state) and ``coupler.npz``: the FE acceleration
     with the carried constraint force of the next opening kick (the FE checkpoint recomputes
@@ -404,241 +397,3 @@ def _save_checkpoint(cs: CoupledScene, out: Path, stem: str) -> str:
         np.savez(fh, a=cs.fe.state.a.x.array, step_count=cp.step_count,
                  mismatch_drift=cp.mismatch_drift, external_work=cp.external_work)
     return str(folder)
-
-
-def _fe_picture_arrays(cs: CoupledScene):
-    """FE node coordinates (n, 2), triangles (C, 3), von Mises (C,) [Pa] (2D, P1)."""
-    from mca_fem.io.plots import cell_von_mises_2d
-
-    model = cs.fe.model
-    V = model.V
-    cs.fe.state.u.x.scatter_forward()  # the ghost nodes' displacements (MPI)
-    x = V.tabulate_dof_coordinates()[:, :2]
-    tri = V.dofmap.list
-    u = cs.fe.state.u.x.array.reshape(-1, 2)
-    mat = model.material
-    vm = cell_von_mises_2d(x, tri, u, mat.E, mat.nu)
-    comm = model.mesh.comm
-    if comm.size == 1:
-        return x, tri, vm
-    parts = comm.gather((x, tri, vm), root=0)  # rank 0 draws the picture
-    if comm.rank != 0:
-        return None
-    offsets = np.cumsum([0] + [p[0].shape[0] for p in parts[:-1]])
-    return (np.concatenate([p[0] for p in parts]),
-            np.concatenate([p[1] + o for p, o in zip(parts, offsets)]),
-            np.concatenate([p[2] for p in parts]))
-
-
-def _simulate(cs: CoupledScene, scene, out: Path, log, series, fields, loads, fe_loads,
-              initial: float, control):
-    """Step to the end time (FE steps of k automaton steps); returns status facts. Ctrl-C,
-    ``control.stop_after_steps`` and instability end it cleanly with a checkpoint.
-    ``initial``: the energy book's initial value [J; J/m in 2D] (of the state at t = 0)."""
-    from mca_fem.run import _Stop
-
-    cp = cs.coupler
-    n_steps = max(1, int(math.ceil(scene.end_time / cp.dt - 0.5)))
-    every = max(1, scene.output.energy_every // cp.k)
-    frame_every = max(1, n_steps // scene.output.frames)
-    book = coupled_book(cs, initial)
-    resume = control.resume
-    previous = resume.summary if resume is not None else {}
-    facts = {"status": "completed", "message": "", "checkpoint": None,
-             "layer_cracks": previous.get("layer_broken_pairs", 0),
-             "max_residual_over_input": previous.get("max_residual_over_input", 0.0),
-             "clean": True}
-    step = step0 = cp.step_count  # 0, or the restored count of a continued run
-    stopper = control.stopper(step0, cs.fe.model.mesh.comm)
-
-    def record():
-        nonlocal book
-        book = coupled_book(cs, initial)
-        log.append(step, cs.mca.state.t, book)
-        loads.record()
-        fe_loads.record()
-        scale = abs(initial) + abs(book["boundary"]) + abs(book["external"])
-        rel = book["residual"] / scale if scale > 0 else 0.0
-        facts["max_residual_over_input"] = max(facts["max_residual_over_input"], abs(rel))
-        return rel, scale
-
-    if resume is None:
-        record()
-        series.write(cs.mca.snapshot())
-        fields.write(cs.fe.state.t)
-    wall0 = time.perf_counter()
-    with RunProgress(scene.end_time, scene.output.progress, f"{scene.name} (coupled)") as bar, \
-            stopper:
-        try:
-            while step < n_steps:
-                k = min(every, n_steps - step)
-                cp.step(k)
-                step += k
-                if not _finite(cs):
-                    raise _Unstable("non-finite positions or velocities")
-                rel, scale = record()
-                if scale > 0 and book["residual"] > 0.5 * scale:
-                    raise _Unstable(f"energy grew by {book['residual']:.3e} (balance scale "
-                                    f"{scale:.3e})")
-                cracks = _layer_cracks(cs)
-                if cracks and not facts["layer_cracks"]:
-                    warnings.warn(f"a crack reached the handshake layer {cs.zone.layer!r} at "
-                                  f"t = {cs.mca.state.t:.4g} s ({cracks} broken pairs at "
-                                  f"automata tied to the FE); the layer stays coupled",
-                                  LayerCrackWarning, stacklevel=2)
-                facts["layer_cracks"] = cracks
-                if step % frame_every < k or step >= n_steps:
-                    series.write(cs.mca.snapshot())
-                    fields.write(cs.fe.state.t)
-                    log.write()
-                rate = (step - step0) * cp.k / max(time.perf_counter() - wall0, 1e-9)
-                bar.update(cs.mca.state.t, rate, rel, broken_pairs(cs.mca))
-                stopper.check(step, cs.mca.state.t, step >= n_steps)
-        except _Stop as stop:
-            facts.update(status="interrupted", message=str(stop),
-                         checkpoint=_save_checkpoint(cs, out, "checkpoint"))
-        except KeyboardInterrupt:
-            facts.update(status="interrupted",
-                         message=f"stopped by Ctrl-C at t = {cs.mca.state.t:.6g} s",
-                         checkpoint=_save_checkpoint(cs, out, "checkpoint"), clean=False)
-        except _Unstable as err:
-            facts.update(status="unstable",
-                         message=f"coupled run unstable at FE step {step} (t = "
-                                 f"{cs.mca.state.t:.6g} s): {err}",
-                         checkpoint=_save_checkpoint(cs, out, f"unstable-step{step}"))
-    facts["wall_s"] = time.perf_counter() - wall0
-    facts["fe_steps"], facts["steps_done"] = step, step - step0
-    facts["book"] = book
-    log.write()
-    return facts
-
-
-class _MergedLoads:
-    """loads.csv of a coupled run: the automata's columns, then the FE region's (names of
-    the FE side suffixed ``@fe`` where a boundary acts on both)."""
-
-    def __init__(self, mca_log, fe_log):
-        self.a, self.b = mca_log, fe_log
-        taken = set(mca_log.columns)
-        self.columns = mca_log.columns + [c if c not in taken else c.replace("_", "@fe_", 1)
-                                          for c in fe_log.columns[1:]]
-
-    @property
-    def rows(self) -> list[list[float]]:
-        return [ra + rb[1:] for ra, rb in zip(self.a.rows, self.b.rows)]
-
-    arrays, write = _LoadLog.arrays, _LoadLog.write
-
-
-def run_coupled(scene, geo, out: Path, t0: float, control=None):
-    """Run ``scene`` coupled into ``out`` (already checked); returns a
-    :class:`mca_fem.run.Result` whose ``solver`` is the :class:`CoupledScene`. ``control``:
-    clean stops and the continuation of a stopped run (``mca_fem.run._RunControl``)."""
-    from mca_fem.fem.output import FieldWriter
-    from mca_fem.io.atomic import atomic_write_text
-    from mca_fem.io.automata import AutomataSeries
-    from mca_fem.io.energy import EnergyLog
-    from mca_fem.io.plots import plot_coupled, plot_energy
-    from mca_fem.io.ranks import is_root
-    from mca_fem.run import (PROGRAM, SUMMARY, Result, _any_rank, _FemLoads,
-                             _plot_load_displacement, _ranks_entry, _restart_fields,
-                             _RunControl, damaged_area, projectile_summary, relative_residual)
-
-    control = control or _RunControl()
-    resume = control.resume
-    root = is_root()
-    geo_whole = None
-    if geo.comm.size > 1:  # the automata are set up from the whole mesh on every rank
-        from mpi4py import MPI
-
-        from mca_fem.fem.geometry import load
-
-        geo_whole = load(scene.geometry, MPI.COMM_SELF)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        cs = build_coupled(scene, geo, out, geo_whole)
-        setup_s = time.perf_counter() - t0
-        initial = coupled_book(cs, None)["initial"]  # of the state at t = 0
-        dim = geo.dim
-        unit_e, unit_f = ("J/m", "N/m") if dim == 2 else ("J", "N")
-        log = EnergyLog(out / "energy.csv", root)
-        series = AutomataSeries(out, "automata", root)
-        loads = _LoadLog(cs.mca, scene, cs.groups, cs.totals, cs.projectiles)
-        fe_loads = _FemLoads(cs.fe, scene, present=set(cs.geo_fe.groups))
-        if resume is not None:  # the state, records and frames of the stopped run
-            resume.coupled(cs, log, series, loads, fe_loads)
-        stem = "fields" if resume is None else resume.fields_stem
-        with FieldWriter(cs.fe, out / stem) as fields:
-            facts = _simulate(cs, scene, out, log, series, fields, loads, fe_loads, initial,
-                              control)
-    messages = [str(w.message) for w in caught]
-    if resume is not None:  # the stopped run's warnings first, each once
-        old = list(resume.summary.get("warnings", []))
-        messages = old + [m for m in messages if m not in old]
-    for w in caught if root else ():  # shown to the user once, after the progress bar
-        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    merged = _MergedLoads(loads, fe_loads)
-    merged.write(out / "loads.csv")
-    cp, book = cs.coupler, facts["book"]
-    nb = broken_pairs(cs.mca)
-    has_contacts = _any_rank(cs.mca._has_contacts)  # noqa: SLF001
-    mismatch = cp.displacement_mismatch()
-    picture = _fe_picture_arrays(cs) if dim == 2 else None
-    mca = cs.mca.snapshot()  # the whole region, serial-shaped (gathered when distributed)
-    frag = mca.fragments()
-    sizes = [int(v) for v in np.bincount(frag)]
-    ld = None
-    if root and dim == 2:
-        x, tri, vm = picture
-        plot_coupled(x, tri, vm, mca.state.x, mca.damage(), mca.model.rad, out / "damage.png",
-                     title=f"{scene.name} (coupled): t = {mca.state.t * 1e6:.2f} µs",
-                     subtitle=f"{mca.model.n} automata, {cs.fe.model.V.dofmap.index_map.size_global}"
-                              f" FE nodes, {nb} broken pairs, {len(sizes)} fragment(s), "
-                              f"status {facts['status']}")
-    arrays = merged.arrays()
-    moving = [s.boundary for s in scene.supports if s.kind == "velocity"
-              and f"{s.boundary}_disp_x" in arrays] + [i.name for i in scene.impactors]
-    if root:
-        plot_energy(log.as_arrays(), out / "energy.png", energy_unit=unit_e,
-                    title=f"{scene.name} (coupled): energy balance")
-        ld = _plot_load_displacement(arrays, moving, dim, out / "load_displacement.png",
-                                     unit_f)
-    summary = {
-        "program": PROGRAM, "scene": scene.name, "mode": "coupled", "status": facts["status"],
-        "message": facts["message"], "checkpoint": facts["checkpoint"], "dim": dim,
-        "automata": mca.model.n, "zone_automata": int(cs.n_body),
-        "overlap_automata": int(cp.coupled.weights.overlap.sum()),
-        "fe_nodes": int(cs.fe.model.V.dofmap.index_map.size_global),
-        "dofs": int(cs.fe.model.V.dofmap.index_map.size_global * dim),
-        "initial_bonds": int(mca.model.bonds.shape[0]), "radius_m": scene.mca.radius,
-        "packing": scene.mca.packing, "layer_width_m": [cs.zone.width_min, cs.zone.width_max],
-        "layer_fe_size_m": cs.layer_h, "layer_h_over_d": cs.layer_h / (2 * scene.mca.radius),
-        "subcycles": cp.k, "dt_fe_s": cp.dt, "dt_mca_s": cp.dt_fine,
-        "dt_crit_fe_s": cs.fe.dt_crit, "dt_crit_mca_s": mca.dt_crit,
-        "fine_group": _fine_group_facts(cp),
-        "end_time_s": mca.state.t, "requested_end_time_s": scene.end_time,
-        "fe_steps": facts["fe_steps"], "steps": facts["fe_steps"] * cp.k,
-        "wall_s": facts["wall_s"], "setup_s": setup_s,
-        "steps_per_s": facts["steps_done"] * cp.k / max(facts["wall_s"], 1e-9),
-        f"energies_{unit_e.replace('/', '_per_')}": book,
-        "residual_over_input": relative_residual(book),
-        "max_residual_over_input": facts["max_residual_over_input"],
-        "velocity_mismatch_max": cp.mismatch_drift,
-        "displacement_mismatch_m": mismatch,
-        "broken_pairs": nb, "layer_broken_pairs": facts["layer_cracks"],
-        "fragments": int(np.unique(frag[: cs.n_body]).size),  # of the body (not projectiles)
-        "fragment_sizes": sorted(sizes)[::-1][:20],
-        "damaged_area": damaged_area(mca, cs.n_body),
-        "crack_surface": nb * mca.model.packing.contact_area,
-        "crack": scene.crack_summary(mca, cs.n_body),
-        "projectiles": projectile_summary(cs.projectiles, mca),
-        "warnings": messages, "load_displacement_png": _any_rank(ld is not None),
-        "fields": ([] if resume is None else resume.fields) + [p.name for p in fields.paths],
-        "vtu_frames": len(series.entries),
-        "ranks": _ranks_entry(),
-        **_restart_fields(facts, control, has_contacts=has_contacts),
-    }
-    if root:
-        atomic_write_text(out / SUMMARY, json.dumps(summary, indent=2) + "\n")
-    return Result(facts["status"], summary, out, cs, arrays, cs.groups)
-

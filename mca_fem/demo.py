@@ -33,10 +33,11 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from mca_fem.io.progress import RunProgress
 from mca_fem.materials import Material
+from mca_fem.runner.records import broken_pairs, relative_residual
+from mca_fem.runner.steppers import MCAStepper
 
-__all__ = ["DemoParams", "glass", "notched_plate", "broken_pairs", "check_output_folder",
+__all__ = ["DemoParams", "glass", "notched_plate", "check_output_folder",
            "run_demo", "add_arguments", "main"]
 
 SUMMARY = "summary.json"
@@ -146,24 +147,6 @@ def notched_plate(p: DemoParams, checkpoint_dir: str | Path | None = None):
     return solver, {"grips": top | bottom, "setup_s": time.perf_counter() - t0}
 
 
-def broken_pairs(solver) -> int:
-    """Number of initial bonds that are no longer linked."""
-    from mca_fem.mca import params as P
-
-    linked_sides = int((solver.state.st == P.LINKED).sum())
-    return int(solver.model.bonds.shape[0] - linked_sides // 2)
-
-
-# --------------------------------------------------------------------------- output folder
-
-
-def _is_previous_output(out: Path) -> bool:
-    try:
-        return json.loads((out / SUMMARY).read_text()).get("program") == PROGRAM
-    except (OSError, ValueError, AttributeError):
-        return False
-
-
 def check_output_folder(out: str | Path, overwrite: bool) -> Path:
     """Make sure ``out`` may receive a demo output; remove a previous one when ``overwrite``.
 
@@ -171,25 +154,10 @@ def check_output_folder(out: str | Path, overwrite: bool) -> Path:
     and only when it holds a previous demo output (its ``summary.json``); then only the files
     the demo writes are removed. Raises FileExistsError with the reason otherwise.
     """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise FileExistsError(f"--out {out} exists and is not a folder")
-    if not out.exists() or not any(out.iterdir()):
-        out.mkdir(parents=True, exist_ok=True)
-        return out
-    if not _is_previous_output(out):
-        raise FileExistsError(
-            f"--out {out} is not empty and holds no previous demo output ({SUMMARY} from "
-            f"'{PROGRAM}'); refusing to write there, even with --overwrite. Choose a new or "
-            "empty folder.")
-    if not overwrite:
-        raise FileExistsError(
-            f"--out {out} holds a previous demo output; pass --overwrite to replace it, or "
-            "choose another folder.")
-    for pattern in _OUTPUT_GLOBS:
-        for f in out.glob(pattern):
-            f.unlink()
-    return out
+    from mca_fem.runner.folder import check_output_folder as check_folder
+
+    return check_folder(out, overwrite, programs=(PROGRAM,), outputs=_OUTPUT_GLOBS,
+                        what="previous demo output", owner=PROGRAM)
 
 
 # --------------------------------------------------------------------------- the run
@@ -208,41 +176,20 @@ def _warm_up() -> float:
     return time.perf_counter() - t0
 
 
-def relative_residual(book: dict[str, float]) -> float:
-    """Energy-balance residual over the energy put in (initial + boundary + external) [-]."""
-    scale = abs(book["initial"]) + abs(book["boundary"]) + abs(book["external"])
-    return book["residual"] / scale if scale > 0 else 0.0
+class _NotchedStepper(MCAStepper):
+    """The notched plate's stepper: the shared MCA stepper that also notes the first break
+    (time, step, centre of the damaged automata, pairs)."""
 
+    first_break: dict | None = None
 
-def _simulate(solver, p: DemoParams, log, series, progress: bool) -> dict:
-    """Run to ``p.t_end`` with energy records, VTU frames and progress; returns run facts."""
-    n_steps = int(math.ceil(p.t_end / solver.dt - 0.5))
-    frame_every = max(1, n_steps // p.frames)
-    log.record(solver)
-    series.write(solver)
-    first_break = None
-    wall0 = time.perf_counter()
-
-    def on_check(s) -> None:
-        nonlocal first_break
-        book = log.record(s)
-        nb = broken_pairs(s)
-        if first_break is None and nb > 0:
+    def record(self) -> tuple[float, int]:
+        residual, nb = super().record()
+        s = self.solver
+        if self.first_break is None and nb > 0:
             c = s.state.x[s.damage() > 0].mean(axis=0)
-            first_break = {"time": s.state.t, "step": s.state.step, "x": float(c[0]),
-                           "y": float(c[1]), "pairs": nb}
-        if s.state.step % frame_every < p.energy_every or s.state.step >= n_steps:
-            series.write(s)
-            log.write()
-        bar.update(s.state.t, s.state.step / (time.perf_counter() - wall0),
-                   relative_residual(book), nb)
-
-    with RunProgress(p.t_end, progress, "MCA") as bar:
-        solver.run(p.t_end, check_every=p.energy_every, on_check=on_check)
-    if series.entries[-1][0] != solver.state.t:
-        series.write(solver)
-    log.write()
-    return {"wall_s": time.perf_counter() - wall0, "first_break": first_break}
+            self.first_break = {"time": s.state.t, "step": s.state.step, "x": float(c[0]),
+                                "y": float(c[1]), "pairs": nb}
+        return residual, nb
 
 
 def run_demo(out: str | Path, params: DemoParams | None = None, progress: bool = True,
@@ -258,17 +205,18 @@ def run_demo(out: str | Path, params: DemoParams | None = None, progress: bool =
     import numpy as np
 
     from mca_fem.io.atomic import atomic_write_text
-    from mca_fem.io.automata import AutomataSeries
-    from mca_fem.io.energy import EnergyLog
     from mca_fem.io.plots import plot_damage, plot_energy
+    from mca_fem.runner.control import RunControl
+    from mca_fem.runner.loop import simulate
 
     p = params or DemoParams()
     out = check_output_folder(out, overwrite)
     jit_s = _warm_up()
     solver, info = notched_plate(p, checkpoint_dir=out)
-    log = EnergyLog(out / "energy.csv")
-    series = AutomataSeries(out, "automata")
-    run = _simulate(solver, p, log, series, progress)
+    stepper = _NotchedStepper(solver, out, True, label="MCA", end_time=p.t_end,
+                              record_every=p.energy_every, frames=p.frames)
+    run = simulate(stepper, RunControl(), progress)
+    log, series = stepper.log, stepper.series
     book = solver.energies()
     nb, frags = broken_pairs(solver), solver.fragments()
     n_frag = int(frags.max()) + 1
@@ -291,6 +239,7 @@ def run_demo(out: str | Path, params: DemoParams | None = None, progress: bool =
         "steps": solver.state.step,
         "wall_s": run["wall_s"],
         "steps_per_s": solver.state.step / run["wall_s"],
+        "status": run["status"],
         "jit_s": jit_s,
         "setup_s": info["setup_s"],
         "energies_J_per_m": book,
@@ -298,7 +247,7 @@ def run_demo(out: str | Path, params: DemoParams | None = None, progress: bool =
         "broken_pairs": nb,
         "fragments": n_frag,
         "fragments_over_10_automata": int((np.bincount(frags) >= 10).sum()),
-        "first_break": run["first_break"],
+        "first_break": stepper.first_break,
         "notch_tip_m": list(p.notch_tip),
         "vtu_frames": len(series.entries),
     }
@@ -326,7 +275,7 @@ def _warm_up_coupled() -> float:
     scene; returns the wall time [s] (the JIT time when the caches are cold)."""
     import tempfile
 
-    from mca_fem.run import run
+    from mca_fem.runner.api import run
     from mca_fem.scene import plate_impact
 
     t0 = time.perf_counter()
@@ -343,8 +292,8 @@ def run_impact_demo(out: str | Path, quick: bool = False, progress: bool = True,
     import warnings
 
     from mca_fem.io.atomic import atomic_write_text
-    from mca_fem.run import check_output_folder as check_run_folder
-    from mca_fem.run import run
+    from mca_fem.runner.api import run
+    from mca_fem.runner.folder import check_output_folder as check_run_folder
 
     out = check_run_folder(out, overwrite)  # refuse before compiling anything
     with warnings.catch_warnings():

@@ -1,7 +1,7 @@
 """``mca-fem restart DIR``: continue a run that stopped early, to the result of the run that
 never stopped (bit for bit on the same rank count; serial here).
 
-A run of ``mca-fem run`` (:func:`mca_fem.run.run`) stopped by Ctrl-C or by
+A run of ``mca-fem run`` (:func:`mca_fem.run`) stopped by Ctrl-C or by
 ``stop_after_steps`` stops at an energy record and leaves in its folder what it takes to go on:
 
 * ``scene.toml`` -- the scene as a case file (:func:`mca_fem.case.dump_case`);
@@ -9,7 +9,7 @@ A run of ``mca-fem run`` (:func:`mca_fem.run.run`) stopped by Ctrl-C or by
   why not, and the solver flags a checkpoint does not hold;
 * the checkpoint -- ``checkpoint.npz`` (mode ``mca``: :meth:`MCASolver.save`), ``checkpoint/``
   (mode ``fem``: :func:`mca_fem.fem.output.save_checkpoint`; mode ``coupled``: ``automata.npz``,
-  ``fe/`` and ``coupler.npz``, see :func:`mca_fem.coupled_run._save_checkpoint`).
+  ``fe/`` and ``coupler.npz``, see :func:`mca_fem.coupled_run.save_coupled_checkpoint`).
 
 A restart reads the scene back, builds the solvers with the run's own build functions (the
 same automata, weights, supports, steps and subcycles), puts the checkpoint over them and
@@ -34,6 +34,7 @@ it), a run whose scene has no case file, or one stopped inside a step (a second 
 
 from __future__ import annotations
 
+import argparse
 import json
 import shutil
 import sys
@@ -65,9 +66,9 @@ def _read_csv(path: Path, columns: list[str] | None = None) -> tuple[list[str], 
 
 @dataclass
 class Resume:
-    """The continuation of the stopped run in ``folder``; :mod:`mca_fem.run` and
-    :mod:`mca_fem.coupled_run` call :meth:`mca`, :meth:`fem` or :meth:`coupled` on the freshly
-    built solvers, before they write anything.
+    """The continuation of the stopped run in ``folder``; the steppers of
+    :mod:`mca_fem.runner.steppers` call :meth:`mca`, :meth:`fem` or :meth:`coupled` on the
+    freshly built solvers, before they write anything.
 
     Attributes:
         folder: the run folder.
@@ -98,7 +99,7 @@ class Resume:
 
     def mca(self, solver, log, series, loads) -> None:
         """Restore an :class:`MCASolver` and the energy, load and frame records."""
-        self._restore_automata(solver, self.checkpoint)
+        solver.restore(self.checkpoint)
         self._energy(log, solver.state.step)
         self._series(series)
         _, loads.rows = _read_csv(self.folder / "loads.csv", loads.columns)
@@ -121,7 +122,7 @@ class Resume:
         from mca_fem.coupled_run import coupler_file
         from mca_fem.fem.output import load_checkpoint
 
-        self._restore_automata(cs.mca, self.checkpoint / "automata.npz")
+        cs.mca.restore(self.checkpoint / "automata.npz")
         load_checkpoint(cs.fe, self.checkpoint / "fe")
         path = self.checkpoint / coupler_file(cs.fe.model.mesh.comm)
         if not path.is_file():
@@ -150,14 +151,6 @@ class Resume:
 
     # ------------------------------------------------------------------ pieces
 
-    def _restore_automata(self, solver, path: Path) -> None:
-        solver.restore(path)
-        # set after breaks even when no pair is in contact any more (healing); restore()
-        # derives it from the pair states only
-        flag = self.summary.get("restart", {}).get("has_contacts")
-        if flag is not None:
-            solver._has_contacts = bool(flag)  # noqa: SLF001  (solver flag, not in the state)
-
     def _energy(self, log, step: int) -> None:
         header, rows = _read_csv(self.folder / "energy.csv")
         if not rows or int(rows[-1][0]) != step:
@@ -178,7 +171,7 @@ class Resume:
 
         if self.scene_text is not None and is_root():
             from mca_fem.io.atomic import atomic_write_text
-            from mca_fem.run import SCENE_FILE
+            from mca_fem.runner.folder import SCENE_FILE
 
             atomic_write_text(self.folder / SCENE_FILE, self.scene_text)
 
@@ -189,8 +182,9 @@ class Resume:
 def check_restartable(folder: str | Path) -> tuple[dict, Path]:
     """The stopped run's summary and its checkpoint path; RestartError (nothing written) when
     ``folder`` holds no run that can be continued."""
-    from mca_fem.run import MODES, PROGRAM as RUN_PROGRAM
-    from mca_fem.run import SCENE_FILE, SUMMARY
+    from mca_fem.runner.api import MODES
+    from mca_fem.runner.folder import PROGRAM as RUN_PROGRAM
+    from mca_fem.runner.folder import SCENE_FILE, SUMMARY
 
     folder = Path(folder)
     if not folder.is_dir():
@@ -256,23 +250,25 @@ def _checkpoint_exists(checkpoint: Path, ranks: int) -> bool:
 def restart(folder: str | Path, *, progress: bool | None = None, end_time: float | None = None,
             stop_after_steps: int | None = None):
     """Continue the stopped run in ``folder`` to its end time (or ``end_time`` [s], later than
-    the time reached); returns its :class:`mca_fem.run.Result`.
+    the time reached); returns its :class:`mca_fem.runner.report.Result`.
 
     Args:
         folder: the run folder (see the module docstring).
         progress: live progress bar (default: the scene's ``output.progress``).
         end_time: a new end time [s] (written to ``scene.toml``); default the scene's.
-        stop_after_steps: as in :func:`mca_fem.run.run`, counted from this restart.
+        stop_after_steps: as in :func:`mca_fem.run`, counted from this restart.
 
     Raises:
         RestartError: ``folder`` holds no run that can be continued (nothing is written).
     """
     from mca_fem.case import dump_case, load_case
-    from mca_fem.run import SCENE_FILE, _checked_stop, _execute, _RunControl
+    from mca_fem.runner.api import execute
+    from mca_fem.runner.control import RunControl, checked_stop
+    from mca_fem.runner.folder import SCENE_FILE
 
     folder = Path(folder)
     summary, checkpoint = check_restartable(folder)
-    stop = _checked_stop(stop_after_steps)
+    stop = checked_stop(stop_after_steps)
     scene = load_case(folder / SCENE_FILE)
     text = None
     if end_time is not None:
@@ -284,7 +280,7 @@ def restart(folder: str | Path, *, progress: bool | None = None, end_time: float
         scene = replace(scene, end_time=float(end_time))
         text = dump_case(scene) + "\n"
     resume = Resume(folder, summary, checkpoint, int(summary.get("restarts", 0)) + 1, text)
-    res = _execute(scene, summary["mode"], folder, progress, _RunControl(stop, "", resume))
+    res = execute(scene, summary["mode"], folder, progress, RunControl(stop, "", resume))
     if res.status == "completed":  # the checkpoint it started from is stale now
         from mca_fem.io.ranks import rank_part, world
 
@@ -301,7 +297,7 @@ def restart(folder: str | Path, *, progress: bool | None = None, end_time: float
 # --------------------------------------------------------------------------- command line
 
 
-def add_arguments(parser) -> None:
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``mca-fem restart``."""
     parser.add_argument("dir", type=Path, help="the folder of a run stopped early (Ctrl-C)")
     parser.add_argument("--end-time", type=float, default=None, metavar="T",
@@ -312,7 +308,7 @@ def add_arguments(parser) -> None:
                         help="Numba threads (default 1, as for 'mca-fem run')")
 
 
-def main(args) -> int:
+def main(args: argparse.Namespace) -> int:
     """Run ``mca-fem restart``; exit code 0 (completed), 1 (stopped early again), 2 (refused)."""
     from mca_fem.case import CaseError
     from mca_fem.io.ranks import say

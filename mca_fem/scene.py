@@ -6,7 +6,7 @@ and output settings. Physical-group names are the contract (docs/physical-groups
 refers to gmsh tags. Units SI throughout; 2D is plane strain per metre of thickness.
 
 Checks that need no mesh run when a record is made (``__post_init__``); checks against the
-geometry (group names, impactor position) run in :meth:`Scene.check`, which :func:`mca_fem.run.run`
+geometry (group names, impactor position) run in :meth:`Scene.check`, which :func:`mca_fem.run`
 calls after loading the mesh.
 """
 

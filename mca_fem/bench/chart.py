@@ -148,7 +148,7 @@ def plate_scene(radius: float, zone: tuple[float, float] | None):
 
 
 def _run(scene, mode: str, tmp: Path) -> dict:
-    from mca_fem.run import run
+    from mca_fem.runner.api import run
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

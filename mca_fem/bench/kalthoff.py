@@ -133,7 +133,7 @@ def run_orientation(radius: float, rotation_deg: float, zone: tuple | None, out:
     process CPU time of the whole call (``cpu_s``, outputs included: steadier on a shared
     machine) and its angle.
     ``kw``: more arguments of :func:`scene` (``h_over_d``)."""
-    from mca_fem.run import run
+    from mca_fem.runner.api import run
 
     mode = "mca" if zone is None else "coupled"
     t0, c0 = time.perf_counter(), time.process_time()

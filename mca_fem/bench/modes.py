@@ -86,7 +86,7 @@ def first_peak(force: np.ndarray, drop: float = 0.1) -> tuple[float, int]:
 def run_modes(radius: float, speed: float, out: Path) -> dict:
     """Run the scene in the three modes into ``out/<mode>``; returns the figures and the
     arrays for the picture."""
-    from mca_fem.run import run
+    from mca_fem.runner.api import run
 
     rows, pictures = [], {}
     for mode in MODES:

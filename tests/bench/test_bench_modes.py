@@ -35,6 +35,7 @@ def static_stiffness():
     (both edges clamped, 'right' moved in x), from a static linear solve: 2 W / u^2 with
     W = u.K u / 2 the strain energy. An other solution of the FE run's quasi-static state."""
     import dolfinx_solver  # noqa: F401  (before dolfinx)
+
     from mca_fem.fem import bcs, solve_static
     from mca_fem.fem.geometry import load
     from mca_fem.fem.model import ElasticModel

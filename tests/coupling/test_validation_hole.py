@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from mca_fem.run import run
+from mca_fem import run
 from mca_fem.scene import MCASettings, MeshBuilder, Output, Scene, Support, glass
 
 W, D, RZ, LAYER, R_AUT = 0.03, 0.006, 0.0082, 0.002, 2e-4

@@ -86,7 +86,7 @@ def _ball_scene(lift: float = 0.05, end_time: float = 8e-6):
 
 
 def test_ball_impact_breaks_glass_in_mca_and_coupled(tmp_path):
-    from mca_fem.run import run
+    from mca_fem import run
 
     res = {}
     for mode in ("mca", "coupled"):
@@ -108,7 +108,7 @@ def test_ball_impact_breaks_glass_in_mca_and_coupled(tmp_path):
 
 
 def test_ball_overlapping_the_body_is_refused(tmp_path):
-    from mca_fem.run import run
+    from mca_fem import run
 
     with pytest.raises(ValueError, match="impactor 'ball'.*overlaps"):
         run(_ball_scene(lift=-0.5), "mca", tmp_path / "o", progress=False)
@@ -116,7 +116,7 @@ def test_ball_overlapping_the_body_is_refused(tmp_path):
 
 def test_ball_case_round_trip_and_reach(tmp_path):
     from mca_fem.case import dump_case, parse_case
-    from mca_fem.run import run
+    from mca_fem import run
     from mca_fem.scene import RigidBall
 
     sc = _ball_scene()

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from mca_fem.restart import restart
-from mca_fem.run import run
+from mca_fem import run
 from mca_fem.scene import plate_impact
 
 

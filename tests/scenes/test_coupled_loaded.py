@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mca_fem.run import run
+from mca_fem import run
 from mca_fem.scene import Load, MCASettings, MeshBuilder, Output, Scene, Support, glass
 
 R = 2.5e-4

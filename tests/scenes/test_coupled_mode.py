@@ -19,7 +19,7 @@ import warnings
 import numpy as np
 import pytest
 
-from mca_fem.run import run
+from mca_fem import run
 from mca_fem.scene import plate_impact
 
 

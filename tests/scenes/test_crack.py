@@ -285,7 +285,7 @@ def test_summary_entry_in_mca_and_coupled_mode(tmp_path):
     import warnings
     from dataclasses import replace
 
-    from mca_fem.run import run
+    from mca_fem import run
     from mca_fem.scene import glass, plate_impact
 
     bar = bar_in_tension(L=0.012, H=0.002, radius=1e-4, speed=4.0, transits=12,

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from mca_fem.run import run
+from mca_fem import run
 from mca_fem.scene import MeshBuilder, bar_in_tension, glass, punch_on_block
 
 

@@ -78,7 +78,7 @@ def test_msh_file_scene(tmp_path):
     """A scene whose geometry is a .msh path runs like the builder it came from."""
     import gmsh
 
-    from mca_fem.run import run
+    from mca_fem import run
     from mca_fem.scene import bar_in_tension
     from dataclasses import replace
 
@@ -104,7 +104,7 @@ def test_run_gives_each_automaton_its_group_material(tmp_path):
     from dataclasses import replace
 
     from mca_fem.materials import STEEL
-    from mca_fem.run import run
+    from mca_fem import run
     from mca_fem.scene import MeshBuilder, bar_in_tension
 
     geo = MeshBuilder("rectangle", {"L": 0.024, "H": 0.004, "h": 2e-3,

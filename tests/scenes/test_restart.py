@@ -25,7 +25,7 @@ import pytest
 
 from mca_fem.cli import main as cli
 from mca_fem.restart import restart
-from mca_fem.run import run
+from mca_fem import run
 from mca_fem.scene import Support, bar_in_tension, plate_impact
 
 # summary keys that differ between a continued and an uninterrupted run by design

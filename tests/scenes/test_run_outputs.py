@@ -12,7 +12,7 @@ import pytest
 
 from mca_fem.io.automata import read_pvd, read_vtu
 from mca_fem.io.energy import read_energy_csv
-from mca_fem.run import run
+from mca_fem import run
 from mca_fem.scene import FlatPunch, Load, Support, bar_in_tension, glass
 
 PNG = b"\x89PNG\r\n\x1a\n"

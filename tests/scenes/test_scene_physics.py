@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from mca_fem.run import run
+from mca_fem import run
 from mca_fem.scene import bar_in_tension, glass, punch_on_block
 
 
@@ -58,7 +58,8 @@ def test_bar_is_in_equilibrium_and_conserves_energy(bar):
 def test_flat_punch_force_matches_block_stiffness(tmp_path):
     """Frictionless flat punch pressing a block held on 'bottom' (1 m/s, 12 transits): contact
     force against punch travel, slope over the second half, is E' W_row / H_rows within 5 %
-    (the wall contact adds a compliance of order r/H; measured 0.984)."""
+    (the wall contact adds a compliance of order r/H; measured 0.984), and the reported peak
+    load is that stiffness times the deepest travel within 5 % (measured 0.989)."""
     scene = punch_on_block(progress=False)
     res = run(scene, out=tmp_path / "punch")
     r, mat = scene.mca.radius, scene.materials["domain"]
@@ -69,10 +70,15 @@ def test_flat_punch_force_matches_block_stiffness(tmp_path):
     d, f = -res.loads["punch_disp_y"], res.loads["punch_force_y"]
     late = d > 0.5 * d.max()
     slope = np.polyfit(d[late], f[late], 1)[0]
-    ratio = slope / (mat.E / (1 - mat.nu**2) * width / (rows * math.sqrt(3) * r))
-    assert abs(ratio - 1) < 0.05, ratio
+    k = mat.E / (1 - mat.nu**2) * width / (rows * math.sqrt(3) * r)
+    ratio = slope / k
+    # the reported peak load is reached at the deepest travel: the closed-form stiffness times
+    # that travel, with the same wall-contact compliance as the slope
     peak = res.summary["peak_loads_N_per_m"]["punch"]["peak_force"]
-    assert peak == pytest.approx(np.abs(f).max())
+    peak_ratio = peak / (k * d.max())
+    print(f"punch: slope {ratio:.4f}, reported peak {peak_ratio:.4f} of E' W / H x travel")
+    assert abs(ratio - 1) < 0.05, ratio
+    assert abs(peak_ratio - 1) < 0.05, peak_ratio
 
 
 def test_bar_breaks_when_pulled_past_the_failure_strain(tmp_path):

@@ -19,7 +19,7 @@ from mpi4py import MPI
 
 import mca_fem.io.ranks as ranks
 from mca_fem.restart import restart
-from mca_fem.run import run
+from mca_fem import run
 from mca_fem.scene import plate_impact
 
 pytestmark = pytest.mark.mpi

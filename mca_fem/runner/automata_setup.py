@@ -1,0 +1,184 @@
+"""A scene's automata and the conditions on them: the fill of the body's cell groups (plus the
+scene's projectiles), supports and loads on the automata of their boundary groups
+(:mod:`mca_fem.mca.geometry_fill`), impactors as moving rigid walls or balls, and the solver:
+:class:`~mca_fem.mca.solver.MCASolver` on one rank, :class:`~mca_fem.mca.parallel.ParallelMCASolver`
+under ``mpiexec``. Mode ``mca`` uses :func:`build_mca`; the coupled wiring
+(:mod:`mca_fem.coupled_run`) uses the pieces."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["apply_supports", "apply_loads", "apply_impactors", "body_model", "make_mca_solver",
+           "build_mca"]
+
+
+def _near_boundary(geo, name, x, r, band, optional: bool) -> np.ndarray:
+    """Automata near boundary group ``name``; with ``optional`` none is an empty answer (the
+    group lies on the FE region only) instead of an error."""
+    from mca_fem.mca.geometry_fill import boundary_automata
+
+    try:
+        return boundary_automata(geo, name, x, r, band)
+    except ValueError:
+        if optional:
+            return np.zeros(0, np.int64)
+        raise
+
+
+def apply_supports(solver, scene, geo, band: float, taken: np.ndarray, n_body: int | None = None,
+                   optional: bool = False) -> dict[str, np.ndarray]:
+    """Supports on the automata of their boundary groups (the first ``n_body`` automata: the
+    body, not the projectiles). ``taken`` marks automata that already carry a condition (or,
+    in coupled mode, are tied to the FE); ``optional``: a group without free automata is
+    skipped (coupled mode: the FE region carries it) instead of refused."""
+    from mca_fem.scene import history_function
+
+    r, x = scene.mca.radius, solver.whole_model.x0[:n_body]
+    groups = {}
+    order = sorted(scene.supports, key=lambda s: s.kind != "fixed")  # fixed corners win
+    for sup in order:
+        idx = _near_boundary(geo, sup.boundary, x, r, band, optional)
+        idx = idx[~taken[idx]]  # an automaton on two groups keeps the first one
+        taken[idx] = True
+        if idx.size == 0 and optional:
+            continue
+        if idx.size == 0:
+            raise ValueError(f"support on {sup.boundary!r}: all its automata already belong to "
+                             "another support")
+        value = None if sup.kind == "fixed" else list(sup.velocity)
+        solver.add_bc(idx, sup.kind, value, history_function(sup.history), name=sup.boundary)
+        groups[sup.boundary] = idx
+    return groups
+
+
+def apply_loads(solver, scene, geo, band: float, taken: np.ndarray, n_body: int | None = None,
+                keep_sample: Callable[[np.ndarray], np.ndarray] | None = None
+                ) -> tuple[dict[str, np.ndarray], dict]:
+    """Tractions and pressures as forces on the boundary automata: the load on each quadrature
+    point (spacing r/4) goes to the nearest automaton, so the total is exact. Automata with
+    equal forces share one force group. ``keep_sample(points) -> bool``: the samples the
+    automata carry (coupled mode: those outside the FE region); a load with none is skipped."""
+    from mca_fem.mca.geometry_fill import boundary_samples, nearest_shares
+    from mca_fem.scene import history_function
+
+    r, x = scene.mca.radius, solver.whole_model.x0[:n_body]
+    groups, totals = {}, {}
+    for load in scene.loads:
+        idx = _near_boundary(geo, load.boundary, x, r, band, keep_sample is not None)
+        idx = idx[~taken[idx]]
+        pts, w, n = boundary_samples(geo, load.boundary, 0.25 * r)
+        if keep_sample is not None:
+            keep = keep_sample(pts)
+            pts, w, n = pts[keep], w[keep], n[keep]
+            if idx.size == 0 or pts.shape[0] == 0:
+                continue
+        taken[idx] = True
+        if idx.size == 0:
+            raise ValueError(f"load on {load.boundary!r}: all its automata carry a support")
+        trac = -load.value * n if load.kind == "pressure" else np.tile(load.value, (w.size, 1))
+        force = nearest_shares(x, idx, pts, trac * w[:, None])
+        key = np.round(force / max(np.abs(force).max(), 1e-300), 9)
+        _, inverse = np.unique(key, axis=0, return_inverse=True)
+        hist = history_function(load.history)
+        for g in range(inverse.max() + 1):
+            members = idx[inverse.ravel() == g]
+            fv = force[inverse.ravel() == g][0]
+            solver.add_bc(members, "force", fv, hist, name=f"{load.boundary}#{g}")
+        groups[load.boundary] = idx
+        totals[load.boundary] = (force.sum(axis=0), hist)
+    return groups, totals
+
+
+def apply_impactors(solver, scene) -> None:
+    """The scene's impactors on the automata: flat punches as moving rigid walls, balls as
+    rigid balls; refused when one starts pressed into the body."""
+    from mca_fem.scene import RigidBall
+
+    whole = solver.whole_model
+    x, r = whole.x0, scene.mca.radius
+    for imp in scene.impactors:
+        if isinstance(imp, RigidBall):
+            gap = np.linalg.norm(x - np.asarray(imp.center), axis=1) - imp.radius - whole.rad
+            if gap.min() < -1e-9 * r:
+                raise ValueError(
+                    f"impactor {imp.name!r}: the ball (centre {imp.center}, radius "
+                    f"{imp.radius:g} m) overlaps the automata by {-gap.min():.4g} m (it would "
+                    "start pressed into the body); start it clear of the body")
+            solver.add_ball(imp.center, imp.radius, imp.velocity)
+            continue
+        gap = (x - np.asarray(imp.point)) @ np.asarray(imp.normal)
+        if gap.min() < r * (1 - 1e-9):
+            raise ValueError(
+                f"impactor {imp.name!r}: the punch face is {gap.min():.4g} m from the nearest "
+                f"automaton centre, less than the radius r = {r:g} m (it would start pressed "
+                f"into the body); move it at least {r - gap.min():.4g} m back along its normal")
+        solver.add_wall(imp.point, imp.normal, imp.friction, imp.velocity)
+
+
+def body_model(scene, geo, names: list[str], materials: dict | None = None):
+    """The automata of the cell groups ``names`` plus the scene's projectiles (the lattice
+    anchored at the lower corner of the whole mesh, so that ``mca`` and ``coupled`` runs of a
+    scene share their automata positions):
+    (MCAModel, number of body automata, :class:`~mca_fem.projectiles.ProjectileSet`).
+    ``materials``: the material per group name (default the scene's)."""
+    from mca_fem.mca.geometry_fill import fill_groups
+    from mca_fem.mca.model import build_model
+    from mca_fem.projectiles import add_projectiles
+
+    origin = geo.mesh.geometry.x[:, : geo.dim].min(axis=0)  # one lattice for every mode
+    pk, group = fill_groups(geo, names, scene.mca.radius, scene.mca.packing, origin=origin)
+    table = materials or scene.materials
+    mats = [table[n].with_(name=n) if table[n].name == "material" else table[n] for n in names]
+    mid = group.astype(np.int32)
+    n_body = pk.n
+    pk, pmid, proj = add_projectiles(pk, scene.projectiles, len(mats))
+    mats += [p.material for p in scene.projectiles]
+    model = build_model(pk, mats, mid=np.concatenate([mid, pmid]), c_moment=scene.mca.c_moment)
+    return model, n_body, proj
+
+
+def make_mca_solver(model, safety: float, checkpoint_dir: str | Path | None,
+                    set_velocities: Callable[[np.ndarray], None] | None = None,
+                    owner: np.ndarray | None = None):
+    """The automata solver of a scene: :class:`~mca_fem.mca.solver.MCASolver` on one rank,
+    :class:`~mca_fem.mca.parallel.ParallelMCASolver` (the same trajectory, distributed) under
+    ``mpiexec``. ``set_velocities(v)`` sets initial velocities (N, dim) [m/s] in place;
+    ``owner`` (N,) the rank of each automaton (default: recursive bisection)."""
+    from mca_fem.io.ranks import world
+    from mca_fem.mca.solver import MCASolver
+
+    comm = world()
+    if comm.size == 1:
+        solver = MCASolver(model, safety=safety, checkpoint_dir=checkpoint_dir)
+        if set_velocities is not None:
+            set_velocities(solver.state.v)
+        return solver
+    from mca_fem.mca.parallel import ParallelMCASolver
+    from mca_fem.mca.state import initial_state
+
+    if model.n < comm.size:
+        raise ValueError(f"{comm.size} MPI ranks for {model.n} automata: every rank needs "
+                         f"automata; run on at most {model.n} ranks or use smaller automata "
+                         f"(mca.radius)")
+    state = initial_state(model)
+    if set_velocities is not None:
+        set_velocities(state.v)
+    return ParallelMCASolver(model, comm, safety=safety, checkpoint_dir=checkpoint_dir,
+                             owner=owner, state=state)
+
+
+def build_mca(scene, geo, checkpoint_dir: str | Path | None = None):
+    """The MCA solver of a scene in ``mca`` mode: (solver, groups, load totals, projectiles)."""
+
+    model, n_body, proj = body_model(scene, geo, sorted(scene.materials))
+    solver = make_mca_solver(model, scene.mca.safety, checkpoint_dir, proj.set_velocities)
+    band, taken = scene.mca.band, np.zeros(model.n, bool)  # automata with a condition
+    groups = apply_supports(solver, scene, geo, band, taken, n_body)
+    load_groups, totals = apply_loads(solver, scene, geo, band, taken, n_body)
+    groups.update(load_groups)
+    apply_impactors(solver, scene)
+    return solver, groups, totals, proj

@@ -1,0 +1,243 @@
+"""The records of a run: force and displacement of every named boundary and impactor over time
+(``loads.csv``), and the figures ``summary.json`` reports (broken pairs, residual, fragments,
+damaged area, projectiles). Every recorder is collective for a distributed region: every rank
+calls it; rank 0 writes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["broken_pairs", "relative_residual", "LoadLog", "FemLoads", "MergedLoads",
+           "any_rank", "rank_count", "projectile_automata", "fragment_sizes",
+           "projectile_summary", "damaged_area", "fem_energy_columns"]
+
+
+def broken_pairs(solver) -> int:
+    """Number of initial bonds that are no longer linked."""
+    return int(solver.whole_model.bonds.shape[0] - solver.linked_sides() // 2)
+
+
+def relative_residual(book: dict[str, float]) -> float:
+    """Energy-balance residual over the energy put in (initial + boundary + external) [-]."""
+    scale = abs(book["initial"]) + abs(book["boundary"]) + abs(book["external"])
+    return book["residual"] / scale if scale > 0 else 0.0
+
+
+class _Table:
+    """Rows of floats under named columns, written as CSV (``repr``: exact) by rank 0."""
+
+    columns: list[str]
+    rows: list[list[float]]
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Column name -> (R,) array of the rows so far."""
+        data = np.array(self.rows) if self.rows else np.zeros((0, len(self.columns)))
+        return {c: data[:, k] for k, c in enumerate(self.columns)}
+
+    def write(self, path: Path) -> None:
+        """Write the table to ``path`` (rank 0 only)."""
+        from mca_fem.io.atomic import atomic_write_text
+        from mca_fem.io.ranks import is_root
+
+        if not is_root():
+            return
+        lines = [",".join(self.columns)] + [",".join(repr(float(v)) for v in r)
+                                           for r in self.rows]
+        atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+class LoadLog(_Table):
+    """Force and displacement of every named boundary and impactor of the automata over time."""
+
+    def __init__(self, solver, scene, groups: dict[str, np.ndarray], totals: dict,
+                 projectiles=None):
+        self.solver, self.groups, self.totals = solver, groups, totals
+        self.supports = [s.boundary for s in scene.supports if s.boundary in groups]
+        self.impactors = list(scene.impactors)
+        self.projectiles = projectiles
+        self.rows: list[list[float]] = []
+        dim = solver.whole_model.dim
+        ax = "xyz"[:dim]
+        names = self.supports + list(totals) + [i.name for i in self.impactors]
+        self.columns = ["time"] + [f"{n}_{q}_{a}" for n in names for q in ("force", "disp")
+                                   for a in ax]
+        if projectiles is not None:
+            self.columns += [f"{n}_vel_{a}" for n in projectiles.names for a in ax]
+
+    def record(self) -> None:
+        """Append one row (collective for a distributed region: every rank calls it)."""
+        view = self.solver.snapshot(("x", "v", "f"))
+        s, t, whole = view.state, view.state.t, view.model
+        row = [t]
+        for name in self.supports:  # reaction: the force the body exerts on the support
+            idx = self.groups[name]
+            row += list(s.f[idx].sum(axis=0)) + list((s.x[idx] - whole.x0[idx]).mean(axis=0))
+        for name, (total, hist) in self.totals.items():
+            idx = self.groups[name]
+            scale = 1.0 if hist is None else hist(t)
+            row += list(total * scale) + list((s.x[idx] - whole.x0[idx]).mean(0))
+        balls = 0
+        for k, imp in enumerate(self.impactors):
+            if hasattr(imp, "radius"):  # a RigidBall: the solver's balls in the scene's order
+                force = self.solver.ball_force(balls)
+                balls += 1
+            else:
+                force = -self._wall_force(k, view)
+            row += list(force) + list(t * np.asarray(imp.velocity))
+        if self.projectiles is not None:
+            for name in self.projectiles.names:
+                row += list(self.projectiles.mean_velocity(name, s.v, whole.mass))
+        self.rows.append(row)
+
+    def _wall_force(self, k: int, view) -> np.ndarray:
+        """Force of wall k on the automata [N] (the solver keeps the wall forces of all walls
+        summed; with one impactor that is its force)."""
+        fw = self.solver.wall_forces()
+        if sum(not hasattr(i, "radius") for i in self.impactors) > 1:
+            imp = self.impactors[k]
+            gap = (view.state.x - np.asarray(imp.point) - view.state.t
+                   * np.asarray(imp.velocity)) @ np.asarray(imp.normal)
+            near = gap < 1.5 * float(view.model.rad.max())
+            return fw[near].sum(axis=0)
+        return fw.sum(axis=0)
+
+    def peaks(self) -> dict[str, dict[str, float]]:
+        """Per name: peak force magnitude [N] and the component of the peak."""
+        out = {}
+        a = self.arrays()
+        dim = self.solver.whole_model.dim
+        for name in self.supports + list(self.totals) + [i.name for i in self.impactors]:
+            f = np.stack([a[f"{name}_force_{c}"] for c in "xyz"[:dim]], axis=1)
+            if f.shape[0] == 0:
+                continue
+            mag = np.linalg.norm(f, axis=1)
+            k = int(np.argmax(mag))
+            out[name] = {"peak_force": float(mag[k]), "time": float(a["time"][k]),
+                         **{f"force_{c}": float(f[k, j]) for j, c in enumerate("xyz"[:dim])}}
+        return out
+
+
+
+
+class FemLoads(_Table):
+    """Support reactions (force of the body on the support, -K u summed over its dofs) and
+    mean displacement of its dofs, for ``loads.csv``."""
+
+    def __init__(self, solver, scene, present: set[str] | None = None):
+        from mca_fem.fem.bcs import group_dofs
+
+        self.solver, dim = solver, solver.model.dim
+        self.names = [s.boundary for s in scene.supports
+                      if present is None or s.boundary in present]
+        self.dofs = {n: [group_dofs(solver.model, n, [c]) for c in range(dim)]
+                     for n in self.names}
+        self._ku = solver.m.duplicate()
+        ax = "xyz"[:dim]
+        self.columns = ["time"] + [f"{n}_{q}_{a}" for n in self.names for q in ("force", "disp")
+                                   for a in ax]
+        self.rows: list[list[float]] = []
+
+    def record(self) -> None:
+        """Append one row (collective under MPI: sums over the owned dofs of every rank)."""
+        s = self.solver.state
+        self.solver.K.mult(s.u.x.petsc_vec, self._ku)
+        ku, u = self._ku.array_r, s.u.x.array
+        if not hasattr(self, "_owned"):  # each group's owned dofs (ghosts are another's)
+            self._owned = {n: [d[d < ku.size] for d in self.dofs[n]] for n in self.names}
+        sums = []  # per name and component: reaction, displacement sum, dof count
+        for n in self.names:
+            owned = self._owned[n]
+            sums += [-ku[d].sum() for d in owned] + [u[d].sum() for d in owned]
+            sums += [float(d.size) for d in owned]
+        tot = np.array(sums, dtype=float)
+        comm = self.solver.model.mesh.comm
+        if comm.size > 1:
+            from mpi4py import MPI
+
+            comm.Allreduce(MPI.IN_PLACE, tot)
+        row, dim, k = [s.t], self.solver.model.dim, 0
+        for _ in self.names:
+            react, usum, count = (tot[k + j * dim:k + (j + 1) * dim] for j in range(3))
+            row += [float(v) for v in react] + [float(v) for v in usum / np.maximum(count, 1)]
+            k += 3 * dim
+        self.rows.append(row)
+
+
+    def peaks(self) -> dict[str, dict[str, float]]:
+        """Per support: peak reaction magnitude [N; N/m in 2D] and its time [s]."""
+        out, a, dim = {}, self.arrays(), self.solver.model.dim
+        for n in self.names:
+            f = np.stack([a[f"{n}_force_{c}"] for c in "xyz"[:dim]], axis=1)
+            k = int(np.argmax(np.linalg.norm(f, axis=1)))
+            out[n] = {"peak_force": float(np.linalg.norm(f[k])), "time": float(a["time"][k])}
+        return out
+
+
+def fem_energy_columns(solver, e_start: float) -> dict[str, np.ndarray]:
+    """The FE energy history under the MCA book's names (for energy.csv / energy.png)."""
+    h = solver.energy_table()
+    bal = h["half_step"] + h["absorbed"] - h["external_work"] - h["support_work"]
+    return {"time": h["t"], "kinetic": h["kinetic"], "elastic": h["strain"],
+            "boundary": h["support_work"], "external": h["external_work"],
+            "absorbed": h["absorbed"], "initial": np.full_like(bal, e_start),
+            "residual": bal - e_start}
+
+
+class MergedLoads(_Table):
+    """loads.csv of a coupled run: the automata's columns, then the FE region's (names of
+    the FE side suffixed ``@fe`` where a boundary acts on both)."""
+
+    def __init__(self, mca_log: LoadLog, fe_log: FemLoads):
+        self.a, self.b = mca_log, fe_log
+        taken = set(mca_log.columns)
+        self.columns = mca_log.columns + [c if c not in taken else c.replace("_", "@fe_", 1)
+                                          for c in fe_log.columns[1:]]
+
+    @property
+    def rows(self) -> list[list[float]]:
+        return [ra + rb[1:] for ra, rb in zip(self.a.rows, self.b.rows)]
+
+
+def any_rank(flag: bool) -> bool:
+    """``flag`` true on any MPI rank (collective; serial: ``flag``)."""
+    from mca_fem.io.ranks import world
+
+    comm = world()
+    return bool(flag) if comm.size == 1 else bool(comm.allreduce(bool(flag)))
+
+
+def rank_count() -> int:
+    """The MPI rank count (for summary.json)."""
+    from mca_fem.io.ranks import world
+
+    return int(world().size)
+
+
+def projectile_automata(proj) -> int:
+    """Number of automata of the scene's projectiles (0 without)."""
+    return 0 if proj is None else sum(int(v.size) for v in proj.index.values())
+
+
+def fragment_sizes(solver) -> list[int]:
+    """Automata per fragment (fragment id order)."""
+    return [int(v) for v in np.bincount(solver.fragments())]
+
+
+def projectile_summary(proj, solver) -> dict:
+    """Per projectile: automata, initial and residual (final mean) velocity [m/s]."""
+    out = {}
+    for name in proj.names:
+        v = proj.mean_velocity(name, solver.state.v, solver.model.mass)
+        v0 = proj.velocity[name]
+        out[name] = {"automata": int(proj.index[name].size), "initial_velocity": v0.tolist(),
+                     "residual_velocity": v.tolist(),
+                     "residual_speed_along_initial": float(v @ v0 / np.linalg.norm(v0))}
+    return out
+
+
+def damaged_area(solver, n_body: int | None = None, threshold: float = 0.0) -> float:
+    """Area (2D, m^2) or volume (3D, m^3) of the body automata with damage > ``threshold``."""
+    d = solver.damage()[:n_body]
+    return float(solver.model.vol[:n_body][d > threshold].sum())

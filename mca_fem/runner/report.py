@@ -1,0 +1,298 @@
+"""What a run leaves: ``summary.json`` (written last: a folder with it holds a complete output)
+and the pictures of each mode (damage, energy, load--displacement), and the :class:`Result` a
+run returns. Rank 0 writes; every figure that needs the whole region is gathered collectively
+first."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mca_fem.runner.control import RunControl, restart_fields
+from mca_fem.runner.folder import PROGRAM, SUMMARY
+from mca_fem.runner.records import (MergedLoads, any_rank, broken_pairs, damaged_area,
+                                    fem_energy_columns, fragment_sizes, projectile_automata,
+                                    projectile_summary, rank_count, relative_residual)
+
+__all__ = ["Result", "plot_load_displacement", "report_mca", "report_fem", "report_coupled"]
+
+
+@dataclass
+class Result:
+    """What a run returns.
+
+    Attributes:
+        status: "completed", "interrupted" (Ctrl-C or ``stop_after_steps``) or "unstable".
+        summary: the content of ``summary.json``.
+        out: the output folder.
+        solver: the solver in its final state: the :class:`~mca_fem.mca.solver.MCASolver`
+            (mode ``mca``), the :class:`~mca_fem.fem.explicit.ExplicitSolver` (``fem``) or the
+            :class:`~mca_fem.coupled_run.CoupledScene` (``coupled``).
+        loads: column -> (R,) arrays of ``loads.csv``: ``time`` [s], ``<name>_force_<x|y|z>``
+            (force the body exerts on a support / impactor, the load applied for a load)
+            [N; N/m in 2D], ``<name>_disp_<x|y|z>`` (mean displacement of its automata, or the
+            punch travel) [m].
+        groups: boundary/impactor name -> automata indices (M,) (empty for impactors).
+    """
+
+    status: str
+    summary: dict
+    out: Path
+    solver: object
+    loads: dict[str, np.ndarray] = field(default_factory=dict)
+    groups: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def _units(dim: int) -> tuple[str, str]:
+    """(energy unit, force unit): per metre of thickness in 2D."""
+    return ("J/m", "N/m") if dim == 2 else ("J", "N")
+
+
+def _write_summary(summary: dict, root: bool, out: Path) -> None:
+    from mca_fem.io.atomic import atomic_write_text
+
+    if root:
+        atomic_write_text(out / SUMMARY, json.dumps(summary, indent=2) + "\n")
+
+
+def plot_load_displacement(loads: dict, names: list[str], dim: int, path: Path,
+                            unit: str) -> Path | None:
+    """Force against displacement of every moving boundary/impactor (largest components)."""
+    from mca_fem.io.plots import pyplot, save_figure
+
+    curves = []
+    for name in names:
+        d = np.stack([loads[f"{name}_disp_{c}"] for c in "xyz"[:dim]], axis=1)
+        f = np.stack([loads[f"{name}_force_{c}"] for c in "xyz"[:dim]], axis=1)
+        if d.shape[0] < 2 or not np.any(d):
+            continue
+        ax = int(np.argmax(np.abs(d).max(axis=0)))
+        curves.append((name, "xyz"[ax], d[:, ax], f[:, ax]))
+    if not curves:
+        return None
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7.0, 4.8), dpi=130)
+    for name, c, d, f in curves:
+        ax.plot(d * 1e6, f, label=f"{name} ({c})")
+    ax.set_xlabel("displacement [µm]")
+    ax.set_ylabel(f"force on the boundary [{unit}]")
+    ax.set_title("Load–displacement")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    try:
+        return save_figure(fig, path)
+    finally:
+        plt.close(fig)
+
+
+def _fe_picture_arrays(cs):
+    """FE node coordinates (n, 2), triangles (C, 3), von Mises (C,) [Pa] (2D, P1)."""
+    from mca_fem.io.plots import cell_von_mises_2d
+
+    model = cs.fe.model
+    V = model.V
+    cs.fe.state.u.x.scatter_forward()  # the ghost nodes' displacements (MPI)
+    x = V.tabulate_dof_coordinates()[:, :2]
+    tri = V.dofmap.list
+    u = cs.fe.state.u.x.array.reshape(-1, 2)
+    mat = model.material
+    vm = cell_von_mises_2d(x, tri, u, mat.E, mat.nu)
+    comm = model.mesh.comm
+    if comm.size == 1:
+        return x, tri, vm
+    parts = comm.gather((x, tri, vm), root=0)  # rank 0 draws the picture
+    if comm.rank != 0:
+        return None
+    offsets = np.cumsum([0] + [p[0].shape[0] for p in parts[:-1]])
+    return (np.concatenate([p[0] for p in parts]),
+            np.concatenate([p[1] + o for p, o in zip(parts, offsets)]),
+            np.concatenate([p[2] for p in parts]))
+
+
+
+
+def _moving(scene, totals=(), present=None) -> list[str]:
+    """Names whose load--displacement curve is drawn: velocity supports (those in ``present``
+    when given), loads carried by automata, impactors."""
+    names = [s.boundary for s in scene.supports if s.kind == "velocity"
+             and (present is None or f"{s.boundary}_disp_x" in present)]
+    return names + list(totals) + [i.name for i in scene.impactors]
+
+
+def report_mca(st, scene, facts: dict, control: RunControl, setup_s: float) -> Result:
+    """Outputs and summary of mode ``mca`` (``st``: its :class:`MCAStepper` after the loop)."""
+    from mca_fem.io.plots import plot_damage, plot_energy
+    from mca_fem.io.ranks import is_root
+
+    root, out, loads = is_root(), st.out, st.loads
+    live = st.solver
+    dim = live.model.dim
+    unit_e, unit_f = _units(dim)
+    loads.write(out / "loads.csv")
+    book = live.energies()
+    nb = broken_pairs(live)
+    solver = live.snapshot()  # the whole region, serial-shaped, for the report
+    sizes = fragment_sizes(solver)
+    arrays = loads.arrays()
+    proj = loads.projectiles
+    n_body = solver.model.n - projectile_automata(proj)
+    ld = None
+    if root:
+        if dim == 2:
+            plot_damage(solver.state.x, solver.damage(), solver.model.rad, out / "damage.png",
+                        title=f"{scene.name}: damage at t = {solver.state.t * 1e6:.2f} µs",
+                        subtitle=f"{solver.model.n} automata, {nb} broken pairs, {len(sizes)} "
+                                 f"fragment(s), status {facts['status']}")
+        plot_energy(st.log.as_arrays(), out / "energy.png", energy_unit=unit_e,
+                    title=f"{scene.name}: energy balance")
+        ld = plot_load_displacement(arrays, _moving(scene, loads.totals), dim,
+                                    out / "load_displacement.png", unit_f)
+    summary = {
+        "program": PROGRAM, "scene": scene.name, "mode": "mca", "status": facts["status"],
+        "message": facts["message"], "checkpoint": facts["checkpoint"], "dim": dim,
+        "automata": solver.model.n, "initial_bonds": int(solver.model.bonds.shape[0]),
+        "radius_m": scene.mca.radius, "packing": scene.mca.packing,
+        "dt_s": solver.dt, "dt_crit_s": solver.dt_crit, "end_time_s": solver.state.t,
+        "requested_end_time_s": scene.end_time, "steps": solver.state.step,
+        "wall_s": facts["wall_s"], "setup_s": setup_s,
+        "steps_per_s": facts["steps_done"] / max(facts["wall_s"], 1e-9),
+        f"energies_{unit_e.replace('/', '_per_')}": book,
+        "residual_over_input": relative_residual(book),
+        "broken_pairs": nb, "fragments": len(sizes), "fragment_sizes": sorted(sizes)[::-1][:20],
+        "damaged_area": damaged_area(solver, n_body),
+        "crack_surface": nb * solver.model.packing.contact_area,
+        "crack": scene.crack_summary(solver, n_body),
+        "projectiles": projectile_summary(proj, solver) if proj is not None else {},
+        f"peak_loads_{unit_f.replace('/', '_per_')}": loads.peaks(),
+        "boundary_automata": {k: int(v.size) for k, v in loads.groups.items()},
+        "vtu_frames": len(st.series.entries),
+        "load_displacement_png": any_rank(ld is not None),
+        "ranks": rank_count(),
+        **restart_fields(facts, control),
+    }
+    _write_summary(summary, root, out)
+    return Result(facts["status"], summary, out, live, arrays, loads.groups)
+
+
+def report_fem(st, scene, facts: dict, control: RunControl, setup_s: float) -> Result:
+    """Outputs and summary of mode ``fem`` (``st``: its :class:`FEMStepper` after the loop):
+    the energy book from the FE solver's own history."""
+    from mca_fem.io.energy import EnergyLog
+    from mca_fem.io.plots import plot_energy
+    from mca_fem.io.ranks import is_root
+
+    root, out, solver, loads = is_root(), st.out, st.solver, st.loads
+    dim = solver.model.dim
+    unit_e, unit_f = _units(dim)
+    cols = fem_energy_columns(solver, st.e_start)
+    log = EnergyLog(out / "energy.csv", root)
+    for r in range(cols["time"].size):
+        log.append(r, float(cols["time"][r]), {k: float(v[r]) for k, v in cols.items()
+                                               if k != "time"})
+    log.write()
+    if root:
+        plot_energy(cols, out / "energy.png", energy_unit=unit_e,
+                    title=f"{scene.name} (fem): energy balance")
+    loads.write(out / "loads.csv")
+    arrays = loads.arrays()
+    ld = (plot_load_displacement(arrays, _moving(scene), dim, out / "load_displacement.png",
+                                 unit_f) if root else None)
+    book = {k: float(v[-1]) for k, v in cols.items() if k != "time"}
+    scale = abs(st.e_start) + abs(book["boundary"]) + abs(book["external"])
+    resume = control.resume
+    summary = {
+        "program": PROGRAM, "scene": scene.name, "mode": "fem", "status": facts["status"],
+        "message": facts["message"], "checkpoint": facts["checkpoint"], "dim": dim,
+        "dofs": int(solver.model.V.dofmap.index_map.size_global * dim),
+        "dt_s": solver.dt, "dt_crit_s": solver.dt_crit, "end_time_s": solver.state.t,
+        "requested_end_time_s": scene.end_time, "steps": solver.state.step,
+        "wall_s": facts["wall_s"], "setup_s": setup_s,
+        "steps_per_s": facts["steps_done"] / max(facts["wall_s"], 1e-9),
+        f"energies_{unit_e.replace('/', '_per_')}": book,
+        "residual_over_input": book["residual"] / scale if scale > 0 else 0.0,
+        "broken_pairs": 0, "fragments": 1,
+        f"peak_loads_{unit_f.replace('/', '_per_')}": loads.peaks(),
+        "fields": (resume.fields if resume is not None else []) + [p.name for p in
+                                                                   st.fields.paths],
+        "load_displacement_png": any_rank(ld is not None),
+        **restart_fields(facts, control),
+    }
+    _write_summary(summary, root, out)
+    return Result(facts["status"], summary, out, solver, arrays, {})
+
+
+def report_coupled(st, scene, facts: dict, control: RunControl, setup_s: float,
+                   messages: list[str]) -> Result:
+    """Outputs and summary of mode ``coupled`` (``st``: its :class:`CoupledStepper` after the
+    loop; ``messages``: the warnings of the run, each once)."""
+    from mca_fem.coupled_run import fine_group_facts
+    from mca_fem.io.plots import plot_coupled, plot_energy
+    from mca_fem.io.ranks import is_root
+
+    root, out, cs = is_root(), st.out, st.cs
+    dim = cs.fe.model.dim
+    unit_e, unit_f = _units(dim)
+    merged = MergedLoads(st.loads, st.fe_loads)
+    merged.write(out / "loads.csv")
+    cp, book = cs.coupler, st.book
+    nb = broken_pairs(cs.mca)
+    mismatch = cp.displacement_mismatch()
+    picture = _fe_picture_arrays(cs) if dim == 2 else None
+    mca = cs.mca.snapshot()  # the whole region, serial-shaped (gathered when distributed)
+    frag = mca.fragments()
+    sizes = [int(v) for v in np.bincount(frag)]
+    ld = None
+    fe_nodes = int(cs.fe.model.V.dofmap.index_map.size_global)
+    if root and dim == 2:
+        x, tri, vm = picture
+        plot_coupled(x, tri, vm, mca.state.x, mca.damage(), mca.model.rad, out / "damage.png",
+                     title=f"{scene.name} (coupled): t = {mca.state.t * 1e6:.2f} µs",
+                     subtitle=f"{mca.model.n} automata, {fe_nodes} FE nodes, {nb} broken "
+                              f"pairs, {len(sizes)} fragment(s), status {facts['status']}")
+    arrays = merged.arrays()
+    if root:
+        plot_energy(st.log.as_arrays(), out / "energy.png", energy_unit=unit_e,
+                    title=f"{scene.name} (coupled): energy balance")
+        ld = plot_load_displacement(arrays, _moving(scene, present=arrays), dim,
+                                    out / "load_displacement.png", unit_f)
+    resume = control.resume
+    summary = {
+        "program": PROGRAM, "scene": scene.name, "mode": "coupled", "status": facts["status"],
+        "message": facts["message"], "checkpoint": facts["checkpoint"], "dim": dim,
+        "automata": mca.model.n, "zone_automata": int(cs.n_body),
+        "overlap_automata": int(cp.coupled.weights.overlap.sum()),
+        "fe_nodes": fe_nodes, "dofs": fe_nodes * dim,
+        "initial_bonds": int(mca.model.bonds.shape[0]), "radius_m": scene.mca.radius,
+        "packing": scene.mca.packing, "layer_width_m": [cs.zone.width_min, cs.zone.width_max],
+        "layer_fe_size_m": cs.layer_h, "layer_h_over_d": cs.layer_h / (2 * scene.mca.radius),
+        "subcycles": cp.k, "dt_fe_s": cp.dt, "dt_mca_s": cp.dt_fine,
+        "dt_crit_fe_s": cs.fe.dt_crit, "dt_crit_mca_s": mca.dt_crit,
+        "fine_group": fine_group_facts(cp),
+        "end_time_s": mca.state.t, "requested_end_time_s": scene.end_time,
+        "fe_steps": st.step, "steps": st.step * cp.k,
+        "wall_s": facts["wall_s"], "setup_s": setup_s,
+        "steps_per_s": facts["steps_done"] * cp.k / max(facts["wall_s"], 1e-9),
+        f"energies_{unit_e.replace('/', '_per_')}": book,
+        "residual_over_input": relative_residual(book),
+        "max_residual_over_input": st.max_residual,
+        "velocity_mismatch_max": cp.mismatch_drift,
+        "displacement_mismatch_m": mismatch,
+        "broken_pairs": nb, "layer_broken_pairs": st.layer_cracks,
+        "fragments": int(np.unique(frag[: cs.n_body]).size),  # of the body (not projectiles)
+        "fragment_sizes": sorted(sizes)[::-1][:20],
+        "damaged_area": damaged_area(mca, cs.n_body),
+        "crack_surface": nb * mca.model.packing.contact_area,
+        "crack": scene.crack_summary(mca, cs.n_body),
+        "projectiles": projectile_summary(cs.projectiles, mca),
+        "warnings": messages, "load_displacement_png": any_rank(ld is not None),
+        "fields": ([] if resume is None else resume.fields) + [p.name for p in st.fields.paths],
+        "vtu_frames": len(st.series.entries),
+        "ranks": rank_count(),
+        **restart_fields(facts, control),
+    }
+    _write_summary(summary, root, out)
+    return Result(facts["status"], summary, out, cs, arrays, cs.groups)
