@@ -1,0 +1,383 @@
+"""The records a :class:`~mca_fem.scene.Scene` is made of: the geometry builder by name,
+supports and loads by boundary-group name, rigid impactors, projectiles, automaton settings,
+output settings, the notch; and the checks of single values they share. Each record checks
+itself when it is made (``__post_init__``); units SI."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mca_fem.materials import Material
+
+__all__ = ["HistoryLike", "SUPPORT_KINDS", "LOAD_KINDS", "PACKINGS", "finite_number",
+           "finite_vector", "checked_history", "history_function", "MeshBuilder", "Support",
+           "Load", "FlatPunch", "RigidBall", "Projectile", "MCASettings", "Output", "Notch"]
+
+HistoryLike = Callable[[float], float] | Sequence[Sequence[float]] | None
+SUPPORT_KINDS = ("fixed", "velocity")
+LOAD_KINDS = ("traction", "pressure")
+PACKINGS = {2: ("hex", "square"), 3: ("fcc", "hcp", "sc")}
+
+
+def finite_number(name: str, value, *, positive: bool = False, nonneg: bool = False) -> float:
+    """``value`` as a float; ValueError naming ``name`` unless finite (and > 0 with
+    ``positive``, >= 0 with ``nonneg``)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    if positive and not value > 0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+    if nonneg and not value >= 0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+    return float(value)
+
+
+def finite_vector(name: str, value, dims: tuple[int, ...] = (2, 3)) -> tuple[float, ...]:
+    """``value`` as a tuple of floats of a length in ``dims``; ValueError naming ``name``
+    otherwise."""
+    try:
+        vec = tuple(float(v) for v in value)
+    except TypeError:
+        raise ValueError(f"{name} must be a vector of {' or '.join(map(str, dims))} numbers, "
+                         f"got {value!r}") from None
+    if len(vec) not in dims or not all(math.isfinite(v) for v in vec):
+        raise ValueError(f"{name} must be a finite vector of {' or '.join(map(str, dims))} "
+                         f"numbers, got {value!r}")
+    return vec
+
+
+def checked_history(name: str, history: HistoryLike) -> HistoryLike:
+    """A callable, None, or a table ((t0, s0), (t1, s1), ...) with t increasing [s]."""
+    if history is None or callable(history):
+        return history
+    try:
+        table = tuple((float(t), float(s)) for t, s in history)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}.history must be a function of t or a table [[t, scale], ...], "
+                         f"got {history!r}") from None
+    if not table:
+        raise ValueError(f"{name}.history table is empty")
+    ts = [t for t, _ in table]
+    if not all(math.isfinite(t) and math.isfinite(s) for t, s in table):
+        raise ValueError(f"{name}.history must hold finite numbers, got {history!r}")
+    if any(b <= a for a, b in zip(ts, ts[1:])) or ts[0] < 0:
+        raise ValueError(f"{name}.history times must be >= 0 and strictly increasing, got {ts}")
+    return table
+
+
+def history_function(history: HistoryLike) -> Callable[[float], float] | None:
+    """The scale factor s(t) [-] of a history: the callable itself, or the piecewise-linear
+    interpolation of a table (held constant before the first and after the last point)."""
+    if history is None or callable(history):
+        return history
+    ts = np.array([t for t, _ in history])
+    ss = np.array([s for _, s in history])
+    return lambda t: float(np.interp(t, ts, ss))
+
+
+@dataclass(frozen=True)
+class MeshBuilder:
+    """A geometry from a builder of :mod:`mca_fem.meshes` by name, with its keyword arguments
+    (lengths [m]), e.g. ``MeshBuilder("rectangle", {"L": 0.02, "H": 0.004, "h": 1e-3})``.
+    Serialisable to TOML, unlike an arbitrary callable."""
+
+    name: str
+    args: Mapping[str, object] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        from mca_fem import meshes
+
+        builders = sorted(n for n in meshes.__all__ if n not in ("box_field", "threshold",
+                                                                 "use_fields"))
+        if self.name not in builders:
+            raise ValueError(f"geometry builder {self.name!r} is not one of mca_fem.meshes' "
+                             f"builders {builders}")
+        object.__setattr__(self, "args", dict(self.args))
+
+    def __call__(self, model) -> None:
+        from mca_fem import meshes
+
+        try:
+            build = getattr(meshes, self.name)(**self.args)
+        except TypeError as err:
+            raise ValueError(f"geometry builder {self.name!r}: {err}") from None
+        build(model)
+
+
+@dataclass(frozen=True)
+class Support:
+    """A support on a boundary group.
+
+    Attributes:
+        boundary: boundary physical-group name.
+        kind: "fixed" (v = 0, no rotation) or "velocity" (v = velocity * history(t) [m/s]).
+        velocity: (dim,) [m/s], for "velocity".
+        history: scale factor s(t) [-]: a function of t [s] or a table ((t, s), ...) [s, -]
+            interpolated linearly; None = 1.
+    """
+
+    boundary: str
+    kind: str = "fixed"
+    velocity: Sequence[float] | None = None
+    history: HistoryLike = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in SUPPORT_KINDS:
+            raise ValueError(f"support on {self.boundary!r}: kind must be one of {SUPPORT_KINDS},"
+                             f" got {self.kind!r}")
+        if self.kind == "velocity":
+            if self.velocity is None:
+                raise ValueError(f"support on {self.boundary!r}: kind 'velocity' needs velocity")
+            object.__setattr__(self, "velocity",
+                               finite_vector(f"support on {self.boundary!r}: velocity", self.velocity))
+        elif self.velocity is not None:
+            raise ValueError(f"support on {self.boundary!r}: kind 'fixed' takes no velocity")
+        object.__setattr__(self, "history",
+                           checked_history(f"support on {self.boundary!r}", self.history))
+
+
+@dataclass(frozen=True)
+class Load:
+    """A surface load on a boundary group, scaled by history(t).
+
+    Attributes:
+        boundary: boundary physical-group name (outer boundary).
+        kind: "traction" (value: vector (dim,) [Pa]) or "pressure" (value: scalar p [Pa],
+            traction -p n with n the outward normal).
+        value: see kind.
+        history: as :attr:`Support.history`.
+    """
+
+    boundary: str
+    kind: str
+    value: float | Sequence[float]
+    history: HistoryLike = None
+
+    def __post_init__(self) -> None:
+        where = f"load on {self.boundary!r}"
+        if self.kind not in LOAD_KINDS:
+            raise ValueError(f"{where}: kind must be one of {LOAD_KINDS}, got {self.kind!r}")
+        if self.kind == "pressure":
+            object.__setattr__(self, "value", finite_number(f"{where}: value (pressure [Pa])",
+                                                      self.value))
+        else:
+            object.__setattr__(self, "value", finite_vector(f"{where}: value (traction [Pa])",
+                                                      self.value))
+        object.__setattr__(self, "history", checked_history(where, self.history))
+
+
+@dataclass(frozen=True)
+class FlatPunch:
+    """A rigid flat punch: a moving plane (infinite, frictional) pressing on the body.
+
+    Attributes:
+        point: (dim,) a point of the punch face at t = 0 [m]; must lie outside the body.
+        normal: (dim,) normal of the face pointing into the body [-] (normalised).
+        velocity: (dim,) constant velocity of the punch [m/s].
+        friction: Coulomb coefficient of the automata on the face [-], >= 0.
+        name: label of its force in outputs.
+    """
+
+    point: Sequence[float]
+    normal: Sequence[float]
+    velocity: Sequence[float]
+    friction: float = 0.0
+    name: str = "punch"
+
+    def __post_init__(self) -> None:
+        for attr in ("point", "normal", "velocity"):
+            object.__setattr__(self, attr, finite_vector(f"impactor {self.name!r}: {attr}",
+                                                   getattr(self, attr)))
+        if len({len(self.point), len(self.normal), len(self.velocity)}) != 1:
+            raise ValueError(f"impactor {self.name!r}: point, normal and velocity must have the "
+                             "same number of components")
+        norm = math.sqrt(sum(v * v for v in self.normal))
+        if norm == 0:
+            raise ValueError(f"impactor {self.name!r}: normal must be non-zero")
+        object.__setattr__(self, "normal", tuple(v / norm for v in self.normal))
+        finite_number(f"impactor {self.name!r}: friction", self.friction, nonneg=True)
+
+    def approach_speed(self) -> float:
+        """Speed of the face along its normal, towards the body [m/s]."""
+        return float(np.dot(self.velocity, self.normal))
+
+
+@dataclass(frozen=True)
+class RigidBall:
+    """A rigid frictionless ball (2D: a disc/cylinder, 3D: a sphere) moving at a constant
+    velocity (kinematic, infinite mass, like :class:`FlatPunch`); see :mod:`mca_fem.mca.balls`.
+
+    Attributes:
+        center: (dim,) centre at t = 0 [m]; the ball must start clear of the body.
+        radius: radius R [m], > 0.
+        velocity: (dim,) constant velocity [m/s], non-zero; it must reach the body before the
+            end time.
+        name: label of its force in outputs (loads.csv ``<name>_force_<x|y|z>``: the force of
+            the body on the ball; ``<name>_disp_*``: its travel).
+    """
+
+    center: Sequence[float]
+    radius: float
+    velocity: Sequence[float]
+    name: str = "ball"
+
+    def __post_init__(self) -> None:
+        where = f"impactor {self.name!r}"
+        for attr in ("center", "velocity"):
+            object.__setattr__(self, attr, finite_vector(f"{where}: {attr}", getattr(self, attr)))
+        if len(self.center) != len(self.velocity):
+            raise ValueError(f"{where}: center and velocity must have the same number of "
+                             "components")
+        object.__setattr__(self, "radius", finite_number(f"{where}: radius [m]", self.radius,
+                                                   positive=True))
+        if not any(self.velocity):
+            raise ValueError(f"{where}: velocity must be non-zero")
+
+
+@dataclass(frozen=True)
+class Projectile:
+    """A deformable projectile: a disc (2D) or ball (3D) of automata, its own MCA body (no pair
+    linked to the target at the start), flying at ``velocity``.
+
+    Attributes:
+        center: (dim,) centre at t = 0 [m]; the projectile must start clear of the body.
+        radius: radius R of the disc/ball [m] (at least two automaton radii).
+        velocity: (dim,) initial velocity [m/s], pointing towards the body.
+        material: its :class:`Material` (fracture allowed: it may shatter too).
+        name: label in outputs (loads.csv columns ``<name>_vel_<x|y|z>``, summary.json).
+    """
+
+    center: Sequence[float]
+    radius: float
+    velocity: Sequence[float]
+    material: Material
+    name: str = "projectile"
+
+    def __post_init__(self) -> None:
+        where = f"projectile {self.name!r}"
+        for attr in ("center", "velocity"):
+            object.__setattr__(self, attr, finite_vector(f"{where}: {attr}", getattr(self, attr)))
+        if len(self.center) != len(self.velocity):
+            raise ValueError(f"{where}: center and velocity must have the same number of "
+                             "components")
+        finite_number(f"{where}: radius [m]", self.radius, positive=True)
+        if not isinstance(self.material, Material):
+            raise ValueError(f"{where}: material must be a Material, got {self.material!r}")
+        if not any(self.velocity):
+            raise ValueError(f"{where}: velocity must be non-zero")
+
+    @property
+    def speed(self) -> float:
+        """|velocity| [m/s]."""
+        return math.sqrt(sum(v * v for v in self.velocity))
+
+
+@dataclass(frozen=True)
+class MCASettings:
+    """How the body is filled with automata (``mca`` mode: all of it; ``coupled``: the zone).
+
+    Attributes:
+        radius: automaton radius r [m].
+        packing: lattice kind ("hex", "square" in 2D; "fcc", "hcp", "sc" in 3D).
+        zone: cell group of the MCA zone (coupled mode), or None.
+        layer: cell group of the handshake layer around the zone (coupled mode).
+        layer_breakable: let the pairs in the handshake layer break (coupled mode); by default
+            the layer's automata keep the zone material without its fracture criterion.
+        band: boundary groups act on the automata within ``band`` radii of the group's facets,
+            measured from the nearest automaton [-] (default 1: the outer layer of a lattice).
+        c_moment: moment stiffness coefficient of the pair law [-].
+        safety: time step as a fraction of the computed stable step [-], in (0, 1].
+        fine_ratio: coupled mode, multi-rate with element groups: the layer's FE cells and
+            those up to ``fine_ratio`` times their height step with the automata, the far field
+            at its own stable step (:mod:`mca_fem.coupling.graded`); None (default): every FE
+            cell at the step of the smallest (>= 1 when given) [-].
+    """
+
+    radius: float
+    packing: str = "hex"
+    zone: str | None = None
+    layer: str = "handshake"
+    layer_breakable: bool = False
+    band: float = 1.0
+    c_moment: float = 0.25
+    safety: float = 0.9
+    fine_ratio: float | None = None
+
+    def __post_init__(self) -> None:
+        finite_number("mca.radius [m]", self.radius, positive=True)
+        if self.fine_ratio is not None and finite_number("mca.fine_ratio", self.fine_ratio,
+                                                   positive=True) < 1:
+            raise ValueError(f"mca.fine_ratio must be >= 1 (a height ratio), got "
+                             f"{self.fine_ratio!r}")
+        finite_number("mca.band [radii]", self.band, positive=True)
+        finite_number("mca.c_moment", self.c_moment, nonneg=True)
+        s = finite_number("mca.safety", self.safety, positive=True)
+        if s > 1:
+            raise ValueError(f"mca.safety must lie in (0, 1], got {s!r}")
+        if not isinstance(self.layer_breakable, bool):
+            raise ValueError(f"mca.layer_breakable must be true or false, got "
+                             f"{self.layer_breakable!r}")
+        kinds = PACKINGS[2] + PACKINGS[3]
+        if self.packing not in kinds:
+            raise ValueError(f"mca.packing must be one of {kinds}, got {self.packing!r}")
+
+
+@dataclass(frozen=True)
+class Output:
+    """Output settings (no physics).
+
+    Attributes:
+        frames: number of automata VTU frames after the initial one (>= 1).
+        energy_every: steps between energy/load records and stability checks (>= 1).
+        progress: show the live progress bar.
+    """
+
+    frames: int = 20
+    energy_every: int = 20
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("frames", "energy_every"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"output.{name} must be an integer >= 1, got {v!r}")
+        if not isinstance(self.progress, bool):
+            raise ValueError(f"output.progress must be true or false, got {self.progress!r}")
+
+
+@dataclass(frozen=True)
+class Notch:
+    """A named notch (or pre-crack) of the geometry, for the crack report of
+    :mod:`mca_fem.crack`; it changes nothing in the run itself (the notch is cut in the mesh).
+
+    Attributes:
+        name: label in outputs.
+        tip: (dim,) position of the notch tip [m]; it must lie within the mesh's bounds.
+        direction: (dim,) the notch line at the tip, pointing into the body [-] (any length
+            > 0; kept as given, :attr:`unit` is the normalised vector). The crack angle is
+            measured from it.
+    """
+
+    name: str
+    tip: Sequence[float]
+    direction: Sequence[float]
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"notch.name must be a non-empty string, got {self.name!r}")
+        for attr in ("tip", "direction"):
+            object.__setattr__(self, attr, finite_vector(f"notch.{attr}", getattr(self, attr)))
+        if len(self.tip) != len(self.direction):
+            raise ValueError(f"notch.tip and notch.direction must have the same number of "
+                             f"components, got {len(self.tip)} and {len(self.direction)}")
+        if not any(self.direction):
+            raise ValueError("notch.direction must be non-zero")
+
+    @property
+    def unit(self) -> np.ndarray:
+        """The unit notch direction (dim,) [-]."""
+        d = np.asarray(self.direction, float)
+        return d / np.linalg.norm(d)
