@@ -99,7 +99,8 @@ def save_checkpoint(solver: ExplicitSolver, path: str | Path) -> Path:
         v_prev = vp.array.copy()
     e = asdict(solver.energies)
     np.savez(_rank_file(path, comm), u=s.u.x.array, v=s.v.x.array, v_prev=v_prev,
-             t=s.t, step=s.step, dt=solver.dt, e0=solver.initial_energy, fingerprint=_fingerprint(solver),
+             t=s.t, step=s.step, dt=solver.dt, e0=solver.initial_energy,
+             fingerprint=_fingerprint(solver),
              history=np.array(solver.history), **{f"energy_{k}": v for k, v in e.items()})
     comm.barrier()
     return path
@@ -131,4 +132,5 @@ def load_checkpoint(solver: ExplicitSolver, path: str | Path) -> None:
     solver.energies = Energies(**{fl.name: float(d[f"energy_{fl.name}"])
                                   for fl in fields(Energies)})
     solver.history = [tuple(r) for r in d["history"]]
-    solver.compute_acceleration(s.t, solver.previous_velocity)  # forces at t_n from the restored state
+    # forces at t_n from the restored state
+    solver.compute_acceleration(s.t, solver.previous_velocity)

@@ -1,0 +1,120 @@
+"""The energy book of an MCA region (kinetic, stored, the works of plasticity, friction, breaks,
+clipping and boundaries) and the stability check that stops an unstable run with a
+checkpoint."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from mca_fem.mca import balls, walls
+
+
+class UnstableRunError(RuntimeError):
+    """The run went unstable (NaN or energy growth); ``checkpoint`` names the saved state."""
+
+    def __init__(self, message: str, checkpoint: Path | None):
+        super().__init__(message)
+        self.checkpoint = checkpoint
+
+
+class EnergyBook:
+    """Energies and stability checks of :class:`mca_fem.mca.solver.MCASolver` (a mixin)."""
+
+    def stored_energy(self) -> float:
+        """Elastic energy stored in the pairs at the current state [J] (2D: J/m)."""
+        s, m = self.state, self.model
+        out = np.empty(m.n)
+        if m.dim == 2:
+            self.k.stored_energy(s.x, s.rot, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0,
+                                 s.epl, s.tau, s.mom, s.wp, m.capacity, m.packing.contact_area,
+                                 s.ebar, out)
+        else:
+            self.k.stored_energy(s.x, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0, s.epl,
+                                 s.tau, s.mom, s.wp, m.capacity, m.packing.contact_area, s.ebar,
+                                 out)
+        total = self._sum(out)
+        if self._walls:
+            pts, nrm, _, _ = self._wall_arrays(s.t)
+            kern = walls.wall_energy_2d if m.dim == 2 else walls.wall_energy_3d
+            kern(s.x, m.rad, m.mid, m.mat, m.packing.contact_area, pts, nrm, s.wtau, out)
+            total += self._sum(out)
+        if self._balls:
+            kern = balls.ball_energy_2d if m.dim == 2 else balls.ball_energy_3d
+            kern(s.x, m.rad, m.mid, m.mat, m.packing.contact_area,
+                 np.array([b.center + s.t * b.velocity for b in self._balls]),
+                 np.array([b.radius for b in self._balls]), out)
+            total += self._sum(out)
+        return total
+
+    def kinetic_energy(self, half_step: bool = True) -> float:
+        """Kinetic energy [J] of translation and rotation.
+
+        ``half_step=True`` gives ``1/2 v_{n-1/2} . M v_{n+1/2}`` (the measure the Verlet scheme
+        conserves with W(u_n)), computed as ``1/2 M (v_n^2 - (h a_n)^2)`` on free automata.
+        """
+        s = self.state
+        m_eff = 1.0 / self._inv_m
+        j_eff = 1.0 / self._inv_j
+        v2 = (s.v**2).sum(axis=1)
+        w2 = (self._om2() ** 2).sum(axis=1)
+        if half_step:
+            h = 0.5 * self.dt
+            free = ~self._constrained
+            a2 = (((s.f + self._fbc) * self._inv_m[:, None]) ** 2).sum(axis=1)
+            b2 = ((s.trq.reshape(self.model.n, -1) * self._inv_j[:, None]) ** 2).sum(axis=1)
+            v2 = v2 - np.where(free, h * h * a2, 0.0)
+            w2 = w2 - np.where(free, h * h * b2, 0.0)
+        return float(0.5 * self._sum(m_eff * v2) + 0.5 * self._sum(j_eff * w2))
+
+    def energies(self) -> dict[str, float]:
+        """The energy book [J] (2D: J per metre of thickness).
+
+        kinetic, elastic: from the state; plastic, friction, broken: energy removed from storage
+        by the return map, friction slip and pair breaks; clipped: work of the tensile contact
+        forces not applied; boundary, external, absorbed: work of constraints, external forces
+        and springs, dashpots. ``residual = kinetic + elastic + plastic + friction + broken +
+        clipped + absorbed - boundary - external - initial``.
+        """
+        s = self.state
+        book = {
+            "kinetic": self.kinetic_energy(),
+            "elastic": self.stored_energy(),
+            "plastic": self._sum(s.w_plastic),
+            "friction": self._sum(s.w_friction),
+            "broken": self._sum(s.w_broken),
+            "clipped": self._total(float(s.w_clip[0])),
+            "boundary": self._total(float(s.e_boundary[0])) + self._sum(s.w_walls),
+            "external": self._total(float(s.e_boundary[1])),
+            "absorbed": self._total(float(s.e_boundary[2])),
+            "initial": self.e0 if self.e0 is not None else self.total_energy(),
+        }
+        book["residual"] = (book["kinetic"] + book["elastic"] + book["plastic"] + book["friction"]
+                            + book["broken"] + book["clipped"] + book["absorbed"]
+                            - book["boundary"] - book["external"] - book["initial"])
+        return book
+
+    def total_energy(self) -> float:
+        """Kinetic (half-step) plus stored elastic energy [J]."""
+        return self.kinetic_energy() + self.stored_energy()
+
+    def check_stability(self, growth: float = 0.5) -> None:
+        """Stop with a checkpoint when the state is not finite or the energy balance residual
+        exceeds ``growth`` times the energy put in (an unstable run gains energy)."""
+        s = self.state
+        finite = bool(np.isfinite(s.x).all() and np.isfinite(s.v).all())
+        book = self.energies() if finite else None
+        scale = 0.0
+        if book is not None:
+            scale = abs(book["initial"]) + abs(book["boundary"]) + abs(book["external"])
+        bad = (not finite) or not math.isfinite(book["residual"]) or (
+            scale > 0 and book["residual"] > growth * scale)
+        if bad:
+            path = self.save(self.checkpoint_dir / f"unstable-step{s.step}.npz")
+            why = "non-finite positions or velocities" if not finite else (
+                f"energy grew by {book['residual']:.3e} J (balance scale {scale:.3e} J)")
+            raise UnstableRunError(
+                f"MCA run unstable at step {s.step} (t = {s.t:.6g} s, dt/dt_crit = "
+                f"{self.dt / self.dt_crit:.3f}): {why}; state saved to {path}", path)
