@@ -279,8 +279,9 @@ def test_notch_checked_against_the_mesh():
 def test_summary_entry_in_mca_and_coupled_mode(tmp_path):
     """A run with a notch writes the report into summary.json (mca: a bar pulled apart with a
     notch named at its middle; coupled: a disc impact with the notch at the impact point): it
-    counts the run's broken pairs (projectile pairs excluded) and is the report of the final
-    state; without a notch the entry is null."""
+    counts the run's broken pairs (projectile pairs excluded) and places the crack where the
+    loading puts it (mca: mode I across the bar from the notch); without a notch the entry is
+    null."""
     import json
     import warnings
     from dataclasses import replace
@@ -294,7 +295,19 @@ def test_summary_entry_in_mca_and_coupled_mode(tmp_path):
     res = run(bar, out=tmp_path / "mca")
     rep = json.loads((tmp_path / "mca" / "summary.json").read_text())["crack"]
     assert rep["notch"] == "mid" and rep["broken_pairs"] == res.summary["broken_pairs"] > 0
-    assert rep == json.loads(json.dumps(crack_summary(bar, res.solver)))
+    # the bar came apart (two large fragments), so a crack crosses its section; pulled along x,
+    # the one from the notch runs mode I across the bar, along the notch direction y: it
+    # reaches over 0.9 H from the tip (measured 0.95 H, 1.905 mm of H = 2 mm) and its fitted
+    # angle to the notch line is within 15 deg of 0 (measured -6.1 deg: the hex rows at +-60
+    # deg make the path zig-zag, length 2.15 mm)
+    H = bar.geometry.args["H"]
+    assert sorted(res.summary["fragment_sizes"])[-2] > 10
+    tip = rep["notch_crack"]
+    print(f"notch crack: reach {tip['reach_m'] / H:.3f} H, angle {tip['angle_deg']:.1f} deg, "
+          f"length {tip['length_m'] * 1e3:.3f} mm")
+    assert tip["from_notch"] and tip["reach_m"] > 0.9 * H
+    assert abs(tip["angle_deg"]) <= 15.0
+    assert tip["length_m"] >= tip["reach_m"]
 
     sc = plate_impact(speed=20.0, zone_w=0.008, zone_h=0.004, frames=2, end_time=8e-6)
     sc = replace(sc, notch=Notch("impact", [0.03, 0.03], [0.0, -1.0]))
