@@ -32,15 +32,16 @@ _BENCHES: dict[str, tuple[str, str]] = {
 }
 
 
-def _attach(sub: argparse._SubParsersAction, name: str, module: str, help_: str) -> None:
+def _attach(sub, name: str, module: str, help_: str) -> None:
+    """Add subcommand ``name`` (``sub``: the subparsers of its parent) from ``module``."""
     parser = sub.add_parser(name, help=help_, description=help_)
-    parser.set_defaults(_module=module)
+    parser.set_defaults(command_module=module)
     try:
         mod = importlib.import_module(module)
     except ModuleNotFoundError as err:  # a stage not built yet is listed, not hidden
         if err.name != module:
             raise
-        parser.set_defaults(_missing=True)
+        parser.set_defaults(command_missing=True)
         return
     mod.add_arguments(parser)
 
@@ -61,10 +62,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``mca-fem`` command; returns the process exit code."""
     args = build_parser().parse_args(argv)
-    if getattr(args, "_missing", False):
-        print(f"mca-fem: '{args._module}' is not available in this build", file=sys.stderr)
+    if getattr(args, "command_missing", False):
+        print(f"mca-fem: '{args.command_module}' is not available in this build",
+              file=sys.stderr)
         return 2
-    return int(importlib.import_module(args._module).main(args) or 0)
+    return int(importlib.import_module(args.command_module).main(args) or 0)
 
 
 if __name__ == "__main__":

@@ -14,12 +14,13 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 from . import sizing
-from ._occ import add_groups, classify, on_plane, outer_boundary, zone_rules
+from .occ import add_groups, classify, on_plane, outer_boundary, zone_rules
 
 Builder = Callable[[object], None]
 
 
-def _check(**kw: float) -> None:
+def check_sizes(**kw: float) -> None:
+    """ValueError naming the first keyword whose value is not a number > 0 [m]."""
     for name, val in kw.items():
         if not (isinstance(val, (int, float)) and val > 0):
             raise ValueError(f"{name} must be a number > 0 [m], got {val!r}")
@@ -82,7 +83,7 @@ def rectangle(
         h_zone: element size [m] in the zone and layer (graded to h over 10 h).
         structured: transfinite (crossed-diagonal-free) triangle mesh; only without a zone.
     """
-    _check(L=L, H=H, h=h)
+    check_sizes(L=L, H=H, h=h)
     x0, y0 = origin
 
     def build(model) -> None:
@@ -104,7 +105,7 @@ def box(
 
     ``zone`` = (x0, y0, z0, x1, y1, z1) [m].
     """
-    _check(Lx=Lx, Ly=Ly, Lz=Lz, h=h)
+    check_sizes(Lx=Lx, Ly=Ly, Lz=Lz, h=h)
     o = list(origin)
 
     def build(model) -> None:
@@ -133,7 +134,7 @@ def _transfinite(model, dim: int, lengths: dict[int, float], h: float) -> None:
 
 def cantilever(L: float, D: float, h: float, *, structured: bool = True) -> Builder:
     """Beam [0, L] x [-D/2, D/2]: 'clamp' at x = 0, 'tip' at x = L, 'top', 'bottom'."""
-    _check(L=L, D=D, h=h)
+    check_sizes(L=L, D=D, h=h)
 
     def build(model) -> None:
         model.occ.addRectangle(0, -D / 2, 0, L, D)
@@ -159,7 +160,7 @@ def strip_with_hole(
     groups; else the full strip with 'left' and 'bottom'. Always 'right' (x = L/2, the loaded
     end), 'top' (y = W/2) and 'hole'.
     """
-    _check(W=W, L=L, d=d, h=h, h_hole=h_hole)
+    check_sizes(W=W, L=L, d=d, h=h, h_hole=h_hole)
     if d >= W:
         raise ValueError(f"hole diameter d={d} must be smaller than the width W={W}")
 
@@ -199,7 +200,7 @@ def kalthoff_winkler_half(
     faces), 'free' (other edges); cells 'mca_zone' / 'handshake' / 'domain' by ``zone``
     (x0, y0, x1, y1) [m] and ``layer`` [m], graded to ``h_zone`` there.
     """
-    _check(h=h, notch_width=notch_width)
+    check_sizes(h=h, notch_width=notch_width)
     a, yn, w = 0.1, 0.025, notch_width
 
     def build(model) -> None:
@@ -241,11 +242,11 @@ def plate_with_hole(
     ``layer`` around it ('handshake'), the rest 'domain'. Element size h, graded to ``h_zone``
     over the rings. Boundaries 'left', 'right', 'bottom', 'top' and 'hole'.
     """
-    _check(W=W, H=H, d=d, h=h)
+    check_sizes(W=W, H=H, d=d, h=h)
     if d >= min(W, H):
         raise ValueError(f"hole diameter d={d} must be smaller than the plate ({W} x {H})")
     if zone_radius is not None:
-        _check(zone_radius=zone_radius)
+        check_sizes(zone_radius=zone_radius)
         if not (d / 2 < zone_radius and zone_radius + layer < 0.5 * min(W, H)):
             raise ValueError(f"zone_radius={zone_radius} must lie between the hole radius "
                              f"{d / 2} and the plate's half size less the layer")

@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from ._occ import add_groups, classify, outer_boundary
-from .scenes import Builder, _check
+from .occ import add_groups, classify, outer_boundary
+from .scenes import Builder, check_sizes
 
 
 def disc(D: float, h: float, *, flat: float = 0.0,
@@ -34,7 +34,7 @@ def disc(D: float, h: float, *, flat: float = 0.0,
     Groups: cells 'domain'; boundaries 'rim' (the circular part), and with flats 'top' and
     'bottom' (the flats at y max and y min).
     """
-    _check(D=D, h=h)
+    check_sizes(D=D, h=h)
     if not (isinstance(flat, (int, float)) and math.isfinite(flat) and 0.0 <= flat < D):
         raise ValueError(f"flat (width of the loading flats) must be a number in [0, D = {D}) "
                          f"[m], got {flat!r}")
@@ -96,7 +96,7 @@ def notched_beam(L: float, H: float, h: float, *, notch_x: float, notch_depth: f
     'right'. The outline is drawn point by point, so every corner is a mesh node and the
     groups come from the drawing, not from a classification.
     """
-    _check(L=L, H=H, h=h, notch_depth=notch_depth, notch_width=notch_width)
+    check_sizes(L=L, H=H, h=h, notch_depth=notch_depth, notch_width=notch_width)
     a, w = float(notch_depth), float(notch_width)
     x0, x1 = notch_x - w / 2, notch_x + w / 2
     if not a < H:
