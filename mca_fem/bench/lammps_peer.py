@@ -1,7 +1,8 @@
 """LAMMPS bonded-particle model (BPM) as a benchmark peer of the MCA kernels.
 
 Runs the shared anchor input ``anchors/lammps-bpm2d.in`` (2D hexagonal bonded lattice, one core)
-with ``bpm/spring`` and ``bpm/rotational`` bonds and reads the throughput from the LAMMPS log.
+with ``bpm/spring`` and ``bpm/rotational`` bonds and reads the throughput from the LAMMPS log
+(the "Performance:" line, in katom-, Matom- or Gatom-step/s as LAMMPS picks the unit).
 LAMMPS is only a benchmark peer (``pip install lammps mpich``), never a runtime dependency: each
 run happens in a fresh subprocess (LAMMPS and dolfinx both load MPICH, which is fragile in one
 process), with the interpreter's ``lib/`` on ``LD_LIBRARY_PATH`` so that ``libmpi.so.12`` is
@@ -28,6 +29,7 @@ __all__ = [
     "BOND_STYLES",
     "anchor_input",
     "lammps_unavailable_reason",
+    "parse_atom_steps",
     "parse_matom_steps",
     "run_lammps_bpm",
 ]
@@ -49,7 +51,11 @@ print("ATOMS", lmp.get_natoms())
 lmp.close()
 """
 
-_PERF = re.compile(r"([0-9.eE+-]+)\s+Matom-step/s")
+# LAMMPS (src/finish.cpp) ends its "Performance:" line with "{:.3f} {}" where the unit is
+# "katom-step/s", "Matom-step/s" or "Gatom-step/s" (below 1e6, below 1e9, above), e.g.
+# "Performance: 1.5e+04 tau/day, 3413.345 timesteps/s, 11.200 Matom-step/s"
+_PERF = re.compile(r"^Performance:.*?([0-9][0-9.eE+-]*)\s+([kMG]?)atom-step/s", re.MULTILINE)
+_SCALE = {"": 1.0, "k": 1e3, "M": 1e6, "G": 1e9}
 
 
 def anchor_input() -> Path | None:
@@ -112,10 +118,18 @@ def lammps_unavailable_reason() -> str | None:
     return None
 
 
-def parse_matom_steps(log_text: str) -> float | None:
-    """The last "<x> Matom-step/s" figure of a LAMMPS log, in atom-steps/s (x · 1e6)."""
+def parse_atom_steps(log_text: str) -> float | None:
+    """The throughput of the last "Performance:" line of a LAMMPS log, in atom-steps/s: its
+    "<x> katom-step/s", "<x> Matom-step/s" or "<x> Gatom-step/s" figure times 1e3, 1e6, 1e9
+    (a bare "atom-step/s" is read as 1); None when the log has no such line."""
     hits = _PERF.findall(log_text)
-    return float(hits[-1]) * 1e6 if hits else None
+    if not hits:
+        return None
+    value, prefix = hits[-1]
+    return float(value) * _SCALE[prefix]
+
+
+parse_matom_steps = parse_atom_steps  # the former name (it read only "Matom-step/s")
 
 
 def _run_one(
@@ -136,7 +150,7 @@ def _run_one(
     except subprocess.TimeoutExpired:
         return None, None, f"{bstyle}: timed out after {timeout:g} s"
     text = Path(log).read_text() if os.path.exists(log) else ""
-    rate = parse_matom_steps(text)
+    rate = parse_atom_steps(text)
     atoms = re.search(r"ATOMS\s+(\d+)", run.stdout)
     if run.returncode != 0 or rate is None:
         tail = (run.stderr or text).strip().splitlines()[-3:]
@@ -162,7 +176,8 @@ def run_lammps_bpm(
     -------
     dict or None
         ``{"lammps_bpm_spring_steps_per_s": float, "lammps_bpm_rotational_steps_per_s": float,
-        "lammps_atoms": int}`` (throughputs in atom-steps/s, the last "Matom-step/s" of each log),
+        "lammps_atoms": int}`` (throughputs in atom-steps/s, the last "Performance:" line of
+        each log, in any of its k/M/G units),
         or None with the reason issued as a ``RuntimeWarning`` (LAMMPS not installed, input not
         found, run failed or timed out).
     """

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 
@@ -69,15 +70,43 @@ def test_quick_json_has_the_figures(quick):
     assert quick["cold_start_s"] > quick["cached_start_s"]
 
 
+def _lammps_installed() -> str | None:
+    """The version of the ``lammps`` distribution of the peer's interpreter, or None."""
+    python = os.environ.get("MCA_FEM_LAMMPS_PYTHON") or sys.executable
+    probe = subprocess.run([python, "-c", "import importlib.metadata as m; "
+                            "print(m.version('lammps'))"], capture_output=True, text=True,
+                           timeout=120)
+    return probe.stdout.strip() if probe.returncode == 0 else None
+
+
+@pytest.mark.parametrize("line,rate", [
+    # LAMMPS src/finish.cpp: "Performance: {:.3f} tau/day, {:.3f} timesteps/s, {:.3f} {}"
+    # printed by the installed lammps 2025.7.22 on the anchor input (NX = NY = 10, spring)
+    ("Performance: 43627074.154 tau/day, 10098.860 timesteps/s, 2.232 Matom-step/s", 2.232e6),
+    ("Performance: 1.000 tau/day, 2.000 timesteps/s, 783.800 katom-step/s", 783.8e3),
+    ("Performance: 9.5e+05 tau/day, 2.2e+05 timesteps/s, 1.234 Gatom-step/s", 1.234e9),
+    # real units print ns/day and hours/ns first; an unprefixed unit is read as 1
+    ("Performance: 0.001 ns/day, 0.100 hours/ns, 2.000 timesteps/s, 5.000 atom-step/s", 5.0),
+])
+def test_lammps_performance_line_in_every_unit(line, rate):
+    log = f"Loop time of 1.0 on 1 procs\n\n{line}\n\n97.4% CPU use\n"
+    assert parse_matom_steps("Performance: 1 tau/day, 1 timesteps/s, 1.000 Matom-step/s\n"
+                             + log) == pytest.approx(rate, rel=1e-12)  # the last line counts
+    assert parse_matom_steps("no performance line\n") is None
+
+
 def test_quick_lammps_peer_on_the_same_lattice(quick):
+    """Skipped only when the ``lammps`` package is not installed (CI installs the [bench]
+    extra before this stage); installed but not runnable (anchor input missing, import or run
+    failing, log not parsed) fails with the reason."""
+    version = _lammps_installed()
+    if version is None:
+        pytest.skip("the lammps package is not installed (pip install -e '.[bench]')")
     why = lammps_unavailable_reason()
-    if why:
-        pytest.skip(f"LAMMPS peer not available: {why}")
-    if ("lammps_bpm_rotational_steps_per_s" not in quick
-            and parse_matom_steps("Performance: 1 tau/day, 2 timesteps/s, 783.8 katom-step/s")
-            is None):
-        pytest.xfail("lammps_peer.parse_matom_steps reads only 'Matom-step/s'; LAMMPS prints "
-                     "'katom-step/s' below 1e6 atom-steps/s (bpm/rotational on a loaded machine)")
+    assert why is None, f"lammps {version} is installed but the peer cannot run: {why}"
+    assert "lammps_bpm_rotational_steps_per_s" in quick, (
+        f"lammps {version} is installed but the quick benchmark has no peer figures: "
+        f"{sorted(k for k in quick if 'lammps' in k)}")
     assert quick["lammps_atoms"] == quick["n_2d"]  # LAMMPS built the same lattice
     for style in ("spring", "rotational"):
         peer = _positive(quick, f"lammps_bpm_{style}_steps_per_s")
