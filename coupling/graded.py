@@ -132,6 +132,33 @@ def split(fe_model, ratio: float = DEFAULT_RATIO) -> ElementGroups:
     return ElementGroups(fine, coarse, K_fine, K_coarse, dt_fine, dt_coarse, n_fine, n_all)
 
 
+def impulse_step(u: np.ndarray, v: np.ndarray, a_coarse: np.ndarray, a_fine: np.ndarray,
+                 dt: float, k: int, coarse_accel, fine_accel) -> tuple[np.ndarray, np.ndarray]:
+    """One far-field step Δ = ``dt`` [s] of the element-group impulse method on plain dof
+    arrays, in place on u [m] and v [m/s] (n,): the coarse group's kick Δ/2 a_coarse, k fine
+    steps δ = Δ/k (the fine group's kick δ/2, a drift δ of every dof, the fine force, the kick
+    δ/2), the coarse force and its kick Δ/2. The schedule
+    :class:`mca_fem.coupling.MultiRateSolver` runs on the FE dofs (there with the automata and
+    the constraint inside the fine steps).
+
+    Args:
+        a_coarse, a_fine (n,): the groups' accelerations [m/s²] at the current u.
+        coarse_accel, fine_accel: u (n,) -> the group's acceleration (n,).
+    Returns:
+        (a_coarse, a_fine) at the new u, for the next step.
+    """
+    d = dt / k
+    v += 0.5 * dt * a_coarse
+    for _ in range(k):
+        v += 0.5 * d * a_fine
+        u += d * v
+        a_fine = fine_accel(u)
+        v += 0.5 * d * a_fine
+    a_coarse = coarse_accel(u)
+    v += 0.5 * dt * a_coarse
+    return a_coarse, a_fine
+
+
 def substep_count(dt_coarse_max: float, dt_fine_max: float) -> tuple[int, float]:
     """(k, Δ): k = floor(Δ_max / δ_max) fine steps per far-field step (≥ 1) and Δ = k δ_max
     (≤ Δ_max), so the fine group steps at its largest safe step δ_max [s]."""

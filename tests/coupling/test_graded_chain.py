@@ -1,6 +1,8 @@
 """Why the far field steps at 0.7 (not 0.9) of its limit with element groups: the impulse
 multi-rate method on a 1D P1 bar (lumped masses), the model problem of
-:mod:`mca_fem.coupling.graded` without automata.
+:mod:`mca_fem.coupling.graded` without automata, stepped by the library's element-group schedule
+(:func:`mca_fem.coupling.graded.impulse_step`) at the library's default far-field safety
+(:data:`mca_fem.coupling.graded.COARSE_SAFETY`).
 
 Bar: 400 fine elements (h = 1) then coarse elements (h = 4), either joined abruptly or through a
 geometric grading (×1.2 per element); E = ρ = 1 (c = 1). Fine elements (h < 3.5) kick at δ, the
@@ -18,6 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from mca_fem.coupling import graded
 
 
 def _bar(grading: float | None, h_fine: float = 1.0, h_coarse: float = 4.0, n_fine: int = 400,
@@ -63,21 +67,15 @@ def _energy_change(x: np.ndarray, k: int, coarse_safety: float, fine_below: floa
     e0 = energy()
     a_f, a_c, t = accel(u, fine), accel(u, ~fine), 0.0
     while t < end:
-        v += 0.5 * dt * a_c
-        for _ in range(k):
-            v += 0.5 * d * a_f
-            u += d * v
-            a_f = accel(u, fine)
-            v += 0.5 * d * a_f
-        a_c = accel(u, ~fine)
-        v += 0.5 * dt * a_c
+        a_c, a_f = graded.impulse_step(u, v, a_c, a_f, dt, k, lambda w: accel(w, ~fine),
+                                       lambda w: accel(w, fine))
         t += dt
     return energy() / e0 - 1.0
 
 
 @pytest.mark.parametrize("grading, safety, low, high", [
     (None, 0.9, 0.05, 1.0),     # abrupt joint at 0.9: energy made (measured +9.2 %)
-    (None, 0.7, -2e-3, 2e-3),   # the default 0.7 (measured +8.0e-4)
+    (None, graded.COARSE_SAFETY, -2e-3, 2e-3),  # the default 0.7 (measured +8.0e-4)
     (1.2, 0.9, -3e-3, 3e-3),    # a graded joint (measured +1.1e-3)
 ])
 def test_far_field_safety_at_a_group_joint(grading, safety, low, high):

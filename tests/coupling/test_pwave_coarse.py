@@ -1,7 +1,7 @@
 """P- and S-wave packets FE → overlap → MCA → overlap → FE on a coarse FE mesh, h_FE = 2d (#5).
 
 Set-up and the definitions of R (reflected), R_s (scattered), T (transmitted), A (absorbed):
-:mod:`mca_fem.coupling.waves`, with ``fe_size=2``: every FE piece, and the all-FE reference
+:mod:`mca_fem.bench.waves`, with ``fe_size=2``: every FE piece, and the all-FE reference
 strip the packet is launched in, is the triangulation of the hex sub-lattice of every other
 column and row (equilateral triangles of side 2d; :mod:`mca_fem.coupling.scenes`). One automaton
 in four sits on an FE node, the others at FE edge midpoints: a non-conforming layer, on which the
@@ -15,7 +15,7 @@ References and tolerances (validation catalogue, issue #5):
   travel as a plane wave (at 8–96 rows the strip's lateral modes keep the all-FE reference
   itself below 98 %: T_ref = 83 % at λ = 20 d, 8 rows; 94 % at 96 rows);
 - S wave: R ≤ 2 % for λ ≥ 10 d.
-The measured figures are in docs/_draft_waves_h2d.md (to be merged into docs/coupling.md).
+The measured figures: docs/coupling.md, section "h_FE = 2d at the layer".
 """
 
 import numpy as np
