@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -13,15 +12,12 @@ from mca_fem.mca import params as P
 from mca_fem.mca.model import MCAModel
 from mca_fem.mca.state import load_state, save_state
 
-if TYPE_CHECKING:
-    from mca_fem.mca.solver import MCASolver
-
 
 class Results:
     """Results and checkpoints of :class:`mca_fem.mca.solver.MCASolver` (a mixin)."""
 
     @classmethod
-    def results_view(cls, model: MCAModel, state, dt: float, dt_crit: float) -> "MCASolver":
+    def results_view(cls, model: MCAModel, state, dt: float, dt_crit: float) -> "Results":
         """A read-only solver-shaped view for results and records: ``model`` (the whole
         model), ``state`` (any object with the state arrays it is asked for), ``dt`` and
         ``dt_crit`` [s]. Its results methods (:meth:`damage`, :meth:`fragments`, ...) work;
@@ -36,7 +32,7 @@ class Results:
         only its local rows in ``model``)."""
         return self.model
 
-    def snapshot(self, names: tuple[str, ...] | None = None) -> "MCASolver":
+    def snapshot(self, names: tuple[str, ...] | None = None) -> "Results":
         """A solver-shaped view of the whole region for results and records (``model``: the
         whole model, ``state``: the named state arrays in global order). Serial: the solver
         itself; a distributed region gathers (:meth:`ParallelMCASolver.snapshot`)."""
