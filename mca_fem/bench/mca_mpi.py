@@ -2,9 +2,8 @@
 
 The driver starts ``mpiexec -n R python -m mca_fem.bench.mca_mpi ...`` once per rank count R
 (one Numba thread per rank) on the same lattice and prints, per R, automaton-steps/s, the
-speed-up against the 1-rank run and the share of the step spent in halo exchanges (time inside
-the public :meth:`~mca_fem.mca.halo.HaloPlan.exchange` and ``exchange_marks`` of the halo plans,
-waiting included; wrapped in the child process only, see :func:`halo_timer`). Figures only:
+speed-up against the 1-rank run and the share of the step spent communicating (the halo
+exchanges and the marks' ``Allreduce``, waiting included; see :func:`comm_timer`). Figures only:
 nothing is asserted.
 """
 
@@ -15,20 +14,45 @@ import json
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import Any
 
 from mca_fem.bench.children import run_children
 from mca_fem.bench.lattice import bench_model, excite
 
 
-@contextmanager
-def halo_timer() -> Iterator[list[float]]:
-    """Time every halo exchange of this process while the context is open: yields a one-item
-    list, the seconds [s] spent inside :meth:`HaloPlan.exchange` and
-    :meth:`HaloPlan.exchange_marks` (``MPI.Wtime``, waiting for the neighbours included).
+class TimedComm:
+    """An mpi4py communicator whose ``Allreduce`` adds its wall time [s] (``MPI.Wtime``,
+    waiting included) to ``spent[0]``; every other attribute is the wrapped communicator's."""
 
-    The two public methods are wrapped on the class (every plan of the process) and restored on
-    exit: meant for a benchmark child that runs one solver. Not timed: the marks stage's one
-    integer ``Allreduce`` (a latency; the imbalance before it waits in ``exchange_marks``).
+    def __init__(self, comm: Any, spent: list[float]):
+        self.comm, self.spent = comm, spent
+
+    def Allreduce(self, *args: Any, **kwargs: Any) -> None:  # noqa: N802  (the mpi4py name)
+        from mpi4py import MPI
+
+        t0 = MPI.Wtime()
+        try:
+            self.comm.Allreduce(*args, **kwargs)
+        finally:
+            self.spent[0] += MPI.Wtime() - t0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.comm, name)
+
+
+@contextmanager
+def comm_timer(comm: Any) -> Iterator[tuple[TimedComm, list[float]]]:
+    """Time the communication of a distributed MCA region while the context is open.
+
+    Yields (a :class:`TimedComm` of ``comm`` to build the
+    :class:`~mca_fem.mca.parallel.ParallelMCASolver` on, a one-item list): the seconds [s] spent
+    in the public :meth:`HaloPlan.exchange <mca_fem.mca.halo.HaloPlan.exchange>` and
+    :meth:`~mca_fem.mca.halo.HaloPlan.exchange_marks` (the halo exchanges of the "positions",
+    "sides" and "marks" stages) and in the solver's ``Allreduce`` calls (the global number of
+    marks every step; the contact search's, at most every 100 steps), waiting for the other
+    ranks included, all by ``MPI.Wtime``. The two ``HaloPlan`` methods are wrapped on the class
+    (every plan of this process) and restored on exit: meant for a benchmark child that runs one
+    solver. Reset the figure (``spent[0] = 0.0``) where timing starts.
     """
     from mpi4py import MPI
 
@@ -51,7 +75,7 @@ def halo_timer() -> Iterator[list[float]]:
     for name, fn in originals.items():
         setattr(HaloPlan, name, timed(fn))
     try:
-        yield spent
+        yield TimedComm(comm, spent), spent
     finally:
         for name, fn in originals.items():
             setattr(HaloPlan, name, fn)
@@ -62,7 +86,7 @@ def child(dim: int, cells: int, steps: int) -> dict:
     ``cells`` per side, :func:`mca_fem.bench.lattice.bench_model`), one thread per rank.
 
     Returns (all ranks; rank 0 prints it) ``ranks``, ``n_automata``, ``steps``, ``wall_s`` [s],
-    ``automaton_steps_per_s`` [1/s], ``comm_fraction`` (largest rank's halo time / wall) and
+    ``automaton_steps_per_s`` [1/s], ``comm_fraction`` (largest rank's communication time / wall) and
     ``counts`` (owned automata per rank, list of R ints).
     """
     import numpy as np
@@ -72,9 +96,9 @@ def child(dim: int, cells: int, steps: int) -> dict:
 
     comm = MPI.COMM_WORLD
     model = bench_model(dim, cells)
-    solver = ParallelMCASolver(model, comm=comm, threads=1)
-    excite(solver)
-    with halo_timer() as comm_time:
+    with comm_timer(comm) as (timed_comm, comm_time):
+        solver = ParallelMCASolver(model, comm=timed_comm, threads=1)
+        excite(solver)
         solver.step(5)  # kernels compiled, buffers allocated
         comm.Barrier()
         comm_time[0] = 0.0
