@@ -5,7 +5,9 @@ oversubscribed: correctness only). Every rank also runs the serial :class:`MCASo
 model (COMM_SELF, no communication) as the reference; run serially, the tests check that the
 one-rank distributed solver reproduces it. The distributed solver is exact by construction (each
 automaton sums over its own slots in the serial slot order with the same inputs), so the measured
-differences are 0; the tolerances are those of issue #4.
+differences are 0, and positions and velocities are checked for exact equality
+(np.array_equal). Only the energy sums, reduced over the ranks in another order than the serial
+sum, are compared to 1e-12 relative (round-off of the reduction).
 """
 
 import sys
@@ -45,8 +47,9 @@ def _serial_pairs(ser):
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_elastic_dynamic_run_same_as_serial(dim):
-    """Fixed face, oscillating end force, smooth initial velocity; 200 steps. Displacements agree
-    to 1e-8 relative (measured 0.0 on 1, 2 and 3 ranks); the partition is balanced to <= 10 %."""
+    """Fixed face, oscillating end force, smooth initial velocity; 200 steps. Positions and
+    velocities equal the serial ones bit for bit (measured 0.0 on 1, 2 and 3 ranks); the
+    partition is balanced to <= 10 %."""
     model = elastic_block(dim)
     ser = MCASolver(model, safety=0.8)
     set_velocity(ser, elastic_setup(ser, model))
@@ -61,28 +64,33 @@ def test_elastic_dynamic_run_same_as_serial(dim):
         print(f"{dim}D N={model.n} on {COMM.size} ranks: automata per rank {counts.tolist()}, "
               f"imbalance {imbalance:.1%}, displacement error {err:.2e}")
     assert counts.sum() == model.n and imbalance <= 0.10
-    assert err <= 1e-8
+    assert np.array_equal(par.gather("x"), ser.state.x)
+    assert np.array_equal(par.gather("v"), ser.state.v)
     book_s, book_p = ser.energies(), par.energies()
+    if COMM.rank == 0:
+        print("energy sums, parallel - serial: " + ", ".join(
+            f"{k} {(book_p[k] - book_s[k]) / abs(book_s[k]):.1e}" for k in ("kinetic", "elastic")))
     assert abs(book_p["kinetic"] - book_s["kinetic"]) <= 1e-12 * abs(book_s["kinetic"])
     assert abs(book_p["elastic"] - book_s["elastic"]) <= 1e-12 * abs(book_s["elastic"])
 
 
 def test_fracture_run_same_broken_pairs_and_fragments():
     """Notched brittle plate pulled apart, 400 steps (first break at step ~80, ~100 pairs broken,
-    several fragments): the same broken pairs (both sides) and fragment sizes, displacements to
-    1e-6 before the first break and 1e-6 after it (measured 0.0), both sides of every cross-rank
-    pair switch in the same step."""
+    several fragments): the same broken pairs (both sides) and fragment sizes, the same
+    positions bit for bit before the first break and after it (measured 0.0), both sides of
+    every cross-rank pair switch in the same step."""
     model = notched_plate_model()
     ser = MCASolver(model, safety=0.8)
     plate_setup(ser, model)
     par = ParallelMCASolver(notched_plate_model(), dt=ser.dt)
     plate_setup(par, par.global_model)
-    err_before, broke = 0.0, False
+    err_before, broke, same_before = 0.0, False, True
     for _ in range(20):
         nb_s, nb_p = ser.step(20), par.step(20)
         assert nb_s == nb_p
         if not broke and nb_s == 0:
             err_before = max(err_before, _rel(par.gather("x"), ser, model.x0))
+            same_before = same_before and np.array_equal(par.gather("x"), ser.state.x)
         broke = broke or nb_s > 0
     assert broke, "the plate should break"
     err_after = _rel(par.gather("x"), ser, model.x0)
@@ -94,7 +102,7 @@ def test_fracture_run_same_broken_pairs_and_fragments():
               f"{err_after:.1e}, asymmetric switches {par.asymmetric_switches}")
     assert np.array_equal(pairs_s, pairs_p)
     assert np.array_equal(frag_s, frag_p) and frag_s.size >= 2
-    assert err_before <= 1e-6 and err_after <= 1e-6
+    assert same_before and np.array_equal(par.gather("x"), ser.state.x)
     assert COMM.allreduce(par.asymmetric_switches) == 0
 
 
@@ -129,7 +137,7 @@ def test_fragments_crossing_ranks_conserve_automata_mass_and_pairs():
               f"{counts.tolist()}, contact sides {contacts}, error {err:.1e}")
     assert contacts > 0
     assert np.array_equal(_serial_pairs(ser), par.global_pairs())
-    assert err <= 1e-8
+    assert np.array_equal(par.gather("x"), ser.state.x)
     if COMM.size > 1:
         assert not np.array_equal(start, counts), "the projectile should change owners"
 

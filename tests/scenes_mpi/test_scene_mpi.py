@@ -3,8 +3,9 @@
 Run with ``mpiexec -n 2 python -m pytest -m mpi tests/scenes_mpi``. The serial reference runs
 on rank 0 alone (the scene machinery pointed at COMM_SELF), into its own folder. Mode ``mca``
 distributes the automata with :class:`mca_fem.mca.parallel.ParallelMCASolver`, whose trajectory
-is the serial one bit for bit; the tolerances are issue #4's (1e-8 relative for the
-positions, the same broken pairs and fragment count after fracture).
+is the serial one bit for bit: checked with exact equality of the positions, the same broken
+pairs and fragment count after fracture. The coupled mode distributes the FE part too (its
+assembly and solves sum in another order): 1e-8 relative there (issue #4).
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ def test_mca_scene_distributed_equals_serial(shared_dir, monkeypatch):
         x0 = ref.solver.model.x0
         rel = np.abs(x_par - x_ser).max() / np.abs(x_ser - x0).max()
         print(f"max position difference / max displacement: {rel:.3e}")
-        assert rel <= 1e-8
+        assert np.array_equal(x_par, x_ser)
         assert res.summary["broken_pairs"] == ref.summary["broken_pairs"] > 50
         assert res.summary["fragments"] == ref.summary["fragments"]
         assert res.summary["ranks"] == 2
