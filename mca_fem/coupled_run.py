@@ -224,12 +224,10 @@ def _distributed_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_b
     distributed mesh ``geo`` (:mod:`mca_fem.coupling.distributed`): the same steps, weights and
     constraint rows as a serial run. The weights are computed on the whole mesh (every rank),
     put into the whole model before it is distributed."""
-    from types import SimpleNamespace
-
-    import dolfinx.fem as dfem
+    from dataclasses import replace
 
     from mca_fem.coupling.distributed import DistributedConstraint, cell_owners
-    from mca_fem.coupling.layer import compute_weights
+    from mca_fem.coupling.layer import compute_weights_on
     from mca_fem.coupling.multirate import MultiRateSolver
     from mca_fem.coupling.stepper import CoupledSolver
     from mca_fem.mca.parallel import ParallelMCASolver
@@ -239,12 +237,9 @@ def _distributed_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_b
     c, comm = scene.mca, geo.comm
     dt_crit_mca = model_critical_time_step(model)  # unweighted, as the serial run's
     k, dt = subcycling(fe.dt_crit, dt_crit_mca, c.safety)
-    whole_fe = SimpleNamespace(alpha=dfem.Function(dfem.functionspace(geo_fe_w.mesh,
-                                                                       ("Lagrange", 1))),
-                               geometry=geo_fe_w, mesh=geo_fe_w.mesh)
     state = initial_state(model)
-    weights = compute_weights(whole_fe, model, state, zone)
-    model.wi, model.wm = weights.wi.copy(), weights.wm.copy()
+    weights = compute_weights_on(geo_fe_w, model, state, zone)
+    model = replace(model, wi=weights.wi.copy(), wm=weights.wm.copy())  # the weighted model
     state.wp[:] = weights.wp
     proj.set_velocities(state.v)
     owner = cell_owners(geo.mesh, np.asarray(model.x0))
@@ -256,10 +251,11 @@ def _distributed_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_b
             f"{np.flatnonzero(counts == 0).tolist()} own no cell of the MCA zone "
             f"{c.zone!r} or its layer {c.layer!r} (automata per rank {counts.tolist()}); the "
             f"automata go with the FE cell they sit in. Use fewer ranks or a larger zone")
+    # the unweighted limit, as a serial run reports it
     mca = ParallelMCASolver(model, comm, dt=dt / k, safety=c.safety, allow_unsafe=True,
-                            checkpoint_dir=checkpoint_dir, owner=owner, state=state)
+                            checkpoint_dir=checkpoint_dir, owner=owner, state=state,
+                            dt_crit=dt_crit_mca)
     mca.allow_unsafe = False
-    mca._dt_crit_g = dt_crit_mca  # noqa: SLF001  (the unweighted limit, as reported serially)
     groups, totals = _conditions(mca, scene, geo_w, geo_fe_w, overlap, n_body)
     fe.dt = dt / k
     fe.model.alpha.x.array[:] = zone.nodal_alpha(fe.model)
@@ -270,7 +266,7 @@ def _distributed_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_b
     finally:
         fe.allow_unsafe = unsafe
     inv_m, inv_j = model.inverse_masses()
-    kinematic = mca.gather(mca._constrained.astype(float)) > 0.5  # noqa: SLF001
+    kinematic = mca.gather(mca.constrained.astype(float)) > 0.5
     minv = np.where(fe.mass > 0, 1.0 / np.where(fe.mass > 0, fe.mass, 1.0), 0.0)
     minv[fe.constrained_dofs] = 0.0
     con = DistributedConstraint(fe.model, mca, overlap, np.where(kinematic, 0.0, inv_m),

@@ -13,9 +13,11 @@ A run of ``mca-fem run`` (:func:`mca_fem.run`) stopped by Ctrl-C or by
 
 A restart reads the scene back, builds the solvers with the run's own build functions (the
 same automata, weights, supports, steps and subcycles), puts the checkpoint over them and
-steps on with the same schedule of records and frames. What the checkpoints restore: the
+steps on with the same schedule of records and frames (the one loop of
+:mod:`mca_fem.runner.loop`). What the checkpoints restore: the
 automata state (with the carried constraint force of a coupled run in their forces), the
-contact-search schedule and the initial energy of the automata, the FE state, energy accounts
+contact-search schedule, whether contacts have formed and the initial energy of the automata
+(all in the automata's own checkpoint), the FE state, energy accounts
 and energy history; on top of that a coupled run restores the FE acceleration with its carried
 constraint force, the FE step count and the largest drift mismatch. The initial values of the
 FE and coupled energy books are those of the freshly built solvers, taken before the restore.
