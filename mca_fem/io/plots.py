@@ -45,11 +45,6 @@ def save_figure(fig: Figure, path: str | Path) -> Path:
     return path
 
 
-# Private aliases kept until every caller uses the public names (mca_fem/run.py still imports
-# them); remove them then.
-_pyplot = pyplot
-_save = save_figure
-
 
 def _draw_automata(ax, xy_mm: np.ndarray, damage: np.ndarray, r_mm: np.ndarray, top: float):
     """Automata as discs of their radius (mm) coloured by damage, damaged ones on top;

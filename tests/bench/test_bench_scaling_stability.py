@@ -89,7 +89,7 @@ def test_commands_registered_and_bad_options():
     parser = build_parser()
     for name in ("scaling", "stability"):
         args = parser.parse_args(["bench", name, "--quick", "--json", "--out", "x"])
-        assert args._module == f"mca_fem.bench.{name}" and args.quick and args.json
+        assert args.command_module == f"mca_fem.bench.{name}" and args.quick and args.json
     with pytest.raises(SystemExit):
         parser.parse_args(["bench", "scaling", "--kinds", "nope"])
     with pytest.raises(SystemExit, match="drop --quick"):
