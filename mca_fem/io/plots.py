@@ -45,7 +45,6 @@ def save_figure(fig: Figure, path: str | Path) -> Path:
     return path
 
 
-
 def _draw_automata(ax, xy_mm: np.ndarray, damage: np.ndarray, r_mm: np.ndarray, top: float):
     """Automata as discs of their radius (mm) coloured by damage, damaged ones on top;
     returns the collection (for its colour bar)."""
