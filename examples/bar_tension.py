@@ -11,11 +11,26 @@ After ten transits the bar is in quasi-static equilibrium, and the slope of the 
 * A = rows * sqrt(3) r: the cross-section per unit thickness of the hex packing;
 * L_free = L - r: the held automata are at x = 0 and x = r on alternate rows.
 
+The closed form gives the ratio stiffness / (E' A / L_free) = 1. What the run gives differs by
+two measured, explained parts:
+
+* the dynamic error: the pull is ramped over 4 transits and the fit runs over the second half
+  of a 10-transit run, so the elastic waves left by the ramp are still in the reaction:
+  +0.47 % at r = 0.2 mm (+0.44 % at 0.1 mm) against the same bar pulled 4 x slower (ramp over
+  16 transits, 40 transits), itself quasi-static to about 1e-4 (a 2 x slower run, ramp over
+  8 transits, gives 1.0e-4 more);
+* the discreteness of the body: the free surface rows are soft and the held ends stop the
+  lateral contraction; quasi-static, the ratio is 0.978 at r = 0.2 mm (r/H = 0.05) and 0.991 at
+  0.1 mm, first order in r/H.
+
 Run ``python examples/bar_tension.py [--ci] [--out DIR]``. ``--ci`` runs the 24 x 4 mm bar of
-726 automata (about 3 s) and asserts the stiffness ratio (0.983); without it the automata are
-half the size (2,892 automata, about 5 s; ratio 0.995: the end effect shrinks with r/H). The
-outputs (automata VTU/PVD series, energy.csv, loads.csv, summary.json and the pictures) land
-in ``--out``.
+726 automata twice (10 transits, then 4 x slower) and the bar of half-size automata (2,892; in
+all about 6 s) and asserts: the dynamic error (the difference of the two coarse runs) below 1 %
+(measured +0.47 %); the quasi-static coarse ratio within 3 % of 1 (measured -2.2 %); the fine
+run within 1.5 % of 1 (measured -0.46 %: -0.9 % discreteness, +0.44 % dynamic) and at least
+twice closer to 1 than the coarse one (measured 0.46 % against 1.74 %). Without ``--ci`` the
+fine bar alone runs. The outputs (automata VTU/PVD series, energy.csv, loads.csv, summary.json
+and the pictures) of the last run land in ``--out``.
 """
 
 from __future__ import annotations
@@ -29,9 +44,10 @@ import numpy as np
 from mca_fem import run
 from mca_fem.scene import bar_in_tension
 
-#: the CI figure: stiffness over E' A / L_free; measured 0.983 (the held ends also stop the
-#: lateral contraction, the free surfaces are a little soft)
-PINNED, BAND = 0.983, 0.015
+#: CI bounds on the stiffness ratio (the closed form is 1; see the module docstring)
+DYNAMIC_MAX = 0.01  # |10-transit run - 4 x slower run|, measured 0.0047
+COARSE_STATIC_BAND = 0.03  # |slow coarse run - 1|, measured 0.022 (discreteness, r/H = 0.05)
+FINE_BAND = 0.015  # |fine run - 1|, measured 0.0046 (0.9 % discreteness + 0.44 % dynamic)
 
 
 def stiffness_ratio(res) -> float:
@@ -56,16 +72,31 @@ def main() -> None:
     import numba
 
     numba.set_num_threads(1)  # a small scene: one thread is fastest on a shared machine
-    scene = bar_in_tension() if args.ci else bar_in_tension(radius=1e-4)
-    res = run(scene, out=args.out, overwrite=True, progress=not args.ci)
-    ratio = stiffness_ratio(res)
-    s = res.summary
-    print(f"{s['automata']} automata, {s['steps']} steps in {s['wall_s']:.1f} s; stiffness / "
-          f"(E' A / L_free) = {ratio:.4f}; energy residual {s['residual_over_input']:+.1e} of "
-          f"the work put in; outputs in {res.out}")
+    scenes = {"fine": bar_in_tension(radius=1e-4)}
     if args.ci:
-        assert res.status == "completed", res.summary["message"]
-        assert abs(ratio - PINNED) < BAND, f"stiffness ratio {ratio:.4f} not in {PINNED} ± {BAND}"
+        scenes = {"coarse": bar_in_tension(),
+                  "coarse, 4 x slower": bar_in_tension(transits=40.0, ramp_transits=16.0),
+                  **scenes}
+    ratio = {}
+    for name, scene in scenes.items():
+        res = run(scene, out=args.out, overwrite=True, progress=not args.ci)
+        ratio[name] = stiffness_ratio(res)
+        s = res.summary
+        print(f"{name}: {s['automata']} automata, {s['steps']} steps in {s['wall_s']:.1f} s; "
+              f"stiffness / (E' A / L_free) = {ratio[name]:.4f} (closed form 1); energy "
+              f"residual {s['residual_over_input']:+.1e} of the work put in")
+        if args.ci:
+            assert res.status == "completed", res.summary["message"]
+    print(f"outputs in {res.out}")
+    if args.ci:
+        dynamic = ratio["coarse"] - ratio["coarse, 4 x slower"]
+        static, fine = ratio["coarse, 4 x slower"] - 1, ratio["fine"] - 1
+        print(f"dynamic error {dynamic:+.2%}, quasi-static coarse {static:+.2%}, fine {fine:+.2%}"
+              f" (coarse {ratio['coarse'] - 1:+.2%})")
+        assert abs(dynamic) < DYNAMIC_MAX, f"dynamic error {dynamic:+.4f}"
+        assert abs(static) < COARSE_STATIC_BAND, f"quasi-static coarse ratio {1 + static:.4f}"
+        assert abs(fine) < FINE_BAND, f"fine ratio {1 + fine:.4f}"
+        assert abs(fine) < 0.5 * abs(ratio["coarse"] - 1), "no convergence to the closed form"
 
 
 if __name__ == "__main__":
