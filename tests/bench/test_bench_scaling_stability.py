@@ -64,6 +64,32 @@ def test_error_shrinks_with_the_step(stab):
     assert 0 < e_quarter < e_half < 1e-2
 
 
+SHARP = stability.Plan(ratios=(1.0, 1.02), ks=(1, 8), layers=(), layer_ks=(), t_end=300.0,
+                       ref_ratio=1.0)
+
+
+def test_limit_is_sharp_for_every_k():
+    """docs/benchmarks.md: "stable at 1.0 x dt_crit(k) and unstable at 1.02 x" for every k. The
+    reference is the computed limit (the regions' eigenvalue bounds), checked here as the
+    scheme's own: k = 1 and 8, the ends of the map's k = 1 ... 8 (k = 2 and 4 behave as 8:
+    measured), T = 300 dt_crit,MCA (a shorter T fits the step to T more coarsely: 0.995 at
+    T = 200, k = 2). At the nominal 1.0 (actual 0.9993-1.0000) every run is stable to the end
+    with the book of its scheme (k = 1: half-step book, measured 1.3e-6, bound 1e-5; k >= 2:
+    the bounded multi-rate oscillation, measured 3.3e-3-4.1e-3, bound 1e-2); at the nominal
+    1.02 (actual 1.016-1.017) every run is stopped as unstable (measured at FE step 80 for
+    k = 1, 40 for k = 8)."""
+    res = stability.collect(SHARP, quick=True, quiet=True)
+    for k in SHARP.ks:
+        ok, bad = _run(res, k, 1.0), _run(res, k, 1.02)
+        print(f"k = {k}: {ok['ratio']:.4f} {ok['status']} (book {ok['energy_residual']:.1e}), "
+              f"{bad['ratio']:.4f} {bad['status']} at step {bad['steps']}")
+        assert ok["status"] == "stable" and ok["steps"] == ok["steps_planned"]
+        assert 0.999 <= ok["ratio"] <= 1.0 + 1e-12
+        assert ok["energy_residual"] < (1e-5 if k == 1 else 1e-2)
+        assert bad["status"] == "unstable" and bad["steps"] < bad["steps_planned"]
+        assert 1.01 <= bad["ratio"] <= 1.02
+
+
 def test_stability_figure_and_csv(stab, tmp_path):
     png = stability.plot(stab, tmp_path / "map.png")
     csv = write_csv(stab["runs"], tmp_path / "map.csv")
