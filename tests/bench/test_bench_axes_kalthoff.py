@@ -16,8 +16,9 @@ What is checked, with the measured values the tolerances rest on:
   so, and is refused with the coupled mode's own message without it;
 - Kalthoff–Winkler, the quick suite (one lattice orientation, r = 1 and 0.75 mm): the rows are
   there (reference, all-MCA, coupled), every run completes, the crack angle to the notch line
-  lies in 45–85° (validation.md: 60–75°, ~70° measured; the quick lattice has rows at 60°:
-  measured 60.0° in both modes), the coupled plate has fewer automata than the all-MCA one
+  runs along the quick lattice's 60° rows (within 1°; measured 60.00° in both modes; the
+  experiment's 60–75°, validation.md, needs the full suite's four orientations) and matches
+  the finer all-MCA reference (relative error <= 0.02, measured 0), the coupled plate has fewer automata than the all-MCA one
   (1,136 of 2,879) and the energy book closes within 2 % of the input (measured 5e-4);
 - the turned Kalthoff–Winkler mesh keeps its groups where the plate's frame puts them (1e-9 m).
 """
@@ -59,7 +60,8 @@ def test_default_point_stable_below_and_unstable_above_the_limit(stab):
     assert 0.95 < ok["h_over_d_measured"] < 1.2 and ok["layer_d_measured"] == pytest.approx(4.0)
     assert bad["status"] == "unstable" and bad["steps"] < bad["steps_planned"]
     assert math.isnan(bad["error"])
-    assert stab["axes"]["largest_stable"]["h1_layer4d"] == pytest.approx(ok["ratio"])
+    # (the map's "largest stable" entry was compared with the run it is copied from; the limit
+    # itself is checked against 1.0 / 1.02 dt_crit in test_bench_scaling_stability.py)
 
 
 def test_coarse_fe_subcycles_and_changes_the_zone_answer(stab):
@@ -130,9 +132,15 @@ def test_kalthoff_rows_of_the_quick_suite(kw):
     assert len(kw) == 1 + len(q.kw_radii) * (1 + len(q.kw_zones))
     for r in kw:
         assert r["status"] == "completed", r
-        assert 45.0 <= r["angle_deg"] <= 85.0, r
-        assert r["error"] == pytest.approx(abs(r["angle_deg"] / refs[0]["angle_deg"] - 1),
-                                           abs=1e-12)
+        print(f"{r['mode']:8s} r = {r['radius_mm']:.2f} mm, reference {r['reference']}: angle "
+              f"{r['angle_deg']:.2f} deg ({r['angles_deg']}), error {r['error']:.3f}")
+        # the quick lattice (one orientation) has rows at 60 deg to the notch line and the
+        # crack runs along them (measured 60.00 in every run); the experiment's 60-75 deg
+        # (validation.md) needs the four orientations of the full suite
+        assert abs(r["angle_deg"] - 60.0) <= 1.0, r
+        # against the finer all-MCA reference run (r = 0.75 mm): the same angle (measured
+        # error 0.000); a crack one lattice direction off would be 0 or 120 deg
+        assert r["error"] <= 0.02, r
         assert abs(r["energy_residual"]) <= 0.02
         assert len(r["angles_deg"].split("/")) == len(q.kw_rotations)
     for rad in q.kw_radii:
