@@ -73,9 +73,9 @@ def test_quick_json_has_the_figures(quick):
 def _lammps_installed() -> str | None:
     """The version of the ``lammps`` distribution of the peer's interpreter, or None."""
     python = os.environ.get("MCA_FEM_LAMMPS_PYTHON") or sys.executable
-    probe = subprocess.run([python, "-c", "import importlib.metadata as m; "
-                            "print(m.version('lammps'))"], capture_output=True, text=True,
-                           timeout=120)
+    code = "import importlib.metadata as m; print(m.version('lammps'))"
+    probe = subprocess.run([python, "-c", code], capture_output=True, text=True, timeout=120,
+                           check=False)
     return probe.stdout.strip() if probe.returncode == 0 else None
 
 
