@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from . import _gmsh_checks
+from . import gmsh_checks
 
 Source = str | os.PathLike | Callable[[object], None]
 
@@ -117,7 +117,7 @@ def load(
         gmsh.model.add(f"mca_fem:{name}")
         try:
             _fill_model(gmsh, source, name, order)
-            tdim = _gmsh_checks.check_all(gmsh.model, name)
+            tdim = gmsh_checks.check_all(gmsh.model, name)
         except ValueError as e:
             err = str(e)
         except Exception as e:  # gmsh raises plain Exceptions for unreadable files

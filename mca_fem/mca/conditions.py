@@ -19,19 +19,24 @@ _BC_KINDS = {"fixed": P.BC_FIXED, "velocity": P.BC_VELOCITY, "force": P.BC_FORCE
 
 
 @dataclass
-class _Group:
+class BoundaryGroup:
+    """A boundary group of a region (:func:`new_group`): its ``name``, ``kind`` (a
+    ``params.BC_*`` code), ``value`` (dim,) (velocity or force vector; spring or dashpot
+    constant in ``value[0]``) and ``history`` (time factor, None: 1)."""
+
     name: str
     kind: int
     value: np.ndarray
     history: History | None
 
     def scale(self, t: float) -> float:
+        """The time factor of the group's value at time ``t`` [s] (1 without a history)."""
         return 1.0 if self.history is None else float(self.history(t))
 
 
 def new_group(n: int, dim: int, bc_of: np.ndarray, groups: list, automata: np.ndarray,
               kind: str, value=None, history: History | None = None,
-              name: str | None = None) -> tuple[np.ndarray, _Group]:
+              name: str | None = None) -> tuple[np.ndarray, BoundaryGroup]:
     """The checked automata indices (M,) int64 and the record of a new boundary group (see
     :meth:`BoundaryConditions.add_bc`) for a region of ``n`` automata in ``dim`` dimensions
     whose automata already belong to the groups ``bc_of`` (n,) (−1: none) of ``groups``."""
@@ -61,7 +66,7 @@ def new_group(n: int, dim: int, bc_of: np.ndarray, groups: list, automata: np.nd
         vec[0] = float(value)
     if not np.all(np.isfinite(vec)):
         raise ValueError(f"boundary condition value must be finite, got {value!r}")
-    return idx, _Group(name or f"{kind}-{len(groups)}", code, vec, history)
+    return idx, BoundaryGroup(name or f"{kind}-{len(groups)}", code, vec, history)
 
 
 class BoundaryConditions:

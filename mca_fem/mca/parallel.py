@@ -47,7 +47,7 @@ from mca_fem.mca import params as P
 from mca_fem.mca.conditions import new_group
 from mca_fem.mca.model import MCAModel
 from mca_fem.mca.parallel_contacts import DistributedContacts
-from mca_fem.mca.parallel_layout import _PER_RANK, _TOPOLOGY, DistributedLayout
+from mca_fem.mca.parallel_layout import PER_RANK, TOPOLOGY, DistributedLayout
 from mca_fem.mca.parallel_results import SNAPSHOT_FIELDS, DistributedResults
 from mca_fem.mca.partition import rcb
 from mca_fem.mca.rows import Rows
@@ -74,7 +74,7 @@ def field_kinds(model: MCAModel, state: MCAState) -> tuple[list[str], list[str]]
     n, ns = model.n, model.n * model.capacity
     auto, slot = [], []
     for name, a in state.arrays().items():
-        if name in _PER_RANK or name in _TOPOLOGY:
+        if name in PER_RANK or name in TOPOLOGY:
             continue
         if a.shape[0] == n:
             auto.append(name)
@@ -135,7 +135,7 @@ class ParallelMCASolver(DistributedLayout, DistributedContacts, DistributedResul
         self._auto_names, self._slot_names = field_kinds(model, g_state)
         rows = self._initial_rows(g_state, np.flatnonzero(self._owner0 == self.rank))
         self._install(rows, self._directory(rows), None, first=True, t=0.0, step=0,
-                      acc={k: getattr(g_state, k) for k in _PER_RANK})
+                      acc={k: getattr(g_state, k) for k in PER_RANK})
         skin = 0.5 * float(model.rad.max()) if contact_skin is None else contact_skin
         super().__init__(self.model, dt=self._dt_fixed, safety=safety, allow_unsafe=allow_unsafe,
                          contacts=contacts, contact_skin=skin, state=self.state,

@@ -17,10 +17,12 @@ from mca_fem.mca.rows import Rows, allgather_rows, route
 from mca_fem.mca.state import MCAState
 
 
-_PER_RANK = ("e_boundary", "w_clip")  # per-process accumulators, summed over ranks
+#: state arrays that are per-process accumulators, summed over ranks
+PER_RANK = ("e_boundary", "w_clip")
 
 
-_TOPOLOGY = ("nbr", "mir", "count")  # rebuilt from global ids at every re-layout
+#: state arrays of the pair topology, rebuilt from global ids at every re-layout
+TOPOLOGY = ("nbr", "mir", "count")
 
 
 class DistributedLayout:
@@ -91,7 +93,7 @@ class DistributedLayout:
         arrays.update(nbr=nbr, mir=mir,
                       count=(nbr_g.reshape(nloc, cap) >= 0).sum(axis=1).astype(np.int32))
         old = None if first else self.state
-        for k in _PER_RANK:
+        for k in PER_RANK:
             arrays[k] = acc[k] if acc is not None else getattr(old, k)
         if old is None:
             self.state = MCAState(t=t, step=step, **arrays)

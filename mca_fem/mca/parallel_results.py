@@ -11,7 +11,7 @@ from mpi4py import MPI
 
 from mca_fem.mca import params as P
 from mca_fem.mca.model import MCAModel
-from mca_fem.mca.parallel_layout import _PER_RANK
+from mca_fem.mca.parallel_layout import PER_RANK
 from mca_fem.mca.rank_files import rank_part
 from mca_fem.mca.rows import Rows, allgather_rows
 from mca_fem.mca.solver import MCASolver
@@ -167,7 +167,7 @@ class DistributedResults:
         rows = Rows(gid[:n], auto, {k: getattr(state, k)[: n * cap] for k in self._slot_names},
                     np.where(nbr >= 0, gid[np.maximum(nbr, 0)], -1), cap)
         self._install(rows, self._directory(rows), None, t=state.t, step=state.step,
-                      acc={k: getattr(state, k) for k in _PER_RANK})
+                      acc={k: getattr(state, k) for k in PER_RANK})
         self.dt, self.e0 = float(meta["dt"]), float(meta["e0"])
         self._next_search = int(meta["next_search"])
         self._has_contacts = bool(meta["has_contacts"])

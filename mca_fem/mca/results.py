@@ -22,9 +22,12 @@ class Results:
         model), ``state`` (any object with the state arrays it is asked for), ``dt`` and
         ``dt_crit`` [s]. Its results methods (:meth:`damage`, :meth:`fragments`, ...) work;
         stepping it is meaningless (no boundary tables, kernels or forces)."""
-        view = cls.__new__(cls)
-        view.model, view.state, view.dt, view._dt_crit = model, state, float(dt), dt_crit
-        return view
+        return cls._as_view(cls.__new__(cls), model, state, dt, dt_crit)
+
+    def _as_view(self, model: MCAModel, state: object, dt: float, dt_crit: float) -> "Results":
+        """Fill a bare instance as the view of :meth:`results_view` (returns it)."""
+        self.model, self.state, self.dt, self._dt_crit = model, state, float(dt), dt_crit
+        return self
 
     @property
     def whole_model(self) -> MCAModel:

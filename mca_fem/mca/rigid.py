@@ -12,7 +12,11 @@ from mca_fem.mca import balls, walls
 
 
 @dataclass
-class _Wall:
+class WallRecord:
+    """A rigid planar wall of a region (:meth:`RigidBodies.add_wall`): a ``point`` of its
+    plane at t = 0 [m], its unit ``normal`` (dim,) pointing into the body, its constant
+    ``velocity`` (dim,) [m/s] and the Coulomb ``friction`` coefficient of the automata on it."""
+
     point: np.ndarray
     normal: np.ndarray
     velocity: np.ndarray
@@ -20,7 +24,10 @@ class _Wall:
 
 
 @dataclass
-class _Ball:
+class BallRecord:
+    """A rigid frictionless ball (2D: disc) of a region (:meth:`RigidBodies.add_ball`): its
+    ``center`` (dim,) at t = 0 [m], ``radius`` [m] and constant ``velocity`` (dim,) [m/s]."""
+
     center: np.ndarray
     radius: float
     velocity: np.ndarray
@@ -48,7 +55,7 @@ class RigidBodies:
             raise ValueError(f"wall friction must be a finite number >= 0, got {friction!r}")
         if not (np.isfinite(p).all() and np.isfinite(vel).all()):
             raise ValueError("wall point and velocity must be finite")
-        self._walls.append(_Wall(p, nrm / np.linalg.norm(nrm), vel, float(friction)))
+        self._walls.append(WallRecord(p, nrm / np.linalg.norm(nrm), vel, float(friction)))
         s, n = self.state, self.model.n
         extra = np.zeros((n, 1)) if dim == 2 else np.zeros((n, 1, 3))
         s.wtau = np.concatenate([s.wtau, extra], axis=1)
@@ -68,7 +75,7 @@ class RigidBodies:
             raise ValueError("ball center and velocity must be finite")
         if not (math.isfinite(radius) and radius > 0):
             raise ValueError(f"ball radius must be a finite number > 0 [m], got {radius!r}")
-        self._balls.append(_Ball(c, float(radius), vel))
+        self._balls.append(BallRecord(c, float(radius), vel))
         self._fball = np.zeros((self.model.n, len(self._balls), dim))
         self._forces()
         return len(self._balls) - 1

@@ -21,12 +21,12 @@ from numba import njit
 from mca_fem.mca import kernels2d, kernels3d, motion
 from mca_fem.mca import params as P
 from mca_fem.mca import topology
-from mca_fem.mca.conditions import BoundaryConditions, History, _Group
+from mca_fem.mca.conditions import BoundaryConditions, BoundaryGroup, History
 from mca_fem.mca.contacts import MAX_SEARCH_INTERVAL, ContactSearch
 from mca_fem.mca.energy import EnergyBook, UnstableRunError
 from mca_fem.mca.model import MCAModel
 from mca_fem.mca.results import Results
-from mca_fem.mca.rigid import RigidBodies, _Ball, _Wall
+from mca_fem.mca.rigid import BallRecord, RigidBodies, WallRecord
 from mca_fem.mca.state import MCAState, initial_state
 from mca_fem.mca.time_step import (DEFAULT_SAFETY, MATRIX_FREE_ABOVE, checked_time_step,
                                    model_critical_time_step, model_safe_time_step)
@@ -82,17 +82,17 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         if not self.skin > 0:
             raise ValueError(f"contact_skin must be > 0 [m], got {contact_skin!r}")
         self._next_search = 0
-        self._groups: list[_Group] = []
+        self._groups: list[BoundaryGroup] = []
         self._bc_of = np.full(model.n, -1, np.int32)
         self._bc_idx = np.zeros(0, np.int64)
         self._bc_grp = np.zeros(0, np.int64)
         self._constrained = np.zeros(model.n, bool)
         self._fbc = np.zeros((model.n, model.dim))
-        self._walls: list[_Wall] = []
+        self._walls: list[WallRecord] = []
         self._stepping = False
         self._fwall = np.zeros((0, model.dim))
         self._twall = np.zeros(0)
-        self._balls: list[_Ball] = []
+        self._balls: list[BallRecord] = []
         self._fball = np.zeros((0, 0, model.dim))  # (N, B, dim) ball forces on the automata
         self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir else Path.cwd()
         self.refresh_weights()
