@@ -7,7 +7,13 @@ map and the weight rules (:mod:`.layer`, :mod:`.segment`, :mod:`.consistency`).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    import dolfinx.fem
+    import dolfinx.mesh
 
 
 #: a generic direction: a point on a face or edge shared by several cells is given to the cell
@@ -15,7 +21,7 @@ import numpy as np
 NUDGE = np.array([0.5377, 0.1835, 0.8233])
 
 
-def nudged(mesh, points: np.ndarray) -> np.ndarray:
+def nudged(mesh: dolfinx.mesh.Mesh, points: np.ndarray) -> np.ndarray:
     """Points (N, 3) moved by 1e-6 of the mesh's extent along :data:`NUDGE` (above the
     collision tolerance of the cell search, far below an automaton radius)."""
     x = mesh.geometry.x
@@ -34,8 +40,8 @@ def _colliding(mesh, pts: np.ndarray, entities: np.ndarray):
     return np.asarray(coll.offsets), np.asarray(coll.array)
 
 
-def locate_cells(mesh, points: np.ndarray, owned_only: bool = False,
-                 with_score: bool = False):
+def locate_cells(mesh: dolfinx.mesh.Mesh, points: np.ndarray, owned_only: bool = False,
+                 with_score: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Cell (N,) int32 holding each point (N, dim) [m], −1 where none (local cells incl. ghosts;
     ``owned_only``: the rank's owned cells). ``with_score``: also the score (N,) of the cell
     taken (−inf where none), for :func:`mca_fem.coupling.distributed.cell_owners`.
@@ -69,7 +75,8 @@ def locate_cells(mesh, points: np.ndarray, owned_only: bool = False,
     return (cells, score) if with_score else cells
 
 
-def barycentric(mesh, cells: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def barycentric(mesh: dolfinx.mesh.Mesh, cells: np.ndarray,
+                points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """P1 values (N, dim+1) and physical gradients (N, dim+1, dim) of the vertex basis of each
     point's (affine simplex) cell, in the order of the cell's geometry nodes."""
     dim = mesh.topology.dim
@@ -83,7 +90,8 @@ def barycentric(mesh, cells: np.ndarray, points: np.ndarray) -> tuple[np.ndarray
     return vals, grads
 
 
-def interpolate_p1(space, mesh, cells, points, nodal: np.ndarray) -> np.ndarray:
+def interpolate_p1(space: dolfinx.fem.FunctionSpace, mesh: dolfinx.mesh.Mesh, cells: np.ndarray,
+                   points: np.ndarray, nodal: np.ndarray) -> np.ndarray:
     """Value (N,) of the scalar P1 field with dof values ``nodal`` at points (N, dim) in cells;
     0 where cells == −1 (outside the mesh)."""
     out = np.zeros(len(points))

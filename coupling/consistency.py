@@ -83,6 +83,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -92,6 +93,11 @@ from mca_fem.mca import params as P
 
 from .cells import barycentric, locate_cells
 
+if TYPE_CHECKING:
+    from mca_fem.fem.model import ElasticModel
+    from mca_fem.mca.model import MCAModel
+    from mca_fem.mca.state import MCAState
+
 __all__ = ["ConsistencyReport", "ConsistencySystem", "linked_pairs", "affine_columns",
            "consistency_system", "consistent_weights"]
 
@@ -99,7 +105,8 @@ __all__ = ["ConsistencyReport", "ConsistencySystem", "linked_pairs", "affine_col
 # --------------------------------------------------------------------------- the linear law
 
 
-def linked_pairs(mca_model, mca_state) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def linked_pairs(mca_model: MCAModel,
+                 mca_state: MCAState) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Linked pairs counted once: automata (i, j), i < j, and their slots (k on i, m on j)."""
     cap = mca_model.capacity
     nbr, st = mca_state.nbr, mca_state.st
@@ -116,7 +123,9 @@ def _cross(n: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.cross(n, v)
 
 
-def affine_columns(mca_model, pairs, grad: np.ndarray) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+def affine_columns(mca_model: MCAModel,
+                   pairs: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                   grad: np.ndarray) -> tuple[sp.csr_matrix, sp.csr_matrix]:
     """Generalized forces of the automata under the affine displacement u = grad·x (grad
     symmetric (dim, dim), no rotations), linearised, per unit weight.
 
@@ -457,7 +466,8 @@ class ConsistencySystem:
         return wp, wi
 
 
-def consistency_system(fe_model, mca_model, mca_state, alpha: np.ndarray, overlap: np.ndarray,
+def consistency_system(fe_model: ElasticModel, mca_model: MCAModel, mca_state: MCAState,
+                       alpha: np.ndarray, overlap: np.ndarray,
                        cells: np.ndarray, wp: np.ndarray, wi: np.ndarray) -> ConsistencySystem:
     """Assemble (2) for the estimates ``wp`` (per side) and ``wi`` (:func:`consistent_weights`)."""
     space, mesh = fe_model.alpha.function_space, fe_model.mesh
@@ -505,7 +515,8 @@ def consistency_system(fe_model, mca_model, mca_state, alpha: np.ndarray, overla
                              untouched)
 
 
-def consistent_weights(fe_model, mca_model, mca_state, alpha: np.ndarray, overlap: np.ndarray,
+def consistent_weights(fe_model: ElasticModel, mca_model: MCAModel, mca_state: MCAState,
+                       alpha: np.ndarray, overlap: np.ndarray,
                        cells: np.ndarray, wp: np.ndarray, wi: np.ndarray, *,
                        damping: float = 1e-6, tol: float = 1e-6, iterations: int = 32,
                        accept: float = 0.1, bounds: tuple[float, float] = (-1.0, 2.0),

@@ -24,6 +24,8 @@ gathered and the factor replicated (:mod:`.distributed`).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -75,7 +77,8 @@ class VelocityConstraint:
         """G_FE a for an FE dof vector a (ndof,): the rows' FE part."""
         return self.Gfe @ a
 
-    def on_dofs(self, dofs: np.ndarray):
+    def on_dofs(self, dofs: np.ndarray
+                ) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]]:
         """(rows, dv) for the FE dof subset ``dofs`` (local unrolled, sorted): rows(x) = G_FE x
         for x given on ``dofs`` only, dv(μ) = −(M⁻¹ G_FEᵀ μ)[dofs]; every FE dof the rows touch
         must be in ``dofs``."""

@@ -24,6 +24,9 @@ The FE velocities and accelerations must have current ghost values when the rows
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -32,8 +35,11 @@ from mpi4py import MPI
 from .cells import locate_cells
 from .layer import LayerMap, build_layer_map
 
+if TYPE_CHECKING:
+    import dolfinx.mesh
 
-def cell_owners(mesh, points: np.ndarray) -> np.ndarray:
+
+def cell_owners(mesh: dolfinx.mesh.Mesh, points: np.ndarray) -> np.ndarray:
     """The rank (N,) int32 owning the cell of ``mesh`` (distributed) that holds each point
     (N, dim) [m], −1 for points outside the mesh (collective; every rank passes the same
     points). The cell is the one :func:`mca_fem.coupling.layer.locate_cells` picks (the best
@@ -181,7 +187,8 @@ class DistributedConstraint:
         """G a for a local FE dof vector a (ndof_local,) with current ghosts, all rows."""
         return self._gather(self._G_own @ a)
 
-    def on_dofs(self, dofs: np.ndarray):
+    def on_dofs(self, dofs: np.ndarray
+                ) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]]:
         """(rows, dv) for the local FE dof subset ``dofs`` (as
         :meth:`mca_fem.coupling.constraint.VelocityConstraint.on_dofs`; rows() is collective)."""
         G = self._G_own[:, dofs].tocsr()

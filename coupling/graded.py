@@ -20,9 +20,16 @@ split). The height of a simplex is its shortest altitude, dim·|e| / (largest fa
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import dolfinx.mesh
+
+    from mca_fem.fem.model import ElasticModel
 
 #: default height ratio: the fine group takes cells up to twice the tallest layer cell
 DEFAULT_RATIO = 2.0
@@ -31,7 +38,7 @@ DEFAULT_RATIO = 2.0
 COARSE_SAFETY = 0.7
 
 
-def cell_heights(mesh) -> np.ndarray:
+def cell_heights(mesh: dolfinx.mesh.Mesh) -> np.ndarray:
     """Shortest altitude [m] of every local cell (owned and ghost) of a simplex mesh, (n_cells,)."""
     import dolfinx.mesh as dm
 
@@ -54,7 +61,7 @@ def _simplex_measure(x: np.ndarray) -> np.ndarray:
     return 0.5 * np.linalg.norm(np.cross(e[:, 0], e[:, 1]), axis=1)
 
 
-def layer_cells(fe_model) -> np.ndarray:
+def layer_cells(fe_model: ElasticModel) -> np.ndarray:
     """Local cells with a vertex of α < 1 (the FE region's part of the overlap), (n,) int32."""
     dm = fe_model.alpha.function_space.dofmap
     tdim = fe_model.mesh.topology.dim
@@ -65,7 +72,7 @@ def layer_cells(fe_model) -> np.ndarray:
     return np.flatnonzero(alpha[dofs].min(axis=1) < 1.0 - 1e-12).astype(np.int32)
 
 
-def fine_cells(fe_model, ratio: float = DEFAULT_RATIO) -> np.ndarray:
+def fine_cells(fe_model: ElasticModel, ratio: float = DEFAULT_RATIO) -> np.ndarray:
     """The fine group (module docstring): layer cells and cells no taller than ``ratio`` × the
     tallest layer cell (over all ranks). Local cell indices, sorted, (n,) int32."""
     from mpi4py import MPI
@@ -107,7 +114,7 @@ class ElementGroups:
         return self.n_fine_global < self.n_cells_global
 
 
-def split(fe_model, ratio: float = DEFAULT_RATIO) -> ElementGroups:
+def split(fe_model: ElasticModel, ratio: float = DEFAULT_RATIO) -> ElementGroups:
     """Split the (weighted) FE model's elements and stiffness, with both groups' stable steps."""
     from mca_fem.fem import stable
 
@@ -133,7 +140,8 @@ def split(fe_model, ratio: float = DEFAULT_RATIO) -> ElementGroups:
 
 
 def impulse_step(u: np.ndarray, v: np.ndarray, a_coarse: np.ndarray, a_fine: np.ndarray,
-                 dt: float, k: int, coarse_accel, fine_accel) -> tuple[np.ndarray, np.ndarray]:
+                 dt: float, k: int, coarse_accel: Callable[[np.ndarray], np.ndarray],
+                 fine_accel: Callable[[np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """One far-field step Δ = ``dt`` [s] of the element-group impulse method on plain dof
     arrays, in place on u [m] and v [m/s] (n,): the coarse group's kick Δ/2 a_coarse, k fine
     steps δ = Δ/k (the fine group's kick δ/2, a drift δ of every dof, the fine force, the kick

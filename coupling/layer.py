@@ -34,6 +34,7 @@ the rank that owns its cell (:mod:`.distributed`).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
@@ -41,6 +42,18 @@ import scipy.sparse as sp
 # the cell search and P1 evaluation live in .cells (the weight rules import them from there);
 # re-exported here, where callers have always found them
 from .cells import NUDGE, barycentric, interpolate_p1, locate_cells, nudged  # noqa: F401
+
+if TYPE_CHECKING:
+    import dolfinx.mesh
+    
+    from mca_fem.fem.explicit import ExplicitSolver
+    from mca_fem.fem.geometry import Geometry
+    from mca_fem.fem.model import ElasticModel
+    from mca_fem.mca.model import MCAModel
+    from mca_fem.mca.solver import MCASolver
+    from mca_fem.mca.state import MCAState
+    
+    from .zones import GroupZone
 
 
 @dataclass(frozen=True)
@@ -96,7 +109,8 @@ PAIR_RULES = ("midpoint", "segment", "consistent")
 DEFAULT_PAIR_RULE = "consistent"
 
 
-def compute_weights(fe_model, mca_model, mca_state, zone: BoxZone, floor: float = 1e-3,
+def compute_weights(fe_model: ElasticModel | _AlphaCarrier, mca_model: MCAModel,
+                    mca_state: MCAState, zone: BoxZone | GroupZone, floor: float = 1e-3,
                     floor_energy: bool = False, pair_rule: str | None = None) -> LayerWeights:
     """Weights of the FE model and the automata for the pure-MCA ``zone``.
 
@@ -169,11 +183,12 @@ class _AlphaCarrier:
     geometry: object
 
     @property
-    def mesh(self):
+    def mesh(self) -> dolfinx.mesh.Mesh:
         return self.geometry.mesh
 
 
-def compute_weights_on(geometry, mca_model, mca_state, zone, floor: float = 1e-3,
+def compute_weights_on(geometry: Geometry, mca_model: MCAModel, mca_state: MCAState,
+                       zone: BoxZone | GroupZone, floor: float = 1e-3,
                        floor_energy: bool = False, pair_rule: str | None = None) -> LayerWeights:
     """:func:`compute_weights` on the FE geometry directly, without an FE model: the α field is
     the P1 field on ``geometry.mesh`` (e.g. the whole mesh loaded on every rank of a
@@ -192,7 +207,8 @@ def compute_weights_on(geometry, mca_model, mca_state, zone, floor: float = 1e-3
                            floor_energy, pair_rule)
 
 
-def balance_inline_pairs(weights: LayerWeights, mca_model, mca_state, axis: int,
+def balance_inline_pairs(weights: LayerWeights, mca_model: MCAModel, mca_state: MCAState,
+                         axis: int,
                          tol: float = 1e-6) -> None:
     """Torque-balanced weights for the pairs lying *along* an α kink line of a slab layer
     (α varying along ``axis`` only), in place on ``weights.wp``.
@@ -222,7 +238,7 @@ def balance_inline_pairs(weights: LayerWeights, mca_model, mca_state, axis: int,
     per = side.reshape(mca_model.n, cap)
     w = wp.reshape(mca_model.n, cap)
 
-    def mean_of(code):
+    def mean_of(code: int) -> np.ndarray:
         sel = per == code
         return np.where(sel.any(axis=1), (w * sel).sum(axis=1) / np.maximum(sel.sum(axis=1), 1), 0.0)
 
@@ -232,7 +248,8 @@ def balance_inline_pairs(weights: LayerWeights, mca_model, mca_state, axis: int,
     wp[inline] = vals
 
 
-def apply_weights(weights: LayerWeights, fe_solver, mca_solver) -> None:
+def apply_weights(weights: LayerWeights, fe_solver: ExplicitSolver,
+                  mca_solver: MCASolver) -> None:
     """Put the weights into both regions: α into the FE model (K, M and Δt_crit rebuilt; the
     FE's own step check is skipped here, the coupled system's stability is the coupled
     solver's), w into the automata (inverse masses refreshed, forces re-evaluated)."""
@@ -268,7 +285,7 @@ class LayerMap:
         return sp.vstack([self.N, self.R]).tocsr()
 
 
-def build_layer_map(fe_model, points: np.ndarray, automata: np.ndarray,
+def build_layer_map(fe_model: ElasticModel, points: np.ndarray, automata: np.ndarray,
                     cells: np.ndarray) -> LayerMap:
     """Map the automata (indices ``automata``, positions ``points`` (L, dim) [m], FE ``cells``)."""
     if fe_model.degree != 1:

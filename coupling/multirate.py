@@ -52,12 +52,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from . import graded
 from .layer import BoxZone
 from .stepper import CoupledSolver
+
+if TYPE_CHECKING:
+    from mca_fem.fem.explicit import ExplicitSolver
+    from mca_fem.mca.solver import MCASolver
+    
+    from .constraint import VelocityConstraint
+    from .layer import LayerWeights
 
 RETURNS = ("substep", "end")
 
@@ -90,9 +98,10 @@ class MultiRateSolver:
     external_work: float = 0.0
 
     @classmethod
-    def create(cls, fe, mca, zone: BoxZone, *, k: int | None = None, dt: float | None = None,
+    def create(cls, fe: ExplicitSolver, mca: MCASolver, zone: BoxZone, *, k: int | None = None,
+               dt: float | None = None,
                safety: float = 0.9, returns: str = "substep", fine_ratio: float | None = None,
-               **kw) -> "MultiRateSolver":
+               **kw: Any) -> "MultiRateSolver":
         """Couple two unweighted solvers (as :meth:`CoupledSolver.create`, whose keywords
         ``floor``, ``floor_energy``, ``inline_axis`` pass through).
 
@@ -183,19 +192,19 @@ class MultiRateSolver:
 
     # -- shortcuts -----------------------------------------------------------------------
     @property
-    def fe(self):
+    def fe(self) -> ExplicitSolver:
         return self.coupled.fe
 
     @property
-    def mca(self):
+    def mca(self) -> MCASolver:
         return self.coupled.mca
 
     @property
-    def constraint(self):
+    def constraint(self) -> VelocityConstraint:
         return self.coupled.constraint
 
     @property
-    def weights(self):
+    def weights(self) -> LayerWeights:
         return self.coupled.weights
 
     @property

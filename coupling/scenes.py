@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -45,6 +46,11 @@ from mca_fem.mca.model import MCAModel, build_model
 from mca_fem.mca.packing import Packing, lattice_geometry, surface_flags
 
 from .layer import BoxZone
+
+if TYPE_CHECKING:
+    from mpi4py import MPI
+    
+    from mca_fem.fem.geometry import Geometry
 
 
 @dataclass
@@ -193,14 +199,14 @@ def fe_piece(layout: StripLayout, c0: int, c1: int) -> tuple[np.ndarray, np.ndar
     return coarse_piece(layout, c0, c1)
 
 
-def strip_fe_mesh(layout: StripLayout, comm=None):
+def strip_fe_mesh(layout: StripLayout, comm: MPI.Comm | None = None) -> Geometry:
     """The FE mesh of the strip (two pieces: columns 0 … a1 and b0 … n−1) as a dolfinx mesh,
     wrapped in a :class:`mca_fem.fem.geometry.Geometry` with facet groups 'left' (x = 0) and
     'right' (x = x_max)."""
     return _columns_mesh(layout, [(0, layout.a1), (layout.b0, layout.n_cols - 1)], comm)
 
 
-def strip_fe_full_mesh(layout: StripLayout, comm=None):
+def strip_fe_full_mesh(layout: StripLayout, comm: MPI.Comm | None = None) -> Geometry:
     """The all-FE reference of the same strip: one piece, columns 0 … n−1 (the coupled FE
     mesh's nodes and triangles plus the pure-MCA columns), groups as :func:`strip_fe_mesh`."""
     return _columns_mesh(layout, [(0, layout.n_cols - 1)], comm)

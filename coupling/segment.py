@@ -8,9 +8,15 @@ the value at the piece's midpoint. Shapes: points (P, dim) [m]. Serial.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .cells import barycentric, locate_cells
+
+if TYPE_CHECKING:
+    import dolfinx.fem
+    import dolfinx.mesh
 
 __all__ = ["segment_mean"]
 
@@ -42,7 +48,8 @@ def _vertex_neighbours(mesh, pid: np.ndarray, cell: np.ndarray) -> tuple[np.ndar
     return np.repeat(vp, cnt), links[start + local]
 
 
-def segment_mean(space, mesh, nodal: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def segment_mean(space: dolfinx.fem.FunctionSpace, mesh: dolfinx.mesh.Mesh,
+                 nodal: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Mean (P,) of the scalar P1 field (dof values ``nodal``) along the segments a → b
     (P, dim) [m]: the exact line integral over the pieces in each cell, divided by the length;
     the field counts 0 outside the mesh (the pure zone).

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -30,6 +31,10 @@ from .constraint import VelocityConstraint
 from .transfer import ConstraintTransfer
 from .layer import (BoxZone, LayerWeights, apply_weights, balance_inline_pairs, build_layer_map,
                     compute_weights)
+
+if TYPE_CHECKING:
+    from mca_fem.fem.explicit import ExplicitSolver
+    from mca_fem.mca.solver import MCASolver
 
 
 @dataclass
@@ -69,7 +74,8 @@ class CoupledSolver:
         self.transfer = ConstraintTransfer(self.constraint, self.fe, self.mca)
 
     @classmethod
-    def create(cls, fe, mca, zone: BoxZone, *, dt: float | None = None, safety: float = 0.9,
+    def create(cls, fe: ExplicitSolver, mca: MCASolver, zone: BoxZone, *, dt: float | None = None,
+               safety: float = 0.9,
                floor: float = 1e-3, floor_energy: bool = False, inline_axis: int | None = None,
                record: bool = True) -> "CoupledSolver":
         """Couple two unweighted solvers (built before the weights change their masses).

@@ -21,10 +21,15 @@ depend on which cells of the node a rank holds).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mca_fem.mca.geometry_fill import facet_distance
+
+if TYPE_CHECKING:
+    from mca_fem.fem.geometry import Geometry
+    from mca_fem.fem.model import ElasticModel
 
 __all__ = ["GroupZone", "interface_facets"]
 
@@ -38,7 +43,7 @@ def _cell_group_codes(geo, names: list[str]) -> np.ndarray:
     return code
 
 
-def interface_facets(geo, a: list[str], b: list[str]) -> np.ndarray:
+def interface_facets(geo: Geometry, a: list[str], b: list[str]) -> np.ndarray:
     """Vertex coordinates (F, dim, dim) [m] of the facets with a cell of groups ``a`` on one
     side and a cell of groups ``b`` on the other."""
     import dolfinx.mesh as dm
@@ -92,7 +97,7 @@ class GroupZone:
     width_max: float
 
     @classmethod
-    def create(cls, geo, zone: str, layer: str) -> "GroupZone":
+    def create(cls, geo: Geometry, zone: str, layer: str) -> "GroupZone":
         """Find the interfaces of the cell groups ``zone`` and ``layer`` in the whole scene's
         ``geo``; clear errors when the layer does not separate the zone from the continuum."""
         cells = [n for n, (d, _) in geo.groups.items() if d == geo.dim]
@@ -123,7 +128,7 @@ class GroupZone:
         width = distance_to_facets(verts, inner)
         return cls(zone, layer, inner, outer, float(width.min()), float(width.max()))
 
-    def nodal_alpha(self, fe_model) -> np.ndarray:
+    def nodal_alpha(self, fe_model: ElasticModel) -> np.ndarray:
         """Nodal values (n_nodes,) of α on the FE model's P1 α space (module docstring)."""
         space = fe_model.alpha.function_space
         geo = fe_model.geometry

@@ -38,8 +38,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from mca_fem.mca.model import MCAModel
+    from mca_fem.mca.solver import MCASolver
+    from mca_fem.mca.state import MCAState
 
 __all__ = ["bond_linked", "BreakTimes", "crack_report", "crack_summary"]
 
@@ -48,7 +54,7 @@ FIT_RADII = 30.0  # path points within this many radii of the origin fix the cra
 LINK_RADII = 2.01  # broken pairs this close (in radii) belong to one crack
 
 
-def bond_linked(model, state) -> np.ndarray:
+def bond_linked(model: MCAModel, state: MCAState) -> np.ndarray:
     """Whether each initial bond ``model.bonds`` (P, 2) is still linked in ``state``: (P,)
     bool (a pair relinked by healing counts as linked)."""
     from mca_fem.mca import params as P
@@ -75,7 +81,7 @@ class BreakTimes:
     def __init__(self, solver) -> None:
         self.t_break = np.full(solver.model.bonds.shape[0], np.nan)
 
-    def update(self, solver) -> None:
+    def update(self, solver: MCASolver) -> None:
         """Time the bonds that broke since the last call at ``solver.state.t``."""
         new = ~bond_linked(solver.model, solver.state) & np.isnan(self.t_break)
         self.t_break[new] = solver.state.t
@@ -228,7 +234,7 @@ def crack_report(x0: np.ndarray, bonds: np.ndarray, broken: np.ndarray, radius: 
     return out
 
 
-def crack_summary(scene, solver, n_body: int | None = None, *,
+def crack_summary(scene: object, solver: MCASolver, n_body: int | None = None, *,
                   t_break: np.ndarray | None = None, **distances: float) -> dict | None:
     """The ``crack`` entry of summary.json: :func:`crack_report` of the solver's body
     automata, measured from ``scene.notch``; None when the scene names no notch.

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
+from typing import Any
 
 
 def _check_positive(name: str, value: float) -> None:
@@ -67,7 +68,7 @@ class Material:
             raise ValueError(f"healing_time must be a finite number >= 0 [s], got {self.healing_time!r}")
 
     @classmethod
-    def from_bulk_shear(cls, K: float, G: float, rho: float, **kw) -> "Material":
+    def from_bulk_shear(cls, K: float, G: float, rho: float, **kw: Any) -> "Material":
         """Build from the bulk modulus K [Pa] and shear modulus G [Pa] (3D moduli)."""
         _check_positive("K", K)
         _check_positive("G", G)
@@ -75,7 +76,7 @@ class Material:
         nu = (3.0 * K - 2.0 * G) / (2.0 * (3.0 * K + G))
         return cls(E=E, nu=nu, rho=rho, **kw)
 
-    def with_(self, **changes) -> "Material":
+    def with_(self, **changes: Any) -> "Material":
         """A copy with some fields changed."""
         return replace(self, **changes)
 

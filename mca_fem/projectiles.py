@@ -8,12 +8,17 @@ so that no pair is bonded across (it is its own body; they meet through contact 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from mca_fem.mca.packing import Packing, ball, fill_region, surface_flags
+
+if TYPE_CHECKING:
+    from mca_fem.scene_parts import Projectile
 
 __all__ = ["ProjectileSet", "add_projectiles"]
 
@@ -46,7 +51,7 @@ class ProjectileSet:
         return (mass[idx, None] * v[idx]).sum(axis=0) / mass[idx].sum()
 
 
-def add_projectiles(body: Packing, projectiles, first_material: int
+def add_projectiles(body: Packing, projectiles: Sequence[Projectile], first_material: int
                     ) -> tuple[Packing, np.ndarray, ProjectileSet]:
     """Merge the projectiles into the body packing.
 

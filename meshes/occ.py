@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import gmsh
 
 BBox = tuple[float, float, float, float, float, float]  # xmin, ymin, zmin, xmax, ymax, zmax
 
@@ -21,14 +25,14 @@ def inside_box(lo: Sequence[float], hi: Sequence[float], tol: float) -> Callable
     return lambda bb: all(bb[i] > lo3[i] - tol and bb[i + 3] < hi3[i] + tol for i in range(3))
 
 
-def outer_boundary(model, dim: int) -> list[int]:
+def outer_boundary(model: type[gmsh.model], dim: int) -> list[int]:
     """Tags of the (dim-1)-entities on the outer boundary of all dim-entities."""
     cells = model.getEntities(dim)
     return [abs(t) for (_, t) in model.getBoundary(cells, combined=True, oriented=False)]
 
 
 def classify(
-    model, dim: int, tags: Sequence[int], rules: dict[str, Callable[[BBox], bool]]
+    model: type[gmsh.model], dim: int, tags: Sequence[int], rules: dict[str, Callable[[BBox], bool]]
 ) -> dict[str, list[int]]:
     """Assign each entity to the first rule its bounding box satisfies; unmatched are dropped."""
     out: dict[str, list[int]] = {name: [] for name in rules}
@@ -41,7 +45,7 @@ def classify(
     return {k: v for k, v in out.items() if v}
 
 
-def add_groups(model, dim: int, groups: dict[str, list[int]]) -> None:
+def add_groups(model: type[gmsh.model], dim: int, groups: dict[str, list[int]]) -> None:
     """Add one named physical group of dimension ``dim`` per non-empty entry."""
     for name, tags in groups.items():
         if tags:

@@ -12,9 +12,15 @@ names ('hole', 'clamp', 'tip', 'notch', 'impact', 'symmetry', ...).
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 from . import sizing
 from .occ import add_groups, classify, on_plane, outer_boundary, zone_rules
+
+if TYPE_CHECKING:
+    import gmsh
+
+    from .occ import BBox
 
 Builder = Callable[[object], None]
 
@@ -86,7 +92,7 @@ def rectangle(
     check_sizes(L=L, H=H, h=h)
     x0, y0 = origin
 
-    def build(model) -> None:
+    def build(model: type[gmsh.model]) -> None:
         outer = (2, model.occ.addRectangle(x0, y0, 0, L, H))
         _zone_boxes(model.occ, 2, zone, layer, outer)
         _finish(model, 2, (x0, y0), (x0 + L, y0 + H), h, zone, layer, h_zone)
@@ -108,7 +114,7 @@ def box(
     check_sizes(Lx=Lx, Ly=Ly, Lz=Lz, h=h)
     o = list(origin)
 
-    def build(model) -> None:
+    def build(model: type[gmsh.model]) -> None:
         outer = (3, model.occ.addBox(*o, Lx, Ly, Lz))
         _zone_boxes(model.occ, 3, zone, layer, outer)
         hi = (o[0] + Lx, o[1] + Ly, o[2] + Lz)
@@ -136,7 +142,7 @@ def cantilever(L: float, D: float, h: float, *, structured: bool = True) -> Buil
     """Beam [0, L] x [-D/2, D/2]: 'clamp' at x = 0, 'tip' at x = L, 'top', 'bottom'."""
     check_sizes(L=L, D=D, h=h)
 
-    def build(model) -> None:
+    def build(model: type[gmsh.model]) -> None:
         model.occ.addRectangle(0, -D / 2, 0, L, D)
         model.occ.synchronize()
         tol = 1e-5 * L
@@ -164,7 +170,7 @@ def strip_with_hole(
     if d >= W:
         raise ValueError(f"hole diameter d={d} must be smaller than the width W={W}")
 
-    def build(model) -> None:
+    def build(model: type[gmsh.model]) -> None:
         occ = model.occ
         x0, y0 = (0.0, 0.0) if quarter else (-L / 2, -W / 2)
         plate = occ.addRectangle(x0, y0, 0, L / 2 - x0, W / 2 - y0)
@@ -174,7 +180,7 @@ def strip_with_hole(
         tol = 1e-5 * L
         r = d / 2 + tol
 
-        def is_hole(bb):
+        def is_hole(bb: BBox) -> bool:
             return max(abs(bb[0]), abs(bb[3])) < r and max(abs(bb[1]), abs(bb[4])) < r
 
         rules = {"hole": is_hole, "right": on_plane(0, L / 2, tol), "top": on_plane(1, W / 2, tol),
@@ -203,7 +209,7 @@ def kalthoff_winkler_half(
     check_sizes(h=h, notch_width=notch_width)
     a, yn, w = 0.1, 0.025, notch_width
 
-    def build(model) -> None:
+    def build(model: type[gmsh.model]) -> None:
         occ = model.occ
         outer = (2, occ.addRectangle(0, 0, 0, a, a))
         _zone_boxes(occ, 2, zone, layer, outer)
@@ -217,7 +223,7 @@ def kalthoff_winkler_half(
         add_groups(model, 2, classify(model, 2, [t for _, t in model.getEntities(2)],
                                       zone_rules(2, zone, layer, tol)))
 
-        def is_notch(bb):
+        def is_notch(bb: BBox) -> bool:
             return bb[3] < 0.05 + tol and bb[1] > yn - w / 2 - tol and bb[4] < yn + w / 2 + tol
 
         rules = {"notch": is_notch,
@@ -251,7 +257,7 @@ def plate_with_hole(
             raise ValueError(f"zone_radius={zone_radius} must lie between the hole radius "
                              f"{d / 2} and the plate's half size less the layer")
 
-    def build(model) -> None:
+    def build(model: type[gmsh.model]) -> None:
         occ = model.occ
         plate = occ.addRectangle(-W / 2, -H / 2, 0, W, H)
         rings = []
@@ -266,7 +272,7 @@ def plate_with_hole(
         occ.synchronize()
         tol = max(1e-5 * max(W, H), 1e-6)
 
-        def within(radius):
+        def within(radius: float) -> Callable[[BBox], bool]:
             return lambda bb: max(abs(bb[0]), abs(bb[1]), abs(bb[3]), abs(bb[4])) < radius + tol
 
         cell_rules = {}
@@ -310,7 +316,7 @@ def kalthoff_winkler_turned(
                                  layer=layer)
     c, s = math.cos(math.radians(rotation_deg)), math.sin(math.radians(rotation_deg))
 
-    def build(model) -> None:
+    def build(model: type[gmsh.model]) -> None:
         base(model)
         model.occ.synchronize()
         model.mesh.generate(2)

@@ -9,10 +9,14 @@ size field.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import gmsh
 
 
 def threshold(
-    model,
+    model: type[gmsh.model],
     entities: Sequence[tuple[int, int]],
     h_near: float,
     h_far: float,
@@ -53,7 +57,8 @@ def threshold(
     return thr
 
 
-def box_field(model, lo: Sequence[float], hi: Sequence[float], h_in: float, h_out: float,
+def box_field(model: type[gmsh.model], lo: Sequence[float], hi: Sequence[float], h_in: float,
+              h_out: float,
               thickness: float = 0.0) -> int:
     """A size field ``h_in`` inside the axis-aligned box [lo, hi] [m], ``h_out`` outside.
 
@@ -70,7 +75,7 @@ def box_field(model, lo: Sequence[float], hi: Sequence[float], h_in: float, h_ou
     return b
 
 
-def use_fields(model, fields: Sequence[int]) -> int:
+def use_fields(model: type[gmsh.model], fields: Sequence[int]) -> int:
     """Make min(fields) the background size field and switch off the other size sources."""
     import gmsh
 

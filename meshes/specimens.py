@@ -9,9 +9,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from .occ import add_groups, classify, outer_boundary
 from .scenes import Builder, check_sizes
+
+if TYPE_CHECKING:
+    import gmsh
 
 
 def disc(D: float, h: float, *, flat: float = 0.0,
@@ -44,7 +48,7 @@ def disc(D: float, h: float, *, flat: float = 0.0,
     x0, y0 = (float(c) for c in center)
     R = D / 2.0
 
-    def build(model) -> None:
+    def build(model: type[gmsh.model]) -> None:
         occ = model.occ
         c = occ.addPoint(x0, y0, 0.0)
         east, west = occ.addPoint(x0 + R, y0, 0.0), occ.addPoint(x0 - R, y0, 0.0)
@@ -110,7 +114,7 @@ def notched_beam(L: float, H: float, h: float, *, notch_x: float, notch_depth: f
         raise ValueError(f"bottom_points {bottom} and top_points {top} must lie inside (0, {L}) "
                          f"[m], the bottom ones off the notch [{x0}, {x1}]")
 
-    def build(model) -> None:
+    def build(model: type[gmsh.model]) -> None:
         occ = model.occ
         left = [(x, 0.0, "bottom") for x in bottom if x < x0]
         right = [(x, 0.0, "bottom") for x in bottom if x > x1]

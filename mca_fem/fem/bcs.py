@@ -12,8 +12,14 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from petsc4py import PETSc
+    
+    from .model import ElasticModel
 
 History = Callable[[float], float] | None
 Value = Sequence[float] | Callable
@@ -118,7 +124,7 @@ def _components(bc, dim: int) -> tuple[int, ...]:
     return comps
 
 
-def group_dofs(model, group: str, comps: Sequence[int]) -> np.ndarray:
+def group_dofs(model: ElasticModel, group: str, comps: Sequence[int]) -> np.ndarray:
     """Local unrolled dof indices (incl. ghosts) of the components ``comps`` on the group."""
     import dolfinx.fem as fem
 
@@ -180,7 +186,7 @@ def _assemble_load(model, integrand, measure):
     return vec
 
 
-def load_vector(model, bc) -> Load:
+def load_vector(model: ElasticModel, bc: Traction | Pressure | BodyForce) -> Load:
     """Nodal force vector of a Traction, Pressure or BodyForce for history = 1."""
     import ufl
 
@@ -197,7 +203,7 @@ def load_vector(model, bc) -> Load:
     return Load(_assemble_load(model, t, ds), bc.history)
 
 
-def dashpot_matrix(model, groups: Sequence[str]):
+def dashpot_matrix(model: ElasticModel, groups: Sequence[str]) -> PETSc.Mat:
     """Lysmer–Kuhlemeyer dashpot matrix C [N s/m] on the boundary groups (consistent)."""
     import dolfinx.fem as fem
     import dolfinx.fem.petsc as fpetsc
@@ -219,7 +225,7 @@ def dashpot_matrix(model, groups: Sequence[str]):
     return C
 
 
-def constraint(model, bc) -> Constraint:
+def constraint(model: ElasticModel, bc: Fixed | Velocity | Displacement) -> Constraint:
     """Dofs and values of a Fixed, Velocity or Displacement record."""
     comps = _components(bc, model.dim)
     dofs = group_dofs(model, bc.group, comps)
@@ -253,7 +259,7 @@ def _displacement_values(model, bc: Displacement, dofs: np.ndarray) -> np.ndarra
     return g.x.array[dofs].copy()
 
 
-def resolve(model, bcs: Sequence[BC], *, static: bool = False) -> Resolved:
+def resolve(model: ElasticModel, bcs: Sequence[BC], *, static: bool = False) -> Resolved:
     """Check group names and assemble constraints, load vectors and the dashpot matrix."""
     model.geometry.require(sorted({b.group for b in bcs if getattr(b, "group", None)}))
     constraints, loads, absorbing = [], [], []

@@ -18,10 +18,14 @@ booked. Δt_crit: see :mod:`mca_fem.fem.stable`; the default step is SAFETY · �
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from petsc4py import PETSc
 
 from . import stable
 from .bcs import BC, resolve
@@ -196,14 +200,14 @@ class ExplicitSolver:
         return bool(self._driven)
 
     @property
-    def external_force(self):
+    def external_force(self) -> PETSc.Vec:
         """PETSc Vec (the layout of the lumped mass, owned dofs) of the external loads
         f_ext(t) [N; N/m in 2D] at the last :meth:`compute_acceleration` (unset without
         loads)."""
         return self._w.fext
 
     @property
-    def previous_velocity(self):
+    def previous_velocity(self) -> PETSc.Vec:
         """PETSc Vec of v_{n−½} [m/s] (the velocity of the last drift): the damping force and
         the works of the next step use it; a checkpoint stores it."""
         return self._w.v_prev
@@ -223,7 +227,8 @@ class ExplicitSolver:
         """Local unrolled dofs (incl. ghosts) with a support or a prescribed velocity."""
         return np.unique(np.concatenate([self._fixed] + [c.dofs for c in self._driven]))
 
-    def set_initial(self, u0=None, v0=None, t0: float = 0.0) -> None:
+    def set_initial(self, u0: np.ndarray | float | None = None,
+                    v0: np.ndarray | float | None = None, t0: float = 0.0) -> None:
         """Set u(t0) [m] and v(t0) [m/s] (arrays over the local dofs incl. ghosts, or None)."""
         s = self.state
         for fn, val in ((s.u, u0), (s.v, v0)):
@@ -268,16 +273,16 @@ class ExplicitSolver:
         self.compute_acceleration(s.t, v)
         self.half_kick(v, a, s.t)
 
-    def half_kick(self, v, a, t: float) -> None:
+    def half_kick(self, v: PETSc.Vec, a: PETSc.Vec, t: float) -> None:
         """v += Δt/2 a, then prescribed velocities at time t [s]."""
         v.axpy(0.5 * self.dt, a)
         self._impose(self.state.v, t)
 
-    def drift(self, u, v) -> None:
+    def drift(self, u: PETSc.Vec, v: PETSc.Vec) -> None:
         """u += Δt v."""
         u.axpy(self.dt, v)
 
-    def compute_acceleration(self, t: float, v_half) -> None:
+    def compute_acceleration(self, t: float, v_half: PETSc.Vec) -> None:
         """The force pass: ``state.a`` = M⁻¹ (f_ext(t) − K u − C v_half) [m/s²] at the current
         displacement ``state.u``, zero at constrained dofs; also sets :attr:`external_force`.
 
@@ -448,14 +453,13 @@ class ExplicitSolver:
 
     # -- runs ------------------------------------------------------------------------------------
     def run(self, steps: int, *, record_every: int = 0, check_every: int = 50,
-            on_failure=None) -> RunResult:
+            on_failure: Callable[[ExplicitSolver], object] | None = None) -> RunResult:
         """Run ``steps`` steps; append an energy row every ``record_every`` steps (0: never).
 
         Every ``check_every`` steps u and v are checked for NaN/inf and for growth (full-step
         energy > 1e3 x the energy put in); then the run stops with status 'unstable', the
         state left as it is, and ``on_failure(self)`` is called (e.g. to write a checkpoint).
         """
-        e_in = None
         for k in range(1, steps + 1):
             self._one_step()
             if record_every and k % record_every == 0:

@@ -12,9 +12,13 @@ import tempfile
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from mpi4py import MPI
+
+if TYPE_CHECKING:
+    import dolfinx.mesh
 
 from . import gmsh_checks
 
@@ -188,7 +192,7 @@ def _from_meshdata(data, name: str) -> Geometry:
 
 
 def from_dolfinx(
-    mesh,
+    mesh: dolfinx.mesh.Mesh,
     facet_groups: dict[str, Callable[[np.ndarray], np.ndarray]] | None = None,
     source: str = "<dolfinx mesh>",
 ) -> Geometry:

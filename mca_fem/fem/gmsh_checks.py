@@ -5,13 +5,18 @@ Each returns nothing or raises ``ValueError`` naming the source and what was exp
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    import gmsh
 
 # gmsh element types of linear/quadratic simplices: 2 = tri3, 9 = tri6, 4 = tet4, 11 = tet10
 SIMPLEX_TYPES = {2: (2, 9), 3: (4, 11)}
 
 
-def model_dimension(model, source: str) -> int:
+def model_dimension(model: type[gmsh.model], source: str) -> int:
     """Topological dimension of the mesh (highest dimension that has elements)."""
     dims = [d for d in (3, 2, 1) if len(model.mesh.getElements(d)[0]) > 0]
     if not dims or dims[0] == 1:
@@ -19,7 +24,7 @@ def model_dimension(model, source: str) -> int:
     return dims[0]
 
 
-def check_physical_groups(model, tdim: int, source: str) -> None:
+def check_physical_groups(model: type[gmsh.model], tdim: int, source: str) -> None:
     """Every cell is in exactly one named cell group; groups have names."""
     groups = model.getPhysicalGroups()
     if not any(d == tdim for d, _ in groups):
@@ -45,7 +50,7 @@ def check_physical_groups(model, tdim: int, source: str) -> None:
         )
 
 
-def check_cell_types(model, tdim: int, source: str) -> None:
+def check_cell_types(model: type[gmsh.model], tdim: int, source: str) -> None:
     """One simplex cell type (triangles or tetrahedra, linear or quadratic), no mixed types."""
     types = [int(t) for t in model.mesh.getElements(tdim)[0]]
     if len(types) != 1 or types[0] not in SIMPLEX_TYPES[tdim]:
@@ -56,7 +61,7 @@ def check_cell_types(model, tdim: int, source: str) -> None:
         )
 
 
-def check_planar(model, tdim: int, source: str) -> None:
+def check_planar(model: type[gmsh.model], tdim: int, source: str) -> None:
     """A 2D mesh must lie in the plane z = 0 (plane strain/stress solids, not shells)."""
     if tdim != 2:
         return
@@ -69,7 +74,7 @@ def check_planar(model, tdim: int, source: str) -> None:
         )
 
 
-def check_cell_volumes(model, tdim: int, source: str) -> None:
+def check_cell_volumes(model: type[gmsh.model], tdim: int, source: str) -> None:
     """No zero-volume cells and no cells inverted against the majority orientation."""
     etype = int(model.mesh.getElements(tdim)[0][0])
     _, conn = model.mesh.getElementsByType(etype)
@@ -95,7 +100,7 @@ def _names(model) -> list[str]:
     return [f"{model.getPhysicalName(d, t)} (dim {d})" for d, t in model.getPhysicalGroups()]
 
 
-def check_all(model, source: str) -> int:
+def check_all(model: type[gmsh.model], source: str) -> int:
     """Run all checks; return the topological dimension."""
     tdim = model_dimension(model, source)
     check_cell_types(model, tdim, source)

@@ -18,8 +18,16 @@ element-wise HRZ rule (the element ratio is the same on every element), and ever
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import dolfinx.fem
+    import dolfinx.mesh
+    import ufl
+    from petsc4py import PETSc
+    from ufl.core.expr import Expr
 
 from ..materials import Material
 from .geometry import Geometry
@@ -67,7 +75,7 @@ class ElasticModel:
         return cls(geometry, material, plane, degree, V, alpha)
 
     @property
-    def mesh(self):
+    def mesh(self) -> dolfinx.mesh.Mesh:
         return self.geometry.mesh
 
     @property
@@ -81,7 +89,7 @@ class ElasticModel:
             lam = 2.0 * lam * mu / (lam + 2.0 * mu)
         return mu, lam
 
-    def sigma(self, u):
+    def sigma(self, u: Expr) -> Expr:
         """UFL Cauchy stress of the displacement u (dim x dim)."""
         import ufl
 
@@ -89,7 +97,8 @@ class ElasticModel:
         eps = ufl.sym(ufl.grad(u))
         return 2.0 * mu * eps + lam * ufl.tr(eps) * ufl.Identity(self.dim)
 
-    def stiffness_form(self, u=None, w=None, *, dx=None, weighted: bool = True):
+    def stiffness_form(self, u: Expr | None = None, w: Expr | None = None, *,
+                       dx: ufl.Measure | None = None, weighted: bool = True) -> ufl.Form:
         """UFL form ∫ α σ(u) : ε(w) dΩ (bilinear with trial/test, or linear if u is a Function).
 
         ``dx``: the cell measure (default ``ufl.dx``: every cell); ``weighted=False`` drops α."""
@@ -101,7 +110,7 @@ class ElasticModel:
         inner = ufl.inner(self.sigma(u), ufl.sym(ufl.grad(w)))
         return (self.alpha * inner if weighted else inner) * dx
 
-    def cell_measure(self, cells: np.ndarray):
+    def cell_measure(self, cells: np.ndarray) -> ufl.Measure:
         """The UFL cell measure over the local cells ``cells`` only (local indices; the
         assembled matrix then holds the entries of those cells only, its sparsity included)."""
         import dolfinx.mesh as dmesh
@@ -115,7 +124,8 @@ class ElasticModel:
         tags = dmesh.meshtags(self.mesh, tdim, np.arange(n_local, dtype=np.int32), marker)
         return ufl.Measure("dx", domain=self.mesh, subdomain_data=tags, subdomain_id=1)
 
-    def assemble_stiffness(self, cells: np.ndarray | None = None, *, weighted: bool = True):
+    def assemble_stiffness(self, cells: np.ndarray | None = None, *,
+                           weighted: bool = True) -> PETSc.Mat:
         """K as an assembled PETSc matrix (no boundary conditions), [N/m]; ``cells``: only
         those local cells' contributions (default all); ``weighted=False``: without α."""
         import dolfinx.fem as fem
@@ -126,7 +136,7 @@ class ElasticModel:
         K.assemble()
         return K
 
-    def lumped_mass(self, *, weighted: bool = True):
+    def lumped_mass(self, *, weighted: bool = True) -> PETSc.Vec:
         """Diagonal lumped mass [kg] as a ghosted PETSc vector (ghost values up to date);
         ``weighted=False``: without α (the unweighted region's mass)."""
         import dolfinx.fem as fem
@@ -161,7 +171,7 @@ class ElasticModel:
         M.destroy()
         return diag
 
-    def von_mises_expr(self, u):
+    def von_mises_expr(self, u: Expr) -> Expr:
         """UFL von Mises stress [Pa] of u, with σ_zz = λ tr ε (plane strain) or 0 (plane stress)."""
         import ufl
 
@@ -172,13 +182,13 @@ class ElasticModel:
         dev = s - ufl.tr(s) / 3.0 * ufl.Identity(3)
         return ufl.sqrt(1.5 * ufl.inner(dev, dev))
 
-    def stress_space(self):
+    def stress_space(self) -> dolfinx.fem.FunctionSpace:
         """DG(p-1) scalar space where stresses of a degree-p field are exact."""
         import dolfinx.fem as fem
 
         return fem.functionspace(self.mesh, ("DG", self.degree - 1))
 
-    def von_mises(self, u, out=None):
+    def von_mises(self, u: Expr, out: dolfinx.fem.Function | None = None) -> dolfinx.fem.Function:
         """von Mises stress [Pa] of u, interpolated into DG(p-1) (cell-wise exact)."""
         import dolfinx.fem as fem
 

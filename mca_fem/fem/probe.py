@@ -9,7 +9,12 @@ z ignored in 2D.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    import dolfinx.fem
 
 
 class PointProbe:
@@ -87,12 +92,12 @@ class PointProbe:
             rv.extend(0.5 * sign * grad[j]); ri.extend([p * ncomp + comp] * len(dofs))
             rj.extend(dofs * bs + k)
 
-    def values(self, f) -> np.ndarray:
+    def values(self, f: dolfinx.fem.Function) -> np.ndarray:
         """Field values at the points, shape (N, dim); f a Function (ghosts updated first)."""
         f.x.scatter_forward()
         return (self._E @ f.x.array).reshape(len(self.points), self.model.dim)
 
-    def rotation(self, f) -> np.ndarray:
+    def rotation(self, f: dolfinx.fem.Function) -> np.ndarray:
         """½ curl f at the points: shape (N,) in 2D, (N, 3) in 3D (of u: rotation angle [rad];
         of v: angular velocity [rad/s])."""
         f.x.scatter_forward()

@@ -14,9 +14,13 @@ Damping: Rayleigh η(ω) = a0 + a1 ω², dashpots η ≤ max_i Σ_j |C_ij| / m_i
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from petsc4py import PETSc
 
 
-def max_frequency(K, m, tol: float = 1e-8) -> float:
+def max_frequency(K: PETSc.Mat, m: PETSc.Vec, tol: float = 1e-8) -> float:
     """ω_max [rad/s]: sqrt of the largest eigenvalue of M^-1/2 K M^-1/2 (K, m: PETSc)."""
     from slepc4py import SLEPc
 
@@ -41,7 +45,7 @@ def max_frequency(K, m, tol: float = 1e-8) -> float:
     return math.sqrt(max(lam, 0.0))
 
 
-def max_damping_rate(C, m) -> float:
+def max_damping_rate(C: PETSc.Mat, m: PETSc.Vec) -> float:
     """max_i Σ_j |C_ij| / m_i [1/s] of a dashpot matrix C (PETSc) over lumped masses m."""
     import numpy as np
     from mpi4py import MPI

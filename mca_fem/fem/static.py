@@ -8,14 +8,19 @@ default) or 'mumps' (direct LU). Dirichlet conditions by symmetric row/column el
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import dolfinx.fem
+    from petsc4py import PETSc
 
 from .bcs import BC, resolve
 from .model import ElasticModel
 
 
-def rigid_body_modes(model: ElasticModel):
+def rigid_body_modes(model: ElasticModel) -> PETSc.NullSpace:
     """PETSc near-nullspace of the rigid motions (3 in 2D, 6 in 3D), orthonormalised."""
     import dolfinx.fem.petsc as fpetsc
     from petsc4py import PETSc
@@ -44,7 +49,7 @@ def rigid_body_modes(model: ElasticModel):
 
 
 def solve_static(model: ElasticModel, bcs: Sequence[BC], *, solver: str = "cg-gamg",
-                 rtol: float = 1e-10):
+                 rtol: float = 1e-10) -> dolfinx.fem.Function:
     """Solve the static problem; return the displacement Function [m].
 
     Args:
@@ -53,7 +58,6 @@ def solve_static(model: ElasticModel, bcs: Sequence[BC], *, solver: str = "cg-ga
         rtol: relative residual tolerance of CG.
     """
     import dolfinx.fem as fem
-    from petsc4py import PETSc
 
     if solver not in ("cg-gamg", "mumps"):
         raise ValueError(f"solver must be 'cg-gamg' or 'mumps', got {solver!r}")
@@ -92,7 +96,7 @@ def _global_constraints(model: ElasticModel, constraints) -> tuple[np.ndarray, n
     return (dofs + imap.local_range[0] * bs).astype(PETSc_int()), vals[idx]
 
 
-def PETSc_int():
+def PETSc_int() -> type:
     from petsc4py import PETSc
 
     return PETSc.IntType

@@ -7,6 +7,8 @@ evaluated by the engine's own kernels at the solved configuration.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -14,6 +16,9 @@ import scipy.sparse.linalg as spla
 from mca_fem.mca.linear import linear_stiffness
 from mca_fem.mca.model import MCAModel
 from mca_fem.mca.solver import MCASolver
+
+if TYPE_CHECKING:
+    from mca_fem.materials import Material
 
 
 def surface_layers(model: MCAModel, depth: int) -> np.ndarray:
@@ -42,7 +47,7 @@ def rotation_part(grad: np.ndarray) -> np.ndarray:
 
 
 def solve_equilibrium(model: MCAModel, prescribed: np.ndarray, z_prescribed: np.ndarray,
-                      material=None) -> tuple[np.ndarray, float]:
+                      material: Material | None = None) -> tuple[np.ndarray, float]:
     """Linear static equilibrium with some automata's dofs prescribed and no load elsewhere.
 
     Args:
@@ -53,7 +58,7 @@ def solve_equilibrium(model: MCAModel, prescribed: np.ndarray, z_prescribed: np.
     """
     mat = material or model.materials[0]
     k = linear_stiffness(model.x0, model.bonds, model.packing, mat, model.c_moment)
-    n, dim, nr = model.n, model.dim, model.n_rot
+    dim, nr = model.dim, model.n_rot
     fixed = np.concatenate([np.repeat(prescribed, dim), np.repeat(prescribed, nr)])
     free = ~fixed
     k = k.tocsr()

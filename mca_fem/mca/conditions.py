@@ -4,12 +4,15 @@ groups, their checks and the per-step tables :func:`mca_fem.mca.motion.apply_bcs
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
 from mca_fem.mca import motion
 from mca_fem.mca import params as P
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 History = Callable[[float], float]
 
@@ -34,8 +37,9 @@ class BoundaryGroup:
         return 1.0 if self.history is None else float(self.history(t))
 
 
-def new_group(n: int, dim: int, bc_of: np.ndarray, groups: list, automata: np.ndarray,
-              kind: str, value=None, history: History | None = None,
+def new_group(n: int, dim: int, bc_of: np.ndarray, groups: list[BoundaryGroup],
+              automata: np.ndarray, kind: str, value: ArrayLike | float | None = None,
+              history: History | None = None,
               name: str | None = None) -> tuple[np.ndarray, BoundaryGroup]:
     """The checked automata indices (M,) int64 and the record of a new boundary group (see
     :meth:`BoundaryConditions.add_bc`) for a region of ``n`` automata in ``dim`` dimensions
@@ -73,7 +77,8 @@ class BoundaryConditions:
     """Boundary-condition groups of :class:`mca_fem.mca.solver.MCASolver` (a mixin: the solver's
     ``model``, ``state``, ``dt`` and inverse masses)."""
 
-    def add_bc(self, automata: np.ndarray, kind: str, value=None, history: History | None = None,
+    def add_bc(self, automata: np.ndarray, kind: str, value: ArrayLike | float | None = None,
+               history: History | None = None,
                name: str | None = None) -> int:
         """Put a boundary condition on some automata; returns the group id.
 

@@ -15,17 +15,21 @@ distributed yet). Points are (N, dim) [m] here; dolfinx takes (N, 3), padded ins
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mca_fem.mca.packing import Packing, fill_region
 
+if TYPE_CHECKING:
+    from mca_fem.fem.geometry import Geometry
+
 __all__ = ["group_cells", "group_predicate", "fill_groups", "facet_coordinates",
            "boundary_automata", "boundary_samples", "nearest_shares"]
 
 
-def group_cells(geo, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+def group_cells(geo: Geometry, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
     """Local cells (C,) int32 of the cell groups ``names`` and the index into ``names`` of each."""
     cells, which = [], []
     for k, name in enumerate(names):
@@ -58,13 +62,13 @@ def _locate(geo, cells: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.where(first >= 0, pos[np.maximum(first, 0)], -1)
 
 
-def group_predicate(geo, names: Sequence[str]):
+def group_predicate(geo: Geometry, names: Sequence[str]) -> Callable[[np.ndarray], np.ndarray]:
     """Vectorised predicate: points (N, dim) [m] -> (N,) bool, inside a cell of ``names``."""
     cells, _ = group_cells(geo, names)
     return lambda x: _locate(geo, cells, np.asarray(x, float)) >= 0
 
 
-def fill_groups(geo, names: Sequence[str], radius: float, kind: str,
+def fill_groups(geo: Geometry, names: Sequence[str], radius: float, kind: str,
                 origin: Sequence[float] | None = None) -> tuple[Packing, np.ndarray]:
     """Fill the cell groups ``names`` with a ``kind`` packing of radius ``radius`` [m].
 
@@ -86,7 +90,7 @@ def fill_groups(geo, names: Sequence[str], radius: float, kind: str,
     return pk, which[_locate(geo, cells, pk.points)]
 
 
-def facet_coordinates(geo, name: str) -> tuple[np.ndarray, np.ndarray]:
+def facet_coordinates(geo: Geometry, name: str) -> tuple[np.ndarray, np.ndarray]:
     """Vertex coordinates (F, dim, dim) [m] of the facets of boundary group ``name`` and their
     outward unit normals (F, dim) (away from the adjacent cell; for an interior facet, away
     from its first cell)."""
@@ -136,7 +140,7 @@ def facet_distance(p: np.ndarray, xf: np.ndarray) -> np.ndarray:
     return np.where(inside, np.abs(h), edges)
 
 
-def boundary_automata(geo, name: str, points: np.ndarray, radius: float,
+def boundary_automata(geo: Geometry, name: str, points: np.ndarray, radius: float,
                       band: float = 1.0) -> np.ndarray:
     """Indices of the automata that a boundary group acts on.
 
@@ -166,7 +170,7 @@ def boundary_automata(geo, name: str, points: np.ndarray, radius: float,
     return np.flatnonzero(dist <= limit)
 
 
-def boundary_samples(geo, name: str, spacing: float) -> tuple[np.ndarray, np.ndarray,
+def boundary_samples(geo: Geometry, name: str, spacing: float) -> tuple[np.ndarray, np.ndarray,
                                                                np.ndarray]:
     """Quadrature points on boundary group ``name``, about ``spacing`` [m] apart.
 

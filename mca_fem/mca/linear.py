@@ -177,7 +177,7 @@ def _slip_operator(pp: _Pairs, q: float) -> sp.csr_matrix:
         (3 * np.arange(pp.p))[:, None, None] + np.arange(3)[None, :, None], (pp.p, 3, 3)
     )
 
-    def cols(d):
+    def cols(d: np.ndarray) -> np.ndarray:
         return np.broadcast_to(d[:, None, :], (pp.p, 3, 3))
 
     return _csr(

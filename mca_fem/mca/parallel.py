@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
@@ -54,6 +55,11 @@ from mca_fem.mca.rows import Rows
 from mca_fem.mca.solver import DEFAULT_SAFETY, MCASolver, UnstableRunError
 from mca_fem.mca.state import MCAState, initial_state
 from mca_fem.mca.time_step import checked_time_step, model_critical_time_step
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+    
+    from mca_fem.mca.conditions import History
 
 __all__ = ["SNAPSHOT_FIELDS", "ParallelMCASolver", "field_kinds", "threads_per_rank"]
 
@@ -254,8 +260,8 @@ class ParallelMCASolver(DistributedLayout, DistributedContacts, DistributedResul
     # ------------------------------------------------------------------ public
 
 
-    def add_bc(self, automata: np.ndarray, kind: str, value=None, history=None,
-               name: str | None = None) -> int:
+    def add_bc(self, automata: np.ndarray, kind: str, value: ArrayLike | float | None = None,
+               history: History | None = None, name: str | None = None) -> int:
         """As :meth:`MCASolver.add_bc`, with global indices (M,) or a global mask (N,)."""
         g = self.global_model  # the serial checks, on the global indices
         idx, group = new_group(g.n, g.dim, self._bc_of_g, self._groups, automata, kind, value,
@@ -266,7 +272,7 @@ class ParallelMCASolver(DistributedLayout, DistributedContacts, DistributedResul
         self._remap_bcs()
         return gid
 
-    def set_weights(self, wi, wm, wp) -> None:
+    def set_weights(self, wi: np.ndarray, wm: np.ndarray | None, wp: np.ndarray) -> None:
         """Not for a distributed region: put the weights into the whole model and the state
         before distributing (``ParallelMCASolver(model, state=...)``)."""
         raise NotImplementedError("ParallelMCASolver.set_weights: build the whole model with "

@@ -17,7 +17,7 @@ class Results:
     """Results and checkpoints of :class:`mca_fem.mca.solver.MCASolver` (a mixin)."""
 
     @classmethod
-    def results_view(cls, model: MCAModel, state, dt: float, dt_crit: float) -> "Results":
+    def results_view(cls, model: MCAModel, state: object, dt: float, dt_crit: float) -> "Results":
         """A read-only solver-shaped view for results and records: ``model`` (the whole
         model), ``state`` (any object with the state arrays it is asked for), ``dt`` and
         ``dt_crit`` [s]. Its results methods (:meth:`damage`, :meth:`fragments`, ...) work;

@@ -5,10 +5,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mca_fem.mca import balls, walls
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 
 @dataclass
@@ -36,7 +40,8 @@ class BallRecord:
 class RigidBodies:
     """Walls and balls of :class:`mca_fem.mca.solver.MCASolver` (a mixin)."""
 
-    def add_wall(self, point, normal, friction: float = 0.0, velocity=None) -> int:
+    def add_wall(self, point: ArrayLike, normal: ArrayLike, friction: float = 0.0,
+                 velocity: ArrayLike | None = None) -> int:
         """Add a rigid planar wall; returns its index.
 
         Args:
@@ -64,7 +69,7 @@ class RigidBodies:
         self._forces()
         return len(self._walls) - 1
 
-    def add_ball(self, center, radius: float, velocity=None) -> int:
+    def add_ball(self, center: ArrayLike, radius: float, velocity: ArrayLike | None = None) -> int:
         """Add a rigid frictionless ball (2D: disc) of radius [m] with centre ``center``
         (dim,) at t = 0 [m], moving at the constant ``velocity`` (dim,) [m/s] (default at
         rest); returns its index (see :mod:`mca_fem.mca.balls`)."""

@@ -42,7 +42,7 @@ class Rows:
 
     def grown(self, cap: int) -> "Rows":
         """The same records with ``cap`` slots per row (slots keep their positions)."""
-        def pad(a, fill):
+        def pad(a: np.ndarray, fill: int) -> np.ndarray:
             out = np.full((self.n, cap) + a.shape[1:], fill, a.dtype)
             out[:, : self.cap] = a.reshape((self.n, self.cap) + a.shape[1:])
             return out.reshape((self.n * cap,) + a.shape[1:])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -10,13 +11,17 @@ from mca_fem.materials import Material
 from mca_fem.mca.model import MCAModel, build_model
 from mca_fem.mca.packing import box, fill_region
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
 #: lattice spacing of each packing kind along the box axes, in radii
 _SPACING = {"hex": (2.0, math.sqrt(3.0)), "square": (2.0, 2.0), "sc": (2.0, 2.0, 2.0),
             "fcc": (2 * math.sqrt(2.0),) * 3, "hcp": (2.0, math.sqrt(3.0), 2 * math.sqrt(8 / 3))}
 
 
 def block(kind: str, cells: tuple[int, ...], radius: float, material: Material,
-          c_moment: float = 0.25, rotation=None, **kw) -> MCAModel:
+          c_moment: float = 0.25, rotation: ArrayLike | float | None = None,
+          **kw: Any) -> MCAModel:
     """A box centred at the origin of ``cells`` lattice cells per axis (hex: rows of 2r by sqrt(3) r; FCC: cubes of
     2 sqrt(2) r), lattice points on both faces included, as a bonded model.
 

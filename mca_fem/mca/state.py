@@ -83,7 +83,6 @@ class MCAState:
 def initial_state(model: MCAModel) -> MCAState:
     """The unstressed state at rest in the reference configuration, bonds linked."""
     n, dim, cap = model.n, model.dim, model.capacity
-    nr = model.n_rot
     nbr, mir, count = build_slots(n, model.bonds, cap)
     ns = n * cap
     st = np.where(nbr >= 0, P.LINKED, P.FREE).astype(np.int8)
