@@ -388,7 +388,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--fe-size", type=int, default=1, choices=(1, 2), help="h_FE / d")
     ap.add_argument("--rows", type=int, default=8)
     args = ap.parse_args(argv)
-    root = Path(__file__).resolve().parents[1] / "docs" / "figures"
+    root = Path(__file__).resolve().parents[2] / "docs" / "figures"
     stem = "coupling_pwave" if args.fe_size == 1 else f"coupling_pwave_h{args.fe_size}d"
     if args.rows != 8:
         stem += f"_{args.rows}rows"
