@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: source folder -> package it is installed as (pyproject.toml's package-dir)
 SOURCES = {"mca_fem": "mca_fem", "coupling": "mca_fem.coupling", "meshes": "mca_fem.meshes"}
 #: Numba kernel modules, exempt from the length limit
-KERNELS = {"mca_fem.mca.kernels2d", "mca_fem.mca.kernels3d", "mca_fem.mca.topology"}
+KERNELS = {"mca_fem.mca.kernels2d", "mca_fem.mca.kernels3d"}
 MAX_LINES = 600
 
 

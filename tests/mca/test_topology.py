@@ -7,6 +7,7 @@ import pytest
 from scipy.spatial.distance import pdist, squareform
 
 from mca_fem.mca import packing as pk
+from mca_fem.mca import pair_search as ps
 from mca_fem.mca import topology as tp
 
 R = 1.0e-3  # [m]
@@ -49,7 +50,7 @@ def test_neighbour_pairs_equal_brute_force(dim, far):
     x = rng.uniform(0, 20 * R, (600, dim))
     cutoff = 2.5 * R
     x[:100] += far * cutoff
-    assert tp._grid(tp._pad3(x), cutoff, dim)[3] == (far == 0.0)
+    assert ps.cell_grid(ps.pad3(x), cutoff, dim)[3] == (far == 0.0)  # dense or sparse grid
     got = tp.neighbour_pairs(x, cutoff)
     ref = _brute_pairs(x, cutoff)
     assert np.array_equal(got, ref[np.lexsort((ref[:, 1], ref[:, 0]))])
