@@ -62,17 +62,20 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
             half a radius. Contact search runs when fracture is possible or ``contacts=True``.
         state: start from this state instead of the unstressed one.
         checkpoint_dir: where an unstable run saves its state (default: current folder).
+        dt_crit: the region's stable step [s] when it is known (a zone grown on its lattice
+            keeps its lattice's limit); default: computed by power iteration when needed.
     """
 
     def __init__(self, model: MCAModel, dt: float | None = None, safety: float = DEFAULT_SAFETY,
                  allow_unsafe: bool = False, contacts: bool | None = None,
                  contact_skin: float | None = None, state: MCAState | None = None,
-                 checkpoint_dir: str | Path | None = None):
+                 checkpoint_dir: str | Path | None = None, dt_crit: float | None = None):
         self.model = model
         self.state = state if state is not None else initial_state(model)
         self.k = kernels2d if model.dim == 2 else kernels3d
         self.allow_unsafe = bool(allow_unsafe)
-        self._dt_crit: float | None = None
+        # the stable step when known (a region grown on its lattice): no power iteration
+        self._dt_crit: float | None = None if dt_crit is None else float(dt_crit)
         if not (0 < safety <= 1):
             raise ValueError(f"safety must lie in (0, 1], got {safety!r}")
         self.dt = self._checked_dt(dt, safety)
