@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from pathlib import Path
 
 # subcommand -> (module, function, help); the module defines ``add_arguments(parser)`` and
 # the function takes the parsed namespace and returns an exit code.
@@ -59,14 +60,75 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: the output folder argument of the commands that write one
+_FOLDER_ARG = {"run": "out", "demo": "out", "restart": "dir"}
+#: exit code of a command stopped by Ctrl-C outside the stepping (128 + SIGINT, as a shell)
+INTERRUPTED = 130
+
+
+def _snapshot(folder: Path | None) -> dict:
+    """Every file and folder under ``folder`` with its modification time and size."""
+    if folder is None or not folder.is_dir():
+        return {}
+    out = {}
+    for p in folder.rglob("*"):
+        try:
+            st = p.stat()
+        except OSError:
+            continue
+        out[p.relative_to(folder)] = (st.st_mtime_ns, st.st_size)
+    return out
+
+
+def _interrupted(args: argparse.Namespace, folder: Path | None, existed: bool,
+                 before: dict) -> int:
+    """A Ctrl-C that reached the command (during set-up: meshing, SciPy, the kernels' first
+    compilation; the stepping itself stops cleanly in :mod:`mca_fem.runner.loop`): one line,
+    exit code 130, and a folder this command created is removed when it holds nothing but
+    ``scene.toml``; a folder that existed is not touched."""
+    from mca_fem.io.ranks import is_root, say
+
+    name = f"mca-fem {args.command}"
+    if folder is None:
+        say(f"{name}: stopped by Ctrl-C", file=sys.stderr)
+        return INTERRUPTED
+    if is_root() and not existed and folder.is_dir():
+        left = [p.name for p in folder.iterdir()]
+        if set(left) <= {"scene.toml"}:
+            (folder / "scene.toml").unlink(missing_ok=True)
+            folder.rmdir()
+    after = _snapshot(folder)
+    if after == before:
+        say(f"{name}: stopped by Ctrl-C during set-up; nothing was written", file=sys.stderr)
+    elif all(before.get(k) == v for k, v in after.items()):  # only removals: --overwrite
+        say(f"{name}: stopped by Ctrl-C during set-up; nothing was written (the previous "
+            f"outputs in {folder} were already removed by --overwrite)", file=sys.stderr)
+    else:
+        say(f"{name}: stopped by Ctrl-C while writing; {folder} holds a partial output",
+            file=sys.stderr)
+    return INTERRUPTED
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``mca-fem`` command; returns the process exit code."""
-    args = build_parser().parse_args(argv)
+    """Entry point of the ``mca-fem`` command; returns the process exit code (130 after a
+    Ctrl-C that stopped it outside a run's stepping)."""
+    try:
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt:
+        print("mca-fem: stopped by Ctrl-C", file=sys.stderr)
+        return INTERRUPTED
     if getattr(args, "command_missing", False):
         print(f"mca-fem: '{args.command_module}' is not available in this build",
               file=sys.stderr)
         return 2
-    return int(importlib.import_module(args.command_module).main(args) or 0)
+    attr = _FOLDER_ARG.get(args.command) if args.command != "bench" else None
+    folder = Path(getattr(args, attr)) if attr and getattr(args, attr, None) else None
+    existed = folder is not None and folder.exists()
+    before = _snapshot(folder)
+    try:
+        return int(importlib.import_module(args.command_module).main(args) or 0)
+    except KeyboardInterrupt:
+        return _interrupted(args, folder, existed, before)
 
 
 if __name__ == "__main__":

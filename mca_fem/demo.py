@@ -206,11 +206,13 @@ def run_demo(out: str | Path, params: DemoParams | None = None, progress: bool =
 
     from mca_fem.io.atomic import atomic_write_text
     from mca_fem.io.plots import plot_damage, plot_energy
+    from mca_fem.io.progress import kernel_notice
     from mca_fem.runner.control import RunControl
     from mca_fem.runner.loop import simulate
 
     p = params or DemoParams()
     out = check_output_folder(out, overwrite)
+    kernel_notice(2)
     jit_s = _warm_up()
     solver, info = notched_plate(p, checkpoint_dir=out)
     stepper = _NotchedStepper(solver, out, True, label="MCA", end_time=p.t_end,
@@ -282,7 +284,9 @@ def _warm_up_coupled() -> float:
     tiny = plate_impact(W=0.012, H=0.006, zone_w=0.006, zone_h=0.003, layer=1e-3, radius=2.5e-4,
                         h=1.5e-3, R=0.75e-3, speed=20.0, end_time=2e-7, frames=1)
     with tempfile.TemporaryDirectory() as tmp:
-        run(tiny, "coupled", Path(tmp) / "warm", progress=False)
+        res = run(tiny, "coupled", Path(tmp) / "warm", progress=False)
+    if res.status == "interrupted":  # a Ctrl-C the warm-up's stepping took as a clean stop
+        raise KeyboardInterrupt
     return time.perf_counter() - t0
 
 
@@ -296,7 +300,7 @@ def run_impact_demo(out: str | Path, quick: bool = False, progress: bool = True,
     from mca_fem.runner.folder import check_output_folder as check_run_folder
 
     out = check_run_folder(out, overwrite)  # refuse before compiling anything
-    with warnings.catch_warnings():
+    with warnings.catch_warnings():  # (the warm-up's run says when the kernels compile)
         warnings.simplefilter("ignore")  # the warm-up's own warnings are not the user's
         jit_s = _warm_up_coupled()
     res = run(impact_scene(quick), "coupled", out, overwrite=True, progress=progress)

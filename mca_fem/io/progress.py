@@ -1,20 +1,49 @@
-"""A live progress bar for runs (rich): simulated time, steps/s, ETA, energy residual."""
+"""Progress of a run: a live bar (rich) on a terminal, plain lines in a log file; and the
+notice that the automata kernels are about to be compiled (a cold Numba cache)."""
 
 from __future__ import annotations
 
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["RunProgress", "kernels_cold", "kernel_notice"]
+
+#: plain progress lines (no terminal): one per this fraction of the end time, and at least one
+#: per ``_LINE_EVERY_S`` seconds of wall time
+_LINE_STEP = 0.1
+_LINE_EVERY_S = 60.0
+
+
+def _is_terminal(stream) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):  # a closed or replaced stream
+        return False
+
 
 class RunProgress:
-    """Live progress (rich): simulated time, steps/s, ETA, energy residual."""
+    """Progress of a run: simulated time, steps/s, ETA, energy residual, broken pairs.
 
-    def __init__(self, t_end: float, enabled: bool, label: str):
+    On a terminal a live rich bar; when stdout is not a terminal (a log file, a pipe) a plain
+    line at every tenth of the end time, at least once a minute, and at the end, so that a log
+    holds whole lines instead of a bar cut to 80 columns. ``plain`` forces the one or the other
+    (None: decided by stdout)."""
+
+    def __init__(self, t_end: float, enabled: bool, label: str, *, plain: bool | None = None):
         from mca_fem.io.ranks import is_root
 
         # one bar per run: an MPI run shows it on rank 0
         self.t_end, self.enabled, self.label = t_end, enabled and is_root(), label
+        self.plain = (not _is_terminal(sys.stdout)) if plain is None else plain
         self._bar = self._task = None
+        self._wall0 = self._last_wall = 0.0
+        self._next_mark, self._last, self._shown = 1, None, None  # the next tenth
 
     def __enter__(self) -> "RunProgress":
-        if self.enabled:
+        if self.enabled and self.plain:
+            self._wall0 = self._last_wall = time.perf_counter()
+        elif self.enabled:
             from rich.progress import (BarColumn, Progress, TextColumn, TimeElapsedColumn,
                                        TimeRemainingColumn)
 
@@ -34,7 +63,65 @@ class RunProgress:
         if self._bar is not None:
             self._bar.update(self._task, completed=min(t, self.t_end), t_us=t * 1e6, rate=rate,
                              res=residual, broken=broken)
+        elif self.enabled and self.plain:
+            self._last = (t, rate, residual, broken)
+            now = time.perf_counter()
+            frac = t / self.t_end if self.t_end > 0 else 1.0
+            if frac >= self._next_mark * _LINE_STEP - 1e-9 or \
+                    now - self._last_wall >= _LINE_EVERY_S:
+                self._line(now)
+                while self._next_mark * _LINE_STEP - 1e-9 <= frac:
+                    self._next_mark += 1
+
+    def _line(self, now: float) -> None:
+        t, rate, residual, broken = self._last
+        frac = min(t / self.t_end, 1.0) if self.t_end > 0 else 1.0
+        wall = now - self._wall0
+        eta = f", ETA {wall * (1 - frac) / frac:.0f} s" if 0 < frac < 1 else ""
+        print(f"{self.label}: t = {t * 1e6:.3f} / {self.t_end * 1e6:.3f} µs "
+              f"({100 * frac:3.0f} %), {rate:.0f} steps/s, residual {residual:+.2e}, broken "
+              f"{broken}, elapsed {wall:.0f} s{eta}", flush=True)
+        self._last_wall, self._shown = now, self._last
 
     def __exit__(self, *exc) -> None:
         if self._bar is not None:
             self._bar.__exit__(*exc)
+        elif self.enabled and self.plain and self._last is not self._shown:
+            self._line(time.perf_counter())  # where it ended (stopped early, or the last bit)
+
+
+# --------------------------------------------------------------------------- the kernels
+
+
+def kernels_cold(dim: int) -> bool:
+    """True when the Numba cache holds no index of the main automata kernels of dimension
+    ``dim`` newer than their source (their first call then compiles them: about 20 s). Looks
+    at a few file names and times only; False when that cannot be told."""
+    try:
+        from numba.core.caching import FunctionCache
+
+        from mca_fem.mca import kernels2d, kernels3d, motion
+
+        k = kernels2d if dim == 2 else kernels3d
+        drift = motion.kick_drift_2d if dim == 2 else motion.kick_drift_3d
+        for kernel in (k.pair_forces, k.stored_energy, drift, motion.kick):
+            fn = kernel.py_func
+            source = Path(fn.__code__.co_filename)
+            folder = Path(FunctionCache(fn).cache_path)
+            # numba names the index <module>.<function>-<line>.py<version>.nbi
+            index = list(folder.glob(f"{source.stem}.{fn.__qualname__}-*.nbi"))
+            if not any(p.stat().st_mtime >= source.stat().st_mtime for p in index):
+                return True
+        return False
+    except Exception:  # noqa: BLE001  (a notice only: never stop a run over it)
+        return False
+
+
+def kernel_notice(dim: int) -> None:
+    """Say on rank 0, before the run compiles them, that the kernels are being compiled when
+    the Numba cache is cold (the first run after an install or a change of the kernels)."""
+    from mca_fem.io.ranks import say
+
+    if kernels_cold(dim):
+        say("compiling the automata kernels (first run only, ~20 s; cached for the next "
+            "runs)...", flush=True)

@@ -101,19 +101,27 @@ def execute(scene, mode: str, out: str | Path, progress: bool | None, control: R
     if mode == "coupled" and scene.mca.zone is None:
         raise ValueError("mode 'coupled' needs mca.zone: the cell group of the MCA zone "
                          f"(the mesh has {geo.describe_groups()})")
+    created = control.resume is None and not Path(out).exists()
     if control.resume is None:
         out = on_root(check_output_folder, out, overwrite)
         control.restart_note = on_root(write_scene, scene, out)
     out = Path(out)
+    if mode != "fem":  # the automata kernels compile on their first call (a cold cache)
+        from mca_fem.io.progress import kernel_notice
+
+        kernel_notice(geo.dim)
     try:
         result = _RUNNERS[mode](scene, geo, out, t0, control)
         world().Barrier()  # every rank returns once rank 0 has written the outputs
         return result
     except BaseException:
-        # a scene refused while building leaves the new folder as it found it (empty)
+        # a scene refused (or Ctrl-C) while building leaves no trace: the folder this run
+        # created is removed, one that existed is left as it found it (empty)
         if control.resume is None and not (out / SUMMARY).exists():
             if is_root():
                 (out / SCENE_FILE).unlink(missing_ok=True)
+                if created and out.is_dir() and not any(out.iterdir()):
+                    out.rmdir()
         raise
 
 

@@ -272,8 +272,10 @@ def report_coupled(st, scene, facts: dict, control: RunControl, setup_s: float,
         "subcycles": cp.k, "dt_fe_s": cp.dt, "dt_mca_s": cp.dt_fine,
         "dt_crit_fe_s": cs.fe.dt_crit, "dt_crit_mca_s": mca.dt_crit,
         "fine_group": fine_group_facts(cp),
+        # steps and time of one state, the automata's (a second Ctrl-C stops inside a chunk
+        # of FE steps, which the stepper's counter counts whole)
         "end_time_s": mca.state.t, "requested_end_time_s": scene.end_time,
-        "fe_steps": st.step, "steps": st.step * cp.k,
+        "fe_steps": cp.step_count, "steps": mca.state.step,
         "wall_s": facts["wall_s"], "setup_s": setup_s,
         "steps_per_s": facts["steps_done"] * cp.k / max(facts["wall_s"], 1e-9),
         f"energies_{unit_e.replace('/', '_per_')}": book,
