@@ -17,6 +17,15 @@ find_python() {
     return 1
 }
 
+# This machine's pip configuration may list index locations (file:// folders) that hold no
+# page for a package; pip then warns once per package ("WARNING: Location 'file:///...' is
+# ignored: it is neither a file nor a directory."), some 35 lines per install. Those lines
+# are dropped from pip's stderr; every other line, and pip's exit code, are kept.
+pip_quiet() {
+    local ignored="^WARNING: Location '[^']*' is ignored: it is neither a file nor a directory\.?$"
+    { "$venv/bin/python" -m pip "$@" 2>&1 1>&3 3>&- | { grep -v -E "$ignored" || true; } >&2; } 3>&1
+}
+
 want="$(sha1sum "$repo/pyproject.toml" | cut -d' ' -f1)"
 if [ ! -x "$venv/bin/python" ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
     if [ ! -x "$venv/bin/python" ]; then
@@ -31,8 +40,8 @@ if [ ! -x "$venv/bin/python" ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; 
     fi
     t0=$(date +%s)
     echo "[setup] installing mca-fem and its dependencies (dolfinx, PETSc, numba, gmsh ...)"
-    "$venv/bin/python" -m pip install -q --upgrade pip
-    "$venv/bin/python" -m pip install -q -e "$repo[test]"
+    pip_quiet install -q --upgrade pip
+    pip_quiet install -q -e "$repo[test]"
     echo "$want" > "$stamp"
     echo "[setup] environment ready in $(( $(date +%s) - t0 )) s"
 fi
