@@ -89,11 +89,24 @@ def check_cell_volumes(model: type[gmsh.model], tdim: int, source: str) -> None:
     scale = np.mean(np.abs(vol))
     zero = np.abs(vol) <= 1e-12 * scale
     if np.any(zero):
-        raise ValueError(f"{source}: {int(zero.sum())} cell(s) of zero volume")
+        raise ValueError(f"{source}: {int(zero.sum())} cell(s) of zero volume"
+                         f"{_where(x, cells, zero)}")
     sign = np.sign(np.sum(np.sign(vol)))
     if sign == 0 or np.any(np.sign(vol) != sign):
-        n_bad = int(np.sum(np.sign(vol) != sign)) if sign != 0 else len(vol) // 2
-        raise ValueError(f"{source}: {n_bad} inverted cell(s) (negative Jacobian determinant)")
+        bad = np.sign(vol) != sign if sign != 0 else np.sign(vol) < 0
+        n_bad = int(bad.sum()) if sign != 0 else len(vol) // 2
+        raise ValueError(f"{source}: {n_bad} inverted cell(s) (negative Jacobian determinant)"
+                         f"{_where(x, cells, bad)}")
+
+
+def _where(x: np.ndarray, cells: np.ndarray, bad: np.ndarray, first: int = 3) -> str:
+    """', centred at (..), (..), ...': the centroids [m] of the first ``first`` cells of
+    ``bad`` (mask over ``cells``, (ncells, tdim + 1) node indices into ``x``)."""
+    idx = np.flatnonzero(bad)
+    centres = x[cells[idx[:first]]].mean(axis=1)
+    text = ", ".join("(" + ", ".join(f"{v:.6g}" for v in c) + ")" for c in centres)
+    more = f" and {idx.size - first} more" if idx.size > first else ""
+    return f", centred at {text}{more} [m]"
 
 
 def _names(model) -> list[str]:
