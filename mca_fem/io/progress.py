@@ -94,9 +94,10 @@ class RunProgress:
 
 
 def kernels_cold(dim: int) -> bool:
-    """True when the Numba cache holds no index of the main automata kernels of dimension
-    ``dim`` newer than their source (their first call then compiles them: about 20 s). Looks
-    at a few file names and times only; False when that cannot be told."""
+    """True when a main automata kernel of dimension ``dim`` is not loaded in this process yet
+    and the Numba cache holds no index of it newer than its source (its first call then
+    compiles it: about 20 s for all of them). Looks at a few file names and times only; False
+    when that cannot be told."""
     try:
         from numba.core.caching import FunctionCache
 
@@ -105,6 +106,8 @@ def kernels_cold(dim: int) -> bool:
         k = kernels2d if dim == 2 else kernels3d
         drift = motion.kick_drift_2d if dim == 2 else motion.kick_drift_3d
         for kernel in (k.pair_forces, k.stored_energy, drift, motion.kick):
+            if kernel.signatures:  # compiled (or loaded) in this process already
+                continue
             fn = kernel.py_func
             source = Path(fn.__code__.co_filename)
             folder = Path(FunctionCache(fn).cache_path)
