@@ -45,7 +45,9 @@ SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
     "mca": {"radius": (NUM, True), "packing": (STR, False), "zone": (STR, False),
             "layer": (STR, False), "layer_breakable": (BOOL, False),
             "band": (NUM, False), "c_moment": (NUM, False), "safety": (NUM, False),
-            "fine_ratio": (NUM, False)},
+            "fine_ratio": (NUM, False), "grow": (BOOL, False),
+            "grow_crack_distance": (NUM, False), "grow_margin": (NUM, False),
+            "grow_lookahead": (NUM, False)},
     "support": {"boundary": (STR, True), "kind": (STR, False), "velocity": (VEC, False),
                 "history": (HIST, False)},
     "load": {"boundary": (STR, True), "kind": (STR, True), "value": ("number or vector", True),
@@ -260,7 +262,10 @@ def dump_case(scene: Scene) -> str:
     lines += _table("[mca]", {"radius": c.radius, "packing": c.packing, "zone": c.zone,
                               "layer": c.layer, "layer_breakable": c.layer_breakable,
                               "band": c.band, "c_moment": c.c_moment, "safety": c.safety,
-                              "fine_ratio": c.fine_ratio})
+                              "fine_ratio": c.fine_ratio, "grow": c.grow,
+                              "grow_crack_distance": c.grow_crack_distance,
+                              "grow_margin": c.grow_margin,
+                              "grow_lookahead": c.grow_lookahead})
     for s in scene.supports:
         lines += _table("[[supports]]", {
             "boundary": s.boundary, "kind": s.kind,

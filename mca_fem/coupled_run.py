@@ -30,7 +30,9 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -58,12 +60,23 @@ class CoupledScene:
         totals: load totals on automata (as in ``mca`` mode).
         projectiles: :class:`mca_fem.projectiles.ProjectileSet`; n_body: body automata.
         layer_h: mean FE cell size in the layer [m].
+        geo_whole: the whole scene's Geometry on this rank (the zone and layer by their cell
+            groups), from which a growing zone is rebuilt.
+        conversion_energy: the energy [J; J/m in 2D] the zone's growth changed the coupled
+            measure by, summed over the conversions (a line of the energy book).
+        conversions: the number of growth events so far.
+        automata_initial: the automata of the first zone (before any growth).
     """
 
-    def __init__(self, coupler, geo_fe, zone, groups, totals, projectiles, n_body, layer_h):
+    def __init__(self, coupler, geo_fe, zone, groups, totals, projectiles, n_body, layer_h,
+                 geo_whole=None):
         self.coupler, self.geo_fe, self.zone = coupler, geo_fe, zone
         self.groups, self.totals, self.projectiles = groups, totals, projectiles
-        self.n_body, self.layer_h = n_body, layer_h
+        self.n_body, self.layer_h, self.geo_whole = n_body, layer_h, geo_whole
+        self.conversion_energy, self.conversions = 0.0, 0
+        self.conversion_energy_max, self.automata_initial = 0.0, coupler.mca.model.n
+        self.mca_crit = coupler.mca.dt_crit  # the automata's unweighted limit [s]
+        self.refinements, self.growth_wall_s = 0, 0.0  # mesh refinements, growth time [s]
 
     @property
     def fe(self):
@@ -128,13 +141,30 @@ def _fe_bcs(scene, geo_fe):
     return [r for r in fem_records(scene) if r.group in present]
 
 
+@dataclass
+class Carry:
+    """How a rebuilt coupled scene continues a running one (a grown zone, serial):
+    ``mca_state(model) -> (model, state)`` gives the automata region's model and state,
+    ``fe_state(solver)`` puts the continuum's state into the new FE solver, and the multi-rate
+    step keeps its ``k`` and FE step ``dt`` [s] unless the continuum's limit fell below ``dt``
+    (refined cells: then both follow from the limits again; ``mca_crit``: the automata's
+    unweighted limit [s])."""
+
+    mca_state: Callable
+    fe_state: Callable
+    k: int
+    dt: float
+    mca_crit: float
+
+
 def build_coupled(scene, geo, checkpoint_dir: Path, geo_whole=None, *,
-                  unsafe: bool = False) -> CoupledScene:
+                  unsafe: bool = False, carry: Carry | None = None) -> CoupledScene:
     """Build the coupled solver of ``scene`` on its loaded whole-scene ``geo`` (distributed
     under MPI). ``geo_whole``: the whole mesh on this rank (COMM_SELF) for the automata set-up
     of a distributed run (default ``geo``: serial). ``unsafe``: skip the refusal of a layer
     narrower than two diameters or of an FE size outside [d/2, 8 d] (the stability map's
-    explicit unsafe mode, ``mca-fem bench stability``; not offered in scenes)."""
+    explicit unsafe mode, ``mca-fem bench stability``; not offered in scenes). ``carry``: the
+    state of a running scene to continue (a grown zone, :mod:`mca_fem.zone_growth`)."""
     from mca_fem.coupling.layer import locate_cells
     from mca_fem.coupling.zones import GroupZone
     from mca_fem.fem import ElasticModel, ExplicitSolver
@@ -165,10 +195,12 @@ def build_coupled(scene, geo, checkpoint_dir: Path, geo_whole=None, *,
                         safety=c.safety)
     parts = (scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_body, fe, checkpoint_dir)
     if geo.comm.size == 1:
-        coupler, groups, totals = _serial_coupler(*parts)
+        coupler, groups, totals = _serial_coupler(*parts, carry)
     else:
+        if carry is not None:
+            raise NotImplementedError("a growing zone runs on one rank only so far")
         coupler, groups, totals = _distributed_coupler(*parts, geo)
-    return CoupledScene(coupler, geo_fe, zone, groups, totals, proj, n_body, layer_h)
+    return CoupledScene(coupler, geo_fe, zone, groups, totals, proj, n_body, layer_h, geo_w)
 
 
 def _conditions(mca, scene, geo_w, geo_fe_w, overlap, n_body):
@@ -190,17 +222,33 @@ def _conditions(mca, scene, geo_w, geo_fe_w, overlap, n_body):
 
 
 def _serial_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_body, fe,
-                    checkpoint_dir):
+                    checkpoint_dir, carry: Carry | None = None):
     from mca_fem.coupling.multirate import MultiRateSolver
     from mca_fem.mca.solver import MCASolver
 
     c = scene.mca
-    mca = MCASolver(model, safety=c.safety, checkpoint_dir=checkpoint_dir)
-    proj.set_velocities(mca.state.v)
+    if carry is None:
+        mca = MCASolver(model, safety=c.safety, checkpoint_dir=checkpoint_dir)
+        proj.set_velocities(mca.state.v)
+        mca_crit = mca.dt_crit  # unweighted
+        k, dt = subcycling(fe.dt_crit, mca_crit, c.safety)
+    else:  # the lattice's limit is known: no new eigen-solve
+        model, state = carry.mca_state(model)
+        k, dt, mca_crit = carry.k, carry.dt, carry.mca_crit
+        if dt > fe.dt_crit:  # refined cells: a smaller continuum limit, a shorter step
+            k, dt = subcycling(fe.dt_crit, mca_crit, c.safety)
+        mca = MCASolver(model, dt=dt / k, state=state, checkpoint_dir=checkpoint_dir,
+                        dt_crit=mca_crit)
+        carry.fe_state(fe)
     groups, totals = _conditions(mca, scene, geo_w, geo_fe_w, overlap, n_body)
-    mca_crit = mca.dt_crit  # unweighted
-    k, dt = subcycling(fe.dt_crit, mca_crit, c.safety)
     coupler = MultiRateSolver.create(fe, mca, zone, k=k, dt=dt, safety=c.safety)
+    if carry is not None and coupler.fe.dt_crit < dt:
+        # the weighted layer of refined cells has a smaller limit than the cells alone: step
+        # at the safety fraction of it (a grown zone only; the first build keeps its step)
+        k, dt = subcycling(coupler.fe.dt_crit, mca_crit, c.safety)
+        coupler = MultiRateSolver(coupler.coupled, k, dt)
+        coupler.coupled.dt = dt / k
+        coupler.initialise()
     _element_groups(coupler, c, mca_crit)
     return coupler, groups, totals
 
@@ -310,11 +358,13 @@ def coupled_book(cs: CoupledScene, initial: float | None) -> dict[str, float]:
             "elastic": e["fe_strain"] + e["mca_elastic"],
             "plastic": m["plastic"], "friction": m["friction"], "broken": m["broken"],
             "clipped": m["clipped"], "absorbed": m["absorbed"] + fe.absorbed,
-            "boundary": m["boundary"] + fe.support_work, "external": m["external"] + external}
+            "boundary": m["boundary"] + fe.support_work, "external": m["external"] + external,
+            "conversion": cs.conversion_energy}
     book["initial"] = book["kinetic"] + book["elastic"] if initial is None else initial
     book["residual"] = (book["kinetic"] + book["elastic"] + book["plastic"] + book["friction"]
                         + book["broken"] + book["clipped"] + book["absorbed"]
-                        - book["boundary"] - book["external"] - book["initial"])
+                        - book["boundary"] - book["external"] - book["conversion"]
+                        - book["initial"])
     return book
 
 

@@ -294,6 +294,13 @@ class MCASettings:
             those up to ``fine_ratio`` times their height step with the automata, the far field
             at its own stable step (:mod:`mca_fem.coupling.graded`); None (default): every FE
             cell at the step of the smallest (>= 1 when given) [-].
+        grow: coupled mode: the zone grows with the fracture during the run
+            (:mod:`mca_fem.zone_growth`; serial): continuum cells become automata where a crack
+            approaches the layer or an impactor approaches the continuum.
+        grow_crack_distance: damaged automata this close to the layer's inner edge make the
+            zone grow [automaton diameters].
+        grow_margin: the cells within this distance of a trigger join the zone [diameters].
+        grow_lookahead: impactors are looked ahead by this many FE steps of travel [-].
     """
 
     radius: float
@@ -305,9 +312,17 @@ class MCASettings:
     c_moment: float = 0.25
     safety: float = 0.9
     fine_ratio: float | None = None
+    grow: bool = False
+    grow_crack_distance: float = 4.0
+    grow_margin: float = 6.0
+    grow_lookahead: float = 20.0
 
     def __post_init__(self) -> None:
         finite_number("mca.radius [m]", self.radius, positive=True)
+        if not isinstance(self.grow, bool):
+            raise ValueError(f"mca.grow must be true or false, got {self.grow!r}")
+        for name in ("grow_crack_distance", "grow_margin", "grow_lookahead"):
+            finite_number(f"mca.{name}", getattr(self, name), positive=True)
         if self.fine_ratio is not None and finite_number("mca.fine_ratio", self.fine_ratio,
                                                    positive=True) < 1:
             raise ValueError(f"mca.fine_ratio must be >= 1 (a height ratio), got "

@@ -23,11 +23,13 @@ class Stop(Exception):
 
 
 class Unstable(Exception):
-    """A run that went unstable; ``checkpoint``: where its state was saved (or None)."""
+    """A run that cannot go on: it went unstable (``status`` "unstable"), or a step it needs
+    cannot be taken ("stopped": a zone that cannot grow); ``checkpoint``: where its state was
+    saved (or None)."""
 
-    def __init__(self, message: str, checkpoint: str | None):
+    def __init__(self, message: str, checkpoint: str | None, status: str = "unstable"):
         super().__init__(message)
-        self.checkpoint = checkpoint
+        self.checkpoint, self.status = checkpoint, status
 
 
 class Stopper:
@@ -113,6 +115,8 @@ def restart_fields(facts: dict, control: RunControl) -> dict:
     elif facts["status"] == "unstable":
         why = ("the run went unstable: continuing from its checkpoint repeats the blow-up; run "
                "the scene again with a smaller mca.safety")
+    elif facts["status"] == "stopped":
+        why = f"the run stopped: {facts['message']}; continuing would stop there again"
     elif control.restart_note:
         why = control.restart_note
     elif not facts["clean"] or not facts["checkpoint"]:

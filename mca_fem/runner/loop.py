@@ -56,7 +56,7 @@ def simulate(stepper, control: RunControl, progress: bool) -> dict:
                              message=f"stopped by Ctrl-C at t = {stepper.t:.6g} s",
                              checkpoint=stepper.save_checkpoint(), clean=False)
             except Unstable as err:
-                facts.update(status="unstable", message=str(err), checkpoint=err.checkpoint)
+                facts.update(status=err.status, message=str(err), checkpoint=err.checkpoint)
         if facts["status"] == "completed":
             stepper.final_frame()
         stepper.flush()

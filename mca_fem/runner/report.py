@@ -225,6 +225,23 @@ def report_fem(st, scene, facts: dict, control: RunControl, setup_s: float) -> R
     return Result(facts["status"], summary, out, solver, arrays, {})
 
 
+def _zone_facts(cs, mca) -> dict:
+    """The ``zone`` block of a coupled summary: growth events, automata at the start and the
+    end, the automata's share of the body (area in 2D, volume in 3D, from the whole mesh held
+    on this rank), the largest energy jump of one conversion over the coupled measure's total,
+    refinements and the wall time of the growth [s]."""
+    import dolfinx.fem as dfem
+    import ufl
+
+    mesh = cs.geo_whole.mesh
+    body = float(dfem.assemble_scalar(dfem.form(dfem.Constant(mesh, 1.0) * ufl.dx(domain=mesh))))
+    return {"conversions": int(cs.conversions),
+            "automata_initial": int(cs.automata_initial), "automata_final": int(mca.model.n),
+            "zone_fraction_final": float(mca.model.vol[: cs.n_body].sum()) / body,
+            "conversion_energy_max": float(cs.conversion_energy_max),
+            "refinements": int(cs.refinements), "growth_wall_s": float(cs.growth_wall_s)}
+
+
 def report_coupled(st, scene, facts: dict, control: RunControl, setup_s: float,
                    messages: list[str]) -> Result:
     """Outputs and summary of mode ``coupled`` (``st``: its :class:`CoupledStepper` after the
@@ -291,7 +308,8 @@ def report_coupled(st, scene, facts: dict, control: RunControl, setup_s: float,
         "crack": scene.crack_summary(mca, cs.n_body),
         "projectiles": projectile_summary(cs.projectiles, mca),
         "warnings": messages, "load_displacement_png": any_rank(ld is not None),
-        "fields": ([] if resume is None else resume.fields) + [p.name for p in st.fields.paths],
+        "fields": ([] if resume is None else resume.fields) + st.field_files,
+        "zone": _zone_facts(cs, mca),
         "vtu_frames": len(st.series.entries),
         "ranks": rank_count(),
         **restart_fields(facts, control),

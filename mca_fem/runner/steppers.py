@@ -207,15 +207,22 @@ class CoupledStepper:
     with the coupled energy book, the load logs of both regions, the automata VTU series and
     the FE fields. A non-finite state or an energy that grows by half the balance scale stops
     it as unstable (checkpoint ``unstable-step<n>``); a crack reaching the layer draws one
-    :class:`~mca_fem.coupled_run.LayerCrackWarning`."""
+    :class:`~mca_fem.coupled_run.LayerCrackWarning`. With ``mca.grow`` the zone grows at the
+    record points where its triggers ask (:mod:`mca_fem.zone_growth`); a zone that cannot grow
+    stops the run with status "stopped", the reason and a checkpoint. The FE fields of a grown
+    continuum (another mesh) go on in ``fields-grow<n>.bp``."""
 
     def __init__(self, cs, scene, out: Path, root: bool, resume=None):
         from mca_fem.coupled_run import coupled_book
         from mca_fem.io.automata import AutomataSeries
         from mca_fem.io.energy import EnergyLog
 
+        from mca_fem.zone_growth import GrowthSettings
+
         cp = cs.coupler
-        self.cs, self.out = cs, out
+        self.cs, self.out, self.scene = cs, out, scene
+        self.growth = GrowthSettings.of(scene.mca) if scene.mca.grow else None
+        self.field_files: list[str] = []
         self.label, self.end_time = f"{scene.name} (coupled)", scene.end_time
         self.initial = coupled_book(cs, None)["initial"]  # of the state at t = 0
         self.log = EnergyLog(out / "energy.csv", root)
@@ -241,6 +248,7 @@ class CoupledStepper:
         return self
 
     def __exit__(self, *exc) -> None:
+        self.field_files += [p.name for p in self.fields.paths]
         self.fields.__exit__(*exc)
 
     @property
@@ -252,7 +260,35 @@ class CoupledStepper:
         return self.cs.mca.state.t
 
     def steps_left(self) -> int:
-        return max(0, self.n_steps - self._step)
+        if self.cs.conversions == 0:
+            return max(0, self.n_steps - self._step)
+        dt = self.cs.coupler.dt  # a grown zone may step shorter: count by time
+        return max(0, int(math.ceil((self.end_time - self.t) / dt - 0.5)))
+
+    def _grow(self) -> None:
+        """Grow the zone where the triggers ask (serial), carrying the records over."""
+        from mca_fem.fem.output import FieldWriter
+        from mca_fem.zone_growth import GrowthError, flag_cells, grow
+
+        cells = flag_cells(self.cs, self.scene, self.growth)
+        if cells.size == 0:
+            return
+        try:
+            new = grow(self.cs, self.scene, cells, self.out)
+        except GrowthError as err:
+            from mca_fem.coupled_run import save_coupled_checkpoint
+
+            raise Unstable(str(err), save_coupled_checkpoint(self.cs, self.out, "checkpoint"),
+                           status="stopped") from err
+        loads, fe_loads = self.loads, self.fe_loads
+        self.loads = LoadLog(new.mca, self.scene, new.groups, new.totals, new.projectiles)
+        self.fe_loads = FemLoads(new.fe, self.scene, present=set(new.geo_fe.groups))
+        self.loads.rows, self.fe_loads.rows = loads.rows, fe_loads.rows
+        self.field_files += [p.name for p in self.fields.paths]
+        self.fields.__exit__(None, None, None)
+        self.cs, self.substeps = new, new.coupler.k
+        self.fields = FieldWriter(new.fe, self.out / f"fields-grow{new.conversions}")
+        self.fields.__enter__()
 
     def _book(self) -> dict[str, float]:
         from mca_fem.coupled_run import coupled_book
@@ -297,6 +333,8 @@ class CoupledStepper:
                           f"t = {self.t:.4g} s ({cracks} broken pairs at automata tied to the "
                           f"FE); the layer stays coupled", LayerCrackWarning, stacklevel=2)
         self.layer_cracks = cracks
+        if self.growth is not None:
+            self._grow()
         return rel, broken_pairs(self.cs.mca)
 
     def record_first(self) -> None:

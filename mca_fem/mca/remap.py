@@ -1,0 +1,124 @@
+"""The state of an automata region carried into a larger region on the same lattice (a growing
+zone): every old automaton keeps its whole state, every old pair its slot state; the automata
+the larger region adds start at the reference configuration, bonded to their lattice neighbours,
+for the caller to put into the continuum's state (:mod:`mca_fem.mca.conversion`).
+
+Old automata are found in the new region by their reference position (the lattice site, or a
+projectile's own position): the new region's fill must hold every old site. Pairs between two
+old automata that the old state no longer holds (broken and moved apart, their slots freed) are
+not re-created; contact pairs the old state formed are kept. The slots are laid out anew
+(:func:`mca_fem.mca.topology.build_slots`, rows sorted by neighbour), with the per-slot state
+moved along with its pair side.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from mca_fem.mca import params as P
+from mca_fem.mca.state import initial_state
+from mca_fem.mca.topology import build_slots
+
+if TYPE_CHECKING:
+    from mca_fem.mca.model import MCAModel
+    from mca_fem.mca.state import MCAState
+
+__all__ = ["CarriedRegion", "site_map", "carry_state", "row_fields", "SLOT_FIELDS", "GLOBAL_FIELDS"]
+
+#: per-slot state moved with its pair side (``nbr``, ``mir`` and ``count`` are laid out anew)
+SLOT_FIELDS = ("st", "r0", "epl", "tau", "mom", "nprev", "wp", "heal")
+#: scalar and global entries of the state carried as they are
+GLOBAL_FIELDS = ("t", "step", "e_boundary", "w_clip")
+
+
+@dataclass
+class CarriedRegion:
+    """An automata region's model and state carried from a smaller one.
+
+    Attributes:
+        model: the larger region's model (its slot capacity raised when the pairs need it).
+        state: its state.
+        index (N_old,) int64: the new index of each old automaton.
+        new (N_new,) int64: the automata the larger region adds (reference configuration,
+            at rest, linked to their lattice neighbours).
+    """
+
+    model: MCAModel
+    state: MCAState
+    index: np.ndarray
+    new: np.ndarray
+
+
+def site_map(old_x0: np.ndarray, new_x0: np.ndarray, radius: float) -> np.ndarray:
+    """Index (N_old,) int64 of each old reference position among the new ones (within 1e-6 of
+    the radius [m]); ValueError when an old automaton has no site in the new region."""
+    from scipy.spatial import cKDTree
+
+    dist, idx = cKDTree(new_x0).query(old_x0, k=1)
+    missing = np.flatnonzero(dist > 1e-6 * radius)
+    if missing.size:
+        raise ValueError(f"{missing.size} automata of the old region have no site in the new "
+                         f"one (first at {old_x0[missing[0]].tolist()} m): the new region must "
+                         "contain the old one, on the same lattice")
+    if np.unique(idx).size != idx.size:
+        raise ValueError("two old automata map to one site of the new region")
+    return idx.astype(np.int64)
+
+
+def row_fields(state: MCAState) -> list[str]:
+    """The per-automaton arrays of ``state`` (first axis N)."""
+    n = state.x.shape[0]
+    skip = set(SLOT_FIELDS) | {"nbr", "mir", "count"} | set(GLOBAL_FIELDS)
+    return [f.name for f in fields(state) if f.name not in skip
+            and isinstance(getattr(state, f.name), np.ndarray)
+            and getattr(state, f.name).shape[:1] == (n,)]
+
+
+def carry_state(old_model: MCAModel, old: MCAState, new_model: MCAModel) -> CarriedRegion:
+    """The state of ``new_model`` that continues ``old`` (module docstring)."""
+    index = site_map(np.asarray(old_model.x0), np.asarray(new_model.x0),
+                     float(old_model.rad.min()))
+    n_old, n = old_model.n, new_model.n
+    is_old = np.zeros(n, bool)
+    is_old[index] = True
+    # the pairs of the new state: the old slots' pairs (mapped), and the bonds of new automata
+    cap_old = old_model.capacity
+    rows_old = np.repeat(np.arange(n_old), cap_old)
+    used = old.nbr >= 0
+    a, b = index[rows_old[used]], index[old.nbr[used]]
+    half = a < b
+    old_pairs = np.stack([a[half], b[half]], axis=1)
+    bonds = np.asarray(new_model.bonds, np.int64)
+    fresh = bonds[~(is_old[bonds[:, 0]] & is_old[bonds[:, 1]])]
+    pairs = np.concatenate([old_pairs, fresh]) if fresh.size else old_pairs
+    need = int(np.bincount(pairs.ravel(), minlength=n).max()) if pairs.size else 0
+    model = new_model if need <= new_model.capacity else replace(new_model, capacity=need + 2)
+    cap = model.capacity
+    ref = initial_state(replace(model, bonds=pairs))  # reference slot state of every pair
+    state = ref
+    # per automaton and global entries: the old automata's as they were
+    for name in row_fields(old):
+        getattr(state, name)[index] = getattr(old, name)
+    for name in GLOBAL_FIELDS:
+        value = getattr(old, name)
+        setattr(state, name, value.copy() if isinstance(value, np.ndarray) else value)
+    # per slot: each old pair side moves to the slot of the same side in the new layout
+    nbr, _, _ = build_slots(n, pairs, cap)
+    assert np.array_equal(nbr, state.nbr)  # the layout initial_state made from the same pairs
+    rows_new = np.repeat(np.arange(n), cap)
+    occ = nbr >= 0
+    key_new = rows_new[occ] * n + nbr[occ]
+    slot_new = np.flatnonzero(occ)
+    order = np.argsort(key_new, kind="stable")
+    key_sorted, slot_sorted = key_new[order], slot_new[order]
+    key_old = a * n + b  # every old side, both directions
+    pos = np.searchsorted(key_sorted, key_old)
+    dest = slot_sorted[pos]
+    src = np.flatnonzero(used)
+    for name in SLOT_FIELDS:
+        getattr(state, name)[dest] = getattr(old, name)[src]
+    state.st[~occ] = P.FREE
+    return CarriedRegion(model, state, index, np.flatnonzero(~is_old))

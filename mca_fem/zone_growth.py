@@ -1,0 +1,300 @@
+"""A zone of automata that grows with the fracture during a coupled run.
+
+At a synchronisation point (after a full FE step, positions and velocities at one time) the
+triggers flag continuum cells that should be automata:
+
+* **a crack approaching**: damaged automata (a broken initial pair) within ``crack_distance``
+  automaton diameters of the handshake layer's inner edge;
+* **contact ahead**: automata of a projectile, or a rigid ball, within the distance they travel
+  in ``lookahead`` FE steps (plus ``margin``) of a continuum cell, so that every contact happens
+  with automata.
+
+The flagged cells, every cell within ``margin`` diameters of them and the layer cells next to
+them join the zone; the layer moves outward and keeps its width (cells whose centre lies within
+the layer's width of the new zone). The coupled scene is then built again on the same mesh with
+the new cell groups (:func:`mca_fem.coupled_run.build_coupled` with a
+:class:`~mca_fem.coupled_run.Carry`): the old automata keep their whole state
+(:mod:`mca_fem.mca.remap`), the new ones, on the same lattice, take the continuum's displacement,
+velocity, rotation, spin and strain (:func:`mca_fem.mca.conversion.adopt_affine_state`), the
+continuum loses the converted cells and keeps the state of its remaining nodes
+(:mod:`mca_fem.coupling.fe_transfer`), the weights, constraint rows and the layer's factor are rebuilt,
+and the multi-rate step keeps its k and steps (the lattice's limit is known; the continuum's
+element bound does not fall when cells leave it). The change of the coupled energy measure is
+booked on the energy book's ``conversion`` line.
+
+Serial so far; a scene under MPI refuses growth with a clear message.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from mca_fem.coupled_run import CoupledScene
+    from mca_fem.fem.geometry import Geometry
+
+__all__ = ["GrowthSettings", "flag_cells", "grow", "GrowthError"]
+
+
+class GrowthError(ValueError):
+    """The zone cannot grow where it should (the message says why)."""
+
+
+@dataclass(frozen=True)
+class GrowthSettings:
+    """When and how far the zone grows (lengths in automaton diameters d = 2r).
+
+    Attributes:
+        crack_distance: damaged automata this close to the layer's inner edge trigger [d].
+        margin: cells within this distance of the flagged ones join the zone too [d].
+        lookahead: FE steps of travel an impactor is looked ahead by [-].
+    """
+
+    crack_distance: float = 4.0
+    margin: float = 6.0
+    lookahead: float = 20.0
+
+    @classmethod
+    def of(cls, settings) -> "GrowthSettings":
+        """The growth settings of a scene's :class:`~mca_fem.scene.MCASettings`."""
+        return cls(settings.grow_crack_distance, settings.grow_margin, settings.grow_lookahead)
+
+    def __post_init__(self) -> None:
+        for name in ("crack_distance", "margin", "lookahead"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"mca.growth.{name} must be a number > 0, got {v!r}")
+
+
+def _cell_centres(geo: Geometry) -> np.ndarray:
+    import dolfinx.mesh as dm
+
+    imap = geo.mesh.topology.index_map(geo.dim)
+    cells = np.arange(imap.size_local + imap.num_ghosts, dtype=np.int32)
+    return dm.compute_midpoints(geo.mesh, geo.dim, cells)[:, : geo.dim]
+
+
+def _near(points: np.ndarray, centres: np.ndarray, radius: float) -> np.ndarray:
+    """Indices of the centres within ``radius`` [m] of any point."""
+    from scipy.spatial import cKDTree
+
+    if points.shape[0] == 0:
+        return np.zeros(0, np.int64)
+    hits = cKDTree(points).query_ball_point(centres, r=radius, return_length=True)
+    return np.flatnonzero(np.asarray(hits) > 0)
+
+
+def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings) -> np.ndarray:
+    """The continuum cells (local indices of the whole mesh) the triggers want converted now
+    (empty: no growth)."""
+    from mca_fem.coupling.zones import distance_to_facets
+
+    geo = cs.geo_whole
+    d = 2.0 * scene.mca.radius
+    mca = cs.mca
+    x = mca.state.x[: cs.n_body]
+    points = []
+    damaged = x[mca.damage()[: cs.n_body] > 0]
+    if damaged.shape[0] and cs.zone.inner.shape[0]:
+        dist = distance_to_facets(damaged, cs.zone.inner)
+        points.append(damaged[dist < settings.crack_distance * d])
+    # impactors ahead: projectile automata and rigid balls, looked ahead along their velocity
+    reach = settings.lookahead * cs.coupler.dt
+    if mca.model.n > cs.n_body:
+        xp, vp = mca.state.x[cs.n_body:], mca.state.v[cs.n_body:]
+        points.append(np.concatenate([xp, xp + reach * vp]))
+    if not points:
+        return np.zeros(0, np.int64)
+    pts = np.concatenate(points)
+    if pts.shape[0] == 0:
+        return np.zeros(0, np.int64)
+    fe_cells = _fe_cells(cs, scene)
+    centres = _cell_centres(geo)[fe_cells]
+    h = cs.layer_h
+    near = _near(pts, centres, settings.margin * d + h)
+    return fe_cells[near]
+
+
+def _fe_cells(cs: CoupledScene, scene) -> np.ndarray:
+    """Local cells of the whole mesh outside the zone (the continuum and the layer)."""
+    from mca_fem.fem.regroup import cell_group_of
+
+    geo = cs.geo_whole
+    tag = cell_group_of(geo)
+    return np.flatnonzero(tag != geo.groups[scene.mca.zone][1])
+
+
+def _new_groups(geo: Geometry, zone: str, layer: str, add: np.ndarray, width: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """(zone cells, layer cells) after the cells ``add`` join the zone: the old layer outside
+    the new zone stays layer, and every other cell whose centre lies within ``width`` [m] of the
+    new zone's boundary joins the layer."""
+    from mca_fem.coupling.zones import distance_to_facets
+    from mca_fem.fem.regroup import cell_group_of
+
+    tag = cell_group_of(geo)
+    zone_tag, layer_tag = geo.groups[zone][1], geo.groups[layer][1]
+    in_zone = tag == zone_tag
+    in_zone[add] = True
+    _close_pockets(geo, in_zone)
+    facets = _boundary_facets(geo, in_zone)
+    x = geo.mesh.geometry.x[:, : geo.dim]
+    cells = geo.mesh.geometry.dofmaps[0]
+    # vertices closer than the width to the new zone: every cell with one of them is layer, so
+    # the layer's outer edge (vertices of continuum cells only) is at least the width away
+    close = np.zeros(x.shape[0], bool)
+    if facets.shape[0]:
+        from scipy.spatial import cKDTree
+
+        mid = facets.mean(axis=1)
+        size = float(np.linalg.norm(facets[:, 1] - facets[:, 0], axis=1).max())
+        cand = np.flatnonzero(cKDTree(mid).query(x, k=1)[0] < width + size)
+        close[cand] = distance_to_facets(x[cand], facets) < width
+    in_layer = (tag == layer_tag) & ~in_zone
+    in_layer |= ~in_zone & close[cells].any(axis=1)
+    return np.flatnonzero(in_zone), np.flatnonzero(in_layer)
+
+
+def _close_pockets(geo: Geometry, in_zone: np.ndarray) -> None:
+    """Put into the zone, in place, every other cell whose vertices all lie on zone cells: its
+    continuum nodes would carry no mass (α = 0 at each of them)."""
+    cells = geo.mesh.geometry.dofmaps[0]  # (C, nv) vertex (geometry node) indices
+    while True:
+        on_zone = np.zeros(geo.mesh.geometry.x.shape[0], bool)
+        on_zone[cells[in_zone].ravel()] = True
+        pocket = ~in_zone & on_zone[cells].all(axis=1)
+        if not pocket.any():
+            return
+        in_zone |= pocket
+
+
+def _boundary_facets(geo: Geometry, inside: np.ndarray) -> np.ndarray:
+    """Vertex coordinates (F, dim, dim) of the facets between cells ``inside`` and the rest
+    (the body's outer boundary not included)."""
+    import dolfinx.mesh as dm
+
+    tdim, mesh = geo.dim, geo.mesh
+    mesh.topology.create_connectivity(tdim - 1, tdim)
+    f2c = mesh.topology.connectivity(tdim - 1, tdim)
+    off, links = f2c.offsets, f2c.array
+    two = np.flatnonzero(np.diff(off) == 2)
+    c0, c1 = links[off[two]], links[off[two] + 1]
+    hit = two[inside[c0] != inside[c1]].astype(np.int32)
+    if hit.size == 0:
+        return np.zeros((0, tdim, tdim))
+    nodes = dm.entities_to_geometry(mesh, tdim - 1, hit)
+    return mesh.geometry.x[nodes][:, :tdim, :tdim]
+
+
+def _target_size(scene, cs: CoupledScene) -> float:
+    """The largest FE cell size [m] the moved layer may have: the first layer's own size, at
+    most 2 automaton diameters (the handshake's design point h = d ... 2d)."""
+    return max(cs.layer_h, 4.0 * scene.mca.radius) * (1.0 + 1e-9)
+
+
+def _refined_for(geo: Geometry, c, add: np.ndarray, width: float, h_max: float,
+                 rounds: int = 6) -> tuple[Geometry, np.ndarray, int]:
+    """The mesh refined (dolfinx's refinement of marked cells) until every cell of the grown
+    zone's new layer is at most ``h_max`` [m]; returns (geometry, the cells to add on it, the
+    number of refinement rounds). GrowthError when ``rounds`` do not suffice."""
+    from mca_fem.fem.refine import cell_sizes, refine_cells
+
+    for k in range(rounds + 1):
+        h = cell_sizes(geo)
+        _, layer_cells = _new_groups(geo, c.zone, c.layer, add, width)
+        if not np.any(h[layer_cells] > h_max):
+            return geo, add, k
+        if k == rounds:
+            break
+        # every coarse cell within the layer's width and two target sizes of the new zone:
+        # the closure's coarse neighbours then stay outside the layer
+        _, band = _new_groups(geo, c.zone, c.layer, add, width + 2.0 * h_max)
+        marked = np.zeros(h.size, bool)
+        marked[add] = True
+        geo, parent = refine_cells(geo, band[h[band] > h_max])
+        add = np.flatnonzero(marked[parent])  # the children of the cells to add
+    raise GrowthError(f"the layer would move into cells coarser than {h_max:.4g} m after "
+                      f"{rounds} refinements")
+
+
+def _coupled_energy(cs: CoupledScene) -> float:
+    e = cs.coupler.energies()
+    return e["fe_kinetic"] + e["mca_kinetic"] + e["fe_strain"] + e["mca_elastic"]
+
+
+def grow(cs: CoupledScene, scene, add: np.ndarray, checkpoint_dir: Path) -> CoupledScene:
+    """The coupled scene of ``cs`` with the cells ``add`` (local cells of the whole mesh)
+    converted to automata, continuing ``cs``'s state (module docstring). GrowthError when the
+    grown zone would reach a boundary that cannot be converted (a support or a loaded boundary
+    of the continuum) or the layer would leave the handshake's size limits."""
+    from dataclasses import replace
+
+    from mca_fem.coupled_run import Carry, build_coupled
+    from mca_fem.coupling.fe_sample import sample_vector_p1
+    from mca_fem.fem.regroup import with_cell_groups
+    from mca_fem.coupling.fe_transfer import carry_fe_state
+    from mca_fem.mca.conversion import adopt_affine_state
+    from mca_fem.mca.remap import carry_state
+
+    t0 = time.perf_counter()
+    geo, c = cs.geo_whole, scene.mca
+    if geo.comm.size > 1:
+        raise GrowthError("the zone grows on one rank only so far: run the scene serially, "
+                          "or without growth (mca.grow = false)")
+    old_cp, old_mca, old_fe = cs.coupler, cs.mca, cs.fe
+    before = _coupled_energy(cs)
+    geo, add, refined = _refined_for(geo, c, np.asarray(add, np.int64), cs.zone.width_min,
+                                     _target_size(scene, cs))
+    zone_cells, layer_cells = _new_groups(geo, c.zone, c.layer, add, cs.zone.width_min)
+    grown = with_cell_groups(geo, {c.layer: layer_cells, c.zone: zone_cells})
+    old_model, old_state = old_mca.model, old_mca.state
+    added = {}
+
+    def mca_state(model):
+        # the old automata as they were, the new ones in the continuum's state; every force
+        # pass from here on sees no orientation increment (rot_prev = rot: the state just
+        # after a force evaluation; the next drift sets rot_prev again)
+        region = carry_state(old_model, old_state, model)
+        region.state.rot_prev[:] = region.state.rot
+        new = region.new
+        if new.size:
+            x0 = np.asarray(region.model.x0)[new]
+            (u, v), (gu, gv), _ = sample_vector_p1(old_fe.model,
+                                                  [old_fe.state.u, old_fe.state.v], x0)
+            adopt_affine_state(region, new, u, v, gu, gv, evaluate=False)
+        added["automata"] = int(new.size)
+        return region.model, region.state
+
+    def fe_state(fe):
+        carry_fe_state(old_fe, fe)
+
+    carry = Carry(mca_state, fe_state, old_cp.k, old_cp.dt, cs.mca_crit)
+    try:
+        new_cs = build_coupled(scene, grown, checkpoint_dir, carry=carry)
+    except ValueError as err:
+        raise GrowthError(f"the zone cannot grow at t = {old_mca.state.t:.6g} s: {err}") from err
+    cp = new_cs.coupler
+    cp.step_count, cp.mismatch_drift = old_cp.step_count, old_cp.mismatch_drift
+    cp.external_work = old_cp.external_work
+    fe = new_cs.fe
+    fe.energies = replace(fe.energies, external_work=old_fe.energies.external_work,
+                          support_work=old_fe.energies.support_work,
+                          absorbed=old_fe.energies.absorbed)
+    if hasattr(cs, "load_shift0"):
+        new_cs.load_shift0 = cs.load_shift0
+    after = _coupled_energy(new_cs)
+    jump = after - before
+    new_cs.conversion_energy = cs.conversion_energy + jump
+    new_cs.conversions = cs.conversions + 1
+    scale = max(abs(before), 1e-300)
+    new_cs.conversion_energy_max = max(cs.conversion_energy_max, abs(jump) / scale)
+    new_cs.automata_initial, new_cs.mca_crit = cs.automata_initial, cs.mca_crit
+    new_cs.refinements = cs.refinements + refined
+    new_cs.growth_wall_s = cs.growth_wall_s + time.perf_counter() - t0
+    return new_cs
