@@ -95,9 +95,9 @@ class RunProgress:
 
 def kernels_cold(dim: int) -> bool:
     """True when a main automata kernel of dimension ``dim`` is not loaded in this process yet
-    and the Numba cache holds no index of it newer than its source (its first call then
-    compiles it: about 20 s for all of them). Looks at a few file names and times only; False
-    when that cannot be told."""
+    and the Numba cache holds no index of it for its source as it is now (its first call then
+    compiles it: about 20 s for all of them). Reads four small index files; False when that
+    cannot be told."""
     try:
         from numba.core.caching import FunctionCache
 
@@ -112,12 +112,29 @@ def kernels_cold(dim: int) -> bool:
             source = Path(fn.__code__.co_filename)
             folder = Path(FunctionCache(fn).cache_path)
             # numba names the index <module>.<function>-<line>.py<version>.nbi
-            index = list(folder.glob(f"{source.stem}.{fn.__qualname__}-*.nbi"))
-            if not any(p.stat().st_mtime >= source.stat().st_mtime for p in index):
+            index = folder.glob(f"{source.stem}.{fn.__qualname__}-*.nbi")
+            if not any(_index_fresh(p, source) for p in index):
                 return True
         return False
     except Exception:  # noqa: BLE001  (a notice only: never stop a run over it)
         return False
+
+
+def _index_fresh(index: Path, source: Path) -> bool:
+    """Whether a Numba cache index holds compiled code of ``source`` as it is now: its
+    stamp is the source's sha256 (numba >= 0.61) or its (mtime, size) (older numba)."""
+    import hashlib
+    import pickle
+
+    try:
+        with index.open("rb") as f:
+            pickle.load(f)  # numba's version tag
+            stamp, overloads = pickle.loads(f.read())
+    except Exception:  # noqa: BLE001  (unreadable: judge by the times)
+        return index.stat().st_mtime >= source.stat().st_mtime
+    st = source.stat()
+    now = (hashlib.sha256(source.read_bytes()).digest(), (st.st_mtime, st.st_size))
+    return bool(overloads) and any(stamp == s for s in now)
 
 
 def kernel_notice(dim: int) -> None:

@@ -162,8 +162,8 @@ def test_plain_progress_lines_without_a_terminal(capsys):
 
 
 def test_run_in_a_log_file_prints_lines_and_the_cold_cache_notice(tmp_path):
-    """``mca-fem run`` with stdout to a file and an empty Numba cache: the notice comes
-    before the run, and the progress is whole lines (no bar)."""
+    """An empty Numba cache is told cold (in a fresh process), a warm one not; ``mca-fem run``
+    with stdout to a file prints its progress as whole lines (no bar)."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
     code = ("from mca_fem.io.progress import kernels_cold; import sys; "
             "sys.exit(0 if kernels_cold(2) and kernels_cold(3) else 1)")
@@ -184,7 +184,10 @@ def test_run_in_a_log_file_prints_lines_and_the_cold_cache_notice(tmp_path):
     progress = [ln for ln in lines if ln.startswith("bar_tension: t = ")]
     assert 5 <= len(progress) <= 11 and "(100 %)" in progress[-1], text
     assert all(len(ln) < 120 for ln in progress), text
-    assert "compiling the automata kernels" not in text  # the cache is warm
+    # warm here (checked above); were a kernel's source edited meanwhile, the notice would come
+    # first, before any progress
+    notice = [i for i, ln in enumerate(lines) if ln.startswith("compiling the automata")]
+    assert notice in ([], [0]), text
 
 
 def test_cold_cache_notice_comes_before_the_run(tmp_path, monkeypatch, capsys):
