@@ -49,12 +49,24 @@ class _Table:
 
 
 class LoadLog(_Table):
-    """Force and displacement of every named boundary and impactor of the automata over time."""
+    """Force and displacement of every named boundary and impactor of the automata over time.
+
+    ``every_group``: a column for every support and load of the scene, also those no automaton
+    carries (yet: a zone that grows may reach them; their force is 0, their displacement the
+    mean of none, 0), so that the columns do not change during the run."""
 
     def __init__(self, solver, scene, groups: dict[str, np.ndarray], totals: dict,
-                 projectiles=None):
-        self.solver, self.groups, self.totals = solver, groups, totals
-        self.supports = [s.boundary for s in scene.supports if s.boundary in groups]
+                 projectiles=None, every_group: bool = False):
+        self.solver, self.groups, self.totals = solver, dict(groups), dict(totals)
+        if every_group:
+            dim = solver.whole_model.dim
+            for name in [s.boundary for s in scene.supports] + [ld.boundary for ld in
+                                                                  scene.loads]:
+                self.groups.setdefault(name, np.zeros(0, np.int64))
+            for ld in scene.loads:
+                self.totals.setdefault(ld.boundary, (np.zeros(dim), None))
+            self.totals = {ld.boundary: self.totals[ld.boundary] for ld in scene.loads}
+        self.supports = [s.boundary for s in scene.supports if s.boundary in self.groups]
         self.impactors = list(scene.impactors)
         self.projectiles = projectiles
         self.rows: list[list[float]] = []
@@ -71,13 +83,16 @@ class LoadLog(_Table):
         view = self.solver.snapshot(("x", "v", "f"))
         s, t, whole = view.state, view.state.t, view.model
         row = [t]
+        def mean_disp(idx):
+            return (s.x[idx] - whole.x0[idx]).mean(axis=0) if idx.size else np.zeros(s.x.shape[1])
+
         for name in self.supports:  # reaction: the force the body exerts on the support
             idx = self.groups[name]
-            row += list(s.f[idx].sum(axis=0)) + list((s.x[idx] - whole.x0[idx]).mean(axis=0))
+            row += list(s.f[idx].sum(axis=0)) + list(mean_disp(idx))
         for name, (total, hist) in self.totals.items():
             idx = self.groups[name]
             scale = 1.0 if hist is None else hist(t)
-            row += list(total * scale) + list((s.x[idx] - whole.x0[idx]).mean(0))
+            row += list(total * scale) + list(mean_disp(idx))
         balls = 0
         for k, imp in enumerate(self.impactors):
             if hasattr(imp, "radius"):  # a RigidBall: the solver's balls in the scene's order
@@ -131,8 +146,9 @@ class FemLoads(_Table):
         self.solver, dim = solver, solver.model.dim
         self.names = [s.boundary for s in scene.supports
                       if present is None or s.boundary in present]
-        self.dofs = {n: [group_dofs(solver.model, n, [c]) for c in range(dim)]
-                     for n in self.names}
+        groups = solver.model.geometry.groups  # a group the region lost has no dofs
+        self.dofs = {n: [group_dofs(solver.model, n, [c]) if n in groups
+                         else np.zeros(0, np.int32) for c in range(dim)] for n in self.names}
         self._ku = solver.m.duplicate()
         ax = "xyz"[:dim]
         self.columns = ["time"] + [f"{n}_{q}_{a}" for n in self.names for q in ("force", "disp")

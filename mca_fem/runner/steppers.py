@@ -28,6 +28,7 @@ import math
 import warnings
 from pathlib import Path
 
+from mca_fem.mca.validity import RangeWatch
 from mca_fem.runner.control import Unstable
 from mca_fem.runner.records import (FemLoads, LoadLog, broken_pairs, relative_residual)
 
@@ -66,6 +67,7 @@ class MCAStepper(_NoFiles):
         self.n_steps = _n_steps(end_time, solver.dt)
         self.comm = getattr(solver, "comm", None)
         self.checkpoint_path = out / "checkpoint.npz"  # one file per rank under MPI
+        self.range = RangeWatch()  # warnings: the run left the range of the laws
 
     @classmethod
     def for_scene(cls, solver, scene, groups: dict, totals: dict, projectiles, out: Path,
@@ -102,6 +104,7 @@ class MCAStepper(_NoFiles):
         book = self.log.record(self.solver)
         if self.loads is not None:
             self.loads.record()
+        self.range.check(self.solver, self.comm)
         return relative_residual(book), broken_pairs(self.solver)
 
     def record_first(self) -> None:
@@ -112,6 +115,7 @@ class MCAStepper(_NoFiles):
 
     def resume(self, resume) -> None:
         resume.mca(self.solver, self.log, self.series, self.loads)
+        self.range = RangeWatch(resume.summary.get("warnings", []))
 
     def write_frame(self) -> None:
         self.series.write(self.solver.snapshot())
@@ -227,8 +231,9 @@ class CoupledStepper:
         self.initial = coupled_book(cs, None)["initial"]  # of the state at t = 0
         self.log = EnergyLog(out / "energy.csv", root)
         self.series = AutomataSeries(out, "automata", root)
-        self.loads = LoadLog(cs.mca, scene, cs.groups, cs.totals, cs.projectiles)
-        self.fe_loads = FemLoads(cs.fe, scene, present=set(cs.geo_fe.groups))
+        self.loads = LoadLog(cs.mca, scene, cs.groups, cs.totals, cs.projectiles,
+                             every_group=self.growth is not None)
+        self.fe_loads = FemLoads(cs.fe, scene, present=self._fe_present(cs))
         self.record_every = max(1, scene.output.energy_every // cp.k)
         self.frames, self.substeps = scene.output.frames, cp.k
         self.n_steps = _n_steps(scene.end_time, cp.dt)
@@ -238,6 +243,7 @@ class CoupledStepper:
         self.layer_cracks = previous.get("layer_broken_pairs", 0)
         self.max_residual = previous.get("max_residual_over_input", 0.0)
         self.book, self.fields, self._step = None, None, cp.step_count
+        self.range = RangeWatch(previous.get("warnings", []))
 
     def __enter__(self) -> "CoupledStepper":
         from mca_fem.fem.output import FieldWriter
@@ -265,6 +271,15 @@ class CoupledStepper:
         dt = self.cs.coupler.dt  # a grown zone may step shorter: count by time
         return max(0, int(math.ceil((self.end_time - self.t) / dt - 0.5)))
 
+    def _fe_present(self, cs) -> set[str]:
+        """The boundary groups the FE load log has columns for: those of the FE region, and
+        with growth every support of the scene (a grown zone may take a group's last FE
+        facets; the columns must not change during the run)."""
+        present = set(cs.geo_fe.groups)
+        if self.growth is not None:
+            present |= {s.boundary for s in self.scene.supports}
+        return present
+
     def _grow(self) -> None:
         """Grow the zone where the triggers ask (serial), carrying the records over."""
         from mca_fem.fem.output import FieldWriter
@@ -281,8 +296,9 @@ class CoupledStepper:
             raise Unstable(str(err), save_coupled_checkpoint(self.cs, self.out, "checkpoint"),
                            status="stopped") from err
         loads, fe_loads = self.loads, self.fe_loads
-        self.loads = LoadLog(new.mca, self.scene, new.groups, new.totals, new.projectiles)
-        self.fe_loads = FemLoads(new.fe, self.scene, present=set(new.geo_fe.groups))
+        self.loads = LoadLog(new.mca, self.scene, new.groups, new.totals, new.projectiles,
+                             every_group=True)
+        self.fe_loads = FemLoads(new.fe, self.scene, present=self._fe_present(new))
         self.loads.rows, self.fe_loads.rows = loads.rows, fe_loads.rows
         self.field_files += [p.name for p in self.fields.paths]
         self.fields.__exit__(None, None, None)
@@ -327,6 +343,7 @@ class CoupledStepper:
         if scale > 0 and self.book["residual"] > 0.5 * scale:
             raise self._unstable(f"energy grew by {self.book['residual']:.3e} (balance scale "
                                  f"{scale:.3e})")
+        self.range.check(self.cs.mca, self.comm)
         cracks = layer_cracks(self.cs)
         if cracks and not self.layer_cracks:
             warnings.warn(f"a crack reached the handshake layer {self.cs.zone.layer!r} at "

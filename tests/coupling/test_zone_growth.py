@@ -183,23 +183,55 @@ def test_conversion_patch_coupled(tmp_path, case):
 
 # ------------------------------------------------------------------ 5. growth run (runner)
 
-@pytest.mark.xfail(strict=True, raises=ValueError, reason=(
-    "library bug: CoupledStepper._grow carries the old LoadLog rows into a LoadLog built on "
-    "the grown scene's groups; the grown zone's automata reach the 'bottom' support (groups "
-    "[] -> ['bottom'] at t = 2.04 us, 190 -> 324 automata), so loads.csv mixes rows of 3 and "
-    "7 columns and report_coupled crashes in MergedLoads.arrays() (np.array of ragged rows: "
-    "ValueError 'inhomogeneous shape')"))
-def test_growth_run_through_runner(tmp_path):
-    import json
-
-    import mca_fem
+def _uniform_plate(**kw):
+    """The small disc-impact plate, breakable everywhere (the reference all-MCA run must not
+    restrict fracture to the first zone), its disc moved by ``dx`` [m] along x."""
     from mca_fem.scene import plate_impact
 
-    sc = plate_impact(W=0.012, H=0.006, zone_w=0.006, zone_h=0.003, layer=1e-3,
-                      radius=2.5e-4, h=1.5e-3, R=0.75e-3, speed=20.0, end_time=10e-6, frames=1)
-    sc = replace(sc, mca=replace(sc.mca, grow=True))
-    mca_fem.run(sc, "coupled", tmp_path / "grow", progress=False)
-    s = json.loads((tmp_path / "grow" / "summary.json").read_text())
+    dx = kw.pop("dx", 0.0)
+    sc = plate_impact(W=0.024, H=0.012, zone_w=0.008, zone_h=0.004, layer=1e-3, radius=2.5e-4,
+                      h=1.5e-3, R=0.75e-3, speed=20.0, frames=1, **kw)
+    glass = sc.materials["mca_zone"]
+    p = sc.projectiles[0]
+    return replace(sc, materials={n: glass for n in sc.materials},
+                   projectiles=(replace(p, center=(p.center[0] + dx, p.center[1])),))
+
+
+def test_growth_run_through_runner(tmp_path):
+    """The disc hits the plate inside the zone; the cone crack grows: the zone follows it
+    (conversions, more automata), loads.csv keeps one column set when the zone reaches the
+    supported bottom face, and the energy book closes with its conversion line."""
+    import mca_fem
+
+    sc = _uniform_plate(end_time=8e-6)
+    sc = replace(sc, mca=replace(sc.mca, grow=True, grow_margin=3.0))
+    s = mca_fem.run(sc, "coupled", tmp_path / "grow", progress=False).summary
+    z = s["zone"]
+    print("growth run:", s["status"], z, "residual", s["residual_over_input"])
     assert s["status"] == "completed"
-    assert s["zone"]["conversions"] >= 1
-    assert s["zone"]["automata_final"] > s["zone"]["automata_initial"]
+    assert z["conversions"] >= 1
+    assert z["automata_final"] > z["automata_initial"]
+    cols = (tmp_path / "grow" / "loads.csv").read_text().splitlines()
+    assert len({len(r.split(",")) for r in cols}) == 1
+    # measured: residual -0.66 % of the input (the disc's kinetic energy; the contact book of
+    # an all-MCA impact loses ~3 % by itself, issue 15), largest jump 0.73 % of the measure
+    assert abs(s["residual_over_input"]) < 0.05
+    assert z["conversion_energy_max"] < 0.05
+
+
+def test_projectile_outside_the_zone_meets_automata(tmp_path):
+    """A disc aimed 8 mm beside the first zone: without growth it passes through the
+    continuum at full speed; with growth the zone reaches it before contact and its rebound
+    equals the all-MCA run of the same plate on the same lattice (measured 8.291 against
+    8.346 m/s, 0.66 %; the issue's bound is 5 %)."""
+    import mca_fem
+
+    sc = _uniform_plate(end_time=6e-6, dx=0.008)
+    rebound = {}
+    for mode, grow in (("coupled", False), ("coupled", True), ("mca", False)):
+        run = replace(sc, mca=replace(sc.mca, grow=grow, grow_margin=6.0))
+        s = mca_fem.run(run, mode, tmp_path / f"{mode}-{grow}", progress=False).summary
+        rebound[mode, grow] = s["projectiles"]["disc"]["residual_velocity"][1]
+    print("rebound velocities [m/s]:", rebound)
+    assert rebound["coupled", False] == pytest.approx(-20.0, rel=1e-9)  # passed through
+    assert rebound["coupled", True] == pytest.approx(rebound["mca", False], rel=0.05)
