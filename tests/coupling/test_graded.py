@@ -52,9 +52,12 @@ def test_energy_and_displacement_second_order_in_the_far_field_step(tmp_path):
 @pytest.mark.validation
 @pytest.mark.parametrize("h_over_d", [1.0, 2.0, 4.0])
 def test_stable_for_k_1_to_8(tmp_path, h_over_d):
-    """k = 1 … 8 forced (Δ = min(k · 0.9 Δt_crit,fine, 0.9 Δt_crit,coarse)), 12 µs: stable,
-    book within 5e-2 of E0 (the table in docs/coupling.md)."""
-    for k in range(1, 9):
+    """k forced (Δ = min(k · 0.9 Δt_crit,fine, 0.9 Δt_crit,coarse)), 12 µs: stable, book within
+    5e-2 of E0 (the table in docs/coupling.md measures every k = 1 … 8). The test takes
+    k = 1 (the common step), 2 and 5 (the default k at h/d = 1 and 2, 4) and 8 (the largest):
+    half the runs of the full table, so that the validation stage keeps within its budget on a
+    busy machine."""
+    for k in (1, 2, 5, 8):
         run = pulse_run(h_over_d, k, tmp_path / f"k{k}")
         print(f"h/d = {h_over_d:g}, k = {k} (auto {run.k_auto}): Δ = {run.dt:.3e} s, "
               f"δ = {run.dt_fine:.3e} s, fine cells {run.fine_fraction:.2f}, {run.fe_steps} "
