@@ -180,8 +180,17 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mo
         m_new = mom[k] + km * (dth_j - dth_i)
         if s == P.CONTACT:
             g = contact_stress(lami + 2.0 * Gi, e, mat[mi, P.CONTACT_ONSET])  # no pressure share
-            press = -g
-            tcap = mu_f * press if press > 0.0 else 0.0
+            # one Coulomb cap for both sides: the pair's pressure and friction coefficient
+            # (the two sides of a two-material contact must keep equal tractions: the
+            # stored energy A r0 tau^2 (1/8G_i + 1/8G_j) is booked as a series spring)
+            if mj == mi:
+                press = -g
+                mu_p = mu_f
+            else:
+                press = -0.5 * (g + contact_stress(mat[mj, P.LAM] + 2.0 * mat[mj, P.G], e,
+                                                   mat[mj, P.CONTACT_ONSET]))
+                mu_p = 0.5 * (mu_f + mat[mj, P.FRICTION])
+            tcap = mu_p * press if press > 0.0 else 0.0
             # friction cap; dissipation = work of the mid-step traction on the slip minus
             # the change of stored energy: A r0 (t_old + t_cap)(t_trial - t_cap) / (8G)
             if abs(t_new) > tcap:

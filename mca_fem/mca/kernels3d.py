@@ -300,8 +300,16 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap
         mz = mcz + km * vz
         if s == P.CONTACT:
             g = contact_stress(lami + 2.0 * Gi, e, mat[mi, P.CONTACT_ONSET])  # no pressure share
-            press = -g
-            tcap = mu_f * press if press > 0.0 else 0.0
+            # one Coulomb cap for both sides (kernels2d: a two-material contact keeps equal
+            # tractions on its sides, as its series-spring energy book assumes)
+            if mj == mi:
+                press = -g
+                mu_p = mu_f
+            else:
+                press = -0.5 * (g + contact_stress(mat[mj, P.LAM] + 2.0 * mat[mj, P.G], e,
+                                                   mat[mj, P.CONTACT_ONSET]))
+                mu_p = 0.5 * (mu_f + mat[mj, P.FRICTION])
+            tcap = mu_p * press if press > 0.0 else 0.0
             tn = math.sqrt(tx * tx + ty * ty + tz * tz)
             if tn > tcap:  # friction cap, dissipation as in kernels2d (mid-step traction)
                 sc = tcap / tn
