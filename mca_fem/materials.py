@@ -7,6 +7,19 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 
+#: Largest Poisson's ratio of a breakable material (``strength`` set) [-]. In the many-body
+#: MCA law a broken pair leaves its automata's mean strain, which changes their pressure energy
+#: (1/2) dim^2 lam V0 ebar^2 by an amount of order lam e^2/N_c. Near incompressibility that
+#: gain exceeds the energy the pair held, so a break releases negative energy and the
+#: fragmentation feeds itself (the glass bar of examples/cases/bar_tension.toml: broken energy
+#: > 0 up to nu = 0.48, < 0 from 0.49; at nu = 0.4999999 it shatters and the run stops,
+#: whatever the step). The axial pair of a bulk automaton in uniaxial tension turns negative
+#: at nu = 0.472 (2D hex) and 0.470 (3D FCC): 0.45 keeps a margin for surface automata.
+#: Unbreakable materials may come as close to 0.5 as wanted (the stable step holds:
+#: docs/theory-mca.md).
+NU_MAX_BREAKABLE = 0.45
+
+
 def _check_positive(name: str, value: float) -> None:
     if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
@@ -18,7 +31,7 @@ class Material:
 
     Attributes:
         E: Young's modulus [Pa], > 0.
-        nu: Poisson's ratio [-], in (-1, 0.5).
+        nu: Poisson's ratio [-], in (-1, 0.5); at most ``NU_MAX_BREAKABLE`` = 0.45 with fracture.
         rho: mass density [kg/m^3], > 0.
         name: label used in outputs.
         yield_stress: initial yield stress sigma_y [Pa] of J2 plasticity; None = elastic.
@@ -52,6 +65,12 @@ class Material:
         _check_positive("rho", self.rho)
         if not (isinstance(self.nu, (int, float)) and -1.0 < self.nu < 0.5):
             raise ValueError(f"nu (Poisson's ratio) must lie in (-1, 0.5), got {self.nu!r}")
+        if self.nu > NU_MAX_BREAKABLE and getattr(self.strength, "kind", "none") != "none":
+            raise ValueError(
+                f"nu = {self.nu!r} with fracture: a breakable material needs nu <= "
+                f"{NU_MAX_BREAKABLE} (near incompressibility a pair break raises the pressure "
+                "energy of its automata more than the pair held, and the fragmentation runs "
+                "away); use nu <= 0.45 or no fracture")
         if self.yield_stress is not None:
             _check_positive("yield_stress", self.yield_stress)
         if not (math.isfinite(self.hardening) and self.hardening >= 0):
