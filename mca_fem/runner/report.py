@@ -169,6 +169,7 @@ def report_mca(st, scene, facts: dict, control: RunControl, setup_s: float) -> R
         "projectiles": projectile_summary(proj, solver) if proj is not None else {},
         f"peak_loads_{unit_f.replace('/', '_per_')}": loads.peaks(),
         "boundary_automata": {k: int(v.size) for k, v in loads.groups.items()},
+        "warnings": list(st.range.messages),
         "vtu_frames": len(st.series.entries),
         "load_displacement_png": any_rank(ld is not None),
         "ranks": rank_count(),
