@@ -123,8 +123,9 @@ class RangeWatch:
         if comm is not None and comm.size > 1:
             from mpi4py import MPI
 
-            ratios = np.array(comm.allreduce(vals[0], op=MPI.MAX))
-            values = np.array(comm.allreduce(vals[1], op=MPI.MAX))
+            # elementwise over the ranks (the object allreduce would compare whole arrays)
+            comm.Allreduce(MPI.IN_PLACE, vals, op=MPI.MAX)
+            ratios, values = vals[0], vals[1]
         else:
             ratios, values = vals[0], vals[1]
         new = []
