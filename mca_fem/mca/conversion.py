@@ -384,15 +384,5 @@ def _evaluate(solver: MCASolver, slots: np.ndarray) -> int:
 
 def automaton_energies(solver: MCASolver) -> np.ndarray:
     """Stored energy per automaton (N,) [J; J/m in 2D] at the current state (its own sides and
-    its pressure term, the kernels' ``stored_energy``; needs the ē of the last force pass)."""
-    s, m = solver.state, solver.model
-    out = np.empty(m.n)
-    if m.dim == 2:
-        solver.k.stored_energy(s.x, s.rot, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0,
-                               s.epl, s.tau, s.mom, s.wp, m.capacity, m.packing.contact_area,
-                               s.ebar, out)
-    else:
-        solver.k.stored_energy(s.x, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0, s.epl,
-                               s.tau, s.mom, s.wp, m.capacity, m.packing.contact_area, s.ebar,
-                               out)
-    return out
+    its pressure term, :meth:`MCASolver.stored_energies`; needs the ē of the last force pass)."""
+    return solver.stored_energies()

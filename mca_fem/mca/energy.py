@@ -23,8 +23,10 @@ class UnstableRunError(RuntimeError):
 class EnergyBook:
     """Energies and stability checks of :class:`mca_fem.mca.solver.MCASolver` (a mixin)."""
 
-    def stored_energy(self) -> float:
-        """Elastic energy stored in the pairs at the current state [J] (2D: J/m)."""
+    def stored_energies(self) -> np.ndarray:
+        """Stored energy per automaton (N,) [J; J/m in 2D] at the current state: its own pair
+        sides and its pressure term (the kernels' ``stored_energy``; needs the ē of the last
+        force pass); walls not included."""
         s, m = self.state, self.model
         out = np.empty(m.n)
         if m.dim == 2:
@@ -35,6 +37,12 @@ class EnergyBook:
             self.k.stored_energy(s.x, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0, s.epl,
                                  s.tau, s.mom, s.wp, m.capacity, m.packing.contact_area, s.ebar,
                                  out)
+        return out
+
+    def stored_energy(self) -> float:
+        """Elastic energy stored in the pairs at the current state [J] (2D: J/m)."""
+        s, m = self.state, self.model
+        out = self.stored_energies()
         total = self._sum(out)
         if self._walls:
             pts, nrm, _, _ = self._wall_arrays(s.t)
