@@ -19,16 +19,29 @@ if TYPE_CHECKING:
 #: a generic direction: a point on a face or edge shared by several cells is given to the cell
 #: that holds it moved by a tiny step along this direction (see :func:`locate_cells`)
 NUDGE = np.array([0.5377, 0.1835, 0.8233])
+#: the step of :func:`nudged`, in sizes (longest edge) of the candidate cell [-]: above the
+#: round-off of the barycentric coordinates, far below an automaton radius
+NUDGE_STEP = 1e-6
+#: a point lies in a cell when its smallest barycentric coordinate there is ≥ −ROUND_OFF [-]
+ROUND_OFF = 1e-9
 
 
-def nudged(mesh: dolfinx.mesh.Mesh, points: np.ndarray) -> np.ndarray:
-    """Points (N, 3) moved by 1e-6 of the mesh's extent along :data:`NUDGE` (above the
-    collision tolerance of the cell search, far below an automaton radius)."""
-    x = mesh.geometry.x
-    scale = float(np.ptp(x, axis=0).max()) if x.size else 1.0
-    pts = np.zeros((len(points), 3))
-    pts[:, : points.shape[1]] = points
-    return pts + 1e-6 * scale * NUDGE / np.linalg.norm(NUDGE)
+def cell_sizes(mesh: dolfinx.mesh.Mesh, cells: np.ndarray) -> np.ndarray:
+    """Longest edge (N,) [m] of each of the (affine simplex) ``cells``."""
+    dim = mesh.topology.dim
+    cx = mesh.geometry.x[mesh.geometry.dofmaps[0][cells]][:, :, :dim]  # (N, dim+1, dim)
+    nv = cx.shape[1]
+    edges = [np.linalg.norm(cx[:, a] - cx[:, b], axis=1) for a in range(nv) for b in range(a)]
+    return np.max(edges, axis=0)
+
+
+def nudged(mesh: dolfinx.mesh.Mesh, points: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Points (N, dim) [m] moved along :data:`NUDGE` by :data:`NUDGE_STEP` of the size of their
+    candidate cell (N,): a step that depends on that cell alone, not on which part of the mesh
+    a rank holds, so serial and distributed runs nudge alike."""
+    dim = points.shape[1]
+    d = NUDGE[:dim] / np.linalg.norm(NUDGE[:dim])
+    return points + (NUDGE_STEP * cell_sizes(mesh, cells))[:, None] * d
 
 
 def _colliding(mesh, pts: np.ndarray, entities: np.ndarray):
@@ -40,20 +53,36 @@ def _colliding(mesh, pts: np.ndarray, entities: np.ndarray):
     return np.asarray(coll.offsets), np.asarray(coll.array)
 
 
+def candidate_scores(mesh: dolfinx.mesh.Mesh, cells: np.ndarray,
+                     points: np.ndarray) -> np.ndarray:
+    """The score (N,) of each candidate cell for its point (N, dim): the smallest barycentric
+    coordinate of the nudged point (:func:`nudged`) when the cell holds the point itself (its
+    smallest coordinate ≥ −:data:`ROUND_OFF`), else the point's own smallest coordinate less 2
+    (below every cell that holds it: an extrapolated cell is taken only for a point outside
+    every candidate, the nearest one). Geometric: the same on every partition."""
+    raw, _ = barycentric(mesh, cells, points)
+    nud, _ = barycentric(mesh, cells, nudged(mesh, points, cells))
+    raw_min = raw.min(axis=1)
+    return np.where(raw_min >= -ROUND_OFF, nud.min(axis=1), raw_min - 2.0)
+
+
 def locate_cells(mesh: dolfinx.mesh.Mesh, points: np.ndarray, owned_only: bool = False,
                  with_score: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Cell (N,) int32 holding each point (N, dim) [m], −1 where none (local cells incl. ghosts;
     ``owned_only``: the rank's owned cells). ``with_score``: also the score (N,) of the cell
     taken (−inf where none), for :func:`mca_fem.coupling.distributed.cell_owners`.
 
-    The cell search reports every cell within its tolerance of the point (measured: cells the
-    point lies 0.2 % of a cell size outside of), and a point on a face, edge or vertex belongs to
-    several cells whose P1 values agree but whose gradients (the ½ curl rows of the layer map)
-    do not. The cell taken is the candidate with the largest smallest barycentric coordinate of
-    the point moved by a tiny step along a fixed generic direction (:func:`nudged`): the cell
-    that holds the point, and for a point on a shared face the one on the nudge's side. A
-    geometric rule, so serial and distributed runs (whatever their cell numbering) tie each
-    automaton to the same cell."""
+    The cell search reports every cell within its tolerance of the point (dolfinx: 1e-6 m,
+    absolute), and a point on a face, edge or vertex belongs to several cells whose P1 values
+    agree but whose gradients (the ½ curl rows of the layer map) do not. The cell taken is the
+    best candidate by :func:`candidate_scores`: a cell that holds the point (no shape function
+    negative beyond round-off) before any that does not, and among those the one that holds the
+    point moved by a tiny step (:data:`NUDGE_STEP` of the cell's size) along a fixed generic
+    direction: for a point on a shared face the cell on the nudge's side. A geometric rule on
+    each cell's own size, so serial and distributed runs (whatever their cell numbering and
+    whatever part of the mesh a rank holds) tie each automaton to the same cell. (A step of
+    the *rank's* mesh extent, as before, pushed a point 0.3 µm inside a cell into its
+    neighbour serially and not on two ranks.)"""
     tdim = mesh.topology.dim
     imap = mesh.topology.index_map(tdim)
     ncell = imap.size_local + (0 if owned_only else imap.num_ghosts)
@@ -65,9 +94,7 @@ def locate_cells(mesh: dolfinx.mesh.Mesh, points: np.ndarray, owned_only: bool =
     counts = np.diff(off)
     if links.size:
         rows = np.repeat(np.arange(len(points)), counts)
-        vals, _ = barycentric(mesh, links.astype(np.int32),
-                              nudged(mesh, pts)[rows][:, :tdim])
-        cand_score = vals.min(axis=1)
+        cand_score = candidate_scores(mesh, links.astype(np.int32), pts[rows][:, :tdim])
         order = np.lexsort((-cand_score, rows))  # by point, best candidate first
         first = order[np.unique(rows[order], return_index=True)[1]]
         cells[rows[first]] = links[first]

@@ -42,9 +42,10 @@ if TYPE_CHECKING:
 def cell_owners(mesh: dolfinx.mesh.Mesh, points: np.ndarray) -> np.ndarray:
     """The rank (N,) int32 owning the cell of ``mesh`` (distributed) that holds each point
     (N, dim) [m], −1 for points outside the mesh (collective; every rank passes the same
-    points). The cell is the one :func:`mca_fem.coupling.layer.locate_cells` picks (the best
-    barycentric score of the nudged point), so the owner holds the cell a serial run ties the
-    automaton to; equal scores on two ranks go to the lower rank.
+    points). The cell is the one :func:`mca_fem.coupling.cells.locate_cells` picks (the best
+    :func:`~mca_fem.coupling.cells.candidate_scores`, a geometric rule on each cell's own
+    size), so the owner holds the cell a serial run ties the automaton to; equal scores on two
+    ranks go to the lower rank.
 
     Each rank scores its owned cells; two ``Allreduce`` (MAX of the score, MIN of the rank)
     settle the owner.

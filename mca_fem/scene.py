@@ -107,7 +107,16 @@ class Scene:
 
     def check(self, geo) -> None:
         """Check the scene against its loaded :class:`mca_fem.fem.geometry.Geometry`: group
-        names and dimensions, vector sizes, packing dimension, impactor positions."""
+        names and dimensions, vector sizes, packing dimension, impactor positions.
+
+        Collective on a distributed mesh: the positions are checked against the whole mesh
+        (bounds and minima over every rank's nodes), so that every rank takes the same
+        decision and raises the same message (:func:`mca_fem.io.collective.agree`)."""
+        from mca_fem.io.collective import agree
+
+        agree(geo.comm, self._check_on, geo)
+
+    def _check_on(self, geo) -> None:
         dim = geo.dim
         cells = sorted(n for n, (d, _) in geo.groups.items() if d == dim)
         facets = sorted(n for n, (d, _) in geo.groups.items() if d == dim - 1)
@@ -136,24 +145,31 @@ class Scene:
         if self.mca.packing not in PACKINGS[dim]:
             raise ValueError(f"mca.packing {self.mca.packing!r} is not a {dim}D packing; use one "
                              f"of {PACKINGS[dim]}")
-        x = geo.mesh.geometry.x[:, :dim]
+        for rec in (*self.impactors, *self.projectiles):
+            vec = rec.point if isinstance(rec, FlatPunch) else rec.center
+            if len(vec) != dim:
+                kind = "projectile" if isinstance(rec, Projectile) else "impactor"
+                raise ValueError(f"{kind} {rec.name!r}: vectors have {len(vec)} components, "
+                                 f"the mesh is {dim}D")
+        if self.notch is not None and len(self.notch.tip) != dim:
+            raise ValueError(f"notch.tip {self.notch.tip} has {len(self.notch.tip)} "
+                             f"components, the mesh is {dim}D")
+        # the checks above read the group names and the scene only (the same on every rank), so
+        # every rank reaches the reductions over the whole mesh below
+        mesh = _WholeMesh(geo)
         for imp in self.impactors:
-            self._check_impactor(imp, x, dim)
+            self._check_impactor(imp, mesh)
         for p in self.projectiles:
-            self._check_projectile(p, x, dim)
+            self._check_projectile(p, mesh)
         names = [i.name for i in self.impactors] + [p.name for p in self.projectiles]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ValueError(f"impactor/projectile name(s) {dup} are used more than once")
         if self.notch is not None:
-            self._check_notch(self.notch, x, dim)
+            self._check_notch(self.notch, mesh)
 
-    def _check_notch(self, notch: Notch, x: np.ndarray, dim: int) -> None:
-        if len(notch.tip) != dim:
-            raise ValueError(f"notch.tip {notch.tip} has {len(notch.tip)} components, the mesh "
-                             f"is {dim}D")
-        lo, hi = x.min(axis=0), x.max(axis=0)
-        tol = 1e-9 * float(np.ptp(x, axis=0).max())
+    def _check_notch(self, notch: Notch, mesh: _WholeMesh) -> None:
+        lo, hi, tol = mesh.lo, mesh.hi, mesh.tol
         tip = np.asarray(notch.tip)
         if np.any(tip < lo - tol) or np.any(tip > hi + tol):
             raise ValueError(f"notch.tip {notch.tip} of notch {notch.name!r} lies outside the "
@@ -167,17 +183,14 @@ class Scene:
 
         return crack_summary(self, solver, n_body)
 
-    def _check_projectile(self, p: Projectile, x: np.ndarray, dim: int) -> None:
+    def _check_projectile(self, p: Projectile, mesh: _WholeMesh) -> None:
         where = f"projectile {p.name!r}"
-        if len(p.center) != dim:
-            raise ValueError(f"{where}: vectors have {len(p.center)} components, the mesh is "
-                             f"{dim}D")
         if p.radius < 2 * self.mca.radius:
             raise ValueError(f"{where}: radius {p.radius:g} m is less than two automaton radii "
                              f"(2 x mca.radius = {2 * self.mca.radius:g} m)")
         # overlap with the body is checked against the automata when they are made
-        # (mca_fem.projectiles.add_projectiles); here only the reach
-        lo, hi = x.min(axis=0), x.max(axis=0)
+        # (mca_fem.projectiles.add_projectiles); here only the reach of the whole mesh's box
+        lo, hi = mesh.lo, mesh.hi
         c = np.asarray(p.center)
         far = np.linalg.norm(np.maximum(np.maximum(lo - c, c - hi), 0.0)) - p.radius
         if far > 0 and far / p.speed >= self.end_time:
@@ -185,17 +198,14 @@ class Scene:
                              f"{self.end_time:.4g} s ({far:.4g} m at {p.speed:.4g} m/s takes "
                              f"{far / p.speed:.4g} s)")
 
-    def _check_ball(self, b: RigidBall, x: np.ndarray, dim: int) -> None:
+    def _check_ball(self, b: RigidBall, mesh: _WholeMesh) -> None:
         where = f"impactor {b.name!r}"
-        if len(b.center) != dim:
-            raise ValueError(f"{where}: vectors have {len(b.center)} components, the mesh is "
-                             f"{dim}D")
-        c, v = np.asarray(b.center), np.asarray(b.velocity)
-        gap = np.linalg.norm(x - c, axis=1) - b.radius  # mesh nodes (automata: at the run)
-        tol = 1e-9 * float(np.ptp(x, axis=0).max())
-        if gap.min() < -tol:
+        c, v, x = np.asarray(b.center), np.asarray(b.velocity), mesh.x
+        # the mesh nodes of every rank (the automata: at the run)
+        gap = mesh.min(np.linalg.norm(x - c, axis=1) - b.radius)
+        if gap < -mesh.tol:
             raise ValueError(f"{where}: the ball (centre {b.center}, radius {b.radius:g} m) "
-                             f"overlaps the body by {-gap.min():.4g} m; start it outside the "
+                             f"overlaps the body by {-gap:.4g} m; start it outside the "
                              "domain")
         # first time a mesh node comes within R + r of the centre: |x - c - t v| = R + r
         reach_r = b.radius + self.mca.radius
@@ -205,35 +215,50 @@ class Scene:
         disc = bq * bq - vv * ((dx * dx).sum(axis=1) - reach_r * reach_r)
         hit = disc >= 0
         t_hit = (bq[hit] - np.sqrt(disc[hit])) / vv
-        t_hit = t_hit[t_hit >= 0]
-        if t_hit.size == 0 or t_hit.min() >= self.end_time:
-            when = "never" if t_hit.size == 0 else f"only at t = {t_hit.min():.4g} s"
+        first = mesh.min(t_hit[t_hit >= 0])
+        if not np.isfinite(first) or first >= self.end_time:
+            when = "never" if not np.isfinite(first) else f"only at t = {first:.4g} s"
             raise ValueError(f"{where} does not reach the body before end_time = "
                              f"{self.end_time:.4g} s (moving at {b.velocity} m/s it reaches "
                              f"the mesh {when})")
 
-    def _check_impactor(self, imp: FlatPunch | RigidBall, x: np.ndarray, dim: int) -> None:
+    def _check_impactor(self, imp: FlatPunch | RigidBall, mesh: _WholeMesh) -> None:
         if isinstance(imp, RigidBall):
-            self._check_ball(imp, x, dim)
+            self._check_ball(imp, mesh)
             return
-        if len(imp.point) != dim:
-            raise ValueError(f"impactor {imp.name!r}: vectors have {len(imp.point)} components, "
-                             f"the mesh is {dim}D")
-        gap = (x - np.asarray(imp.point)) @ np.asarray(imp.normal)  # > 0: on the body side
-        tol = 1e-9 * float(np.ptp(x, axis=0).max())
-        if gap.min() < -tol:
+        gap = mesh.min((mesh.x - np.asarray(imp.point)) @ np.asarray(imp.normal))  # > 0: body
+        if gap < -mesh.tol:
             raise ValueError(
                 f"impactor {imp.name!r}: the punch face at {imp.point} (normal {imp.normal}) "
-                f"cuts into the body by {-gap.min():.4g} m; start it outside the domain")
+                f"cuts into the body by {-gap:.4g} m; start it outside the domain")
         if imp.approach_speed() <= 0:
             raise ValueError(f"impactor {imp.name!r}: velocity {imp.velocity} does not move "
                              f"the face towards the body (along the normal {imp.normal})")
-        reach = (gap.min() - self.mca.radius) / imp.approach_speed()
+        reach = (gap - self.mca.radius) / imp.approach_speed()
         if reach >= self.end_time:
             raise ValueError(
                 f"impactor {imp.name!r} is outside the domain and does not reach it before "
-                f"end_time = {self.end_time:.4g} s (gap {gap.min():.4g} m at "
+                f"end_time = {self.end_time:.4g} s (gap {gap:.4g} m at "
                 f"{imp.approach_speed():.4g} m/s takes {reach:.4g} s)")
+
+
+class _WholeMesh:
+    """The mesh nodes this rank holds, with the whole (distributed) mesh's bounds ``lo``,
+    ``hi`` (dim,) [m], its tolerance ``tol`` (1e-9 of the extent) [m] and :meth:`min` over
+    every rank (collective)."""
+
+    def __init__(self, geo):
+        from mca_fem.io.collective import bounds
+
+        self.comm, self.x = geo.comm, geo.mesh.geometry.x[:, : geo.dim]
+        self.lo, self.hi = bounds(self.comm, self.x)
+        self.tol = 1e-9 * float((self.hi - self.lo).max())
+
+    def min(self, values: np.ndarray) -> float:
+        """The smallest of the per-node ``values`` of every rank (+inf where none)."""
+        from mca_fem.io.collective import global_min
+
+        return global_min(self.comm, values)
 
 
 # --------------------------------------------------------------------------- standard scenes

@@ -259,24 +259,52 @@ def _displacement_values(model, bc: Displacement, dofs: np.ndarray) -> np.ndarra
     return g.x.array[dofs].copy()
 
 
+def _check_record(model: ElasticModel, bc: BC, static: bool) -> None:
+    """The checks of one record that need no assembly (the same on every rank)."""
+    if isinstance(bc, (Fixed, Velocity, Displacement)):
+        if isinstance(bc, Velocity) and static:
+            raise ValueError(f"Velocity('{bc.group}') is a dynamic condition; use "
+                             "Displacement in static solves")
+        if isinstance(bc, Displacement) and not static:
+            raise ValueError(f"Displacement('{bc.group}') is for static solves; use "
+                             "Velocity (or Fixed) in dynamic runs")
+        comps = _components(bc, model.dim)
+        if isinstance(bc, Velocity) and len(np.asarray(bc.value, float).reshape(-1)) != len(comps):
+            raise ValueError(f"Velocity('{bc.group}'): value needs {len(comps)} entries "
+                             f"(one per component {comps}), got {bc.value!r}")
+    elif not isinstance(bc, (Traction, Pressure, BodyForce, Absorbing)):
+        raise ValueError(f"unknown boundary condition {bc!r}")
+    group = getattr(bc, "group", None)
+    if group is not None:
+        dim = model.geometry.groups[group][0]
+        kind = "dx" if isinstance(bc, BodyForce) else "ds" if isinstance(
+            bc, (Traction, Pressure, Absorbing)) else None
+        if kind == "ds" and dim != model.geometry.dim - 1:
+            raise ValueError(f"{model.geometry.source}: '{group}' is a group of dimension "
+                             f"{dim}, a boundary (dimension {model.geometry.dim - 1}) is "
+                             "expected")
+        if kind == "dx" and dim != model.geometry.dim:
+            raise ValueError(f"{model.geometry.source}: '{group}' has dimension {dim}, cells "
+                             f"({model.geometry.dim}) expected")
+
+
 def resolve(model: ElasticModel, bcs: Sequence[BC], *, static: bool = False) -> Resolved:
-    """Check group names and assemble constraints, load vectors and the dashpot matrix."""
+    """Check group names and assemble constraints, load vectors and the dashpot matrix.
+
+    Collective under MPI, and every rank takes the same branches: the group names are those of
+    the whole mesh (a group whose facets lie on other ranks only is an empty local part here),
+    and every record is checked before any assembly, from the records and the names alone, so
+    a refused record is refused on every rank before any rank enters a collective."""
     model.geometry.require(sorted({b.group for b in bcs if getattr(b, "group", None)}))
+    for bc in bcs:
+        _check_record(model, bc, static)
     constraints, loads, absorbing = [], [], []
     for bc in bcs:
         if isinstance(bc, (Fixed, Velocity, Displacement)):
-            if isinstance(bc, Velocity) and static:
-                raise ValueError(f"Velocity('{bc.group}') is a dynamic condition; use "
-                                 "Displacement in static solves")
-            if isinstance(bc, Displacement) and not static:
-                raise ValueError(f"Displacement('{bc.group}') is for static solves; use "
-                                 "Velocity (or Fixed) in dynamic runs")
             constraints.append(constraint(model, bc))
         elif isinstance(bc, (Traction, Pressure, BodyForce)):
             loads.append(load_vector(model, bc))
-        elif isinstance(bc, Absorbing):
-            absorbing.append(bc.group)
         else:
-            raise ValueError(f"unknown boundary condition {bc!r}")
+            absorbing.append(bc.group)
     C = dashpot_matrix(model, absorbing) if absorbing and not static else None
     return Resolved(constraints, loads, C)

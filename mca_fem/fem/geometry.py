@@ -236,8 +236,10 @@ def restrict(geo: Geometry, cell_groups: Iterable[str]) -> Geometry:
     submesh), with the cell groups and the facet groups carried over.
 
     A facet group keeps the facets that exist in the part (a group running along the whole body
-    keeps its piece on the part); facet groups with no facet left are dropped. The facets
-    between the part and the rest (the cut) get no group. Serial or distributed.
+    keeps its piece on the part); facet groups with no facet left on any rank are dropped. The
+    group names are the same on every rank (collective): a group whose facets lie on some
+    ranks only is kept on all, with an empty local part elsewhere. The facets between the part
+    and the rest (the cut) get no group. Serial or distributed.
     """
     import dolfinx.mesh as dmesh
 
@@ -260,7 +262,10 @@ def restrict(geo: Geometry, cell_groups: Iterable[str]) -> Geometry:
     cell_tags = dmesh.meshtags(sub, tdim, keep, ctag[keep])
     facet_tags = _carry_facet_tags(geo, sub, vertex_map)
     groups = {}
-    present_facets = set(np.unique(facet_tags.values).tolist())
+    # a group exists on every rank or on none (empty local parts allowed): the ranks build the
+    # same boundary-condition lists and enter the same collectives
+    local_tags = np.unique(facet_tags.values).tolist()
+    present_facets = set().union(*geo.comm.allgather(local_tags))
     for name, (d, tag) in geo.groups.items():
         if (d == tdim and name in names) or (d == tdim - 1 and tag in present_facets):
             groups[name] = (d, tag)
