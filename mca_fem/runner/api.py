@@ -81,7 +81,18 @@ def execute(scene, mode: str, out: str | Path, progress: bool | None, control: R
             overwrite: bool = False) -> Result:
     """Build and run ``scene`` in ``mode``: a new run into a checked folder (``scene.toml``
     written there), or with ``control.resume`` the continuation of the run in ``out``
-    (:func:`mca_fem.restart.restart`)."""
+    (:func:`mca_fem.restart.restart`). Under MPI the run is watched
+    (:mod:`mca_fem.runner.watchdog`): an error on any rank is raised on every rank, a stage
+    that hangs aborts the job with its name."""
+    from mca_fem.io.ranks import world
+    from mca_fem.runner.watchdog import watched
+
+    with watched(world(), f"set-up of the {mode} run"):
+        return _execute(scene, mode, out, progress, control, overwrite)
+
+
+def _execute(scene, mode: str, out: str | Path, progress: bool | None, control: RunControl,
+             overwrite: bool = False) -> Result:
     import dolfinx_solver  # noqa: F401  (must precede dolfinx)
 
     from mca_fem.fem.geometry import load

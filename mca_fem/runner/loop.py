@@ -9,6 +9,7 @@ import time
 
 from mca_fem.io.progress import RunProgress
 from mca_fem.runner.control import RunControl, Stop, Unstable
+from mca_fem.runner.watchdog import stage
 
 __all__ = ["simulate"]
 
@@ -37,6 +38,7 @@ def simulate(stepper, control: RunControl, progress: bool) -> dict:
         with RunProgress(stepper.end_time, progress, stepper.label) as bar, stopper:
             try:
                 while (left := stepper.steps_left()) > 0:
+                    stage(f"the output interval from step {stepper.step} (t = {stepper.t:.6g} s)")
                     stepper.advance(min(every, left))
                     residual, broken = stepper.record()
                     step = stepper.step
@@ -57,6 +59,7 @@ def simulate(stepper, control: RunControl, progress: bool) -> dict:
                              checkpoint=stepper.save_checkpoint(), clean=False)
             except Unstable as err:
                 facts.update(status=err.status, message=str(err), checkpoint=err.checkpoint)
+        stage(f"the final outputs at step {stepper.step} (t = {stepper.t:.6g} s)")
         if facts["status"] == "completed":
             stepper.final_frame()
         stepper.flush()
