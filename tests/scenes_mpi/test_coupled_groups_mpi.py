@@ -16,40 +16,21 @@ Elastic runs: automata positions and stresses and the FE displacement equal the 
 
 from __future__ import annotations
 
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 from mpi4py import MPI
 
-import mca_fem.io.ranks as ranks
 from mca_fem import run
 from mca_fem.scene import (Load, MCASettings, MeshBuilder, Output, Projectile, Scene, Support,
                            glass, plate_impact, steel)
 
+from scene_mpi_helpers import serial_on_root as _serial_on_root
+
 pytestmark = pytest.mark.mpi
 COMM = MPI.COMM_WORLD
 TOL = 1e-8
-
-
-@pytest.fixture
-def shared_dir():
-    """One temporary folder, the same path on every rank."""
-    path = tempfile.mkdtemp(prefix="mca-fem-mpi-groups-") if COMM.rank == 0 else None
-    yield Path(COMM.bcast(path, root=0))
-
-
-def _serial_on_root(fn, monkeypatch):
-    """``fn()`` on rank 0 with the scene machinery on COMM_SELF (a serial run); None elsewhere."""
-    out = None
-    if COMM.rank == 0:
-        with monkeypatch.context() as m:
-            m.setattr(ranks, "world", lambda: MPI.COMM_SELF)
-            out = fn()
-    COMM.Barrier()
-    return out
 
 
 def _ranks_holding(cs, names) -> dict[str, int]:

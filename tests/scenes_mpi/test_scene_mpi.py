@@ -12,17 +12,16 @@ assembly and solves sum in another order): 1e-8 relative there (issue #4).
 from __future__ import annotations
 
 import json
-import tempfile
-from pathlib import Path
 
 import numpy as np
 import pytest
 from mpi4py import MPI
 
-import mca_fem.io.ranks as ranks
 from mca_fem.restart import restart
 from mca_fem import run
 from mca_fem.scene import plate_impact
+
+from scene_mpi_helpers import serial_on_root as _serial_on_root
 
 pytestmark = pytest.mark.mpi
 COMM = MPI.COMM_WORLD
@@ -33,24 +32,6 @@ def _scene():
     breaks ~190 bonds into ~47 fragments in 4 µs)."""
     return plate_impact(W=0.012, H=0.006, zone_w=0.006, zone_h=0.003, layer=1e-3,
                         radius=2.5e-4, h=1.5e-3, R=0.75e-3, speed=40.0, end_time=4e-6, frames=2)
-
-
-@pytest.fixture
-def shared_dir():
-    """One temporary folder, the same path on every rank."""
-    path = tempfile.mkdtemp(prefix="mca-fem-mpi-") if COMM.rank == 0 else None
-    yield Path(COMM.bcast(path, root=0))
-
-
-def _serial_on_root(fn, monkeypatch):
-    """``fn()`` on rank 0 with the scene machinery on COMM_SELF (a serial run); None elsewhere."""
-    out = None
-    if COMM.rank == 0:
-        with monkeypatch.context() as m:
-            m.setattr(ranks, "world", lambda: MPI.COMM_SELF)
-            out = fn()
-    COMM.Barrier()
-    return out
 
 
 def _positions(res) -> np.ndarray:
