@@ -13,6 +13,7 @@ from mca_fem.mca import params as P
 from mca_fem.mca.model import MCAModel
 from mca_fem.mca.parallel_layout import PER_RANK
 from mca_fem.mca.rank_files import rank_part
+from mca_fem.mca.results import fragment_ids
 from mca_fem.mca.rows import Rows, allgather_rows
 from mca_fem.mca.solver import MCASolver
 from mca_fem.mca.state import load_state, save_state
@@ -113,19 +114,9 @@ class DistributedResults:
 
     def fragments(self) -> np.ndarray:
         """Fragment id (N,) in global order: components of the linked pairs, largest first."""
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import connected_components
-
-        n = self.global_model.n
         pr = self.global_pairs()
         pr = pr[pr[:, 2] == P.LINKED]
-        g = coo_matrix((np.ones(pr.shape[0]), (pr[:, 0], pr[:, 1])), shape=(n, n))
-        _, labels = connected_components(g, directed=False)
-        sizes = np.bincount(labels)
-        order = np.argsort(-sizes, kind="stable")
-        rank = np.empty_like(order)
-        rank[order] = np.arange(order.size)
-        return rank[labels]
+        return fragment_ids(self.global_model.n, pr[:, 0], pr[:, 1])
 
     def _rank_path(self, path: str | Path) -> Path:
         return rank_part(path, self.rank, self.size)

@@ -13,6 +13,20 @@ from mca_fem.mca.model import MCAModel
 from mca_fem.mca.state import load_state, save_state
 
 
+def fragment_ids(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Fragment id (n,) int of n automata linked by the pairs (a[k], b[k]): the connected
+    components, numbered from the largest (ties in the order of their first automaton)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    g = coo_matrix((np.ones(a.shape[0]), (a, b)), shape=(n, n))
+    _, labels = connected_components(g, directed=False)
+    order = np.argsort(-np.bincount(labels), kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    return rank[labels]
+
+
 class Results:
     """Results and checkpoints of :class:`mca_fem.mca.solver.MCASolver` (a mixin)."""
 
@@ -55,19 +69,10 @@ class Results:
 
     def fragments(self) -> np.ndarray:
         """Fragment id (N,) int: connected components of the linked pairs (largest first)."""
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import connected_components
-
         s, n = self.state, self.model.n
         rows = np.repeat(np.arange(n), self.model.capacity)
         keep = s.st == P.LINKED
-        g = coo_matrix((np.ones(keep.sum()), (rows[keep], s.nbr[keep])), shape=(n, n))
-        _, labels = connected_components(g, directed=False)
-        sizes = np.bincount(labels)
-        order = np.argsort(-sizes, kind="stable")
-        rank = np.empty_like(order)
-        rank[order] = np.arange(order.size)
-        return rank[labels]
+        return fragment_ids(n, rows[keep], s.nbr[keep])
 
     def save(self, path: str | Path) -> Path:
         """Checkpoint the state (bit-exact) with the run settings needed to restart."""
