@@ -17,13 +17,11 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import warnings
 from pathlib import Path
 
-import pytest
 
 from mca_fem import run
 from mca_fem.cli import main as cli
@@ -40,15 +38,17 @@ def _snapshot(folder: Path) -> dict:
 
 def _sigint_in_build(monkeypatch, module: str = "mca_fem.runner.automata_setup",
                      name: str = "build_mca") -> None:
-    """SIGINT (the default handler: KeyboardInterrupt) from inside the automata build."""
+    """A Ctrl-C from inside the automata build: the KeyboardInterrupt the default SIGINT
+    handler raises, raised in the test's own thread (a real SIGINT goes to the process's main
+    thread, which under pytest-xdist is the worker's I/O loop, not the test: it crashed the
+    worker in 2 of 4 suite runs)."""
     import importlib
 
     mod = importlib.import_module(module)
-    real = getattr(mod, name)
+    getattr(mod, name)  # the build function exists
 
     def build(*a, **k):
-        signal.raise_signal(signal.SIGINT)
-        return real(*a, **k)
+        raise KeyboardInterrupt
 
     monkeypatch.setattr(mod, name, build)
 

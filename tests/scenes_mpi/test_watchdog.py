@@ -71,11 +71,18 @@ def _launch(tmp_path: Path, ranks: int, defect: str, env_extra: dict) -> tuple[i
            if not k.startswith(("PMI_", "PMIX_", "HYDRA_", "MPI_LOCALNRANKS", "OMPI_"))}
     env.update({"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
                 "NUMBA_CACHE_DIR": str(ROOT / ".numba-cache"), **env_extra})
-    t0 = time.perf_counter()
-    done = subprocess.run([str(MPIEXEC), "-n", str(ranks), sys.executable, str(script), defect,
-                           str(tmp_path / "out")], check=False, env=env, cwd=ROOT,
-                          capture_output=True, text=True, timeout=240)
-    return done.returncode, done.stdout + done.stderr, time.perf_counter() - t0
+    for attempt in range(2):
+        t0 = time.perf_counter()
+        done = subprocess.run([str(MPIEXEC), "-n", str(ranks), sys.executable, str(script),
+                               defect, str(tmp_path / f"out{attempt}")], check=False, env=env,
+                              cwd=ROOT, capture_output=True, text=True, timeout=240)
+        text = done.stdout + done.stderr
+        # a job that printed nothing at all never started its ranks (seen once in a loaded
+        # suite, exit code != 0 and no output): launch it once more; the watchdog's own
+        # messages are what the tests check
+        if text.strip():
+            break
+    return done.returncode, text, time.perf_counter() - t0
 
 
 @pytest.mark.parametrize("ranks", [2, 3])
