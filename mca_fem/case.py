@@ -41,7 +41,7 @@ SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
                  "healing_pressure": (NUM, False), "healing_time": (NUM, False),
                  "contact_onset": (NUM, False), "fracture": (TABLE, False)},
     "fracture": {"kind": (STR, True), "eps_crit": (NUM, False), "sigma_crit": (NUM, False),
-                 "sigma_t": (NUM, False), "sigma_c": (NUM, False)},
+                 "sigma_t": (NUM, False), "sigma_c": (NUM, False), "measure": (STR, False)},
     "mca": {"radius": (NUM, True), "packing": (STR, False), "zone": (STR, False),
             "layer": (STR, False), "layer_breakable": (BOOL, False),
             "band": (NUM, False), "c_moment": (NUM, False), "safety": (NUM, False),
@@ -240,6 +240,8 @@ def _material_table(m: Material) -> dict:
         t["fracture"] = {k: getattr(s, k) for k in ("kind", "eps_crit", "sigma_crit",
                                                      "sigma_t", "sigma_c")
                          if getattr(s, k) is not None}
+        if s.kind == "strain":
+            t["fracture"]["measure"] = s.measure
     return t
 
 

@@ -78,7 +78,7 @@ class ContactSearch:
         s = self.state
         nbr, mir, perm = topology.resize_slots(s.nbr, s.mir, s.count, self.model.capacity, new_cap)
         used = perm >= 0
-        for name in ("st", "r0", "epl", "tau", "mom", "nprev", "wp", "heal"):
+        for name in ("st", "r0", "epl", "gpl", "tau", "mom", "nprev", "wp", "heal"):
             old = getattr(s, name)
             arr = np.zeros((perm.shape[0],) + old.shape[1:], old.dtype)
             arr[used] = old[perm[used]]

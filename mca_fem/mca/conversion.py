@@ -254,6 +254,7 @@ def _set_pairs(solver: MCASolver, slots: np.ndarray) -> None:
         s.mom[slots] = np.where(linked[:, None], mom, 0.0)
     s.nprev[slots] = n
     s.epl[slots] = 0.0
+    s.gpl[slots] = 0.0
     s.heal[slots] = 0.0
 
 
@@ -374,11 +375,12 @@ def _evaluate(solver: MCASolver, slots: np.ndarray) -> int:
     keep = s.st != P.FREE
     keep[slots] = False
     st0 = s.st.copy()
-    saved = (s.tau.copy(), s.mom.copy(), s.nprev.copy())
+    saved = (s.tau.copy(), s.mom.copy(), s.nprev.copy(), s.gpl.copy())
     s.rot_prev[:] = s.rot
     breaks = solver.compute_forces()
     same = keep & (s.st == st0)  # a slot broken in this pass keeps its reset state
     s.tau[same], s.mom[same], s.nprev[same] = saved[0][same], saved[1][same], saved[2][same]
+    s.gpl[same] = saved[3][same]
     return breaks
 
 

@@ -35,8 +35,8 @@ import numpy as np
 from numba import njit, prange
 
 from mca_fem.mca import params as P
-from mca_fem.mca.law import (contact_energy, contact_stress, pair_breaks, return_factor,
-                              strain_calibration, von_mises)
+from mca_fem.mca.law import (contact_energy, contact_stress, pair_breaks, plastic_weight,
+                              return_factor, strain_calibration, von_mises)
 
 BREAKING = 3  # transient slot state: decided in pair_forces, applied in apply_breaks
 DIM = 2
@@ -80,31 +80,32 @@ def _angle(sn, cs):
 
 @njit(parallel=True, cache=True)
 def update_sides(
-    x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, area, n_c, ebar,
-    zoff, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction,
+    x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev, cap, area, n_c,
+    ebar, zoff, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction,
 ):
     """Advance every side's shear traction and moment, then stress and J2 return per automaton.
 
     Computes ebar first (as :func:`mean_strain`, bit for bit, in the same pass: the side update
     of automaton i needs only its own mean strain). Writes tau, mom, nprev, epl (plastic pair
-    strain), zoff (plastic offset of s_zz), back (back-stress, kinematic hardening), eps_p,
-    sig (N,4), sig_m, sig_eq, and adds the energy removed by the return (w_plastic) and by
-    friction slip (w_friction) per automaton [J/m].
+    strain), gpl (plastic shear strain of the side, in the sign of tau), zoff (plastic offset
+    of s_zz), back (back-stress, kinematic hardening), eps_p, sig (N,4), sig_m, sig_eq, and
+    adds the energy removed by the return (w_plastic) and by friction slip (w_friction) per
+    automaton [J/m].
     """
     n = x.shape[0]
     nchunk = (n + CHUNK - 1) // CHUNK
     for ch in prange(nchunk):
         geo = np.empty((cap, 4))  # per slot: n, r, e of the current geometry
         for i in range(ch * CHUNK, min(n, (ch + 1) * CHUNK)):
-            _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev,
-                        cap, area, n_c, ebar, zoff, back, eps_p, sig, sig_m, sig_eq, w_plastic,
-                        w_friction, geo)
+            _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom,
+                        nprev, cap, area, n_c, ebar, zoff, back, eps_p, sig, sig_m, sig_eq,
+                        w_plastic, w_friction, geo)
 
 
 @njit(cache=True, inline="always")
-def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap,
-                area, n_c, ebar, zoff, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction,
-                geo):
+def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev,
+                cap, area, n_c, ebar, zoff, back, eps_p, sig, sig_m, sig_eq, w_plastic,
+                w_friction, geo):
     mi = mid[i]
     Gi = mat[mi, P.G]
     lami = mat[mi, P.LAM]
@@ -151,6 +152,7 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mo
                 if km > 0.0:
                     w_friction[i] += area * mom[k] * mom[k] / (4.0 * km)
             epl[k] = 0.0
+            gpl[k] = 0.0
             tau[k] = 0.0
             mom[k] = 0.0
             nprev[k, 0] = nx
@@ -224,7 +226,7 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mo
     sig[i, 2] = sxy / v
     sig[i, 3] = szz
     if mat[mi, P.YIELD] > 0.0:
-        _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar, zoff,
+        _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area, ebar, zoff,
                     back, eps_p, sig, w_plastic)
     sm = (sig[i, 0] + sig[i, 1] + sig[i, 3]) / 3.0
     sig_m[i] = sm
@@ -232,10 +234,11 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mo
 
 
 @njit(cache=True)
-def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar, zoff, back,
-                eps_p, sig, w_plastic):
+def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area, ebar, zoff,
+                back, eps_p, sig, w_plastic):
     """J2 radial return of automaton i on its sides (see theory: the deviatoric pair state is
-    moved towards the back-stress by the fraction c of the return)."""
+    moved towards the back-stress by the fraction c of the return; what leaves the normal
+    stress and the shear traction is booked as plastic strain, epl and gpl)."""
     mi = mid[i]
     Gi = mat[mi, P.G]
     H = mat[mi, P.HARD]
@@ -280,6 +283,7 @@ def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar
         if km > 0.0:
             w_removed += area * (mom[k] * mom[k] - m_new * m_new) / (4.0 * km)
         epl[k] += dg / (2.0 * Gi)
+        gpl[k] += dt / (2.0 * Gi)
         tau[k] = t_new
         mom[k] = m_new
     # out-of-plane deviator s_zz = zoff - (4/3) G ebar, moved the same way
@@ -302,8 +306,8 @@ def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar
 
 @njit(parallel=True, cache=True)
 def pair_forces(
-    x, rad, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, wp, cap, area, ebar, sig_m, sig_eq,
-    f, trq, fclip, check, heal, dt,
+    x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, wp, cap, area, ebar, sig_m,
+    sig_eq, f, trq, fclip, check, heal, dt,
 ):
     """Forces f (N,2) [N/m] and torques trq (N,) [N m/m] from the current pair state.
 
@@ -314,6 +318,11 @@ def pair_forces(
     Unlinked pairs carry no tension: the clipped force is returned in fclip (N,2) for the
     energy balance. Linked pairs meeting the fracture criterion are marked BREAKING.
     Returns the number of pairs (sides) marked.
+
+    Strain criterion (docs/theory-mca.md): ``cal^2 ((d + kp epl_bar)^2 + (tbar + 2G/cal
+    gpl_bar)^2 / (2G)^2) > eps_crit^2`` with ``d = e - (2/3) ebar_pair``, the side means epl_bar,
+    gpl_bar of the plastic strains and kp = 1/cal - 1 (total measure, CRIT_STRAIN); the elastic
+    measure (CRIT_STRAIN_ELASTIC) drops the plastic terms. Both are the same while epl = gpl = 0.
     """
     n = x.shape[0]
     marked = np.zeros(n, dtype=np.int64)
@@ -322,11 +331,13 @@ def pair_forces(
         Gi = mat[mi, P.G]
         lami = mat[mi, P.LAM]
         crit = int(mat[mi, P.CRIT])
-        strain_crit = crit == P.CRIT_STRAIN
-        # the strain criterion of law.pair_breaks with its constants taken out of the loop:
-        # cal^2 ((e - (2/3) ebar_pair)^2 + (|tau|/2G)^2) > eps_crit^2
+        strain_crit = crit == P.CRIT_STRAIN or crit == P.CRIT_STRAIN_ELASTIC
+        # the strain criterion with its constants taken out of the loop (docstring)
         cal = strain_calibration(DIM, mat[mi, P.NU])
         cal2 = cal * cal
+        total = crit == P.CRIT_STRAIN
+        kp = plastic_weight(cal)
+        g_over_cal = 2.0 * Gi / cal
         ecrit = mat[mi, P.CRIT_A]
         ecrit2 = ecrit * ecrit
         inv2g = 1.0 / (2.0 * Gi)
@@ -389,7 +400,11 @@ def pair_forces(
             if check and s == P.LINKED and strain_crit:
                 if e > 0.0:
                     dev = e - DIM / 3.0 * (0.5 * (ebar[i] + ebar[j]))
-                    t2 = (tbar * tbar) * (inv2g * inv2g)
+                    sh = tbar
+                    if total:  # the plastic parts (exact zeros while elastic)
+                        dev += kp * (0.5 * (epl[k] + epl[m]))
+                        sh += g_over_cal * (0.5 * (gpl[k] + gpl[m]))
+                    t2 = (sh * sh) * (inv2g * inv2g)
                     if cal2 * (dev * dev + t2) > ecrit2:
                         st[k] = BREAKING
                         marked[i] += 1
@@ -409,8 +424,8 @@ def pair_forces(
 
 
 @njit(parallel=True, cache=True)
-def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap, area, n_c, ebar,
-                 w_broken, heal):
+def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, gpl, tau, mom, wp, cap, area, n_c,
+                 ebar, w_broken, heal):
     """Unlink the sides marked BREAKING: reset them to the contact geometry (r0 = r_i + r_j,
     no plastic strain, traction or moment) and book the elastic energy released per automaton
     (stored energy just before minus just after, same geometry) in w_broken [J/m]."""
@@ -437,6 +452,7 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap,
                 d_ebar += e_c / n_c
                 st[k] = P.LINKED
                 heal[k] = 0.0
+                gpl[k] = 0.0  # a contact slot may hold a stale one (contact slots never read it)
                 continue
             if st[k] != BREAKING:
                 continue
@@ -458,6 +474,7 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap,
             released += wp[k] * (before - after)
             st[k] = P.CONTACT
             epl[k] = 0.0
+            gpl[k] = 0.0
             tau[k] = 0.0
             mom[k] = 0.0
         if d_ebar != 0.0 or released != 0.0:

@@ -6,8 +6,9 @@ traction ``tau (N*cap, 3)`` is the traction on the owning automaton, tangent to 
 carried objectively: the minimal rotation taking n_prev to n, then the twist about n of the
 pair's incremental rotations (the mean of the two twist angles); the minimal rotation is applied
 as two reflections, and small angles go by series (exact to round-off). The moment
-``mom (N*cap, 3)`` (bending and twist) is carried the same way. Stress (N,6) in the order xx,
-yy, zz, yz, xz, xy.
+``mom (N*cap, 3)`` (bending and twist) and the plastic shear strain ``gpl (N*cap, 3)`` of a
+linked side (what the J2 return took out of tau, over 2G) are carried the same way. Stress
+(N,6) in the order xx, yy, zz, yz, xz, xy.
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ import numpy as np
 from numba import njit, prange
 
 from mca_fem.mca import params as P
-from mca_fem.mca.law import (contact_energy, contact_stress, pair_breaks, return_factor,
-                              strain_calibration, von_mises)
+from mca_fem.mca.law import (contact_energy, contact_stress, pair_breaks, plastic_weight,
+                              return_factor, strain_calibration, von_mises)
 
 BREAKING = 3
 DIM = 3
@@ -117,8 +118,8 @@ def _small_rotvec_factor(s2):
 
 @njit(parallel=True, cache=True)
 def update_sides(
-    x, q, q_prev, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, area, n_c, ebar,
-    back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq,
+    x, q, q_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev, cap, area, n_c,
+    ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq,
 ):
     """3D counterpart of :func:`mca_fem.mca.kernels2d.update_sides` (no s_zz: full 3D stress).
 
@@ -137,9 +138,9 @@ def update_sides(
     for ch in prange(nchunk):
         geo = np.empty((cap, 5))  # per slot: n, r, e of the current geometry
         for i in range(ch * CHUNK, min(n, (ch + 1) * CHUNK)):
-            _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, area,
-                        n_c, ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq,
-                        geo)
+            _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev, cap,
+                        area, n_c, ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction,
+                        dq, geo)
 
 
 @njit(cache=True, inline="always")
@@ -156,8 +157,8 @@ def _twist_dq(dq, i, nx, ny, nz):
 
 
 @njit(cache=True, inline="always")
-def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, area, n_c,
-                ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq, geo):
+def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev, cap, area,
+                n_c, ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq, geo):
     mi = mid[i]
     Gi = mat[mi, P.G]
     lami = mat[mi, P.LAM]
@@ -215,6 +216,7 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap
             for d in range(3):
                 tau[k, d] = 0.0
                 mom[k, d] = 0.0
+                gpl[k, d] = 0.0
             nprev[k, 0] = nx
             nprev[k, 1] = ny
             nprev[k, 2] = nz
@@ -273,6 +275,21 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap
         tx = ox + kt * lx
         ty = oy + kt * ly
         tz = oz + kt * lz
+        if s == P.LINKED:  # the plastic shear strain turns as tau (zero while elastic: skipped)
+            g0x, g0y, g0z = gpl[k, 0], gpl[k, 1], gpl[k, 2]
+            if g0x != 0.0 or g0y != 0.0 or g0z != 0.0:
+                vp = 2.0 * (g0x * px + g0y * py + g0z * pz)
+                vh = (g0x * hx + g0y * hy + g0z * hz) * inv1c
+                gx = g0x + vp * nx - vh * hx
+                gy = g0y + vp * ny - vh * hy
+                gz = g0z + vp * nz - vh * hz
+                dd = gx * nx + gy * ny + gz * nz
+                gx -= dd * nx
+                gy -= dd * ny
+                gz -= dd * nz
+                gpl[k, 0] = gx * cs + (ny * gz - nz * gy) * sn
+                gpl[k, 1] = gy * cs + (nz * gx - nx * gz) * sn
+                gpl[k, 2] = gz * cs + (nx * gy - ny * gx) * sn
         m0x, m0y, m0z = mom[k, 0], mom[k, 1], mom[k, 2]
         vp = 2.0 * (m0x * px + m0y * py + m0z * pz)
         vh = (m0x * hx + m0y * hy + m0z * hz) * inv1c
@@ -362,16 +379,16 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap
     sig[i, 4] = s4 / v
     sig[i, 5] = s5 / v
     if mat[mi, P.YIELD] > 0.0:
-        _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar, back,
+        _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area, ebar, back,
                     eps_p, sig, w_plastic)
     sig_m[i] = (sig[i, 0] + sig[i, 1] + sig[i, 2]) / 3.0
     sig_eq[i] = von_mises(sig[i, 0], sig[i, 1], sig[i, 2], sig[i, 3], sig[i, 4], sig[i, 5])
 
 
 @njit(cache=True)
-def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar, back, eps_p,
-                sig, w_plastic):
-    """J2 radial return of automaton i on its sides (3D)."""
+def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area, ebar, back,
+                eps_p, sig, w_plastic):
+    """J2 radial return of automaton i on its sides (3D); books the plastic strains epl, gpl."""
     mi = mid[i]
     Gi = mat[mi, P.G]
     H = mat[mi, P.HARD]
@@ -421,6 +438,10 @@ def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar
         if km > 0.0:
             w_removed += area * m_old2 * (1.0 - (1.0 - c) ** 2) / (4.0 * km)
         epl[k] += dg / (2.0 * Gi)
+        inv2g = 1.0 / (2.0 * Gi)
+        gpl[k, 0] += (tau[k, 0] - tx) * inv2g
+        gpl[k, 1] += (tau[k, 1] - ty) * inv2g
+        gpl[k, 2] += (tau[k, 2] - tz) * inv2g
         tau[k, 0] = tx
         tau[k, 1] = ty
         tau[k, 2] = tz
@@ -438,33 +459,38 @@ def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, tau, mom, cap, area, ebar
 
 @njit(parallel=True, cache=True)
 def pair_forces(
-    x, rad, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, wp, cap, area, ebar, sig_m, sig_eq,
-    f, trq, fclip, check, heal, dt,
+    x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, wp, cap, area, ebar, sig_m,
+    sig_eq, f, trq, fclip, check, heal, dt,
 ):
     """Forces f (N,3) [N], torques trq (N,3) [N m] and clipped tensile contact forces fclip;
-    marks linked pairs meeting the fracture criterion as BREAKING; returns the count."""
+    marks linked pairs meeting the fracture criterion as BREAKING; returns the count. The strain
+    criterion is that of :func:`mca_fem.mca.kernels2d.pair_forces` (d = e - ebar_pair; the
+    pair's mean traction and plastic shear are ``(tau_k - tau_m)/2``, ``(gpl_k - gpl_m)/2``)."""
     n = x.shape[0]
     marked = np.zeros(n, dtype=np.int64)
     for i in prange(n):
-        marked[i] = _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, wp,
-                                cap, area, ebar, sig_m, sig_eq, f, trq, fclip, check, heal, dt)
+        marked[i] = _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom,
+                                wp, cap, area, ebar, sig_m, sig_eq, f, trq, fclip, check, heal,
+                                dt)
     return marked.sum()
 
 
 @njit(cache=True, inline="always")  # inlined: a call per automaton costs ~10 %
-def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, wp, cap, area, ebar,
-                sig_m, sig_eq, f, trq, fclip, check, heal, dt):
+def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, wp, cap, area,
+                ebar, sig_m, sig_eq, f, trq, fclip, check, heal, dt):
     """Forces, torques, clipped forces and switching marks of automaton i; returns its marks."""
     if True:
         mi = mid[i]
         Gi = mat[mi, P.G]
         lami = mat[mi, P.LAM]
         crit = int(mat[mi, P.CRIT])
-        strain_crit = crit == P.CRIT_STRAIN
-        # the strain criterion of law.pair_breaks with its constants taken out of the loop:
-        # cal^2 ((e - ebar_pair)^2 + (|tau|/2G)^2) > eps_crit^2
+        strain_crit = crit == P.CRIT_STRAIN or crit == P.CRIT_STRAIN_ELASTIC
+        # the strain criterion with its constants taken out of the loop (pair_forces)
         cal = strain_calibration(DIM, mat[mi, P.NU])
         cal2 = cal * cal
+        total = crit == P.CRIT_STRAIN
+        kp = plastic_weight(cal)
+        g_over_cal = 2.0 * Gi / cal
         ecrit = mat[mi, P.CRIT_A]
         ecrit2 = ecrit * ecrit
         inv2g = 1.0 / (2.0 * Gi)
@@ -544,7 +570,13 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, wp, ca
                 if strain_crit:
                     if e > 0.0:
                         dev = e - 0.5 * (ebar[i] + ebar[j])
-                        t2 = (hx * hx + hy * hy + hz * hz) * (inv2g * inv2g)
+                        ux, uy, uz = hx, hy, hz
+                        if total:  # the plastic parts (exact zeros while elastic)
+                            dev += kp * (0.5 * (epl[k] + epl[m]))
+                            ux += g_over_cal * (0.5 * (gpl[k, 0] - gpl[m, 0]))
+                            uy += g_over_cal * (0.5 * (gpl[k, 1] - gpl[m, 1]))
+                            uz += g_over_cal * (0.5 * (gpl[k, 2] - gpl[m, 2]))
+                        t2 = (ux * ux + uy * uy + uz * uz) * (inv2g * inv2g)
                         if cal2 * (dev * dev + t2) > ecrit2:
                             st[k] = BREAKING
                             marks += 1
@@ -569,8 +601,8 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, wp, ca
 
 
 @njit(parallel=True, cache=True)
-def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap, area, n_c, ebar,
-                 w_broken, heal):
+def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, gpl, tau, mom, wp, cap, area, n_c,
+                 ebar, w_broken, heal):
     """Unlink the sides marked BREAKING and book the released energy (see kernels2d)."""
     n = x.shape[0]
     for i in prange(n):
@@ -596,6 +628,8 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap,
                 d_ebar += e_c / n_c
                 st[k] = P.LINKED
                 heal[k] = 0.0
+                for d in range(3):  # a contact slot may hold a stale one (never read there)
+                    gpl[k, d] = 0.0
                 continue
             if st[k] != BREAKING:
                 continue
@@ -622,6 +656,7 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap,
             for d in range(3):
                 tau[k, d] = 0.0
                 mom[k, d] = 0.0
+                gpl[k, d] = 0.0
         if d_ebar != 0.0 or released != 0.0:
             e_after = ebar[i] + d_ebar
             released += wi[i] * 0.5 * DIM * DIM * lami * vol[i] * (ebar[i] ** 2 - e_after ** 2)

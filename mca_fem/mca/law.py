@@ -4,6 +4,8 @@ Notation (``docs/theory-mca.md``): pair strain ``e = (r - r0)/r0``; automaton me
 ``ebar = (1/N_c) sum_j e_ij``; per side the "shear part" of the normal pair stress
 ``g = 2G (e - e_pl)`` (``e_pl`` the plastic pair strain), so that the deviatoric pair stress is
 ``s = g - 2G (dim/3) ebar`` and the side's normal stress ``sigma = g + lam dim ebar``.
+The J2 return moves part of each side's normal strain into ``e_pl`` and part of its shear
+traction into the plastic shear ``g_pl`` (``tau/2G + g_pl`` is the side's total shear strain).
 """
 
 from __future__ import annotations
@@ -55,10 +57,25 @@ def strain_calibration(dim: int, nu: float) -> float:
     uniaxial stress under plane strain (2D) reaches the value of the axial strain: 3D
     ``3 / (2 (1 + nu))``, 2D plane strain ``3 (1 - nu) / (2 - nu)``. The axial pair is the most
     strained one in that state, so the bar breaks when its axial strain reaches eps_crit.
+    The plastic part of the total measure is isochoric (nu = 1/2), for which both forms give 1
+    (:func:`plastic_weight`).
     """
     if dim == 3:
         return 3.0 / (2.0 * (1.0 + nu))
     return 3.0 * (1.0 - nu) / (2.0 - nu)
+
+
+@njit(cache=True, inline="always")
+def plastic_weight(cal: float) -> float:
+    """Weight ``1/c - 1`` of the mean plastic normal pair strain in the total measure.
+
+    The total equivalent pair strain is ``|c E + P|`` (E the elastic, P the plastic part of the
+    pair's deviatoric strain (normal, shear); c = :func:`strain_calibration`, and 1 for the
+    isochoric plastic part). With the total normal part ``d = e - (dim/3) ebar_pair`` = E_n +
+    P_n it is ``c sqrt((d + (1/c - 1) P_n)^2 + |tau_bar/2G + P_s/c|^2)``, which adds exact zeros
+    to the elastic measure while P = 0 (bit-identical decisions for elastic materials).
+    """
+    return 1.0 / cal - 1.0
 
 
 @njit(cache=True, inline="always")
@@ -85,8 +102,10 @@ def pair_breaks(
             stress (mean of the sides) [Pa], tension positive.
         seq_pair, sm_pair: means over the two automata of sigma_eq and sigma_m [Pa].
     Every input is symmetric in the two automata, so both sides of a pair decide alike.
+    The strain criteria here are those of an elastic pair (both measures agree); the kernels
+    evaluate them inline, the total one with the pair's plastic strains (:func:`plastic_weight`).
     """
-    if crit == P.CRIT_STRAIN:
+    if crit == P.CRIT_STRAIN or crit == P.CRIT_STRAIN_ELASTIC:
         if e <= 0.0:
             return False
         dev = e - dim / 3.0 * ebar_pair

@@ -220,7 +220,7 @@ class ParallelMCASolver(DistributedLayout, DistributedContacts, DistributedResul
         if stage == "positions":
             self._plan.exchange([s.x, s.v, s.rot, s.rot_prev, s.om], [], "positions")
         elif stage == "sides":
-            self._plan.exchange([s.ebar, s.sig_m, s.sig_eq], [s.epl, s.tau, s.mom], "sides")
+            self._plan.exchange([s.ebar, s.sig_m, s.sig_eq], [s.epl, s.gpl, s.tau, s.mom], "sides")
         elif stage == "marks":
             if not self._switching:
                 return count

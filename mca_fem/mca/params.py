@@ -32,9 +32,10 @@ N_PARAM = 17
 
 # fracture criterion codes (column CRIT)
 CRIT_NONE = 0
-CRIT_STRAIN = 1  # CRIT_A = critical equivalent pair strain eps_crit [-]
+CRIT_STRAIN = 1  # CRIT_A = critical equivalent pair strain eps_crit [-], total strain measure
 CRIT_STRESS = 2  # CRIT_A = critical equivalent stress sigma_crit [Pa]
 CRIT_DRUCKER_PRAGER = 3  # CRIT_A = tensile strength sigma_t, CRIT_B = compressive sigma_c [Pa]
+CRIT_STRAIN_ELASTIC = 4  # as CRIT_STRAIN, the shear part from the elastic traction only
 
 # pair (slot) states
 FREE = 0  # empty slot

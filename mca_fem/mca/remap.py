@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 __all__ = ["CarriedRegion", "site_map", "carry_state", "row_fields", "SLOT_FIELDS", "GLOBAL_FIELDS"]
 
 #: per-slot state moved with its pair side (``nbr``, ``mir`` and ``count`` are laid out anew)
-SLOT_FIELDS = ("st", "r0", "epl", "tau", "mom", "nprev", "wp", "heal")
+SLOT_FIELDS = ("st", "r0", "epl", "gpl", "tau", "mom", "nprev", "wp", "heal")
 #: scalar and global entries of the state carried as they are
 GLOBAL_FIELDS = ("t", "step", "e_boundary", "w_clip")
 

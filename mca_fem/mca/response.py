@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 from mca_fem.mca import params as P
 
+_MEASURES = ("total", "elastic")
+
 _KINDS = {
     "none": P.CRIT_NONE,
     "strain": P.CRIT_STRAIN,
@@ -32,6 +34,13 @@ class Fracture:
         eps_crit: critical equivalent strain [-] ("strain").
         sigma_crit: critical equivalent stress [Pa] ("stress").
         sigma_t, sigma_c: uniaxial tensile and compressive strengths [Pa] ("drucker_prager").
+        measure: the equivalent pair strain of "strain" (docs/theory-mca.md, "Strain
+            criterion"): "total" (default) counts the pair's whole strain, elastic and plastic
+            (normal and shear), so that a uniaxial bar breaks when its axial strain reaches
+            eps_crit whether it yields or not; "elastic" takes the shear part from the elastic
+            traction only (tau / 2G), which the J2 return shrinks, so that a yielding pair
+            reaches eps_crit late or never. The two are identical while the material is
+            elastic. Only for kind "strain".
     """
 
     kind: str = "none"
@@ -39,6 +48,7 @@ class Fracture:
     sigma_crit: float | None = None
     sigma_t: float | None = None
     sigma_c: float | None = None
+    measure: str = "total"
 
     def __post_init__(self) -> None:
         if self.kind not in _KINDS:
@@ -49,6 +59,12 @@ class Fracture:
             value = getattr(self, name)
             if value is None or not (math.isfinite(value) and value > 0):
                 raise ValueError(f"Fracture({self.kind!r}) needs {name} > 0, got {value!r}")
+        if self.measure not in _MEASURES:
+            raise ValueError(f"Fracture.measure must be one of {list(_MEASURES)}, "
+                             f"got {self.measure!r}")
+        if self.measure != "total" and self.kind != "strain":
+            raise ValueError(f"Fracture.measure applies to kind 'strain' only, got kind "
+                             f"{self.kind!r} with measure {self.measure!r}")
         if self.kind == "drucker_prager" and self.sigma_c < self.sigma_t:
             raise ValueError(
                 f"Fracture: sigma_c ({self.sigma_c}) must be >= sigma_t ({self.sigma_t})")
@@ -56,6 +72,8 @@ class Fracture:
     @property
     def code(self) -> int:
         """Criterion code of the kernels (params.CRIT_*)."""
+        if self.kind == "strain" and self.measure == "elastic":
+            return P.CRIT_STRAIN_ELASTIC
         return _KINDS[self.kind]
 
     @property

@@ -209,16 +209,16 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         # the mean strain is computed in the side pass (kernels: mean_strain, bit for bit)
         if m.dim == 2:
             k.update_sides(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, s.nbr, s.st, s.r0,
-                           s.epl, s.tau, s.mom, s.nprev, cap, area, n_c, s.ebar, s.zoff, s.back,
-                           s.eps_p, s.sig, s.sig_m, s.sig_eq, s.w_plastic, s.w_friction)
+                           s.epl, s.gpl, s.tau, s.mom, s.nprev, cap, area, n_c, s.ebar, s.zoff,
+                           s.back, s.eps_p, s.sig, s.sig_m, s.sig_eq, s.w_plastic, s.w_friction)
         else:
             k.update_sides(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, s.nbr, s.st, s.r0,
-                           s.epl, s.tau, s.mom, s.nprev, cap, area, n_c, s.ebar, s.back, s.eps_p,
-                           s.sig, s.sig_m, s.sig_eq, s.w_plastic, s.w_friction,
+                           s.epl, s.gpl, s.tau, s.mom, s.nprev, cap, area, n_c, s.ebar, s.back,
+                           s.eps_p, s.sig, s.sig_m, s.sig_eq, s.w_plastic, s.w_friction,
                            self._scratch("dq", (s.x.shape[0], 5)))
         self._sync("sides")
-        args = (s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.tau, s.mom,
-                s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip)
+        args = (s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.gpl, s.tau,
+                s.mom, s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip)
         marked = k.pair_forces(*args, True, s.heal, self.dt if self._stepping else 0.0)
         if marked:
             marked += topology.mirror_breaks(s.st, s.mir, cap)
@@ -226,8 +226,8 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         self._add_wall_forces(update=True)
         self._add_ball_forces(update=True)
         if marked:
-            k.apply_breaks(s.x, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0, s.epl, s.tau,
-                           s.mom, s.wp, cap, area, n_c, s.ebar, s.w_broken, s.heal)
+            k.apply_breaks(s.x, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0, s.epl,
+                           s.gpl, s.tau, s.mom, s.wp, cap, area, n_c, s.ebar, s.w_broken, s.heal)
             self._has_contacts = True
         return int(marked)
 
@@ -247,8 +247,8 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         f_pre, t_pre = s.f.copy(), s.trq.copy()
         k.mean_strain(s.x, s.nbr, s.st, s.r0, cap, n_c, s.ebar)
         self._sync("sides")
-        k.pair_forces(s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.tau,
-                      s.mom, s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip,
+        k.pair_forces(s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.gpl,
+                      s.tau, s.mom, s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip,
                       False, s.heal, 0.0)
         self._add_wall_forces(update=False)
         self._add_ball_forces(update=False)

@@ -9,9 +9,11 @@ strain; ``sig`` Love--Weber stress (2D (N,4) xx,yy,xy,zz; 3D (N,6) xx,yy,zz,yz,x
 w_friction, w_broken`` [J].
 
 Per slot (N*cap rows, see :mod:`mca_fem.mca.topology`): ``nbr, mir`` (int32), ``st`` (int8,
-params.FREE/LINKED/CONTACT), ``r0`` reference distance [m], ``epl`` plastic pair strain, ``tau``
-shear traction (2D (S,) scalar in the pair frame; 3D (S,3) vector) [Pa], ``mom`` specific moment
-[Pa m], ``nprev (S,dim)`` pair direction at the last force evaluation, ``wp`` coupling weight.
+params.FREE/LINKED/CONTACT), ``r0`` reference distance [m], ``epl`` plastic pair strain,
+``gpl`` plastic shear strain of the side (shaped like tau; used by the strain criterion's total
+measure), ``tau`` shear traction (2D (S,) scalar in the pair frame; 3D (S,3) vector) [Pa],
+``mom`` specific moment [Pa m], ``nprev (S,dim)`` pair direction at the last force
+evaluation, ``wp`` coupling weight.
 """
 
 from __future__ import annotations
@@ -61,6 +63,7 @@ class MCAState:
     st: np.ndarray
     r0: np.ndarray
     epl: np.ndarray
+    gpl: np.ndarray
     tau: np.ndarray
     mom: np.ndarray
     nprev: np.ndarray
@@ -106,7 +109,8 @@ def initial_state(model: MCAModel) -> MCAState:
         sig_eq=np.zeros(n), eps_p=np.zeros(n), back=np.zeros((n, nsig)), zoff=np.zeros(n),
         w_plastic=np.zeros(n), w_friction=np.zeros(n), w_broken=np.zeros(n),
         e_boundary=np.zeros(3), w_clip=np.zeros(1), nbr=nbr, mir=mir, count=count, st=st, r0=r0,
-        epl=np.zeros(ns), tau=np.zeros(tshape), mom=np.zeros(tshape), nprev=nprev,
+        epl=np.zeros(ns), gpl=np.zeros(tshape), tau=np.zeros(tshape), mom=np.zeros(tshape),
+        nprev=nprev,
         wp=np.ones(ns), heal=np.zeros(ns), wtau=np.zeros((n, 0)) if dim == 2 else np.zeros((n, 0, 3)),
         w_walls=np.zeros(n),
     )
@@ -130,7 +134,10 @@ def save_state(state: MCAState, path: str | Path, meta: dict | None = None) -> P
 
 
 def load_state(path: str | Path) -> tuple[MCAState, dict]:
-    """Read a state written by :func:`save_state`; returns (state, meta)."""
+    """Read a state written by :func:`save_state`; returns (state, meta).
+
+    A checkpoint written before the plastic shear strain ``gpl`` existed loads with gpl = 0
+    (exact for elastic materials; a yielding one restarts with its plastic shear forgotten)."""
     path = Path(path)
     if not path.exists():
         raise ValueError(f"checkpoint file {path} does not exist")
@@ -143,6 +150,8 @@ def load_state(path: str | Path) -> tuple[MCAState, dict]:
             raise ValueError(f"{path}: unknown checkpoint format {header.get('format')!r}")
         arrays = {k: data[k] for k in data.files if k != "__header__"}
     names = {f.name for f in fields(MCAState)} - {"t", "step"}
+    if "gpl" not in arrays and "tau" in arrays:
+        arrays["gpl"] = np.zeros_like(arrays["tau"])
     missing = names - arrays.keys()
     if missing:
         raise ValueError(f"{path}: checkpoint lacks arrays {sorted(missing)}")
