@@ -13,6 +13,13 @@ Energies: the half-step energy E_{n+1/2} = ½ v_{n+1/2}ᵀ M v_{n+1/2} + ½ u_n�
 conserved exactly by the undamped, unforced scheme; with forces F_n (external, reactions,
 damping) E_{n+1/2} − E_{n−1/2} = ½ Δt F_n · (v_{n+1/2} + v_{n−1/2}), which is how the works are
 booked. Δt_crit: see :mod:`mca_fem.fem.stable`; the default step is SAFETY · Δt_crit.
+
+Contacts (``contacts=``, e.g. :class:`mca_fem.fem.rigid_contact.RigidContact`) add nodal forces
+in the force pass and integrate their own bodies with the same step: ``drift`` after the FE
+drift (their half kick and drift), ``add_forces`` in the force pass, ``kick`` after the last half
+kick. Their squared frequency bound ``omega2()`` joins ω_max² in Δt_crit; their half-step energy
+(bodies' kinetic + stored contact energy) is ``energies.rigid``, the work of their prescribed
+motions ``energies.impactor_work``.
 """
 
 from __future__ import annotations
@@ -74,10 +81,13 @@ class Energies:
     external_work: float = 0.0
     support_work: float = 0.0
     absorbed: float = 0.0
+    rigid: float = 0.0  # contacts: half-step kinetic energy of their bodies + stored contact
+    impactor_work: float = 0.0  # contacts: work of the bodies moving at a prescribed velocity
 
     @property
     def balance(self) -> float:
-        return self.half_step + self.absorbed - self.external_work - self.support_work
+        return (self.half_step + self.rigid + self.absorbed - self.external_work
+                - self.support_work - self.impactor_work)
 
 
 @dataclass
@@ -114,12 +124,14 @@ class ExplicitSolver:
         rayleigh: (a0 [1/s], a1 [s]) of the Rayleigh damping C = a0 M + a1 K.
         internal_force: 'matvec' (stored K, default) or 'assemble' (form into a vector).
         track_energy: book the energy accounts every step (a few dot products).
+        contacts: force hooks on the boundary (:class:`mca_fem.fem.rigid_contact.RigidContact`),
+            attached here; their frequency bound enters Δt_crit.
     """
 
     def __init__(self, model: ElasticModel, bcs: Sequence[BC] = (), *, dt: float | None = None,
                  safety: float = SAFETY, allow_unsafe: bool = False,
                  rayleigh: tuple[float, float] = (0.0, 0.0), internal_force: str = "matvec",
-                 track_energy: bool = True):
+                 track_energy: bool = True, contacts: Sequence = ()):
         if internal_force not in ("matvec", "assemble"):
             raise ValueError(f"internal_force must be 'matvec' or 'assemble', got {internal_force!r}")
         if not (0 < safety <= 1):
@@ -134,6 +146,9 @@ class ExplicitSolver:
         self.m = model.lumped_mass()
         self.minv = self.m.copy()
         self.minv.reciprocal()
+        self.contacts = tuple(contacts)
+        for c in self.contacts:
+            c.attach(model, self.m)
         self.dt_crit = self.critical_dt()
         self.safety = safety
         self.dt = self._check_dt(dt)
@@ -147,8 +162,11 @@ class ExplicitSolver:
 
     # -- set-up -------------------------------------------------------------------------
     def critical_dt(self) -> float:
-        """Δt_crit [s] of this model (no safety factor), including damping."""
+        """Δt_crit [s] of this model (no safety factor), including damping and the contacts'
+        frequency bound (ω² ≤ ω_K² + Σ ω_c²: the eigenvalues of a sum of symmetric matrices)."""
         omega = stable.max_frequency(self.K, self.m)
+        if self.contacts:
+            omega = math.sqrt(omega**2 + sum(c.omega2() for c in self.contacts))
         a0, a1 = self.rayleigh
         eta = a0 + a1 * omega**2
         if self.bcs.dashpot is not None:
@@ -248,8 +266,10 @@ class ExplicitSolver:
         kin, strain = self._kinetic(v), 0.5 * w.ku.dot(u)
         # E_{-1/2} = ½ v_{-1/2} M v_{-1/2} + ½ u_{-1} K u_0 with u_{-1} = u_0 - Δt v_{-1/2}
         e_half = self._kinetic(w.v_prev) + strain - 0.5 * self.dt * w.ku.dot(w.v_prev)
-        self.energies = Energies(half_step=e_half)
-        self._e0 = kin + strain
+        for c in self.contacts:
+            c.start(self.dt)
+        self.energies = Energies(half_step=e_half, rigid=self._rigid_half())
+        self._e0 = kin + strain + sum(c.kinetic() + c.stored() for c in self.contacts)
         self.history = [self._row(s.t)]
 
     # -- the step from named pieces --------------------------------------------------------
@@ -267,11 +287,20 @@ class ExplicitSolver:
         self.drift(u, v)
         if self.track_energy:
             self._half_step_energy(u, v)
+        for c in self.contacts:  # their bodies' half kick and drift; the work of the moving
+            self.energies.impactor_work += c.drift(dt, s.t + dt)
         s.t += dt
         s.step += 1
         v.copy(self._w.v_prev)  # v_{n+1/2}: damping force and works of the next step
         self.compute_acceleration(s.t, v)
         self.half_kick(v, a, s.t)
+        if self.contacts:
+            for c in self.contacts:
+                c.kick(dt)
+            self.energies.rigid = self._rigid_half()
+
+    def _rigid_half(self) -> float:
+        return sum(c.half_step_energy() for c in self.contacts)
 
     def half_kick(self, v: PETSc.Vec, a: PETSc.Vec, t: float) -> None:
         """v += Δt/2 a, then prescribed velocities at time t [s]."""
@@ -297,6 +326,9 @@ class ExplicitSolver:
             self._external(t, w.fext)
             w.f.axpy(1.0, w.fext)
         w.f.axpy(-1.0, w.ku)
+        if self.contacts:
+            self._contact_forces(t)
+            w.f.axpy(1.0, w.extras["fc"])
         if self._damped():
             self._damping(v_half, w.fdamp)
             w.f.axpy(-1.0, w.fdamp)
@@ -306,6 +338,20 @@ class ExplicitSolver:
         s.a.x.array[self._fixed] = 0.0
         for c in self._driven:
             s.a.x.array[c.dofs] = 0.0
+
+    def _contact_forces(self, t: float) -> None:
+        """The contacts' nodal forces at the current u into the work vector ``extras['fc']``
+        (owned dofs; one collective per contact)."""
+        w = self._w
+        if "fc" not in w.extras:
+            w.extras["fc"] = self.m.duplicate()
+            w.extras["fc_buf"] = np.zeros(w.extras["fc"].getLocalSize())
+        buf = w.extras["fc_buf"]
+        buf[:] = 0.0
+        u_own = self.state.u.x.array[: buf.size]
+        for c in self.contacts:
+            c.add_forces(t, u_own, buf)
+        w.extras["fc"].setArray(buf)
 
     def _internal(self, u, out) -> None:
         if self.internal_force == "matvec":
@@ -441,15 +487,20 @@ class ExplicitSolver:
     def _row(self, t: float) -> tuple[float, ...]:
         e = self.energies
         kin, strain = self.full_step_energies()
-        return (t, kin, strain, e.half_step, e.external_work, e.support_work, e.absorbed)
+        rigid_kin = sum(c.kinetic() for c in self.contacts)
+        contact = sum(c.stored() for c in self.contacts)
+        return (t, kin, strain, e.half_step, e.external_work, e.support_work, e.absorbed,
+                rigid_kin, contact, e.rigid, e.impactor_work)
 
     def energy_table(self) -> dict[str, np.ndarray]:
         """The recorded energy history as columns [s or J] (see ``HISTORY_COLUMNS``)."""
         h = np.array(self.history, dtype=float).reshape(-1, len(self.HISTORY_COLUMNS))
         return {name: h[:, k] for k, name in enumerate(self.HISTORY_COLUMNS)}
 
+    #: kinetic, strain: the FE's full-step energies; rigid_kinetic, contact: the contacts'
+    #: bodies' kinetic and the stored contact energy (full step); rigid: their half-step sum
     HISTORY_COLUMNS = ("t", "kinetic", "strain", "half_step", "external_work", "support_work",
-                       "absorbed")
+                       "absorbed", "rigid_kinetic", "contact", "rigid", "impactor_work")
 
     # -- runs ------------------------------------------------------------------------------------
     def run(self, steps: int, *, record_every: int = 0, check_every: int = 50,
@@ -478,8 +529,13 @@ class ExplicitSolver:
         if not (math.isfinite(nu) and math.isfinite(nv)):
             return f"NaN/inf in the state at step {s.step} (t = {s.t:.6g} s)"
         kin, strain = self.full_step_energies()
+        kin += sum(c.kinetic() + c.stored() for c in self.contacts)
         e = self.energies
-        scale = abs(self._e0) + abs(e.external_work) + abs(e.support_work) + 1e-300
+        # the kinematic bodies' work of the next step too: it is booked with the step's
+        # starting force, one step after their first touch put energy in
+        scale = (abs(self._e0) + abs(e.external_work) + abs(e.support_work)
+                 + abs(e.impactor_work) + self.dt * sum(c.power() for c in self.contacts)
+                 + 1e-300)
         if kin + strain > 1e3 * scale:
             return (f"energy grew to {kin + strain:.3g} J (> 1e3 x {scale:.3g} J put in) at "
                     f"step {s.step}: dt = {self.dt:.4g} s vs dt_crit = {self.dt_crit:.4g} s")

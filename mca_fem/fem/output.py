@@ -101,7 +101,9 @@ def save_checkpoint(solver: ExplicitSolver, path: str | Path) -> Path:
     np.savez(_rank_file(path, comm), u=s.u.x.array, v=s.v.x.array, v_prev=v_prev,
              t=s.t, step=s.step, dt=solver.dt, e0=solver.initial_energy,
              fingerprint=_fingerprint(solver),
-             history=np.array(solver.history), **{f"energy_{k}": v for k, v in e.items()})
+             history=np.array(solver.history), **{f"energy_{k}": v for k, v in e.items()},
+             **{f"contact{j}_{k}": v for j, c in enumerate(solver.contacts)
+                for k, v in c.state_arrays().items()})
     comm.barrier()
     return path
 
@@ -132,5 +134,8 @@ def load_checkpoint(solver: ExplicitSolver, path: str | Path) -> None:
     solver.energies = Energies(**{fl.name: float(d[f"energy_{fl.name}"])
                                   for fl in fields(Energies)})
     solver.history = [tuple(r) for r in d["history"]]
+    for j, c in enumerate(solver.contacts):  # the rigid bodies (mca_fem.fem.rigid_contact)
+        prefix = f"contact{j}_"
+        c.restore({k[len(prefix):]: d[k] for k in d.files if k.startswith(prefix)})
     # forces at t_n from the restored state
     solver.compute_acceleration(s.t, solver.previous_velocity)

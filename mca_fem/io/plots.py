@@ -143,8 +143,11 @@ def plot_energy(energy: dict[str, np.ndarray], path: str | Path, *, energy_unit:
     ax.plot(t, put_in, "k-", lw=2.0, label="work put in (boundary + external + initial)")
     ax.plot(t, col["kinetic"], label="kinetic")
     ax.plot(t, col["elastic"], label="elastic (stored in pairs)")
-    ax.plot(t, col["kinetic"] + col["elastic"] + dissipated, "C2-.", lw=1.2,
-            label="kinetic + elastic + dissipated")
+    contact = col.get("contact", zero)  # mode fem: the rigid bodies' contact, its own line
+    if np.any(contact != 0):
+        ax.plot(t, contact, label="contact (stored)")
+    ax.plot(t, col["kinetic"] + col["elastic"] + contact + dissipated, "C2-.", lw=1.2,
+            label="kinetic + elastic + dissipated" + (" + contact" if np.any(contact) else ""))
     ax.plot(t, dissipated, "--", label="dissipated (sum)")
     for k in DISSIPATED:
         if k in col and np.any(col[k] != 0):

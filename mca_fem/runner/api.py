@@ -26,7 +26,8 @@ once (the checkpoint may then hold part of a step and is not offered for restart
 number of steps.
 
 Mode ``"fem"`` runs the same scene as a P1 continuum with the explicit FE solver
-(one elastic material, no impactors, no fracture); ``"coupled"`` runs the MCA zone as automata
+(one elastic material, no fracture; impactors and projectiles as rigid bodies in contact,
+:mod:`mca_fem.runner.fem_setup`); ``"coupled"`` runs the MCA zone as automata
 and the rest as continuum, joined by the handshake layer (:mod:`mca_fem.coupled_run`).
 
 Every mode is wired into solvers by its own module (:mod:`mca_fem.runner.automata_setup`,
@@ -58,7 +59,8 @@ def run(scene, mode: str = "mca", out: str | Path = "results/run", *, overwrite:
 
     Args:
         scene: the :class:`~mca_fem.scene.Scene`.
-        mode: "mca" (all automata), "fem" (P1 continuum: one elastic material, no impactors),
+        mode: "mca" (all automata), "fem" (P1 continuum: one elastic material, rigid
+            impactors and projectiles),
             "coupled" (automata in ``scene.mca.zone`` and its layer, continuum elsewhere).
         out: output folder (see :func:`check_output_folder`).
         overwrite: replace a previous run in ``out``.
@@ -68,13 +70,20 @@ def run(scene, mode: str = "mca", out: str | Path = "results/run", *, overwrite:
             as Ctrl-C does: status "interrupted", a checkpoint, and ``mca-fem restart out``
             continues the run (:mod:`mca_fem.restart`).
 
+    Numba threads: the automatic count of :mod:`mca_fem.mca.threads` (one thread unless the
+    region has 20,000 automata or more and a second core is free) for the run, then the
+    previous setting back; ``mca-fem run --threads`` (or ``NUMBA_NUM_THREADS``) overrides it.
+
     Returns:
         The :class:`Result`; ``status`` says whether it completed.
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    return execute(scene, mode, out, progress, RunControl(checked_stop(stop_after_steps)),
-                   overwrite=overwrite)
+    from mca_fem.mca.threads import automatic
+
+    with automatic():  # the thread count from the free cores and the region's size
+        return execute(scene, mode, out, progress, RunControl(checked_stop(stop_after_steps)),
+                       overwrite=overwrite)
 
 
 def execute(scene, mode: str, out: str | Path, progress: bool | None, control: RunControl,
@@ -161,16 +170,24 @@ def _run_mca(scene, geo, out: Path, t0: float, control: RunControl) -> Result:
 
 
 def _run_fem(scene, geo, out: Path, t0: float, control: RunControl) -> Result:
+    """The continuum scene; what the mode leaves out (fracture, friction) is warned once,
+    after the progress bar, and listed in ``summary.json``'s warnings."""
+    from mca_fem.io.ranks import is_root
     from mca_fem.runner.fem_setup import build_fem
     from mca_fem.runner.loop import simulate
     from mca_fem.runner.report import report_fem
     from mca_fem.runner.steppers import FEMStepper
 
-    solver = build_fem(scene, geo)
-    setup_s = time.perf_counter() - t0
-    stepper = FEMStepper(solver, scene, out, control.resume)
-    facts = simulate(stepper, control, scene.output.progress)
-    return report_fem(stepper, scene, facts, control, setup_s)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        solver = build_fem(scene, geo)
+        setup_s = time.perf_counter() - t0
+        stepper = FEMStepper(solver, scene, out, control.resume)
+        facts = simulate(stepper, control, scene.output.progress)
+    messages = list(dict.fromkeys(str(w.message) for w in caught))
+    for w in caught if is_root() else ():
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return report_fem(stepper, scene, facts, control, setup_s, messages)
 
 
 def _run_coupled(scene, geo, out: Path, t0: float, control: RunControl) -> Result:

@@ -143,17 +143,20 @@ def body_model(scene, geo, names: list[str], materials: dict | None = None):
 
 def make_mca_solver(model, safety: float, checkpoint_dir: str | Path | None,
                     set_velocities: Callable[[np.ndarray], None] | None = None,
-                    owner: np.ndarray | None = None):
+                    owner: np.ndarray | None = None, contacts: bool | None = None):
     """The automata solver of a scene: :class:`~mca_fem.mca.solver.MCASolver` on one rank,
     :class:`~mca_fem.mca.parallel.ParallelMCASolver` (the same trajectory, distributed) under
     ``mpiexec``. ``set_velocities(v)`` sets initial velocities (N, dim) [m/s] in place;
-    ``owner`` (N,) the rank of each automaton (default: recursive bisection)."""
+    ``owner`` (N,) the rank of each automaton (default: recursive bisection); ``contacts``:
+    the contact search (default: when fracture is possible; True with projectiles, which
+    meet the body through contact pairs only)."""
     from mca_fem.io.ranks import world
     from mca_fem.mca.solver import MCASolver
 
     comm = world()
     if comm.size == 1:
-        solver = MCASolver(model, safety=safety, checkpoint_dir=checkpoint_dir)
+        solver = MCASolver(model, safety=safety, checkpoint_dir=checkpoint_dir,
+                           contacts=contacts)
         if set_velocities is not None:
             set_velocities(solver.state.v)
         return solver
@@ -168,14 +171,15 @@ def make_mca_solver(model, safety: float, checkpoint_dir: str | Path | None,
     if set_velocities is not None:
         set_velocities(state.v)
     return ParallelMCASolver(model, comm, safety=safety, checkpoint_dir=checkpoint_dir,
-                             owner=owner, state=state)
+                             owner=owner, state=state, contacts=contacts)
 
 
 def build_mca(scene, geo, checkpoint_dir: str | Path | None = None):
     """The MCA solver of a scene in ``mca`` mode: (solver, groups, load totals, projectiles)."""
 
     model, n_body, proj = body_model(scene, geo, sorted(scene.materials))
-    solver = make_mca_solver(model, scene.mca.safety, checkpoint_dir, proj.set_velocities)
+    solver = make_mca_solver(model, scene.mca.safety, checkpoint_dir, proj.set_velocities,
+                             contacts=True if proj.names else None)
     band, taken = scene.mca.band, np.zeros(model.n, bool)  # automata with a condition
     groups = apply_supports(solver, scene, geo, band, taken, n_body)
     load_groups, totals = apply_loads(solver, scene, geo, band, taken, n_body)

@@ -11,7 +11,7 @@ import numpy as np
 
 __all__ = ["broken_pairs", "relative_residual", "LoadLog", "FemLoads", "MergedLoads",
            "any_rank", "rank_count", "projectile_automata", "fragment_sizes",
-           "projectile_summary", "damaged_area", "fem_energy_columns"]
+           "projectile_summary", "damaged_area", "fem_energy_columns", "rigid_summary"]
 
 
 def broken_pairs(solver) -> int:
@@ -138,12 +138,18 @@ class LoadLog(_Table):
 
 class FemLoads(_Table):
     """Support reactions (force of the body on the support, -K u summed over its dofs) and
-    mean displacement of its dofs, for ``loads.csv``."""
+    mean displacement of its dofs, for ``loads.csv``; with rigid bodies in contact
+    (:mod:`mca_fem.fem.rigid_contact`, mode ``fem``) the force of the body on each impactor
+    and its travel (``<name>_force_*``, ``<name>_disp_*``, as the automata's :class:`LoadLog`)
+    and each projectile's velocity (``<name>_vel_*``)."""
 
     def __init__(self, solver, scene, present: set[str] | None = None):
         from mca_fem.fem.bcs import group_dofs
 
         self.solver, dim = solver, solver.model.dim
+        self.contact = solver.contacts[0] if getattr(solver, "contacts", ()) else None
+        self.impactors = [i.name for i in scene.impactors] if self.contact else []
+        self.projectiles = [p.name for p in scene.projectiles] if self.contact else []
         self.names = [s.boundary for s in scene.supports
                       if present is None or s.boundary in present]
         groups = solver.model.geometry.groups  # a group the region lost has no dofs
@@ -151,9 +157,23 @@ class FemLoads(_Table):
                          else np.zeros(0, np.int32) for c in range(dim)] for n in self.names}
         self._ku = solver.m.duplicate()
         ax = "xyz"[:dim]
-        self.columns = ["time"] + [f"{n}_{q}_{a}" for n in self.names for q in ("force", "disp")
-                                   for a in ax]
+        self.columns = ["time"] + [f"{n}_{q}_{a}" for n in self.names + self.impactors
+                                   for q in ("force", "disp") for a in ax]
+        self.columns += [f"{n}_vel_{a}" for n in self.projectiles for a in ax]
         self.rows: list[list[float]] = []
+
+    def _rigid_columns(self) -> list[float]:
+        """Impactors' force and travel, projectiles' velocity (the bodies in scene order:
+        impactors, then projectiles; the same on every rank)."""
+        c, row = self.contact, []
+        if c is None:
+            return row
+        for j, _ in enumerate(self.impactors):
+            row += [float(v) for v in c.force[j]]
+            row += [float(v) for v in c.position[j] - c.bodies[j].position]
+        for j in range(len(self.impactors), len(c.bodies)):
+            row += [float(v) for v in c.velocity[j]]
+        return row
 
     def record(self) -> None:
         """Append one row (collective under MPI: sums over the owned dofs of every rank)."""
@@ -178,13 +198,13 @@ class FemLoads(_Table):
             react, usum, count = (tot[k + j * dim:k + (j + 1) * dim] for j in range(3))
             row += [float(v) for v in react] + [float(v) for v in usum / np.maximum(count, 1)]
             k += 3 * dim
-        self.rows.append(row)
+        self.rows.append(row + self._rigid_columns())
 
 
     def peaks(self) -> dict[str, dict[str, float]]:
         """Per support: peak reaction magnitude [N; N/m in 2D] and its time [s]."""
         out, a, dim = {}, self.arrays(), self.solver.model.dim
-        for n in self.names:
+        for n in self.names + self.impactors:
             f = np.stack([a[f"{n}_force_{c}"] for c in "xyz"[:dim]], axis=1)
             k = int(np.argmax(np.linalg.norm(f, axis=1)))
             out[n] = {"peak_force": float(np.linalg.norm(f[k])), "time": float(a["time"][k])}
@@ -192,13 +212,36 @@ class FemLoads(_Table):
 
 
 def fem_energy_columns(solver, e_start: float) -> dict[str, np.ndarray]:
-    """The FE energy history under the MCA book's names (for energy.csv / energy.png)."""
+    """The FE energy history under the MCA book's names (for energy.csv / energy.png). With
+    rigid bodies in contact: ``kinetic`` includes the free bodies', ``contact`` is the energy
+    stored in the contact (its own line), ``boundary`` includes the work of the impactors."""
     h = solver.energy_table()
-    bal = h["half_step"] + h["absorbed"] - h["external_work"] - h["support_work"]
-    return {"time": h["t"], "kinetic": h["kinetic"], "elastic": h["strain"],
-            "boundary": h["support_work"], "external": h["external_work"],
-            "absorbed": h["absorbed"], "initial": np.full_like(bal, e_start),
-            "residual": bal - e_start}
+    bal = (h["half_step"] + h["rigid"] + h["absorbed"] - h["external_work"]
+           - h["support_work"] - h["impactor_work"])
+    out = {"time": h["t"], "kinetic": h["kinetic"] + h["rigid_kinetic"], "elastic": h["strain"]}
+    if getattr(solver, "contacts", ()):
+        out["contact"] = h["contact"]
+    out.update({"boundary": h["support_work"] + h["impactor_work"],
+                "external": h["external_work"], "absorbed": h["absorbed"],
+                "initial": np.full_like(bal, e_start), "residual": bal - e_start})
+    return out
+
+
+def rigid_summary(contact, scene) -> dict:
+    """mode ``fem``: per projectile (a free rigid body): mass, initial and residual velocity
+    [m/s] (the ``projectiles`` entry of summary.json, as the automata's
+    :func:`projectile_summary`)."""
+    out = {}
+    if contact is None:
+        return out
+    n_imp = len(scene.impactors)
+    for j, p in enumerate(scene.projectiles):
+        body = contact.bodies[n_imp + j]
+        v, v0 = contact.velocity[n_imp + j], np.asarray(p.velocity, float)
+        out[p.name] = {"rigid": True, "mass": body.mass, "initial_velocity": v0.tolist(),
+                       "residual_velocity": v.tolist(),
+                       "residual_speed_along_initial": float(v @ v0 / np.linalg.norm(v0))}
+    return out
 
 
 class MergedLoads(_Table):

@@ -15,7 +15,8 @@ from mca_fem.runner.control import RunControl, restart_fields
 from mca_fem.runner.folder import PROGRAM, SUMMARY
 from mca_fem.runner.records import (MergedLoads, any_rank, broken_pairs, damaged_area,
                                     fem_energy_columns, fragment_sizes, projectile_automata,
-                                    projectile_summary, rank_count, relative_residual)
+                                    projectile_summary, rank_count, relative_residual,
+                                    rigid_summary)
 
 __all__ = ["Result", "plot_load_displacement", "report_mca", "report_fem", "report_coupled"]
 
@@ -179,9 +180,10 @@ def report_mca(st, scene, facts: dict, control: RunControl, setup_s: float) -> R
     return Result(facts["status"], summary, out, live, arrays, loads.groups)
 
 
-def report_fem(st, scene, facts: dict, control: RunControl, setup_s: float) -> Result:
+def report_fem(st, scene, facts: dict, control: RunControl, setup_s: float,
+               messages: list[str] = ()) -> Result:
     """Outputs and summary of mode ``fem`` (``st``: its :class:`FEMStepper` after the loop):
-    the energy book from the FE solver's own history."""
+    the energy book from the FE solver's own history; ``messages``: the run's warnings."""
     from mca_fem.io.energy import EnergyLog
     from mca_fem.io.plots import plot_energy
     from mca_fem.io.ranks import is_root
@@ -205,6 +207,7 @@ def report_fem(st, scene, facts: dict, control: RunControl, setup_s: float) -> R
     book = {k: float(v[-1]) for k, v in cols.items() if k != "time"}
     scale = abs(st.e_start) + abs(book["boundary"]) + abs(book["external"])
     resume = control.resume
+    old = list(resume.summary.get("warnings", [])) if resume is not None else []
     summary = {
         "program": PROGRAM, "scene": scene.name, "mode": "fem", "status": facts["status"],
         "message": facts["message"], "checkpoint": facts["checkpoint"], "dim": dim,
@@ -216,7 +219,9 @@ def report_fem(st, scene, facts: dict, control: RunControl, setup_s: float) -> R
         f"energies_{unit_e.replace('/', '_per_')}": book,
         "residual_over_input": book["residual"] / scale if scale > 0 else 0.0,
         "broken_pairs": 0, "fragments": 1,
+        "projectiles": rigid_summary(loads.contact, scene),
         f"peak_loads_{unit_f.replace('/', '_per_')}": loads.peaks(),
+        "warnings": old + [m for m in messages if m not in old],
         "fields": (resume.fields if resume is not None else []) + [p.name for p in
                                                                    st.fields.paths],
         "load_displacement_png": any_rank(ld is not None),

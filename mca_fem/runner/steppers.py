@@ -134,8 +134,9 @@ class MCAStepper(_NoFiles):
 
 class FEMStepper:
     """Mode ``fem``: the explicit FE solver stepped to the end time, with its support
-    reactions and the FE fields (``fields.bp``; ``fields-restart<n>.bp`` after a restart).
-    Its energy history is the solver's own (:meth:`ExplicitSolver.energy_table`)."""
+    reactions, the rigid bodies' forces and velocities and the FE fields (``fields.bp``;
+    ``fields-restart<n>.bp`` after a restart). Its energy history is the solver's own
+    (:meth:`ExplicitSolver.energy_table`, the rigid bodies and their contact included)."""
 
     substeps = 1
 
@@ -180,7 +181,8 @@ class FEMStepper:
             raise Unstable(self._result.message, self.save_checkpoint())
         e = self.solver.energies
         rel = (e.balance - self.e_start) / max(
-            abs(self.e_start) + abs(e.support_work) + abs(e.external_work), 1e-300)
+            abs(self.e_start) + abs(e.support_work) + abs(e.external_work)
+            + abs(e.impactor_work), 1e-300)
         return rel, 0
 
     def record_first(self) -> None:

@@ -52,8 +52,9 @@ def test_fem_outputs_and_overwrite(fem_bar):
 
 
 def test_fem_mode_refuses_what_it_cannot_do(tmp_path):
-    with pytest.raises(ValueError, match="impactors and projectiles need mode 'mca'"):
-        run(punch_on_block(), mode="fem", out=tmp_path / "a")
+    # impactors are rigid bodies in contact in mode fem (tests/scenes/test_fem_contact.py)
+    assert run(punch_on_block(progress=False), mode="fem",
+               out=tmp_path / "a").status == "completed"
     zoned = MeshBuilder("rectangle", {"L": 0.024, "H": 0.004, "h": 0.002,
                                       "zone": (0.01, 0.0, 0.014, 0.004)})
     with pytest.raises(ValueError, match="one elastic material"):

@@ -3,8 +3,10 @@
 A 20 x 20 mm glass plate with a 4 mm hole (plane strain), 'left' fixed, 'right' pulled at
 v0 = 1 m/s (ramped over 0.5 µs), a steel pellet flying at 20 m/s inside the hole at its right
 edge; automata in the ring 2-6 mm ('mca_zone') and its handshake ring 6-7.5 mm. Run to the
-case's 3 µs with records every 4 steps; mode ``fem`` without the pellet (it has no contact and
-refuses it, exit code 2).
+case's 3 µs with records every 4 steps; mode ``fem`` with the pellet as a rigid disc of radius
+R in penalty contact with the FE boundary (mca_fem.fem.rigid_contact): 0.34 mm from the hole's
+edge at 20 m/s it does not reach it before 3 µs (the automata pellet's outer automata do at
+~1.7 µs), so the fem pellet keeps its velocity.
 
 Reference (independent of the modes): before any wave from the hole or the pellet comes back
 (0.7-2.6 µs; the reflection from the hole is back at 2.8 µs, the pellet touches at about
@@ -43,10 +45,9 @@ def runs(tmp_path_factory):
                                           progress=False))
     out = {}
     for mode in ("mca", "fem", "coupled"):
-        s = replace(scene, projectiles=[]) if mode == "fem" else scene
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            out[mode] = run(s, mode, tmp_path_factory.mktemp(mode) / "run")
+            out[mode] = run(scene, mode, tmp_path_factory.mktemp(mode) / "run")
     return scene, out
 
 
@@ -103,8 +104,17 @@ def test_the_pellet_hits_the_same_way_in_mca_and_coupled(runs):
     assert out["mca"].summary["broken_pairs"] > 0  # the pellet breaks the hole's edge
 
 
-def test_fem_mode_refuses_the_pellet(tmp_path, capsys):
+def test_fem_mode_runs_the_pellet_as_a_rigid_disc(runs):
+    scene, out = runs
+    s = out["fem"].summary
+    pellet = s["projectiles"]["pellet"]
+    assert pellet["rigid"] and pellet["residual_velocity"][0] == pytest.approx(20.0)
+    assert abs(s["residual_over_input"]) < 1e-3
+    # the breakable ring is run as elastic, and said so
+    assert any("'mca_zone'" in w and "fracture is not modelled" in w for w in s["warnings"])
+
+
+def test_fem_mode_runs_the_case_from_the_command_line(tmp_path):
     assert cli(["run", str(CASE), "--mode", "fem", "--out", str(tmp_path / "fem"),
-                "--no-progress"]) == 2
-    assert "mode 'fem' has no contact" in capsys.readouterr().err
-    assert not (tmp_path / "fem").exists()
+                "--no-progress"]) == 0
+    assert (tmp_path / "fem" / "summary.json").exists()
