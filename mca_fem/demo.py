@@ -342,19 +342,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true",
                         help="half-size plate and shorter run (a few seconds; tests, CI)")
     parser.add_argument("--no-progress", action="store_true", help="no live progress bar")
-    parser.add_argument("--threads", type=int, default=1,
-                        help="Numba threads (default 1: the plate is small, and on a shared "
-                             "machine fork-join waits cost more than a second thread gains)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="Numba threads (default: automatic, one thread unless the region has "
+                             "20,000 automata or more and a second core is idle; "
+                             "NUMBA_NUM_THREADS also sets it)")
 
 
 def main(args: argparse.Namespace) -> int:
     """Run ``mca-fem demo``; returns the exit code (2 when the folder is refused)."""
-    if args.threads < 1:
+    if args.threads is not None and args.threads < 1:
         print(f"mca-fem demo: --threads must be >= 1, got {args.threads}", file=sys.stderr)
         return 2
-    import numba
+    from mca_fem.mca import threads
 
-    numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
+    threads.request(args.threads)
     if args.scene == "impact":
         sc = impact_scene(args.quick)
         print(f"mca-fem demo: {sc.name}, coupled FEM + MCA, {sc.end_time * 1e6:g} µs -> "

@@ -306,8 +306,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run to T [s] instead of the scene's end time (after the time "
                              "reached)")
     parser.add_argument("--no-progress", action="store_true", help="no live progress bar")
-    parser.add_argument("--threads", type=int, default=1,
-                        help="Numba threads (default 1, as for 'mca-fem run')")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="Numba threads (default: automatic, as for 'mca-fem run')")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -315,14 +315,14 @@ def main(args: argparse.Namespace) -> int:
     from mca_fem.case import CaseError
     from mca_fem.io.ranks import say
 
-    if args.threads < 1:
+    if args.threads is not None and args.threads < 1:
         say(f"{PROGRAM}: --threads must be >= 1, got {args.threads}", file=sys.stderr)
         return 2
     try:
         check_restartable(args.dir)  # refuse before importing the kernels
-        import numba
+        from mca_fem.mca import threads
 
-        numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
+        threads.request(args.threads)
         res = restart(args.dir, progress=False if args.no_progress else None,
                       end_time=args.end_time)
     except (CaseError, ValueError, FileExistsError, NotImplementedError) as err:

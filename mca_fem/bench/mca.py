@@ -130,6 +130,27 @@ def throughput(case: Case, threads: list[int], budget_s: float, quiet: bool) -> 
         _log(f"  {nt} thread(s): {r['rate'] / 1e6:.3f} M automaton-steps/s (best block "
              f"{r['best'] / 1e6:.3f} M) over {r['timed']} steps, {r['wall_s']:.1f} s", quiet)
     numba.set_num_threads(max(threads))
+    if len(threads) > 1:
+        out["thread_figures"] = thread_figures(solver, out["rate_1"], case.steps, budget_s, quiet)
+    return out
+
+
+def thread_figures(solver, rate: float, steps: int, budget_s: float, quiet: bool) -> dict:
+    """Default thread count quiet and with the other core busy, alternated with one thread in
+    rounds, and ns per automaton of each pass (:mod:`mca_fem.bench.mca_threads`)."""
+    from mca_fem.bench import mca_threads as MT
+
+    quick = budget_s <= BUDGET_S[True]
+    rounds = 3 if quick else 5
+    k = MT.round_steps(solver.model.n, rate, 0.1 if quick else 0.6, steps)  # ~0.1 / 0.6 s
+    out = MT.alternated(solver, k, rounds) | MT.busy_core(solver, k, rounds)
+    out["ns_per_automaton"] = MT.pass_times(solver, k)
+    _log(f"  default threads {out['threads_default']} (pool over one, alternated: "
+         f"{out['speedup_alternated']:.2f}x); other core busy: default "
+         f"{out['threads_busy_core_default']} thread(s) at {out['threads_busy_core_ratio']:.2f} "
+         f"of one thread's step time, the pool at {out['threads_busy_core_pool_ratio']:.2f}; "
+         f"ns/automaton: " + ", ".join(f"{n} {v:.0f}" for n, v in
+                                       out["ns_per_automaton"].items()), quiet)
     return out
 
 
@@ -280,6 +301,8 @@ def _throughput_figures(res: dict, cases: list[Case], threads: list[int], quiet:
         for k in ("n", "pairs", "steps", "dt_crit_setup_s", "build_s"):
             res[f"{k}{sk}"] = t[k]
         res[f"steps_timed{sk}"] = [t[f"timed_{k}"] for k in threads]
+        for k, v in t.get("thread_figures", {}).items():  # threads_busy_core_ratio, ...
+            res[f"{k}{c.key}"] = v
 
 
 def _memory_figures(res: dict, dims: list[int], quiet: bool) -> None:
@@ -329,12 +352,16 @@ def collect(dim: int | None = None, quick: bool = False, peer: bool = True,
     threads = [1] if nt == 1 else [1, nt]
     cases = [c for c in (QUICK if quick else FULL) if dim in (None, c.dim)]
     dims = sorted({c.dim for c in cases})
-    res: dict = {"quick": quick, "threads": nt, "load_average_start": os.getloadavg()[0]}
+    from mca_fem.mca import threads as policy
+
+    res: dict = {"quick": quick, "threads": nt, "load_average_start": os.getloadavg()[0],
+                 "threading_layer": None, "spinning_limited": policy.spinning_limited()}
     _throughput_figures(res, cases, threads, quiet)
     _memory_figures(res, dims, quiet)
     _jit_figures(res, dims, quiet)
     if peer and 2 in dims:
         _peer_figures(res, cases[0], quiet)
+    res["threading_layer"] = numba.threading_layer()
     res["load_average_end"] = os.getloadavg()[0]
     return res
 

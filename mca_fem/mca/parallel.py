@@ -45,6 +45,7 @@ import numpy as np
 from mpi4py import MPI
 
 from mca_fem.mca import params as P
+from mca_fem.mca import threads as thread_policy
 from mca_fem.mca.conditions import new_group
 from mca_fem.mca.model import MCAModel
 from mca_fem.mca.parallel_contacts import DistributedContacts
@@ -99,8 +100,10 @@ class ParallelMCASolver(DistributedLayout, DistributedContacts, DistributedResul
     Args:
         model: the whole region, the same on every rank.
         comm: the communicator (default COMM_WORLD).
-        threads: Numba threads per rank; default :func:`threads_per_rank` (cores / ranks on the
-            node). Numba's pool is only ever lowered (``NUMBA_NUM_THREADS`` caps it).
+        threads: Numba threads per rank; default :func:`mca_fem.mca.threads.choose` with at
+            most :func:`threads_per_rank` (cores / ranks on the node), the free cores and one
+            thread per ``MIN_AUTOMATA_PER_THREAD`` automata of the rank. Numba's pool is only
+            ever lowered (``NUMBA_NUM_THREADS`` caps it).
         margin: an automaton migrates when it leaves its rank's box by more than this [m]
             (default one radius).
         owner: optional ownership (N,) int of the automata instead of the RCB partition (no
@@ -127,7 +130,8 @@ class ParallelMCASolver(DistributedLayout, DistributedContacts, DistributedResul
         self.rank, self.size = self.comm.Get_rank(), self.comm.Get_size()
         self.global_model = model
         self._check_same_model(model)
-        nt = threads_per_rank(self.comm) if threads is None else int(threads)
+        nt = (thread_policy.choose(None, model.n // self.size, cores=threads_per_rank(self.comm))
+              if threads is None else int(threads))
         numba.set_num_threads(max(1, min(nt, numba.config.NUMBA_NUM_THREADS)))
         self._owner0, self._boxes = self._partition(model, owner)
         self._margin = float(model.rad.max()) if margin is None else float(margin)
@@ -146,6 +150,9 @@ class ParallelMCASolver(DistributedLayout, DistributedContacts, DistributedResul
         super().__init__(self.model, dt=self._dt_fixed, safety=safety, allow_unsafe=allow_unsafe,
                          contacts=contacts, contact_skin=skin, state=self.state,
                          checkpoint_dir=checkpoint_dir)
+
+    def _set_threads(self) -> None:
+        """Nothing: the constructor set the count per rank."""
 
     # ------------------------------------------------------------------ set-up
 

@@ -20,7 +20,7 @@ from numba import njit
 
 from mca_fem.mca import kernels2d, kernels3d, motion
 from mca_fem.mca import params as P
-from mca_fem.mca import topology
+from mca_fem.mca import threads, topology
 from mca_fem.mca.conditions import BoundaryConditions, BoundaryGroup, History
 from mca_fem.mca.contacts import MAX_SEARCH_INTERVAL, ContactSearch
 from mca_fem.mca.energy import EnergyBook, UnstableRunError
@@ -71,6 +71,7 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
                  contact_skin: float | None = None, state: MCAState | None = None,
                  checkpoint_dir: str | Path | None = None, dt_crit: float | None = None):
         self.model = model
+        self._set_threads()
         self.state = state if state is not None else initial_state(model)
         self.k = kernels2d if model.dim == 2 else kernels3d
         self.allow_unsafe = bool(allow_unsafe)
@@ -120,6 +121,11 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         break or a contact insertion happened since the start): the step then books the work
         of the clipped tensile contact forces. Saved and restored with the checkpoint."""
         return self._has_contacts
+
+    def _set_threads(self) -> None:
+        """The thread count for this region when an entry point asked for the automatic one
+        (:func:`mca_fem.mca.threads.for_region`; otherwise Numba's setting is kept)."""
+        threads.for_region(self.model.n)
 
     def refresh_weights(self) -> None:
         """Recompute the inverse masses from ``model.wi`` / ``model.wm``."""

@@ -22,9 +22,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"replace a previous run in --out (only a folder holding its "
                              f"{SUMMARY})")
     parser.add_argument("--no-progress", action="store_true", help="no live progress bar")
-    parser.add_argument("--threads", type=int, default=1,
-                        help="Numba threads (default 1: small scenes on a shared machine gain "
-                             "nothing from a second thread)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="Numba threads (default: automatic, one thread unless the region has "
+                             "20,000 automata or more and a second core is idle; "
+                             "NUMBA_NUM_THREADS also sets it)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -32,12 +33,12 @@ def main(args: argparse.Namespace) -> int:
     from mca_fem.case import CaseError, load_case
     from mca_fem.io.ranks import say
 
-    if args.threads < 1:
+    if args.threads is not None and args.threads < 1:
         say(f"mca-fem run: --threads must be >= 1, got {args.threads}", file=sys.stderr)
         return 2
-    import numba
+    from mca_fem.mca import threads
 
-    numba.set_num_threads(min(args.threads, numba.config.NUMBA_NUM_THREADS))
+    threads.request(args.threads)
     try:
         scene = load_case(args.case)
         res = run(scene, args.mode, args.out, overwrite=args.overwrite,

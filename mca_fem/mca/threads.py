@@ -1,0 +1,215 @@
+"""Numba threads of a run: how many, and how a waiting thread waits (issue 19).
+
+Why a second thread lost on a machine whose other core is busy: Numba's threading layer here is
+``omp`` (GNU libgomp; ``tbb`` is not installed, ``workqueue`` is the fallback). A libgomp thread
+that reaches the end of a parallel region first, or has no work between regions, spins for
+``GOMP_SPINCOUNT`` iterations (300,000 when ``OMP_WAIT_POLICY`` is unset: milliseconds) before it
+sleeps. With a third process on the two cores, the spinning thread burns the time slice the
+thread it waits for needs, so every fork-join of a step costs a scheduler slice instead of
+microseconds (2D lattice of 20,201 automata: 2 threads 6.7x slower than one), and the worker
+that spins after the last region of an MCA step takes the core from the FE step that follows
+(the FE step of a coupled run slowed ~10x; the FE code itself is single-threaded: PETSc and
+dolfinx start no OpenMP team, numpy's OpenBLAS thread sleeps unless a BLAS call is threaded).
+
+The policy here:
+
+* :func:`limit_spinning`: ``GOMP_SPINCOUNT`` = :data:`SPIN_COUNT` in the environment before
+  libgomp is loaded (it reads it once, at load; an explicit ``GOMP_SPINCOUNT`` or
+  ``OMP_WAIT_POLICY`` of the user is kept). A waiting thread then sleeps after a few
+  microseconds, and a descheduled thread gets the waiting thread's core. Done when this module
+  is imported (by :mod:`mca_fem.mca`, before any kernel runs).
+* :func:`default_threads` (pure, deterministic): one thread per :data:`MIN_AUTOMATA_PER_THREAD`
+  automata, at most the cores that are free (:func:`free_cores`: idle time of the cores this
+  process may run on, sampled over :data:`SAMPLE_S`; a core counts when idle for
+  :data:`FREE_IDLE` of the sample) and the cores of the Numba pool.
+* :func:`choose` / :func:`apply`: an explicit request (``--threads``) wins, then an explicit
+  ``NUMBA_NUM_THREADS`` in the environment, then :func:`default_threads`. The entry points
+  (``mca-fem run``, ``demo``, ``restart``; ``mca_fem.run`` inside :func:`automatic`)
+  call :func:`request`; :func:`for_region` (every :class:`~mca_fem.mca.solver.MCASolver` at
+  construction) then applies the size rule once the region's automata are known, only after
+  an automatic request: a Python user's own ``numba.set_num_threads`` with ``MCASolver`` alone
+  is never overridden. :class:`~mca_fem.mca.parallel.ParallelMCASolver` applies the policy per
+  rank itself, with the cores of the node shared among its ranks.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from contextlib import contextmanager
+
+__all__ = ["FREE_IDLE", "MIN_AUTOMATA_PER_THREAD", "SAMPLE_S", "SPIN_COUNT", "apply", "choose",
+           "default_threads", "for_region", "free_cores", "limit_spinning", "pool_cores",
+           "request", "automatic", "spinning_limited"]
+
+SPIN_COUNT = 300  # iterations a waiting libgomp thread spins before it sleeps (GOMP_SPINCOUNT)
+MIN_AUTOMATA_PER_THREAD = 10_000  # automata a thread must have for a second one to pay
+FREE_IDLE = 0.75  # a core is free when it was idle for this fraction of the sample
+SAMPLE_S = 0.1  # length of the idle-time sample [s]
+
+_auto = False  # an entry point asked for the automatic count (request(None))
+_requested = False  # an entry point made a request (explicit or automatic)
+_free_cache: float | None = None
+
+
+def _gomp_loaded() -> bool:
+    try:
+        with open("/proc/self/maps") as fh:
+            return any("libgomp" in line for line in fh)
+    except OSError:
+        return False
+
+
+def limit_spinning(environ: dict | None = None) -> bool:
+    """Set ``GOMP_SPINCOUNT`` to :data:`SPIN_COUNT` in ``environ`` (default ``os.environ``)
+    unless the user set ``GOMP_SPINCOUNT`` or ``OMP_WAIT_POLICY``; returns True when a spin
+    limit of ours or the user's is in the environment. Effective only before libgomp is loaded
+    (:func:`spinning_limited` says whether it was)."""
+    env = os.environ if environ is None else environ
+    if "GOMP_SPINCOUNT" not in env and "OMP_WAIT_POLICY" not in env:
+        env["GOMP_SPINCOUNT"] = str(SPIN_COUNT)
+    return "GOMP_SPINCOUNT" in env or env.get("OMP_WAIT_POLICY", "").lower() == "passive"
+
+
+_LIMITED_AT_IMPORT = (not _gomp_loaded()) and limit_spinning()
+
+
+def spinning_limited() -> bool:
+    """True when libgomp was loaded (or will be) with a short or passive wait."""
+    return _LIMITED_AT_IMPORT
+
+
+def pool_cores() -> int:
+    """Cores a run may use: those of this process's CPU affinity, at most Numba's pool size
+    (``NUMBA_NUM_THREADS``, default the CPU count)."""
+    import numba
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, min(int(cores or 1), int(numba.config.NUMBA_NUM_THREADS)))
+
+
+def _cpu_times() -> dict[int, tuple[int, int]]:
+    """cpu index -> (idle, total) jiffies from /proc/stat."""
+    out = {}
+    with open("/proc/stat") as fh:
+        for line in fh:
+            if line.startswith("cpu") and line[3].isdigit():
+                name, *vals = line.split()
+                v = [int(x) for x in vals[:8]]  # user nice system idle iowait irq softirq steal
+                out[int(name[3:])] = (v[3] + v[4], sum(v))
+    return out
+
+
+def free_cores(sample_s: float = SAMPLE_S, refresh: bool = False) -> float:
+    """Idle cores among this process's CPU affinity [cores]: the idle fraction of each over a
+    ``sample_s`` [s] sample, summed (this process sleeps meanwhile, so its own threads do not
+    count). Measured once per process (``refresh`` measures again). Without /proc/stat:
+    the affinity count minus the 1-minute load average, at least 0."""
+    global _free_cache
+    if _free_cache is not None and not refresh:
+        return _free_cache
+    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    try:
+        a = _cpu_times()
+        time.sleep(sample_s)
+        b = _cpu_times()
+        free = 0.0
+        for c, (idle1, tot1) in b.items():
+            if (cpus is None or c in cpus) and c in a and tot1 > a[c][1]:
+                free += (idle1 - a[c][0]) / (tot1 - a[c][1])
+    except (OSError, ValueError, IndexError):
+        n = len(cpus) if cpus else (os.cpu_count() or 1)
+        free = max(0.0, n - os.getloadavg()[0])
+    _free_cache = free
+    return free
+
+
+def default_threads(n_automata: int | None, free: float, cores: int) -> int:
+    """The default thread count (>= 1): at most ``cores`` (the pool), the free cores
+    (``free`` [cores], a core counting when idle for :data:`FREE_IDLE` of the time:
+    ``int(free + 1 - FREE_IDLE)``) and one per :data:`MIN_AUTOMATA_PER_THREAD` of the
+    ``n_automata`` automata (None: size not known, no size limit)."""
+    if cores < 1:
+        raise ValueError(f"cores must be >= 1, got {cores!r}")
+    if not free >= 0:
+        raise ValueError(f"free must be a number of cores >= 0, got {free!r}")
+    t = min(cores, int(free + 1.0 - FREE_IDLE + 1e-9))
+    if n_automata is not None:
+        if n_automata < 0:
+            raise ValueError(f"n_automata must be >= 0, got {n_automata!r}")
+        t = min(t, n_automata // MIN_AUTOMATA_PER_THREAD)
+    return max(1, t)
+
+
+def _env_threads() -> int | None:
+    v = os.environ.get("NUMBA_NUM_THREADS")
+    try:
+        return int(v) if v else None
+    except ValueError:
+        return None
+
+
+def choose(requested: int | None, n_automata: int | None = None, *,
+           free: float | None = None, cores: int | None = None) -> int:
+    """The thread count of a run: ``requested`` (``--threads``; at most the pool), else an
+    explicit ``NUMBA_NUM_THREADS``, else :func:`default_threads` of ``n_automata`` with the
+    ``free`` cores (default :func:`free_cores`, only measured when the size allows more than
+    one thread) and the ``cores`` of the pool (default :func:`pool_cores`)."""
+    cores = pool_cores() if cores is None else int(cores)
+    if requested is not None:
+        if int(requested) < 1:
+            raise ValueError(f"threads must be >= 1, got {requested!r}")
+        return min(int(requested), cores)
+    env = _env_threads()
+    if env is not None:
+        return max(1, min(env, cores))
+    if cores == 1 or (n_automata is not None and n_automata < 2 * MIN_AUTOMATA_PER_THREAD):
+        return 1
+    return default_threads(n_automata, free_cores() if free is None else free, cores)
+
+
+def apply(requested: int | None, n_automata: int | None = None) -> int:
+    """:func:`choose` and set it (``numba.set_num_threads``, the calling thread); returns it."""
+    import numba
+
+    nt = choose(requested, n_automata)
+    numba.set_num_threads(nt)
+    return nt
+
+
+def request(requested: int | None) -> int:
+    """An entry point's ``--threads`` (None: automatic); returns the count set now.
+
+    Explicit: set (at most the pool) and kept for the whole run. Automatic: one thread until a
+    region is built (the size is not known yet), then :func:`for_region` sets the policy's
+    count (:func:`choose`) for its automata."""
+    global _auto, _requested
+    _auto, _requested = requested is None, True
+    return apply(requested, 0 if requested is None else None)
+
+
+@contextmanager
+def automatic():
+    """Context of a run started from Python (``mca_fem.run``): the automatic count inside
+    unless an entry point already made a request in this process (``mca-fem run --threads``
+    wins); on exit the previous mode and Numba thread count come back."""
+    global _auto
+    if _requested:
+        yield
+        return
+    import numba
+
+    before = numba.get_num_threads()
+    _auto = True
+    apply(None, 0)
+    try:
+        yield
+    finally:
+        _auto = False
+        numba.set_num_threads(before)
+
+
+def for_region(n_automata: int) -> int | None:
+    """After an automatic :func:`request`: the count for a region of ``n_automata`` automata,
+    set and returned; otherwise nothing is changed and None returned."""
+    return apply(None, n_automata) if _auto else None
