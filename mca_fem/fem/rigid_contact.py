@@ -118,6 +118,14 @@ class _Nodes:
     g_prev: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
 
+def _reduce(comm, values: np.ndarray, op) -> np.ndarray:
+    """Elementwise reduction of a float array over the ranks (buffer Allreduce)."""
+    values = np.ascontiguousarray(values, dtype=float)
+    out = np.empty_like(values)
+    comm.Allreduce(values, out, op=op)
+    return out
+
+
 class RigidContact:
     """Penalty contact of rigid bodies with the FE boundary: pass it to
     :class:`~mca_fem.fem.explicit.ExplicitSolver` (``contacts=[...]``), which attaches it.
@@ -188,7 +196,7 @@ class RigidContact:
                             np.zeros((nodes.size, len(self.bodies))))
         loc = np.array([np.max(k / mass, initial=0.0), np.max(k / area, initial=0.0),
                         np.max(depth, initial=0.0)])
-        alpha, k_area, d_max = comm.allreduce(loc, op=MPI.MAX)
+        alpha, k_area, d_max = _reduce(comm, loc, MPI.MAX)
         k_sum = comm.allreduce(float(k.sum()), op=MPI.SUM)
         beta = 0.0
         for body in self.bodies:
@@ -211,7 +219,7 @@ class RigidContact:
 
         gaps = np.array([np.min(self._gap(b, self.position[j], X)[0], initial=np.inf)
                          for j, b in enumerate(self.bodies)])
-        gaps = comm.allreduce(gaps, op=MPI.MIN)
+        gaps = _reduce(comm, gaps, MPI.MIN)
         extent = comm.allreduce(float(np.ptp(X, axis=0).max(initial=0.0)) if X.size else 0.0,
                                 op=MPI.MAX)
         for body, gap in zip(self.bodies, gaps):
