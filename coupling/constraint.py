@@ -18,7 +18,7 @@ Why strong and not weak/L2 with lumping: the lumped weak form leaves a velocity 
 step that integrates into a displacement mismatch (spurious stress in the layer) and its
 correction is not a projection, so it does work; the exact projection does no work on the
 compatible velocities (the multipliers' work is booked and stays at round-off) and its cost here
-is one sparse triangular solve on the layer (a few hundred unknowns). Under MPI the same rows are
+is one pair of sparse triangular sweeps on the layer (:class:`.layer_kernels.LayerFactor`). Under MPI the same rows are
 gathered and the factor replicated (:mod:`.distributed`).
 """
 
@@ -28,9 +28,9 @@ from collections.abc import Callable
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from .layer import LayerMap
+from .layer_kernels import LayerFactor
 
 
 class VelocityConstraint:
@@ -54,12 +54,10 @@ class VelocityConstraint:
         self.inv_mca = np.concatenate([np.repeat(inv_m, dim), np.repeat(inv_j, self.nrot)])
         self.minv_fe = np.asarray(minv_fe, float)
         S = sp.diags(self.inv_mca) + self.Gfe @ sp.diags(self.minv_fe) @ self.Gfe.T
-        # S is SPD: no pivoting, a symmetric fill-reducing order (measured on a 5,031-row
-        # layer: 234k factor entries and 0.75 ms per 2-column solve, against 306k and 1.02 ms
-        # for the default COLAMD with partial pivoting)
-        self._lu = spla.splu(S.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                             options={"SymmetricMode": True})
+        #: the layer factor (:class:`mca_fem.coupling.layer_kernels.LayerFactor`)
+        self.factor = LayerFactor(S)
         self.GfeT_minv = (sp.diags(self.minv_fe) @ self.Gfe.T).tocsr()
+        self._kernel_arrays = None
 
     @property
     def n_rows(self) -> int:
@@ -86,6 +84,16 @@ class VelocityConstraint:
         A = self.GfeT_minv[dofs].tocsr()
         return (lambda x: G @ x), (lambda mu: -(A @ mu))
 
+    def on_dofs_arrays(self, dofs: np.ndarray) -> tuple:
+        """:meth:`on_dofs` as CSR arrays for the kernels (:mod:`.layer_kernels`): (Gp, Gi, Gx)
+        of G_FE on ``dofs`` (rows, n) and (Ap, Ai, Ax) of M⁻¹ G_FEᵀ on ``dofs`` (n, rows),
+        int64 indices."""
+        i64 = np.int64
+        G = self.Gfe[:, dofs].tocsr()
+        A = self.GfeT_minv[dofs].tocsr()
+        return (G.indptr.astype(i64), G.indices.astype(i64), np.ascontiguousarray(G.data),
+                A.indptr.astype(i64), A.indices.astype(i64), np.ascontiguousarray(A.data))
+
     def displacement_mismatch(self, u_auto: np.ndarray, u_fe: np.ndarray) -> float:
         """max |u_i − Σ N_I(x_i) u_I| [m]; ``u_auto`` (L, dim) of the overlap automata."""
         return float(np.abs(u_auto.ravel() - self.layer.N @ u_fe).max(initial=0.0))
@@ -102,7 +110,24 @@ class VelocityConstraint:
     def multipliers(self, g: np.ndarray) -> np.ndarray:
         """Impulses μ with S μ = −g; g (rows,) or (rows, k) for k right-hand sides at once
         (one pass through the factor)."""
-        return -self._lu.solve(g)
+        return -self.factor.solve(g)
+
+    @property
+    def kernel_arrays(self) -> tuple:
+        """(Gp, Gi, Gx, inv_mca, Ap, Ai, Ax, dofs) for
+        :func:`mca_fem.coupling.layer_kernels.close_step`: G_FE (rows, ndof) as CSR arrays,
+        the rows' inverse automaton masses, M_FE⁻¹ G_FEᵀ on :attr:`fe_dofs` as CSR arrays and
+        those dofs (int64)."""
+        if self._kernel_arrays is None:
+            i64 = np.int64
+            G = sp.csr_matrix(self.Gfe)
+            A = self.GfeT_minv[self.fe_dofs].tocsr()
+            self._kernel_arrays = (G.indptr.astype(i64), G.indices.astype(i64),
+                                   np.ascontiguousarray(G.data, np.float64), self.inv_mca,
+                                   A.indptr.astype(i64), A.indices.astype(i64),
+                                   np.ascontiguousarray(A.data, np.float64),
+                                   self.fe_dofs.astype(i64))
+        return self._kernel_arrays
 
     def corrections(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The automata's velocity changes M⁻¹ Gᵀ μ: dv_L (L, dim), dω_L (L, nrot); the FE's

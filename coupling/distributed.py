@@ -29,11 +29,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from mpi4py import MPI
 
 from .cells import locate_cells
 from .layer import LayerMap, build_layer_map
+from .layer_kernels import LayerFactor
 
 if TYPE_CHECKING:
     import dolfinx.mesh
@@ -162,8 +162,7 @@ class DistributedConstraint:
         self.inv_mca = np.concatenate([np.repeat(inv_m[gids_overlap], dim),
                                        np.repeat(inv_j[gids_overlap], nrot)])
         S = sp.diags(self.inv_mca) + Gc @ sp.diags(minv_layer) @ Gc.T
-        self._lu = spla.splu(S.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                             options={"SymmetricMode": True})
+        self.factor = LayerFactor(S)  # the serial run's factor and sweeps
         # G on this rank's local FE dofs (every row, the columns this rank holds)
         here = local_of_layer[col_index] >= 0
         ndof_local = n_loc_blocks * bs
@@ -202,7 +201,7 @@ class DistributedConstraint:
 
     def multipliers(self, g: np.ndarray) -> np.ndarray:
         """Impulses μ with S μ = −g (the replicated factor; g (rows,) or (rows, k))."""
-        return -self._lu.solve(g)
+        return -self.factor.solve(g)
 
     # -- back to the regions -----------------------------------------------------------------
     def _own(self, full: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

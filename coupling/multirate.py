@@ -56,7 +56,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from . import graded
+from . import graded, layer_kernels
 from .layer import BoxZone
 from .stepper import CoupledSolver
 
@@ -338,6 +338,8 @@ class MultiRateSolver:
         act = c.fe_dofs if self.groups is None else np.union1d(self._fine_dofs, c.fe_dofs)
         self._act = np.asarray(act, dtype=np.int32)
         self._rows_act, self._dv_act = c.on_dofs(self._act)
+        self._act_arrays = (c.on_dofs_arrays(self._act)
+                            if self.coupled.fused() and self.returns == "substep" else None)
         if self.groups is not None:
             self._fine_in_act = np.searchsorted(self._act, self._fine_dofs)
 
@@ -348,7 +350,15 @@ class MultiRateSolver:
             self._one_step()
 
     def _one_step(self) -> None:
-        fe, mca, c = self.fe, self.mca, self.constraint
+        fe, mca = self.fe, self.mca
+        if self.k == 1 and self.groups is None:  # the common step: no substep, no fine group
+            mca.step(1)
+            fe.step(1)
+            self._sync_fe()
+            self._close()
+            self.step_count += 1
+            return
+        c = self.constraint
         fine = self.groups is not None
         if getattr(self, "_act", None) is None:  # on the first step, and after grouping
             self._active_setup()
@@ -371,22 +381,24 @@ class MultiRateSolver:
                 if fine:
                     a_f = self._fine_acceleration(u_fine + (j * self.dt_fine) * vh_fine + du[fi])
                     dv[fi] += self.dt_fine * a_f
-                g = self._mca_z() - (g_half + rows(dv)) + self._mca_kick()
-                if self.returns == "substep":
-                    mu = c.multipliers(g)
-                    dv += dv_of(mu)
+                if self._act_arrays is not None:  # one kernel: mismatch, solve, dv, carry
+                    self._substep_kernel(g_half, dv)
                 else:
-                    mu = self._kinematic(g)
-                    mu_end += mu
-                self.coupled.transfer.carry_mca(mu, self.h)
+                    g = self._mca_z() - (g_half + rows(dv)) + self._mca_kick()
+                    if self.returns == "substep":
+                        mu = c.multipliers(g)
+                        dv += dv_of(mu)
+                    else:
+                        mu = self._kinematic(g)
+                        mu_end += mu
+                    self.coupled.transfer.carry_mca(mu, self.h)
             mca.step(1)
             if self.returns == "substep" and (j > 0 or fine):
                 du += self.dt_fine * dv
             if self.k > 1 and j == self.k - 1:
                 # drift residual G v_{j+½} of the last fine drift (velocity after the closing
                 # kick less it), a sample per FE step
-                g_d = self._mca_z() - self._mca_kick() - (g_half + rows(dv))
-                self.mismatch_drift = max(self.mismatch_drift, float(np.abs(g_d).max(initial=0)))
+                self.mismatch_drift = max(self.mismatch_drift, self._drift_residual(g_half, dv))
         if self.returns == "substep":
             fe.state.u.x.array[act] += du
         fe.step(1)
@@ -397,12 +409,48 @@ class MultiRateSolver:
             self._store_fine(a_f)
             extra[fi] += self.h * a_f
         fe.correct_velocity(act, extra)
-        g = c.mismatch(self._mca_z(), fe.state.v.x.array)
-        # the closing projection and the next opening kicks' constraint force, in one solve
+        self._close()
+        self.step_count += 1
+
+    def _close(self) -> None:
+        """The closing projection at T_{n+1} and the next opening kicks' constraint force, in
+        one solve (one kernel for a serial constraint,
+        :meth:`mca_fem.coupling.CoupledSolver.close_kernel`)."""
+        if self.coupled.fused():
+            self.coupled.close_kernel(self.h, self.H, None if self.groups is None
+                                      else self._a_fine, self.h)
+            return
+        c = self.constraint
+        g = c.mismatch(self._mca_z(), self.fe.state.v.x.array)
         mus = c.multipliers(np.column_stack([g, self._open_mismatch()]))
         self.coupled.transfer.correct(np.ascontiguousarray(mus[:, 0]))
         self._carry_open(np.ascontiguousarray(mus[:, 1]))
-        self.step_count += 1
+
+    def _kernel_args(self) -> tuple:
+        """(idx, v, om, f, trq, inv_mca) of the automata for :mod:`.layer_kernels` (2D views)."""
+        s, c = self.mca.state, self.constraint
+        n = s.v.shape[0]
+        return (np.asarray(c.layer.automata, np.int64), s.v, s.om.reshape(n, -1), s.f,
+                s.trq.reshape(n, -1), c.inv_mca)
+
+    def _substep_kernel(self, g_half: np.ndarray, dv: np.ndarray) -> None:
+        """:func:`.layer_kernels.substep_kick` on the active dofs (dv changed in place)."""
+        Gp, Gi, Gx, Ap, Ai, Ax = self._act_arrays
+        n = self.constraint.n_rows
+        if getattr(self, "_sub_work", None) is None or self._sub_work[0].shape[0] != n:
+            self._sub_work = tuple(np.empty((n, 1)) for _ in range(3))
+        layer_kernels.substep_kick(*self._kernel_args(), self.h, g_half, Gp, Gi, Gx, dv,
+                                   Ap, Ai, Ax, *self.constraint.factor.arrays, *self._sub_work)
+
+    def _drift_residual(self, g_half: np.ndarray, dv: np.ndarray) -> float:
+        """max |G v_{j+½}| after the last fine drift [m/s, rad/s]."""
+        if self._act_arrays is not None:
+            Gp, Gi, Gx = self._act_arrays[:3]
+            rhs = np.empty((self.constraint.n_rows, 1))
+            return float(layer_kernels.drift_residual(*self._kernel_args(), self.h, g_half,
+                                                      Gp, Gi, Gx, dv, rhs))
+        g_d = self._mca_z() - self._mca_kick() - (g_half + self._rows_act(dv))
+        return float(np.abs(g_d).max(initial=0))
 
     # -- diagnostics -------------------------------------------------------------------------
     def energies(self) -> dict[str, float]:

@@ -27,10 +27,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from . import layer_kernels
 from .constraint import VelocityConstraint
 from .transfer import ConstraintTransfer
 from .layer import (BoxZone, LayerWeights, apply_weights, balance_inline_pairs, build_layer_map,
                     compute_weights)
+
+_EMPTY = np.zeros(0)
 
 if TYPE_CHECKING:
     from mca_fem.fem.explicit import ExplicitSolver
@@ -145,8 +148,53 @@ class CoupledSolver:
         self._carry(mu_f)
         self.e0 = self.energies()["total"]
 
+    def fused(self) -> bool:
+        """Whether :meth:`constrain` runs as one kernel (:func:`.layer_kernels.close_step`):
+        a serial constraint (:class:`VelocityConstraint`) on a one-process FE region (and
+        C-contiguous automata arrays, written in place)."""
+        c = self.constraint
+        if getattr(self, "_fused_for", None) is not c:
+            s = self.mca.state
+            self._fused = (isinstance(c, VelocityConstraint)
+                           and self.fe.model.mesh.comm.size == 1
+                           and all(a.flags.c_contiguous for a in (s.v, s.om, s.f, s.trq)))
+            self._fused_for = c
+        return self._fused
+
+    def close_kernel(self, h_mca: float, h_fe: float, a_fine: np.ndarray | None = None,
+                     h_fine: float = 0.0, record: bool = False) -> tuple:
+        """The closing constraint step of a serial coupled step in one kernel call
+        (:func:`.layer_kernels.close_step`): project the velocities onto the constraint and
+        carry the next opening kicks' constraint force (automata half step ``h_mca``, FE
+        ``h_fe``, the fine group's acceleration ``a_fine`` (ndof,) [m/s²] with ``h_fine`` [s]
+        when element groups step the layer). Returns (multipliers' work [J], max |g|,
+        max |g − g_f|, max |g_after|) and keeps μ_f in :attr:`mu_f`."""
+        c, s = self.constraint, self.mca.state
+        if getattr(self, "_work", None) is None or self._work[0] is not c:
+            n = c.n_rows
+            self._work = (c, np.asarray(c.layer.automata, np.int64), np.empty((n, 2)),
+                          np.empty((n, 2)), np.empty((n, 2)))
+        _, idx, rhs, y, mus = self._work
+        n_auto = s.v.shape[0]
+        out = layer_kernels.close_step(
+            idx, s.v, s.om.reshape(n_auto, -1), s.f,
+            s.trq.reshape(n_auto, -1), self.fe.state.v.x.array, self.fe.state.a.x.array,
+            _EMPTY if a_fine is None else a_fine, *c.kernel_arrays, h_mca, h_fe, h_fine,
+            self._mu_f, *c.factor.arrays, rhs, y, mus, record)
+        self._mu_f = mus[:, 1].copy()
+        return out
+
+    @property
+    def mu_f(self) -> np.ndarray:
+        """The carried impulses μ_f [N s] (rows,) of the next opening kicks."""
+        return self._mu_f
+
     def constrain(self) -> StepRecord | None:
         """Correct both regions' velocities after their closing kicks; book the work."""
+        if self.fused():
+            work, g, g_half, after = self.close_kernel(self.h, self.h, record=self.record)
+            self.w_multiplier += work
+            return StepRecord(g, g_half, after) if self.record else None
         c = self.constraint
         g = c.mismatch(*self._z())
         g_f = self._force_mismatch()

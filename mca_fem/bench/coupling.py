@@ -4,10 +4,14 @@ The conforming coupled strip (``mca_fem.coupling.scenes``: FE | overlap | MCA | 
 plane strain, steel) is stepped three ways at the same sizes and the same time step: the
 coupled solver (both regions plus the constraint correction), the FE solver alone and the MCA
 solver alone (each built the same way, without the coupling). ``overhead_fraction`` is
-``coupled / (fe + mca) - 1`` (target <= 15 %) at the common step (k = 1). Each region alone
+``coupled / (fe + mca) - 1`` (target <= 10 %, issue #17) at the common step (k = 1). Each region alone
 runs in its own loop and so has the caches to itself; ``overhead_vs_alternated`` compares with
 the two regions stepped alternately in one loop (no coupling), which is what the coupled step's
 regions cost before any coupling work.
+
+``fixed_cost_s`` (target <= 1e-4 s): the per-step cost of the coupling that does not grow with
+the layer, the intercept of the coupling overhead (coupled − FE alone − MCA alone) against the
+constraint rows from two layer widths of a smaller strip (:func:`measure_fixed_cost`).
 
 The default k (``graded`` in the JSON): the elastic plate of ``plate_impact`` with its FE mesh
 graded from h = d at the layer to a coarse far field, in three ways: the plain multi-rate step
@@ -26,6 +30,8 @@ import json
 import sys
 import time
 
+import numpy as np
+
 
 def _best(step, reps: int, steps: int) -> float:
     step(2)  # warm
@@ -37,10 +43,10 @@ def _best(step, reps: int, steps: int) -> float:
     return best
 
 
-def measure(rows: int, cols: int, steps: int, reps: int = 3) -> dict:
-    """Seconds per step of the coupled strip and of each region alone (best of ``reps``)."""
+def _strip(rows: int, cols: int, layer: int = 4):
+    """The coupled strip (``layer`` overlap columns on each side) and the two regions built
+    alone at its step: (coupled solver, FE alone, MCA alone)."""
     import dolfinx_solver  # noqa: F401  (before dolfinx)
-    import numba
 
     from mca_fem.coupling import CoupledSolver
     from mca_fem.coupling.scenes import StripLayout, strip_fe_mesh, strip_mca_model
@@ -48,18 +54,27 @@ def measure(rows: int, cols: int, steps: int, reps: int = 3) -> dict:
     from mca_fem.materials import STEEL
     from mca_fem.mca.solver import MCASolver
 
-    numba.set_num_threads(1)
-    layout = StripLayout(radius=1e-3, rows=rows, fe_left=cols, layer=4, mca=cols, fe_right=cols)
+    layout = StripLayout(radius=1e-3, rows=rows, fe_left=cols, layer=layer, mca=cols,
+                         fe_right=cols)
 
     def regions():
         fe = ExplicitSolver(ElasticModel.create(strip_fe_mesh(layout), STEEL, plane="strain"))
         return fe, MCASolver(strip_mca_model(layout, STEEL))
 
-    fe, mca = regions()
-    cs = CoupledSolver.create(fe, mca, layout.zone(), inline_axis=0, record=False)
-    dt = cs.dt
+    cs = CoupledSolver.create(*regions(), layout.zone(), inline_axis=0, record=False)
     fe_alone, mca_alone = regions()
-    fe_alone.dt = mca_alone.dt = dt
+    fe_alone.dt = mca_alone.dt = cs.dt
+    return cs, fe_alone, mca_alone
+
+
+def measure(rows: int, cols: int, steps: int, reps: int = 3) -> dict:
+    """Seconds per step of the coupled strip and of each region alone (best of ``reps``)."""
+    import numba
+
+    numba.set_num_threads(1)
+    cs, fe_alone, mca_alone = _strip(rows, cols)
+    fe, mca, dt = cs.fe, cs.mca, cs.dt
+
     def alternated(n: int) -> None:
         for _ in range(n):
             fe_alone.step(1)
@@ -72,7 +87,51 @@ def measure(rows: int, cols: int, steps: int, reps: int = 3) -> dict:
     return {"coupled_step_s": coupled, "fe_step_s": fe_s, "mca_step_s": mca_s,
             "overhead_fraction": coupled / (fe_s + mca_s) - 1.0, "subcycles": 1,
             "n_automata": mca.model.n, "ndofs": int(fe.state.u.x.array.size), "dt_s": dt,
-            "alternated_step_s": both, "overhead_vs_alternated": coupled / both - 1.0}
+            "alternated_step_s": both, "overhead_vs_alternated": coupled / both - 1.0,
+            "layer_rows": cs.constraint.n_rows}
+
+
+def _interleaved(loops, steps: int, blocks: int) -> np.ndarray:
+    """Seconds per step (blocks, len(loops)) of each loop (a callable of the step count), the
+    loops run in turn in ``blocks`` blocks of ``steps`` steps: the loops of one block see the
+    same load of a shared machine."""
+    for loop in loops:
+        loop(2)  # warm
+    times = np.empty((blocks, len(loops)))
+    for b in range(blocks):
+        for i, loop in enumerate(loops):
+            t0 = time.perf_counter()
+            loop(steps)
+            times[b, i] = (time.perf_counter() - t0) / steps
+    return times
+
+
+def measure_fixed_cost(rows: int, cols: int, steps: int = 10, layers: tuple[int, int] = (2, 16),
+                       blocks: int = 100) -> dict:
+    """The coupled step's fixed cost [s]: the part of its overhead that does not grow with the
+    layer.
+
+    The strip is built with ``layers`` overlap columns (two layer sizes, n₁ < n₂ constraint
+    rows). At each, the overhead is o = coupled step − FE step alone − MCA step alone: the three
+    loops (each its own solver) run in turn in ``blocks`` blocks of ``steps`` steps
+    (:func:`_interleaved`), o the median over the blocks of each block's difference. The line o(n) = o₀ + b n through the two points
+    gives ``fixed_cost_s`` = o₀ (its intercept at no layer rows) and ``per_row_s`` = b [s per
+    constraint row]. The FE and MCA steps alone are subtracted at each size, so a region that
+    grows with the layer does not count as coupling cost.
+    """
+    import numba
+
+    numba.set_num_threads(1)
+    o, n, coupled = [], [], []
+    for layer in layers:
+        cs, fe, mca = _strip(rows, cols, layer)
+        t = _interleaved([cs.step, fe.step, mca.step], steps, blocks)
+        o.append(float(np.median(t[:, 0] - t[:, 1] - t[:, 2])))
+        n.append(cs.constraint.n_rows)
+        coupled.append(float(np.median(t[:, 0])))
+    b = (o[1] - o[0]) / (n[1] - n[0])
+    return {"fixed_cost_s": o[0] - b * n[0], "per_row_s": b, "layers": list(layers),
+            "layer_rows": n, "overhead_s": o, "coupled_step_s": coupled}
 
 
 def measure_graded(quick: bool, steps: int, reps: int = 3) -> dict:
@@ -136,6 +195,10 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps(rows) if args.json else coupled_mpi.report(rows))
         return 0
     r = measure(8, 20, 50) if args.quick else measure(40, 150, 200)
+    fixed = (measure_fixed_cost(8, 20, blocks=10) if args.quick
+             else measure_fixed_cost(16, 40))
+    r["fixed_cost_s"] = fixed["fixed_cost_s"]
+    r["fixed_cost"] = fixed
     r["graded"] = measure_graded(args.quick, 10 if args.quick else 40)
     if args.json:
         print(json.dumps(r))
@@ -147,6 +210,11 @@ def main(args: argparse.Namespace) -> int:
     print(f"  overhead of the coupling: {100 * r['overhead_fraction']:.1f} % (target <= 15 %); "
           f"against both regions alternated in one loop ({1e3 * r['alternated_step_s']:.3f} "
           f"ms): {100 * r['overhead_vs_alternated']:.1f} %")
+    f = r["fixed_cost"]
+    print(f"  fixed cost per step {1e6 * r['fixed_cost_s']:.1f} µs (target <= 100 µs) and "
+          f"{1e9 * f['per_row_s']:.1f} ns per layer row, from overheads "
+          f"{1e6 * f['overhead_s'][0]:.1f} / {1e6 * f['overhead_s'][1]:.1f} µs at "
+          f"{f['layer_rows'][0]} / {f['layer_rows'][1]} rows")
     g = r["graded"]
     print(f"graded plate: {g['n_automata']} automata, {g['ndofs']} FE dofs, fine group "
           f"{g['fine_cells']} of {g['cells']} cells, default k = {g['subcycles']} "

@@ -1,0 +1,282 @@
+"""Numba kernels of the constraint step on the layer's rows (issue #17): the layer factor's
+triangular sweeps and the fused closing step of the coupled solvers.
+
+The layer system S μ = −g (:mod:`.constraint`) is factorised once by SuperLU,
+Pr S Pc = L U (a symmetric fill-reducing order, no pivoting: S is SPD). :class:`LayerFactor`
+keeps L and U as CSC arrays and solves with two column sweeps in Numba. Measured on the
+bench strip's layer (1,200 rows, 11.7k factor entries) and the main job's (1,344 rows), two
+right-hand sides: docs/benchmarks.md (SuperLU's own ``solve`` costs its Python and
+supernode dispatch on top of the same flops).
+
+:func:`close_step` is the whole closing constraint step of a serial coupled step in one call:
+the mismatch of the kicked velocities g = z − G v_FE, the opening kicks' mismatch
+g_f = h_m M⁻¹ F_L − G (h_fe a_FE + h_fine a_fine), one two-column solve, the velocity
+corrections of both regions (z += M⁻¹ Gᵀ μ) and the carried constraint force μ_f / h of the
+next opening kicks (automata: f, trq += μ_f / h_m; FE: a += −M⁻¹ G_FEᵀ μ_f / h_fe). The loops
+are over the layer's rows, its automata and its FE dofs only.
+
+Row order (as :class:`mca_fem.coupling.constraint.VelocityConstraint`): for the L overlap
+automata, translations first (row i·dim + c), then rotations (L·dim + i·nrot + c).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+
+@numba.njit(cache=True)
+def _sweeps(Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm, b, y, x):
+    """x = S⁻¹ b with P S Pᵀ = L D Lᵀ: L strictly lower by rows (Rp, Ri, Rx: CSR) and by
+    columns (Cp, Ci, Cx: CSC), dinv = 1 / diag(D), y[perm[i]] = b[i]; b, y (work), x: (n, k)
+    C-contiguous. Both sweeps gather (a dot product per row of L, then of Lᵀ)."""
+    n, k = b.shape
+    for i in range(n):
+        for c in range(k):
+            y[perm[i], c] = b[i, c]
+    if k == 2:  # the coupled steps' two right-hand sides: two accumulators
+        for i in range(n):  # L y' = y
+            s0, s1 = y[i, 0], y[i, 1]
+            for p in range(Rp[i], Rp[i + 1]):
+                j = Ri[p]
+                s0 -= Rx[p] * y[j, 0]
+                s1 -= Rx[p] * y[j, 1]
+            y[i, 0], y[i, 1] = s0, s1
+        for j in range(n - 1, -1, -1):  # Lᵀ w = D⁻¹ y'
+            s0, s1 = y[j, 0] * dinv[j], y[j, 1] * dinv[j]
+            for p in range(Cp[j], Cp[j + 1]):
+                i = Ci[p]
+                s0 -= Cx[p] * y[i, 0]
+                s1 -= Cx[p] * y[i, 1]
+            y[j, 0], y[j, 1] = s0, s1
+    else:
+        for i in range(n):
+            for p in range(Rp[i], Rp[i + 1]):
+                for c in range(k):
+                    y[i, c] -= Rx[p] * y[Ri[p], c]
+        for j in range(n - 1, -1, -1):
+            for c in range(k):
+                y[j, c] *= dinv[j]
+            for p in range(Cp[j], Cp[j + 1]):
+                for c in range(k):
+                    y[j, c] -= Cx[p] * y[Ci[p], c]
+    for i in range(n):  # x = Pᵀ w
+        for c in range(k):
+            x[i, c] = y[perm[i], c]
+
+
+class LayerFactor:
+    """The SPD layer matrix S (n, n) factorised once; :meth:`solve` in Numba.
+
+    SuperLU with a symmetric order and no pivoting gives Pr S Pc = L U with Pc = Prᵀ and
+    U = D Lᵀ (to round-off, S being symmetric): only L and D are kept.
+
+    Args:
+        S: the sparse SPD layer matrix (any scipy sparse format).
+    """
+
+    def __init__(self, S):
+        S = sp.csc_matrix(S)
+        if S.shape[0] != S.shape[1]:
+            raise ValueError(f"S must be square, got shape {S.shape}")
+        self.n = n = S.shape[0]
+        # S is SPD: no pivoting, a symmetric fill-reducing order (measured on a 5,031-row
+        # layer: 234k factor entries, against 306k for the default COLAMD with pivoting)
+        lu = spla.splu(S, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True})
+        if not np.array_equal(lu.perm_r, lu.perm_c):
+            raise RuntimeError("the layer factor pivoted off the diagonal: S is not SPD "
+                               "(check the masses of the layer's automata and FE dofs)")
+        d = lu.U.diagonal()
+        if not np.all(d > 0):
+            raise RuntimeError(f"the layer factor has {np.count_nonzero(~(d > 0))} pivots "
+                               "<= 0: S is not positive definite")
+        Lo = sp.tril(sp.csr_matrix(lu.L), k=-1, format="csr")
+        Lo.sort_indices()
+        Lc = Lo.tocsc()
+        Lc.sort_indices()
+        i64 = np.int64
+        self._arrays = (Lo.indptr.astype(i64), Lo.indices.astype(i64), Lo.data.copy(),
+                        Lc.indptr.astype(i64), Lc.indices.astype(i64), Lc.data.copy(),
+                        1.0 / d, np.asarray(lu.perm_r, i64))
+        #: factor entries (L D Lᵀ counted as L + U, as SuperLU's)
+        self.nnz = int(2 * Lo.nnz + n)
+
+    @property
+    def arrays(self) -> tuple:
+        """(Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm): the factor for the kernels."""
+        return self._arrays
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """x with S x = b; b (n,) or (n, k) → x of the same shape."""
+        b = np.asarray(b, np.float64)
+        if b.shape[0] != self.n or b.ndim not in (1, 2):
+            raise ValueError(f"b must have shape ({self.n},) or ({self.n}, k), got {b.shape}")
+        b2 = np.ascontiguousarray(b.reshape(self.n, -1))
+        x = np.empty_like(b2)
+        _sweeps(*self._arrays, b2, np.empty_like(b2), x)
+        return x.reshape(b.shape)
+
+
+@numba.njit(cache=True)
+def _rows_of(Gp, Gi, Gx, a, scale, out, c):
+    """out[:, c] = scale · (G a) (G CSR over the rows)."""
+    for r in range(Gp.size - 1):
+        s = 0.0
+        for p in range(Gp[r], Gp[r + 1]):
+            s += Gx[p] * a[Gi[p]]
+        out[r, c] = scale * s
+
+
+@numba.njit(cache=True)
+def close_step(idx, v, om, f, trq, vfe, afe, afine, Gp, Gi, Gx, inv, Ap, Ai, Ax, dofs,
+               h_m, h_fe, h_fine, mu_f_prev, Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm,
+               rhs, y, mus, record):
+    """The closing constraint step (module docstring), in place on the regions' arrays.
+
+    Args:
+        idx (L,): overlap automata; v (N, dim), om (N, nrot), f (N, dim), trq (N, nrot): the
+            automata's velocities, spins, forces, torques (2D views).
+        vfe, afe (ndof,): FE velocity and acceleration; afine (ndof,) or empty: the fine
+            group's acceleration (element groups), weighted by ``h_fine``.
+        Gp, Gi, Gx: G_FE (rows, ndof) CSR; inv (rows,): the automata's inverse masses by row;
+        Ap, Ai, Ax: M_FE⁻¹ G_FEᵀ on ``dofs`` (CSR, one row per entry of ``dofs``).
+        h_m, h_fe, h_fine: the automata's, the FE's and the fine group's half steps [s].
+        mu_f_prev (rows,): the carried impulses of the last step (the multipliers' work).
+        rhs, y, mus (rows, 2): work arrays; on return mus[:, 0] = μ, mus[:, 1] = μ_f.
+        record: also measure the mismatch left after the correction.
+
+    Returns:
+        (work of the multipliers Σ (μ + μ_f,prev) · (g − g_f) [J], max |g|, max |g − g_f|,
+        max |g_after| (0 unless ``record``)).
+    """
+    nL = idx.size
+    dim = v.shape[1]
+    nrot = om.shape[1]
+    nt = nL * dim
+    _rows_of(Gp, Gi, Gx, vfe, 1.0, rhs, 0)
+    _rows_of(Gp, Gi, Gx, afe, h_fe, rhs, 1)
+    if afine.size > 0:
+        _rows_of(Gp, Gi, Gx, afine, h_fine, y, 1)
+        for r in range(rhs.shape[0]):
+            rhs[r, 1] += y[r, 1]
+    for i in range(nL):
+        a = idx[i]
+        for c in range(dim):
+            r = i * dim + c
+            rhs[r, 0] = v[a, c] - rhs[r, 0]
+            rhs[r, 1] = h_m * inv[r] * f[a, c] - rhs[r, 1]
+        for c in range(nrot):
+            r = nt + i * nrot + c
+            rhs[r, 0] = om[a, c] - rhs[r, 0]
+            rhs[r, 1] = h_m * inv[r] * trq[a, c] - rhs[r, 1]
+    work, gmax, hmax = 0.0, 0.0, 0.0
+    for r in range(rhs.shape[0]):
+        gmax = max(gmax, abs(rhs[r, 0]))
+        hmax = max(hmax, abs(rhs[r, 0] - rhs[r, 1]))
+    _sweeps(Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm, rhs, y, mus)
+    for r in range(mus.shape[0]):  # S μ = −g
+        mus[r, 0] = -mus[r, 0]
+        mus[r, 1] = -mus[r, 1]
+        work += (mus[r, 0] + mu_f_prev[r]) * (rhs[r, 0] - rhs[r, 1])
+    for i in range(nL):  # the automata: v += M⁻¹ μ, f += μ_f / h_m
+        a = idx[i]
+        for c in range(dim):
+            r = i * dim + c
+            v[a, c] += inv[r] * mus[r, 0]
+            f[a, c] += mus[r, 1] / h_m
+        for c in range(nrot):
+            r = nt + i * nrot + c
+            om[a, c] += inv[r] * mus[r, 0]
+            trq[a, c] += mus[r, 1] / h_m
+    for q in range(dofs.size):  # the FE layer dofs: v += −M⁻¹ Gᵀ μ, a += −M⁻¹ Gᵀ μ_f / h_fe
+        s0, s1 = 0.0, 0.0
+        for p in range(Ap[q], Ap[q + 1]):
+            s0 += Ax[p] * mus[Ai[p], 0]
+            s1 += Ax[p] * mus[Ai[p], 1]
+        vfe[dofs[q]] += -s0
+        afe[dofs[q]] += -s1 / h_fe
+    after = 0.0
+    if record:
+        _rows_of(Gp, Gi, Gx, vfe, 1.0, y, 0)
+        for i in range(nL):
+            a = idx[i]
+            for c in range(dim):
+                r = i * dim + c
+                after = max(after, abs(v[a, c] - y[r, 0]))
+            for c in range(nrot):
+                r = nt + i * nrot + c
+                after = max(after, abs(om[a, c] - y[r, 0]))
+    return work, gmax, hmax, after
+
+
+@numba.njit(cache=True)
+def _act_rows(Gp, Gi, Gx, idx, v, om, f, trq, inv, h, g_half, dv, sign, rhs):
+    """rhs[:, 0] = z − (g_half + G_act dv) + sign · h M⁻¹ F_L over the rows."""
+    nL = idx.size
+    dim = v.shape[1]
+    nrot = om.shape[1]
+    nt = nL * dim
+    for i in range(nL):
+        a = idx[i]
+        for c in range(dim + nrot):
+            if c < dim:
+                r = i * dim + c
+                z, fc = v[a, c], f[a, c]
+            else:
+                r = nt + i * nrot + c - dim
+                z, fc = om[a, c - dim], trq[a, c - dim]
+            s = 0.0
+            for p in range(Gp[r], Gp[r + 1]):
+                s += Gx[p] * dv[Gi[p]]
+            rhs[r, 0] = z - (g_half[r] + s) + sign * (h * inv[r] * fc)
+
+
+@numba.njit(cache=True)
+def substep_kick(idx, v, om, f, trq, inv, h, g_half, Gp, Gi, Gx, dv, Ap, Ai, Ax,
+                 Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm, rhs, y, mu):
+    """One fine-step constraint of the multi-rate step (returns "substep",
+    :class:`mca_fem.coupling.multirate.MultiRateSolver`), in place: the mismatch
+    g = z − (g_half + G_act dv) + h M⁻¹ F_L of the closing kick of the last substep and the
+    opening kick of the next, S μ = −g, the active FE dofs' velocity change dv += −M⁻¹ Gᵀ μ
+    and the automata's carried force f, trq += μ / h.
+
+    Args:
+        idx, v, om, f, trq, inv: as :func:`close_step`; h: the automata's half step [s].
+        g_half (rows,): G v̂ of the FE opening velocity; dv (n_act,): the active dofs'
+            velocity change so far [m/s]; Gp, Gi, Gx: G on the active dofs (rows, n_act) CSR;
+            Ap, Ai, Ax: M⁻¹ Gᵀ on the active dofs (n_act, rows) CSR.
+        rhs, y, mu (rows, 1): work; on return mu[:, 0] = μ.
+    """
+    _act_rows(Gp, Gi, Gx, idx, v, om, f, trq, inv, h, g_half, dv, 1.0, rhs)
+    _sweeps(Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm, rhs, y, mu)
+    for r in range(mu.shape[0]):
+        mu[r, 0] = -mu[r, 0]
+    for q in range(dv.size):
+        s = 0.0
+        for p in range(Ap[q], Ap[q + 1]):
+            s += Ax[p] * mu[Ai[p], 0]
+        dv[q] += -s
+    nL = idx.size
+    dim = v.shape[1]
+    nrot = om.shape[1]
+    nt = nL * dim
+    for i in range(nL):
+        a = idx[i]
+        for c in range(dim):
+            f[a, c] += mu[i * dim + c, 0] / h
+        for c in range(nrot):
+            trq[a, c] += mu[nt + i * nrot + c, 0] / h
+
+
+@numba.njit(cache=True)
+def drift_residual(idx, v, om, f, trq, inv, h, g_half, Gp, Gi, Gx, dv, rhs):
+    """max |z − h M⁻¹ F_L − (g_half + G_act dv)|: the constraint residual of the last fine
+    drift (arguments as :func:`substep_kick`)."""
+    _act_rows(Gp, Gi, Gx, idx, v, om, f, trq, inv, h, g_half, dv, -1.0, rhs)
+    m = 0.0
+    for r in range(rhs.shape[0]):
+        m = max(m, abs(rhs[r, 0]))
+    return m
