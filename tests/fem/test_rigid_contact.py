@@ -12,7 +12,8 @@ Halving h halves the error (0.54 %, first order: the penalty depth ~ h/2); penal
 gives 2.4 % / 0.88 %. Momentum (rigid + FE, no support) is conserved to round-off; the energy
 book (FE + body + contact stored) closes to 1.8e-3 of the input at safety 0.9 and 1.7e-4 at
 0.45 on this flat-on-flat impact (the end nodes chatter on and off the face), and to 2.8e-4 on
-the disc hitting the plate (tests/scenes/test_fem_contact.py).
+the disc hitting the plate (tests/scenes/test_fem_contact.py). The optional C1 onset ramp
+(strain 1e-2) closes it to 1.8e-4 at safety 0.9, its softer contact within 2.4 % of v0.
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ MAT = Material(E=200e9, nu=0.0, rho=7800.0, name="bar")
 V0 = 10.0
 
 
-def _bar_impact(h: float, penalty: float = 1.0, safety: float = 0.9, L: float = 0.1):
+def _bar_impact(h: float, penalty: float = 1.0, safety: float = 0.9, L: float = 0.1,
+                onset: float = 0.0):
     """The mass on the bar; returns the histories (t, force on the mass, its velocity) up
     to 0.95 of the return time, the solver, the contact and (Z, M)."""
     from mca_fem.fem import ElasticModel, ExplicitSolver, load
@@ -44,7 +46,7 @@ def _bar_impact(h: float, penalty: float = 1.0, safety: float = 0.9, L: float = 
     model = ElasticModel.create(geo, MAT, plane="strain")
     Z, M = MAT.rho * MAT.c_p * W, 0.5 * MAT.rho * W * L
     body = RigidBody("mass", "plane", [-1e-9, 0.0], [V0, 0.0], normal=[1.0, 0.0], mass=M)
-    rc = RigidContact([body], penalty=penalty)
+    rc = RigidContact([body], penalty=penalty, onset=onset)
     s = ExplicitSolver(model, [], contacts=[rc], safety=safety)
     n = int(0.95 * 2 * L / MAT.c_p / s.dt)
     hist = np.zeros((n, 3))
@@ -112,6 +114,19 @@ def test_energy_book_closes_and_converges_with_the_step(coarse):
     _, s2, _, _ = _bar_impact(1e-3, safety=0.45)
     r2 = (s2.energies.balance - e_in) / e_in
     assert abs(r2) < 0.25 * abs(r1), (r1, r2)  # measured 1.7e-4 (faster than dt^2)
+
+
+def test_onset_ramp_smooths_the_book(coarse):
+    """The C1 onset (stiffness rising over a strain of 1e-2): the end nodes' chatter books
+    less error (measured 1.8e-4 against 1.8e-3 linear), the softer contact follows the closed
+    form less closely (measured 2.4 % against 1.06 %)."""
+    _, s_lin, _, (Z, M) = coarse
+    hist, s, rc, _ = _bar_impact(1e-3, onset=1e-2)
+    e_in = 0.5 * M * V0**2
+    r_lin = (s_lin.energies.balance - e_in) / e_in
+    r = (s.energies.balance - e_in) / e_in
+    assert abs(r) < 0.3 * abs(r_lin), (r, r_lin)
+    assert _errors(hist, Z, M)[0] < 0.05
 
 
 def test_stable_step_includes_the_contact():
