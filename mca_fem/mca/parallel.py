@@ -152,7 +152,8 @@ class ParallelMCASolver(DistributedLayout, DistributedContacts, DistributedResul
                          checkpoint_dir=checkpoint_dir)
 
     def _set_threads(self) -> None:
-        """Nothing: the constructor set the count per rank."""
+        """No governor: the constructor set the count per rank (the ranks step together)."""
+        self._governor = None
 
     # ------------------------------------------------------------------ set-up
 

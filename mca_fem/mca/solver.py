@@ -11,6 +11,7 @@ are mixins, one module each: boundary conditions (:mod:`.conditions`), walls and
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Callable
@@ -124,8 +125,9 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
 
     def _set_threads(self) -> None:
         """The thread count for this region when an entry point asked for the automatic one
-        (:func:`mca_fem.mca.threads.for_region`; otherwise Numba's setting is kept)."""
-        threads.for_region(self.model.n)
+        (:func:`mca_fem.mca.threads.for_region`, whose governor then follows the load from the
+        step times; otherwise Numba's setting is kept)."""
+        self._governor = threads.for_region(self.model.n)
 
     def refresh_weights(self) -> None:
         """Recompute the inverse masses from ``model.wi`` / ``model.wm``."""
@@ -278,6 +280,8 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         drift = motion.kick_drift_2d if self.model.dim == 2 else motion.kick_drift_3d
         if self.e0 is None:
             self.e0 = self.total_energy()
+        gov = self.__dict__.get("_governor")
+        t_start = time.perf_counter() if gov is not None else 0.0
         self._stepping = True
         for _ in range(n):
             if self.contacts and s.step >= self._next_search:
@@ -296,6 +300,8 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
             s.t += dt
             s.step += 1
         self._stepping = False
+        if gov is not None:
+            gov.update(n, time.perf_counter() - t_start)
         return broken
 
     def run(self, t_end: float, check_every: int = 100,

@@ -38,7 +38,7 @@ import os
 import time
 from contextlib import contextmanager
 
-__all__ = ["FREE_IDLE", "MIN_AUTOMATA_PER_THREAD", "SAMPLE_S", "SPIN_COUNT", "apply", "choose",
+__all__ = ["FREE_IDLE", "Governor", "PROBE_EVERY_S", "WINDOW_S", "MIN_AUTOMATA_PER_THREAD", "SAMPLE_S", "SPIN_COUNT", "apply", "choose",
            "default_threads", "for_region", "free_cores", "limit_spinning", "pool_cores",
            "request", "automatic", "spinning_limited"]
 
@@ -209,7 +209,65 @@ def automatic():
         numba.set_num_threads(before)
 
 
-def for_region(n_automata: int) -> int | None:
-    """After an automatic :func:`request`: the count for a region of ``n_automata`` automata,
-    set and returned; otherwise nothing is changed and None returned."""
-    return apply(None, n_automata) if _auto else None
+def for_region(n_automata: int) -> Governor | None:
+    """After an automatic :func:`request`: set the count for a region of ``n_automata``
+    automata and return its :class:`Governor` when more than one thread may pay (None when
+    the count is fixed: one thread, or a request that was not automatic)."""
+    if not _auto:
+        return None
+    nt = apply(None, n_automata)
+    if _env_threads() is not None or pool_cores() < 2 or n_automata < 2 * MIN_AUTOMATA_PER_THREAD:
+        return None
+    return Governor(nt, max(2, min(pool_cores(), n_automata // MIN_AUTOMATA_PER_THREAD)))
+
+
+WINDOW_S = 0.5  # wall time of one measured window of steps [s]
+PROBE_EVERY_S = 10.0  # the count not in use is timed again after this long [s]
+
+
+class Governor:
+    """The thread count of one region during a run, following the machine's load (the
+    results do not depend on the count: the kernels are bit-identical on any count).
+
+    Steps are timed in windows of :data:`WINDOW_S` on the count in use; the other count (one
+    thread, or ``many``) is timed for one window when its figure is older than
+    :data:`PROBE_EVERY_S`, and the faster per step is kept. A core that became busy after the
+    start thus costs at most one window per probe interval (~5 %) instead of the whole run.
+
+    Args:
+        start: the count to begin with (the policy's choice).
+        many: the count tried against one thread (>= 2).
+        clock: the wall clock [s] (tests inject one).
+    """
+
+    def __init__(self, start: int, many: int, clock=time.perf_counter):
+        self.counts = (1, int(many))
+        self.current = 1 if start <= 1 else int(many)
+        self._clock = clock
+        self._per_step: dict[int, float] = {}
+        self._measured_at: dict[int, float] = {}
+        self._steps = 0
+        self._time = 0.0
+
+    def update(self, steps: int, seconds: float) -> int:
+        """Book ``steps`` steps done in ``seconds`` [s] on :attr:`current`; returns the count
+        for the next steps (and sets it when it changes)."""
+        self._steps += steps
+        self._time += seconds
+        if self._time < WINDOW_S:
+            return self.current
+        now = self._clock()
+        self._per_step[self.current] = self._time / self._steps
+        self._measured_at[self.current] = now
+        self._steps, self._time = 0, 0.0
+        other = self.counts[1] if self.current == 1 else 1
+        if now - self._measured_at.get(other, -float("inf")) > PROBE_EVERY_S:
+            nxt = other  # probe: time the other count for one window
+        else:
+            nxt = min(self.counts, key=lambda c: self._per_step[c])
+        if nxt != self.current:
+            import numba
+
+            numba.set_num_threads(nxt)
+            self.current = nxt
+        return nxt

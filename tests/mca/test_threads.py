@@ -107,3 +107,52 @@ def test_two_threads_bit_identical_to_one(dim):
     assert one["broken"] == two["broken"]
     for k in one:
         assert np.array_equal(one[k], two[k]), k
+
+
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="Numba pool of one thread")
+def test_governor_follows_the_load():
+    """Step times injected: two threads slower (the other core busy), then faster (quiet)."""
+    now = [0.0]
+    gov = T.Governor(2, 2, clock=lambda: now[0])
+    before = numba.get_num_threads()
+    per_step = {1: 1e-3, 2: 3e-3}  # busy: 2 threads 3x slower
+
+    def window():  # one window of steps on the current count
+        steps = int(T.WINDOW_S / per_step[gov.current]) + 1
+        now[0] += steps * per_step[gov.current]
+        return gov.update(steps, steps * per_step[gov.current])
+
+    try:
+        assert window() == 1  # 2 threads timed; one thread never: probed
+        assert numba.get_num_threads() == 1
+        assert window() == 1  # both timed: the faster kept
+        seen = [window() for _ in range(30)]  # ~15 s on one thread
+        assert seen.count(2) == 1  # one probe window of 2 threads after PROBE_EVERY_S ...
+        assert seen[seen.index(2) + 1] == 1  # ... and back: still slower
+        per_step[2] = 0.5e-3  # the other core became free
+        seen = [window() for _ in range(30)]
+        assert seen[-10:].count(2) >= 9  # two threads kept (one window may probe one thread)
+        assert numba.get_num_threads() == gov.current
+        while gov.current != 2:
+            window()
+        # small updates below a window change nothing
+        assert gov.update(1, 1e-6) == 2
+    finally:
+        numba.set_num_threads(before)
+
+
+def test_governor_only_when_automatic_and_large(monkeypatch):
+    monkeypatch.delenv("NUMBA_NUM_THREADS", raising=False)
+    monkeypatch.setattr(T, "_auto", False)
+    assert T.for_region(10**6) is None  # no automatic request: Numba's setting is kept
+    monkeypatch.setattr(T, "_auto", True)
+    monkeypatch.setattr(T, "free_cores", lambda *a, **k: 2.0)
+    before = numba.get_num_threads()
+    try:
+        assert T.for_region(100) is None and numba.get_num_threads() == 1  # small: fixed
+        if T.pool_cores() >= 2:
+            gov = T.for_region(10**6)
+            assert isinstance(gov, T.Governor) and gov.current == 2
+            assert numba.get_num_threads() == 2
+    finally:
+        numba.set_num_threads(before)
