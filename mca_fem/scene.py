@@ -49,8 +49,8 @@ class Scene:
         supports, loads: by boundary-group name.
         impactors: rigid flat punches (:class:`FlatPunch`) and rigid balls (:class:`RigidBall`).
         output: :class:`Output`.
-        projectiles: deformable projectiles (:class:`Projectile`), automata in every mode but
-            ``fem``.
+        projectiles: deformable projectiles (:class:`Projectile`), automata in modes ``mca``
+            and ``coupled``, free rigid bodies in ``fem`` (:mod:`mca_fem.runner.fem_setup`).
         name: label in outputs.
         notch: the geometry's :class:`Notch`, or None; with one, summary.json reports the
             crack path and angle from it (:func:`mca_fem.crack.crack_summary`).
@@ -325,8 +325,8 @@ def plate_impact(W: float = 0.06, H: float = 0.03, zone_w: float = 0.02, zone_h:
     surrounded by the handshake layer 'handshake' of width ``layer``; the FE mesh is graded
     from ``h_zone`` (default one automaton diameter) in zone and layer to ``h`` far away. The
     disc's lowest automaton row starts 2.1 r above the plate's top row (clear, about to touch).
-    Runs the same as ``fem`` (no disc: the
-    fem mode has no contact), ``mca`` or ``coupled``."""
+    Runs the same as ``fem`` (the disc a rigid body in contact, the zone elastic), ``mca`` or
+    ``coupled``."""
     x0 = 0.5 * (W - zone_w)
     zone = (x0, H - zone_h, x0 + zone_w, H)
     geometry = MeshBuilder("rectangle", {"L": W, "H": H, "h": h, "zone": list(zone),

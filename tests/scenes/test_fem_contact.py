@@ -152,3 +152,40 @@ def test_fem_and_mca_rebound_agree_as_the_automata_resolve_the_disc(tmp_path):
     gap16, gap32 = (r["mca"] / r["fem"] - 1 for r in (r16, r32))
     assert abs(gap32) < 0.08, (r16, r32)  # measured -4.2 %
     assert abs(gap32) < 0.7 * abs(gap16), (r16, r32)  # measured -4.2 % vs -11 %
+
+
+def test_sphere_hits_a_block_in_3d(tmp_path):
+    """A steel sphere (R = 1.5 mm, 20 m/s) on a 4 x 4 x 2 mm glass block, its 'front' face
+    (z max); measured at 3 us: slowed to -18.1 m/s, lateral 0.15 m/s (the nearest node of an
+    unstructured surface pushes it sideways: 0.012 m/s at h/2), book -2.4e-5."""
+    from mca_fem.scene import Projectile, steel
+
+    sc = Scene(MeshBuilder("box", {"Lx": 0.004, "Ly": 0.004, "Lz": 0.002, "h": 5e-4}),
+               {"domain": glass()}, MCASettings(radius=2.5e-4, packing="fcc"), end_time=3e-6,
+               supports=[Support("bottom")],
+               projectiles=[Projectile([0.002, 0.002, 0.002 + 1.5e-3 + 2e-5], 1.5e-3,
+                                       [0.0, 0.0, -20.0], steel(), "ball")],
+               output=Output(frames=1, energy_every=10, progress=False))
+    res = _quiet(run, sc, "fem", tmp_path / "3d")
+    assert res.status == "completed"
+    v = np.array(res.summary["projectiles"]["ball"]["residual_velocity"])
+    assert -19.5 < v[2] < -10.0, v  # slowed by the block
+    assert np.hypot(v[0], v[1]) < 0.1 * abs(v[2]), v
+    assert abs(res.summary["residual_over_input"]) < 1e-3  # measured -2.4e-5
+    assert "ball_vel_z" in res.loads
+
+
+def test_mca_projectile_meets_an_unbreakable_body(tmp_path):
+    """Mode mca searches contacts when the scene has projectiles: an unbreakable plate (no
+    fracture, so no contact search before) stopped nothing, the disc passed through untouched
+    (residual velocity = initial, no elastic energy)."""
+    H = 14 * math.sqrt(3.0) * 2.5e-4
+    sc = plate_impact(W=0.012, H=H, zone_w=0.006, zone_h=0.003, layer=1e-3, radius=2.5e-4,
+                      h=1.5e-3, R=0.75e-3, speed=40.0, end_time=9e-6, frames=1,
+                      progress=False)
+    sc = replace(sc, materials={k: glass(None) for k in sc.materials})
+    res = _quiet(run, sc, "mca", tmp_path / "mca")
+    v = res.summary["projectiles"]["disc"]["residual_velocity"][1]
+    assert v > -30.0, v  # slowed or bounced (before the fix: -40.0)
+    assert res.summary["energies_J_per_m"]["elastic"] > 0.01 * res.summary[
+        "energies_J_per_m"]["initial"]
