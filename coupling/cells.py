@@ -45,12 +45,9 @@ def nudged(mesh: dolfinx.mesh.Mesh, points: np.ndarray, cells: np.ndarray) -> np
 
 
 def _colliding(mesh, pts: np.ndarray, entities: np.ndarray):
-    import dolfinx.geometry as dgeo
+    from mca_fem.fem.point_location import colliding_cells
 
-    tdim = mesh.topology.dim
-    tree = dgeo.bb_tree(mesh, tdim, entities=entities)
-    coll = dgeo.compute_colliding_cells(mesh, dgeo.compute_collisions_points(tree, pts), pts)
-    return np.asarray(coll.offsets), np.asarray(coll.array)
+    return colliding_cells(mesh, pts, entities)
 
 
 def candidate_scores(mesh: dolfinx.mesh.Mesh, cells: np.ndarray,

@@ -163,8 +163,11 @@ def compute_weights(fe_model: ElasticModel | _AlphaCarrier, mca_model: MCAModel,
         wp[once] = 1.0 - segment_mean(space, mesh, alpha, x0[rows[once]], x0[nbr[once]])
         wp[mca_state.mir[once]] = wp[once]
     else:
-        mid = 0.5 * (x0[rows[used]] + x0[nbr[used]])
-        wp[used] = 1.0 - interpolate_p1(space, mesh, locate_cells(mesh, mid), mid, alpha)
+        # each pair once (its midpoint is the same float either way), copied to its mirror
+        once = np.flatnonzero(used & (rows < nbr))
+        mid = 0.5 * (x0[rows[once]] + x0[nbr[once]])
+        wp[once] = 1.0 - interpolate_p1(space, mesh, locate_cells(mesh, mid), mid, alpha)
+        wp[mca_state.mir[once]] = wp[once]
     if rule == "consistent":
         from .consistency import consistent_weights
 

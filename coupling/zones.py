@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mca_fem.mca.geometry_fill import facet_distance
+from mca_fem.mca.geometry_fill import nearest_facet_distance
 
 if TYPE_CHECKING:
     from mca_fem.fem.geometry import Geometry
@@ -65,16 +65,10 @@ def interface_facets(geo: Geometry, a: list[str], b: list[str]) -> np.ndarray:
     return mesh.geometry.x[nodes][:, :tdim, :tdim]
 
 
-def distance_to_facets(points: np.ndarray, facets: np.ndarray, chunk: int = 256) -> np.ndarray:
-    """Exact distance (N,) [m] of points (N, dim) to the nearest of the facets (F, dim, dim)."""
-    out = np.empty(points.shape[0])
-    nf = facets.shape[0]
-    for s in range(0, points.shape[0], chunk):
-        p = points[s:s + chunk]
-        pp = np.repeat(p, nf, axis=0)
-        ff = np.tile(facets, (p.shape[0], 1, 1))
-        out[s:s + chunk] = facet_distance(pp, ff).reshape(p.shape[0], nf).min(axis=1)
-    return out
+def distance_to_facets(points: np.ndarray, facets: np.ndarray) -> np.ndarray:
+    """Exact distance (N,) [m] of points (N, dim) to the nearest of the facets (F, dim, dim)
+    (:func:`mca_fem.mca.geometry_fill.nearest_facet_distance`)."""
+    return nearest_facet_distance(points, facets)
 
 
 @dataclass

@@ -44,18 +44,15 @@ def group_cells(geo: Geometry, names: Sequence[str]) -> tuple[np.ndarray, np.nda
 
 def _locate(geo, cells: np.ndarray, points: np.ndarray) -> np.ndarray:
     """For each point (N, dim) the position in ``cells`` of a cell containing it, or -1."""
-    import dolfinx.geometry as dg
+    from mca_fem.fem.point_location import colliding_cells
 
     mesh = geo.mesh
-    tree = dg.bb_tree(mesh, geo.dim, entities=cells, padding=0.0)
     p3 = np.zeros((points.shape[0], 3))
     p3[:, : points.shape[1]] = points
-    cand = dg.compute_collisions_points(tree, p3)
-    hits = dg.compute_colliding_cells(mesh, cand, p3)
-    offsets = np.asarray(hits.offsets)
+    offsets, hits = colliding_cells(mesh, p3, cells)
     first = np.full(points.shape[0], -1, np.int64)
     has = offsets[1:] > offsets[:-1]
-    first[has] = np.asarray(hits.array)[offsets[:-1][has]]
+    first[has] = hits[offsets[:-1][has]]
     pos = np.full(mesh.topology.index_map(geo.dim).size_local
                   + mesh.topology.index_map(geo.dim).num_ghosts, -1, np.int64)
     pos[cells] = np.arange(cells.size)
@@ -85,9 +82,16 @@ def fill_groups(geo: Geometry, names: Sequence[str], radius: float, kind: str,
     x = geo.mesh.geometry.x[np.unique(nodes), : geo.dim]
     lo, hi = x.min(axis=0), x.max(axis=0)
     pad = 1e-9 * float((hi - lo).max())
-    pk = fill_region(kind, radius, group_predicate(geo, names), lo - pad, hi + pad,
+    found = []  # the cell positions the predicate found (fill_region keeps x[keep], in order)
+
+    def inside(x: np.ndarray) -> np.ndarray:
+        pos = _locate(geo, cells, np.asarray(x, float))
+        found.append(pos[pos >= 0])
+        return pos >= 0
+
+    pk = fill_region(kind, radius, inside, lo - pad, hi + pad,
                      origin=lo if origin is None else origin)
-    return pk, which[_locate(geo, cells, pk.points)]
+    return pk, which[found[-1]]
 
 
 def facet_coordinates(geo: Geometry, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -138,6 +142,40 @@ def facet_distance(p: np.ndarray, xf: np.ndarray) -> np.ndarray:
     edges = np.minimum.reduce([_segment_distance(p, a, b), _segment_distance(p, b, c),
                                _segment_distance(p, c, a)])
     return np.where(inside, np.abs(h), edges)
+
+
+def nearest_facet_distance(points: np.ndarray, facets: np.ndarray) -> np.ndarray:
+    """Exact distance (N,) [m] of points (N, dim) to the nearest of the facets (F, dim, dim).
+
+    The same value, bit for bit, as the minimum of :func:`facet_distance` over every facet:
+    each point is measured against the facets whose centres are its ``k`` nearest (a k-d tree),
+    and a point whose best distance could still be beaten by a facet further out (best >
+    distance of its k-th centre − the largest facet radius) is measured again with twice as
+    many, up to all of them."""
+    from scipy.spatial import cKDTree
+
+    points = np.asarray(points, float)
+    n, nf = points.shape[0], facets.shape[0]
+    out = np.full(n, np.inf)
+    if n == 0 or nf == 0:
+        return out
+    centre = facets.mean(axis=1)
+    reach = float(np.linalg.norm(facets - centre[:, None, :], axis=2).max())
+    tree = cKDTree(centre)
+    todo = np.arange(n)
+    k = min(8, nf)
+    while todo.size:
+        dc, idx = tree.query(points[todo], k=k)
+        dc, idx = dc.reshape(todo.size, k), idx.reshape(todo.size, k)
+        d = facet_distance(np.repeat(points[todo], k, axis=0),
+                           facets[idx.ravel()]).reshape(todo.size, k)
+        out[todo] = d.min(axis=1)
+        if k == nf:
+            break
+        # a facet beyond the k-th centre is at least (its centre distance − reach) away
+        todo = todo[out[todo] > dc[:, -1] - reach]
+        k = min(2 * k, nf)
+    return out
 
 
 def boundary_automata(geo: Geometry, name: str, points: np.ndarray, radius: float,

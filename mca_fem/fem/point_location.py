@@ -1,0 +1,86 @@
+"""Which cells of an affine simplex mesh (P1 triangles, tetrahedra) hold given points.
+
+dolfinx's bounding-box tree gives the candidate cells of each point; the exact test of a
+candidate is done here, vectorised over all (point, candidate) pairs: barycentric coordinates,
+and for a point outside the simplex its exact distance to the simplex's facets. A cell
+*collides* with a point within :data:`COLLISION_TOL` of it, the tolerance of dolfinx's own
+``compute_colliding_cells`` (a GJK distance per pair, in a loop that costs ~13 µs per
+candidate: the bulk of a coupled scene's set-up before this module).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    import dolfinx.mesh
+
+__all__ = ["COLLISION_TOL", "colliding_cells"]
+
+#: a cell collides with a point at most this far from it [m] (absolute, as dolfinx's test)
+COLLISION_TOL = 1e-6
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ab = b - a
+    s = np.clip(np.einsum("kd,kd->k", p - a, ab) / np.einsum("kd,kd->k", ab, ab), 0.0, 1.0)
+    return np.linalg.norm(p - (a + s[:, None] * ab), axis=1)
+
+
+def _triangle_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Distance (K,) of points p (K, 3) to triangles (a, b, c) (K, 3) each."""
+    n = np.cross(b - a, c - a)
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    h = np.einsum("kd,kd->k", p - a, n)
+    q = p - h[:, None] * n
+    inside = np.ones(p.shape[0], bool)
+    for u, v in ((a, b), (b, c), (c, a)):
+        inside &= np.einsum("kd,kd->k", np.cross(v - u, q - u), n) >= 0
+    edges = np.minimum.reduce([_segment_distance(p, a, b), _segment_distance(p, b, c),
+                               _segment_distance(p, c, a)])
+    return np.where(inside, np.abs(h), edges)
+
+
+def simplex_distance(mesh: dolfinx.mesh.Mesh, cells: np.ndarray, points: np.ndarray
+                     ) -> np.ndarray:
+    """Exact distance (N,) [m] of each point (N, dim) to its affine simplex cell (N,): 0 inside,
+    else the distance to the nearest facet of the cell."""
+    dim = mesh.topology.dim
+    cx = mesh.geometry.x[mesh.geometry.dofmaps[0][cells]][:, :, :dim]  # (N, dim+1, dim)
+    J = np.transpose(cx[:, 1:] - cx[:, :1], (0, 2, 1))
+    lam = np.linalg.solve(J, (points - cx[:, 0])[..., None])[..., 0]
+    bary = np.column_stack([1.0 - lam.sum(axis=1), lam])
+    out = np.zeros(len(points))
+    far = np.flatnonzero(bary.min(axis=1) < 0.0)
+    if far.size == 0:
+        return out
+    p, v = points[far], cx[far]
+    if dim == 2:
+        out[far] = np.minimum.reduce([_segment_distance(p, v[:, i], v[:, j])
+                                      for i, j in ((0, 1), (1, 2), (2, 0))])
+    else:
+        out[far] = np.minimum.reduce([_triangle_distance(p, v[:, i], v[:, j], v[:, k])
+                                      for i, j, k in ((0, 1, 2), (0, 1, 3), (0, 2, 3),
+                                                      (1, 2, 3))])
+    return out
+
+
+def colliding_cells(mesh: dolfinx.mesh.Mesh, points: np.ndarray, entities: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The cells among ``entities`` (int32) that collide with each point (N, 3) [m]: CSR
+    (offsets (N+1,), cells) in the bounding-box tree's candidate order, as dolfinx's
+    ``compute_colliding_cells`` returns them."""
+    import dolfinx.geometry as dgeo
+
+    tree = dgeo.bb_tree(mesh, mesh.topology.dim, entities=entities)
+    cand = dgeo.compute_collisions_points(tree, points)
+    off, links = np.asarray(cand.offsets), np.asarray(cand.array)
+    if links.size == 0:
+        return np.zeros(len(points) + 1, np.int64), links
+    rows = np.repeat(np.arange(len(points)), np.diff(off))
+    dim = mesh.topology.dim
+    keep = simplex_distance(mesh, links, points[rows, :dim]) <= COLLISION_TOL
+    counts = np.bincount(rows[keep], minlength=len(points))
+    return np.concatenate([[0], np.cumsum(counts)]), links[keep]

@@ -1,0 +1,92 @@
+"""Point location on P1 meshes (mca_fem.fem.point_location) against dolfinx's own
+compute_colliding_cells: the same colliding cells, in the same order, for random points inside,
+outside, on vertices and edges/faces, and just outside the boundary (within and beyond the
+collision tolerance)."""
+
+import dolfinx_solver  # noqa: F401  (must precede dolfinx)
+import dolfinx.geometry as dgeo
+import dolfinx.mesh as dm
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from mca_fem.fem.point_location import COLLISION_TOL, colliding_cells
+
+
+def _mesh(dim: int):
+    comm = MPI.COMM_SELF
+    if dim == 2:
+        return dm.create_unit_square(comm, 9, 7, dm.CellType.triangle, diagonal=dm.DiagonalType.crossed)
+    return dm.create_unit_cube(comm, 4, 5, 3, dm.CellType.tetrahedron)
+
+
+def _points(mesh, rng) -> tuple[np.ndarray, np.ndarray]:
+    """Points (600, 3) and, for the last 80, the cell they were put next to: 40 at 0.4 x the
+    tolerance outside one of its facets (it collides), 40 at 3 x (it does not)."""
+    dim = mesh.topology.dim
+    x = mesh.geometry.x[:, :dim]
+    cells = mesh.geometry.dofmaps[0]
+    inside = rng.uniform(-0.2, 1.2, (400, dim))
+    verts = x[rng.choice(x.shape[0], 60)]
+    pick = cells[rng.choice(cells.shape[0], 60)]
+    edges = 0.5 * (x[pick[:, 0]] + x[pick[:, 1]])
+    # next to a facet (vertices 1..dim) of a cell, outside it along the facet's normal
+    owner = rng.choice(cells.shape[0], 80)
+    cx = x[cells[owner]]
+    shift = rng.integers(0, dim + 1, 80)  # which vertex is left out of the facet
+    cx = cx[np.arange(80)[:, None], (np.arange(dim + 1)[None, :] + shift[:, None]) % (dim + 1)]
+    mid = cx[:, 1:].mean(axis=1)
+    if dim == 2:
+        t = cx[:, 2] - cx[:, 1]
+        n = np.stack([t[:, 1], -t[:, 0]], axis=1)
+    else:
+        n = np.cross(cx[:, 2] - cx[:, 1], cx[:, 3] - cx[:, 1])
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    n *= np.sign(np.einsum("kd,kd->k", mid - cx[:, 0], n))[:, None]  # away from vertex 0
+    step = np.where(np.arange(80) < 40, 0.4, 3.0) * COLLISION_TOL
+    near = mid + step[:, None] * n
+    pts = np.zeros((600, 3))
+    pts[:, :dim] = np.concatenate([inside, verts, edges, near])
+    return pts, owner.astype(np.int32)
+
+
+def _cells_of(off, links, i):
+    return set(links[off[i]:off[i + 1]].tolist())
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_same_cells_as_dolfinx(dim):
+    mesh = _mesh(dim)
+    pts, owner = _points(mesh, np.random.default_rng(dim))
+    imap = mesh.topology.index_map(dim)
+    ents = np.arange(imap.size_local + imap.num_ghosts, dtype=np.int32)
+    tree = dgeo.bb_tree(mesh, dim, entities=ents)
+    ref = dgeo.compute_colliding_cells(mesh, dgeo.compute_collisions_points(tree, pts), pts)
+    off, links = colliding_cells(mesh, pts, ents)
+    assert np.array_equal(off, np.asarray(ref.offsets))
+    assert np.array_equal(links, np.asarray(ref.array))
+    # the cases the test is about occur: points on shared vertices, points outside the mesh,
+    # and the tolerance: a cell collides with a point 0.4 tol outside it, not with one 3 tol out
+    counts = np.diff(off)
+    assert counts.max() >= 4 and (counts == 0).sum() > 50
+    # (the bounding-box search finds no cell for a point outside the cell's box: a face on
+    # its box's side, so only the points inside their cell's box count)
+    cx = mesh.geometry.x[mesh.geometry.dofmaps[0][owner], :dim]
+    in_box = np.all((pts[520:, :dim] >= cx.min(axis=1)) & (pts[520:, :dim] <= cx.max(axis=1)),
+                    axis=1)
+    near = [k for k in range(40) if in_box[k]]
+    far = [k for k in range(40, 80) if in_box[k]]
+    assert len(near) >= 10 and len(far) >= 10
+    assert all(int(owner[k]) in _cells_of(off, links, 520 + k) for k in near)
+    assert not any(int(owner[k]) in _cells_of(off, links, 520 + k) for k in far)
+
+
+def test_a_subset_of_cells():
+    mesh = _mesh(2)
+    pts, _ = _points(mesh, np.random.default_rng(5))
+    ents = np.arange(0, mesh.topology.index_map(2).size_local, 3, dtype=np.int32)
+    tree = dgeo.bb_tree(mesh, 2, entities=ents)
+    ref = dgeo.compute_colliding_cells(mesh, dgeo.compute_collisions_points(tree, pts), pts)
+    off, links = colliding_cells(mesh, pts, ents)
+    assert np.array_equal(off, np.asarray(ref.offsets))
+    assert np.array_equal(links, np.asarray(ref.array))
