@@ -175,10 +175,13 @@ class CoupledSolver:
             self._work = (c, np.asarray(c.layer.automata, np.int64), np.empty((n, 2)),
                           np.empty((n, 2)), np.empty((n, 2)))
         _, idx, rhs, y, mus = self._work
+        st = self.fe.state
+        fa = getattr(self, "_fe_arrays", None)
+        if fa is None or fa[0] is not st.v or fa[1] is not st.a:  # dolfinx's x costs µs
+            fa = self._fe_arrays = (st.v, st.a, st.v.x.array, st.a.x.array)
         n_auto = s.v.shape[0]
         out = layer_kernels.close_step(
-            idx, s.v, s.om.reshape(n_auto, -1), s.f,
-            s.trq.reshape(n_auto, -1), self.fe.state.v.x.array, self.fe.state.a.x.array,
+            idx, s.v, s.om.reshape(n_auto, -1), s.f, s.trq.reshape(n_auto, -1), fa[2], fa[3],
             _EMPTY if a_fine is None else a_fine, *c.kernel_arrays, h_mca, h_fe, h_fine,
             self._mu_f, *c.factor.arrays, rhs, y, mus, record)
         self._mu_f = mus[:, 1].copy()

@@ -207,7 +207,7 @@ def main(args: argparse.Namespace) -> int:
           f"(k = 1), one thread")
     print(f"  coupled step {1e3 * r['coupled_step_s']:.3f} ms; FE alone "
           f"{1e3 * r['fe_step_s']:.3f} ms + MCA alone {1e3 * r['mca_step_s']:.3f} ms")
-    print(f"  overhead of the coupling: {100 * r['overhead_fraction']:.1f} % (target <= 15 %); "
+    print(f"  overhead of the coupling: {100 * r['overhead_fraction']:.1f} % (target <= 10 %); "
           f"against both regions alternated in one loop ({1e3 * r['alternated_step_s']:.3f} "
           f"ms): {100 * r['overhead_vs_alternated']:.1f} %")
     f = r["fixed_cost"]
