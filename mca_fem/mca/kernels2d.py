@@ -336,6 +336,7 @@ def pair_forces(
         cal = strain_calibration(DIM, mat[mi, P.NU])
         cal2 = cal * cal
         total = crit == P.CRIT_STRAIN
+        yields = mat[mi, P.YIELD] > 0.0
         kp = plastic_weight(cal)
         g_over_cal = 2.0 * Gi / cal
         ecrit = mat[mi, P.CRIT_A]
@@ -401,7 +402,8 @@ def pair_forces(
                 if e > 0.0:
                     dev = e - DIM / 3.0 * (0.5 * (ebar[i] + ebar[j]))
                     sh = tbar
-                    if total:  # the plastic parts (exact zeros while elastic)
+                    if total and (yields or mat[mj, P.YIELD] > 0.0):  # plastic parts (exact
+                        # zeros while elastic; none in a pair of two elastic materials)
                         dev += kp * (0.5 * (epl[k] + epl[m]))
                         sh += g_over_cal * (0.5 * (gpl[k] + gpl[m]))
                     t2 = (sh * sh) * (inv2g * inv2g)

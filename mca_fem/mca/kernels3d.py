@@ -164,6 +164,7 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev
     lami = mat[mi, P.LAM]
     mu_f = mat[mi, P.FRICTION]
     km = mat[mi, P.C_MOMENT] * Gi * rad[i]
+    yields = mat[mi, P.YIELD] > 0.0  # only a yielding automaton's sides hold a plastic shear
     k0 = i * cap
     acc = 0.0
     for k in range(k0, k0 + cap):  # geometry and mean strain (as mean_strain)
@@ -275,7 +276,7 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev
         tx = ox + kt * lx
         ty = oy + kt * ly
         tz = oz + kt * lz
-        if s == P.LINKED:  # the plastic shear strain turns as tau (zero while elastic: skipped)
+        if yields and s == P.LINKED:  # the plastic shear turns as tau (zero ones: skipped)
             g0x, g0y, g0z = gpl[k, 0], gpl[k, 1], gpl[k, 2]
             if g0x != 0.0 or g0y != 0.0 or g0z != 0.0:
                 vp = 2.0 * (g0x * px + g0y * py + g0z * pz)
@@ -489,6 +490,7 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
         cal = strain_calibration(DIM, mat[mi, P.NU])
         cal2 = cal * cal
         total = crit == P.CRIT_STRAIN
+        yields = mat[mi, P.YIELD] > 0.0
         kp = plastic_weight(cal)
         g_over_cal = 2.0 * Gi / cal
         ecrit = mat[mi, P.CRIT_A]
@@ -571,7 +573,7 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
                     if e > 0.0:
                         dev = e - 0.5 * (ebar[i] + ebar[j])
                         ux, uy, uz = hx, hy, hz
-                        if total:  # the plastic parts (exact zeros while elastic)
+                        if total and (yields or mat[mj, P.YIELD] > 0.0):  # plastic parts
                             dev += kp * (0.5 * (epl[k] + epl[m]))
                             ux += g_over_cal * (0.5 * (gpl[k, 0] - gpl[m, 0]))
                             uy += g_over_cal * (0.5 * (gpl[k, 1] - gpl[m, 1]))
