@@ -23,11 +23,13 @@ the stiffness over the first overlap (``onset``, the automata's unlinked-pair on
 stiffness for a smoother energy book (:class:`RigidContact`).
 
 Stable step (:meth:`RigidContact.omega2`): the contact adds to M^-1/2 K M^-1/2 the matrix
-Σ_i k_i w_i w_iᵀ (w_i: n_i/√m_i at the node, −n_i/√M_b at the body); its largest eigenvalue is
-at most (√α + √β)² with α = max_i k_i/m_i and β = max_b Σ_{i touching b} k_i / M_b (β = 0
+Σ_i k_i w_i w_iᵀ (w_i: n_i/√m_i at the node, −n_i/√M_b at the body); its largest eigenvalue
+ω_c² is at most (√α + √β)² with α = max_i k_i/m_i and β = max_b Σ_{i touching b} k_i / M_b (β = 0
 for kinematic bodies); Σ k_i over the nodes touching a ball is bounded by max(k_i/A_i) times
 the surface of the ball of radius R + 2 max d_i, over those touching a free plane by the sum
-over the whole boundary. The explicit solver adds this to ω_K² (:mod:`mca_fem.fem.explicit`).
+over the whole boundary. The explicit solver adds (RESOLVE ω_c)² to ω_K²
+(:mod:`mca_fem.fem.explicit`): not for stability alone but so that a node's contact
+oscillation is resolved (:data:`RESOLVE`).
 
 Time stepping (velocity Verlet, the FE's own step): a free body's half kick and drift after the
 FE drift, the forces from u_{n+1} and the bodies at t_{n+1}, the second half kick after the FE's.
@@ -54,6 +56,14 @@ import numpy as np
 __all__ = ["RigidBody", "RigidContact", "SHAPES"]
 
 SHAPES = ("ball", "plane")
+
+#: The contact frequency enters the step estimate as (RESOLVE · ω_c)²: with the safety 0.9 a
+#: pressed node then oscillates at ω_c Δt ≤ 0.9. A unilateral spring stepped by velocity
+#: Verlet bounces with a restitution that depends on the phase of the touch: within ±2.5 %
+#: for ω Δt ≤ 1, ±24 % at 1.27 (the bare stability bound with ω_c ≈ ω_K), up to 2.2× at 1.8,
+#: so that without it the pressed nodes' chatter booked errors of 1e-3 to 1e-2 of the input
+#: and a stiff penalty (16) created 170 % of it; with it every test scene closes to ≤ 3.3e-4.
+RESOLVE = 2.0
 
 
 @dataclass
@@ -143,9 +153,8 @@ class RigidContact:
             k_i over the overlap ``onset * d_i`` (force k δ²/(2 δ_s), then k (δ − δ_s/2)); 0
             (default) the linear law of the automata's rigid walls and balls; None: the FE
             material's ``contact_onset``. The ramp smooths the nodes' on/off chatter: on the
-            mass-on-bar test 1e-2 closes the book to 1.8e-4 of the input instead of 1.8e-3,
-            a kinematic punch to 1.5e-4 instead of 1.3e-2, but the contact is softer (the
-            bar's velocity error 2.4 % instead of 1.06 %).
+            mass-on-bar test 1e-2 closes the book to -5.0e-5 of the input instead of 2.7e-4,
+            but the contact is softer (the bar's velocity error 2.4 % instead of 1.07 %).
 
     After each step: :attr:`position`, :attr:`velocity` (B, dim) of the bodies [m, m/s] and
     :attr:`force` (B, dim), the force of the FE body on each [N; N/m in 2D], at the step's end.
@@ -226,7 +235,7 @@ class RigidContact:
                 beta = max(beta, min(k_area * surface, k_sum) / body.mass)
             else:  # a free plane: every boundary node may touch it
                 beta = max(beta, k_sum / body.mass)
-        self._omega2 = (math.sqrt(alpha) + math.sqrt(beta)) ** 2
+        self._omega2 = (RESOLVE * (math.sqrt(alpha) + math.sqrt(beta))) ** 2
         self._comm = comm
         self._buf = np.zeros(len(self.bodies) * dim + 2)
         self._check_clear(X, comm)
@@ -247,7 +256,8 @@ class RigidContact:
                                  f"the boundary")
 
     def omega2(self) -> float:
-        """Bound on the squared frequency [rad²/s²] the contact adds (see the module)."""
+        """(RESOLVE ω_c)² [rad²/s²]: the squared frequency bound the contact adds to the step
+        estimate (see the module)."""
         if self._omega2 is None:
             raise RuntimeError("RigidContact.omega2 before attach")
         return self._omega2

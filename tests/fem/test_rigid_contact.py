@@ -6,14 +6,14 @@ uniaxial and c = sqrt(E/rho) without dispersion) feels, until the wave reflected
 comes back at 2 L / c, the force Z v0 exp(-Z t / M), and its velocity is v0 exp(-Z t / M).
 
 Measured (h = 1 mm, W = 4 h, L = 0.1 m, M = half the bar's mass, penalty 1, safety 0.9):
-velocity within 1.06 % of v0 at every step; the force, which rings about the closed form at the
-end nodes' contact frequency, within 1.1 % of Z v0 in the mean over each tenth of the window.
+velocity within 1.07 % of v0 at every step; the force, which rings about the closed form at the
+end nodes' contact frequency, within 1.5 % of Z v0 in the mean over each tenth of the window.
 Halving h halves the error (0.54 %, first order: the penalty depth ~ h/2); penalty 0.25 / 4
-gives 2.4 % / 0.88 %. Momentum (rigid + FE, no support) is conserved to round-off; the energy
-book (FE + body + contact stored) closes to 1.8e-3 of the input at safety 0.9 and 1.7e-4 at
-0.45 on this flat-on-flat impact (the end nodes chatter on and off the face), and to 2.8e-4 on
-the disc hitting the plate (tests/scenes/test_fem_contact.py). The optional C1 onset ramp
-(strain 1e-2) closes it to 1.8e-4 at safety 0.9, its softer contact within 2.4 % of v0.
+gives 2.4 % / 0.91 %. Momentum (rigid + FE, no support) is conserved to round-off; the energy
+book (FE + body + contact stored) closes to 2.7e-4 of the input at safety 0.9 and -3.0e-5 at
+0.45 on this flat-on-flat impact (the end nodes chatter on and off the face), and to -3.1e-5
+on the disc hitting the plate (tests/scenes/test_fem_contact.py). The optional C1 onset ramp
+(strain 1e-2) closes it to -5.0e-5 at safety 0.9, its softer contact within 2.4 % of v0.
 """
 
 from __future__ import annotations
@@ -78,8 +78,8 @@ def coarse():
 def test_mass_on_bar_follows_the_impedance_law(coarse):
     hist, s, rc, (Z, M) = coarse
     v_err, f_err = _errors(hist, Z, M)
-    assert v_err < 0.03, v_err  # measured 0.0106
-    assert f_err < 0.03, f_err  # measured 0.011
+    assert v_err < 0.03, v_err  # measured 0.0107
+    assert f_err < 0.05, f_err  # measured 0.015
     assert hist[-1, 2] < 0.1 * V0  # the mass has given up most of its momentum
 
 
@@ -88,10 +88,10 @@ def test_mass_on_bar_converges_with_mesh_and_penalty(coarse):
     v1, _ = _errors(hist, *zm)
     fine, _, _, zm_f = _bar_impact(5e-4)
     v2, f2 = _errors(fine, *zm_f)
-    assert v2 < 0.7 * v1, (v1, v2)  # measured 0.0106 -> 0.0054 (first order)
-    assert f2 < 0.02, f2  # measured 0.0072
+    assert v2 < 0.7 * v1, (v1, v2)  # measured 0.0107 -> 0.0054 (first order)
+    assert f2 < 0.03, f2  # measured 0.0081
     soft, _, _, zm_s = _bar_impact(1e-3, penalty=0.25)
-    assert _errors(soft, *zm_s)[0] > 1.5 * v1  # measured 0.024 vs 0.0106
+    assert _errors(soft, *zm_s)[0] > 1.5 * v1  # measured 0.024 vs 0.0107
 
 
 def test_momentum_is_exchanged_exactly(coarse):
@@ -110,22 +110,22 @@ def test_energy_book_closes_and_converges_with_the_step(coarse):
     r1 = (s.energies.balance - e_in) / e_in
     kin, strain = s.full_step_energies()
     assert kin + strain > 0.9 * e_in  # the energy went into the bar
-    assert abs(r1) < 5e-3, r1  # measured 1.8e-3 (flat face: chatter of the end nodes)
+    assert abs(r1) < 1e-3, r1  # measured 2.7e-4 (flat face: chatter of the end nodes)
     _, s2, _, _ = _bar_impact(1e-3, safety=0.45)
     r2 = (s2.energies.balance - e_in) / e_in
-    assert abs(r2) < 0.25 * abs(r1), (r1, r2)  # measured 1.7e-4 (faster than dt^2)
+    assert abs(r2) < 0.25 * abs(r1), (r1, r2)  # measured -3.0e-5 (faster than dt^2)
 
 
 def test_onset_ramp_smooths_the_book(coarse):
     """The C1 onset (stiffness rising over a strain of 1e-2): the end nodes' chatter books
-    less error (measured 1.8e-4 against 1.8e-3 linear), the softer contact follows the closed
-    form less closely (measured 2.4 % against 1.06 %)."""
+    less error (measured -5.0e-5 against 2.7e-4 linear), the softer contact follows the closed
+    form less closely (measured 2.4 % against 1.07 %)."""
     _, s_lin, _, (Z, M) = coarse
     hist, s, rc, _ = _bar_impact(1e-3, onset=1e-2)
     e_in = 0.5 * M * V0**2
     r_lin = (s_lin.energies.balance - e_in) / e_in
     r = (s.energies.balance - e_in) / e_in
-    assert abs(r) < 0.3 * abs(r_lin), (r, r_lin)
+    assert abs(r) < 0.5 * abs(r_lin), (r, r_lin)
     assert _errors(hist, Z, M)[0] < 0.05
 
 
@@ -145,6 +145,10 @@ def test_stable_step_includes_the_contact():
     s = ExplicitSolver(model, [], contacts=[rc], safety=1.0)
     omega_k = 2.0 / bare.dt_crit
     assert s.dt_crit == pytest.approx(2.0 / math.sqrt(omega_k**2 + rc.omega2()), rel=1e-9)
+    # the largest contact frequency (a corner node on the rigid face) resolved: omega dt <= 1
+    nd = rc.nodes
+    m = s.mass[nd.dofs[:, 0]]
+    assert math.sqrt((nd.k / m).max()) * s.dt_crit <= 1.0 + 1e-12
     assert s.dt_crit < bare.dt_crit
     res = s.run(int(4e-6 / s.dt), check_every=50)  # the punch drives in 40 um: pressed
     assert res.status == "ok", res.message

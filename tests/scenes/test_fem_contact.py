@@ -3,12 +3,12 @@ boundary (mca_fem.fem.rigid_contact, wired by mca_fem.runner.fem_setup).
 
 * The main job's disc (steel, R = 2 mm, 30 m/s) on the elastic glass plate: the run completes,
   the disc bounces back, the energy book (FE + rigid disc + contact stored) closes to 1e-3 of
-  the input (measured -2.8e-4), loads.csv carries the disc's velocity, and the breakable zone
+  the input (measured -3.1e-5), loads.csv carries the disc's velocity, and the breakable zone
   material is warned (fracture is not modelled in mode fem) and listed in summary.json.
 * A flat punch with friction and a rigid ball (kinematic) drive into a block: the punch's mean
   force is the P-wave impedance force rho c_p W v while no wave has come back and the release
-  from the free sides has not reached the middle (measured -0.4 %); the friction is warned.
-  The book of the kinematic face closes to 1.3e-2 only (its end nodes chatter on and off).
+  from the free sides has not reached the middle (measured -1.6 %); the friction is warned;
+  the books close to -9.8e-5 (punch) and -7.8e-5 (ball).
 * A run stopped and continued equals the uninterrupted one bit for bit (the disc's state in the
   checkpoint).
 * Validation (all-MCA runs, ~100 s): the same disc impact in modes fem and mca (all automata,
@@ -55,7 +55,7 @@ def test_disc_bounces_off_the_plate_and_the_book_closes(disc_run):
     assert disc["rigid"] and disc["mass"] == pytest.approx(7800 * math.pi * 2e-3**2)
     v = disc["residual_velocity"][1]
     assert 0.3 * 30 < v < 30, v  # bounced back up (measured 20.0 m/s), slower than it came
-    assert abs(s["residual_over_input"]) < 1e-3, s["residual_over_input"]  # measured -2.8e-4
+    assert abs(s["residual_over_input"]) < 1e-3, s["residual_over_input"]  # measured -3.1e-5
     assert np.abs(res.loads["disc_vel_y"]).max() == pytest.approx(30.0)
     assert res.loads["disc_vel_y"][-1] == pytest.approx(v)
     book = s["energies_J_per_m"]
@@ -99,12 +99,9 @@ def test_flat_punch_force_is_the_impedance_force(tmp_path):
     # rings about its mean at the end nodes' contact frequency
     sel = (t > 0.2e-6) & (t < 0.9e-6)
     assert sel.sum() >= 20
-    assert abs(f[sel].mean() / ref - 1) < 0.04, f[sel].mean() / ref  # measured -0.4 %
+    assert abs(f[sel].mean() / ref - 1) < 0.05, f[sel].mean() / ref  # measured -1.6 %
     assert res.loads["punch_disp_y"][-1] == pytest.approx(-v * t[-1])
-    # a kinematic flat face pressing on: its end nodes chatter on and off the face, each
-    # event an O(dt^2) error of the step (measured 1.3e-2 of the input; the free disc of
-    # test_disc_bounces...: 2.8e-4)
-    assert abs(res.summary["residual_over_input"]) < 0.03
+    assert abs(res.summary["residual_over_input"]) < 1e-3  # measured -9.8e-5
     assert res.summary["energies_J_per_m"]["boundary"] > 0  # the punch's work
 
 
@@ -157,7 +154,7 @@ def test_fem_and_mca_rebound_agree_as_the_automata_resolve_the_disc(tmp_path):
 def test_sphere_hits_a_block_in_3d(tmp_path):
     """A steel sphere (R = 1.5 mm, 20 m/s) on a 4 x 4 x 2 mm glass block, its 'front' face
     (z max); measured at 3 us: slowed to -18.1 m/s, lateral 0.15 m/s (the nearest node of an
-    unstructured surface pushes it sideways: 0.012 m/s at h/2), book -2.4e-5."""
+    unstructured surface pushes it sideways: 0.012 m/s at h/2), book -8.8e-6."""
     from mca_fem.scene import Projectile, steel
 
     sc = Scene(MeshBuilder("box", {"Lx": 0.004, "Ly": 0.004, "Lz": 0.002, "h": 5e-4}),
@@ -171,7 +168,7 @@ def test_sphere_hits_a_block_in_3d(tmp_path):
     v = np.array(res.summary["projectiles"]["ball"]["residual_velocity"])
     assert -19.5 < v[2] < -10.0, v  # slowed by the block
     assert np.hypot(v[0], v[1]) < 0.1 * abs(v[2]), v
-    assert abs(res.summary["residual_over_input"]) < 1e-3  # measured -2.4e-5
+    assert abs(res.summary["residual_over_input"]) < 1e-3  # measured -8.8e-6
     assert "ball_vel_z" in res.loads
 
 

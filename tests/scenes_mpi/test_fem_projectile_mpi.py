@@ -6,7 +6,7 @@ force on the disc is summed over the ranks by one Allreduce per step, and every 
 same disc. The serial reference runs on rank 0 alone (COMM_SELF). Compared: the disc's velocity
 history (loads.csv) and final state, the energy book, and the momentum exchanged (rigid + FE,
 while the bottom support has not reacted); equal to round-off of the partitioned sums (the
-tolerance 1e-8 of the scale; measured: the disc velocity history within 3e-13 m/s of 40 m/s on
+tolerance 1e-8 of the scale; measured: the disc velocity history within 5e-13 m/s of 40 m/s on
 2 and 3 ranks).
 """
 
@@ -75,7 +75,6 @@ def test_fem_projectile_distributed_equals_serial(shared_dir, monkeypatch):
     ea, eb = ser.summary["energies_J_per_m"], par.summary["energies_J_per_m"]
     for k in ("kinetic", "elastic", "contact", "initial"):
         assert abs(ea[k] - eb[k]) < TOL * ea["initial"], (k, ea[k], eb[k])
-    # a 0.75 mm disc on 0.5 mm elements: few nodes, which chatter (measured 1.4e-3)
-    assert abs(par.summary["residual_over_input"]) < 5e-3
+    assert abs(par.summary["residual_over_input"]) < 1e-3  # measured -3.3e-4
     p_ser = _owned_momentum(ser)
     assert np.abs(p_par - p_ser).max() < TOL * abs(p_ser[1]), (p_par, p_ser)
