@@ -66,6 +66,8 @@ class CoupledScene:
             measure by, summed over the conversions (a line of the energy book).
         conversions: the number of growth events so far.
         automata_initial: the automata of the first zone (before any growth).
+        zone_outline_initial: the first zone's boundary facets (F, dim, dim) [m] (the inner
+            edge of its layer), kept through growth for the damage picture.
     """
 
     def __init__(self, coupler, geo_fe, zone, groups, totals, projectiles, n_body, layer_h,
@@ -77,6 +79,7 @@ class CoupledScene:
         self.conversion_energy_max, self.automata_initial = 0.0, coupler.mca.model.n
         self.mca_crit = coupler.mca.dt_crit  # the automata's unweighted limit [s]
         self.refinements, self.growth_wall_s = 0, 0.0  # mesh refinements, growth time [s]
+        self.zone_outline_initial = zone.inner
 
     @property
     def fe(self):
@@ -221,6 +224,13 @@ def _conditions(mca, scene, geo_w, geo_fe_w, overlap, n_body):
     return groups, totals
 
 
+def _contacts(proj) -> bool | None:
+    """The automata's contact search: always with projectiles (they meet the body through
+    contact pairs only, a body that cannot break included), else the solver's default (when
+    fracture is possible)."""
+    return True if proj.names else None
+
+
 def _serial_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_body, fe,
                     checkpoint_dir, carry: Carry | None = None):
     from mca_fem.coupling.multirate import MultiRateSolver
@@ -228,7 +238,8 @@ def _serial_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_body, 
 
     c = scene.mca
     if carry is None:
-        mca = MCASolver(model, safety=c.safety, checkpoint_dir=checkpoint_dir)
+        mca = MCASolver(model, safety=c.safety, checkpoint_dir=checkpoint_dir,
+                        contacts=_contacts(proj))
         proj.set_velocities(mca.state.v)
         mca_crit = mca.dt_crit  # unweighted
         k, dt = subcycling(fe.dt_crit, mca_crit, c.safety)
@@ -238,7 +249,7 @@ def _serial_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_body, 
         if dt > fe.dt_crit:  # refined cells: a smaller continuum limit, a shorter step
             k, dt = subcycling(fe.dt_crit, mca_crit, c.safety)
         mca = MCASolver(model, dt=dt / k, state=state, checkpoint_dir=checkpoint_dir,
-                        dt_crit=mca_crit)
+                        dt_crit=mca_crit, contacts=_contacts(proj))
         carry.fe_state(fe)
     groups, totals = _conditions(mca, scene, geo_w, geo_fe_w, overlap, n_body)
     coupler = MultiRateSolver.create(fe, mca, zone, k=k, dt=dt, safety=c.safety)
@@ -302,7 +313,7 @@ def _distributed_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_b
     # the unweighted limit, as a serial run reports it
     mca = ParallelMCASolver(model, comm, dt=dt / k, safety=c.safety, allow_unsafe=True,
                             checkpoint_dir=checkpoint_dir, owner=owner, state=state,
-                            dt_crit=dt_crit_mca)
+                            dt_crit=dt_crit_mca, contacts=_contacts(proj))
     mca.allow_unsafe = False
     groups, totals = _conditions(mca, scene, geo_w, geo_fe_w, overlap, n_body)
     fe.dt = dt / k

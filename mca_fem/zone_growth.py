@@ -295,6 +295,7 @@ def grow(cs: CoupledScene, scene, add: np.ndarray, checkpoint_dir: Path) -> Coup
     scale = max(abs(before), 1e-300)
     new_cs.conversion_energy_max = max(cs.conversion_energy_max, abs(jump) / scale)
     new_cs.automata_initial, new_cs.mca_crit = cs.automata_initial, cs.mca_crit
+    new_cs.zone_outline_initial = cs.zone_outline_initial
     new_cs.refinements = cs.refinements + refined
     new_cs.growth_wall_s = cs.growth_wall_s + time.perf_counter() - t0
     return new_cs

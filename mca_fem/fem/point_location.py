@@ -67,6 +67,24 @@ def simplex_distance(mesh: dolfinx.mesh.Mesh, cells: np.ndarray, points: np.ndar
     return out
 
 
+def _tree(mesh: dolfinx.mesh.Mesh, entities: np.ndarray):
+    """The bounding-box tree of ``entities`` of ``mesh``, kept on the mesh object for the
+    next search of the same cells (a coupled scene's set-up searches its FE mesh ~8 times;
+    the mesh geometry never moves: displacements live in FE functions)."""
+    import hashlib
+
+    import dolfinx.geometry as dgeo
+
+    ents = np.ascontiguousarray(entities, np.int32)
+    key = (ents.size, hashlib.sha1(ents.tobytes()).hexdigest())
+    trees = mesh.__dict__.setdefault("_mca_fem_bb_trees", {})
+    if key not in trees:
+        if len(trees) >= 4:
+            trees.clear()
+        trees[key] = dgeo.bb_tree(mesh, mesh.topology.dim, entities=ents)
+    return trees[key]
+
+
 def colliding_cells(mesh: dolfinx.mesh.Mesh, points: np.ndarray, entities: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray]:
     """The cells among ``entities`` (int32) that collide with each point (N, 3) [m]: CSR
@@ -74,8 +92,7 @@ def colliding_cells(mesh: dolfinx.mesh.Mesh, points: np.ndarray, entities: np.nd
     ``compute_colliding_cells`` returns them."""
     import dolfinx.geometry as dgeo
 
-    tree = dgeo.bb_tree(mesh, mesh.topology.dim, entities=entities)
-    cand = dgeo.compute_collisions_points(tree, points)
+    cand = dgeo.compute_collisions_points(_tree(mesh, entities), points)
     off, links = np.asarray(cand.offsets), np.asarray(cand.array)
     if links.size == 0:
         return np.zeros(len(points) + 1, np.int64), links

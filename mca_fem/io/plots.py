@@ -10,7 +10,7 @@ from __future__ import annotations
 import textwrap
 from pathlib import Path
 from types import ModuleType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
@@ -200,8 +200,8 @@ def cell_von_mises_2d(points: np.ndarray, triangles: np.ndarray, u: np.ndarray, 
 
 def plot_coupled(fe_points: np.ndarray, triangles: np.ndarray, cell_stress: np.ndarray,
                  points: np.ndarray, damage: np.ndarray, radius: np.ndarray | float,
-                 path: str | Path, *, title: str = "Coupled run", subtitle: str | None = None
-                 ) -> Path:
+                 path: str | Path, *, title: str = "Coupled run", subtitle: str | None = None,
+                 outlines: Sequence[tuple[np.ndarray, str]] = ()) -> Path:
     """A coupled 2D run in one picture: the FE region coloured by von Mises stress, the automata
     on top as discs of their radius coloured by damage.
 
@@ -209,6 +209,8 @@ def plot_coupled(fe_points: np.ndarray, triangles: np.ndarray, cell_stress: np.n
         fe_points: (n, 2) FE node coordinates [m]; triangles (C, 3); cell_stress (C,) [Pa].
         points: (N, 2|3) automaton centres [m]; damage (N,) [-]; radius (N,) or scalar [m].
         path: PNG to write (atomically).
+        outlines: (segments (F, 2, 2) [m], label) pairs drawn as lines with a legend (the
+            first and the final zone of a growing zone).
     """
     plt = pyplot()
     xy_fe = np.asarray(fe_points)[:, :2] * 1e3
@@ -225,6 +227,14 @@ def plot_coupled(fe_points: np.ndarray, triangles: np.ndarray, cell_stress: np.n
                        vmin=0.0, vmax=top, edgecolors="none")
     coll = _draw_automata(ax, p, d, r, max(float(d.max(initial=0.0)), 0.05))
     _frame(ax, lo, hi, 2 * float(r.max(initial=0.0)), title, subtitle)
+    if outlines:
+        from matplotlib.collections import LineCollection
+
+        for (segments, label), style in zip(outlines, (("tab:blue", "--"), ("red", "-"))):
+            ax.add_collection(LineCollection(np.asarray(segments)[:, :, :2] * 1e3,
+                                             colors=style[0], linestyles=style[1],
+                                             linewidths=1.0, label=label))
+        ax.legend(loc="lower right", fontsize=8, framealpha=0.6)
     cb1 = fig.colorbar(tpc, ax=ax, shrink=0.8, pad=0.01, extend="max")
     cb1.set_label("FE region: von Mises stress [MPa]")
     cb2 = fig.colorbar(coll, ax=ax, shrink=0.8, pad=0.02)

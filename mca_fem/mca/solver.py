@@ -152,7 +152,9 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         return self._dt_crit
 
     def _checked_dt(self, dt: float | None, safety: float) -> float:
-        return checked_time_step(self.model, dt, safety, self.allow_unsafe, lambda: self.dt_crit)
+        # a limit given to the solver (dt_crit=) is checked directly: no cheap bound first
+        return checked_time_step(self.model, dt, safety, self.allow_unsafe, lambda: self.dt_crit,
+                                 bound_first=self._dt_crit is None)
 
 
     def correct_velocities(self, automata: np.ndarray, dv: np.ndarray,

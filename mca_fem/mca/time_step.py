@@ -58,16 +58,17 @@ def model_safe_time_step(model: MCAModel) -> float:
 
 
 def checked_time_step(model: MCAModel, dt: float | None, safety: float, allow_unsafe: bool,
-                      dt_crit: Callable[[], float]) -> float:
+                      dt_crit: Callable[[], float], bound_first: bool = True) -> float:
     """The step [s] a solver of ``model`` runs at: ``safety * dt_crit()`` when ``dt`` is None,
-    else ``dt`` checked (finite, > 0, and <= dt_crit() unless ``allow_unsafe``; a step below
-    the cheap Gershgorin bound needs no eigen-solve, so ``dt_crit`` is called only when
-    needed). Raises ValueError with the ratio to the limit."""
+    else ``dt`` checked (finite, > 0, and <= dt_crit() unless ``allow_unsafe``; with
+    ``bound_first`` a step below the cheap Gershgorin bound needs no eigen-solve, so
+    ``dt_crit`` is called only when needed; without it, for a ``dt_crit`` already known,
+    ``dt_crit`` is asked at once). Raises ValueError with the ratio to the limit."""
     if dt is None:
         return safety * dt_crit()
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a finite number > 0 [s], got {dt!r}")
-    if dt <= model_safe_time_step(model):  # below a bound: no eigen-solve needed
+    if bound_first and dt <= model_safe_time_step(model):  # below a bound: no eigen-solve
         return float(dt)
     crit = dt_crit()
     if dt > crit and not allow_unsafe:

@@ -278,7 +278,8 @@ def report_coupled(st, scene, facts: dict, control: RunControl, setup_s: float,
         plot_coupled(x, tri, vm, mca.state.x, mca.damage(), mca.model.rad, out / "damage.png",
                      title=f"{scene.name} (coupled): t = {mca.state.t * 1e6:.2f} µs",
                      subtitle=f"{mca.model.n} automata, {fe_nodes} FE nodes, {nb} broken "
-                              f"pairs, {len(sizes)} fragment(s), status {facts['status']}")
+                              f"pairs, {len(sizes)} fragment(s), status {facts['status']}",
+                     outlines=_zone_outlines(cs))
     arrays = merged.arrays()
     if root:
         plot_energy(st.log.as_arrays(), out / "energy.png", energy_unit=unit_e,
@@ -325,3 +326,11 @@ def report_coupled(st, scene, facts: dict, control: RunControl, setup_s: float,
     }
     _write_summary(summary, root, out)
     return Result(facts["status"], summary, out, cs, arrays, cs.groups)
+
+
+def _zone_outlines(cs) -> list:
+    """The first and the final zone's edges for the damage picture (a grown zone only)."""
+    if not cs.conversions:
+        return []
+    return [(cs.zone_outline_initial, "first zone"),
+            (cs.zone.inner, f"zone after {cs.conversions} conversion(s)")]
