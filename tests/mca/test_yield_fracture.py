@@ -24,8 +24,8 @@ References (closed forms, docs/theory-mca.md "Strain criterion"):
   exact zeros), so the break strains are equal bit for bit, and equal to eps_crit (within the
   load-step resolution).
 - the plastic shear strain gpl (per slot, new state) turns with a rigid rotation like tau, and
-  a checkpoint of a yielded 3D block restarts bit for bit; the measure is checked on input and
-  round-trips through a case file.
+  a checkpoint of a yielded 3D block restarts bit for bit (one written before gpl existed
+  loads with gpl = 0); the measure is checked on input and round-trips through a case file.
 """
 
 import numpy as np
@@ -252,3 +252,19 @@ def test_measure_input_and_case_round_trip():
     bad = dump_case(scene).replace('"measure" = "elastic"', '"measure" = "both"')
     with pytest.raises(CaseError, match="measure"):
         parse_case(bad, "case.toml")
+
+
+def test_checkpoint_without_gpl_loads_with_zero_plastic_shear(tmp_path):
+    """A checkpoint written before gpl existed (no such array) loads with gpl = 0, shaped
+    like tau; every other array as saved."""
+    from mca_fem.mca.state import load_state, save_state
+
+    solver = yielded_fcc_block()
+    path = save_state(solver.state, tmp_path / "new.npz")
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files if k != "gpl"}
+    old = tmp_path / "old.npz"
+    np.savez(old, **arrays)
+    state, _ = load_state(old)
+    assert state.gpl.shape == solver.state.tau.shape and not state.gpl.any()
+    assert np.array_equal(state.tau, solver.state.tau) and np.array_equal(state.x, solver.state.x)
