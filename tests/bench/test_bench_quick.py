@@ -68,6 +68,12 @@ def test_quick_json_has_the_figures(quick):
     assert quick["bytes_per_automaton_3d"] >= quick["bytes_per_automaton_stepping_3d"]
     # a cold cache costs time: the cold first step comes later than the warm one
     assert quick["cold_start_s"] > quick["cached_start_s"]
+    if quick["threads"] > 1:  # issue 19: the default thread count with the other core busy
+        for sfx in ("", "_3d"):
+            _positive(quick, f"threads_busy_core_ratio{sfx}")
+            _positive(quick, f"speedup_alternated{sfx}")
+            assert quick[f"threads_busy_core_default{sfx}"] >= 1
+            assert quick[f"ns_per_automaton{sfx}"]["pair_forces"] > 0
 
 
 def _lammps_installed() -> str | None:
