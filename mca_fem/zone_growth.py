@@ -90,34 +90,63 @@ def _near(points: np.ndarray, centres: np.ndarray, radius: float) -> np.ndarray:
     return np.flatnonzero(np.asarray(hits) > 0)
 
 
-def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings) -> np.ndarray:
+def rayleigh_speed(material) -> float:
+    """Rayleigh wave speed [m/s] of an isotropic material: c_R = c_S √ξ with ξ the root in
+    (0, 1) of (2 − ξ)² = 4 √(1 − ξ) √(1 − κ ξ), κ = c_S²/c_P² = (1 − 2ν)/(2(1 − ν)),
+    c_S = √(G/ρ). The speed limit of a running crack in a brittle solid."""
+    from scipy.optimize import brentq
+
+    nu = material.nu
+    c_s = math.sqrt(material.E / (2.0 * (1.0 + nu) * material.rho))
+    kappa = (1.0 - 2.0 * nu) / (2.0 * (1.0 - nu))
+
+    def rayleigh(xi: float) -> float:
+        return (2.0 - xi) ** 2 - 4.0 * math.sqrt(1.0 - xi) * math.sqrt(1.0 - kappa * xi)
+
+    return c_s * math.sqrt(brentq(rayleigh, 0.5, 1.0 - 1e-12, xtol=1e-14))
+
+
+def crack_margin(scene, settings: GrowthSettings, interval: float) -> float:
+    """How far [automaton diameters] the zone grows ahead of a crack that triggers: at least
+    ``settings.margin``, and at least the trigger distance plus twice the distance a crack can
+    run (at the Rayleigh speed of the fastest breakable material) in ``interval`` [s], the time
+    between two checks: so a crack front can never outrun the zone between checks, and the zone
+    grows at most every other check (each growth costs a rebuild)."""
+    speeds = [rayleigh_speed(m) for m in scene.materials.values() if m.strength is not None]
+    if not speeds or interval <= 0.0:
+        return settings.margin
+    d = 2.0 * scene.mca.radius
+    return max(settings.margin, settings.crack_distance + 2.0 * max(speeds) * interval / d)
+
+
+def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: float = 0.0
+               ) -> np.ndarray:
     """The continuum cells (local indices of the whole mesh) the triggers want converted now
-    (empty: no growth)."""
+    (empty: no growth); ``interval`` [s]: the time to the next check (:func:`crack_margin`)."""
     from mca_fem.coupling.zones import distance_to_facets
 
     geo = cs.geo_whole
     d = 2.0 * scene.mca.radius
     mca = cs.mca
     x = mca.state.x[: cs.n_body]
-    points = []
+    h = cs.layer_h
+    triggers = []  # (points, how far around them the zone grows [m])
     damaged = x[mca.damage()[: cs.n_body] > 0]
     if damaged.shape[0] and cs.zone.inner.shape[0]:
         dist = distance_to_facets(damaged, cs.zone.inner)
-        points.append(damaged[dist < settings.crack_distance * d])
+        triggers.append((damaged[dist < settings.crack_distance * d],
+                         crack_margin(scene, settings, interval) * d + h))
     # impactors ahead: projectile automata and rigid balls, looked ahead along their velocity
     reach = settings.lookahead * cs.coupler.dt
     if mca.model.n > cs.n_body:
         xp, vp = mca.state.x[cs.n_body:], mca.state.v[cs.n_body:]
-        points.append(np.concatenate([xp, xp + reach * vp]))
-    if not points:
-        return np.zeros(0, np.int64)
-    pts = np.concatenate(points)
-    if pts.shape[0] == 0:
+        triggers.append((np.concatenate([xp, xp + reach * vp]), settings.margin * d + h))
+    triggers = [(p, r) for p, r in triggers if p.shape[0]]
+    if not triggers:
         return np.zeros(0, np.int64)
     fe_cells = _fe_cells(cs, scene)
     centres = _cell_centres(geo)[fe_cells]
-    h = cs.layer_h
-    near = _near(pts, centres, settings.margin * d + h)
+    near = np.unique(np.concatenate([_near(p, centres, r) for p, r in triggers]))
     return fe_cells[near]
 
 

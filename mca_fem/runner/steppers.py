@@ -287,7 +287,8 @@ class CoupledStepper:
         from mca_fem.fem.output import FieldWriter
         from mca_fem.zone_growth import GrowthError, flag_cells, grow
 
-        cells = flag_cells(self.cs, self.scene, self.growth)
+        cells = flag_cells(self.cs, self.scene, self.growth,
+                           interval=self.record_every * self.cs.coupler.dt)
         if cells.size == 0:
             return
         try:
