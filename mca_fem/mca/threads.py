@@ -2,22 +2,21 @@
 
 Why a second thread lost on a machine whose other core is busy: Numba's threading layer here is
 ``omp`` (GNU libgomp; ``tbb`` is not installed, ``workqueue`` is the fallback). A libgomp thread
-that reaches the end of a parallel region first, or has no work between regions, spins for
-``GOMP_SPINCOUNT`` iterations (300,000 when ``OMP_WAIT_POLICY`` is unset: milliseconds) before it
-sleeps. With a third process on the two cores, the spinning thread burns the time slice the
-thread it waits for needs, so every fork-join of a step costs a scheduler slice instead of
-microseconds (2D lattice of 20,201 automata: 2 threads 6.7x slower than one), and the worker
-that spins after the last region of an MCA step takes the core from the FE step that follows
-(the FE step of a coupled run slowed ~10x; the FE code itself is single-threaded: PETSc and
-dolfinx start no OpenMP team, numpy's OpenBLAS thread sleeps unless a BLAS call is threaded).
+that reaches a fork-join first spins for ``GOMP_SPINCOUNT`` iterations (300,000 when
+``OMP_WAIT_POLICY`` is unset: milliseconds) before it sleeps. With a third process on the two
+cores, the spinning thread burns the time slice the thread it waits for needs, so each of the
+4 (2D) or 5 (3D) fork-joins of a step costs a scheduler slice instead of microseconds (other
+core busy: 2D lattice of 20,201 automata 4-7x, 3D cube of 5,324 8-12x slower on 2 threads than
+on one). The slow "FE step" of a coupled run was its MCA part: the FE code (PETSc, dolfinx)
+starts no OpenMP team, and an FE step timed between MCA steps was not slower on 2 threads.
 
 The policy here:
 
 * :func:`limit_spinning`: ``GOMP_SPINCOUNT`` = :data:`SPIN_COUNT` in the environment before
   libgomp is loaded (it reads it once, at load; an explicit ``GOMP_SPINCOUNT`` or
-  ``OMP_WAIT_POLICY`` of the user is kept). A waiting thread then sleeps after a few
-  microseconds, and a descheduled thread gets the waiting thread's core. Done when this module
-  is imported (by :mod:`mca_fem.mca`, before any kernel runs).
+  ``OMP_WAIT_POLICY`` of the user is kept). A waiting thread then sleeps after microseconds and
+  a descheduled thread gets the waiting thread's core (same cases: 0.8-0.9 of one thread's
+  step time). Done when this module is imported (by :mod:`mca_fem.mca`, before any kernel).
 * :func:`default_threads` (pure, deterministic): one thread per :data:`MIN_AUTOMATA_PER_THREAD`
   automata, at most the cores that are free (:func:`free_cores`: idle time of the cores this
   process may run on, sampled over :data:`SAMPLE_S`; a core counts when idle for
@@ -26,10 +25,11 @@ The policy here:
   ``NUMBA_NUM_THREADS`` in the environment, then :func:`default_threads`. The entry points
   (``mca-fem run``, ``demo``, ``restart``; ``mca_fem.run`` inside :func:`automatic`)
   call :func:`request`; :func:`for_region` (every :class:`~mca_fem.mca.solver.MCASolver` at
-  construction) then applies the size rule once the region's automata are known, only after
-  an automatic request: a Python user's own ``numba.set_num_threads`` with ``MCASolver`` alone
-  is never overridden. :class:`~mca_fem.mca.parallel.ParallelMCASolver` applies the policy per
-  rank itself, with the cores of the node shared among its ranks.
+  construction) then applies the size rule once the region's automata are known and returns
+  a :class:`Governor` that follows the load during the run, only after an automatic request:
+  a Python user's own ``numba.set_num_threads`` with ``MCASolver`` alone is never overridden.
+  :class:`~mca_fem.mca.parallel.ParallelMCASolver` applies the policy per rank itself, with
+  the cores of the node shared among its ranks.
 """
 
 from __future__ import annotations
@@ -38,9 +38,10 @@ import os
 import time
 from contextlib import contextmanager
 
-__all__ = ["FREE_IDLE", "Governor", "PROBE_EVERY_S", "WINDOW_S", "MIN_AUTOMATA_PER_THREAD", "SAMPLE_S", "SPIN_COUNT", "apply", "choose",
-           "default_threads", "for_region", "free_cores", "limit_spinning", "pool_cores",
-           "request", "automatic", "spinning_limited"]
+__all__ = ["FREE_IDLE", "MIN_AUTOMATA_PER_THREAD", "PROBE_EVERY_S", "SAMPLE_S", "SPIN_COUNT",
+           "WINDOW_S", "Governor", "apply", "automatic", "choose", "default_threads",
+           "for_region", "free_cores", "limit_spinning", "pool_cores", "request",
+           "spinning_limited"]
 
 SPIN_COUNT = 300  # iterations a waiting libgomp thread spins before it sleeps (GOMP_SPINCOUNT)
 MIN_AUTOMATA_PER_THREAD = 10_000  # automata a thread must have for a second one to pay
