@@ -30,6 +30,8 @@ _BENCHES: dict[str, tuple[str, str]] = {
                   "Stability map of the coupled scheme: step ratio, subcycles, layer width."),
     "modes": ("mca_fem.bench.modes",
               "One scene in fem, mca and coupled side by side, pulled to failure."),
+    "adaptive": ("mca_fem.bench.adaptive",
+                 "The main job coupled with a growing zone against all-MCA, side by side."),
 }
 
 

@@ -3,7 +3,7 @@
 By default (``--scene impact``) it runs the coupled FEM + MCA scene
 :func:`mca_fem.scene.plate_impact`: a steel disc hits a glass plate at 20 m/s; automata fill
 the zone under the impact point and its handshake layer, the FE continuum carries the rest of
-the plate; the Hertzian cone crack grows in the zone. DIR then holds what ``mca-fem run`` writes
+the plate; the Hertzian cone crack grows, and the zone of automata grows with it. DIR then holds what ``mca-fem run`` writes
 in coupled mode (``damage.png``: FE stress and automata damage in one picture, ``energy.png``,
 ``load_displacement.png`` when a support moves, ``energy.csv``, ``loads.csv``, the automata VTU
 series, the FE fields ``fields.bp``, ``summary.json`` with the JIT and set-up times).
@@ -261,15 +261,19 @@ def run_demo(out: str | Path, params: DemoParams | None = None, progress: bool =
 
 
 def impact_scene(quick: bool = False):
-    """The default coupled scene of the demo: 80 x 40 mm glass plate, 30 x 15 mm MCA zone of
-    r = 0.15 mm automata, a 2.5 mm steel disc at 20 m/s, 25 µs (``quick``: the 60 x 30 mm plate
-    of r = 0.25 mm automata of :func:`mca_fem.scene.plate_impact`, 20 µs)."""
+    """The default coupled scene of the demo: an 80 x 40 mm glass plate, breakable everywhere,
+    hit by a 2.5 mm steel disc at 20 m/s, 25 µs; automata of r = 0.15 mm fill a first 30 x 15 mm
+    zone under the impact point, the zone grows with the cone crack (``mca.grow``), and the FE
+    continuum (h = 1 mm far away: a coarser one disperses the waves that drive the crack's
+    branches) carries the rest (``quick``: the 60 x 30 mm plate of r = 0.25 mm automata of
+    :func:`mca_fem.scene.plate_impact`, 20 µs, also breakable everywhere and growing)."""
     from mca_fem.scene import plate_impact
 
     if quick:
-        return plate_impact(speed=20.0, frames=5)
+        return plate_impact(speed=20.0, frames=5, uniform=True, grow=True)
     return plate_impact(W=0.08, H=0.04, zone_w=0.03, zone_h=0.015, layer=2e-3, radius=1.5e-4,
-                        h=3e-3, R=2.5e-3, speed=20.0, end_time=25e-6, frames=25)
+                        h=1e-3, R=2.5e-3, speed=20.0, end_time=25e-6, frames=25, uniform=True,
+                        grow=True)
 
 
 def _warm_up_coupled() -> float:
@@ -318,6 +322,12 @@ def _print_impact(s: dict, out) -> None:
     print(f"  {s['automata']} automata ({s['overlap_automata']} in the handshake layer), "
           f"{s['fe_nodes']} FE nodes; {s['broken_pairs']} broken pairs, damaged area "
           f"{s['damaged_area'] * 1e6:.1f} mm²")
+    z = s.get("zone") or {}
+    if z.get("conversions"):
+        print(f"  the zone grew with the crack: {z['conversions']} conversions, "
+              f"{z['automata_initial']} -> {z['automata_final']} automata "
+              f"({100 * z['zone_fraction_final']:.0f} % of the plate), "
+              f"{z['growth_wall_s']:.1f} s of rebuilds")
     if p:
         print(f"  disc: {p['initial_velocity'][1]:+.1f} m/s -> {p['residual_velocity'][1]:+.2f} "
               f"m/s (rebound)")

@@ -317,7 +317,8 @@ def steel() -> Material:
 def plate_impact(W: float = 0.06, H: float = 0.03, zone_w: float = 0.02, zone_h: float = 0.01,
                  layer: float = 0.002, radius: float = 2.5e-4, h: float = 3e-3,
                  h_zone: float | None = None, speed: float = 30.0, R: float = 2e-3,
-                 eps_crit: float = 1e-3, end_time: float = 20e-6, **output) -> Scene:
+                 eps_crit: float = 1e-3, end_time: float = 20e-6, uniform: bool = False,
+                 grow: bool = False, **output) -> Scene:
     """A glass plate [0, W] x [0, H] [m] held on 'bottom', hit at the middle of its top edge by
     a steel disc of radius R [m] at ``speed`` [m/s] (2D plane strain).
 
@@ -325,6 +326,9 @@ def plate_impact(W: float = 0.06, H: float = 0.03, zone_w: float = 0.02, zone_h:
     surrounded by the handshake layer 'handshake' of width ``layer``; the FE mesh is graded
     from ``h_zone`` (default one automaton diameter) in zone and layer to ``h`` far away. The
     disc's lowest automaton row starts 2.1 r above the plate's top row (clear, about to touch).
+    ``uniform``: the whole plate is the breakable glass (else only the zone's glass breaks: the
+    layer and the continuum are its elastic twin); ``grow``: the zone grows with the crack in
+    coupled mode (``mca.grow``).
     Runs the same as ``fem`` (the disc a rigid body in contact, the zone elastic), ``mca`` or
     ``coupled``."""
     x0 = 0.5 * (W - zone_w)
@@ -338,8 +342,9 @@ def plate_impact(W: float = 0.06, H: float = 0.03, zone_w: float = 0.02, zone_h:
     row = math.sqrt(3.0) * radius
     lowest = math.floor(R / row * (1 + 1e-12)) * row  # the disc's lowest row below its centre
     disc = Projectile([0.5 * W, top + 2.1 * radius + lowest], R, [0.0, -speed], steel(), "disc")
-    return Scene(geometry, {"mca_zone": mat, "handshake": elastic, "domain": elastic},
-                 MCASettings(radius=radius, zone="mca_zone"), end_time=end_time,
+    rest = mat if uniform else elastic
+    return Scene(geometry, {"mca_zone": mat, "handshake": rest, "domain": rest},
+                 MCASettings(radius=radius, zone="mca_zone", grow=grow), end_time=end_time,
                  supports=[Support("bottom")], projectiles=[disc],
                  output=Output(**{"frames": 10, "energy_every": 20, **output}),
                  name="disc impact on a glass plate")

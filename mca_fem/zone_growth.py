@@ -315,8 +315,9 @@ def grow(cs: CoupledScene, scene, add: np.ndarray, checkpoint_dir: Path) -> Coup
     fe.energies = replace(fe.energies, external_work=old_fe.energies.external_work,
                           support_work=old_fe.energies.support_work,
                           absorbed=old_fe.energies.absorbed)
-    if hasattr(cs, "load_shift0"):
-        new_cs.load_shift0 = cs.load_shift0
+    for shift in ("load_shift0", "support_shift0"):  # the energy book's half-step origins
+        if hasattr(cs, shift):
+            setattr(new_cs, shift, getattr(cs, shift))
     after = _coupled_energy(new_cs)
     jump = after - before
     new_cs.conversion_energy = cs.conversion_energy + jump

@@ -1,0 +1,171 @@
+"""Automata only where needed: the main job's plate coupled with a growing zone against the
+same plate all automata, side by side.
+
+``mca-fem bench adaptive [--quick] [--rounds N] [--json]``: the scene of ``mca-fem demo``
+(:func:`mca_fem.demo.impact_scene`: a glass plate breakable everywhere, a disc at 20 m/s; the
+first zone under the impact point grows with the cone crack) in mode ``coupled`` and in mode
+``mca``, alternated in ``rounds`` (one thread each, one after the other in this process).
+Printed (and ``--json``):
+
+* ``speedup``: all-MCA wall time over coupled wall time, median of the per-round ratios (set-up
+  included: a growing zone's rebuilds are part of its cost), with ``rounds`` and each run's
+  wall time;
+* ``automata_mca``, ``automata_initial``, ``automata_final``, ``zone_fraction_final``,
+  ``conversions``, ``growth_wall_s``;
+* the coupled run's errors against the all-MCA run: ``broken_pairs_error``,
+  ``crack_surface_error``, ``rebound_error`` (relative), ``damage_overlap`` (the all-MCA run's
+  damaged automata whose lattice site is damaged in the coupled run too, as a fraction; the
+  two runs share the lattice) and ``interface_band_ratio`` (damaged automata within 2
+  diameters of the first zone's edge, coupled over all-MCA: an artefact of the old layer
+  shows as > 1).
+
+Figures only: nothing is asserted on speed (tests/bench checks the measures).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["damage_overlap", "band_count", "compare", "run_adaptive", "add_arguments", "main"]
+
+
+def damage_overlap(x_ref: np.ndarray, hit_ref: np.ndarray, x: np.ndarray, hit: np.ndarray,
+                   radius: float) -> float:
+    """The fraction of the reference's damaged sites (reference positions x_ref (N, dim) [m],
+    hit_ref (N,) bool) whose site is damaged in the other run too (x (M, dim), hit (M,)); sites
+    are matched within half an automaton radius [m] (the runs share one lattice). 1.0 when
+    the reference has no damage."""
+    from scipy.spatial import cKDTree
+
+    ref = np.flatnonzero(hit_ref)
+    if ref.size == 0:
+        return 1.0
+    if x.shape[0] == 0:
+        return 0.0
+    dist, idx = cKDTree(x).query(x_ref[ref], k=1)
+    return float(np.count_nonzero((dist < 0.5 * radius) & hit[idx]) / ref.size)
+
+
+def band_count(x: np.ndarray, hit: np.ndarray, facets: np.ndarray, width: float) -> int:
+    """Damaged automata (x (N, dim) [m], hit (N,) bool) within ``width`` [m] of the facets
+    (F, dim, dim)."""
+    from mca_fem.coupling.zones import distance_to_facets
+
+    pts = x[hit]
+    if pts.shape[0] == 0 or facets.shape[0] == 0:
+        return 0
+    return int(np.count_nonzero(distance_to_facets(pts, facets) < width))
+
+
+def _relative(a: float, ref: float) -> float:
+    return float((a - ref) / ref) if ref else float("nan")
+
+
+def compare(coupled, allmca) -> dict:
+    """The coupled run's figures against the all-MCA run's (two :class:`mca_fem.runner.api.
+    Result` of the same scene; module docstring)."""
+    cs, mca = coupled.solver, allmca.solver
+    sc, sm = coupled.summary, allmca.summary
+    r = float(sc["radius_m"])
+    n_body = int(cs.n_body)
+    xc = np.asarray(cs.mca.model.x0)[:n_body]
+    hc = cs.mca.damage()[:n_body] > 0
+    xm = np.asarray(mca.model.x0)
+    hm = mca.damage() > 0
+    body_m = xm.shape[0] - (cs.mca.model.n - n_body)  # the same projectile automata last
+    xm, hm = xm[:body_m], hm[:body_m]
+    edge = cs.zone_outline_initial
+    band_c = band_count(xc, hc, edge, 4.0 * r)
+    band_m = band_count(xm, hm, edge, 4.0 * r)
+    vc = sc["projectiles"]["disc"]["residual_velocity"][1]
+    vm = sm["projectiles"]["disc"]["residual_velocity"][1]
+    z = sc["zone"]
+    return {
+        "automata_mca": int(sm["automata"]), "automata_initial": int(z["automata_initial"]),
+        "automata_final": int(z["automata_final"]),
+        "zone_fraction_final": float(z["zone_fraction_final"]),
+        "conversions": int(z["conversions"]), "growth_wall_s": float(z["growth_wall_s"]),
+        "broken_pairs_mca": int(sm["broken_pairs"]), "broken_pairs": int(sc["broken_pairs"]),
+        "broken_pairs_error": _relative(sc["broken_pairs"], sm["broken_pairs"]),
+        "crack_surface_error": _relative(sc["crack_surface"], sm["crack_surface"]),
+        "rebound_error": _relative(vc, vm),
+        "damage_overlap": damage_overlap(xm, hm, xc, hc, r),
+        "interface_band_ratio": band_c / band_m if band_m else float("nan"),
+        "interface_band": [band_c, band_m],
+    }
+
+
+def run_adaptive(quick: bool, rounds: int) -> dict:
+    """The side-by-side runs (module docstring); returns the figures."""
+    import numba
+
+    from mca_fem.demo import impact_scene
+    from mca_fem.runner.api import run
+
+    numba.set_num_threads(1)
+    scene = impact_scene(quick)
+    walls: dict[str, list[float]] = {"coupled": [], "mca": []}
+    last = {}
+    with tempfile.TemporaryDirectory(prefix="mca-fem-adaptive-") as tmp:
+        for k in range(rounds):
+            order = ("coupled", "mca") if k % 2 == 0 else ("mca", "coupled")
+            for mode in order:
+                t0 = time.perf_counter()
+                res = run(scene, mode, Path(tmp) / f"{mode}-{k}", progress=False)
+                walls[mode].append(time.perf_counter() - t0)
+                if res.status != "completed":
+                    raise RuntimeError(f"bench adaptive: the {mode} run ended {res.status}: "
+                                       f"{res.summary.get('message')}")
+                last[mode] = res
+        figures = compare(last["coupled"], last["mca"])
+    ratios = [m / c for m, c in zip(walls["mca"], walls["coupled"])]
+    return {"scene": scene.name, "quick": quick, "rounds": rounds,
+            "speedup": statistics.median(ratios), "speedups": ratios,
+            "wall_coupled_s": walls["coupled"], "wall_mca_s": walls["mca"], **figures}
+
+
+def _print(f: dict) -> None:
+    print(f"bench adaptive: {f['scene']} ({'quick' if f['quick'] else 'full'}), "
+          f"{f['rounds']} round(s) alternated, one thread")
+    print(f"  all-MCA {f['automata_mca']} automata: "
+          + ", ".join(f"{w:.1f}" for w in f["wall_mca_s"]) + " s")
+    print(f"  coupled, growing zone {f['automata_initial']} -> {f['automata_final']} automata "
+          f"({100 * f['zone_fraction_final']:.0f} % of the plate, {f['conversions']} "
+          f"conversions, {f['growth_wall_s']:.1f} s of rebuilds in the last): "
+          + ", ".join(f"{w:.1f}" for w in f["wall_coupled_s"]) + " s")
+    print(f"  speedup (all-MCA over coupled, median of the rounds): {f['speedup']:.2f}")
+    print(f"  against all-MCA: broken pairs {100 * f['broken_pairs_error']:+.1f} %, crack "
+          f"surface {100 * f['crack_surface_error']:+.1f} %, rebound "
+          f"{100 * f['rebound_error']:+.1f} %, damage overlap {f['damage_overlap']:.3f}, "
+          f"interface band {f['interface_band'][0]} / {f['interface_band'][1]} "
+          f"(ratio {f['interface_band_ratio']:.2f})")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``mca-fem bench adaptive``."""
+    parser.add_argument("--quick", action="store_true",
+                        help="the demo's quick plate (60 x 30 mm, r = 0.25 mm) instead")
+    parser.add_argument("--rounds", type=int, default=None,
+                        help="alternated rounds (default 3, quick 1)")
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run the benchmark; exit code 0, or 2 for a bad option."""
+    rounds = args.rounds if args.rounds is not None else (1 if args.quick else 3)
+    if rounds < 1:
+        print(f"--rounds must be >= 1, got {rounds}")
+        return 2
+    figures = run_adaptive(args.quick, rounds)
+    if args.json:
+        print(json.dumps(figures))
+    else:
+        _print(figures)
+    return 0
