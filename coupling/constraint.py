@@ -53,9 +53,8 @@ class VelocityConstraint:
         self.Gfe = layer.G
         self.inv_mca = np.concatenate([np.repeat(inv_m, dim), np.repeat(inv_j, self.nrot)])
         self.minv_fe = np.asarray(minv_fe, float)
-        S = sp.diags(self.inv_mca) + self.Gfe @ sp.diags(self.minv_fe) @ self.Gfe.T
         #: the layer factor (:class:`mca_fem.coupling.layer_kernels.LayerFactor`)
-        self.factor = LayerFactor(S)
+        self.factor = LayerFactor.for_layer(self.inv_mca, self.Gfe, self.minv_fe, dim)
         self.GfeT_minv = (sp.diags(self.minv_fe) @ self.Gfe.T).tocsr()
         self._kernel_arrays = None
 

@@ -161,8 +161,8 @@ class DistributedConstraint:
         Gc = sp.csr_matrix((vals_g, (rows_g, col_index)), shape=(self.n_rows, layer_cols.size))
         self.inv_mca = np.concatenate([np.repeat(inv_m[gids_overlap], dim),
                                        np.repeat(inv_j[gids_overlap], nrot)])
-        S = sp.diags(self.inv_mca) + Gc @ sp.diags(minv_layer) @ Gc.T
-        self.factor = LayerFactor(S)  # the serial run's factor and sweeps
+        # the serial run's factor and sweeps
+        self.factor = LayerFactor.for_layer(self.inv_mca, Gc, minv_layer, dim)
         # G on this rank's local FE dofs (every row, the columns this rank holds)
         here = local_of_layer[col_index] >= 0
         ndof_local = n_loc_blocks * bs

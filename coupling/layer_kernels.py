@@ -67,46 +67,135 @@ def _sweeps(Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm, b, y, x):
             x[i, c] = y[perm[i], c]
 
 
-class LayerFactor:
-    """The SPD layer matrix S (n, n) factorised once; :meth:`solve` in Numba.
+@numba.njit(cache=True)
+def _csr_times(Ap, Ai, Ax, b, out):
+    """out = A b for A (m, n) CSR, b (n, k), out (m, k)."""
+    k = b.shape[1]
+    for r in range(Ap.size - 1):
+        for c in range(k):
+            out[r, c] = 0.0
+        for p in range(Ap[r], Ap[r + 1]):
+            a, j = Ax[p], Ai[p]
+            for c in range(k):
+                out[r, c] += a * b[j, c]
 
-    SuperLU with a symmetric order and no pivoting gives Pr S Pc = L U with Pc = Prᵀ and
-    U = D Lᵀ (to round-off, S being symmetric): only L and D are kept.
+
+@numba.njit(cache=True)
+def _layer_solve(Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm, Wp, Wi, Wx, Tp, Ti, Tx, drow, b, y, x):
+    """x = S⁻¹ b (b, y (work), x: (rows, k)): directly with the factor of S when ``drow`` is
+    empty, else by the Woodbury identity S⁻¹ = D⁻¹ − D⁻¹ G (M + Gᵀ D⁻¹ G)⁻¹ Gᵀ D⁻¹ with the
+    factor of K = M + Gᵀ D⁻¹ G (W: G (rows, cols) CSR, T: Gᵀ CSR, drow = 1/D)."""
+    if drow.size == 0:
+        _sweeps(Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm, b, y, x)
+        return
+    n, k = b.shape
+    for i in range(n):
+        for c in range(k):
+            y[i, c] = drow[i] * b[i, c]
+    m = Tp.size - 1
+    r = np.empty((m, k))
+    w = np.empty((m, k))
+    wy = np.empty((m, k))
+    _csr_times(Tp, Ti, Tx, y, r)
+    _sweeps(Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm, r, wy, w)
+    _csr_times(Wp, Wi, Wx, w, x)
+    for i in range(n):
+        for c in range(k):
+            x[i, c] = y[i, c] - drow[i] * x[i, c]
+
+
+def _csr_arrays(A) -> tuple:
+    A = sp.csr_matrix(A)
+    A.sort_indices()
+    return A.indptr.astype(np.int64), A.indices.astype(np.int64), np.ascontiguousarray(A.data)
+
+
+_NONE = (np.zeros(1, np.int64), np.zeros(0, np.int64), np.zeros(0))
+
+
+def _ldl(S) -> tuple:
+    """(Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm) of P S Pᵀ = L D Lᵀ for the SPD matrix S: SuperLU
+    with a symmetric order and no pivoting gives Pr S Pc = L U with Pc = Prᵀ and U = D Lᵀ (to
+    round-off, S being symmetric), so only L (strictly lower, by rows and by columns) and D
+    are kept."""
+    S = sp.csc_matrix(S)
+    if S.shape[0] != S.shape[1]:
+        raise ValueError(f"S must be square, got shape {S.shape}")
+    # S is SPD: no pivoting, a symmetric fill-reducing order (measured on a 5,031-row
+    # layer: 234k factor entries, against 306k for the default COLAMD with pivoting)
+    lu = spla.splu(S, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                   options={"SymmetricMode": True})
+    if not np.array_equal(lu.perm_r, lu.perm_c):
+        raise RuntimeError("the layer factor pivoted off the diagonal: S is not SPD "
+                           "(check the masses of the layer's automata and FE dofs)")
+    d = lu.U.diagonal()
+    if not np.all(d > 0):
+        raise RuntimeError(f"the layer factor has {np.count_nonzero(~(d > 0))} pivots "
+                           "<= 0: S is not positive definite")
+    Lo = sp.tril(sp.csr_matrix(lu.L), k=-1, format="csr")
+    Lo.sort_indices()
+    Lc = Lo.tocsc()
+    Lc.sort_indices()
+    i64 = np.int64
+    return (Lo.indptr.astype(i64), Lo.indices.astype(i64), Lo.data.copy(),
+            Lc.indptr.astype(i64), Lc.indices.astype(i64), Lc.data.copy(), 1.0 / d,
+            np.asarray(lu.perm_r, i64))
+
+
+class LayerFactor:
+    """The SPD layer matrix S (n, n) factorised once (L D Lᵀ, :func:`_ldl`); :meth:`solve`
+    in Numba. :meth:`for_layer` may factorise the FE side instead (Woodbury).
 
     Args:
         S: the sparse SPD layer matrix (any scipy sparse format).
     """
 
     def __init__(self, S):
-        S = sp.csc_matrix(S)
-        if S.shape[0] != S.shape[1]:
-            raise ValueError(f"S must be square, got shape {S.shape}")
-        self.n = n = S.shape[0]
-        # S is SPD: no pivoting, a symmetric fill-reducing order (measured on a 5,031-row
-        # layer: 234k factor entries, against 306k for the default COLAMD with pivoting)
-        lu = spla.splu(S, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                       options={"SymmetricMode": True})
-        if not np.array_equal(lu.perm_r, lu.perm_c):
-            raise RuntimeError("the layer factor pivoted off the diagonal: S is not SPD "
-                               "(check the masses of the layer's automata and FE dofs)")
-        d = lu.U.diagonal()
-        if not np.all(d > 0):
-            raise RuntimeError(f"the layer factor has {np.count_nonzero(~(d > 0))} pivots "
-                               "<= 0: S is not positive definite")
-        Lo = sp.tril(sp.csr_matrix(lu.L), k=-1, format="csr")
-        Lo.sort_indices()
-        Lc = Lo.tocsc()
-        Lc.sort_indices()
-        i64 = np.int64
-        self._arrays = (Lo.indptr.astype(i64), Lo.indices.astype(i64), Lo.data.copy(),
-                        Lc.indptr.astype(i64), Lc.indices.astype(i64), Lc.data.copy(),
-                        1.0 / d, np.asarray(lu.perm_r, i64))
+        self.n = S.shape[0]
+        self._arrays = _ldl(S) + _NONE + _NONE + (np.zeros(0),)
         #: factor entries (L D Lᵀ counted as L + U, as SuperLU's)
-        self.nnz = int(2 * Lo.nnz + n)
+        self.nnz = 2 * int(self._arrays[0][-1]) + self.n
+        #: "direct" (S factorised) or "woodbury" (the FE-side matrix factorised)
+        self.kind = "direct"
+
+    @classmethod
+    def for_layer(cls, inv_rows: np.ndarray, G, minv_cols: np.ndarray,
+                  dim: int) -> "LayerFactor":
+        """The factor of S = diag(inv_rows) + G diag(minv_cols) Gᵀ (rows, rows).
+
+        In 3D, when no row has an infinite mass (every inv_rows > 0), S⁻¹ is applied by the
+        Woodbury identity with the factor of K = diag(1/minv) + Gᵀ diag(1/inv_rows) G on the
+        FE columns with a finite mass (measured on a 3D layer of 15,282 rows and 7,866 FE
+        dofs: 1.3 M factor entries against 14.1 M for S, 1.7–2.1 ms against 20 ms per
+        two-column solve, the same residual); otherwise (2D, where S's factor is small, or
+        automata under a kinematic condition in the layer) S itself.
+
+        Args:
+            inv_rows (rows,): the automata's inverse masses by row [1/kg, 1/(kg m²)].
+            G: (rows, ncols) sparse; minv_cols (ncols,): inverse FE masses (0: constrained).
+            dim: 2 or 3.
+        """
+        inv_rows = np.asarray(inv_rows, np.float64)
+        minv_cols = np.asarray(minv_cols, np.float64)
+        G = sp.csr_matrix(G)
+        if dim != 3 or not np.all(inv_rows > 0):
+            return cls(sp.diags(inv_rows) + G @ sp.diags(minv_cols) @ G.T)
+        cols = np.unique(G.indices)
+        cols = cols[minv_cols[cols] > 0]
+        Gf = G[:, cols].tocsr()
+        K = sp.diags(1.0 / minv_cols[cols]) + Gf.T @ sp.diags(1.0 / inv_rows) @ Gf
+        self = cls.__new__(cls)
+        self.n = inv_rows.size
+        ldl = _ldl(K)
+        self._arrays = ldl + _csr_arrays(Gf) + _csr_arrays(Gf.T) + (1.0 / inv_rows,)
+        self.nnz = 2 * int(ldl[0][-1]) + cols.size
+        self.kind = "woodbury"
+        return self
 
     @property
     def arrays(self) -> tuple:
-        """(Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm): the factor for the kernels."""
+        """(Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm, Wp, Wi, Wx, Tp, Ti, Tx, drow): the factor for
+        the kernels' :func:`_layer_solve`."""
         return self._arrays
 
     def solve(self, b: np.ndarray) -> np.ndarray:
@@ -116,7 +205,7 @@ class LayerFactor:
             raise ValueError(f"b must have shape ({self.n},) or ({self.n}, k), got {b.shape}")
         b2 = np.ascontiguousarray(b.reshape(self.n, -1))
         x = np.empty_like(b2)
-        _sweeps(*self._arrays, b2, np.empty_like(b2), x)
+        _layer_solve(*self._arrays, b2, np.empty_like(b2), x)
         return x.reshape(b.shape)
 
 
@@ -133,7 +222,7 @@ def _rows_of(Gp, Gi, Gx, a, scale, out, c):
 @numba.njit(cache=True)
 def close_step(idx, v, om, f, trq, vfe, afe, afine, Gp, Gi, Gx, inv, Ap, Ai, Ax, dofs,
                h_m, h_fe, h_fine, mu_f_prev, Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm,
-               rhs, y, mus, record):
+               Wp, Wi, Wx, Tp, Ti, Tx, drow, rhs, y, mus, record):
     """The closing constraint step (module docstring), in place on the regions' arrays.
 
     Args:
@@ -176,7 +265,7 @@ def close_step(idx, v, om, f, trq, vfe, afe, afine, Gp, Gi, Gx, inv, Ap, Ai, Ax,
     for r in range(rhs.shape[0]):
         gmax = max(gmax, abs(rhs[r, 0]))
         hmax = max(hmax, abs(rhs[r, 0] - rhs[r, 1]))
-    _sweeps(Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm, rhs, y, mus)
+    _layer_solve(Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm, Wp, Wi, Wx, Tp, Ti, Tx, drow, rhs, y, mus)
     for r in range(mus.shape[0]):  # S μ = −g
         mus[r, 0] = -mus[r, 0]
         mus[r, 1] = -mus[r, 1]
@@ -236,7 +325,7 @@ def _act_rows(Gp, Gi, Gx, idx, v, om, f, trq, inv, h, g_half, dv, sign, rhs):
 
 @numba.njit(cache=True)
 def substep_kick(idx, v, om, f, trq, inv, h, g_half, Gp, Gi, Gx, dv, Ap, Ai, Ax,
-                 Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm, rhs, y, mu):
+                 Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm, Wp, Wi, Wx, Tp, Ti, Tx, drow, rhs, y, mu):
     """One fine-step constraint of the multi-rate step (returns "substep",
     :class:`mca_fem.coupling.multirate.MultiRateSolver`), in place: the mismatch
     g = z − (g_half + G_act dv) + h M⁻¹ F_L of the closing kick of the last substep and the
@@ -251,7 +340,7 @@ def substep_kick(idx, v, om, f, trq, inv, h, g_half, Gp, Gi, Gx, dv, Ap, Ai, Ax,
         rhs, y, mu (rows, 1): work; on return mu[:, 0] = μ.
     """
     _act_rows(Gp, Gi, Gx, idx, v, om, f, trq, inv, h, g_half, dv, 1.0, rhs)
-    _sweeps(Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm, rhs, y, mu)
+    _layer_solve(Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm, Wp, Wi, Wx, Tp, Ti, Tx, drow, rhs, y, mu)
     for r in range(mu.shape[0]):
         mu[r, 0] = -mu[r, 0]
     for q in range(dv.size):
