@@ -362,14 +362,17 @@ def coupled_book(cs: CoupledScene, initial: float | None) -> dict[str, float]:
         shift, booked = cs.fe.half_step_external_work(cp.H), fe.external_work
     else:
         shift, booked = cp.half_step_external_work(), cp.external_work
+    # the same for the driven supports' work (booked to t_{n+1/2} by the FE solver)
+    support_shift = cs.fe.half_step_support_work()
     if initial is None:
-        cs.load_shift0 = shift
+        cs.load_shift0, cs.support_shift0 = shift, support_shift
     external = booked + shift - getattr(cs, "load_shift0", 0.0)
+    support = fe.support_work + support_shift - getattr(cs, "support_shift0", 0.0)
     book = {"kinetic": e["fe_kinetic"] + e["mca_kinetic"],
             "elastic": e["fe_strain"] + e["mca_elastic"],
             "plastic": m["plastic"], "friction": m["friction"], "broken": m["broken"],
             "clipped": m["clipped"], "absorbed": m["absorbed"] + fe.absorbed,
-            "boundary": m["boundary"] + fe.support_work, "external": m["external"] + external,
+            "boundary": m["boundary"] + support, "external": m["external"] + external,
             "conversion": cs.conversion_energy}
     book["initial"] = book["kinetic"] + book["elastic"] if initial is None else initial
     book["residual"] = (book["kinetic"] + book["elastic"] + book["plastic"] + book["friction"]

@@ -410,6 +410,34 @@ class ExplicitSolver:
         w.tmp.waxpy(-h, s.a.x.petsc_vec, s.v.x.petsc_vec)
         return h * w.fext.dot(w.tmp)
 
+    def half_step_support_work(self) -> float:
+        """The driven supports' work [J; J/m in 2D] from the half step t_{n−½} to t_n, for a
+        measure taken at t_n (:meth:`half_step_external_work` for the supports).
+
+        ``support_work`` books ½ Δt r_n · (v_{n+½} + v_{n−½}) at each step, the account of the
+        half-step measure (to t_{n+½} after the step to t_{n+1}). The measure at t_n,
+        ½ m (v_n² − h² a_n²) on the free dofs and ½ m g(t_n)² on the driven ones (h = Δt/2,
+        g the prescribed velocity), differs from the half-step one by what this returns:
+        ``h g(t_n − h) · (−M a_free,n) + ½ m (g(t_n)² − g(t_n − h)²)`` summed over the owned
+        driven dofs (≈ h g · r). 0 without driven supports; collective under MPI."""
+        total = 0.0
+        if self._driven:
+            nown = self.model.V.dofmap.index_map.size_local * self.model.V.dofmap.index_map_bs
+            m, t, h = self._mass_view(), self.state.t, 0.5 * self.dt
+            for c, ma in zip(self._driven, self._w.extras.get("ma", [])):
+                own = c.dofs < nown
+                d = c.dofs[own]
+                g_now = c.values[own] * (1.0 if c.history is None else float(c.history(t)))
+                g_half = c.values[own] * (1.0 if c.history is None else float(c.history(t - h)))
+                total += float(h * np.dot(g_half, -ma[own])
+                               + 0.5 * np.dot(m[d], g_now * g_now - g_half * g_half))
+        comm = self.model.mesh.comm
+        if comm.size == 1:
+            return total
+        from mpi4py import MPI
+
+        return comm.allreduce(total, op=MPI.SUM)
+
     # -- coupling hooks ----------------------------------------------------------------------
     def correct_velocity(self, dofs: np.ndarray, dv: np.ndarray) -> None:
         """v[dofs] += dv [m/s] (local unrolled dofs incl. ghosts; the coupling's constraint step).

@@ -57,6 +57,24 @@ class EnergyBook:
             total += self._sum(out)
         return total
 
+    def wall_half_step(self) -> float:
+        """``dt/2 P`` [J; J/m in 2D], P the power of the moving walls on the automata at the last
+        force pass (W; W/m in 2D).
+
+        The walls' kernels book the work of step n -> n+1 as ``dt P_{n+1}``, the Verlet book
+        needs the trapezoid ``dt (P_n + P_{n+1})/2``: their difference telescopes to
+        ``dt/2 (P_N - P_0)``, an O(dt) error (-2.1e-3 of the input on a punched block at 0.9
+        of the stable step, halved with dt). :meth:`energies` takes ``dt/2 P_N`` off the booked
+        boundary work and :meth:`total_energy` (the initial energy) adds ``dt/2 P_0``."""
+        if not self._walls:
+            return 0.0
+        s, m = self.state, self.model
+        pts, nrm, vel, _ = self._wall_arrays(s.t)
+        out = self._scratch("wall_power", (m.n,))
+        kern = walls.wall_power_2d if m.dim == 2 else walls.wall_power_3d
+        kern(s.x, m.rad, m.mid, m.mat, m.packing.contact_area, pts, nrm, vel, s.wtau, out)
+        return 0.5 * self.dt * self._sum(out)
+
     def kinetic_energy(self, half_step: bool = True) -> float:
         """Kinetic energy [J] of translation and rotation.
 
@@ -94,7 +112,8 @@ class EnergyBook:
             "friction": self._sum(s.w_friction),
             "broken": self._sum(s.w_broken),
             "clipped": self._total(float(s.w_clip[0])),
-            "boundary": self._total(float(s.e_boundary[0])) + self._sum(s.w_walls),
+            "boundary": (self._total(float(s.e_boundary[0])) + self._sum(s.w_walls)
+                         - self.wall_half_step()),
             "external": self._total(float(s.e_boundary[1])),
             "absorbed": self._total(float(s.e_boundary[2])),
             "initial": self.e0 if self.e0 is not None else self.total_energy(),
@@ -105,8 +124,9 @@ class EnergyBook:
         return book
 
     def total_energy(self) -> float:
-        """Kinetic (half-step) plus stored elastic energy [J]."""
-        return self.kinetic_energy() + self.stored_energy()
+        """Kinetic (half-step) plus stored elastic energy plus the moving walls' half step
+        (:meth:`wall_half_step`; 0 without walls) [J]: the book's measure of the state."""
+        return self.kinetic_energy() + self.stored_energy() + self.wall_half_step()
 
     def check_stability(self, growth: float = 0.5) -> None:
         """Stop with a checkpoint when the state is not finite or the energy balance residual

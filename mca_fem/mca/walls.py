@@ -168,3 +168,41 @@ def wall_energy_3d(x, rad, mid, mat, area, wpt, wnr, wtau, out):
                 t2 = wtau[i, w, 0] ** 2 + wtau[i, w, 1] ** 2 + wtau[i, w, 2] ** 2
                 acc += 0.5 * area * r * M * e * e + area * r * t2 / (4.0 * G)
         out[i] = acc
+
+
+@njit(parallel=True, cache=True)
+def wall_power_2d(x, rad, mid, mat, area, wpt, wnr, wvel, wtau, out):
+    """Power of the moving walls on the automata, per automaton out (N,) [W/m]: the forces of
+    the last force pass (the shear tractions wtau (N,W) as stored, the normal force at x) dotted
+    with the wall velocities wvel (W,2) [m/s]; walls at wpt (W,2), normals wnr (W,2)."""
+    for i in prange(x.shape[0]):
+        mi = mid[i]
+        M = mat[mi, P.LAM] + 2.0 * mat[mi, P.G]
+        r = rad[i]
+        acc = 0.0
+        for w in range(wpt.shape[0]):
+            nx, ny = wnr[w, 0], wnr[w, 1]
+            d = (x[i, 0] - wpt[w, 0]) * nx + (x[i, 1] - wpt[w, 1]) * ny
+            if d < r:
+                fn = -area * M * (d - r) / r
+                ft = -area * wtau[i, w]
+                acc += (fn * nx - ft * ny) * wvel[w, 0] + (fn * ny + ft * nx) * wvel[w, 1]
+        out[i] = acc
+
+
+@njit(parallel=True, cache=True)
+def wall_power_3d(x, rad, mid, mat, area, wpt, wnr, wvel, wtau, out):
+    """3D counterpart of :func:`wall_power_2d`; wtau (N,W,3), out (N,) [W]."""
+    for i in prange(x.shape[0]):
+        mi = mid[i]
+        M = mat[mi, P.LAM] + 2.0 * mat[mi, P.G]
+        r = rad[i]
+        acc = 0.0
+        for w in range(wpt.shape[0]):
+            d = ((x[i, 0] - wpt[w, 0]) * wnr[w, 0] + (x[i, 1] - wpt[w, 1]) * wnr[w, 1]
+                 + (x[i, 2] - wpt[w, 2]) * wnr[w, 2])
+            if d < r:
+                fn = -area * M * (d - r) / r
+                for c in range(3):
+                    acc += (fn * wnr[w, c] - area * wtau[i, w, c]) * wvel[w, c]
+        out[i] = acc
