@@ -8,7 +8,9 @@ force ``-A M e n``), an incremental shear traction of stiffness ``2G/r`` per uni
 contact point, capped by Coulomb friction ``|tau| <= mu p`` with the contact pressure
 ``p = -M e``. Energy: the stored wall energy joins
 the elastic energy, the friction dissipation (mid-step traction times slip) the friction term,
-and the work of a moving wall the boundary work.
+and the work of a moving wall the boundary work (booked ``dt F_{n+1} . v`` per step; the energy
+book turns it into the trapezoid with the walls' power of :func:`wall_power_2d`,
+:meth:`mca_fem.mca.energy.EnergyBook.wall_half_step`).
 """
 
 from __future__ import annotations
