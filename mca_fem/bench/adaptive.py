@@ -4,7 +4,8 @@ same plate all automata, side by side.
 ``mca-fem bench adaptive [--quick] [--rounds N] [--json]``: the scene of ``mca-fem demo``
 (:func:`mca_fem.demo.impact_scene`: a glass plate breakable everywhere, a disc at 20 m/s; the
 first zone under the impact point grows with the cone crack) in mode ``coupled`` and in mode
-``mca``, alternated in ``rounds`` (one thread each, one after the other in this process).
+``mca``, alternated in ``rounds`` (one thread each, one after the other in this process,
+after a warm-up of both on a tiny plate).
 Printed (and ``--json``):
 
 * ``speedup``: all-MCA wall time over coupled wall time, median of the per-round ratios (set-up
@@ -102,6 +103,23 @@ def compare(coupled, allmca) -> dict:
     }
 
 
+def _warm_up() -> None:
+    """Compile (or load from the caches) the kernels and forms of both modes on a tiny plate,
+    so that no round pays for them."""
+    import warnings
+
+    from mca_fem.runner.api import run
+    from mca_fem.scene import plate_impact
+
+    tiny = plate_impact(W=0.012, H=0.006, zone_w=0.006, zone_h=0.003, layer=1e-3,
+                        radius=2.5e-4, h=1.5e-3, R=0.75e-3, speed=20.0, end_time=2e-7,
+                        frames=1, uniform=True, grow=True)
+    with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for mode in ("coupled", "mca"):
+            run(tiny, mode, Path(tmp) / mode, progress=False)
+
+
 def run_adaptive(quick: bool, rounds: int) -> dict:
     """The side-by-side runs (module docstring); returns the figures."""
     import numba
@@ -111,6 +129,7 @@ def run_adaptive(quick: bool, rounds: int) -> dict:
 
     numba.set_num_threads(1)
     scene = impact_scene(quick)
+    _warm_up()
     walls: dict[str, list[float]] = {"coupled": [], "mca": []}
     last = {}
     with tempfile.TemporaryDirectory(prefix="mca-fem-adaptive-") as tmp:
