@@ -51,6 +51,17 @@ def _sweeps(Rp, Ri, Rx, Cp, Ci, Cx, dinv, perm, b, y, x):
                 s0 -= Cx[p] * y[i, 0]
                 s1 -= Cx[p] * y[i, 1]
             y[j, 0], y[j, 1] = s0, s1
+    elif k == 1:  # the multi-rate substeps' one right-hand side
+        for i in range(n):
+            s0 = y[i, 0]
+            for p in range(Rp[i], Rp[i + 1]):
+                s0 -= Rx[p] * y[Ri[p], 0]
+            y[i, 0] = s0
+        for j in range(n - 1, -1, -1):
+            s0 = y[j, 0] * dinv[j]
+            for p in range(Cp[j], Cp[j + 1]):
+                s0 -= Cx[p] * y[Ci[p], 0]
+            y[j, 0] = s0
     else:
         for i in range(n):
             for p in range(Rp[i], Rp[i + 1]):
