@@ -126,6 +126,7 @@ def load(
             err = str(e)
         except Exception as e:  # gmsh raises plain Exceptions for unreadable files
             err = f"{name}: cannot read or mesh ({e})"
+            _flush_parser(gmsh)
     err, tdim = comm.bcast((err, tdim), root=rank)
     try:
         if err is not None:
@@ -139,6 +140,21 @@ def load(
     geo = _from_meshdata(data, name)
     geo.require(required)
     return geo
+
+
+def _flush_parser(gmsh) -> None:
+    """After a syntax error gmsh's file parser keeps a token of the bad file and fails on the
+    next file it reads ("line 1: syntax error" on a good .geo, even after finalize and a new
+    initialize): one throwaway parse (which reports that token) clears it."""
+    with tempfile.TemporaryDirectory() as tmp:
+        flush = Path(tmp) / "flush.geo"
+        flush.write_text("// clears gmsh's parser after a syntax error\n")
+        gmsh.model.add("mca_fem:flush")
+        try:
+            gmsh.open(str(flush))
+        except Exception:  # the leftover token's error: expected
+            pass
+        gmsh.model.remove()
 
 
 def _source_name(source: Source) -> str:

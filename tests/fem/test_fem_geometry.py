@@ -198,3 +198,18 @@ def test_small_rectangle_keeps_its_boundary_groups():
 
     g = load(rectangle(0.004, 0.004, 1e-3))
     assert {"left", "right", "top", "bottom", "domain"} <= set(g.groups)
+
+
+def test_a_good_geo_reads_after_an_unreadable_file(tmp_path):
+    """gmsh's parser keeps a token of a file with a syntax error and failed on the next good
+    .geo ("line 1: syntax error (SetFactory)", seen when the suite ran test_unreadable_msh and
+    a .geo test in one worker): load() clears it after a failed read."""
+    bad = tmp_path / "garbage.msh"
+    bad.write_text("this is not a mesh\n")
+    with pytest.raises(ValueError, match="cannot read"):
+        load(bad)
+    good = tmp_path / "square.geo"
+    good.write_text('SetFactory("OpenCASCADE");\nRectangle(1) = {0, 0, 0, 1, 1};\n'
+                    'Physical Surface("body") = {1};\nMesh.MeshSizeMax = 0.5;\n')
+    geo = load(good)
+    assert "body" in geo.groups
