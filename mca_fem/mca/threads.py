@@ -43,7 +43,10 @@ __all__ = ["FREE_IDLE", "MIN_AUTOMATA_PER_THREAD", "PROBE_EVERY_S", "SAMPLE_S", 
            "for_region", "free_cores", "limit_spinning", "pool_cores", "request",
            "spinning_limited"]
 
-SPIN_COUNT = 300  # iterations a waiting libgomp thread spins before it sleeps (GOMP_SPINCOUNT)
+# iterations a waiting libgomp thread spins before it sleeps (GOMP_SPINCOUNT). 2D 20,201
+# automata, 2 threads over 1 with the other core busy: 300 -> 1.01-1.06, 1,000 -> 0.94-1.11,
+# 3,000 -> 1.05-1.28, libgomp's 300,000 -> 1.6-12; quiet speed-up 1.82-1.93 (300,000: 1.91-1.95)
+SPIN_COUNT = 300
 MIN_AUTOMATA_PER_THREAD = 10_000  # automata a thread must have for a second one to pay
 FREE_IDLE = 0.75  # a core is free when it was idle for this fraction of the sample
 SAMPLE_S = 0.1  # length of the idle-time sample [s]
