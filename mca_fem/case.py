@@ -47,7 +47,7 @@ SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
             "band": (NUM, False), "c_moment": (NUM, False), "safety": (NUM, False),
             "fine_ratio": (NUM, False), "grow": (BOOL, False),
             "grow_crack_distance": (NUM, False), "grow_margin": (NUM, False),
-            "grow_lookahead": (NUM, False)},
+            "grow_lookahead": (NUM, False), "grow_fe_fraction": (NUM, False)},
     "support": {"boundary": (STR, True), "kind": (STR, False), "velocity": (VEC, False),
                 "history": (HIST, False)},
     "load": {"boundary": (STR, True), "kind": (STR, True), "value": ("number or vector", True),
@@ -267,7 +267,8 @@ def dump_case(scene: Scene) -> str:
                               "fine_ratio": c.fine_ratio, "grow": c.grow,
                               "grow_crack_distance": c.grow_crack_distance,
                               "grow_margin": c.grow_margin,
-                              "grow_lookahead": c.grow_lookahead})
+                              "grow_lookahead": c.grow_lookahead,
+                              "grow_fe_fraction": c.grow_fe_fraction})
     for s in scene.supports:
         lines += _table("[[supports]]", {
             "boundary": s.boundary, "kind": s.kind,

@@ -301,6 +301,8 @@ class MCASettings:
             zone grow [automaton diameters].
         grow_margin: the cells within this distance of a trigger join the zone [diameters].
         grow_lookahead: impactors are looked ahead by this many FE steps of travel [-].
+        grow_fe_fraction: continuum cells whose strain is over this fraction of their
+            material's automata strength join the zone [-] (in (0, 1]).
     """
 
     radius: float
@@ -316,13 +318,18 @@ class MCASettings:
     grow_crack_distance: float = 4.0
     grow_margin: float = 6.0
     grow_lookahead: float = 20.0
+    grow_fe_fraction: float = 0.9
 
     def __post_init__(self) -> None:
         finite_number("mca.radius [m]", self.radius, positive=True)
         if not isinstance(self.grow, bool):
             raise ValueError(f"mca.grow must be true or false, got {self.grow!r}")
-        for name in ("grow_crack_distance", "grow_margin", "grow_lookahead"):
+        for name in ("grow_crack_distance", "grow_margin", "grow_lookahead",
+                     "grow_fe_fraction"):
             finite_number(f"mca.{name}", getattr(self, name), positive=True)
+        if self.grow_fe_fraction > 1.0:
+            raise ValueError(f"mca.grow_fe_fraction must lie in (0, 1] (a fraction of the "
+                             f"strength), got {self.grow_fe_fraction!r}")
         if self.fine_ratio is not None and finite_number("mca.fine_ratio", self.fine_ratio,
                                                    positive=True) < 1:
             raise ValueError(f"mca.fine_ratio must be >= 1 (a height ratio), got "

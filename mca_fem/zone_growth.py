@@ -7,7 +7,9 @@ triggers flag continuum cells that should be automata:
   automaton diameters of the handshake layer's inner edge;
 * **contact ahead**: automata of a projectile, or a rigid ball, within the distance they travel
   in ``lookahead`` FE steps (plus ``margin``) of a continuum cell, so that every contact happens
-  with automata.
+  with automata;
+* **the continuum approaching failure**: continuum cells whose strain is over ``fe_fraction`` of
+  their material's strength by the automata's own criterion (:mod:`mca_fem.zone_strain`).
 
 The flagged cells, every cell within ``margin`` diameters of them and the layer cells next to
 them join the zone; the layer moves outward and keeps its width (cells whose centre lies within
@@ -54,19 +56,23 @@ class GrowthSettings:
         crack_distance: damaged automata this close to the layer's inner edge trigger [d].
         margin: cells within this distance of the flagged ones join the zone too [d].
         lookahead: FE steps of travel an impactor is looked ahead by [-].
+        fe_fraction: continuum cells whose strain is over this fraction of their material's
+            automata strength trigger (:mod:`mca_fem.zone_strain`) [-].
     """
 
     crack_distance: float = 4.0
     margin: float = 6.0
     lookahead: float = 20.0
+    fe_fraction: float = 0.9
 
     @classmethod
     def of(cls, settings) -> "GrowthSettings":
         """The growth settings of a scene's :class:`~mca_fem.scene.MCASettings`."""
-        return cls(settings.grow_crack_distance, settings.grow_margin, settings.grow_lookahead)
+        return cls(settings.grow_crack_distance, settings.grow_margin, settings.grow_lookahead,
+                   settings.grow_fe_fraction)
 
     def __post_init__(self) -> None:
-        for name in ("crack_distance", "margin", "lookahead"):
+        for name in ("crack_distance", "margin", "lookahead", "fe_fraction"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"mca.growth.{name} must be a number > 0, got {v!r}")
@@ -141,6 +147,10 @@ def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: floa
     if mca.model.n > cs.n_body:
         xp, vp = mca.state.x[cs.n_body:], mca.state.v[cs.n_body:]
         triggers.append((np.concatenate([xp, xp + reach * vp]), settings.margin * d + h))
+    # the continuum approaching failure: its strain by the automata's own criterion
+    from mca_fem.zone_strain import failing_cells
+
+    triggers.append((failing_cells(cs, scene, settings.fe_fraction), settings.margin * d + h))
     triggers = [(p, r) for p, r in triggers if p.shape[0]]
     if not triggers:
         return np.zeros(0, np.int64)

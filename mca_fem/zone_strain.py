@@ -1,0 +1,149 @@
+"""The continuum approaching failure: the automata's own strength criterion on the FE strain.
+
+A growing zone (:mod:`mca_fem.zone_growth`) must also take continuum cells that are about to
+break before any crack reaches them (a spall at a free face, a bending plate at its supports).
+Each FE cell's strain (a P1 displacement: one strain per cell) is judged by the criterion of
+the cell's material exactly as the automata judge it: a *probe* of lattice sites (every site
+within two neighbour distances of a centre site, so that the centre's pairs and their first
+neighbours have full neighbourhoods) is put in the cell's affine state, the displacement
+gradient scaled by ``1 / fraction``, through :func:`mca_fem.mca.conversion.adopt_affine_state`,
+and its force pass marks the pairs that meet the criterion (strain, stress or Drucker–Prager,
+with the material's constants). A cell whose probe centre has a marked pair is over
+``fraction`` of its strength (every criterion is homogeneous of degree one in the strain of an
+elastic affine state). All probes of one check are disjoint copies in one model: one kernel
+call, no loop over cells.
+
+For the strain criterion a cell is probed only when it can pass: a bound of every pair's
+equivalent strain in its affine state (:func:`strain_bound`, with a margin) exceeds
+``fraction`` × ε_crit; other criteria probe every cell, at most
+:data:`MAX_PROBES` (the most strained) per check.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from mca_fem.coupled_run import CoupledScene
+
+__all__ = ["probe_failing", "failing_cells"]
+
+#: probe centres are this many automaton radii apart (patches of radius 4 r: gaps > 2 r)
+_SPACING = 14.0
+#: at most this many cells are probed per check (the most strained first)
+MAX_PROBES = 2000
+#: the cheap bound's margin (:func:`strain_bound`; the probe is the criterion itself)
+BOUND_FACTOR = 1.25
+
+
+def _probe_packing(kind: str, radius: float, dim: int, count: int):
+    """``count`` disjoint probe patches of the lattice ``kind``: (packing, the index (K,) of each
+    patch's centre in it, the patch (N,) of every site)."""
+    from scipy.spatial import cKDTree
+
+    from mca_fem.mca.packing import fill_region
+
+    r = radius
+    side = int(np.ceil(count ** (1.0 / dim) - 1e-9))  # centres on a grid of side^dim
+    lo = np.full(dim, -6.0 * r)
+    hi = np.full(dim, _SPACING * r * (side - 1) + 6.0 * r)
+    every = lambda p: np.ones(len(p), bool)  # noqa: E731
+    x = np.asarray(fill_region(kind, r, every, lo, hi, origin=np.zeros(dim)).points)
+    grid = np.stack(np.meshgrid(*[np.arange(side)] * dim, indexing="ij"), axis=-1)
+    want = _SPACING * r * grid.reshape(-1, dim)[:count].astype(float)
+    _, centre = cKDTree(x).query(want, k=1)  # the lattice sites next to the wanted centres
+    dist, patch = cKDTree(x[centre]).query(x, k=1)
+    keep = dist <= 4.0 * r * (1.0 + 1e-6)
+    # the same lattice again, kept where a patch is (fill_region keeps its order)
+    pk = fill_region(kind, r, lambda p: keep, lo, hi, origin=np.zeros(dim))
+    sites = np.flatnonzero(keep)
+    if not np.array_equal(np.asarray(pk.points), x[sites]):
+        raise RuntimeError("probe lattice: the second fill differs from the first")
+    return pk, np.searchsorted(sites, centre), patch[sites]
+
+
+def strain_bound(grad_u: np.ndarray) -> np.ndarray:
+    """(K,) the spectral norm of A = ε − (tr ε / 3) I for displacement gradients (K, dim, dim):
+    in an elastic affine state a pair along n has the deviatoric normal strain nᵀAn and the
+    shear |(I − n nᵀ) A n|, so its equivalent strain is cal |A n| ≤ cal ‖A‖₂ (the strain
+    criterion's calibration cal; docs/theory-mca.md). Used with :data:`BOUND_FACTOR`."""
+    dim = grad_u.shape[1]
+    eps = 0.5 * (grad_u + np.transpose(grad_u, (0, 2, 1)))
+    tr = np.trace(eps, axis1=1, axis2=2)
+    a = eps - (tr / 3.0)[:, None, None] * np.eye(dim)
+    return np.abs(np.linalg.eigvalsh(a)).max(axis=1) if len(a) else np.zeros(0)
+
+
+def probe_failing(materials: list, which: np.ndarray, grad_u: np.ndarray, kind: str,
+                  radius: float, fraction: float, c_moment: float = 0.25) -> np.ndarray:
+    """(K,) bool: the affine states of displacement gradient ``grad_u`` (K, dim, dim) (each of
+    the material ``materials[which[k]]``) that are over ``fraction`` of the material's strength
+    by its automata criterion (module docstring); ``kind``, ``radius`` [m]: the lattice."""
+    from mca_fem.mca import params as P
+    from mca_fem.mca.conversion import adopt_affine_state
+    from mca_fem.mca.model import build_model
+    from mca_fem.mca.solver import MCASolver
+
+    count, dim = grad_u.shape[0], grad_u.shape[1]
+    if count == 0:
+        return np.zeros(0, bool)
+    pk, centre, patch = _probe_packing(kind, radius, dim, count)
+    model = build_model(pk, list(materials), mid=np.asarray(which, np.int32)[patch],
+                        c_moment=c_moment)
+    solver = MCASolver(model, dt=1e-30, dt_crit=1.0)  # no stepping: one force pass
+    x0 = np.asarray(model.x0)
+    g = grad_u[patch] / fraction
+    local = x0 - x0[centre][patch]
+    u = np.einsum("nij,nj->ni", g, local)
+    adopt_affine_state(solver, np.arange(model.n), u, np.zeros_like(u), g,
+                       np.zeros_like(g), evaluate=True)
+    st = solver.state.st.reshape(model.n, model.capacity)[centre]
+    nbr = solver.state.nbr.reshape(model.n, model.capacity)[centre]
+    return np.any((nbr >= 0) & (st != P.LINKED), axis=1)
+
+
+def failing_cells(cs: CoupledScene, scene, fraction: float) -> np.ndarray:
+    """Centres (C, dim) [m] of the FE cells whose strain is over ``fraction`` of their
+    material's automata strength (module docstring); cells of materials without a strength are
+    not judged."""
+    from mca_fem.coupling.fe_sample import sample_vector_p1
+    from mca_fem.fem.regroup import cell_group_of
+    from mca_fem.mca.law import strain_calibration
+
+    geo, fe = cs.geo_fe, cs.fe
+    dim = geo.dim
+    tag = cell_group_of(geo)
+    ncell = geo.mesh.topology.index_map(dim).size_local
+    names = sorted(n for n, (d, _) in geo.groups.items() if d == dim)
+    mats = [scene.materials[n] for n in names]
+    if all(m.strength is None for m in mats):
+        return np.zeros((0, dim))
+    index = np.full(int(tag.max(initial=0)) + 1, -1, np.int64)
+    for k, n in enumerate(names):
+        index[geo.groups[n][1]] = k
+    which = index[tag[:ncell]]
+    strong = np.array([m.strength is not None for m in mats])
+    judged = (which >= 0) & strong[np.maximum(which, 0)]
+    import dolfinx.mesh as dm
+
+    cells = np.arange(ncell, dtype=np.int32)
+    centres = dm.compute_midpoints(geo.mesh, dim, cells)[:, :dim]
+    _, (grad,), _ = sample_vector_p1(fe.model, [fe.state.u], centres)
+    norm = strain_bound(grad)
+    for k, m in enumerate(mats):
+        s = m.strength
+        if s is None or s.kind != "strain":
+            continue
+        cal = strain_calibration(dim, m.nu)
+        sel = which == k
+        judged[sel] &= BOUND_FACTOR * cal * norm[sel] > fraction * s.eps_crit
+    probe = np.flatnonzero(judged)
+    if probe.size > MAX_PROBES:  # (criteria without a cheap bound) the most strained cells
+        probe = probe[np.argsort(-norm[probe], kind="stable")[:MAX_PROBES]]
+    if probe.size == 0:
+        return np.zeros((0, dim))
+    hit = probe_failing(mats, which[probe], grad[probe], scene.mca.packing, scene.mca.radius,
+                        fraction, scene.mca.c_moment)
+    return centres[probe[hit]]

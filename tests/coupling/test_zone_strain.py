@@ -1,0 +1,57 @@
+"""The continuum's strain judged by the automata's criterion (mca_fem.zone_strain): a probe of
+lattice sites in the affine state of a uniaxial-stress strain is over ``fraction`` of its
+strength exactly when the axial strain is over fraction x eps_crit (the strain criterion's
+calibration: a uniaxial bar breaks at eps_crit; 2D hex plane strain and 3D simple cubic, the
+lattices whose bar breaks at 1.000-1.003 eps_crit, tests/mca/test_yield_fracture.py)."""
+
+import numpy as np
+import pytest
+
+from mca_fem.mca.response import Fracture
+from mca_fem.materials import Material
+from mca_fem.zone_strain import BOUND_FACTOR, probe_failing, strain_bound
+from mca_fem.mca.law import strain_calibration
+
+GLASS = Material(E=70e9, nu=0.22, rho=2500.0, name="glass",
+                 strength=Fracture("strain", eps_crit=1e-3))
+
+
+def _uniaxial(dim: int, eps: float, nu: float) -> np.ndarray:
+    g = np.zeros((dim, dim))
+    g[0, 0] = eps
+    lateral = -nu / (1 - nu) if dim == 2 else -nu  # plane strain / 3D uniaxial stress
+    for k in range(1, dim):
+        g[k, k] = lateral * eps
+    return g
+
+
+@pytest.mark.parametrize("kind,dim", [("hex", 2), ("sc", 3)])
+def test_probe_flags_at_the_fraction_of_the_uniaxial_break_strain(kind, dim):
+    fraction = 0.5
+    limit = fraction * GLASS.strength.eps_crit
+    factors = np.array([0.9, 0.97, 1.03, 1.1, 2.0])
+    grads = np.stack([_uniaxial(dim, f * limit, GLASS.nu) for f in factors])
+    hit = probe_failing([GLASS], np.zeros(len(factors), np.int64), grads, kind, 2.5e-4,
+                        fraction)
+    assert hit.tolist() == [False, False, True, True, True]
+
+
+def test_probe_of_a_material_without_strength_is_never_flagged():
+    elastic = Material(E=70e9, nu=0.22, rho=2500.0, name="elastic")
+    g = _uniaxial(2, 1e-2, 0.22)[None]
+    assert probe_failing([elastic], np.zeros(1, np.int64), g, "hex", 2.5e-4, 0.5).tolist() == [False]
+
+
+@pytest.mark.parametrize("kind,dim", [("hex", 2), ("fcc", 3)])
+def test_the_cheap_bound_never_skips_a_state_the_probe_flags(kind, dim):
+    """Random strains (with rotations) around the threshold: every state the probe flags is
+    above the bound's threshold, and the bound is not loose by more than its margin for the
+    uniaxial state."""
+    rng = np.random.default_rng(dim)
+    fraction, limit = 0.5, 0.5 * GLASS.strength.eps_crit
+    grads = rng.normal(size=(300, dim, dim)) * limit
+    hit = probe_failing([GLASS], np.zeros(len(grads), np.int64), grads, kind, 2.5e-4, fraction)
+    cal = strain_calibration(dim, GLASS.nu)
+    passes = BOUND_FACTOR * cal * strain_bound(grads) > limit
+    assert hit.sum() > 20 and (~hit).sum() > 20  # both cases occur
+    assert not np.any(hit & ~passes)
