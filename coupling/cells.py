@@ -44,10 +44,10 @@ def nudged(mesh: dolfinx.mesh.Mesh, points: np.ndarray, cells: np.ndarray) -> np
     return points + (NUDGE_STEP * cell_sizes(mesh, cells))[:, None] * d
 
 
-def _colliding(mesh, pts: np.ndarray, entities: np.ndarray):
+def _colliding(mesh, pts: np.ndarray, entities: np.ndarray, padding: float = 0.0):
     from mca_fem.fem.point_location import colliding_cells
 
-    return colliding_cells(mesh, pts, entities)
+    return colliding_cells(mesh, pts, entities, padding)
 
 
 def candidate_scores(mesh: dolfinx.mesh.Mesh, cells: np.ndarray,
@@ -64,10 +64,13 @@ def candidate_scores(mesh: dolfinx.mesh.Mesh, cells: np.ndarray,
 
 
 def locate_cells(mesh: dolfinx.mesh.Mesh, points: np.ndarray, owned_only: bool = False,
-                 with_score: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+                 with_score: bool = False, padding: float = 0.0
+                 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Cell (N,) int32 holding each point (N, dim) [m], −1 where none (local cells incl. ghosts;
     ``owned_only``: the rank's owned cells). ``with_score``: also the score (N,) of the cell
     taken (−inf where none), for :func:`mca_fem.coupling.distributed.cell_owners`.
+    ``padding`` [m]: widen the cells' bounding boxes (:func:`mca_fem.fem.point_location.
+    colliding_cells`; 0: a point outside every box is outside the mesh).
 
     The cell search reports every cell within its tolerance of the point (dolfinx: 1e-6 m,
     absolute), and a point on a face, edge or vertex belongs to several cells whose P1 values
@@ -85,7 +88,7 @@ def locate_cells(mesh: dolfinx.mesh.Mesh, points: np.ndarray, owned_only: bool =
     ncell = imap.size_local + (0 if owned_only else imap.num_ghosts)
     pts = np.zeros((len(points), 3))
     pts[:, : points.shape[1]] = points
-    off, links = _colliding(mesh, pts, np.arange(ncell, dtype=np.int32))
+    off, links = _colliding(mesh, pts, np.arange(ncell, dtype=np.int32), padding)
     cells = np.full(len(points), -1, np.int32)
     score = np.full(len(points), -np.inf)
     counts = np.diff(off)

@@ -42,7 +42,10 @@ def _carried(old: ExplicitSolver, values: np.ndarray, idx: np.ndarray, xn: np.nd
     out[have] = values.reshape(-1, dim)[idx[have]]
     if missing.size:
         mesh = old.model.mesh
-        cells = locate_cells(mesh, xn[missing])
+        # a node of a split boundary edge can lie a round-off outside its old cell's box
+        from mca_fem.fem.point_location import COLLISION_TOL
+
+        cells = locate_cells(mesh, xn[missing], padding=COLLISION_TOL)
         if np.any(cells < 0):
             raise ValueError(f"{int(np.sum(cells < 0))} node(s) of the new continuum lie "
                              "outside the old one")

@@ -67,7 +67,7 @@ def simplex_distance(mesh: dolfinx.mesh.Mesh, cells: np.ndarray, points: np.ndar
     return out
 
 
-def _tree(mesh: dolfinx.mesh.Mesh, entities: np.ndarray):
+def _tree(mesh: dolfinx.mesh.Mesh, entities: np.ndarray, padding: float = 0.0):
     """The bounding-box tree of ``entities`` of ``mesh``, kept on the mesh object for the
     next search of the same cells (a coupled scene's set-up searches its FE mesh ~8 times;
     the mesh geometry never moves: displacements live in FE functions)."""
@@ -76,23 +76,26 @@ def _tree(mesh: dolfinx.mesh.Mesh, entities: np.ndarray):
     import dolfinx.geometry as dgeo
 
     ents = np.ascontiguousarray(entities, np.int32)
-    key = (ents.size, hashlib.sha1(ents.tobytes()).hexdigest())
+    key = (ents.size, hashlib.sha1(ents.tobytes()).hexdigest(), float(padding))
     trees = mesh.__dict__.setdefault("_mca_fem_bb_trees", {})
     if key not in trees:
         if len(trees) >= 4:
             trees.clear()
-        trees[key] = dgeo.bb_tree(mesh, mesh.topology.dim, entities=ents)
+        trees[key] = dgeo.bb_tree(mesh, mesh.topology.dim, entities=ents, padding=padding)
     return trees[key]
 
 
-def colliding_cells(mesh: dolfinx.mesh.Mesh, points: np.ndarray, entities: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def colliding_cells(mesh: dolfinx.mesh.Mesh, points: np.ndarray, entities: np.ndarray,
+                    padding: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """The cells among ``entities`` (int32) that collide with each point (N, 3) [m]: CSR
     (offsets (N+1,), cells) in the bounding-box tree's candidate order, as dolfinx's
-    ``compute_colliding_cells`` returns them."""
+    ``compute_colliding_cells`` returns them. The boxes are exact (``padding`` 0): a point
+    outside a cell's box is not a candidate even within the tolerance, as in dolfinx;
+    ``padding`` [m] (at most :data:`COLLISION_TOL`) widens them, so that a point a round-off
+    outside an axis-aligned boundary face (a node of a refined edge) finds its cell."""
     import dolfinx.geometry as dgeo
 
-    cand = dgeo.compute_collisions_points(_tree(mesh, entities), points)
+    cand = dgeo.compute_collisions_points(_tree(mesh, entities, padding), points)
     off, links = np.asarray(cand.offsets), np.asarray(cand.array)
     if links.size == 0:
         return np.zeros(len(points) + 1, np.int64), links

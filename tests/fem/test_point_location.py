@@ -90,3 +90,21 @@ def test_a_subset_of_cells():
     off, links = colliding_cells(mesh, pts, ents)
     assert np.array_equal(off, np.asarray(ref.offsets))
     assert np.array_equal(links, np.asarray(ref.array))
+
+
+def test_padding_finds_a_node_just_outside_a_boundary_face():
+    """A point just outside an axis-aligned boundary face (a node of a refined boundary edge
+    was found at x = 0.08000000000000002 on the face x = 0.08 of a growing zone's mesh, and
+    missed): outside every cell's exact box, so no cell; with the boxes padded by the collision
+    tolerance, the boundary cell; beyond the tolerance, none either way."""
+    mesh = _mesh(2)
+    ents = np.arange(mesh.topology.index_map(2).size_local, dtype=np.int32)
+    p = np.array([[1.0 + 0.1 * COLLISION_TOL, 0.3, 0.0]])
+    off, _ = colliding_cells(mesh, p, ents)
+    assert off[-1] == 0
+    off, links = colliding_cells(mesh, p, ents, padding=COLLISION_TOL)
+    assert off[-1] >= 1
+    cx = mesh.geometry.x[mesh.geometry.dofmaps[0][links], 0]
+    assert np.all(cx.max(axis=1) == 1.0)  # boundary cells
+    far = np.array([[1.0 + 3 * COLLISION_TOL, 0.3, 0.0]])
+    assert colliding_cells(mesh, far, ents, padding=COLLISION_TOL)[0][-1] == 0
