@@ -104,11 +104,25 @@ def probe_failing(materials: list, which: np.ndarray, grad_u: np.ndarray, kind: 
     return np.any((nbr >= 0) & (st != P.LINKED), axis=1)
 
 
+def _cell_gradients(fe, cells: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """Displacement gradient (C, dim, dim) of the P1 continuum in each of its ``cells`` (one per
+    cell), from the cells' own nodes (no point search)."""
+    from mca_fem.coupling.cells import barycentric
+
+    if fe.model.degree != 1:
+        raise ValueError("judging the continuum's strain needs P1 elements, the model has "
+                         f"degree {fe.model.degree}")
+    dim = fe.model.dim
+    _, grads = barycentric(fe.model.mesh, cells, centres)  # (C, dim+1, dim)
+    nodes = fe.model.V.dofmap.list[cells]  # (C, dim+1) node blocks, the cells' vertex order
+    u = fe.state.u.x.array.reshape(-1, dim)[nodes]  # (C, dim+1, dim)
+    return np.einsum("cki,ckj->cij", u, grads)
+
+
 def failing_cells(cs: CoupledScene, scene, fraction: float) -> np.ndarray:
     """Centres (C, dim) [m] of the FE cells whose strain is over ``fraction`` of their
     material's automata strength (module docstring); cells of materials without a strength are
     not judged."""
-    from mca_fem.coupling.fe_sample import sample_vector_p1
     from mca_fem.fem.regroup import cell_group_of
     from mca_fem.mca.law import strain_calibration
 
@@ -130,7 +144,7 @@ def failing_cells(cs: CoupledScene, scene, fraction: float) -> np.ndarray:
 
     cells = np.arange(ncell, dtype=np.int32)
     centres = dm.compute_midpoints(geo.mesh, dim, cells)[:, :dim]
-    _, (grad,), _ = sample_vector_p1(fe.model, [fe.state.u], centres)
+    grad = _cell_gradients(fe, cells, centres)
     norm = strain_bound(grad)
     for k, m in enumerate(mats):
         s = m.strength

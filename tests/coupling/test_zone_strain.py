@@ -55,3 +55,37 @@ def test_the_cheap_bound_never_skips_a_state_the_probe_flags(kind, dim):
     passes = BOUND_FACTOR * cal * strain_bound(grads) > limit
     assert hit.sum() > 20 and (~hit).sum() > 20  # both cases occur
     assert not np.any(hit & ~passes)
+
+
+def test_failing_cells_of_a_coupled_continuum_in_uniform_strain(tmp_path):
+    """The trigger on a coupled scene: its continuum (P1, one strain per cell, from the cells'
+    own nodes) in u = grad x. A uniaxial-stress strain 1.05 x fraction x eps_crit flags every
+    continuum cell of the breakable material, 0.95 x none; an elastic continuum is never
+    judged."""
+    import warnings
+    from dataclasses import replace
+
+    from mca_fem.coupled_run import build_coupled
+    from mca_fem.fem.geometry import load
+    from mca_fem.scene import MCASettings, MeshBuilder, Scene, Support
+    from mca_fem.zone_strain import failing_cells
+
+    geo_b = MeshBuilder("rectangle", {"L": 0.012, "H": 0.008, "h": 1.5e-3,
+                                      "zone": [0.004, 0.003, 0.007, 0.005], "layer": 1e-3,
+                                      "h_zone": 5e-4})
+    sc = Scene(geo_b, {"mca_zone": GLASS, "handshake": GLASS, "domain": GLASS},
+               MCASettings(radius=2.5e-4, zone="mca_zone"), end_time=1e-6,
+               supports=[Support("left")])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cs = build_coupled(sc, load(sc.geometry), tmp_path)
+    fe = cs.fe
+    x = fe.model.V.tabulate_dof_coordinates()[:, :2]
+    ncell = cs.geo_fe.mesh.topology.index_map(2).size_local
+    fraction = 0.5
+    for factor, expected in ((1.05, ncell), (0.95, 0)):
+        g = _uniaxial(2, factor * fraction * GLASS.strength.eps_crit, GLASS.nu)
+        fe.state.u.x.array[:] = (x @ g.T).ravel()
+        assert len(failing_cells(cs, sc, fraction)) == expected
+    elastic = replace(sc, materials={n: replace(m, strength=None) for n, m in sc.materials.items()})
+    assert len(failing_cells(cs, elastic, fraction)) == 0
