@@ -121,6 +121,10 @@ def _execute(scene, mode: str, out: str | Path, progress: bool | None, control: 
     if mode == "coupled" and scene.mca.zone is None:
         raise ValueError("mode 'coupled' needs mca.zone: the cell group of the MCA zone "
                          f"(the mesh has {geo.describe_groups()})")
+    if mode == "coupled" and scene.mca.grow and geo.comm.size > 1:  # the same on every rank
+        raise ValueError(f"mca.grow: the zone grows on one rank only so far, this run has "
+                         f"{geo.comm.size} MPI ranks; run the scene serially, or set "
+                         f"mca.grow = false")
     created = control.resume is None and not Path(out).exists()
     if control.resume is None:
         out = on_root(check_output_folder, out, overwrite)
