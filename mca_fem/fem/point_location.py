@@ -17,7 +17,7 @@ import numpy as np
 if TYPE_CHECKING:
     import dolfinx.mesh
 
-__all__ = ["COLLISION_TOL", "colliding_cells"]
+__all__ = ["COLLISION_TOL", "colliding_cells", "facet_distance", "simplex_distance"]
 
 #: a cell collides with a point at most this far from it [m] (absolute, as dolfinx's test)
 COLLISION_TOL = 1e-6
@@ -29,12 +29,16 @@ def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray
     return np.linalg.norm(p - (a + s[:, None] * ab), axis=1)
 
 
-def _triangle_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Distance (K,) of points p (K, 3) to triangles (a, b, c) (K, 3) each."""
+def facet_distance(p: np.ndarray, xf: np.ndarray) -> np.ndarray:
+    """Distance of points p (K, dim) to facets xf (K, dim, dim) (segments in 2D, triangles in
+    3D), row by row (exact)."""
+    if xf.shape[1] == 2:
+        return _segment_distance(p, xf[:, 0], xf[:, 1])
+    a, b, c = xf[:, 0], xf[:, 1], xf[:, 2]
     n = np.cross(b - a, c - a)
     n /= np.linalg.norm(n, axis=1)[:, None]
     h = np.einsum("kd,kd->k", p - a, n)
-    q = p - h[:, None] * n
+    q = p - h[:, None] * n  # projection on the plane; inside test by edge signs
     inside = np.ones(p.shape[0], bool)
     for u, v in ((a, b), (b, c), (c, a)):
         inside &= np.einsum("kd,kd->k", np.cross(v - u, q - u), n) >= 0
@@ -57,13 +61,8 @@ def simplex_distance(mesh: dolfinx.mesh.Mesh, cells: np.ndarray, points: np.ndar
     if far.size == 0:
         return out
     p, v = points[far], cx[far]
-    if dim == 2:
-        out[far] = np.minimum.reduce([_segment_distance(p, v[:, i], v[:, j])
-                                      for i, j in ((0, 1), (1, 2), (2, 0))])
-    else:
-        out[far] = np.minimum.reduce([_triangle_distance(p, v[:, i], v[:, j], v[:, k])
-                                      for i, j, k in ((0, 1, 2), (0, 1, 3), (0, 2, 3),
-                                                      (1, 2, 3))])
+    faces = [[i for i in range(dim + 1) if i != k] for k in range(dim + 1)]
+    out[far] = np.minimum.reduce([facet_distance(p, v[:, f]) for f in faces])
     return out
 
 

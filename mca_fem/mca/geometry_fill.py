@@ -121,38 +121,18 @@ def facet_coordinates(geo: Geometry, name: str) -> tuple[np.ndarray, np.ndarray]
     return xf, n
 
 
-def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ab = b - a
-    s = np.clip(np.einsum("kd,kd->k", p - a, ab) / np.einsum("kd,kd->k", ab, ab), 0.0, 1.0)
-    return np.linalg.norm(p - (a + s[:, None] * ab), axis=1)
-
-
-def facet_distance(p: np.ndarray, xf: np.ndarray) -> np.ndarray:
-    """Distance of points p (K, dim) to facets xf (K, dim, dim), row by row (exact)."""
-    if xf.shape[1] == 2:
-        return _segment_distance(p, xf[:, 0], xf[:, 1])
-    a, b, c = xf[:, 0], xf[:, 1], xf[:, 2]
-    n = np.cross(b - a, c - a)
-    n /= np.linalg.norm(n, axis=1)[:, None]
-    h = np.einsum("kd,kd->k", p - a, n)
-    q = p - h[:, None] * n  # projection on the plane; inside test by edge signs
-    inside = np.ones(p.shape[0], bool)
-    for u, v in ((a, b), (b, c), (c, a)):
-        inside &= np.einsum("kd,kd->k", np.cross(v - u, q - u), n) >= 0
-    edges = np.minimum.reduce([_segment_distance(p, a, b), _segment_distance(p, b, c),
-                               _segment_distance(p, c, a)])
-    return np.where(inside, np.abs(h), edges)
-
-
 def nearest_facet_distance(points: np.ndarray, facets: np.ndarray) -> np.ndarray:
     """Exact distance (N,) [m] of points (N, dim) to the nearest of the facets (F, dim, dim).
 
-    The same value, bit for bit, as the minimum of :func:`facet_distance` over every facet:
+    The same value, bit for bit, as the minimum of
+    :func:`mca_fem.fem.point_location.facet_distance` over every facet:
     each point is measured against the facets whose centres are its ``k`` nearest (a k-d tree),
     and a point whose best distance could still be beaten by a facet further out (best >
     distance of its k-th centre − the largest facet radius) is measured again with twice as
     many, up to all of them."""
     from scipy.spatial import cKDTree
+
+    from mca_fem.fem.point_location import facet_distance
 
     points = np.asarray(points, float)
     n, nf = points.shape[0], facets.shape[0]
@@ -191,6 +171,8 @@ def boundary_automata(geo: Geometry, name: str, points: np.ndarray, radius: floa
         radius: automaton radius [m]; band: width in radii [-].
     """
     from scipy.spatial import cKDTree
+
+    from mca_fem.fem.point_location import facet_distance
 
     xf, _ = facet_coordinates(geo, name)
     centre = xf.mean(axis=1)

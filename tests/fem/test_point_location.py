@@ -108,3 +108,21 @@ def test_padding_finds_a_node_just_outside_a_boundary_face():
     assert np.all(cx.max(axis=1) == 1.0)  # boundary cells
     far = np.array([[1.0 + 3 * COLLISION_TOL, 0.3, 0.0]])
     assert colliding_cells(mesh, far, ents, padding=COLLISION_TOL)[0][-1] == 0
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_nearest_facet_distance_equals_the_brute_force_minimum(dim):
+    """The k-d tree search of mca.geometry_fill.nearest_facet_distance against the minimum of
+    facet_distance over every facet (the brute force it replaced), bit for bit, on facets of
+    mixed sizes (the pruning bound uses the largest)."""
+    from mca_fem.fem.point_location import facet_distance
+    from mca_fem.mca.geometry_fill import nearest_facet_distance
+
+    rng = np.random.default_rng(10 + dim)
+    nf = 400
+    facets = rng.random((nf, 1, dim)) + 0.05 * rng.standard_normal((nf, dim, dim))
+    facets[: nf // 4] *= 3.0
+    points = rng.random((300, dim)) * 1.5
+    brute = facet_distance(np.repeat(points, nf, axis=0),
+                           np.tile(facets, (len(points), 1, 1))).reshape(len(points), nf)
+    assert np.array_equal(nearest_facet_distance(points, facets), brute.min(axis=1))
