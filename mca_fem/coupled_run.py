@@ -80,6 +80,9 @@ class CoupledScene:
         self.mca_crit = coupler.mca.dt_crit  # the automata's unweighted limit [s]
         self.refinements, self.growth_wall_s = 0, 0.0  # mesh refinements, growth time [s]
         self.zone_outline_initial = zone.inner
+        self.growth_log: list = []  # the growth events so far (zone_growth.GrowthEvent)
+        self.growth_build = None  # how the last one built this scene (zone_growth.GrowthBuild)
+        self.resume_origin: dict | None = None  # a restarted grown run's record origins
 
     @property
     def fe(self):

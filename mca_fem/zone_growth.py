@@ -29,6 +29,7 @@ Serial so far; a scene under MPI refuses growth with a clear message.
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass
@@ -41,7 +42,8 @@ if TYPE_CHECKING:
     from mca_fem.coupled_run import CoupledScene
     from mca_fem.fem.geometry import Geometry
 
-__all__ = ["GrowthSettings", "flag_cells", "grow", "GrowthError"]
+__all__ = ["GrowthSettings", "GrowthEvent", "GrowthBuild", "flag_cells", "grown_geometry", "grow",
+           "GrowthError"]
 
 
 class GrowthError(ValueError):
@@ -262,6 +264,41 @@ def _refined_for(geo: Geometry, c, add: np.ndarray, width: float, h_max: float,
                       f"{rounds} refinements")
 
 
+@dataclass(frozen=True)
+class GrowthEvent:
+    """One growth event, as the geometry saw it: the cells that join the zone (local cells of
+    the whole mesh before the event) (n,) int64, the layer's width [m] and the largest FE cell
+    size the moved layer may have [m]."""
+
+    cells: np.ndarray
+    width: float
+    h_max: float
+
+
+@dataclass
+class GrowthBuild:
+    """How the last growth event built its coupled scene: the multi-rate step it continued
+    (``k``, FE step ``dt`` [s]), the automata state it started from (the old automata carried
+    over, the new ones in the continuum's state) and the slot capacity of its model."""
+
+    k: int
+    dt: float
+    state: object
+    capacity: int
+
+
+def grown_geometry(geo: Geometry, c, event: GrowthEvent) -> tuple[Geometry, int]:
+    """The whole mesh with the zone and layer groups after ``event`` (``c``: the scene's
+    MCASettings: the group names), refined first where the moved layer would be coarser than
+    ``event.h_max``; returns (geometry, refinement rounds). Deterministic: a restart replays the
+    events of a run on its first mesh and gets the same mesh."""
+    from mca_fem.fem.regroup import with_cell_groups
+
+    geo, add, refined = _refined_for(geo, c, event.cells, event.width, event.h_max)
+    zone_cells, layer_cells = _new_groups(geo, c.zone, c.layer, add, event.width)
+    return with_cell_groups(geo, {c.layer: layer_cells, c.zone: zone_cells}), refined
+
+
 def _coupled_energy(cs: CoupledScene) -> float:
     e = cs.coupler.energies()
     return e["fe_kinetic"] + e["mca_kinetic"] + e["fe_strain"] + e["mca_elastic"]
@@ -276,7 +313,6 @@ def grow(cs: CoupledScene, scene, add: np.ndarray, checkpoint_dir: Path) -> Coup
 
     from mca_fem.coupled_run import Carry, build_coupled
     from mca_fem.coupling.fe_sample import sample_vector_p1
-    from mca_fem.fem.regroup import with_cell_groups
     from mca_fem.coupling.fe_transfer import carry_fe_state
     from mca_fem.mca.conversion import adopt_affine_state
     from mca_fem.mca.remap import carry_state
@@ -288,10 +324,8 @@ def grow(cs: CoupledScene, scene, add: np.ndarray, checkpoint_dir: Path) -> Coup
                           "or without growth (mca.grow = false)")
     old_cp, old_mca, old_fe = cs.coupler, cs.mca, cs.fe
     before = _coupled_energy(cs)
-    geo, add, refined = _refined_for(geo, c, np.asarray(add, np.int64), cs.zone.width_min,
-                                     _target_size(scene, cs))
-    zone_cells, layer_cells = _new_groups(geo, c.zone, c.layer, add, cs.zone.width_min)
-    grown = with_cell_groups(geo, {c.layer: layer_cells, c.zone: zone_cells})
+    event = GrowthEvent(np.asarray(add, np.int64), cs.zone.width_min, _target_size(scene, cs))
+    grown, refined = grown_geometry(geo, c, event)
     old_model, old_state = old_mca.model, old_mca.state
     added = {}
 
@@ -308,6 +342,8 @@ def grow(cs: CoupledScene, scene, add: np.ndarray, checkpoint_dir: Path) -> Coup
                                                   [old_fe.state.u, old_fe.state.v], x0)
             adopt_affine_state(region, new, u, v, gu, gv, evaluate=False)
         added["automata"] = int(new.size)
+        # what a restart rebuilds this scene from (mca_fem.growth_restart)
+        added["state"], added["capacity"] = copy.deepcopy(region.state), region.model.capacity
         return region.model, region.state
 
     def fe_state(fe):
@@ -338,4 +374,6 @@ def grow(cs: CoupledScene, scene, add: np.ndarray, checkpoint_dir: Path) -> Coup
     new_cs.zone_outline_initial = cs.zone_outline_initial
     new_cs.refinements = cs.refinements + refined
     new_cs.growth_wall_s = cs.growth_wall_s + time.perf_counter() - t0
+    new_cs.growth_log = [*cs.growth_log, event]
+    new_cs.growth_build = GrowthBuild(old_cp.k, old_cp.dt, added["state"], added["capacity"])
     return new_cs

@@ -92,7 +92,8 @@ class Results:
         if int(meta["capacity"]) != self.model.capacity:
             self.model = replace(self.model, capacity=int(meta["capacity"]))
         self.dt = float(meta["dt"])
-        self.e0 = float(meta["e0"])
+        # None: saved before its first step (a scene rebuilt by growth at the last record)
+        self.e0 = None if meta["e0"] is None else float(meta["e0"])
         self._next_search = int(meta["next_search"])
         # a checkpoint without the flag (older files): derived from the pair states
         flag = meta.get("has_contacts")

@@ -213,7 +213,13 @@ def _run_coupled(scene, geo, out: Path, t0: float, control: RunControl) -> Resul
         geo_whole = load(scene.geometry, MPI.COMM_SELF)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        cs = build_coupled(scene, geo, out, geo_whole)
+        cs = None
+        if resume is not None:  # a run whose zone grew goes on from its grown scene
+            from mca_fem.growth_restart import grown_scene
+
+            cs = grown_scene(scene, geo, resume.checkpoint, out)
+        if cs is None:
+            cs = build_coupled(scene, geo, out, geo_whole)
         setup_s = time.perf_counter() - t0
         stepper = CoupledStepper(cs, scene, out, root, resume)
         facts = simulate(stepper, control, scene.output.progress)

@@ -257,9 +257,6 @@ def report_coupled(st, scene, facts: dict, control: RunControl, setup_s: float,
     from mca_fem.io.ranks import is_root
 
     root, out, cs = is_root(), st.out, st.cs
-    if cs.conversions and not control.restart_note:  # the rebuilt run starts from the first zone
-        control.restart_note = ("the zone grew during the run; a restart after growth is not "
-                                "supported yet: run the scene again")
     dim = cs.fe.model.dim
     unit_e, unit_f = _units(dim)
     merged = MergedLoads(st.loads, st.fe_loads)

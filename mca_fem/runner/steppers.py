@@ -231,6 +231,10 @@ class CoupledStepper:
         self.field_files: list[str] = []
         self.label, self.end_time = f"{scene.name} (coupled)", scene.end_time
         self.initial = coupled_book(cs, None)["initial"]  # of the state at t = 0
+        origin = cs.resume_origin  # a restarted grown run: its scene was built mid-run
+        if origin is not None:
+            self.initial = origin["initial"]
+            cs.load_shift0, cs.support_shift0 = origin["load_shift0"], origin["support_shift0"]
         self.log = EnergyLog(out / "energy.csv", root)
         self.series = AutomataSeries(out, "automata", root)
         self.loads = LoadLog(cs.mca, scene, cs.groups, cs.totals, cs.projectiles,
@@ -239,6 +243,8 @@ class CoupledStepper:
         self.record_every = max(1, scene.output.energy_every // cp.k)
         self.frames, self.substeps = scene.output.frames, cp.k
         self.n_steps = _n_steps(scene.end_time, cp.dt)
+        if origin is not None:  # the schedule of the first zone's step, as the run had it
+            self.record_every, self.n_steps = origin["record_every"], origin["n_steps"]
         self.comm = cs.fe.model.mesh.comm
         self.fields_path = out / ("fields" if resume is None else resume.fields_stem)
         previous = resume.summary if resume is not None else {}
@@ -378,4 +384,12 @@ class CoupledStepper:
     def save_checkpoint(self) -> str:
         from mca_fem.coupled_run import save_coupled_checkpoint
 
-        return save_coupled_checkpoint(self.cs, self.out, "checkpoint")
+        from mca_fem.growth_restart import save_growth
+
+        path = save_coupled_checkpoint(self.cs, self.out, "checkpoint")
+        cs = self.cs
+        save_growth(cs, Path(path), {"initial": self.initial, "record_every": self.record_every,
+                                     "load_shift0": getattr(cs, "load_shift0", 0.0),
+                                     "support_shift0": getattr(cs, "support_shift0", 0.0),
+                                     "n_steps": self.n_steps})
+        return path

@@ -161,6 +161,38 @@ def test_coupled_run_continues_bit_for_bit(tmp_path):
                                        "fields-restart2_stress.bp"]
 
 
+def test_grown_coupled_run_continues_bit_for_bit(tmp_path):
+    """A coupled run whose zone grows (the demo's quick plate, breakable everywhere: 4 growth
+    events with mesh refinement), cut after the first events and again after more: the
+    restart rebuilds the grown mesh and scene from the checkpoint (mca_fem.growth_restart)
+    and ends where the uninterrupted run ends."""
+    from mca_fem.demo import impact_scene
+
+    scene = impact_scene(quick=True)
+    ref = _quiet(run, scene, "coupled", tmp_path / "ref", progress=False)
+    out = tmp_path / "cut"
+    first = _quiet(run, scene, "coupled", out, progress=False, stop_after_steps=150)
+    assert first.status == "interrupted" and first.summary["restart"]["available"]
+    assert (out / "checkpoint" / "growth.npz").exists()
+    second = _quiet(restart, out, progress=False, stop_after_steps=150)
+    final = _quiet(restart, out, progress=False)
+    events = [r.summary["zone"]["conversions"] for r in (first, second, final)]
+    print("growth events at the cuts and the end:", events, "of", ref.summary["zone"])
+    assert 0 < events[0] < events[1] < events[2] == ref.summary["zone"]["conversions"]
+
+    def timeless(summary):  # the growth's wall time is a timing
+        return {k: v for k, v in summary["zone"].items() if k != "growth_wall_s"}
+
+    assert timeless(final.summary) == timeless(ref.summary)
+    _assert_same_run(ref, replace_zone(final, ref), "coupled")
+
+
+def replace_zone(res, ref):
+    """``res`` with the zone block of ``ref`` (compared without its timing above)."""
+    res.summary["zone"] = ref.summary["zone"]
+    return res
+
+
 def test_fem_run_continues_bit_for_bit(tmp_path):
     scene = bar_in_tension(progress=False)
     ref = run(scene, "fem", tmp_path / "ref")

@@ -1,0 +1,93 @@
+"""Checkpoints of a coupled run whose zone grew, and the restart that continues it.
+
+A restart builds its solvers again from the scene (:mod:`mca_fem.restart`) and puts the
+checkpoint's state over them. After growth the scene's own mesh and zone are no longer the
+run's: the checkpoint folder then also holds
+
+* ``growth.npz``: every growth event as the geometry saw it (the cells that joined the zone,
+  the layer's width, the largest layer cell size: :class:`mca_fem.zone_growth.GrowthEvent`),
+  the multi-rate step the last event continued, the growth book (conversions, conversion
+  energy, refinements, ...) and the record origins of the run (the initial energy of the
+  book, its load- and support-work half-step origins, the record and frame schedule);
+* ``growth-state.npz``: the automata state the last event built its scene from.
+
+:func:`grown_scene` replays the events on the scene's first mesh (the refinement of marked
+cells and the regrouping are deterministic: the same mesh, cell for cell) and builds the
+coupled scene of the last event from its saved state, as the run did; the weights, constraint
+rows and the layer's factor are then the run's own, bit for bit, and the restart's restore of
+the automata, FE and coupler state completes it. Serial, as growth is.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["GROWTH_FILE", "GROWTH_STATE", "save_growth", "grown_scene"]
+
+GROWTH_FILE = "growth.npz"
+GROWTH_STATE = "growth-state.npz"
+_BOOK = ("conversions", "conversion_energy", "conversion_energy_max", "automata_initial",
+         "refinements", "growth_wall_s", "mca_crit")
+_ORIGIN = ("initial", "load_shift0", "support_shift0", "record_every", "n_steps")
+
+
+def save_growth(cs, folder: Path, origin: dict) -> None:
+    """Write ``growth.npz`` and ``growth-state.npz`` of the grown coupled scene ``cs`` into the
+    checkpoint ``folder`` (nothing when its zone never grew). ``origin``: the run's record
+    origins (keys of :data:`_ORIGIN`: the book's initial energy [J; J/m in 2D], its half-step
+    origins [J], the FE steps per record and the FE step count of the frame schedule)."""
+    from mca_fem.io.atomic import atomic_path
+    from mca_fem.mca.state import save_state
+
+    if cs.conversions == 0:
+        return
+    log, build = cs.growth_log, cs.growth_build
+    sizes = np.array([e.cells.size for e in log], np.int64)
+    with atomic_path(folder / GROWTH_FILE) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, cells=np.concatenate([e.cells for e in log]),
+                 offsets=np.concatenate([[0], np.cumsum(sizes)]),
+                 widths=np.array([e.width for e in log]),
+                 h_max=np.array([e.h_max for e in log]),
+                 k=build.k, dt=build.dt, capacity=build.capacity,
+                 outline=np.asarray(cs.zone_outline_initial),
+                 **{name: getattr(cs, name) for name in _BOOK},
+                 **{"origin_" + name: origin[name] for name in _ORIGIN})
+    save_state(build.state, folder / GROWTH_STATE)
+
+
+def grown_scene(scene, geo, folder: Path, checkpoint_dir: Path):
+    """The coupled scene (:class:`mca_fem.coupled_run.CoupledScene`) the run saved in the
+    checkpoint ``folder`` had reached by growth, built from ``scene`` on its first mesh ``geo``
+    (module docstring); None when the run's zone never grew (no ``growth.npz``). Its
+    ``resume_origin`` holds the run's record origins for the stepper."""
+    from mca_fem.coupled_run import Carry, build_coupled
+    from mca_fem.mca.state import load_state
+    from mca_fem.zone_growth import GrowthBuild, GrowthEvent, grown_geometry
+
+    path = folder / GROWTH_FILE
+    if not path.is_file():
+        return None
+    with np.load(path) as d:
+        saved = {name: d[name] for name in d.files}
+    off = saved["offsets"]
+    events = [GrowthEvent(saved["cells"][off[i]:off[i + 1]], float(saved["widths"][i]),
+                          float(saved["h_max"][i])) for i in range(off.size - 1)]
+    for event in events:
+        geo, _ = grown_geometry(geo, scene.mca, event)
+    state, _ = load_state(folder / GROWTH_STATE)
+    capacity = int(saved["capacity"])
+    build = GrowthBuild(int(saved["k"]), float(saved["dt"]), state, capacity)
+    carry = Carry(lambda model: (replace(model, capacity=capacity), copy.deepcopy(state)),
+                  lambda fe: None, build.k, build.dt, float(saved["mca_crit"]))
+    cs = build_coupled(scene, geo, checkpoint_dir, carry=carry)
+    for name in _BOOK:
+        value = saved[name]
+        setattr(cs, name, value.item() if value.ndim == 0 else value)
+    cs.zone_outline_initial = saved["outline"]
+    cs.growth_log, cs.growth_build = events, build
+    cs.resume_origin = {name: saved["origin_" + name].item() for name in _ORIGIN}
+    return cs
