@@ -233,7 +233,9 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, ta
     sig_eq[i] = von_mises(sig[i, 0], sig[i, 1], sig[i, 3], 0.0, 0.0, sig[i, 2])
 
 
-@njit(cache=True)
+# inlined: as a call per yielding automaton (~20 array arguments) it cost the 2D side pass
+# 125 ns per automaton once gpl was added (yielding step at 0.67-0.78x of commit 485ff84)
+@njit(cache=True, inline="always")
 def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area, ebar, zoff,
                 back, eps_p, sig, w_plastic):
     """J2 radial return of automaton i on its sides (see theory: the deviatoric pair state is
