@@ -47,7 +47,9 @@ SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
             "band": (NUM, False), "c_moment": (NUM, False), "safety": (NUM, False),
             "fine_ratio": (NUM, False), "grow": (BOOL, False),
             "grow_crack_distance": (NUM, False), "grow_margin": (NUM, False),
-            "grow_lookahead": (NUM, False), "grow_fe_fraction": (NUM, False)},
+            "grow_lookahead": (NUM, False), "grow_fe_fraction": (NUM, False),
+            "auto_threshold": (NUM, False), "auto_margin": (NUM, False),
+            "auto_layer": (NUM, False), "auto_h_over_d": (NUM, False)},
     "support": {"boundary": (STR, True), "kind": (STR, False), "velocity": (VEC, False),
                 "history": (HIST, False)},
     "load": {"boundary": (STR, True), "kind": (STR, True), "value": ("number or vector", True),
@@ -268,7 +270,10 @@ def dump_case(scene: Scene) -> str:
                               "grow_crack_distance": c.grow_crack_distance,
                               "grow_margin": c.grow_margin,
                               "grow_lookahead": c.grow_lookahead,
-                              "grow_fe_fraction": c.grow_fe_fraction})
+                              "grow_fe_fraction": c.grow_fe_fraction,
+                              "auto_threshold": c.auto_threshold,
+                              "auto_margin": c.auto_margin, "auto_layer": c.auto_layer,
+                              "auto_h_over_d": c.auto_h_over_d})
     for s in scene.supports:
         lines += _table("[[supports]]", {
             "boundary": s.boundary, "kind": s.kind,

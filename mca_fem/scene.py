@@ -129,9 +129,10 @@ class Scene:
         if missing:
             raise ValueError(f"materials: cell group(s) {missing} of {geo.source} have no "
                              f"material (materials given for {sorted(self.materials)})")
-        if self.mca.zone is not None and self.mca.zone not in cells:
+        if self.mca.zone not in (None, "auto") and self.mca.zone not in cells:
             raise ValueError(f"mca.zone: cell group {self.mca.zone!r} not found in "
-                             f"{geo.source}; the mesh has {found}")
+                             f"{geo.source}; the mesh has {found} (or give \"auto\": the "
+                             f"first zone from a pre-analysis)")
         for rec in (*self.supports, *self.loads):
             what = "support" if isinstance(rec, Support) else "load"
             if rec.boundary not in facets:

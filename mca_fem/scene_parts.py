@@ -282,7 +282,9 @@ class MCASettings:
     Attributes:
         radius: automaton radius r [m].
         packing: lattice kind ("hex", "square" in 2D; "fcc", "hcp", "sc" in 3D).
-        zone: cell group of the MCA zone (coupled mode), or None.
+        zone: cell group of the MCA zone (coupled mode); ``"auto"``: the first zone from a
+            pre-analysis of the scene as a coarse continuum (:mod:`mca_fem.zone_auto`; the
+            mesh is made again around it and the zone grows, ``grow`` on); or None.
         layer: cell group of the handshake layer around the zone (coupled mode).
         layer_breakable: let the pairs in the handshake layer break (coupled mode); by default
             the layer's automata keep the zone material without its fracture criterion.
@@ -303,6 +305,15 @@ class MCASettings:
         grow_lookahead: impactors are looked ahead by this many FE steps of travel [-].
         grow_fe_fraction: continuum cells whose strain is over this fraction of their
             material's automata strength join the zone [-] (in (0, 1]).
+        auto_threshold: ``zone = "auto"``: cells whose peak strain in the pre-analysis is over
+            this fraction of their material's automata strength are in the first zone [-]
+            (in (0, 10]).
+        auto_margin: the first zone reaches this far beyond those cells and beyond every
+            contact site of the pre-analysis [automaton diameters] (> 0).
+        auto_layer: the width of the handshake layer around the first zone [diameters]
+            (>= 2 + auto_h_over_d).
+        auto_h_over_d: FE element size in the first zone and its layer over the automaton
+            diameter [-] (in [0.5, 4]).
     """
 
     radius: float
@@ -319,9 +330,30 @@ class MCASettings:
     grow_margin: float = 6.0
     grow_lookahead: float = 20.0
     grow_fe_fraction: float = 0.9
+    auto_threshold: float = 1.0
+    auto_margin: float = 6.0
+    auto_layer: float = 4.0
+    auto_h_over_d: float = 1.0
 
     def __post_init__(self) -> None:
         finite_number("mca.radius [m]", self.radius, positive=True)
+        if self.zone is not None and not (isinstance(self.zone, str) and self.zone):
+            raise ValueError(f"mca.zone must be the name of a cell group, \"auto\" (the first "
+                             f"zone from a pre-analysis) or none, got {self.zone!r}")
+        for name in ("auto_threshold", "auto_margin", "auto_layer", "auto_h_over_d"):
+            finite_number(f"mca.{name}", getattr(self, name), positive=True)
+        if self.auto_threshold > 10.0:
+            raise ValueError(f"mca.auto_threshold must lie in (0, 10] (a fraction of the "
+                             f"strength), got {self.auto_threshold!r}")
+        if not 0.5 <= self.auto_h_over_d <= 4.0:
+            raise ValueError(f"mca.auto_h_over_d must lie in [0.5, 4] (FE size over the "
+                             f"automaton diameter in the zone and layer), got "
+                             f"{self.auto_h_over_d!r}")
+        if self.auto_layer < 2.0 + self.auto_h_over_d:
+            raise ValueError(f"mca.auto_layer must be at least 2 + mca.auto_h_over_d = "
+                             f"{2.0 + self.auto_h_over_d:g} automaton diameters (the layer is "
+                             f"at least 2 diameters wide after its cells), got "
+                             f"{self.auto_layer!r}")
         if not isinstance(self.grow, bool):
             raise ValueError(f"mca.grow must be true or false, got {self.grow!r}")
         for name in ("grow_crack_distance", "grow_margin", "grow_lookahead",

@@ -28,7 +28,7 @@ import numpy as np
 if TYPE_CHECKING:
     from mca_fem.coupled_run import CoupledScene
 
-__all__ = ["probe_failing", "failing_cells"]
+__all__ = ["probe_failing", "failing_cells", "cell_gradients", "strain_bound"]
 
 #: probe centres are this many automaton radii apart (patches of radius 4 r: gaps > 2 r)
 _SPACING = 14.0
@@ -104,7 +104,7 @@ def probe_failing(materials: list, which: np.ndarray, grad_u: np.ndarray, kind: 
     return np.any((nbr >= 0) & (st != P.LINKED), axis=1)
 
 
-def _cell_gradients(fe, cells: np.ndarray, centres: np.ndarray) -> np.ndarray:
+def cell_gradients(fe, cells: np.ndarray, centres: np.ndarray) -> np.ndarray:
     """Displacement gradient (C, dim, dim) of the P1 continuum in each of its ``cells`` (one per
     cell), from the cells' own nodes (no point search)."""
     from mca_fem.coupling.cells import barycentric
@@ -144,7 +144,7 @@ def failing_cells(cs: CoupledScene, scene, fraction: float) -> np.ndarray:
 
     cells = np.arange(ncell, dtype=np.int32)
     centres = dm.compute_midpoints(geo.mesh, dim, cells)[:, :dim]
-    grad = _cell_gradients(fe, cells, centres)
+    grad = cell_gradients(fe, cells, centres)
     norm = strain_bound(grad)
     for k, m in enumerate(mats):
         s = m.strength

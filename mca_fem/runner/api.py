@@ -119,8 +119,9 @@ def _execute(scene, mode: str, out: str | Path, progress: bool | None, control: 
 
         check_fem_scene(scene)
     if mode == "coupled" and scene.mca.zone is None:
-        raise ValueError("mode 'coupled' needs mca.zone: the cell group of the MCA zone "
-                         f"(the mesh has {geo.describe_groups()})")
+        raise ValueError("mode 'coupled' needs mca.zone: the cell group of the MCA zone, or "
+                         "\"auto\" for a zone from a pre-analysis (the mesh has "
+                         f"{geo.describe_groups()})")
     if mode == "coupled" and scene.mca.grow and geo.comm.size > 1:  # the same on every rank
         raise ValueError(f"mca.grow: the zone grows on one rank only so far, this run has "
                          f"{geo.comm.size} MPI ranks; run the scene serially, or set "
@@ -204,6 +205,11 @@ def _run_coupled(scene, geo, out: Path, t0: float, control: RunControl) -> Resul
     from mca_fem.runner.steppers import CoupledStepper
 
     resume, root = control.resume, is_root()
+    auto = None
+    if scene.mca.zone == "auto":  # the first zone from a pre-analysis, a mesh made for it
+        from mca_fem.zone_auto import prepare
+
+        scene, geo, auto = prepare(scene, geo, out if root else None)
     geo_whole = None
     if geo.comm.size > 1:  # the automata are set up from the whole mesh on every rank
         from mpi4py import MPI
@@ -229,7 +235,12 @@ def _run_coupled(scene, geo, out: Path, t0: float, control: RunControl) -> Resul
         messages = old + [m for m in messages if m not in old]
     for w in caught if root else ():  # shown to the user once, after the progress bar
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    return report_coupled(stepper, scene, facts, control, setup_s, messages)
+    result = report_coupled(stepper, scene, facts, control, setup_s, messages)
+    if auto is not None:
+        from mca_fem.zone_auto import record
+
+        record(result, auto, root)
+    return result
 
 
 _RUNNERS = {"mca": _run_mca, "fem": _run_fem, "coupled": _run_coupled}
