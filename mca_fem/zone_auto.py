@@ -142,6 +142,9 @@ class PeakIndicator:
         self.checks += 1
         c, lv = self.scene.mca, self.levels
         grad = cell_gradients(self.fe, self.cells, self.centres)
+        if not np.isfinite(grad).all():
+            raise ValueError(f"mca.zone = \"auto\": the pre-analysis went unstable (a "
+                             f"non-finite strain at t = {self.fe.state.t:.4g} s)")
         norm = strain_bound(grad)
         bounded = np.isfinite(self.scale)
         # the levels below what the strain could reach: next .. stop - 1
@@ -172,10 +175,25 @@ def _levels(threshold: float) -> np.ndarray:
     return np.unique(np.r_[np.asarray(LEVELS, float), float(threshold)])
 
 
+def _clear_projectiles(scene: Scene, geo: Geometry) -> Scene:
+    """``scene`` with each projectile's ball clear of the mesh: a projectile of automata is
+    placed against the lattice, whose outer row may stand a fraction of r proud of the mesh
+    boundary, so that its ball of radius R can reach into the mesh; the pre-analysis' ball is
+    then shrunk to clear the nearest node by 1e-9 of the body's size."""
+    x = geo.mesh.geometry.x[:, : geo.dim]
+    tol = 1e-9 * float(np.ptp(x, axis=0).max())
+    out = []
+    for p in scene.projectiles:
+        near = float(np.linalg.norm(x - np.asarray(p.center), axis=1).min())
+        out.append(p if near - p.radius > tol else replace(p, radius=near - tol))
+    return replace(scene, projectiles=tuple(out))
+
+
 def pre_analysis(scene: Scene, geo: Geometry, threshold: float = 1.0) -> PreAnalysis:
     """Run ``scene`` as one continuum on its loaded mesh ``geo`` to the end time, rigid bodies
-    by contact, and keep each cell's peak indicator (module docstring; the levels include
-    ``threshold`` [-]). ValueError when the scene's materials differ in (E, nu, rho)."""
+    by contact (a projectile's ball shrunk where it reaches into the mesh), and keep each
+    cell's peak indicator (module docstring; the levels include ``threshold`` [-]).
+    ValueError when the scene's materials differ in (E, nu, rho)."""
     from mca_fem.fem.refine import cell_sizes
     from mca_fem.runner.fem_setup import build_fem, check_fem_scene
 
@@ -187,7 +205,7 @@ def pre_analysis(scene: Scene, geo: Geometry, threshold: float = 1.0) -> PreAnal
                          f"continuum: {err}") from None
     with warnings.catch_warnings():  # what mode fem leaves out is the pre-analysis' design
         warnings.simplefilter("ignore")
-        fe = build_fem(scene, geo)
+        fe = build_fem(_clear_projectiles(scene, geo), geo)
     judge = PeakIndicator(scene, geo, fe, _levels(threshold))
     contact = fe.contacts[0] if fe.contacts else None
     bodies = [] if contact is None else contact.bodies
@@ -373,9 +391,11 @@ def prepare(scene: Scene, geo: Geometry, out: str | Path | None = None
 
 
 def record(result, facts: dict, root: bool = True) -> None:
-    """Put the ``zone_auto`` block (:func:`prepare`'s facts and ``fraction_of_run``: the
-    preparation's wall time over the coupled run's own, set-up and stepping without it) into
-    the coupled run's ``result.summary`` and its summary.json (written again by ``root``)."""
+    """Put the ``zone_auto`` block (:func:`prepare`'s facts, ``coupled_wall_s``: the coupled
+    run's own wall time, set-up and stepping without the preparation [s], and over it
+    ``fraction_of_run``: the whole preparation's wall time, ``pre_analysis_fraction``: the
+    pre-analysis' alone) into the coupled run's ``result.summary`` and its summary.json
+    (written again by ``root``)."""
     import json
 
     from mca_fem.io.atomic import atomic_write_text
@@ -383,8 +403,9 @@ def record(result, facts: dict, root: bool = True) -> None:
 
     s = result.summary
     own = float(s.get("setup_s", 0.0)) + float(s.get("wall_s", 0.0)) - facts["wall_s"]
-    facts = dict(facts, coupled_wall_s=own,
-                 fraction_of_run=facts["wall_s"] / own if own > 0 else float("nan"))
+    share = (lambda t: t / own) if own > 0 else (lambda t: float("nan"))  # noqa: E731
+    facts = dict(facts, coupled_wall_s=own, fraction_of_run=share(facts["wall_s"]),
+                 pre_analysis_fraction=share(facts["pre_analysis"]["wall_s"]))
     s["zone_auto"] = facts
     if root:
         atomic_write_text(Path(result.out) / SUMMARY, json.dumps(s, indent=2) + "\n")

@@ -20,6 +20,15 @@ Printed (and ``--json``):
   diameters of the first zone's edge, coupled over all-MCA: an artefact of the old layer
   shows as > 1).
 
+The same plate written without any zone group (the body, its support and the disc) then runs
+once more in mode ``coupled`` with ``mca.zone = "auto"`` (:mod:`mca_fem.zone_auto`: the first
+zone from a pre-analysis, then growth): ``pre_analysis_fraction`` (the preparation's wall time
+over the coupled run's own: the pre-analysis, the new mesh and the zone's pictures;
+``pre_analysis_steps_fraction`` the pre-analysis' FE steps and probes alone),
+``zone_fraction_initial`` (its first zone and layer over the
+plate), ``wall_auto_s``, ``speedup_auto`` (the all-MCA rounds' median wall time over it) and
+its errors against the last all-MCA run, ``auto_*`` (the keys of the hand-drawn zone's).
+
 Figures only: nothing is asserted on speed (tests/bench checks the measures).
 """
 
@@ -34,7 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["damage_overlap", "band_count", "compare", "run_adaptive", "add_arguments", "main"]
+__all__ = ["damage_overlap", "band_count", "compare", "auto_scene", "run_adaptive",
+           "add_arguments", "main"]
 
 
 def damage_overlap(x_ref: np.ndarray, hit_ref: np.ndarray, x: np.ndarray, hit: np.ndarray,
@@ -120,6 +130,36 @@ def _warm_up() -> None:
             run(tiny, mode, Path(tmp) / mode, progress=False)
 
 
+def auto_scene(scene):
+    """``scene`` (a :func:`mca_fem.scene.plate_impact` plate, one material everywhere) written
+    without its zone: the rectangle alone, one cell group, ``mca.zone = "auto"``."""
+    from dataclasses import replace
+
+    from mca_fem.scene import MeshBuilder
+
+    args = {k: scene.geometry.args[k] for k in ("L", "H", "h")}
+    material = scene.materials[scene.mca.zone]
+    return replace(scene, geometry=MeshBuilder("rectangle", args),
+                   materials={"domain": material}, mca=replace(scene.mca, zone="auto"),
+                   name=f"{scene.name} (automatic zone)")
+
+
+def _auto_figures(res, allmca, wall: float, wall_mca: list[float]) -> dict:
+    z = res.summary["zone_auto"]
+    errors = compare(res, allmca)
+    keep = ("automata_initial", "automata_final", "zone_fraction_final", "conversions",
+            "broken_pairs", "broken_pairs_error", "crack_surface_error", "rebound_error",
+            "damage_overlap", "interface_band_ratio")
+    return {"pre_analysis_fraction": float(z["fraction_of_run"]),
+            "pre_analysis_s": float(z["wall_s"]),
+            "pre_analysis_steps_s": float(z["pre_analysis"]["wall_s"]),
+            "pre_analysis_steps_fraction": float(z["pre_analysis_fraction"]),
+            "remesh_s": float(z["remesh_wall_s"]), "zone_pictures_s": float(z["output_wall_s"]),
+            "zone_fraction_initial": float(z["zone_fraction_initial"]),
+            "wall_auto_s": wall, "speedup_auto": statistics.median(wall_mca) / wall,
+            **{f"auto_{k}": errors[k] for k in keep}}
+
+
 def run_adaptive(quick: bool, rounds: int) -> dict:
     """The side-by-side runs (module docstring); returns the figures."""
     import numba
@@ -144,6 +184,13 @@ def run_adaptive(quick: bool, rounds: int) -> dict:
                                        f"{res.summary.get('message')}")
                 last[mode] = res
         figures = compare(last["coupled"], last["mca"])
+        t0 = time.perf_counter()
+        res = run(auto_scene(scene), "coupled", Path(tmp) / "auto", progress=False)
+        wall = time.perf_counter() - t0
+        if res.status != "completed":
+            raise RuntimeError(f"bench adaptive: the automatic zone's run ended {res.status}: "
+                               f"{res.summary.get('message')}")
+        figures.update(_auto_figures(res, last["mca"], wall, walls["mca"]))
     ratios = [m / c for m, c in zip(walls["mca"], walls["coupled"])]
     return {"scene": scene.name, "quick": quick, "rounds": rounds,
             "speedup": statistics.median(ratios), "speedups": ratios,
@@ -165,6 +212,19 @@ def _print(f: dict) -> None:
           f"{100 * f['rebound_error']:+.1f} %, damage overlap {f['damage_overlap']:.3f}, "
           f"interface band {f['interface_band'][0]} / {f['interface_band'][1]} "
           f"(ratio {f['interface_band_ratio']:.2f})")
+    print(f"  the plate without a zone group, mca.zone = \"auto\": pre-analysis "
+          f"{f['pre_analysis_s']:.1f} s ({100 * f['pre_analysis_fraction']:.0f} % of the coupled "
+          f"run's {f['wall_auto_s'] - f['pre_analysis_s']:.1f} s; FE and probes "
+          f"{f['pre_analysis_steps_s']:.1f} s = {100 * f['pre_analysis_steps_fraction']:.0f} "
+          f"%, mesh {f['remesh_s']:.1f} s, pictures "
+          f"{f['zone_pictures_s']:.1f} s), first zone {100 * f['zone_fraction_initial']:.0f} % "
+          f"of the plate, {f['auto_automata_initial']} -> {f['auto_automata_final']} automata "
+          f"({f['auto_conversions']} conversions), speedup {f['speedup_auto']:.2f}")
+    print(f"    against all-MCA: broken pairs {100 * f['auto_broken_pairs_error']:+.1f} %, crack "
+          f"surface {100 * f['auto_crack_surface_error']:+.1f} %, rebound "
+          f"{100 * f['auto_rebound_error']:+.1f} %, damage overlap "
+          f"{f['auto_damage_overlap']:.3f}, interface band ratio "
+          f"{f['auto_interface_band_ratio']:.2f}")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

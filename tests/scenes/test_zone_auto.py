@@ -216,3 +216,44 @@ def test_a_mesh_file_or_a_scene_with_nothing_to_break_is_refused(tmp_path):
     with pytest.raises(ValueError, match="found no cell over mca.auto_threshold = 1 .* no "
                                          "impactor or projectile"):
         prepare(quiet, geo)
+
+
+@pytest.mark.validation
+def test_the_automatic_zone_gives_the_all_mca_crack(tmp_path):
+    """The quick plate without a zone group, coupled with zone = "auto" (and growth) to 20 µs,
+    against the same plate all-MCA: crack surface (broken pairs) and the disc's rebound
+    velocity within the issue's 10 % (measured -4.1 % and +2.2 %), the damaged sites shared
+    (measured 0.81 of the all-MCA run's; at least 0.6)."""
+    from mca_fem.bench.adaptive import damage_overlap
+    from mca_fem.runner.api import run
+
+    scene = _plate()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        auto = run(scene, "coupled", tmp_path / "auto", progress=False)
+        ref = run(scene, "mca", tmp_path / "mca", progress=False)
+    assert auto.status == ref.status == "completed"
+    sa, sm = auto.summary, ref.summary
+    assert sa["crack_surface"] == pytest.approx(sm["crack_surface"], rel=0.10)
+    va = sa["projectiles"]["disc"]["residual_velocity"][1]
+    vm = sm["projectiles"]["disc"]["residual_velocity"][1]
+    assert va == pytest.approx(vm, rel=0.10)
+    cs, mca = auto.solver, ref.solver
+    n_body = int(cs.n_body)
+    body_m = mca.model.n - (cs.mca.model.n - n_body)  # the disc's automata come last
+    overlap = damage_overlap(np.asarray(mca.model.x0)[:body_m], mca.damage()[:body_m] > 0,
+                             np.asarray(cs.mca.model.x0)[:n_body],
+                             cs.mca.damage()[:n_body] > 0, scene.mca.radius)
+    assert overlap > 0.6
+
+
+def test_bench_adaptive_writes_the_main_plate_without_its_zone():
+    from mca_fem.bench.adaptive import auto_scene
+    from mca_fem.demo import impact_scene
+
+    base = impact_scene(quick=True)
+    scene = auto_scene(base)
+    assert scene.mca.zone == "auto" and list(scene.materials) == ["domain"]
+    assert scene.geometry.name == "rectangle" and "zone" not in scene.geometry.args
+    assert scene.geometry.args["L"] == base.geometry.args["L"]
+    assert scene.projectiles == base.projectiles and scene.supports == base.supports
