@@ -257,3 +257,35 @@ def test_bench_adaptive_writes_the_main_plate_without_its_zone():
     assert scene.geometry.name == "rectangle" and "zone" not in scene.geometry.args
     assert scene.geometry.args["L"] == base.geometry.args["L"]
     assert scene.projectiles == base.projectiles and scene.supports == base.supports
+
+
+def test_the_example_case_is_the_plate_of_these_tests():
+    from pathlib import Path
+
+    from mca_fem.case import load_case
+
+    path = Path(__file__).resolve().parents[2] / "examples" / "cases" / "plate_impact_auto.toml"
+    scene = load_case(path)
+    ref = _plate()
+    assert scene.mca == ref.mca and scene.geometry == ref.geometry
+    assert scene.materials == ref.materials and scene.projectiles == ref.projectiles
+
+
+def test_a_geo_file_that_meshes_itself_is_meshed_again_around_the_zone(tmp_path):
+    """The plate as a .geo ending in 'Mesh 2;' (its own uniform mesh): the pre-analysis runs on
+    it, gmsh meshes the geometry again with the zone's size field, and the first zone is the
+    builder scene's (the same OCC rectangle and sizes; within 2 % of its area)."""
+    from mca_fem.zone_auto import AUTO_ZONE, prepare
+
+    geo_file = tmp_path / "plate.geo"
+    geo_file.write_text('SetFactory("OpenCASCADE");\nRectangle(1) = {0, 0, 0, 0.06, 0.03};\n'
+                        'Physical Surface("domain") = {1};\nPhysical Curve("bottom") = {1};\n'
+                        "MeshSize{ PointsOf{ Surface{1}; } } = 0.003;\nMesh 2;\n")
+    scene = replace(_plate(end_time=10e-6), geometry=str(geo_file))
+    own = _load(scene)
+    _, fine, facts = prepare(scene, own, None)
+    cells = lambda g: g.mesh.topology.index_map(2).size_local  # noqa: E731
+    assert cells(fine) > 3 * cells(own)
+    assert fine.num_entities_global(AUTO_ZONE) == facts["zone_cells"] > 0
+    _, ref = prepare(_plate(end_time=10e-6), _load(_plate()), None)[1:]
+    assert facts["zone_fraction_initial"] == pytest.approx(ref["zone_fraction_initial"], rel=0.02)
