@@ -49,7 +49,8 @@ SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
             "grow_crack_distance": (NUM, False), "grow_margin": (NUM, False),
             "grow_lookahead": (NUM, False), "grow_fe_fraction": (NUM, False),
             "auto_threshold": (NUM, False), "auto_margin": (NUM, False),
-            "auto_layer": (NUM, False), "auto_h_over_d": (NUM, False)},
+            "auto_layer": (NUM, False), "auto_h_over_d": (NUM, False),
+            "auto_coarse": (NUM, False)},
     "support": {"boundary": (STR, True), "kind": (STR, False), "velocity": (VEC, False),
                 "history": (HIST, False)},
     "load": {"boundary": (STR, True), "kind": (STR, True), "value": ("number or vector", True),
@@ -273,7 +274,8 @@ def dump_case(scene: Scene) -> str:
                               "grow_fe_fraction": c.grow_fe_fraction,
                               "auto_threshold": c.auto_threshold,
                               "auto_margin": c.auto_margin, "auto_layer": c.auto_layer,
-                              "auto_h_over_d": c.auto_h_over_d})
+                              "auto_h_over_d": c.auto_h_over_d,
+                              "auto_coarse": c.auto_coarse})
     for s in scene.supports:
         lines += _table("[[supports]]", {
             "boundary": s.boundary, "kind": s.kind,

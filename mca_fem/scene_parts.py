@@ -314,6 +314,8 @@ class MCASettings:
             (>= 2 + auto_h_over_d).
         auto_h_over_d: FE element size in the first zone and its layer over the automaton
             diameter [-] (in [0.5, 4]).
+        auto_coarse: the pre-analysis' element size [automaton diameters] (>= 1; the
+            scene's own mesh when it is that coarse already).
     """
 
     radius: float
@@ -334,14 +336,19 @@ class MCASettings:
     auto_margin: float = 6.0
     auto_layer: float = 4.0
     auto_h_over_d: float = 1.0
+    auto_coarse: float = 8.0
 
     def __post_init__(self) -> None:
         finite_number("mca.radius [m]", self.radius, positive=True)
         if self.zone is not None and not (isinstance(self.zone, str) and self.zone):
             raise ValueError(f"mca.zone must be the name of a cell group, \"auto\" (the first "
                              f"zone from a pre-analysis) or none, got {self.zone!r}")
-        for name in ("auto_threshold", "auto_margin", "auto_layer", "auto_h_over_d"):
+        for name in ("auto_threshold", "auto_margin", "auto_layer", "auto_h_over_d",
+                     "auto_coarse"):
             finite_number(f"mca.{name}", getattr(self, name), positive=True)
+        if self.auto_coarse < 1.0:
+            raise ValueError(f"mca.auto_coarse must be at least 1 (the pre-analysis' element "
+                             f"size in automaton diameters), got {self.auto_coarse!r}")
         if self.auto_threshold > 10.0:
             raise ValueError(f"mca.auto_threshold must lie in (0, 10] (a fraction of the "
                              f"strength), got {self.auto_threshold!r}")

@@ -3,12 +3,13 @@
 A scene written with its body, supports and impactors only (no zone group) runs coupled: the
 zone of automata is chosen by the scene itself, before the run.
 
-1. **Pre-analysis** (:func:`pre_analysis`): the scene as one P1 continuum on its own (coarse)
-   mesh, with mode ``fem``'s solver (:func:`mca_fem.runner.fem_setup.build_fem`): rigid
-   impactors and projectiles act on the FE boundary by contact
-   (:mod:`mca_fem.fem.rigid_contact`), to the scene's end time. Every few steps (the time a P
-   wave takes to cross half the smallest cell) each cell's strain is judged by its material's
-   automata strength criterion exactly as the growth trigger judges it
+1. **Pre-analysis** (:func:`pre_analysis`): the scene as one P1 continuum on a coarse mesh
+   (:func:`pre_analysis_size`: ``mca.auto_coarse`` automaton diameters, at most 1.5 radii of a
+   projectile; the scene's own mesh when it is that coarse), with mode ``fem``'s solver
+   (:func:`mca_fem.runner.fem_setup.build_fem`): rigid impactors and projectiles act on the
+   FE boundary by contact (:mod:`mca_fem.fem.rigid_contact`), to the scene's end time. Every
+   time a P wave crosses two of the smallest cells, each cell's strain is judged by its
+   material's automata strength criterion exactly as the growth trigger judges it
    (:mod:`mca_fem.zone_strain`: a probe of lattice sites in the cell's affine state), and the
    cell keeps the peak of its **indicator** over time: the largest of :data:`LEVELS` (fractions
    of the strength) its strain passed. The rigid bodies' paths are kept.
@@ -50,7 +51,8 @@ if TYPE_CHECKING:
     from mca_fem.scene import Scene
 
 __all__ = ["AUTO", "AUTO_ZONE", "AUTO_LAYER", "LEVELS", "PreAnalysis", "PeakIndicator",
-           "FirstZone", "pre_analysis", "first_zone", "contact_margin", "prepare", "record"]
+           "FirstZone", "pre_analysis", "pre_analysis_size", "first_zone", "contact_margin",
+           "prepare", "record"]
 
 #: the value of ``mca.zone`` that asks for the automatic first zone
 AUTO = "auto"
@@ -58,6 +60,8 @@ AUTO = "auto"
 LEVELS = (0.5, 1.0, 2.0, 4.0)
 #: the strain is judged every time a P wave crosses this fraction of the smallest cell
 CHECK_CROSSING = 2.0
+#: the pre-analysis' element size is at most this many radii of a projectile or rigid ball
+CONTACT_RESOLUTION = 1.5
 #: criteria without a cheap bound are probed at this many levels above a cell's peak per check
 LEVELS_PER_CHECK = 3
 
@@ -238,6 +242,17 @@ def pre_analysis(scene: Scene, geo: Geometry, threshold: float = 1.0) -> PreAnal
                        judge.probes, fe.dt, time.perf_counter() - t0)
 
 
+def pre_analysis_size(scene: Scene) -> float:
+    """The pre-analysis' element size [m]: ``mca.auto_coarse`` automaton diameters, at most
+    :data:`CONTACT_RESOLUTION` radii of the smallest projectile or rigid ball (the contact's
+    stress field must be resolved: on the quick plate at 2 R no cell reached its strength, at
+    1.5 R the contact's cells passed it twice over)."""
+    radii = [p.radius for p in scene.projectiles]
+    radii += [b.radius for b in scene.impactors if hasattr(b, "radius")]
+    h = scene.mca.auto_coarse * 2.0 * scene.mca.radius
+    return min([h] + [CONTACT_RESOLUTION * r for r in radii])
+
+
 def contact_margin(scene: Scene) -> float:
     """The first zone's margin around the rigid bodies' paths [automaton diameters]: at least
     ``mca.auto_margin``, and beyond the growth's contact trigger (``mca.grow_margin`` plus a
@@ -344,7 +359,8 @@ def prepare(scene: Scene, geo: Geometry, out: str | Path | None = None
     (None: nothing written). ValueError with the reason when it cannot (MPI, a mesh file, a
     pre-analysis that flags nothing, a zone that takes the whole body, materials that differ
     across the zone)."""
-    from mca_fem.zone_auto_mesh import auto_groups, remesh, write_outputs
+    from mca_fem.fem.refine import cell_sizes
+    from mca_fem.zone_auto_mesh import auto_groups, coarse_mesh, remesh, write_outputs
 
     if scene.mca.zone != AUTO:
         raise ValueError(f"prepare: the scene's mca.zone is {scene.mca.zone!r}, not \"auto\"")
@@ -355,8 +371,12 @@ def prepare(scene: Scene, geo: Geometry, out: str | Path | None = None
     _check_source(scene)
     t0 = time.perf_counter()
     c = scene.mca
-    pre = pre_analysis(scene, geo, c.auto_threshold)
-    zone = first_zone(scene, geo, pre)
+    d = 2.0 * c.radius
+    h_pre = pre_analysis_size(scene)
+    own = float(np.median(cell_sizes(geo)))
+    coarse = geo if own >= h_pre / 1.25 else coarse_mesh(scene.geometry, geo, h_pre)
+    pre = pre_analysis(scene, coarse, c.auto_threshold)
+    zone = first_zone(scene, coarse, pre)
     if zone.empty:
         raise ValueError(f"mca.zone = \"auto\": the pre-analysis found no cell over "
                          f"mca.auto_threshold = {c.auto_threshold:g} of its strength (peak "
@@ -364,7 +384,6 @@ def prepare(scene: Scene, geo: Geometry, out: str | Path | None = None
                          f"impactor or projectile: there is nothing to fill with automata; "
                          f"lower mca.auto_threshold, or run the scene in mode 'fem'")
     t1 = time.perf_counter()
-    d = 2.0 * c.radius
     fine = remesh(scene.geometry, geo, zone, c.auto_h_over_d * d, c.auto_layer * d)
     fine, material, counts = auto_groups(fine, zone, c.auto_layer * d, scene.materials)
     t2 = time.perf_counter()
@@ -375,7 +394,8 @@ def prepare(scene: Scene, geo: Geometry, out: str | Path | None = None
         "threshold": c.auto_threshold, "margin_d": c.auto_margin,
         "contact_margin_d": contact_margin(scene), "layer_d": c.auto_layer,
         "h_over_d": c.auto_h_over_d, "levels": pre.levels.tolist(),
-        "pre_analysis": {"cells": int(pre.indicator.size), "steps": pre.steps,
+        "pre_analysis": {"cells": int(pre.indicator.size), "h_m": float(np.median(
+                             cell_sizes(coarse))), "own_mesh": coarse is geo, "steps": pre.steps,
                          "dt_s": pre.dt, "checks": pre.checks, "probes": pre.probes,
                          "wall_s": pre.wall_s},
         "indicator_max": float(pre.indicator.max(initial=0.0)),
@@ -383,7 +403,7 @@ def prepare(scene: Scene, geo: Geometry, out: str | Path | None = None
         **counts, "remesh_wall_s": t2 - t1, "files": [],
     }
     if out is not None:
-        facts["files"] = write_outputs(Path(out), fine, geo, pre, auto_scene)
+        facts["files"] = write_outputs(Path(out), fine, coarse, pre, auto_scene)
     t3 = time.perf_counter()
     facts["output_wall_s"] = t3 - t2
     facts["wall_s"] = t3 - t0

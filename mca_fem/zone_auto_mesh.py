@@ -1,12 +1,12 @@
 """The mesh of the automatic first zone (:mod:`mca_fem.zone_auto`): the scene's geometry meshed
 again by gmsh around the zone, its cells put into the zone and layer groups, and the pictures.
 
-Size field: a gmsh ``PostView`` background field on the pre-analysis mesh, whose nodal values
+Size field: a gmsh ``PostView`` background field on the scene's own mesh, whose nodal values
 are ``h_fine`` (``mca.auto_h_over_d`` automaton diameters) within the zone, the layer and one
-pre-analysis cell beyond (so that no coarse cell that reaches into the layer interpolates a
-coarser size there), growing by :data:`GRADING` per unit distance beyond, and never coarser
-than the pre-analysis mesh's own size at the node (the mean edge of its cells there): away from
-the zone the new mesh is the scene's own.
+cell beyond (so that no cell that reaches into the layer interpolates a coarser size there),
+growing by :data:`GRADING` per unit distance beyond, and never coarser than the scene's mesh at
+the node (the mean edge of its cells there): away from the zone the new mesh is the scene's
+own. The pre-analysis' mesh (:func:`coarse_mesh`) is the same geometry at one uniform size.
 
 Groups: a cell whose centre lies in the zone (:meth:`FirstZone.distance` ≤ 0) is ``auto_zone``,
 with every other cell whose vertices all lie on zone cells (its FE nodes would carry no
@@ -28,7 +28,7 @@ if TYPE_CHECKING:
     from mca_fem.fem.geometry import Geometry
 
 __all__ = ["AUTO_ZONE", "AUTO_LAYER", "ZoneRegion", "GRADING", "node_sizes", "remesh",
-           "auto_groups", "cell_volumes", "write_outputs"]
+           "coarse_mesh", "auto_groups", "cell_volumes", "write_outputs"]
 
 #: the cell groups of the automatic zone and its layer
 AUTO_ZONE, AUTO_LAYER = "auto_zone", "auto_layer"
@@ -57,8 +57,8 @@ def _edges(geo: Geometry) -> tuple[np.ndarray, np.ndarray]:
 
 
 def node_sizes(geo: Geometry, zone: ZoneRegion, h_fine: float, width: float) -> np.ndarray:
-    """The element size [m] (n,) wanted at the geometry nodes of the pre-analysis mesh
-    ``geo`` (module docstring): ``h_fine`` [m] in the zone and its layer of ``width`` [m]."""
+    """The element size [m] (n,) wanted at the geometry nodes of the scene's own mesh ``geo``
+    (module docstring): ``h_fine`` [m] in the zone and its layer of ``width`` [m]."""
     x = geo.mesh.geometry.x[:, : geo.dim]
     cells = geo.mesh.geometry.dofmaps[0]
     mean, longest = _edges(geo)
@@ -73,11 +73,24 @@ def node_sizes(geo: Geometry, zone: ZoneRegion, h_fine: float, width: float) -> 
 
 def remesh(source, geo: Geometry, zone: ZoneRegion, h_fine: float, width: float) -> Geometry:
     """The scene's geometry ``source`` (a builder or a ``.geo`` path) meshed again by gmsh with
-    the size field of :func:`node_sizes` on the pre-analysis mesh ``geo`` (serial). ValueError
+    the size field of :func:`node_sizes` on the scene's own mesh ``geo`` (serial). ValueError
     for a builder that makes its own mesh (the field could not act)."""
+    return _sized_mesh(source, geo, node_sizes(geo, zone, h_fine, width),
+                       "meshed again around the automatic zone")
+
+
+def coarse_mesh(source, geo: Geometry, h: float) -> Geometry:
+    """The scene's geometry ``source`` meshed by gmsh at the uniform element size ``h`` [m]
+    (the pre-analysis' mesh; ``geo``: the scene's own mesh, which carries the size field)."""
+    n = geo.mesh.geometry.x.shape[0]
+    return _sized_mesh(source, geo, np.full(n, float(h)), f"meshed at h = {h:.3g} m")
+
+
+def _sized_mesh(source, geo: Geometry, sizes: np.ndarray, what: str) -> Geometry:
+    """``source`` meshed with the element sizes [m] ``sizes`` (n,) at the geometry nodes of
+    ``geo``, linear in its cells (a gmsh PostView background field)."""
     from mca_fem.fem.geometry import load
 
-    sizes = node_sizes(geo, zone, h_fine, width)
     cells = geo.mesh.geometry.dofmaps[0]
     cx = geo.mesh.geometry.x[cells]  # (C, nv, 3)
     data = np.concatenate([np.transpose(cx, (0, 2, 1)).reshape(len(cells), -1),
@@ -113,7 +126,7 @@ def remesh(source, geo: Geometry, zone: ZoneRegion, h_fine: float, width: float)
                 gmsh.option.setNumber(k, v)
             gmsh.view.remove(view)
 
-    build.__qualname__ = f"{name} (meshed again around the automatic zone)"
+    build.__qualname__ = f"{name} ({what})"
     return load(build, geo.comm)
 
 

@@ -180,6 +180,7 @@ def test_a_scene_without_zone_group_runs_coupled_with_the_automatic_zone(tmp_pat
     ({"zone": "auto", "auto_h_over_d": 6.0}, r"mca.auto_h_over_d must lie in \[0.5, 4\]"),
     ({"zone": "auto", "auto_layer": 2.5}, "mca.auto_layer must be at least 2 "),
     ({"zone": "auto", "auto_margin": -1.0}, "mca.auto_margin must be > 0"),
+    ({"zone": "auto", "auto_coarse": 0.5}, "mca.auto_coarse must be at least 1"),
 ])
 def test_bad_settings_are_refused(kw, match):
     with pytest.raises(ValueError, match=match):
@@ -187,7 +188,8 @@ def test_bad_settings_are_refused(kw, match):
 
 
 def test_case_file_round_trip_and_bad_zone_types():
-    scene = _plate(auto_threshold=0.8, auto_margin=5.0, auto_layer=5.0, auto_h_over_d=1.5)
+    scene = _plate(auto_threshold=0.8, auto_margin=5.0, auto_layer=5.0, auto_h_over_d=1.5,
+                   auto_coarse=6.0)
     assert parse_case(dump_case(scene)) == scene
     text = dump_case(scene)
     with pytest.raises(CaseError, match=r"\[mca\].zone must be a string, got 3"):
@@ -257,6 +259,14 @@ def test_bench_adaptive_writes_the_main_plate_without_its_zone():
     assert scene.geometry.name == "rectangle" and "zone" not in scene.geometry.args
     assert scene.geometry.args["L"] == base.geometry.args["L"]
     assert scene.projectiles == base.projectiles and scene.supports == base.supports
+
+
+def test_the_pre_analysis_mesh_resolves_the_projectile():
+    from mca_fem.zone_auto import pre_analysis_size
+
+    scene = _plate()  # d = 0.5 mm, the disc R = 2 mm
+    assert pre_analysis_size(scene) == pytest.approx(3e-3)  # 1.5 R < 8 d = 4 mm
+    assert pre_analysis_size(replace(scene, projectiles=())) == pytest.approx(4e-3)
 
 
 def test_the_example_case_is_the_plate_of_these_tests():
