@@ -356,9 +356,11 @@ def _body_surface(mesh, mca_model, mca_state, pairs) -> np.ndarray:
 
 
 def _splu_solve(A: sp.csc_matrix) -> Callable[[np.ndarray], np.ndarray]:
-    """Solve with A (R, R): SuperLU with the symmetric minimum-degree order (the 2D solver:
-    0.9 s at 6,700 unknowns)."""
-    return spla.splu(A, permc_spec="MMD_AT_PLUS_A").solve
+    """Solve with A (R, R): SuperLU with the COLAMD column order (the 2D solver). The symmetric
+    minimum-degree order (MMD_AT_PLUS_A) took 0.9 s at 6,700 unknowns but 9.9 s on a grown
+    zone's 11,581 × 12,321 system (h = 4 d, M Mᵀ with 1.2 M entries), where COLAMD took 0.62 s
+    and MUMPS Cholesky 0.77 s, the same solution to 1e-10 of |r|."""
+    return spla.splu(A, permc_spec="COLAMD").solve
 
 
 def _cholesky_solve(A: sp.csr_matrix, ordering: int = 4) -> Callable[[np.ndarray], np.ndarray]:

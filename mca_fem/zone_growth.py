@@ -233,10 +233,19 @@ def _boundary_facets(geo: Geometry, inside: np.ndarray) -> np.ndarray:
     return mesh.geometry.x[nodes][:, :tdim, :tdim]
 
 
+#: the largest FE cell size of a moved layer, in automaton diameters, unless the first layer's
+#: cells are larger: inside the handshake's range (h/d ≤ 4 without a warning), and a cell
+#: refined once from just above it leaves children of ≥ 1.5 d, whose stable step is above the
+#: automata's (P1 cells of 0.6 d, children of two refinements to 2 d, cut the main job's step
+#: to 0.66 of the automata's; with 3 d: 872 FE steps against the all-MCA run's 823, and 10
+#: growth events instead of 16; docs/coupling.md)
+LAYER_H_OVER_D = 3.0
+
+
 def _target_size(scene, cs: CoupledScene) -> float:
-    """The largest FE cell size [m] the moved layer may have: the first layer's own size, at
-    most 2 automaton diameters (the handshake's design point h = d ... 2d)."""
-    return max(cs.layer_h, 4.0 * scene.mca.radius) * (1.0 + 1e-9)
+    """The largest FE cell size [m] the moved layer may have: the first layer's own size, or
+    :data:`LAYER_H_OVER_D` automaton diameters if larger."""
+    return max(cs.layer_h, LAYER_H_OVER_D * 2.0 * scene.mca.radius) * (1.0 + 1e-9)
 
 
 def _refined_for(geo: Geometry, c, add: np.ndarray, width: float, h_max: float,
