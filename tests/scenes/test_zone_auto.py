@@ -299,3 +299,24 @@ def test_a_geo_file_that_meshes_itself_is_meshed_again_around_the_zone(tmp_path)
     assert fine.num_entities_global(AUTO_ZONE) == facts["zone_cells"] > 0
     _, ref = prepare(_plate(end_time=10e-6), _load(_plate()), None)[1:]
     assert facts["zone_fraction_initial"] == pytest.approx(ref["zone_fraction_initial"], rel=0.02)
+
+
+@pytest.mark.validation
+def test_a_stopped_automatic_zone_run_restarts_bit_for_bit(tmp_path):
+    """The restart builds the run again from scene.toml (zone = "auto"): the pre-analysis and
+    the mesh made again are the same, so the continued run ends where the uninterrupted one
+    does (tolerance 0; measured 622 broken pairs both, positions equal)."""
+    from mca_fem.restart import restart
+    from mca_fem.runner.api import run
+
+    scene = _plate(end_time=8e-6)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        full = run(scene, "coupled", tmp_path / "full", progress=False)
+        cut = run(scene, "coupled", tmp_path / "cut", progress=False, stop_after_steps=40)
+        assert cut.status == "interrupted"
+        done = restart(tmp_path / "cut")
+    assert full.status == done.status == "completed"
+    assert done.summary["broken_pairs"] == full.summary["broken_pairs"]
+    assert np.array_equal(done.solver.mca.state.x, full.solver.mca.state.x)
+    assert np.array_equal(done.solver.fe.state.u.x.array, full.solver.fe.state.u.x.array)
