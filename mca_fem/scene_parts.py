@@ -314,8 +314,9 @@ class MCASettings:
             (>= 2 + auto_h_over_d).
         auto_h_over_d: FE element size in the first zone and its layer over the automaton
             diameter [-] (in [0.5, 4]).
-        auto_coarse: the pre-analysis' element size [automaton diameters] (>= 1; the
-            scene's own mesh when it is that coarse already).
+        auto_coarse: the pre-analysis' element size [automaton diameters] (>= 1; at most
+            1.5 radii of a projectile or rigid ball; the scene's own mesh when it has that
+            size within 25 %).
     """
 
     radius: float

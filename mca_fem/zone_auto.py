@@ -5,7 +5,7 @@ zone of automata is chosen by the scene itself, before the run.
 
 1. **Pre-analysis** (:func:`pre_analysis`): the scene as one P1 continuum on a coarse mesh
    (:func:`pre_analysis_size`: ``mca.auto_coarse`` automaton diameters, at most 1.5 radii of a
-   projectile; the scene's own mesh when it is that coarse), with mode ``fem``'s solver
+   projectile; the scene's own mesh when it has that size), with mode ``fem``'s solver
    (:func:`mca_fem.runner.fem_setup.build_fem`): rigid impactors and projectiles act on the
    FE boundary by contact (:mod:`mca_fem.fem.rigid_contact`), to the scene's end time. Every
    time a P wave crosses two of the smallest cells, each cell's strain is judged by its
@@ -374,7 +374,9 @@ def prepare(scene: Scene, geo: Geometry, out: str | Path | None = None
     d = 2.0 * c.radius
     h_pre = pre_analysis_size(scene)
     own = float(np.median(cell_sizes(geo)))
-    coarse = geo if own >= h_pre / 1.25 else coarse_mesh(scene.geometry, geo, h_pre)
+    # the scene's own mesh when its size is the pre-analysis' within 25 % (either way)
+    same = h_pre / 1.25 <= own <= 1.25 * h_pre
+    coarse = geo if same else coarse_mesh(scene.geometry, geo, h_pre)
     pre = pre_analysis(scene, coarse, c.auto_threshold)
     zone = first_zone(scene, coarse, pre)
     if zone.empty:
