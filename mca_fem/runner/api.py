@@ -126,6 +126,10 @@ def _execute(scene, mode: str, out: str | Path, progress: bool | None, control: 
         raise ValueError(f"mca.grow: the zone grows on one rank only so far, this run has "
                          f"{geo.comm.size} MPI ranks; run the scene serially, or set "
                          f"mca.grow = false")
+    if mode == "coupled" and scene.mca.zone == "auto" and geo.comm.size > 1:
+        raise ValueError(f"mca.zone = \"auto\": the automatic zone (and the growth it starts) "
+                         f"runs on one rank only so far, this run has {geo.comm.size} MPI "
+                         f"ranks; run the scene serially, or name a zone cell group")
     created = control.resume is None and not Path(out).exists()
     if control.resume is None:
         out = on_root(check_output_folder, out, overwrite)
