@@ -329,6 +329,54 @@ def pair_forces(
     n = x.shape[0]
     marked = np.zeros(n, dtype=np.int64)
     for i in prange(n):
+        marked[i] = _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom,
+                                wp, cap, area, ebar, sig_m, sig_eq, f, trq, fclip, check, heal,
+                                dt)
+    return marked.sum()
+
+
+@njit(parallel=True, cache=True)
+def forces_step(
+    x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, wp, cap, area, ebar, sig_m,
+    sig_eq, f, trq, fclip, check, heal, dt, v, om, th, th_prev, inv_m, inv_j, h, drift, x_new,
+    vc, omc,
+):
+    """:func:`pair_forces`, then per automaton the step's closing half kick ``v += h f/m``,
+    ``om += h trq/J`` (as :func:`mca_fem.mca.motion.kick`, bit for bit), in one parallel region.
+
+    With ``drift`` also the next step's opening kick and drift (as
+    :func:`mca_fem.mca.motion.kick_drift_2d`): the closing velocities are kept in vc (N,2),
+    omc (N,), the new positions written to x_new (N,2) (x is read by the other automata's
+    force rows), th_prev <- th and th advanced. Returns the number of sides marked; when it
+    is not 0 the caller undoes the opening (v <- vc, om <- omc, th <- th_prev)."""
+    n = x.shape[0]
+    marked = np.zeros(n, dtype=np.int64)
+    for i in prange(n):
+        marked[i] = _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom,
+                                wp, cap, area, ebar, sig_m, sig_eq, f, trq, fclip, check, heal,
+                                dt)
+        v[i, 0] += h * f[i, 0] * inv_m[i]
+        v[i, 1] += h * f[i, 1] * inv_m[i]
+        om[i] += h * trq[i] * inv_j[i]
+        if drift:
+            vc[i, 0] = v[i, 0]
+            vc[i, 1] = v[i, 1]
+            omc[i] = om[i]
+            v[i, 0] += h * f[i, 0] * inv_m[i]
+            v[i, 1] += h * f[i, 1] * inv_m[i]
+            om[i] += h * trq[i] * inv_j[i]
+            x_new[i, 0] = x[i, 0] + dt * v[i, 0]
+            x_new[i, 1] = x[i, 1] + dt * v[i, 1]
+            th_prev[i] = th[i]
+            th[i] += dt * om[i]
+    return marked.sum()
+
+
+@njit(cache=True, inline="always")  # inlined: a call per automaton costs ~10 % (kernels3d)
+def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, wp, cap, area,
+                ebar, sig_m, sig_eq, f, trq, fclip, check, heal, dt):
+    """Forces, torque, clipped force and switching marks of automaton i; returns its marks."""
+    if True:
         mi = mid[i]
         Gi = mat[mi, P.G]
         lami = mat[mi, P.LAM]
@@ -346,6 +394,7 @@ def pair_forces(
         inv2g = 1.0 / (2.0 * Gi)
         p_i = wi[i] * 2.0 * lami * ebar[i]
         ri = rad[i]
+        marks = 0
         fx = 0.0
         fy = 0.0
         ti = 0.0
@@ -386,7 +435,7 @@ def pair_forces(
                     heal[k] += dt
                     if heal[k] >= mat[mi, P.HEAL_T]:
                         st[k] = P.HEALING
-                        marked[i] += 1
+                        marks += 1
                 else:
                     heal[k] = 0.0
             if s == P.CONTACT and fn > 0.0:
@@ -411,20 +460,20 @@ def pair_forces(
                     t2 = (sh * sh) * (inv2g * inv2g)
                     if cal2 * (dev * dev + t2) > ecrit2:
                         st[k] = BREAKING
-                        marked[i] += 1
+                        marks += 1
             elif check and s == P.LINKED and crit != P.CRIT_NONE:
                 sig_n = 0.5 * (gi + 2.0 * lami * ebar[i] + gj + 2.0 * lamj * ebar[j])
                 if pair_breaks(crit, mat[mi, P.CRIT_A], mat[mi, P.CRIT_B], DIM, mat[mi, P.NU],
                                Gi, e, 0.5 * (ebar[i] + ebar[j]), abs(tbar), sig_n,
                                0.5 * (sig_eq[i] + sig_eq[j]), 0.5 * (sig_m[i] + sig_m[j])):
                     st[k] = BREAKING
-                    marked[i] += 1
+                    marks += 1
         f[i, 0] = fx
         f[i, 1] = fy
         trq[i] = ti
         fclip[i, 0] = cx
         fclip[i, 1] = cy
-    return marked.sum()
+    return marks
 
 
 @njit(parallel=True, cache=True)

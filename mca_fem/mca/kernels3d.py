@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit, prange
 
 from mca_fem.mca import params as P
+from mca_fem.mca.motion import quat_rotate_by
 from mca_fem.mca.law import (contact_energy, contact_stress, pair_breaks, plastic_weight,
                               return_factor, strain_calibration, von_mises)
 
@@ -119,21 +120,18 @@ def _small_rotvec_factor(s2):
 @njit(parallel=True, cache=True)
 def update_sides(
     x, q, q_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev, cap, area, n_c,
-    ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq,
+    ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq, dq_ready,
 ):
     """3D counterpart of :func:`mca_fem.mca.kernels2d.update_sides` (no s_zz: full 3D stress).
 
     Also computes ``ebar`` (as :func:`mean_strain`, bit for bit) in the same pass: a side update
-    of automaton i needs only its own mean strain. ``dq (N,5)`` is scratch: the incremental
-    rotation of every automaton and 1/w."""
+    of automaton i needs only its own mean strain. ``dq (N,5)``: the incremental rotation of
+    every automaton and 1/w (:func:`store_dq`), computed here first unless ``dq_ready`` (the
+    drift stored it: :func:`kick_drift_dq`, :func:`forces_step`; one parallel region less)."""
     n = x.shape[0]
-    for i in prange(n):  # incremental rotations, once per automaton (not once per side)
-        w, a, b, c = _dq(q, q_prev, i)
-        dq[i, 0] = w
-        dq[i, 1] = a
-        dq[i, 2] = b
-        dq[i, 3] = c
-        dq[i, 4] = 1.0 / w if w > 0.0 else 0.0
+    if not dq_ready:
+        for i in prange(n):  # incremental rotations, once per automaton (not once per side)
+            store_dq(q, q_prev, dq, i)
     nchunk = (n + CHUNK - 1) // CHUNK
     for ch in prange(nchunk):
         geo = np.empty((cap, 5))  # per slot: n, r, e of the current geometry
@@ -141,6 +139,39 @@ def update_sides(
             _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev, cap,
                         area, n_c, ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction,
                         dq, geo)
+
+
+@njit(cache=True, inline="always")
+def store_dq(q, q_prev, dq, i):
+    """dq[i] <- the incremental rotation q_i conj(q_prev_i) (w >= 0, x, y, z) and 1/w."""
+    w, a, b, c = _dq(q, q_prev, i)
+    dq[i, 0] = w
+    dq[i, 1] = a
+    dq[i, 2] = b
+    dq[i, 3] = c
+    dq[i, 4] = 1.0 / w if w > 0.0 else 0.0
+
+
+@njit(parallel=True, cache=True)
+def kick_drift_dq(x, v, q, q_prev, om, f, trq, inv_m, inv_j, h, dt, dq):
+    """:func:`mca_fem.mca.motion.kick_drift_3d` (same arithmetic) and the incremental rotation
+    dq (N,5) of every automaton stored in the same parallel region (see :func:`update_sides`)."""
+    for i in prange(x.shape[0]):
+        for d in range(3):
+            v[i, d] += h * f[i, d] * inv_m[i]
+            om[i, d] += h * trq[i, d] * inv_j[i]
+            x[i, d] += dt * v[i, d]
+        for c in range(4):
+            q_prev[i, c] = q[i, c]
+        quat_rotate_by(q, i, om[i, 0], om[i, 1], om[i, 2], dt)
+        store_dq(q, q_prev, dq, i)
+
+
+@njit(cache=True)
+def dq_rows(idx, q, q_prev, dq):
+    """:func:`store_dq` for the automata idx (B,) (serial: those a boundary condition turned)."""
+    for b in range(idx.shape[0]):
+        store_dq(q, q_prev, dq, idx[b])
 
 
 @njit(cache=True, inline="always")
@@ -475,6 +506,39 @@ def pair_forces(
         marked[i] = _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom,
                                 wp, cap, area, ebar, sig_m, sig_eq, f, trq, fclip, check, heal,
                                 dt)
+    return marked.sum()
+
+
+@njit(parallel=True, cache=True)
+def forces_step(
+    x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, wp, cap, area, ebar, sig_m,
+    sig_eq, f, trq, fclip, check, heal, dt, v, om, q, q_prev, inv_m, inv_j, h, drift, x_new,
+    vc, omc, dq,
+):
+    """:func:`pair_forces` and the closing half kick of every automaton in one parallel region,
+    with ``drift`` also the next step's opening kick and drift into x_new and the incremental
+    rotation dq: as :func:`mca_fem.mca.kernels2d.forces_step` (q, q_prev (N,4) in place of
+    th, th_prev; vc (N,3), omc (N,3) keep the closing velocities)."""
+    n = x.shape[0]
+    marked = np.zeros(n, dtype=np.int64)
+    for i in prange(n):
+        marked[i] = _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom,
+                                wp, cap, area, ebar, sig_m, sig_eq, f, trq, fclip, check, heal,
+                                dt)
+        for d in range(3):
+            v[i, d] += h * f[i, d] * inv_m[i]
+            om[i, d] += h * trq[i, d] * inv_j[i]
+        if drift:
+            for d in range(3):
+                vc[i, d] = v[i, d]
+                omc[i, d] = om[i, d]
+                v[i, d] += h * f[i, d] * inv_m[i]
+                om[i, d] += h * trq[i, d] * inv_j[i]
+                x_new[i, d] = x[i, d] + dt * v[i, d]
+            for c in range(4):
+                q_prev[i, c] = q[i, c]
+            quat_rotate_by(q, i, om[i, 0], om[i, 1], om[i, 2], dt)
+            store_dq(q, q_prev, dq, i)
     return marked.sum()
 
 

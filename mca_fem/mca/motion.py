@@ -37,8 +37,8 @@ def kick_drift_2d(x, v, th, th_prev, om, f, trq, inv_m, inv_j, h, dt):
 
 
 @njit(cache=True, inline="always")
-def _quat_rotate_by(q, i, wx, wy, wz, dt):
-    """q[i] <- exp(dt w / 2) * q[i], renormalised."""
+def quat_rotate_by(q, i, wx, wy, wz, dt):
+    """q[i] <- exp(dt w / 2) * q[i], renormalised (q (N,4), w [rad/s], dt [s])."""
     a = math.sqrt(wx * wx + wy * wy + wz * wz) * dt
     if a > 0.0:
         s = math.sin(0.5 * a) / (a / dt)
@@ -68,7 +68,46 @@ def kick_drift_3d(x, v, q, q_prev, om, f, trq, inv_m, inv_j, h, dt):
             x[i, d] += dt * v[i, d]
         for c in range(4):
             q_prev[i, c] = q[i, c]
-        _quat_rotate_by(q, i, om[i, 0], om[i, 1], om[i, 2], dt)
+        quat_rotate_by(q, i, om[i, 0], om[i, 1], om[i, 2], dt)
+
+
+@njit(cache=True)
+def undo_opening(idx, v, om, rot, rot_prev, vc, omc):
+    """Undo the opening kick and drift of a fused force pass on the automata idx (B,):
+    v <- vc (N,dim), om <- omc (N, n_rot), rot <- rot_prev (N, 1 or 4); serial."""
+    for b in range(idx.shape[0]):
+        i = idx[b]
+        for d in range(v.shape[1]):
+            v[i, d] = vc[i, d]
+        for d in range(om.shape[1]):
+            om[i, d] = omc[i, d]
+        for c in range(rot.shape[1]):
+            rot[i, c] = rot_prev[i, c]
+
+
+@njit(cache=True)
+def kick_drift_rows(idx, x, x_new, v, rot, rot_prev, om, f, trq, inv_m, inv_j, h, dt, vc, omc):
+    """The opening kick and drift of :func:`kick_drift_2d` / :func:`kick_drift_3d` (same
+    arithmetic) on the automata idx only, serial: positions into x_new (N,dim), rot (N, 1 or 4)
+    and om (N, n_rot) in place; vc, omc (the closing velocities) first take v, om."""
+    dim = x.shape[1]
+    for b in range(idx.shape[0]):
+        i = idx[b]
+        for d in range(dim):
+            vc[i, d] = v[i, d]
+        for d in range(om.shape[1]):
+            omc[i, d] = om[i, d]
+        for d in range(dim):
+            v[i, d] += h * f[i, d] * inv_m[i]
+            x_new[i, d] = x[i, d] + dt * v[i, d]
+        for d in range(om.shape[1]):
+            om[i, d] += h * trq[i, d] * inv_j[i]
+        for c in range(rot.shape[1]):
+            rot_prev[i, c] = rot[i, c]
+        if rot.shape[1] == 1:
+            rot[i, 0] += dt * om[i, 0]
+        else:
+            quat_rotate_by(rot, i, om[i, 0], om[i, 1], om[i, 2], dt)
 
 
 @njit(parallel=True, cache=True)

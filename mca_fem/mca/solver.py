@@ -95,6 +95,8 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         self._fbc = np.zeros((model.n, model.dim))
         self._walls: list[WallRecord] = []
         self._stepping = False
+        self._fuse: bool | None = None  # the force pass also kicks (True: and drifts; step)
+        self._dq_fresh = False  # 3D: the drift stored the incremental rotations (step)
         self._fwall = np.zeros((0, model.dim))
         self._twall = np.zeros(0)
         self._balls: list[BallRecord] = []
@@ -225,11 +227,20 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
             k.update_sides(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, s.nbr, s.st, s.r0,
                            s.epl, s.gpl, s.tau, s.mom, s.nprev, cap, area, n_c, s.ebar, s.back,
                            s.eps_p, s.sig, s.sig_m, s.sig_eq, s.w_plastic, s.w_friction,
-                           self._scratch("dq", (s.x.shape[0], 5)))
+                           self._scratch("dq", (s.x.shape[0], 5)), self._dq_fresh)
+            self._dq_fresh = False
         self._sync("sides")
         args = (s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.gpl, s.tau,
                 s.mom, s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip)
-        marked = k.pair_forces(*args, True, s.heal, self.dt if self._stepping else 0.0)
+        if self._fuse is None:
+            marked = k.pair_forces(*args, True, s.heal, self.dt if self._stepping else 0.0)
+        else:  # with the closing kick (and the next opening kick and drift) in the same pass
+            dq = (self._scratch("dq", (s.x.shape[0], 5)),) if m.dim == 3 else ()
+            marked = k.forces_step(*args, True, s.heal, self.dt, s.v, s.om, s.rot, s.rot_prev,
+                                   self._inv_m, self._inv_j, 0.5 * self.dt, self._fuse,
+                                   self._scratch("x_alt", s.x.shape),
+                                   self._scratch("vc", s.v.shape),
+                                   self._scratch("omc", s.om.shape), *dq)
         if marked:
             marked += topology.mirror_breaks(s.st, s.mir, cap)
         marked = self._sync("marks", marked)
@@ -274,37 +285,115 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         om = self.state.om
         return om.reshape(om.shape[0], -1)
 
+    def _fusable(self) -> bool:
+        """True when a step may fuse its kicks and drift into the force pass (:meth:`step`):
+        a serial region (no halo hook) with no walls or balls (their forces join f after the
+        pair forces)."""
+        serial = getattr(self._sync, "__func__", None) is vars(MCASolver)["_sync"]
+        return serial and not self._walls and not self._balls
+
     def step(self, n: int = 1) -> int:
-        """Advance n steps; returns the number of pair sides that switched to unlinked."""
+        """Advance n steps; returns the number of pair sides that switched to unlinked.
+
+        Velocity Verlet (:mod:`mca_fem.mca.motion`). In a serial region without walls or balls
+        the closing half kick runs in the force pass, and so do the next step's opening kick
+        and drift when no contact search or switch comes between them (kernels
+        ``forces_step``; the automata with boundary conditions are redone serially in the
+        unfused order): two parallel regions per step instead of 4 (2D) or 5 (3D), with the
+        same arithmetic, so the same results bit for bit."""
         s, dt = self.state, self.dt
         h = 0.5 * dt
         broken = 0
-        drift = motion.kick_drift_2d if self.model.dim == 2 else motion.kick_drift_3d
+        fused = self._fusable()
+        if fused:
+            drift = motion.kick_drift_2d if self.model.dim == 2 else self.k.kick_drift_dq
+        else:
+            drift = motion.kick_drift_2d if self.model.dim == 2 else motion.kick_drift_3d
         if self.e0 is None:
             self.e0 = self.total_energy()
         gov = self.__dict__.get("_governor")
         t_start = time.perf_counter() if gov is not None else 0.0
         self._stepping = True
-        for _ in range(n):
-            if self.contacts and s.step >= self._next_search:
-                self._search_contacts()
-            drift(s.x, s.v, s.rot, s.rot_prev, s.om, s.f, s.trq, self._inv_m, self._inv_j, h, dt)
-            self._bcs(s.t + h, moved=True)
-            now = self._forces()
-            motion.kick(s.v, self._om2(), s.f, s.trq.reshape(s.trq.shape[0], -1), self._inv_m,
-                        self._inv_j, h)
-            self._bcs(s.t + dt, moved=False)
-            if self._has_contacts:
-                s.w_clip[0] += dt * _power(s.fclip, s.v)
-            if now:
-                self._forces_after_breaks()
-                broken += now
-            s.t += dt
-            s.step += 1
-        self._stepping = False
+        home, drifted = s.x, False  # drifted: this step's opening done by the last force pass
+        try:
+            for it in range(n):
+                if not drifted:
+                    if self.contacts and s.step >= self._next_search:
+                        self._search_contacts()
+                    drift(s.x, s.v, s.rot, s.rot_prev, s.om, s.f, s.trq, self._inv_m,
+                          self._inv_j, h, dt, *(self._dq_arg() if fused else ()))
+                    self._bcs(s.t + h, moved=True)
+                    self._dq_after_bcs(fused)
+                nxt = fused and it + 1 < n and not (self.contacts
+                                                    and s.step + 1 >= self._next_search)
+                self._fuse = nxt if fused else None
+                try:
+                    now = self._forces()
+                finally:
+                    self._fuse = None
+                if not fused:
+                    motion.kick(s.v, self._om2(), s.f, s.trq.reshape(s.trq.shape[0], -1),
+                                self._inv_m, self._inv_j, h)
+                drifted = nxt and not now
+                if nxt and now:  # a switch: the opening kick needs the forces after it
+                    s.v[:] = self._work["vc"]
+                    s.om[:] = self._work["omc"]
+                    s.rot[:] = s.rot_prev
+                if drifted:
+                    self._close_fused(s.t + dt)
+                else:
+                    self._bcs(s.t + dt, moved=False)
+                if self._has_contacts:
+                    s.w_clip[0] += dt * _power(s.fclip, self._work["vc"] if drifted else s.v)
+                if now:
+                    self._forces_after_breaks()
+                    broken += now
+                s.t += dt
+                s.step += 1
+        finally:
+            self._stepping = False
+            self._dq_fresh = False
+            if fused and s.x is not home and self._work.get("x_alt") is home:
+                # the positions live in the other buffer: back home
+                self._work["x_alt"] = s.x
+                home[:] = s.x
+                s.x = home
         if gov is not None:
             gov.update(n, time.perf_counter() - t_start)
         return broken
+
+    def _dq_arg(self) -> tuple:
+        """The drift's extra argument in 3D (the incremental rotations it stores)."""
+        if self.model.dim == 2:
+            return ()
+        self._dq_fresh = True
+        return (self._scratch("dq", (self.model.n, 5)),)
+
+    def _dq_after_bcs(self, fused: bool) -> None:
+        """Incremental rotations of the automata a boundary condition may have turned back."""
+        if fused and self.model.dim == 3 and self._bc_idx.size:
+            s = self.state
+            self.k.dq_rows(self._bc_idx, s.rot, s.rot_prev, self._work["dq"])
+
+    def _close_fused(self, t: float) -> None:
+        """After a force pass that did the closing kick and the next opening kick and drift
+        (positions in ``x_alt``): the automata with boundary conditions are redone in the
+        unfused order (closing conditions at t, opening kick and drift, the conditions at
+        t + dt/2), then the position buffers trade places."""
+        s, w, n = self.state, self._work, self.model.n
+        idx, om, omc = self._bc_idx, self._om2(), w["omc"].reshape(n, -1)
+        rot, rot_prev = s.rot.reshape(n, -1), s.rot_prev.reshape(n, -1)
+        if idx.size:
+            motion.undo_opening(idx, s.v, om, rot, rot_prev, w["vc"], omc)
+            self._bcs(t, moved=False)
+            motion.kick_drift_rows(idx, s.x, w["x_alt"], s.v, rot, rot_prev, om, s.f,
+                                   s.trq.reshape(n, -1), self._inv_m, self._inv_j,
+                                   0.5 * self.dt, self.dt, w["vc"], omc)
+        s.x, w["x_alt"] = w["x_alt"], s.x
+        if idx.size:
+            self._bcs(t + 0.5 * self.dt, moved=True)
+            self._dq_after_bcs(True)
+        self._dq_fresh = self.model.dim == 3
 
     def run(self, t_end: float, check_every: int = 100,
             on_check: Callable[["MCASolver"], None] | None = None) -> None:
