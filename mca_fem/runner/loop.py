@@ -39,6 +39,7 @@ def simulate(stepper, control: RunControl, progress: bool) -> dict:
             try:
                 while (left := stepper.steps_left()) > 0:
                     stage(f"the output interval from step {stepper.step} (t = {stepper.t:.6g} s)")
+                    every = stepper.record_every  # a grown zone may step another k
                     stepper.advance(min(every, left))
                     residual, broken = stepper.record()
                     step = stepper.step

@@ -312,6 +312,9 @@ class CoupledStepper:
         self.field_files += [p.name for p in self.fields.paths]
         self.fields.__exit__(None, None, None)
         self.cs, self.substeps = new, new.coupler.k
+        # records every energy_every automaton steps, as before (element groups may step
+        # another k once the zone has grown)
+        self.record_every = max(1, self.scene.output.energy_every // new.coupler.k)
         self.fields = FieldWriter(new.fe, self.out / f"fields-grow{new.conversions}")
         self.fields.__enter__()
 

@@ -235,3 +235,40 @@ def test_projectile_outside_the_zone_meets_automata(tmp_path):
     print("rebound velocities [m/s]:", rebound)
     assert rebound["coupled", False] == pytest.approx(-20.0, rel=1e-9)  # passed through
     assert rebound["coupled", True] == pytest.approx(rebound["mca", False], rel=0.05)
+
+
+@pytest.mark.validation
+def test_growth_with_element_groups(tmp_path):
+    """The demo's quick plate with element groups (mca.fine_ratio = 2: the far field at its
+    own, longer step) grows its zone as the run with one FE step does: the same crack (broken
+    pairs within 5 %; measured +1.0 %), the disc's rebound (within 1e-3; measured 4e-7) and a
+    zone of the same size (within 10 %; 5,556 against 5,866 automata), its energy book closed
+    (within 1 % of the input; measured -0.68 %), and the records every energy_every automaton
+    steps all through the run: their spacing in time stays within one step of the first (a
+    grown zone's groups step with another k; before the records followed the first k and one
+    interval of 3 µs let the crack outrun the margin: the zone took the whole plate)."""
+    import mca_fem
+    from mca_fem.demo import impact_scene
+
+    sc = impact_scene(quick=True)
+    out = {}
+    for name, ratio in (("plain", None), ("groups", 2.0)):
+        run = replace(sc, mca=replace(sc.mca, fine_ratio=ratio))
+        out[name] = mca_fem.run(run, "coupled", tmp_path / name, progress=False)
+    a, b = out["plain"].summary, out["groups"].summary
+    print("plain:", a["zone"], a["broken_pairs"], a["residual_over_input"])
+    print("groups:", b["zone"], b["broken_pairs"], b["residual_over_input"])
+    assert b["zone"]["conversions"] >= 1
+    assert b["broken_pairs"] == pytest.approx(a["broken_pairs"], rel=0.05)
+    va = a["projectiles"]["disc"]["residual_velocity"][1]
+    vb = b["projectiles"]["disc"]["residual_velocity"][1]
+    assert vb == pytest.approx(va, rel=1e-3)
+    assert b["zone"]["automata_final"] == pytest.approx(a["zone"]["automata_final"], rel=0.10)
+    assert abs(b["residual_over_input"]) < 0.01
+    rows = (tmp_path / "groups" / "energy.csv").read_text().splitlines()
+    col = rows[0].split(",").index("time")
+    t = np.array([float(r.split(",")[col]) for r in rows[1:]])
+    gaps = np.diff(t)[:-1]  # the last record is at the end time
+    step = out["groups"].solver.coupler.dt
+    print(f"record spacing {gaps.min():.3e} ... {gaps.max():.3e} s (FE step {step:.3e} s)")
+    assert gaps.max() - gaps.min() <= 2.0 * step
