@@ -11,8 +11,6 @@ kinetic energy).
 
 import warnings
 from dataclasses import replace
-from functools import cache
-from pathlib import Path
 
 import dolfinx_solver  # noqa: F401  (before dolfinx)
 import numpy as np
