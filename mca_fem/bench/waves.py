@@ -130,29 +130,40 @@ def wave_layout(lam_d: float, *, radius: float = 5e-4, rows: int = 8, layer: int
 
 
 class RegionEnergy:
-    """Energies [J/m] of a field on an FE model split into (left, middle, right) along x at
-    x_lo, x_hi: nodal half-step kinetic energy ½ m (v² − h² a²) by node position, strain energy
-    ½ ∫ α σ:ε per cell (DG0 assembly, exact for P1) by cell centroid. The parts of a solver's
-    own state sum to its ½ Σ m (v² − h² a²) + ½ uᵀKu."""
+    """Energies [J/m] of a field on an FE model split into (left, middle, right) by a
+    coordinate s(x) at s_lo, s_hi (default s = x): nodal half-step kinetic energy
+    ½ m (v² − h² a²) by node position, strain energy ½ ∫ α σ:ε per cell (DG0 assembly, exact
+    for P1) by cell centroid. The parts of a solver's own state sum to its
+    ½ Σ m (v² − h² a²) + ½ uᵀKu.
 
-    def __init__(self, solver, x_lo: float, x_hi: float):
+    ``coord``: points (n, 3) [m] -> s (n,) [m] (e.g. the distance to a centre for a curved
+    layer); :meth:`modes` splits the strain energy into its dilatational (P) and rotational
+    (S) parts by the same regions."""
+
+    def __init__(self, solver, x_lo: float, x_hi: float, coord=None):
         import dolfinx.fem as fem
         import ufl
 
         model = solver.model
         self.solver = solver
         mesh = model.mesh
+        coord = (lambda p: p[:, 0]) if coord is None else coord
         q = ufl.TestFunction(fem.functionspace(mesh, ("DG", 0)))
         self.w = fem.Function(model.V)
         w = self.w
         self.form = fem.form(0.5 * model.alpha * ufl.inner(model.sigma(w), ufl.sym(ufl.grad(w)))
                              * q * ufl.dx)
+        mu, lam = model.lame()
+        g = ufl.grad(w)
+        div, curl = g[0, 0] + g[1, 1], g[1, 0] - g[0, 1]
+        self.mode_forms = [fem.form(0.5 * model.alpha * c * e * e * q * ufl.dx)
+                           for c, e in ((lam + 2.0 * mu, div), (mu, curl))]
         self.q_dofs = q.ufl_function_space().dofmap.list[:, 0]
         ncell = mesh.topology.index_map(mesh.topology.dim).size_local
-        cx = mesh.geometry.x[mesh.geometry.dofmaps[0][:ncell], 0].mean(axis=1)
-        self.cell_region = self._code(cx, x_lo, x_hi)
-        X = model.V.tabulate_dof_coordinates()[:, 0]
-        self.dof_region = np.repeat(self._code(X, x_lo, x_hi), model.dim)
+        cx = mesh.geometry.x[mesh.geometry.dofmaps[0][:ncell]].mean(axis=1)
+        self.cell_region = self._code(coord(cx), x_lo, x_hi)
+        X = model.V.tabulate_dof_coordinates()
+        self.dof_region = np.repeat(self._code(coord(X), x_lo, x_hi), model.dim)
         self.mass = solver.mass
 
     @staticmethod
@@ -168,6 +179,19 @@ class RegionEnergy:
         kin = 0.5 * self.mass * (v * v - h * h * a * a)
         return (np.bincount(self.cell_region, cells, minlength=3)
                 + np.bincount(self.dof_region, kin, minlength=3))
+
+    def modes(self, u: np.ndarray) -> np.ndarray:
+        """(2, 3): the strain energy [J/m] of u split into ½ ∫ α (λ+2μ) (div u)² (row 0, P)
+        and ½ ∫ α μ (curl u)² (row 1, S) per region. Their sum differs from ½ ∫ α σ:ε by
+        2μ ∫ det ∇u, a boundary term: zero for a field that vanishes on the region's edge
+        (a packet inside it); for a travelling packet kinetic = strain energy, so 2 × row 1 is
+        its shear-wave energy."""
+        import dolfinx.fem as fem
+
+        self.w.x.array[:] = u
+        return np.array([np.bincount(self.cell_region,
+                                     fem.assemble_vector(f).array[self.q_dofs], minlength=3)
+                         for f in self.mode_forms])
 
     def __call__(self, h: float) -> np.ndarray:
         """(left, middle, right) energies of the solver's state."""
