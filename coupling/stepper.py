@@ -231,11 +231,14 @@ class CoupledSolver:
         m = fe.mass
         v, a = fe.state.v.x.array, fe.state.a.x.array
         kin_fe = 0.5 * float(np.sum(m * (v * v - h * h * a * a)))
-        u = fe.state.u.x.petsc_vec
-        ku = u.duplicate()
-        fe.K.mult(u, ku)
-        strain = 0.5 * float(ku.dot(u))
-        ku.destroy()
+        if getattr(fe, "_corot", None) is not None:  # finite rotations: Σ W_e at u_n
+            strain = fe.full_step_energies()[1]
+        else:
+            u = fe.state.u.x.petsc_vec
+            ku = u.duplicate()
+            fe.K.mult(u, ku)
+            strain = 0.5 * float(ku.dot(u))
+            ku.destroy()
         kin_mca = self.mca.kinetic_energy(half_step=True)
         el_mca = self.mca.stored_energy()
         total = kin_fe + strain + kin_mca + el_mca

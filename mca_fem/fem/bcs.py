@@ -44,6 +44,19 @@ class Velocity:
 
 
 @dataclass(frozen=True)
+class Rotation:
+    """Prescribed rigid rotation about ``centre`` [m] at the constant rate ``omega`` [rad/s]
+    (2D: a number about z; 3D: the angular velocity vector) of every node of ``group`` (a
+    boundary or a cell group), from its reference position X: x(t) = c + Q(ω t)(X − c). The
+    velocity imposed at time t is the central difference (x(t + Δt/2) − x(t − Δt/2))/Δt of
+    that path, so the drift of every step lands on it exactly (no radial creep)."""
+
+    group: str
+    centre: Sequence[float]
+    omega: float | Sequence[float]
+
+
+@dataclass(frozen=True)
 class Displacement:
     """Prescribed displacement [m] (static solves): a vector, or a callable of UFL x."""
 
@@ -86,7 +99,7 @@ class Absorbing:
     group: str
 
 
-BC = Fixed | Velocity | Displacement | Traction | Pressure | BodyForce | Absorbing
+BC = Fixed | Velocity | Rotation | Displacement | Traction | Pressure | BodyForce | Absorbing
 
 
 @dataclass
@@ -99,6 +112,7 @@ class Constraint:
     dofs: np.ndarray
     values: np.ndarray
     history: History = None
+    motion: Callable[[float, float], np.ndarray] | None = None  # (t, Δt) -> values (Rotation)
 
 
 @dataclass
@@ -225,8 +239,42 @@ def dashpot_matrix(model: ElasticModel, groups: Sequence[str]) -> PETSc.Mat:
     return C
 
 
-def constraint(model: ElasticModel, bc: Fixed | Velocity | Displacement) -> Constraint:
-    """Dofs and values of a Fixed, Velocity or Displacement record."""
+def rotation_matrix(omega: np.ndarray, t: float) -> np.ndarray:
+    """Q(ω t) (dim, dim): 2D ``omega`` shape (1,), 3D (3,) [rad/s] (Rodrigues)."""
+    if omega.size == 1:
+        a = float(omega[0]) * t
+        return np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    w = np.linalg.norm(omega)
+    if w == 0.0:
+        return np.eye(3)
+    k = omega / w
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    a = w * t
+    return np.eye(3) + np.sin(a) * K + (1.0 - np.cos(a)) * (K @ K)
+
+
+def _rotation(model, bc: Rotation, dofs: np.ndarray) -> Constraint:
+    dim = model.dim
+    omega = np.asarray(bc.omega, float).reshape(-1)
+    centre = np.asarray(bc.centre, float).reshape(-1)
+    if omega.size != (1 if dim == 2 else 3) or centre.size != dim:
+        raise ValueError(f"Rotation('{bc.group}'): omega needs {1 if dim == 2 else 3} and "
+                         f"centre {dim} entries, got {bc.omega!r}, {bc.centre!r}")
+    X = model.V.tabulate_dof_coordinates()[:, :dim]
+    rel = X[dofs // dim] - centre
+    comp = dofs % dim
+
+    def motion(t: float, dt: float) -> np.ndarray:
+        dq = rotation_matrix(omega, t + 0.5 * dt) - rotation_matrix(omega, t - 0.5 * dt)
+        return np.einsum("nj,nj->n", dq[comp], rel) / dt
+
+    return Constraint(dofs, np.zeros(len(dofs)), None, motion)
+
+
+def constraint(model: ElasticModel, bc: Fixed | Velocity | Rotation | Displacement) -> Constraint:
+    """Dofs and values of a Fixed, Velocity, Rotation or Displacement record."""
+    if isinstance(bc, Rotation):
+        return _rotation(model, bc, group_dofs(model, bc.group, tuple(range(model.dim))))
     comps = _components(bc, model.dim)
     dofs = group_dofs(model, bc.group, comps)
     bs = model.V.dofmap.index_map_bs
@@ -261,7 +309,14 @@ def _displacement_values(model, bc: Displacement, dofs: np.ndarray) -> np.ndarra
 
 def _check_record(model: ElasticModel, bc: BC, static: bool) -> None:
     """The checks of one record that need no assembly (the same on every rank)."""
-    if isinstance(bc, (Fixed, Velocity, Displacement)):
+    if isinstance(bc, Rotation):
+        if static:
+            raise ValueError(f"Rotation('{bc.group}') is a dynamic condition")
+        if np.asarray(bc.omega, float).size != (1 if model.dim == 2 else 3) \
+                or np.asarray(bc.centre, float).size != model.dim:
+            raise ValueError(f"Rotation('{bc.group}'): omega needs {1 if model.dim == 2 else 3} "
+                             f"and centre {model.dim} entries, got {bc.omega!r}, {bc.centre!r}")
+    elif isinstance(bc, (Fixed, Velocity, Displacement)):
         if isinstance(bc, Velocity) and static:
             raise ValueError(f"Velocity('{bc.group}') is a dynamic condition; use "
                              "Displacement in static solves")
@@ -300,7 +355,7 @@ def resolve(model: ElasticModel, bcs: Sequence[BC], *, static: bool = False) -> 
         _check_record(model, bc, static)
     constraints, loads, absorbing = [], [], []
     for bc in bcs:
-        if isinstance(bc, (Fixed, Velocity, Displacement)):
+        if isinstance(bc, (Fixed, Velocity, Rotation, Displacement)):
             constraints.append(constraint(model, bc))
         elif isinstance(bc, (Traction, Pressure, BodyForce)):
             loads.append(load_vector(model, bc))

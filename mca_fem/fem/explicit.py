@@ -122,7 +122,8 @@ class ExplicitSolver:
         dt: time step [s]; default SAFETY * dt_crit. A step above SAFETY * dt_crit raises
             ``ValueError`` unless ``allow_unsafe``; then growth/NaN stops the run cleanly.
         rayleigh: (a0 [1/s], a1 [s]) of the Rayleigh damping C = a0 M + a1 K.
-        internal_force: 'matvec' (stored K, default) or 'assemble' (form into a vector).
+        internal_force: 'matvec' (stored K, default), 'assemble' (form into a vector) or
+            'corotational' (finite rotations, P1: :mod:`mca_fem.fem.corotational`).
         track_energy: book the energy accounts every step (a few dot products).
         contacts: force hooks on the boundary (:class:`mca_fem.fem.rigid_contact.RigidContact`),
             attached here; their frequency bound enters Δt_crit.
@@ -132,8 +133,9 @@ class ExplicitSolver:
                  safety: float = SAFETY, allow_unsafe: bool = False,
                  rayleigh: tuple[float, float] = (0.0, 0.0), internal_force: str = "matvec",
                  track_energy: bool = True, contacts: Sequence = ()):
-        if internal_force not in ("matvec", "assemble"):
-            raise ValueError(f"internal_force must be 'matvec' or 'assemble', got {internal_force!r}")
+        if internal_force not in ("matvec", "assemble", "corotational"):
+            raise ValueError(f"internal_force must be 'matvec', 'assemble' or 'corotational', "
+                             f"got {internal_force!r}")
         if not (0 < safety <= 1):
             raise ValueError(f"safety factor must be in (0, 1], got {safety}")
         self.model = model
@@ -146,6 +148,11 @@ class ExplicitSolver:
         self.m = model.lumped_mass()
         self.minv = self.m.copy()
         self.minv.reciprocal()
+        self._corot = None
+        if internal_force == "corotational":  # finite rotations (fem/corotational.py)
+            from .corotational import Corotational
+
+            self._corot = Corotational(model)
         self.contacts = tuple(contacts)
         for c in self.contacts:
             c.attach(model, self.m)
@@ -182,6 +189,8 @@ class ExplicitSolver:
         self.minv = self.m.copy()
         self.minv.reciprocal()
         self._w.extras.pop("m_local", None)
+        if self._corot is not None:
+            self._corot.update_alpha()
         self.dt_crit = self.critical_dt()
         self.dt = self._check_dt(self.dt)
         self.compute_acceleration(self.state.t, self._w.v_prev)
@@ -200,8 +209,10 @@ class ExplicitSolver:
         return float(dt)
 
     def _split_constraints(self):
-        fixed = [c.dofs for c in self.bcs.constraints if c.history is None and not np.any(c.values)]
-        driven = [c for c in self.bcs.constraints if c.history is not None or np.any(c.values)]
+        cs = self.bcs.constraints
+        free = [c.history is None and c.motion is None and not np.any(c.values) for c in cs]
+        fixed = [c.dofs for c, f in zip(cs, free) if f]
+        driven = [c for c, f in zip(cs, free) if not f]
         fx = np.unique(np.concatenate(fixed)) if fixed else np.zeros(0, np.int32)
         return fx.astype(np.int32), driven
 
@@ -263,7 +274,7 @@ class ExplicitSolver:
         u, v = s.u.x.petsc_vec, s.v.x.petsc_vec
         v.copy(w.v_prev)
         w.v_prev.axpy(-0.5 * self.dt, s.a.x.petsc_vec)  # v_{-1/2}
-        kin, strain = self._kinetic(v), 0.5 * w.ku.dot(u)
+        kin, strain = self._kinetic(v), self._strain(u)
         # E_{-1/2} = ½ v_{-1/2} M v_{-1/2} + ½ u_{-1} K u_0 with u_{-1} = u_0 - Δt v_{-1/2}
         e_half = self._kinetic(w.v_prev) + strain - 0.5 * self.dt * w.ku.dot(w.v_prev)
         for c in self.contacts:
@@ -353,7 +364,17 @@ class ExplicitSolver:
             c.add_forces(t, u_own, buf)
         w.extras["fc"].setArray(buf)
 
+    def _strain(self, u) -> float:
+        """Strain energy [J] at the displacement of the last force pass (``w.ku`` = its
+        internal force): ½ uᵀKu, or the corotational Σ W_e."""
+        if self._corot is not None:
+            return self._corot.strain_energy()
+        return 0.5 * self._w.ku.dot(u)
+
     def _internal(self, u, out) -> None:
+        if self._corot is not None:
+            self._corot.force(u, out)
+            return
         if self.internal_force == "matvec":
             self.K.mult(u.x.petsc_vec, out)
             return
@@ -396,7 +417,13 @@ class ExplicitSolver:
         arr = v_fn.x.array
         arr[self._fixed] = 0.0
         for c in self._driven:
-            arr[c.dofs] = c.values * (1.0 if c.history is None else float(c.history(t)))
+            arr[c.dofs] = self._prescribed(c, t)
+
+    def _prescribed(self, c, t: float) -> np.ndarray:
+        """The velocities [m/s] the driven constraint ``c`` prescribes at time t [s]."""
+        if c.motion is not None:  # a position-dependent motion (bcs.Rotation)
+            return c.motion(t, self.dt)
+        return c.values * (1.0 if c.history is None else float(c.history(t)))
 
     def half_step_external_work(self, h: float) -> float:
         """h f_ext(t_n) · v_{n−½} [J] with v_{n−½} = v_n − h a_n: what the load does from the half
@@ -427,8 +454,7 @@ class ExplicitSolver:
             for c, ma in zip(self._driven, self._w.extras.get("ma", [])):
                 own = c.dofs < nown
                 d = c.dofs[own]
-                g_now = c.values[own] * (1.0 if c.history is None else float(c.history(t)))
-                g_half = c.values[own] * (1.0 if c.history is None else float(c.history(t - h)))
+                g_now, g_half = self._prescribed(c, t)[own], self._prescribed(c, t - h)[own]
                 total += float(h * np.dot(g_half, -ma[own])
                                + 0.5 * np.dot(m[d], g_now * g_now - g_half * g_half))
         comm = self.model.mesh.comm
@@ -504,13 +530,17 @@ class ExplicitSolver:
 
     def _half_step_energy(self, u_new, v_half) -> None:
         e, w = self.energies, self._w
+        if self._corot is not None:  # W(u_n) + ½ f_n·(u_{n+1} − u_n): ½ u_n K u_{n+1} if linear
+            e.half_step = (self._kinetic(v_half) + self._corot.strain_energy()
+                           + 0.5 * self.dt * w.ku.dot(v_half))
+            return
         ku_old_dot = w.ku.dot(u_new)  # ½ u_n K u_{n+1}
         e.half_step = self._kinetic(v_half) + 0.5 * ku_old_dot
 
     def full_step_energies(self) -> tuple[float, float]:
         """(kinetic ½ vMv, strain ½ uKu) [J] of the current full-step state."""
         s = self.state
-        return self._kinetic(s.v.x.petsc_vec), 0.5 * self._w.ku.dot(s.u.x.petsc_vec)
+        return self._kinetic(s.v.x.petsc_vec), self._strain(s.u.x.petsc_vec)
 
     def _row(self, t: float) -> tuple[float, ...]:
         e = self.energies
