@@ -47,7 +47,7 @@ if TYPE_CHECKING:
     from mca_fem.mca.solver import MCASolver
     from mca_fem.mca.state import MCAState
 
-__all__ = ["bond_linked", "BreakTimes", "crack_report", "crack_summary"]
+__all__ = ["bond_linked", "BreakTimes", "crack_reach", "crack_report", "crack_summary"]
 
 START_RADII = 4.0  # a crack is from the notch if it starts within this many radii of the tip
 FIT_RADII = 30.0  # path points within this many radii of the origin fix the crack angle
@@ -85,6 +85,22 @@ class BreakTimes:
         """Time the bonds that broke since the last call at ``solver.state.t``."""
         new = ~bond_linked(solver.model, solver.state) & np.isnan(self.t_break)
         self.t_break[new] = solver.state.t
+
+
+def crack_reach(model: MCAModel, state: MCAState, tip: Sequence[float],
+                n_body: int | None = None) -> float:
+    """The largest distance [m] from ``tip`` (dim,) of a broken initial pair's midpoint (in
+    the reference positions), among the pairs of the first ``n_body`` automata (default all:
+    projectiles come last); 0.0 without a broken pair. How far a crack from a notch has run,
+    at any time (e.g. at every record: :func:`mca_fem.run`'s ``on_record``)."""
+    n = model.n if n_body is None else int(n_body)
+    b = np.asarray(model.bonds)
+    keep = ~bond_linked(model, state) & (b[:, 0] < n) & (b[:, 1] < n)
+    if not keep.any():
+        return 0.0
+    x0 = np.asarray(model.x0)
+    mid = 0.5 * (x0[b[keep, 0]] + x0[b[keep, 1]])
+    return float(np.linalg.norm(mid - np.asarray(tip, float), axis=1).max())
 
 
 def _graph(mid: np.ndarray, reach: float):

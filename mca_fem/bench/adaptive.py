@@ -29,6 +29,11 @@ over the coupled run's own: the pre-analysis, the new mesh and the zone's pictur
 plate), ``wall_auto_s``, ``speedup_auto`` (the all-MCA rounds' median wall time over it) and
 its errors against the last all-MCA run, ``auto_*`` (the keys of the hand-drawn zone's).
 
+Last, a crack that runs out of its first zone (:mod:`mca_fem.bench.adaptive_crack`: the
+Kalthoff–Winkler plate at r = 0.5 mm, quick 1 mm, one run per mode): ``crack_length_error``
+and the ``strip_*`` keys. ``speedup_vs_mca`` and ``interface_damage_ratio`` are the issue's
+names of ``speedup`` and ``interface_band_ratio``.
+
 Figures only: nothing is asserted on speed (tests/bench checks the measures).
 """
 
@@ -103,6 +108,7 @@ def compare(coupled, allmca) -> dict:
         "automata_final": int(z["automata_final"]),
         "zone_fraction_final": float(z["zone_fraction_final"]),
         "conversions": int(z["conversions"]), "growth_wall_s": float(z["growth_wall_s"]),
+        "conversion_energy_max": float(z["conversion_energy_max"]),
         "broken_pairs_mca": int(sm["broken_pairs"]), "broken_pairs": int(sc["broken_pairs"]),
         "broken_pairs_error": _relative(sc["broken_pairs"], sm["broken_pairs"]),
         "crack_surface_error": _relative(sc["crack_surface"], sm["crack_surface"]),
@@ -191,10 +197,17 @@ def run_adaptive(quick: bool, rounds: int) -> dict:
             raise RuntimeError(f"bench adaptive: the automatic zone's run ended {res.status}: "
                                f"{res.summary.get('message')}")
         figures.update(_auto_figures(res, last["mca"], wall, walls["mca"]))
+    from mca_fem.bench.adaptive_crack import run_crack_case
+
+    strip = run_crack_case(1e-3 if quick else 0.5e-3)
     ratios = [m / c for m, c in zip(walls["mca"], walls["coupled"])]
+    speedup = statistics.median(ratios)
     return {"scene": scene.name, "quick": quick, "rounds": rounds,
-            "speedup": statistics.median(ratios), "speedups": ratios,
-            "wall_coupled_s": walls["coupled"], "wall_mca_s": walls["mca"], **figures}
+            "speedup": speedup, "speedup_vs_mca": speedup, "speedups": ratios,
+            "wall_coupled_s": walls["coupled"], "wall_mca_s": walls["mca"], **figures,
+            "interface_damage_ratio": figures["interface_band_ratio"],
+            "crack_length_error": strip["crack_length_error"],
+            **{"strip_" + k: v for k, v in strip.items()}}
 
 
 def _print(f: dict) -> None:
@@ -225,6 +238,16 @@ def _print(f: dict) -> None:
           f"{100 * f['auto_rebound_error']:+.1f} %, damage overlap "
           f"{f['auto_damage_overlap']:.3f}, interface band ratio "
           f"{f['auto_interface_band_ratio']:.2f}")
+    print(f"  a crack out of its first zone (Kalthoff-Winkler plate, r = "
+          f"{1e3 * f['strip_radius_m']:g} mm, first zone 12 d at the notch tip): all-MCA "
+          f"{f['strip_automata_mca']} automata {f['strip_wall_mca_s']:.1f} s, coupled "
+          f"{f['strip_automata_initial']} -> {f['strip_automata_final']} automata "
+          f"({f['strip_conversions']} conversions) {f['strip_wall_coupled_s']:.1f} s "
+          f"(speedup {f['strip_speedup']:.2f}); crack length error "
+          f"{100 * f['crack_length_error']:.1f} % of the final reach, path within "
+          f"{f['strip_path_distance_d']:.2f} d, broken pairs "
+          f"{100 * f['strip_broken_pairs_error']:+.1f} %, angles {f['strip_angle_deg']}, "
+          f"interface band {f['strip_interface_band']}")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

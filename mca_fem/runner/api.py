@@ -54,7 +54,8 @@ MODES = ("mca", "fem", "coupled")
 
 
 def run(scene, mode: str = "mca", out: str | Path = "results/run", *, overwrite: bool = False,
-        progress: bool | None = None, stop_after_steps: int | None = None) -> Result:
+        progress: bool | None = None, stop_after_steps: int | None = None,
+        on_record=None) -> Result:
     """Run a scene and write its outputs into ``out``.
 
     Args:
@@ -69,6 +70,10 @@ def run(scene, mode: str = "mca", out: str | Path = "results/run", *, overwrite:
             this many steps (automata steps in mode "mca", FE steps in "fem" and "coupled"),
             as Ctrl-C does: status "interrupted", a checkpoint, and ``mca-fem restart out``
             continues the run (:mod:`mca_fem.restart`).
+        on_record: called after every energy record as ``on_record(region)`` with the run's
+            current solver (mode "mca": the MCASolver; "fem": the ExplicitSolver;
+            "coupled": the :class:`~mca_fem.coupled_run.CoupledScene`, a new one after the
+            zone grew): to follow a quantity in time (e.g. a crack's length) without outputs.
 
     Numba threads: the automatic count of :mod:`mca_fem.mca.threads` (one thread unless the
     region has 20,000 automata or more and a second core is free) for the run, then the
@@ -82,7 +87,8 @@ def run(scene, mode: str = "mca", out: str | Path = "results/run", *, overwrite:
     from mca_fem.mca.threads import automatic
 
     with automatic():  # the thread count from the free cores and the region's size
-        return execute(scene, mode, out, progress, RunControl(checked_stop(stop_after_steps)),
+        return execute(scene, mode, out, progress,
+                       RunControl(checked_stop(stop_after_steps), on_record=on_record),
                        overwrite=overwrite)
 
 

@@ -95,11 +95,14 @@ class RunControl:
         stop_after_steps: stop cleanly after this many steps of this call (None: run on).
         restart_note: why the run cannot be restarted ("" when it can).
         resume: the :class:`mca_fem.restart.Resume` of a continued run (None: a new run).
+        on_record: called with the run's current solver after every record (None: nothing;
+            :func:`mca_fem.run`).
     """
 
     stop_after_steps: int | None = None
     restart_note: str = ""
     resume: object | None = None
+    on_record: object | None = None
 
     def stopper(self, step0: int, comm=None) -> Stopper:
         """The :class:`Stopper` of this call, counting steps from ``step0``."""

@@ -42,6 +42,8 @@ def simulate(stepper, control: RunControl, progress: bool) -> dict:
                     every = stepper.record_every  # a grown zone may step another k
                     stepper.advance(min(every, left))
                     residual, broken = stepper.record()
+                    if control.on_record is not None:
+                        control.on_record(getattr(stepper, "cs", None) or stepper.solver)
                     step = stepper.step
                     finished = stepper.steps_left() == 0
                     if step % frame_every < every or step >= n_steps:
