@@ -91,7 +91,7 @@ def _notch_crack(solver, n_body: int, radius: float) -> dict:
 
 def run_crack_case(radius: float = 0.5e-3) -> dict:
     """Both runs at automaton radius ``radius`` [m] and their figures (module docstring)."""
-    from mca_fem.bench.adaptive import band_count
+    from mca_fem.bench.damage_measures import band_count
 
     d = 2.0 * radius
     walls = {}
