@@ -91,17 +91,20 @@ def plot_load_displacement(loads: dict, names: list[str], dim: int, path: Path,
 
 
 def _fe_picture_arrays(cs):
-    """FE node coordinates (n, 2), triangles (C, 3), von Mises (C,) [Pa] (2D, P1)."""
+    """FE node coordinates (n, dim), triangles (C, 3) or tetrahedra (C, 4), von Mises (C,)
+    [Pa] (P1)."""
     from mca_fem.io.plots import cell_von_mises_2d
+    from mca_fem.io.plots3d import cell_von_mises_3d
 
     model = cs.fe.model
     V = model.V
+    dim = model.dim
     cs.fe.state.u.x.scatter_forward()  # the ghost nodes' displacements (MPI)
-    x = V.tabulate_dof_coordinates()[:, :2]
+    x = V.tabulate_dof_coordinates()[:, :dim]
     tri = V.dofmap.list
-    u = cs.fe.state.u.x.array.reshape(-1, 2)
+    u = cs.fe.state.u.x.array.reshape(-1, dim)
     mat = model.material
-    vm = cell_von_mises_2d(x, tri, u, mat.E, mat.nu)
+    vm = (cell_von_mises_2d if dim == 2 else cell_von_mises_3d)(x, tri, u, mat.E, mat.nu)
     comm = model.mesh.comm
     if comm.size == 1:
         return x, tri, vm
@@ -114,6 +117,22 @@ def _fe_picture_arrays(cs):
             np.concatenate([p[2] for p in parts]))
 
 
+
+
+def _pictures_3d(scene, solver, out: Path, fe, title: str, subtitle: str) -> None:
+    """section.png and damage.png of a 3D run (mca_fem.io.plots3d): the section through the
+    first projectile's or impactor's start (else the damage's centroid)."""
+    from mca_fem.io.plots3d import write_pictures_3d
+
+    hitter = [*scene.projectiles, *scene.impactors]
+    impact = velocity = None
+    if hitter:
+        first = hitter[0]
+        impact = np.asarray(getattr(first, "center", getattr(first, "point", None)) or
+                            solver.state.x.mean(axis=0), float)
+        velocity = getattr(first, "velocity", None)
+    write_pictures_3d(solver.state.x, solver.damage(), solver.model.rad, out, impact=impact,
+                      velocity=velocity, fe=fe, title=title, subtitle=subtitle)
 
 
 def _moving(scene, totals=(), present=None) -> list[str]:
@@ -148,6 +167,10 @@ def report_mca(st, scene, facts: dict, control: RunControl, setup_s: float) -> R
                         title=f"{scene.name}: damage at t = {solver.state.t * 1e6:.2f} µs",
                         subtitle=f"{solver.model.n} automata, {nb} broken pairs, {len(sizes)} "
                                  f"fragment(s), status {facts['status']}")
+        else:
+            _pictures_3d(scene, solver, out, None, f"{scene.name} (mca)",
+                         f"t = {solver.state.t * 1e6:.2f} µs, {solver.model.n} automata, "
+                         f"{nb} broken pairs")
         plot_energy(st.log.as_arrays(), out / "energy.png", energy_unit=unit_e,
                     title=f"{scene.name}: energy balance")
         ld = plot_load_displacement(arrays, _moving(scene, loads.totals), dim,
@@ -264,7 +287,7 @@ def report_coupled(st, scene, facts: dict, control: RunControl, setup_s: float,
     cp, book = cs.coupler, st.book
     nb = broken_pairs(cs.mca)
     mismatch = cp.displacement_mismatch()
-    picture = _fe_picture_arrays(cs) if dim == 2 else None
+    picture = _fe_picture_arrays(cs)
     mca = cs.mca.snapshot()  # the whole region, serial-shaped (gathered when distributed)
     frag = mca.fragments()
     sizes = [int(v) for v in np.bincount(frag)]
@@ -277,6 +300,10 @@ def report_coupled(st, scene, facts: dict, control: RunControl, setup_s: float,
                      subtitle=f"{mca.model.n} automata, {fe_nodes} FE nodes, {nb} broken "
                               f"pairs, {len(sizes)} fragment(s), status {facts['status']}",
                      outlines=_zone_outlines(cs))
+    if root and dim == 3:
+        _pictures_3d(scene, mca, out, picture, f"{scene.name} (coupled)",
+                     f"t = {mca.state.t * 1e6:.2f} µs, {mca.model.n} automata, {fe_nodes} FE "
+                     f"nodes, {nb} broken pairs")
     arrays = merged.arrays()
     if root:
         plot_energy(st.log.as_arrays(), out / "energy.png", energy_unit=unit_e,

@@ -10,7 +10,6 @@ pairs, the sphere's rebound).
 """
 
 import warnings
-from dataclasses import replace
 
 import dolfinx_solver  # noqa: F401  (before dolfinx)
 import numpy as np
