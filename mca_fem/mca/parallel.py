@@ -17,8 +17,10 @@ A step exchanges, with neighbour ranks only (:class:`mca_fem.mca.halo.HaloPlan`)
 * "sides" (before the pair forces, and again after breaks): ebar, sig_m, sig_eq of the ghosts and
   epl, tau, mom of the mirror sides of cross-rank pairs;
 * "marks" (after the pair forces, fracture/healing models only): the switching marks of the
-  cross-rank slots (both sides decide on identical data; disagreements are counted in
-  ``asymmetric_switches``) and the global number of marks (one ``Allreduce`` of an integer).
+  cross-rank slots; a linked side whose mirror side on the other rank is BREAKING is marked
+  too, as the serial :func:`~mca_fem.mca.topology.mirror_breaks` does within a rank (each side
+  decides from its own row, so the two sides of a pair can decide differently; those are
+  counted in ``asymmetric_switches``), and the global number of marks (one ``Allreduce``).
 
 At every contact search the layout is rebuilt (:meth:`ParallelMCASolver._relayout`,
 :mod:`.parallel_layout`; the search: :mod:`.parallel_contacts`): automata
@@ -232,20 +234,33 @@ class ParallelMCASolver(DistributedLayout, DistributedContacts, DistributedResul
         elif stage == "marks":
             if not self._switching:
                 return count
-            self._check_marks()
+            count += self._mirror_marks()
             buf = np.array([count], np.int64)
             self.comm.Allreduce(MPI.IN_PLACE, buf, op=MPI.SUM)
             return int(buf[0])
         return count
 
-    def _check_marks(self) -> None:
+    def _mirror_marks(self) -> int:
+        """The serial :func:`~mca_fem.mca.topology.mirror_breaks` across ranks: the other
+        rank's decisions on the mirror sides of this rank's cross-rank pairs (received into the
+        ghost slots), and a linked owned side whose mirror side is BREAKING marked BREAKING
+        too. Returns the number of sides marked here. The decisions made by one side only
+        (which the serial run makes symmetric the same way) are counted in
+        ``asymmetric_switches``."""
         s, out = self.state, self._mark_buf
         self._plan.exchange_marks(s.st, out)
+        added = 0
         for q in self._plan.nbrs:
             m = self._plan.recv_slot[q]
+            k = s.mir[m]  # the owned sides (their mirrors are the ghost slots m)
+            m, k = m[k >= 0], k[k >= 0]
             theirs = np.isin(out[m], _SWITCHING)
-            mine = np.isin(s.st[s.mir[m]], _SWITCHING)
+            mine = np.isin(s.st[k], _SWITCHING)
             self.asymmetric_switches += int(np.count_nonzero(theirs != mine))
+            flip = k[(out[m] == P.BREAKING) & (s.st[k] == P.LINKED)]
+            s.st[flip] = P.BREAKING
+            added += int(flip.size)
+        return added
 
     def check_stability(self, growth: float = 0.5) -> None:
         """As :meth:`MCASolver.check_stability`, decided the same on every rank (collective)."""
