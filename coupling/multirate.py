@@ -261,7 +261,16 @@ class MultiRateSolver:
         self._a_fine = np.zeros_like(self.fe.state.u.x.array)
         bs = V.dofmap.index_map_bs
         nodes = np.unique(V.dofmap.list[self.groups.fine].ravel())
-        #: unrolled local dofs of the fine cells (the fine force reads only these), sorted
+        if V.mesh.comm.size > 1:  # an owned node of a fine cell held by other ranks only
+            import dolfinx.la as dla
+
+            mark = dfem.Function(V)  # its owner must step it with the fine group too
+            mark.x.array[nodes * bs] = 1.0
+            mark.x.scatter_reverse(dla.InsertMode.add)
+            mark.x.scatter_forward()
+            nodes = np.flatnonzero(mark.x.array[::bs] > 0)
+        #: unrolled local dofs of the fine cells on any rank (the fine force reads only
+        #: these), sorted
         self._fine_dofs = (nodes[:, None] * bs + np.arange(bs)).ravel()
         minv = np.where(self.fe.mass > 0, 1.0 / np.where(self.fe.mass > 0, self.fe.mass, 1.0),
                         0.0)

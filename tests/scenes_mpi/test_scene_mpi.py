@@ -38,10 +38,11 @@ def _positions(res) -> np.ndarray:
     return res.solver.snapshot(("x",)).state.x
 
 
-@pytest.mark.xfail(COMM.size > 2, strict=False,
-                   reason="open (issue #15): on 3 ranks mode mca's fracture run is not bit for "
-                          "bit (positions differ by 7e-2 of the displacement after 4 us)")
 def test_mca_scene_distributed_equals_serial(shared_dir, monkeypatch):
+    """Bit for bit on 2 and 3 ranks. (On 3 ranks a pair whose sides decide differently — the
+    serial run then unlinks both, :func:`mca_fem.mca.topology.mirror_breaks` — lay across
+    ranks at step 62, and the other rank's side stayed linked: 7e-2 of the displacement after
+    4 µs until the marks exchange applied the mirror's mark; issue #15.)"""
     res = run(_scene(), "mca", shared_dir / "par", progress=False)
     x_par = _positions(res)
     counts = res.solver.counts()
@@ -130,28 +131,76 @@ def test_coupled_scene_distributed_equals_serial(shared_dir, monkeypatch):
         assert (shared_dir / "par" / "damage.png").is_file()
 
 
-def test_coupled_fracture_on_two_ranks(shared_dir, monkeypatch):
-    """Fracture at 40 m/s for 4 µs: the run completes with the serial number of broken pairs
-    within 3 % (the fragmentation amplifies round-off; measured: serial 190, 3 ranks 194)
-    and its energy book closed within 3 % of the input, as the serial one."""
-    scene = _coupled_scene(40.0, 4e-6)
+def _serial_pairs(mca) -> np.ndarray:
+    """(Q, 3) rows (i, j, state) of the occupied slots of a serial MCASolver, sorted."""
+    cap = mca.model.capacity
+    k = np.flatnonzero(mca.state.nbr >= 0)
+    out = np.stack([k // cap, mca.state.nbr[k], mca.state.st[k]], axis=1).astype(np.int64)
+    return out[np.lexsort((out[:, 1], out[:, 0]))]
+
+
+@pytest.mark.parametrize("layer_breakable", [False, True], ids=["zone", "layer-breaks"])
+def test_coupled_fracture_equals_serial(shared_dir, monkeypatch, layer_breakable):
+    """Fracture at 40 m/s for 6 µs (~460 unlinked sides, contacts with the disc and between
+    fragments; ``layer-breaks``: the glass breakable everywhere and ``mca.layer_breakable``,
+    so pairs of automata tied to the FE unlink too): the same pairs in the same states as
+    serially (every slot, both sides), the positions within 1e-11 of the displacement scale
+    (measured 4.7e-13–1.5e-12 on 2 and 3 ranks) and the energy book's residual within 1e-12
+    of the input (measured 1.3e-14–8.8e-14).
+
+    Not bit for bit: the FE region's rows of K on the partition boundary are summed in
+    another order than serially (PETSc's distributed assembly and its on-/off-rank matrix
+    blocks in the product), so the FE acceleration differs by ~1e-15 relative from the first
+    step the wave crosses the boundary, and the automata tied to the FE follow. Before the
+    marks exchange applied the mirror side's mark across ranks (issue #15) the pairs parted
+    from serial at 3.6 µs on 2 ranks (360 against 359 unlinked sides; at 6 µs positions 6.5e-2
+    of the displacement apart, the energy residual 1.4e-3 against 1.9e-2, though with the
+    same count of broken pairs)."""
+    import dataclasses
+
+    scene = _coupled_scene(40.0, 6e-6)
+    if layer_breakable:  # the demo's glass, breakable everywhere (uniform), the layer too
+        sc = plate_impact(W=0.012, H=0.006, zone_w=0.006, zone_h=0.003, layer=1e-3,
+                          radius=2.5e-4, h=1e-3, R=0.75e-3, speed=40.0, end_time=6e-6,
+                          frames=2, uniform=True)
+        scene = dataclasses.replace(sc, mca=dataclasses.replace(sc.mca, layer_breakable=True))
     res = run(scene, "coupled", shared_dir / "par", progress=False)
+    pairs_par = res.solver.mca.global_pairs()
+    x_par = _coupled_positions(res)
     ref = _serial_on_root(lambda: run(scene, "coupled", shared_dir / "ser", progress=False),
                           monkeypatch)
-    assert res.status == "completed" and abs(res.summary["residual_over_input"]) < 0.03
+    verdict = None
     if COMM.rank == 0:
-        a, b = res.summary["broken_pairs"], ref.summary["broken_pairs"]
-        print(f"\nbroken pairs: {COMM.size} ranks {a}, serial {b}")
-        assert b > 100 and abs(a - b) <= 0.03 * b
+        pairs_ser = _serial_pairs(ref.solver.mca)
+        x_ser = _coupled_positions(ref)
+        scale = float(np.abs(x_ser - ref.solver.mca.model.x0).max())
+        rel = float(np.abs(x_par - x_ser).max()) / scale
+        unlinked = int(np.count_nonzero(pairs_ser[:, 2] != 1))
+        kind = "layer breaks" if layer_breakable else "zone"
+        print(f"\ncoupled fracture ({kind}) on {COMM.size} ranks: {unlinked} unlinked sides "
+              f"serially, broken pairs {COMM.size} ranks {res.summary['broken_pairs']}, serial "
+              f"{ref.summary['broken_pairs']}; position difference {rel:.2e} of the "
+              f"displacement {scale:.2e} m")
+        book = abs(res.summary["residual_over_input"] - ref.summary["residual_over_input"])
+        print(f"energy book residual / input: {COMM.size} ranks "
+              f"{res.summary['residual_over_input']:.6e}, serial "
+              f"{ref.summary['residual_over_input']:.6e} (difference {book:.1e})")
+        verdict = (pairs_ser.shape == pairs_par.shape and np.array_equal(pairs_ser, pairs_par),
+                   rel, unlinked, res.summary["broken_pairs"] == ref.summary["broken_pairs"],
+                   book)
+    same_pairs, rel, unlinked, same_count, book = COMM.bcast(verdict, root=0)  # on all ranks
+    assert res.status == "completed"
+    assert unlinked > 100 and same_pairs and same_count
+    assert rel <= 1e-11 and book <= 1e-12
 
 
-@pytest.mark.xfail(COMM.size > 2, strict=False,
-                   reason="open (issue #15): with element groups on 3 ranks the positions "
-                          "differ from serial by 9e-4 of the displacement (2 ranks: < 1e-8)")
 def test_coupled_element_groups_distributed_equals_serial(shared_dir, monkeypatch):
-    """Element groups (``mca.fine_ratio`` = 2: the far field at its own step, k = 3) on a
+    """Element groups (``mca.fine_ratio`` = 2: the far field at its own step, k = 2) on a
     30 x 15 mm plate graded to 4 mm, the disc at 10 m/s for 16 µs: positions within 1e-8 of
-    the displacement scale, the same k and fine cells as serially."""
+    the displacement scale, the same k and fine cells as serially (measured 5.3e-13 on 2 ranks,
+    2.9e-13 on 3). On 3 ranks a node of a fine cell was owned by a rank holding none of its fine
+    cells, which then left it out of the fine group's kicks: 9e-4 until the fine dofs were
+    marked across ranks (:meth:`mca_fem.coupling.MultiRateSolver._fine_setup`; issue #15)."""
     import dataclasses
 
     sc = plate_impact(W=0.03, H=0.015, zone_w=0.006, zone_h=0.003, layer=1e-3, radius=2.5e-4,
