@@ -67,14 +67,19 @@ def test_straight_band_s_packet_30_degrees():
     _check(measure_oblique("straight", "S", 30.0))
 
 
+#: the validation stage's cases: each wave, band, angle and mesh size at least once, the
+#: costliest (curved at h = 2 d) not twice; the whole sweep of 24 cases (9–12 min on one
+#: process, docs/coupling.md) is ``python -m mca_fem.bench.oblique_waves``
+SWEEP = [("straight", "P", 60.0, 1.0), ("straight", "S", 45.0, 2.0),
+         ("straight", "S", 60.0, 1.0), ("curved", "P", 45.0, 1.0),
+         ("curved", "S", 30.0, 2.0), ("curved", "P", 30.0, 1.0)]
+
+
 @pytest.mark.validation
-@pytest.mark.parametrize("h_over_d", [1.0, 2.0])
-@pytest.mark.parametrize("theta", [30.0, 45.0, 60.0])
-@pytest.mark.parametrize("wave", ["P", "S"])
-@pytest.mark.parametrize("kind", ["straight", "curved"])
+@pytest.mark.parametrize("kind,wave,theta,h_over_d", SWEEP)
 def test_oblique_sweep(kind, wave, theta, h_over_d):
-    """Every angle, wave type, band and mesh size at λ/h = 10 (3–35 s each); the S packet at
-    60° on h = d reflects 1.02 % at λ/h = 10 (and less at 15: docs), so it is checked at
-    λ/h = 15."""
+    """Angles, wave types, bands and mesh sizes of the sweep at λ/h = 10 (3–35 s each); the S
+    packet at 60° on h = d reflects 1.02 % at λ/h = 10 (and less at 15: docs), so it is
+    checked at λ/h = 15."""
     lam_h = 15.0 if (wave, theta, h_over_d) == ("S", 60.0, 1.0) else 10.0
     _check(measure_oblique(kind, wave, theta, h_over_d=h_over_d, lam_h=lam_h))
