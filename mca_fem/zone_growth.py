@@ -24,7 +24,9 @@ and the multi-rate step keeps its k and steps (the lattice's limit is known; the
 element bound does not fall when cells leave it). The change of the coupled energy measure is
 booked on the energy book's ``conversion`` line.
 
-Serial so far; a scene under MPI refuses growth with a clear message.
+2D and 3D (FCC automata in tetrahedra: the conversion patch and a sphere on a glass block
+against the all-MCA run, ``tests/coupling/test_zone_growth_3d.py``). Serial so far; a scene
+under MPI refuses growth with a clear message.
 """
 
 from __future__ import annotations
@@ -305,6 +307,11 @@ def grown_geometry(geo: Geometry, c, event: GrowthEvent) -> tuple[Geometry, int]
 
     geo, add, refined = _refined_for(geo, c, event.cells, event.width, event.h_max)
     zone_cells, layer_cells = _new_groups(geo, c.zone, c.layer, add, event.width)
+    if layer_cells.size == 0:
+        raise GrowthError(f"the zone would take the whole body ({zone_cells.size} cells): no "
+                          "cell is left for the handshake layer; run the scene all automata "
+                          "(mode mca), or with a larger body, a smaller mca.grow_margin or "
+                          "more frequent checks (output.energy_every)")
     return with_cell_groups(geo, {c.layer: layer_cells, c.zone: zone_cells}), refined
 
 

@@ -132,6 +132,24 @@ def test_conversion_patch_coupled_3d(tmp_path, case):
     assert kmax <= 3e-3
 
 
+def test_zone_that_would_take_the_whole_body_is_refused(tmp_path):
+    """Every continuum and layer cell flagged: no cell would be left for the layer; growth
+    stops with a GrowthError that says so (the runner then stops with a checkpoint)."""
+    from mca_fem import zone_growth as Z
+    from mca_fem.coupled_run import build_coupled
+    from mca_fem.fem.geometry import load
+    from mca_fem.fem.regroup import cell_group_of
+
+    sc = _patch_scene()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cs = build_coupled(sc, load(sc.geometry), tmp_path)
+    geo = cs.geo_whole
+    rest = np.flatnonzero(cell_group_of(geo) != geo.groups["mca_zone"][1])
+    with pytest.raises(Z.GrowthError, match="whole body .* no cell is left for the handshake"):
+        Z.grow(cs, sc, rest, tmp_path)
+
+
 # ------------------------------------------------------------------ sphere on a glass block
 
 def sphere_block(grow: bool = True):
@@ -185,3 +203,33 @@ def test_sphere_impact_with_growth_against_all_mca(tmp_path):
     assert m["broken_pairs"] > 50
     assert c["broken_pairs"] == pytest.approx(m["broken_pairs"], rel=0.10)
     assert abs(c["residual_over_input"]) < 0.05
+
+
+@pytest.mark.validation
+def test_sphere_impact_with_growth_restarts_bit_for_bit(tmp_path):
+    """The sphere on the block with growth (4.7 µs), cut after 60 FE steps (11 growth events
+    and one refinement round behind it) and restarted from the checkpoint
+    (mca_fem.growth_restart replays the events on the first tetrahedral mesh): the restart
+    grows the zone through the remaining events and ends with the uninterrupted run's
+    positions, velocities, spins, FE displacements and energy.csv (measured: identical, 15
+    events in both)."""
+    from dataclasses import replace
+
+    from mca_fem import run
+    from mca_fem.restart import restart
+
+    sc = replace(sphere_block(), end_time=4.7e-6)
+    ref = run(sc, "coupled", tmp_path / "ref", progress=False)
+    first = run(sc, "coupled", tmp_path / "cut", progress=False, stop_after_steps=60)
+    assert first.status == "interrupted" and first.summary["zone"]["conversions"] >= 1
+    assert (tmp_path / "cut" / "checkpoint" / "growth.npz").exists()
+    final = restart(tmp_path / "cut", progress=False)
+    events = [r.summary["zone"]["conversions"] for r in (first, final, ref)]
+    print("\n3D growth events at the cut, after the restart, uninterrupted:", events)
+    assert events[0] < events[1] == events[2]
+    a, b = ref.solver, final.solver
+    for f in ("x", "v", "om"):
+        assert np.array_equal(getattr(a.mca.state, f), getattr(b.mca.state, f)), f
+    assert np.array_equal(a.fe.state.u.x.array, b.fe.state.u.x.array)
+    assert ((tmp_path / "ref" / "energy.csv").read_text()
+            == (tmp_path / "cut" / "energy.csv").read_text())
