@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+import numba
 from numba import njit
 
 from mca_fem.mca import kernels2d, kernels3d, motion
@@ -286,11 +287,13 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         return om.reshape(om.shape[0], -1)
 
     def _fusable(self) -> bool:
-        """True when a step may fuse its kicks and drift into the force pass (:meth:`step`):
-        a serial region (no halo hook) with no walls or balls (their forces join f after the
-        pair forces)."""
+        """True when a step fuses its kicks and drift into the force pass (:meth:`step`): more
+        than one Numba thread (fewer fork-joins; on one thread the separate kick and drift
+        passes, which vectorise, were faster: fused 0.95x), a serial region (no halo hook) and
+        no walls or balls (their forces join f after the pair forces)."""
         serial = getattr(self._sync, "__func__", None) is vars(MCASolver)["_sync"]
-        return serial and not self._walls and not self._balls
+        return (serial and not self._walls and not self._balls
+                and numba.get_num_threads() > 1)
 
     def step(self, n: int = 1) -> int:
         """Advance n steps; returns the number of pair sides that switched to unlinked.

@@ -49,8 +49,7 @@ def _run(dim, yield_stress, fused, threads, blocks):
     numba.set_num_threads(threads)
     try:
         solver = _scene(dim, yield_stress)
-        if not fused:
-            solver._fusable = lambda: False  # the unfused sequence of passes
+        solver._fusable = lambda: fused  # fused (also on one thread) or the unfused passes
         broken = [solver.step(n) for n in blocks]
     finally:
         numba.set_num_threads(before)
