@@ -14,9 +14,8 @@ from pathlib import Path
 
 from mca_fem.materials import Material
 from mca_fem.mca.response import Fracture
-from mca_fem.scene import (FlatPunch, Load, MCASettings, MeshBuilder, Notch, Output, Projectile,
-                           RigidBall, Scene,
-                           Support)
+from mca_fem.scene import (FEMSettings, FlatPunch, Load, MCASettings, MeshBuilder, Notch, Output,
+                           Projectile, RigidBall, Scene, Support)
 
 __all__ = ["CaseError", "load_case", "parse_case", "dump_case", "SCHEMA"]
 
@@ -33,7 +32,8 @@ SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
     "": {"name": (STR, False), "end_time": (NUM, True), "geometry": (TABLE, True),
          "materials": (TABLE, True), "mca": (TABLE, True), "supports": ("list", False),
          "loads": ("list", False), "impactors": ("list", False), "projectiles": ("list", False),
-         "output": (TABLE, False), "notch": (TABLE, False)},
+         "output": (TABLE, False), "notch": (TABLE, False), "fem": (TABLE, False)},
+    "fem": {"formulation": (STR, False)},
     "geometry": {"builder": (STR, False), "args": (TABLE, False), "path": (STR, False)},
     "material": {"E": (NUM, True), "nu": (NUM, True), "rho": (NUM, True), "name": (STR, False),
                  "yield_stress": (NUM, False), "hardening": (NUM, False),
@@ -52,7 +52,8 @@ SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
             "auto_layer": (NUM, False), "auto_h_over_d": (NUM, False),
             "auto_coarse": (NUM, False)},
     "support": {"boundary": (STR, True), "kind": (STR, False), "velocity": (VEC, False),
-                "history": (HIST, False)},
+                "history": (HIST, False), "centre": (VEC, False),
+                "omega": ("number or vector", False), "spin": (STR, False)},
     "load": {"boundary": (STR, True), "kind": (STR, True), "value": ("number or vector", True),
              "history": (HIST, False)},
     "impactor": {"kind": (STR, False), "name": (STR, False), "point": (VEC, True),
@@ -176,6 +177,8 @@ def parse_case(text: str, source: str = "<case>", base: Path | None = None) -> S
         t = dict(_check(source, f"projectiles[{k}]", t, "projectile"))
         t["material"] = _material(source, f"projectiles[{k}].material", t["material"])
         projs.append(_build(source, f"projectiles[{k}]", lambda t=t: Projectile(**t)))
+    fem = _check(source, "fem", data.get("fem", {}), "fem")
+    fem_rec = _build(source, "fem", lambda: FEMSettings(**fem))
     out = _check(source, "output", data.get("output", {}), "output")
     out_rec = _build(source, "output", lambda: Output(**out))
     notch = None
@@ -184,7 +187,8 @@ def parse_case(text: str, source: str = "<case>", base: Path | None = None) -> S
         notch = _build(source, "notch", lambda: Notch(**nt))
     return _build(source, "scene", lambda: Scene(
         geometry, mats, mca_rec, data["end_time"], sups, loads, imps, out_rec,
-        data.get("name", Path(source).stem if source != "<case>" else "scene"), projs, notch))
+        data.get("name", Path(source).stem if source != "<case>" else "scene"), projs, notch,
+        fem_rec))
 
 
 def load_case(path: str | Path) -> Scene:
@@ -280,6 +284,9 @@ def dump_case(scene: Scene) -> str:
         lines += _table("[[supports]]", {
             "boundary": s.boundary, "kind": s.kind,
             "velocity": list(s.velocity) if s.velocity is not None else None,
+            "centre": list(s.centre) if s.centre is not None else None,
+            "omega": list(s.omega) if isinstance(s.omega, tuple) else s.omega,
+            "spin": s.spin if s.spin != "held" else None,
             "history": _history(f"support on {s.boundary!r}", s.history)})
     for ld in scene.loads:
         lines += _table("[[loads]]", {
@@ -303,6 +310,8 @@ def dump_case(scene: Scene) -> str:
         n = scene.notch
         lines += _table("[notch]", {"name": n.name, "tip": list(n.tip),
                                     "direction": list(n.direction)})
+    if scene.fem != FEMSettings():
+        lines += _table("[fem]", {"formulation": scene.fem.formulation})
     o = scene.output
     lines += _table("[output]", {"frames": o.frames, "energy_every": o.energy_every,
                                  "progress": o.progress})

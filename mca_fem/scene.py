@@ -21,15 +21,15 @@ from pathlib import Path
 import numpy as np
 
 from mca_fem.materials import Material
-from mca_fem.scene_parts import (LOAD_KINDS, PACKINGS, SUPPORT_KINDS, FlatPunch, HistoryLike,
-                                 Load, MCASettings, MeshBuilder, Notch, Output, Projectile,
-                                 RigidBall, Support, finite_number, history_function)
+from mca_fem.scene_parts import (LOAD_KINDS, PACKINGS, SUPPORT_KINDS, FEMSettings, FlatPunch,
+                                 HistoryLike, Load, MCASettings, MeshBuilder, Notch, Output,
+                                 Projectile, RigidBall, Support, finite_number, history_function)
 
 #: what a scene's geometry may be
 GeometrySource = MeshBuilder | str | os.PathLike | Callable[[object], None]
 
 __all__ = ["MeshBuilder", "Support", "Load", "FlatPunch", "RigidBall", "Projectile", "MCASettings",
-           "Output", "Notch",
+           "FEMSettings", "Output", "Notch",
            "Scene",
            "history_function", "HistoryLike", "GeometrySource", "SUPPORT_KINDS", "LOAD_KINDS",
            "PACKINGS", "glass",
@@ -54,6 +54,7 @@ class Scene:
         name: label in outputs.
         notch: the geometry's :class:`Notch`, or None; with one, summary.json reports the
             crack path and angle from it (:func:`mca_fem.crack.crack_summary`).
+        fem: the continuum's :class:`FEMSettings` (formulation linear or corotational).
     """
 
     geometry: GeometrySource
@@ -67,6 +68,7 @@ class Scene:
     name: str = "scene"
     projectiles: Sequence[Projectile] = ()
     notch: Notch | None = None
+    fem: FEMSettings = field(default_factory=FEMSettings)
 
     def __post_init__(self) -> None:
         finite_number("end_time [s]", self.end_time, positive=True)
@@ -86,6 +88,8 @@ class Scene:
         object.__setattr__(self, "materials", dict(self.materials))
         if not isinstance(self.mca, MCASettings):
             raise ValueError(f"mca must be an MCASettings record, got {self.mca!r}")
+        if not isinstance(self.fem, FEMSettings):
+            raise ValueError(f"fem must be an FEMSettings record, got {self.fem!r}")
         if not isinstance(self.output, Output):
             raise ValueError(f"output must be an Output record, got {self.output!r}")
         if self.notch is not None and not isinstance(self.notch, Notch):
@@ -135,6 +139,17 @@ class Scene:
                              f"first zone from a pre-analysis)")
         for rec in (*self.supports, *self.loads):
             what = "support" if isinstance(rec, Support) else "load"
+            if isinstance(rec, Support) and rec.kind == "rotation":
+                if rec.boundary not in facets + cells:
+                    raise ValueError(f"support: group {rec.boundary!r} (a boundary or cell "
+                                     f"group for a rotation) not found in {geo.source}; the "
+                                     f"mesh has {found}")
+                if rec.rotation_dim() != dim:
+                    raise ValueError(f"support on {rec.boundary!r}: a rotation in {dim}D needs "
+                                     f"centre ({dim} numbers) and omega "
+                                     f"({'a number' if dim == 2 else '3 numbers'}), got "
+                                     f"centre {list(rec.centre)}, omega {rec.omega!r}")
+                continue
             if rec.boundary not in facets:
                 raise ValueError(f"{what}: boundary group {rec.boundary!r} not found in "
                                  f"{geo.source}; the mesh has {found}")

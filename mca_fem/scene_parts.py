@@ -13,12 +13,15 @@ import numpy as np
 
 from mca_fem.materials import Material
 
-__all__ = ["HistoryLike", "SUPPORT_KINDS", "LOAD_KINDS", "PACKINGS", "finite_number",
-           "finite_vector", "checked_history", "history_function", "MeshBuilder", "Support",
-           "Load", "FlatPunch", "RigidBall", "Projectile", "MCASettings", "Output", "Notch"]
+__all__ = ["HistoryLike", "SUPPORT_KINDS", "SPIN_MODES", "FORMULATIONS", "LOAD_KINDS",
+           "PACKINGS", "finite_number", "finite_vector", "checked_history", "history_function",
+           "history_integral", "MeshBuilder", "Support", "Load", "FlatPunch", "RigidBall",
+           "Projectile", "MCASettings", "FEMSettings", "Output", "Notch"]
 
 HistoryLike = Callable[[float], float] | Sequence[Sequence[float]] | None
-SUPPORT_KINDS = ("fixed", "velocity")
+SUPPORT_KINDS = ("fixed", "velocity", "rotation")
+SPIN_MODES = ("held", "free")
+FORMULATIONS = ("linear", "corotational")
 LOAD_KINDS = ("traction", "pressure")
 PACKINGS = {2: ("hex", "square"), 3: ("fcc", "hcp", "sc")}
 
@@ -40,7 +43,7 @@ def finite_vector(name: str, value, dims: tuple[int, ...] = (2, 3)) -> tuple[flo
     otherwise."""
     try:
         vec = tuple(float(v) for v in value)
-    except TypeError:
+    except (TypeError, ValueError):
         raise ValueError(f"{name} must be a vector of {' or '.join(map(str, dims))} numbers, "
                          f"got {value!r}") from None
     if len(vec) not in dims or not all(math.isfinite(v) for v in vec):
@@ -78,6 +81,36 @@ def history_function(history: HistoryLike) -> Callable[[float], float] | None:
     return lambda t: float(np.interp(t, ts, ss))
 
 
+def history_integral(history: HistoryLike) -> Callable[[float], float] | None:
+    """S(t) = ∫₀ᵗ s(τ) dτ [s] of a history s(t) [-] (None for None: S = t): exact for a
+    table (piecewise linear, held before its first and after its last point); a callable is
+    integrated by adaptive quadrature (relative 1e-12). A rate scaled by s(t) turns by the
+    rate times S(t)."""
+    if history is None:
+        return None
+    if callable(history):
+        from scipy.integrate import quad
+
+        return lambda t: float(quad(history, 0.0, t, epsabs=0.0, epsrel=1e-12, limit=200)[0]) \
+            if t > 0 else float(t * history(0.0))
+    ts = np.array([t for t, _ in history], float)
+    ss = np.array([s for _, s in history], float)
+    cum = np.concatenate([[ts[0] * ss[0]],
+                          ts[0] * ss[0] + np.cumsum(0.5 * np.diff(ts) * (ss[1:] + ss[:-1]))])
+
+    def integral(t: float) -> float:
+        if t <= ts[0]:
+            return float(t * ss[0])
+        k = int(np.searchsorted(ts, t, side="right")) - 1
+        if k >= ts.size - 1:
+            return float(cum[-1] + (t - ts[-1]) * ss[-1])
+        a = t - ts[k]
+        slope = (ss[k + 1] - ss[k]) / (ts[k + 1] - ts[k])
+        return float(cum[k] + a * ss[k] + 0.5 * a * a * slope)
+
+    return integral
+
+
 @dataclass(frozen=True)
 class MeshBuilder:
     """A geometry from a builder of :mod:`mca_fem.meshes` by name, with its keyword arguments
@@ -109,34 +142,79 @@ class MeshBuilder:
 
 @dataclass(frozen=True)
 class Support:
-    """A support on a boundary group.
+    """A support on a boundary group (a rotation also on a cell group).
 
     Attributes:
-        boundary: boundary physical-group name.
-        kind: "fixed" (v = 0, no rotation) or "velocity" (v = velocity * history(t) [m/s]).
+        boundary: boundary physical-group name; for "rotation" also a cell group (all of its
+            nodes and automata are driven: a rigid body motion of that part).
+        kind: "fixed" (v = 0), "velocity" (v = velocity * history(t) [m/s]) or "rotation" (a
+            rigid rotation about ``centre`` at the angular velocity omega * history(t): the
+            path x(t) = c + Q(omega S(t)) (X - c), S(t) = ∫₀ᵗ history, so v = ω × (x − c);
+            the automata's spin is omega * history(t)).
         velocity: (dim,) [m/s], for "velocity".
+        centre: (dim,) [m], the centre of a "rotation".
+        omega: angular velocity [rad/s] of a "rotation": a number in 2D (about z), a vector
+            (3,) in 3D.
         history: scale factor s(t) [-]: a function of t [s] or a table ((t, s), ...) [s, -]
             interpolated linearly; None = 1.
+        spin: automata only: "held" (default: a fixed or velocity support holds the automata's
+            rotation, a rotation support prescribes it) or "free" (the supported automata turn
+            under the torques of their neighbours). The continuum (P1) has no rotations.
     """
 
     boundary: str
     kind: str = "fixed"
     velocity: Sequence[float] | None = None
     history: HistoryLike = None
+    centre: Sequence[float] | None = None
+    omega: float | Sequence[float] | None = None
+    spin: str = "held"
 
     def __post_init__(self) -> None:
+        where = f"support on {self.boundary!r}"
         if self.kind not in SUPPORT_KINDS:
-            raise ValueError(f"support on {self.boundary!r}: kind must be one of {SUPPORT_KINDS},"
-                             f" got {self.kind!r}")
+            raise ValueError(f"{where}: kind must be one of {SUPPORT_KINDS}, got {self.kind!r}")
+        if self.spin not in SPIN_MODES:
+            raise ValueError(f"{where}: spin must be one of {SPIN_MODES}, got {self.spin!r}")
         if self.kind == "velocity":
             if self.velocity is None:
-                raise ValueError(f"support on {self.boundary!r}: kind 'velocity' needs velocity")
-            object.__setattr__(self, "velocity",
-                               finite_vector(f"support on {self.boundary!r}: velocity", self.velocity))
+                raise ValueError(f"{where}: kind 'velocity' needs velocity")
+            object.__setattr__(self, "velocity", finite_vector(f"{where}: velocity",
+                                                               self.velocity))
         elif self.velocity is not None:
-            raise ValueError(f"support on {self.boundary!r}: kind 'fixed' takes no velocity")
-        object.__setattr__(self, "history",
-                           checked_history(f"support on {self.boundary!r}", self.history))
+            raise ValueError(f"{where}: kind {self.kind!r} takes no velocity")
+        if self.kind == "rotation":
+            if self.centre is None:
+                raise ValueError(f"{where}: kind 'rotation' needs centre (dim,) [m]")
+            if self.omega is None:
+                raise ValueError(f"{where}: kind 'rotation' needs omega [rad/s] (a number in "
+                                 f"2D, a vector of 3 in 3D)")
+            object.__setattr__(self, "centre", finite_vector(f"{where}: centre [m]",
+                                                             self.centre))
+            if isinstance(self.omega, (int, float)) and not isinstance(self.omega, bool):
+                omega = finite_number(f"{where}: omega [rad/s]", self.omega)
+            else:
+                try:
+                    omega = finite_vector(f"{where}: omega [rad/s]", self.omega, (3,))
+                except ValueError:
+                    raise ValueError(f"{where}: omega [rad/s] must be a number (2D, about z) "
+                                     f"or a vector of 3 numbers (3D), got {self.omega!r}"
+                                     ) from None
+            object.__setattr__(self, "omega", omega)
+        else:
+            for key in ("centre", "omega"):
+                if getattr(self, key) is not None:
+                    raise ValueError(f"{where}: kind {self.kind!r} takes no {key} (only "
+                                     f"'rotation' does)")
+        object.__setattr__(self, "history", checked_history(where, self.history))
+
+    def rotation_dim(self) -> int | None:
+        """The dimension a rotation's omega and centre fit (2 or 3; None when they disagree or
+        the support is no rotation)."""
+        if self.kind != "rotation":
+            return None
+        dim = 2 if isinstance(self.omega, float) else 3
+        return dim if len(self.centre) == dim else None
 
 
 @dataclass(frozen=True)
@@ -385,6 +463,30 @@ class MCASettings:
         kinds = PACKINGS[2] + PACKINGS[3]
         if self.packing not in kinds:
             raise ValueError(f"mca.packing must be one of {kinds}, got {self.packing!r}")
+
+
+@dataclass(frozen=True)
+class FEMSettings:
+    """How the continuum is modelled (modes ``fem`` and ``coupled``).
+
+    Attributes:
+        formulation: "linear" (default: small strains, the stored stiffness K u) or
+            "corotational" (finite rotations, small strains: P1 elements with the polar rotation
+            of each cell, :mod:`mca_fem.fem.corotational`; a body rotated rigidly carries no
+            stress; costlier per step, docs/fem.md).
+    """
+
+    formulation: str = "linear"
+
+    def __post_init__(self) -> None:
+        if self.formulation not in FORMULATIONS:
+            raise ValueError(f"fem.formulation must be one of {FORMULATIONS}, got "
+                             f"{self.formulation!r}")
+
+    @property
+    def internal_force(self) -> str:
+        """The :class:`~mca_fem.fem.explicit.ExplicitSolver` ``internal_force`` option."""
+        return "corotational" if self.formulation == "corotational" else "matvec"
 
 
 @dataclass(frozen=True)

@@ -49,11 +49,14 @@ class Rotation:
     (2D: a number about z; 3D: the angular velocity vector) of every node of ``group`` (a
     boundary or a cell group), from its reference position X: x(t) = c + Q(ω t)(X − c). The
     velocity imposed at time t is the central difference (x(t + Δt/2) − x(t − Δt/2))/Δt of
-    that path, so the drift of every step lands on it exactly (no radial creep)."""
+    that path, so the drift of every step lands on it exactly (no radial creep).
+    ``elapsed``: a rate that varies, ω s(t): the path turns by ω τ(t) with τ(t) = ∫₀ᵗ s [s]
+    (None: τ = t)."""
 
     group: str
     centre: Sequence[float]
     omega: float | Sequence[float]
+    elapsed: Callable[[float], float] | None = None
 
 
 @dataclass(frozen=True)
@@ -264,8 +267,10 @@ def _rotation(model, bc: Rotation, dofs: np.ndarray) -> Constraint:
     rel = X[dofs // dim] - centre
     comp = dofs % dim
 
+    tau = bc.elapsed or (lambda t: t)
+
     def motion(t: float, dt: float) -> np.ndarray:
-        dq = rotation_matrix(omega, t + 0.5 * dt) - rotation_matrix(omega, t - 0.5 * dt)
+        dq = rotation_matrix(omega, tau(t + 0.5 * dt)) - rotation_matrix(omega, tau(t - 0.5 * dt))
         return np.einsum("nj,nj->n", dq[comp], rel) / dt
 
     return Constraint(dofs, np.zeros(len(dofs)), None, motion)

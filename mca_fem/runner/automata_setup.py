@@ -29,19 +29,50 @@ def _near_boundary(geo, name, x, r, band, optional: bool) -> np.ndarray:
         raise
 
 
+def _support_automata(geo, sup, x, r, band, optional: bool) -> np.ndarray:
+    """The automata a support acts on: near its boundary group, or (a rotation on a cell
+    group) inside the group's cells."""
+    from mca_fem.mca.geometry_fill import group_predicate
+
+    if sup.kind == "rotation" and geo.groups[sup.boundary][0] == geo.dim:
+        idx = np.flatnonzero(group_predicate(geo, [sup.boundary])(x))
+        if idx.size == 0 and not optional:
+            raise ValueError(f"support on {sup.boundary!r}: no automaton in the cell group")
+        return idx
+    return _near_boundary(geo, sup.boundary, x, r, band, optional)
+
+
+def _extra_options(solver, sup) -> dict:
+    """The keyword options of ``add_bc`` for a rotation or a free spin (serial solver only)."""
+    from mca_fem.scene_parts import history_integral
+
+    if sup.kind != "rotation" and sup.spin == "held":
+        return {}
+    import inspect
+
+    if "spin" not in inspect.signature(solver.add_bc).parameters:  # ParallelMCASolver
+        raise ValueError(f"support on {sup.boundary!r}: kind 'rotation' and spin = 'free' are "
+                         "not available on the automata under mpiexec yet; run serially")
+    if sup.kind != "rotation":
+        return {"spin": sup.spin}
+    return {"spin": sup.spin, "centre": list(sup.centre),
+            "elapsed": history_integral(sup.history)}
+
+
 def apply_supports(solver, scene, geo, band: float, taken: np.ndarray, n_body: int | None = None,
                    optional: bool = False) -> dict[str, np.ndarray]:
     """Supports on the automata of their boundary groups (the first ``n_body`` automata: the
-    body, not the projectiles). ``taken`` marks automata that already carry a condition (or,
-    in coupled mode, are tied to the FE); ``optional``: a group without free automata is
-    skipped (coupled mode: the FE region carries it) instead of refused."""
+    body, not the projectiles); a rotation on a cell group drives the automata in its cells.
+    ``taken`` marks automata that already carry a condition (or, in coupled mode, are tied to
+    the FE); ``optional``: a group without free automata is skipped (coupled mode: the FE
+    region carries it) instead of refused."""
     from mca_fem.scene import history_function
 
     r, x = scene.mca.radius, solver.whole_model.x0[:n_body]
     groups = {}
     order = sorted(scene.supports, key=lambda s: s.kind != "fixed")  # fixed corners win
     for sup in order:
-        idx = _near_boundary(geo, sup.boundary, x, r, band, optional)
+        idx = _support_automata(geo, sup, x, r, band, optional)
         idx = idx[~taken[idx]]  # an automaton on two groups keeps the first one
         taken[idx] = True
         if idx.size == 0 and optional:
@@ -49,8 +80,10 @@ def apply_supports(solver, scene, geo, band: float, taken: np.ndarray, n_body: i
         if idx.size == 0:
             raise ValueError(f"support on {sup.boundary!r}: all its automata already belong to "
                              "another support")
-        value = None if sup.kind == "fixed" else list(sup.velocity)
-        solver.add_bc(idx, sup.kind, value, history_function(sup.history), name=sup.boundary)
+        value = None if sup.kind == "fixed" else (
+            sup.omega if sup.kind == "rotation" else list(sup.velocity))
+        solver.add_bc(idx, sup.kind, value, history_function(sup.history), name=sup.boundary,
+                      **_extra_options(solver, sup))
         groups[sup.boundary] = idx
     return groups
 

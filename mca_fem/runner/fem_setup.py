@@ -44,6 +44,10 @@ def fem_warnings(scene) -> list[str]:
             out.append(f"material {p.material.name!r} of projectile {p.name!r} is breakable, "
                        f"but fracture is not modelled in mode 'fem': the projectile is a rigid "
                        f"body there")
+    for sup in scene.supports:
+        if sup.spin == "free":
+            out.append(f"support on {sup.boundary!r}: spin = 'free' concerns the automata's "
+                       f"rotations; the P1 continuum of mode 'fem' has none")
     for imp in scene.impactors:
         if getattr(imp, "friction", 0.0) > 0:
             out.append(f"impactor {imp.name!r}: friction {imp.friction} is not modelled in "
@@ -55,9 +59,14 @@ def fem_records(scene) -> list:
     """The scene's supports and loads as FE boundary-condition records (:mod:`mca_fem.fem.bcs`)."""
     from mca_fem.fem import bcs
     from mca_fem.scene import history_function
+    from mca_fem.scene_parts import history_integral
 
     out = []
     for s in scene.supports:
+        if s.kind == "rotation":  # a rigid rotation of the group's nodes, rate omega s(t)
+            out.append(bcs.Rotation(s.boundary, list(s.centre), s.omega,
+                                    history_integral(s.history)))
+            continue
         out.append(bcs.Fixed(s.boundary) if s.kind == "fixed" else
                    bcs.Velocity(s.boundary, list(s.velocity), history_function(s.history)))
     for ld in scene.loads:
@@ -90,7 +99,8 @@ def rigid_bodies(scene) -> list:
 def build_fem(scene, geo):
     """The :class:`~mca_fem.fem.explicit.ExplicitSolver` of ``scene`` on its loaded ``geo``
     (the one material of its cell groups, the scene's safety factor on the stable step, the
-    rigid bodies' contact); warns (:class:`FemModeWarning`) what the mode leaves out."""
+    rigid bodies' contact, ``scene.fem.formulation``: the linear or the corotational internal
+    force); warns (:class:`FemModeWarning`) what the mode leaves out."""
     from mca_fem.fem import ElasticModel, ExplicitSolver
     from mca_fem.fem.rigid_contact import RigidContact
 
@@ -100,4 +110,5 @@ def build_fem(scene, geo):
     bodies = rigid_bodies(scene)
     contacts = [RigidContact(bodies)] if bodies else []
     return ExplicitSolver(ElasticModel.create(geo, mat), fem_records(scene),
-                          safety=scene.mca.safety, contacts=contacts)
+                          safety=scene.mca.safety, contacts=contacts,
+                          internal_force=scene.fem.internal_force)

@@ -78,7 +78,7 @@ def test_relative_geometry_path_is_taken_from_the_case_folder(tmp_path):
      "mca.packing must be one of"),
     (lambda s: s.replace("radius = 1e-4", "radius = 1e-4\nfine_ratio = 0.5"),
      "mca.fine_ratio must be >= 1"),
-    (lambda s: s + 'kind = "glued"\n', "kind must be one of ('fixed', 'velocity')"),
+    (lambda s: s + 'kind = "glued"\n', "kind must be one of ('fixed', 'velocity', 'rotation')"),
     (lambda s: s + 'kind = "velocity"\n', "kind 'velocity' needs velocity"),
     (lambda s: s + "history = [[1e-6, 1], [0, 0]]\n", "strictly increasing"),
     (lambda s: s.replace('builder = "rectangle"', 'builder = "circle"'),
