@@ -231,9 +231,12 @@ class BoundaryConditions:
     def _bc_split(self):
         """(rows, groups) of the automata :func:`motion.apply_bcs` takes, and [(group id,
         rows)] of the groups applied here (rotations, free spins); cached per layout."""
-        key = (id(self._bc_idx), len(self._groups), tuple(id(g) for g in self._groups))
-        cache = getattr(self, "_bc_split_cache", None)
-        if cache is None or cache[0] != key:
+        groups = tuple(self._groups)
+        cache = getattr(self, "_bc_split_cache", None)  # holds the arrays it was made from
+        if cache is None or cache[0][0] is not self._bc_idx or cache[0][1] is not self._bc_grp \
+                or len(cache[0][2]) != len(groups) \
+                or any(a is not b for a, b in zip(cache[0][2], groups)):
+            key = (self._bc_idx, self._bc_grp, groups)
             in_k = np.array([g.in_kernel for g in self._groups], bool)
             mine = in_k[self._bc_grp]
             special = [(q, self._bc_idx[self._bc_grp == q]) for q in np.flatnonzero(~in_k)]

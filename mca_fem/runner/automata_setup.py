@@ -35,6 +35,10 @@ def _support_automata(geo, sup, x, r, band, optional: bool) -> np.ndarray:
     from mca_fem.mca.geometry_fill import group_predicate
 
     if sup.kind == "rotation" and geo.groups[sup.boundary][0] == geo.dim:
+        if optional:
+            raise ValueError(f"support on {sup.boundary!r}: a rotation of a cell group is not "
+                             "available in mode 'coupled' yet (the continuum takes boundary "
+                             "groups only); drive a boundary group, or run mode mca or fem")
         idx = np.flatnonzero(group_predicate(geo, [sup.boundary])(x))
         if idx.size == 0 and not optional:
             raise ValueError(f"support on {sup.boundary!r}: no automaton in the cell group")

@@ -253,3 +253,66 @@ def test_free_spin_bar_turns_its_end_automata_and_keeps_the_stiffness(tmp_path):
     assert held[0] == 0.0
     assert free[0] > 0.1 * free[1]  # the supported automata turn as much as their neighbours
     assert abs(held[2] - 1) < 0.03 and abs(free[2] - 1) < 0.03
+
+
+def _quat_of(k: np.ndarray, angle: float) -> np.ndarray:
+    return np.concatenate([[math.cos(0.5 * angle)], math.sin(0.5 * angle) * k])
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a ⊗ b, (w, x, y, z); b may be (M, 4)."""
+    w1, v1 = a[0], a[1:]
+    w2, v2 = b[:, 0], b[:, 1:]
+    return np.column_stack([w1 * w2 - v2 @ v1, w1 * v2 + w2[:, None] * v1 + np.cross(v1, v2)])
+
+
+def test_mca_box_turned_in_one_step_and_in_many_3d():
+    """3D (FCC box, the whole cell group on a rotation about an oblique axis): 90° in one
+    step and in 400 steps at a constant rate; positions on the exact path, orientations
+    q(θ k) ⊗ q0, spin ω, stress ≤ 1e-8 E·1e-3."""
+    k = np.array([1.0, 2.0, 3.0]) / math.sqrt(14.0)
+    centre = [0.002, 0.001, 0.0015]
+    text = _case("linear", 1e-6, 1.0).replace(
+        'builder = "rectangle"\nargs = { L = 0.012, H = 0.004, h = 0.001 }',
+        'builder = "box"\nargs = { Lx = 0.01, Ly = 0.004, Lz = 0.003, h = 0.002 }').replace(
+        'packing = "hex"', 'packing = "fcc"').replace("radius = 2.5e-4", "radius = 5e-4")
+    base = replace(parse_case(text), supports=[])
+    geo = load(base.geometry)
+    for steps in (1, 400):
+        probe, *_ = build_mca(base, geo)
+        dt = probe.dt
+        omega = k * (0.5 * math.pi / (steps * dt))
+        sup = Support("domain", "rotation", centre=centre, omega=tuple(omega))
+        scene = replace(base, supports=[sup], end_time=steps * dt)
+        solver, *_ = build_mca(scene, geo)
+        q0 = solver.state.rot.copy()
+        solver.step(steps)
+        theta = 0.5 * math.pi
+        x0 = solver.model.x0
+        Q = rotation_matrix(omega, theta / np.linalg.norm(omega))
+        path = np.abs(solver.state.x - ((x0 - centre) @ Q.T + centre)).max()
+        q = _quat_mul(_quat_of(k, theta), q0)
+        q_err = np.minimum(np.abs(solver.state.rot - q).max(axis=1),
+                           np.abs(solver.state.rot + q).max(axis=1)).max()
+        spin = np.abs(solver.state.om - omega).max()
+        s = solver.state
+        stress = max(np.abs(s.sig).max(), np.abs(s.sig_eq).max())
+        print(f"3D {steps} step(s), {solver.model.n} automata: path {path:.2e} m, quaternion "
+              f"{q_err:.1e}, spin {spin / np.linalg.norm(omega):.1e} (rel), stress "
+              f"{stress / (E * 1e-3):.2e} of E*1e-3")
+        assert path <= 1e-15  # measured 3.7e-18, 1.2e-16 m
+        assert q_err <= 5e-14  # measured 1.1e-16 (1 step), 5.3e-15 (400)
+        assert spin <= 1e-14 * np.linalg.norm(omega)
+        assert stress <= TOL
+
+
+def test_coupled_mode_refuses_a_cell_group_rotation():
+    """Mode coupled's continuum takes boundary groups only: the automata side refuses a
+    rotation of a cell group (optional = coupled) rather than drive the automata alone."""
+    from mca_fem.runner.automata_setup import apply_supports
+
+    scene = parse_case(_case("linear", 1e-6, 1.0))
+    geo = load(scene.geometry)
+    solver, *_ = build_mca(replace(scene, supports=[]), geo)
+    with pytest.raises(ValueError, match="'domain'.*coupled"):
+        apply_supports(solver, scene, geo, 1.0, np.zeros(solver.model.n, bool), optional=True)
