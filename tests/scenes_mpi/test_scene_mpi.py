@@ -200,7 +200,8 @@ def test_coupled_element_groups_distributed_equals_serial(shared_dir, monkeypatc
     the displacement scale, the same k and fine cells as serially (measured 5.3e-13 on 2
     ranks, 2.9e-13–4.8e-13 on 3). On 3 ranks a node of a fine cell was owned by a rank holding
     none of its fine cells, which then left it out of the fine group's kicks: 9e-4 until the
-    fine dofs were marked across ranks (:meth:`mca_fem.coupling.MultiRateSolver._fine_setup`; issue #15)."""
+    fine dofs were marked across ranks
+    (:meth:`mca_fem.coupling.MultiRateSolver._fine_setup`; issue #15)."""
     import dataclasses
 
     sc = plate_impact(W=0.03, H=0.015, zone_w=0.006, zone_h=0.003, layer=1e-3, radius=2.5e-4,
