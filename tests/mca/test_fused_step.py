@@ -1,9 +1,9 @@
 """The fused step (closing kick, and the next opening kick and drift, inside the force pass:
 two parallel regions per step) against the unfused sequence of kernels (drift, side pass,
 force pass, kick: the kernel-reference tests check those). Same arithmetic in another order of
-passes, so the states must be equal bit for bit, through boundary conditions of every kind,
-pair switches (the opening then waits for the forces after the switch), contact searches,
-friction and plasticity, in 2D and 3D and on 1 and 2 threads."""
+passes, so the states must be equal bit for bit, through boundary conditions of every kind
+(rotations and free spins too), pair switches (the opening then waits for the forces after the
+switch), contact searches, friction and plasticity, in 2D and 3D and on 1 and 2 threads."""
 
 import numba
 import numpy as np
@@ -32,7 +32,10 @@ def _scene(dim, yield_stress):
     top = (y >= y.max() - 1e-4) & ~lo & ~hi
     pull = np.zeros(dim)
     pull[0] = 200.0  # m/s: the bar breaks within the run
-    solver.add_bc(lo, "fixed")
+    solver.add_bc(lo, "fixed", spin="free")
+    bottom = np.flatnonzero((y <= y.min() + 1e-4) & ~lo & ~hi)
+    omega = np.array([300.0]) if dim == 2 else np.array([0.0, 0.0, 300.0])  # rad/s
+    solver.add_bc(bottom[::2], "rotation", omega, centre=solver.model.x0[bottom[0]])
     solver.add_bc(hi, "velocity", pull, history=lambda t: min(1.0, t / 1e-5))  # dt ~ 2e-7 s
     side = np.flatnonzero(top)
     solver.add_bc(side[::3], "force", np.full(dim, -5.0), history=lambda t: np.sin(t / 3e-6))
