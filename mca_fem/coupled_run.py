@@ -198,7 +198,7 @@ def build_coupled(scene, geo, checkpoint_dir: Path, geo_whole=None, *,
                                      {c.zone: scene.materials[c.zone], c.layer: layer_mat})
     overlap = locate_cells(geo_fe_w.mesh, np.asarray(model.x0)) >= 0
     fe = ExplicitSolver(ElasticModel.create(geo_fe, fe_mat), _fe_bcs(scene, geo_fe),
-                        safety=c.safety)
+                        safety=c.safety, internal_force=scene.fem.internal_force)
     parts = (scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_body, fe, checkpoint_dir)
     if geo.comm.size == 1:
         coupler, groups, totals = _serial_coupler(*parts, carry)

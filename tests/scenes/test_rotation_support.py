@@ -316,3 +316,32 @@ def test_coupled_mode_refuses_a_cell_group_rotation():
     solver, *_ = build_mca(replace(scene, supports=[]), geo)
     with pytest.raises(ValueError, match="'domain'.*coupled"):
         apply_supports(solver, scene, geo, 1.0, np.zeros(solver.model.n, bool), optional=True)
+
+
+def test_coupled_mode_takes_the_corotational_continuum(tmp_path):
+    """Mode coupled with fem.formulation = "corotational" (the disc-impact scene, elastic, 20
+    m/s): the continuum is the corotational one, and at these strains (≲ 1e-3) it is the linear
+    element to O(|∇u|²): the disc's rebound agrees with the linear coupled run within 4e-7
+    (measured 4.0e-8), and the energy book closes as the linear one (2e-3, the coupled
+    tolerance of tests/scenes/test_coupled_mode.py; measured -1.89e-3 vs -1.83e-3)."""
+    import warnings
+
+    from mca_fem.scene import plate_impact
+
+    out, kinds = {}, {}
+    for form in ("linear", "corotational"):
+        scene = replace(plate_impact(speed=20.0, eps_crit=1.0, frames=3), fem=FEMSettings(form))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = run(scene, "coupled", tmp_path / form, progress=False,
+                      on_record=lambda c, form=form: kinds.setdefault(
+                          form, c.coupler.fe.internal_force))
+        assert res.status == "completed"
+        out[form] = (res.summary["projectiles"]["disc"]["residual_velocity"][1],
+                     res.summary["residual_over_input"])
+    print(f"coupled rebound linear {out['linear'][0]!r}, corotational "
+          f"{out['corotational'][0]!r}; residuals {out['linear'][1]:.3e}, "
+          f"{out['corotational'][1]:.3e}")
+    assert kinds == {"linear": "matvec", "corotational": "corotational"}
+    assert abs(out["corotational"][0] / out["linear"][0] - 1) <= 4e-7
+    assert abs(out["corotational"][1]) <= 2e-3
