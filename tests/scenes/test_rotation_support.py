@@ -212,7 +212,9 @@ def test_round_trip_of_the_new_keys():
     scene = parse_case(_case("corotational", 1e-6, 3.0))
     free = Scene(scene.geometry, scene.materials, scene.mca, 1e-6,
                  [scene.supports[0], Support("left", spin="free"),
-                  Support("right", "velocity", [1.0, 0.0], spin="free")], fem=scene.fem)
+                  Support("right", "velocity", [1.0, 0.0], spin="free"),
+                  Support("top", "rotation", centre=[0.0, 0.0, 1.0], omega=[1.0, 2.0, 3.0],
+                          spin="free", history=((0.0, 1.0), (1e-6, 2.0)))], fem=scene.fem)
     assert parse_case(dump_case(free)) == free
     assert parse_case(dump_case(scene)) == scene
 
@@ -345,3 +347,41 @@ def test_coupled_mode_takes_the_corotational_continuum(tmp_path):
     assert kinds == {"linear": "matvec", "corotational": "corotational"}
     assert abs(out["corotational"][0] / out["linear"][0] - 1) <= 4e-7
     assert abs(out["corotational"][1]) <= 2e-3
+
+
+def test_mca_edge_turned_drives_the_body():
+    """A rotation on a boundary group ('left', about its midpoint, ramped): the edge automata
+    stay on the exact rigid path while the body follows dynamically (its automata are free and
+    stressed), and the energy book closes to O(Δt²): the constraint work (translation and
+    spin) is the kinetic plus the elastic energy within 5e-4 (measured 5.0e-5 at 0.9 Δt_crit,
+    as a velocity support of the same speed: 4.4e-5), and 3× closer at half the step
+    (measured 4.6×)."""
+    end_time = 3e-6
+    text = _case("linear", end_time, 2e4).replace('boundary = "domain"', 'boundary = "left"')
+    text = text.replace(f"centre = {list(CENTRE)!r}", "centre = [0.0, 0.002]")
+    scene = parse_case(text)
+    geo = load(scene.geometry)
+    scene.check(geo)
+    solver, groups, _, _ = build_mca(scene, geo)
+    edge = groups["left"]
+    assert 0 < edge.size < solver.model.n // 4
+    t = _stepped(solver, end_time)
+    omega = scene.supports[0].omega
+    theta = omega * history_integral(scene.supports[0].history)(t)
+    x0 = solver.model.x0[edge]
+    Q = rotation_matrix(np.array([omega]), theta / omega)
+    path = np.abs(solver.state.x[edge] - ((x0 - [0.0, 0.002]) @ Q.T + [0.0, 0.002])).max()
+    book = solver.energies()
+    stored = book["kinetic"] + book["elastic"]
+    print(f"edge of {edge.size} automata turned by {math.degrees(theta):.3f} deg: path "
+          f"{path:.2e} m; boundary work {book['boundary']:.4e}, kinetic + elastic "
+          f"{stored:.4e} J/m, residual {book['residual']:.2e}")
+    assert path <= 1e-15  # measured 3.5e-18 m
+    assert book["elastic"] > 0.1 * stored  # the body is strained, not turned rigidly
+    rel = abs(book["residual"]) / book["boundary"]
+    assert rel <= 5e-4
+    half, *_ = build_mca(replace(scene, mca=replace(scene.mca, safety=0.45)), geo)
+    _stepped(half, end_time)
+    b2 = half.energies()
+    print(f"  residual/work {rel:.2e} at 0.9, {abs(b2['residual']) / b2['boundary']:.2e} at 0.45")
+    assert abs(b2["residual"]) / b2["boundary"] <= rel / 3
