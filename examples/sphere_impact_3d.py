@@ -2,8 +2,8 @@
 against the all-MCA run of the same block.
 
 The 3D form of ``projectile_impact.py``. Only the material under the contact breaks, so the
-coupled run starts with automata in a small box under the impact point (2 × 1 × 2 mm, with a
-1 mm handshake layer) and lets the zone grow during the run (``mca.grow``,
+coupled run starts with automata in a small box under the impact point (3 × 1.5 × 3 mm, with
+a 1 mm handshake layer) and lets the zone grow during the run (``mca.grow``,
 docs/coupling.md "A zone that grows during the run"): whenever damage nears the layer, the
 sphere is about to touch a continuum face, or the continuum's strain nears the glass's
 strength by the automata's own criterion, the cells there become automata (on the same FCC
@@ -21,14 +21,16 @@ through the impact point: automata cut by the plane coloured by damage, the FE t
 coloured by von Mises stress) and ``damage.png`` (the damaged automata in 3D, the most
 stressed FE cells beside them).
 
-``python examples/sphere_impact_3d.py --ci`` runs it (about 1.5 minutes on one thread) and
+``python examples/sphere_impact_3d.py --ci`` runs it (under a minute on one thread) and
 checks both figures within 10 % and both energy books within 1 % of the input. Measured:
-406 → 3,205 automata in 15 conversions, 271 broken pairs against 298 (−9.1 %), rebound
-49.55 m/s in both (−0.01 %), energy residuals −0.07 % and −0.27 % of the input. The coupled
-run is much slower here: its loop took 61 s (45.6 s of it the 15 rebuilds of the whole 3D
-scene, and 198 FE steps against the all-MCA run's 110: the refined tetrahedra set a shorter
-step) against 3.8 s all-MCA (setup 4.1 s and 13.1 s): a block this small ends with half its
-volume in automata, and the rebuild is not incremental. ``--size 2`` doubles the block and the sphere (not measured).
+729 → 4,923 automata in 11 conversions, 301 broken pairs against 298 (+1.0 %), rebound
+49.55 m/s in both (−0.01 %), energy residuals −0.19 % and −0.27 % of the input. The coupled
+run is slower here: its loop took 13.0 s (9.7 s of it the 11 rebuilds of the whole 3D scene;
+141 FE steps against the all-MCA run's 110: the refined tetrahedra set a shorter step)
+against 1.9 s all-MCA (setup 2.2 s and 3.2 s): a block this small ends with 86 % of its
+volume in automata, and the rebuild is not incremental. With a 2 × 1 × 2 mm first zone the
+broken pairs fall 9 % short (docs/coupling.md). Larger blocks (the issue's ≥ 100,000-automata
+plate) are not run here yet.
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ ENERGY_BAND = 0.01
 def scene(radius: float = 2.5e-4) -> Scene:
     """The sphere on the block (module docstring); ``radius``: the automata's [m]."""
     size = 1.0
-    L, H, R, zone = 0.010 * size, 0.005 * size, 1e-3 * size, 1e-3 * size
+    L, H, R, zone = 0.010 * size, 0.005 * size, 1e-3 * size, 1.5e-3 * size
     c = 0.5 * L
     geo = MeshBuilder("box", {"Lx": L, "Ly": H, "Lz": L, "h": 0.0025 * size,
                               "zone": [c - zone, H - zone, c - zone, c + zone, H, c + zone],

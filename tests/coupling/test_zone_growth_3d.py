@@ -152,19 +152,19 @@ def test_zone_that_would_take_the_whole_body_is_refused(tmp_path):
 
 # ------------------------------------------------------------------ sphere on a glass block
 
-def sphere_block(grow: bool = True):
+def sphere_block(grow: bool = True, zone: float = 1e-3):
     """A 10 x 5 x 10 mm glass block (eps_crit 3e-3, breakable everywhere) held on 'bottom'
     (y = 0), hit at the middle of 'top' by a steel sphere (R = 1 mm, 43 FCC automata) at
-    60 m/s; automata r = 0.25 mm (FCC, 6,308 in the all-MCA block), first zone 2 x 1 x 2 mm
-    under the impact point with a 1 mm layer, tetrahedra of 2 r there and 2.5 mm away;
-    energy records (the growth checks) every 5 FE steps; 5 µs."""
+    60 m/s; automata r = 0.25 mm (FCC, 6,308 in the all-MCA block), first zone
+    2 zone x zone x 2 zone [m] under the impact point with a 1 mm layer, tetrahedra of 2 r
+    there and 2.5 mm away; energy records (the growth checks) every 5 FE steps; 5 µs."""
     from mca_fem.scene import (MCASettings, MeshBuilder, Output, Projectile, Scene, Support,
                                glass, steel)
 
     L, H, r, R = 0.010, 0.005, R_AUT, 1e-3
     c = 0.5 * L
     geo = MeshBuilder("box", {"Lx": L, "Ly": H, "Lz": L, "h": 0.0025,
-                              "zone": [c - 1e-3, H - 1e-3, c - 1e-3, c + 1e-3, H, c + 1e-3],
+                              "zone": [c - zone, H - zone, c - zone, c + zone, H, c + zone],
                               "layer": 0.001, "h_zone": 2 * r})
     mat = glass(3e-3)
     ball = Projectile([c, H + R + 1.1 * r, c], R, [0.0, -60.0, 0.0], steel(), "ball")
@@ -178,17 +178,21 @@ def sphere_block(grow: bool = True):
 
 @pytest.mark.validation
 def test_sphere_impact_with_growth_against_all_mca(tmp_path):
-    """The sphere on the block, coupled with growth against the all-MCA run of the same block
-    on the same lattice: broken pairs and the sphere's rebound within 10 % (the issue's
-    bounds). Measured: coupled 406 -> 3,205 automata in 15 conversions (one refinement
-    round, largest jump 5.3e-5 of the measure, residual -6.6e-4), 271 broken pairs against
-    298 (-9.1 %), rebound 49.547 against 49.553 m/s (-0.01 %); wall 82 s against 36 s
-    (65 s of it in the 15 rebuilds)."""
+    """The sphere on the block (first zone 3 x 1.5 x 3 mm), coupled with growth against the
+    all-MCA run of the same block on the same lattice: broken pairs within the issue's 10 %,
+    the sphere's rebound within 0.5 %. Measured: coupled 729 -> 4,923 automata in 11
+    conversions (one refinement round), 301 broken pairs against 298 (+1.0 %), rebound
+    49.548 against 49.553 m/s (-0.01 %). With the 2 x 1 x 2 mm first zone of the other tests
+    (406 -> 3,205 automata, 15 conversions): 271 broken pairs (-9.1 %), and neither
+    mca.grow_margin 6 (275) nor grow_fe_fraction 0.5 (271) recovers them, and no broken
+    pair touches the layer in either run: the first zone's size sets the difference, the
+    triggers' thresholds do not (cause not found; docs/coupling.md)."""
     import mca_fem
 
     res = {}
     for mode in ("coupled", "mca"):
-        res[mode] = mca_fem.run(sphere_block(), mode, tmp_path / mode, progress=False).summary
+        res[mode] = mca_fem.run(sphere_block(zone=1.5e-3), mode, tmp_path / mode,
+                                progress=False).summary
     c, m = res["coupled"], res["mca"]
     z = c["zone"]
     vc = c["projectiles"]["ball"]["residual_velocity"][1]
@@ -199,7 +203,7 @@ def test_sphere_impact_with_growth_against_all_mca(tmp_path):
           f"{c['residual_over_input']:+.2e}, jump max {z['conversion_energy_max']:.2e}")
     assert c["status"] == "completed" and z["conversions"] >= 1
     assert z["automata_final"] < m["automata"]
-    assert vm > 0 and vc == pytest.approx(vm, rel=0.10)
+    assert vm > 0 and vc == pytest.approx(vm, rel=5e-3)
     assert m["broken_pairs"] > 50
     assert c["broken_pairs"] == pytest.approx(m["broken_pairs"], rel=0.10)
     assert abs(c["residual_over_input"]) < 0.05
