@@ -1,7 +1,8 @@
 """A zone of automata that grows during a 3D coupled run (issue 14 item 4): the conversion
-patch on FCC automata in a tetrahedral box, and a steel sphere hitting a glass block coupled
-with a small first zone and growth against the all-MCA run of the same block on the same
-lattice.
+patch on FCC automata in a tetrahedral box, the refusal of a zone that would take the whole
+body, and a steel sphere hitting a glass block coupled with a small first zone and growth
+against the all-MCA run of the same block on the same lattice, and cut and restarted after
+growth (validation).
 
 References: Hooke's law sigma = lam tr(eps) I + 2 G eps for the new automata of a uniform
 strain state; conservation of the coupled energy measure across the conversion; an affine
