@@ -256,17 +256,24 @@ def report_fem(st, scene, facts: dict, control: RunControl, setup_s: float,
 
 def _zone_facts(cs, mca) -> dict:
     """The ``zone`` block of a coupled summary: growth events, automata at the start and the
-    end, the automata's share of the body (area in 2D, volume in 3D, from the whole mesh held
-    on this rank), the largest energy jump of one conversion over the coupled measure's total,
-    refinements and the wall time of the growth [s]."""
-    import dolfinx.fem as dfem
-    import ufl
+    end, the automata's share of the body (the cells of the zone and its layer over the whole
+    mesh, area in 2D, volume in 3D, from the whole mesh held on this rank: the automata's own
+    site volumes reach past the body's faces and overcount it, up to 1.11 of a block), the
+    largest energy jump of one conversion over the coupled measure's total, refinements and
+    the wall time of the growth [s]."""
+    import numpy as np
 
-    mesh = cs.geo_whole.mesh
-    body = float(dfem.assemble_scalar(dfem.form(dfem.Constant(mesh, 1.0) * ufl.dx(domain=mesh))))
+    from mca_fem.fem.regroup import cell_group_of
+
+    geo = cs.geo_whole
+    x = geo.mesh.geometry.x[:, : geo.dim]
+    simplex = x[geo.mesh.geometry.dofmaps[0][:, : geo.dim + 1]]  # (C, dim + 1, dim) [m]
+    size = np.abs(np.linalg.det(simplex[:, 1:] - simplex[:, :1]))  # ∝ cell area / volume
+    tag = cell_group_of(geo)
+    automata = np.isin(tag, [geo.groups[n][1] for n in (cs.zone.zone, cs.zone.layer)])
     return {"conversions": int(cs.conversions),
             "automata_initial": int(cs.automata_initial), "automata_final": int(mca.model.n),
-            "zone_fraction_final": float(mca.model.vol[: cs.n_body].sum()) / body,
+            "zone_fraction_final": float(size[automata].sum() / size.sum()),
             "conversion_energy_max": float(cs.conversion_energy_max),
             "refinements": int(cs.refinements), "growth_wall_s": float(cs.growth_wall_s)}
 

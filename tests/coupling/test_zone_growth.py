@@ -270,3 +270,19 @@ def test_growth_with_element_groups(tmp_path):
     step = out["groups"].solver.coupler.dt
     print(f"record spacing {gaps.min():.3e} ... {gaps.max():.3e} s (FE step {step:.3e} s)")
     assert gaps.max() - gaps.min() <= 2.0 * step
+
+
+def test_zone_fraction_is_the_zone_and_layer_over_the_body(tmp_path):
+    """summary.json's zone_fraction_final: the quick plate (60 x 30 mm) with its first zone of
+    20 x 10 mm under the top edge and the 2 mm layer around it: (20 + 4) x (10 + 2) / 1800
+    = 0.16 exactly (the automata's site volumes would reach past the faces)."""
+    from mca_fem.coupled_run import build_coupled
+    from mca_fem.demo import impact_scene
+    from mca_fem.fem.geometry import load
+    from mca_fem.runner.report import _zone_facts
+
+    sc = impact_scene(quick=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cs = build_coupled(sc, load(sc.geometry), tmp_path)
+    assert _zone_facts(cs, cs.mca)["zone_fraction_final"] == pytest.approx(0.16, rel=1e-12)
