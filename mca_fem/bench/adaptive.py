@@ -31,7 +31,12 @@ its errors against the last all-MCA run, ``auto_*`` (the keys of the hand-drawn 
 
 Last, a crack that runs out of its first zone (:mod:`mca_fem.bench.adaptive_crack`: the
 Kalthoff–Winkler plate at r = 0.5 mm, quick 1 mm, one run per mode): ``crack_length_error``
-and the ``strip_*`` keys. ``speedup_vs_mca`` and ``interface_damage_ratio`` are the issue's
+and the ``strip_*`` keys. Then the large plate of issue 16 (:mod:`mca_fem.bench.adaptive_large`:
+200 x 100 mm at r = 0.15 mm, quick 120 x 60 mm at r = 0.3 mm; all-MCA against ``mca.zone =
+"auto"``, one run per mode): ``speedup_large_2d`` and the ``large_2d`` block (the issue's keys
+``zone_fraction_initial``, ``zone_fraction_final``, ``pre_analysis_fraction``,
+``damage_overlap``, ``crack_surface_error``, ``rebound_error`` of that plate, its automata
+counts and wall times). ``speedup_vs_mca`` and ``interface_damage_ratio`` are the issue's
 names of ``speedup`` and ``interface_band_ratio``.
 
 Figures only: nothing is asserted on speed (tests/bench checks the measures).
@@ -46,51 +51,11 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
+from mca_fem.bench.adaptive_compare import auto_figures, auto_scene, compare
 from mca_fem.bench.damage_measures import band_count, damage_overlap
 
 __all__ = ["damage_overlap", "band_count", "compare", "auto_scene", "run_adaptive",
            "add_arguments", "main"]
-
-
-def _relative(a: float, ref: float) -> float:
-    return float((a - ref) / ref) if ref else float("nan")
-
-
-def compare(coupled, allmca) -> dict:
-    """The coupled run's figures against the all-MCA run's (two :class:`mca_fem.runner.api.
-    Result` of the same scene; module docstring)."""
-    cs, mca = coupled.solver, allmca.solver
-    sc, sm = coupled.summary, allmca.summary
-    r = float(sc["radius_m"])
-    n_body = int(cs.n_body)
-    xc = np.asarray(cs.mca.model.x0)[:n_body]
-    hc = cs.mca.damage()[:n_body] > 0
-    xm = np.asarray(mca.model.x0)
-    hm = mca.damage() > 0
-    body_m = xm.shape[0] - (cs.mca.model.n - n_body)  # the same projectile automata last
-    xm, hm = xm[:body_m], hm[:body_m]
-    edge = cs.zone_outline_initial
-    band_c = band_count(xc, hc, edge, 4.0 * r)
-    band_m = band_count(xm, hm, edge, 4.0 * r)
-    vc = sc["projectiles"]["disc"]["residual_velocity"][1]
-    vm = sm["projectiles"]["disc"]["residual_velocity"][1]
-    z = sc["zone"]
-    return {
-        "automata_mca": int(sm["automata"]), "automata_initial": int(z["automata_initial"]),
-        "automata_final": int(z["automata_final"]),
-        "zone_fraction_final": float(z["zone_fraction_final"]),
-        "conversions": int(z["conversions"]), "growth_wall_s": float(z["growth_wall_s"]),
-        "conversion_energy_max": float(z["conversion_energy_max"]),
-        "broken_pairs_mca": int(sm["broken_pairs"]), "broken_pairs": int(sc["broken_pairs"]),
-        "broken_pairs_error": _relative(sc["broken_pairs"], sm["broken_pairs"]),
-        "crack_surface_error": _relative(sc["crack_surface"], sm["crack_surface"]),
-        "rebound_error": _relative(vc, vm),
-        "damage_overlap": damage_overlap(xm, hm, xc, hc, r),
-        "interface_band_ratio": band_c / band_m if band_m else float("nan"),
-        "interface_band": [band_c, band_m],
-    }
 
 
 def _warm_up() -> None:
@@ -108,36 +73,6 @@ def _warm_up() -> None:
         warnings.simplefilter("ignore")
         for mode in ("coupled", "mca"):
             run(tiny, mode, Path(tmp) / mode, progress=False)
-
-
-def auto_scene(scene):
-    """``scene`` (a :func:`mca_fem.scene.plate_impact` plate, one material everywhere) written
-    without its zone: the rectangle alone, one cell group, ``mca.zone = "auto"``."""
-    from dataclasses import replace
-
-    from mca_fem.scene import MeshBuilder
-
-    args = {k: scene.geometry.args[k] for k in ("L", "H", "h")}
-    material = scene.materials[scene.mca.zone]
-    return replace(scene, geometry=MeshBuilder("rectangle", args),
-                   materials={"domain": material}, mca=replace(scene.mca, zone="auto"),
-                   name=f"{scene.name} (automatic zone)")
-
-
-def _auto_figures(res, allmca, wall: float, wall_mca: list[float]) -> dict:
-    z = res.summary["zone_auto"]
-    errors = compare(res, allmca)
-    keep = ("automata_initial", "automata_final", "zone_fraction_final", "conversions",
-            "broken_pairs", "broken_pairs_error", "crack_surface_error", "rebound_error",
-            "damage_overlap", "interface_band_ratio")
-    return {"pre_analysis_fraction": float(z["fraction_of_run"]),
-            "pre_analysis_s": float(z["wall_s"]),
-            "pre_analysis_steps_s": float(z["pre_analysis"]["wall_s"]),
-            "pre_analysis_steps_fraction": float(z["pre_analysis_fraction"]),
-            "remesh_s": float(z["remesh_wall_s"]), "zone_pictures_s": float(z["output_wall_s"]),
-            "zone_fraction_initial": float(z["zone_fraction_initial"]),
-            "wall_auto_s": wall, "speedup_auto": statistics.median(wall_mca) / wall,
-            **{f"auto_{k}": errors[k] for k in keep}}
 
 
 def run_adaptive(quick: bool, rounds: int) -> dict:
@@ -170,10 +105,13 @@ def run_adaptive(quick: bool, rounds: int) -> dict:
         if res.status != "completed":
             raise RuntimeError(f"bench adaptive: the automatic zone's run ended {res.status}: "
                                f"{res.summary.get('message')}")
-        figures.update(_auto_figures(res, last["mca"], wall, walls["mca"]))
+        figures.update(auto_figures(res, last["mca"], wall, walls["mca"]))
     from mca_fem.bench.adaptive_crack import run_crack_case
 
     strip = run_crack_case(1e-3 if quick else 0.5e-3)
+    from mca_fem.bench.adaptive_large import run_large_case
+
+    large = run_large_case(quick)
     ratios = [m / c for m, c in zip(walls["mca"], walls["coupled"])]
     speedup = statistics.median(ratios)
     return {"scene": scene.name, "quick": quick, "rounds": rounds,
@@ -181,7 +119,8 @@ def run_adaptive(quick: bool, rounds: int) -> dict:
             "wall_coupled_s": walls["coupled"], "wall_mca_s": walls["mca"], **figures,
             "interface_damage_ratio": figures["interface_band_ratio"],
             "crack_length_error": strip["crack_length_error"],
-            **{"strip_" + k: v for k, v in strip.items()}}
+            **{"strip_" + k: v for k, v in strip.items()},
+            "speedup_large_2d": large["speedup_large_2d"], "large_2d": large}
 
 
 def _print(f: dict) -> None:
@@ -222,6 +161,9 @@ def _print(f: dict) -> None:
           f"{f['strip_path_distance_d']:.2f} d, broken pairs "
           f"{100 * f['strip_broken_pairs_error']:+.1f} %, angles {f['strip_angle_deg']}, "
           f"interface band {f['strip_interface_band']}")
+    from mca_fem.bench.adaptive_large import print_large
+
+    print_large(f["large_2d"])
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

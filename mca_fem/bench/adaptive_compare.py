@@ -1,0 +1,84 @@
+"""The coupled run's figures against the all-MCA run's on one lattice (``mca-fem bench
+adaptive`` and its sibling cases), and the scene's plate written for an automatic zone."""
+
+from __future__ import annotations
+
+import statistics
+
+import numpy as np
+
+from mca_fem.bench.damage_measures import band_count, damage_overlap
+
+__all__ = ["compare", "auto_scene", "auto_figures"]
+
+
+def _relative(a: float, ref: float) -> float:
+    return float((a - ref) / ref) if ref else float("nan")
+
+
+def compare(coupled, allmca) -> dict:
+    """The coupled run's figures against the all-MCA run's (two :class:`mca_fem.runner.api.
+    Result` of the same scene; the keys: :mod:`mca_fem.bench.adaptive`)."""
+    cs, mca = coupled.solver, allmca.solver
+    sc, sm = coupled.summary, allmca.summary
+    r = float(sc["radius_m"])
+    n_body = int(cs.n_body)
+    xc = np.asarray(cs.mca.model.x0)[:n_body]
+    hc = cs.mca.damage()[:n_body] > 0
+    xm = np.asarray(mca.model.x0)
+    hm = mca.damage() > 0
+    body_m = xm.shape[0] - (cs.mca.model.n - n_body)  # the same projectile automata last
+    xm, hm = xm[:body_m], hm[:body_m]
+    edge = cs.zone_outline_initial
+    band_c = band_count(xc, hc, edge, 4.0 * r)
+    band_m = band_count(xm, hm, edge, 4.0 * r)
+    vc = sc["projectiles"]["disc"]["residual_velocity"][1]
+    vm = sm["projectiles"]["disc"]["residual_velocity"][1]
+    z = sc["zone"]
+    return {
+        "automata_mca": int(sm["automata"]), "automata_initial": int(z["automata_initial"]),
+        "automata_final": int(z["automata_final"]),
+        "zone_fraction_final": float(z["zone_fraction_final"]),
+        "conversions": int(z["conversions"]), "growth_wall_s": float(z["growth_wall_s"]),
+        "conversion_energy_max": float(z["conversion_energy_max"]),
+        "broken_pairs_mca": int(sm["broken_pairs"]), "broken_pairs": int(sc["broken_pairs"]),
+        "broken_pairs_error": _relative(sc["broken_pairs"], sm["broken_pairs"]),
+        "crack_surface_error": _relative(sc["crack_surface"], sm["crack_surface"]),
+        "rebound_error": _relative(vc, vm),
+        "damage_overlap": damage_overlap(xm, hm, xc, hc, r),
+        "interface_band_ratio": band_c / band_m if band_m else float("nan"),
+        "interface_band": [band_c, band_m],
+    }
+
+
+def auto_scene(scene):
+    """``scene`` (a :func:`mca_fem.scene.plate_impact` plate, one material everywhere) written
+    without its zone: the rectangle alone, one cell group, ``mca.zone = "auto"``."""
+    from dataclasses import replace
+
+    from mca_fem.scene import MeshBuilder
+
+    args = {k: scene.geometry.args[k] for k in ("L", "H", "h")}
+    material = scene.materials[scene.mca.zone]
+    return replace(scene, geometry=MeshBuilder("rectangle", args),
+                   materials={"domain": material}, mca=replace(scene.mca, zone="auto"),
+                   name=f"{scene.name} (automatic zone)")
+
+
+def auto_figures(res, allmca, wall: float, wall_mca: list[float]) -> dict:
+    """The figures of a ``mca.zone = "auto"`` coupled run ``res`` (wall time ``wall`` [s])
+    against the all-MCA run ``allmca`` (wall times ``wall_mca`` [s]): its preparation's cost
+    and first zone, and ``auto_*`` keys of :func:`compare`'s."""
+    z = res.summary["zone_auto"]
+    errors = compare(res, allmca)
+    keep = ("automata_initial", "automata_final", "zone_fraction_final", "conversions",
+            "broken_pairs", "broken_pairs_error", "crack_surface_error", "rebound_error",
+            "damage_overlap", "interface_band_ratio")
+    return {"pre_analysis_fraction": float(z["fraction_of_run"]),
+            "pre_analysis_s": float(z["wall_s"]),
+            "pre_analysis_steps_s": float(z["pre_analysis"]["wall_s"]),
+            "pre_analysis_steps_fraction": float(z["pre_analysis_fraction"]),
+            "remesh_s": float(z["remesh_wall_s"]), "zone_pictures_s": float(z["output_wall_s"]),
+            "zone_fraction_initial": float(z["zone_fraction_initial"]),
+            "wall_auto_s": wall, "speedup_auto": statistics.median(wall_mca) / wall,
+            **{f"auto_{k}": errors[k] for k in keep}}
