@@ -169,7 +169,8 @@ def _print(f: dict) -> None:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``mca-fem bench adaptive``."""
     parser.add_argument("--quick", action="store_true",
-                        help="the demo's quick plate (60 x 30 mm, r = 0.25 mm) instead")
+                        help="the demo's quick plate (60 x 30 mm, r = 0.25 mm) and the large "
+                        "plate at 120 x 60 mm, r = 0.3 mm instead")
     parser.add_argument("--rounds", type=int, default=None,
                         help="alternated rounds (default 3, quick 1)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")

@@ -50,10 +50,10 @@ def hex_sites(W: float, H: float, radius: float) -> int:
     return int(round(rows * per_row))
 
 
-def large_scene(quick: bool = False, radius: float | None = None):
+def large_scene(quick: bool = False, radius: float | None = None, h: float | None = None):
     """The plate of the module docstring (a :class:`mca_fem.scene.Scene` with a hand-drawn
     30 x 15 mm zone that only mode ``coupled`` would read; ``radius`` [m] overrides the
-    automaton radius). The FE mesh is 1 mm far away (2 mm on the quick plate)."""
+    automaton radius, ``h`` [m] the FE size far away: default 1 mm, 2 mm on the quick plate)."""
     from dataclasses import replace
 
     from mca_fem.scene import plate_impact
@@ -61,17 +61,19 @@ def large_scene(quick: bool = False, radius: float | None = None):
     W, H, r = QUICK if quick else FULL
     r = r if radius is None else radius
     scene = plate_impact(W=W, H=H, zone_w=0.03, zone_h=0.015, layer=max(2e-3, 5 * r),
-                        radius=r, h=2e-3 if quick else 1e-3, R=DISC_R, speed=SPEED,
+                        radius=r, h=h or (2e-3 if quick else 1e-3), R=DISC_R, speed=SPEED,
                         end_time=END_TIME, frames=1, uniform=True, grow=True)
     return replace(scene, name=f"large glass plate {1e3 * W:g} x {1e3 * H:g} mm")
 
 
-def run_large_case(quick: bool = False, radius: float | None = None) -> dict:
-    """Both runs of the plate and their figures (module docstring)."""
+def run_large_case(quick: bool = False, radius: float | None = None,
+                   h: float | None = None) -> dict:
+    """Both runs of the plate (:func:`large_scene`'s arguments) and their figures (module
+    docstring)."""
     from mca_fem.bench.adaptive_compare import auto_figures, auto_scene, compare
     from mca_fem.runner.api import run
 
-    scene = large_scene(quick, radius)
+    scene = large_scene(quick, radius, h)
     walls, res = {}, {}
     with tempfile.TemporaryDirectory(prefix="mca-fem-large-") as tmp, \
             warnings.catch_warnings():
@@ -86,7 +88,7 @@ def run_large_case(quick: bool = False, radius: float | None = None) -> dict:
     err = compare(res["coupled"], res["mca"])
     auto = auto_figures(res["coupled"], res["mca"], walls["coupled"], [walls["mca"]])
     g = scene.geometry.args
-    return {"plate_m": [g["L"], g["H"]], "radius_m": scene.mca.radius,
+    return {"plate_m": [g["L"], g["H"]], "radius_m": scene.mca.radius, "h_far_m": g["h"],
             "speedup_large_2d": walls["mca"] / walls["coupled"],
             "wall_mca_s": walls["mca"], "wall_coupled_s": walls["coupled"],
             "zone_fraction_initial": auto["zone_fraction_initial"],
