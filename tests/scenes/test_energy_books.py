@@ -91,3 +91,30 @@ def test_coupled_velocity_support_work_is_booked_at_the_measure_time(tmp_path):
           f"boundary {book['boundary']:.4g} J/m")
     assert book["boundary"] > 0.5  # the pull does work (0.74 J/m)
     assert abs(rel) <= 1e-6
+
+
+def test_elastic_impact_residual_is_the_schemes_second_order_error(tmp_path):
+    """An elastic disc impact (mode mca, the plate and the disc elastic, contact switching on
+    and off) leaves a residual of -0.67 % of the input at safety 0.9 (the residual the main
+    job's -0.2 % is made of): is a work term missing, or is it the scheme's own error at the
+    contact switches (the pair force's kink, crossed inside a step)? A missing term does not
+    fall with the step; the Verlet scheme's error does, as dt^2. Measured: -0.67, -0.175,
+    -0.045 % at safety 0.9, 0.45, 0.225, orders 1.94 and 1.98; checked: order 2 within 0.2 at
+    both halvings, and below 0.1 % of the input at the finest step."""
+    from mca_fem.scene import glass, plate_impact
+
+    residual = []
+    for safety in (0.9, 0.45, 0.225):
+        sc = plate_impact(W=0.012, H=0.006, zone_w=0.006, zone_h=0.003, layer=1e-3,
+                          radius=2.5e-4, h=1.5e-3, R=0.75e-3, speed=20.0, end_time=6e-6,
+                          frames=1)
+        el = glass(None)
+        sc = dc.replace(sc, materials={n: el for n in sc.materials},
+                        mca=dc.replace(sc.mca, safety=safety))
+        res = run(sc, "mca", tmp_path / f"s{safety}", progress=False)
+        assert res.summary["broken_pairs"] == 0
+        residual.append(res.summary["residual_over_input"])
+    order = [float(np.log2(residual[k] / residual[k + 1])) for k in range(2)]
+    print(f"elastic impact residuals {residual}, orders {order}")
+    assert all(abs(p - 2.0) < 0.2 for p in order)
+    assert abs(residual[-1]) < 1e-3
