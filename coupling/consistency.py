@@ -336,9 +336,12 @@ def _body_surface(mesh, mca_model, mca_state, pairs) -> np.ndarray:
     bond = x0[j] - x0[i]
     length = float(np.median(np.linalg.norm(bond, axis=1)))
     unit = bond / np.linalg.norm(bond, axis=1)[:, None]
-    key = np.round(np.vstack([unit, -unit]) * 8.0)  # the lattice's bond directions, ±
-    dirs = np.unique(key, axis=0, return_index=True)[1]
-    dirs = np.vstack([unit, -unit])[dirs]
+    both = np.vstack([unit, -unit])
+    key = np.round(both * 8.0).astype(np.int64) + 8  # the lattice's bond directions, ±
+    # one integer per rounded direction, in the rows' lexicographic order (np.unique over
+    # rows, axis=0, took 61 ms a call on the main job's layer; this the same first rows)
+    code = key @ (17 ** np.arange(dim - 1, -1, -1, dtype=np.int64))
+    dirs = both[np.unique(code, return_index=True)[1]]
     # per incomplete automaton: which directions have a bond
     own = np.zeros((n_a, len(dirs)), bool)
     for side, sign in ((i, 1.0), (j, -1.0)):
