@@ -157,13 +157,9 @@ def auto_groups(geo: Geometry, zone: ZoneRegion, width: float, materials: dict
     cells = geo.mesh.geometry.dofmaps[0][:ncell]
     centres = dm.compute_midpoints(geo.mesh, dim, np.arange(ncell, dtype=np.int32))[:, :dim]
     in_zone = zone.distance(centres) <= 0.0
-    while True:  # cells whose vertices all lie on zone cells join it
-        on_zone = np.zeros(geo.mesh.geometry.x.shape[0], bool)
-        on_zone[cells[in_zone].ravel()] = True
-        pocket = ~in_zone & on_zone[cells].all(axis=1)
-        if not pocket.any():
-            break
-        in_zone |= pocket
+    from mca_fem.zone_growth import close_pockets
+
+    close_pockets(cells, geo.mesh.geometry.x.shape[0], in_zone)  # cells all on zone cells join
     close = zone.distance(geo.mesh.geometry.x[:, :dim]) < width
     in_layer = ~in_zone & close[cells].any(axis=1)
     rest = ~in_zone & ~in_layer

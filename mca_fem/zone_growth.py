@@ -44,8 +44,8 @@ if TYPE_CHECKING:
     from mca_fem.coupled_run import CoupledScene
     from mca_fem.fem.geometry import Geometry
 
-__all__ = ["GrowthSettings", "GrowthEvent", "GrowthBuild", "flag_cells", "grown_geometry", "grow",
-           "GrowthError"]
+__all__ = ["GrowthSettings", "GrowthEvent", "GrowthBuild", "flag_cells", "close_pockets",
+           "grown_geometry", "grow", "GrowthError"]
 
 
 class GrowthError(ValueError):
@@ -185,7 +185,7 @@ def _new_groups(geo: Geometry, zone: str, layer: str, add: np.ndarray, width: fl
     zone_tag, layer_tag = geo.groups[zone][1], geo.groups[layer][1]
     in_zone = tag == zone_tag
     in_zone[add] = True
-    _close_pockets(geo, in_zone)
+    close_pockets(geo.mesh.geometry.dofmaps[0], geo.mesh.geometry.x.shape[0], in_zone)
     facets = _boundary_facets(geo, in_zone)
     x = geo.mesh.geometry.x[:, : geo.dim]
     cells = geo.mesh.geometry.dofmaps[0]
@@ -204,12 +204,12 @@ def _new_groups(geo: Geometry, zone: str, layer: str, add: np.ndarray, width: fl
     return np.flatnonzero(in_zone), np.flatnonzero(in_layer)
 
 
-def _close_pockets(geo: Geometry, in_zone: np.ndarray) -> None:
+def close_pockets(cells: np.ndarray, n_nodes: int, in_zone: np.ndarray) -> None:
     """Put into the zone, in place, every other cell whose vertices all lie on zone cells: its
-    continuum nodes would carry no mass (α = 0 at each of them)."""
-    cells = geo.mesh.geometry.dofmaps[0]  # (C, nv) vertex (geometry node) indices
+    continuum nodes would carry no mass (α = 0 at each of them). ``cells`` (C, nv): the cells'
+    vertex (geometry node) indices, ``n_nodes`` the mesh's node count, ``in_zone`` (C,) bool."""
     while True:
-        on_zone = np.zeros(geo.mesh.geometry.x.shape[0], bool)
+        on_zone = np.zeros(n_nodes, bool)
         on_zone[cells[in_zone].ravel()] = True
         pocket = ~in_zone & on_zone[cells].all(axis=1)
         if not pocket.any():

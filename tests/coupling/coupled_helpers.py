@@ -26,3 +26,21 @@ def set_affine(cs: CoupledSolver, grad: np.ndarray) -> None:
     m = mca.model
     mca.state.x[:] = m.x0 + m.x0 @ grad.T
     mca._forces()
+
+
+def put_at_rest_in_uniform_strain(cs, grad: np.ndarray) -> None:
+    """A built coupled scene (:class:`mca_fem.coupled_run.CoupledScene`, 2D or 3D) in
+    u = grad x, v = 0 on both regions (the automata adopt the same gradient: strain, rotation,
+    pair state), its constraint initialised for that state."""
+    from mca_fem.mca.conversion import adopt_affine_state
+
+    dim = grad.shape[0]
+    fe, mca = cs.fe, cs.mca
+    x = fe.model.V.tabulate_dof_coordinates()[:, :dim]
+    fe.state.u.x.array[:] = (x @ grad.T).ravel()
+    fe.state.v.x.array[:] = 0.0
+    with fe.previous_velocity.localForm() as pv:
+        pv.array[:] = 0.0
+    m = mca.model
+    adopt_affine_state(mca, np.arange(m.n), m.x0 @ grad.T, 0.0, grad, 0.0)
+    cs.coupler.initialise()

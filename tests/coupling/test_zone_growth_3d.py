@@ -68,7 +68,7 @@ def test_conversion_patch_coupled_3d(tmp_path, case):
     from mca_fem.fem.geometry import load
     from mca_fem.fem.regroup import cell_group_of
     from mca_fem.mca import params as P
-    from mca_fem.mca.conversion import adopt_affine_state
+    from coupled_helpers import put_at_rest_in_uniform_strain
     from mca_fem.mca.remap import site_map
     import dolfinx.mesh as dm
 
@@ -78,15 +78,10 @@ def test_conversion_patch_coupled_3d(tmp_path, case):
         cs = build_coupled(sc, load(sc.geometry), tmp_path)
     g = np.zeros((3, 3))
     g[(0, 0) if case == "tension" else (0, 1)] = 1e-5
+    put_at_rest_in_uniform_strain(cs, g)
     fe, mca = cs.fe, cs.mca
     x = fe.model.V.tabulate_dof_coordinates()[:, :3]
-    fe.state.u.x.array[:] = (x @ g.T).ravel()
-    fe.state.v.x.array[:] = 0.0
-    with fe.previous_velocity.localForm() as pv:
-        pv.array[:] = 0.0
     m = mca.model
-    adopt_affine_state(mca, np.arange(m.n), m.x0 @ g.T, 0.0, g, 0.0)
-    cs.coupler.initialise()
     assert np.array_equal(fe.state.u.x.array, (x @ g.T).ravel())  # the supports kept u
 
     e0 = cs.coupler.energies()

@@ -60,7 +60,10 @@ def _assert_same_run(ref, cont, mode: str, restarts: int = 2) -> None:
         if (ref.out / name).exists():
             assert (ref.out / name).read_text() == (cont.out / name).read_text(), name
     for key, value in ref.summary.items():
-        if key not in _RUN_KEYS:
+        if key == "zone" and value:  # a grown zone's block: its growth_wall_s is a timing
+            value = {k: v for k, v in value.items() if k != "growth_wall_s"}
+            assert {k: v for k, v in cont.summary[key].items() if k != "growth_wall_s"} == value
+        elif key not in _RUN_KEYS:
             assert cont.summary[key] == value, key
     saved = json.loads((cont.out / "summary.json").read_text())
     assert saved["status"] == "completed" and saved["restarts"] == restarts
@@ -181,18 +184,7 @@ def test_grown_coupled_run_continues_bit_for_bit(tmp_path):
     # the zone grew before the first cut and again after a restart
     assert 0 < events[0] <= events[1] <= events[2] == ref.summary["zone"]["conversions"]
     assert events[2] > events[0]
-
-    def timeless(summary):  # the growth's wall time is a timing
-        return {k: v for k, v in summary["zone"].items() if k != "growth_wall_s"}
-
-    assert timeless(final.summary) == timeless(ref.summary)
-    _assert_same_run(ref, replace_zone(final, ref), "coupled")
-
-
-def replace_zone(res, ref):
-    """``res`` with the zone block of ``ref`` (compared without its timing above)."""
-    res.summary["zone"] = ref.summary["zone"]
-    return res
+    _assert_same_run(ref, final, "coupled")
 
 
 def test_fem_run_continues_bit_for_bit(tmp_path):
