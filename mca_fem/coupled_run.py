@@ -76,7 +76,9 @@ class CoupledScene:
         self.groups, self.totals, self.projectiles = groups, totals, projectiles
         self.n_body, self.layer_h, self.geo_whole = n_body, layer_h, geo_whole
         self.conversion_energy, self.conversions = 0.0, 0
-        self.conversion_energy_max, self.automata_initial = 0.0, coupler.mca.model.n
+        # (the whole region's count: a distributed region's model holds the rank's part)
+        self.conversion_energy_max = 0.0
+        self.automata_initial = coupler.mca.whole_model.n
         self.mca_crit = coupler.mca.dt_crit  # the automata's unweighted limit [s]
         self.refinements, self.growth_wall_s = 0, 0.0  # mesh refinements, growth time [s]
         self.zone_outline_initial = zone.inner
@@ -149,7 +151,7 @@ def _fe_bcs(scene, geo_fe):
 
 @dataclass
 class Carry:
-    """How a rebuilt coupled scene continues a running one (a grown zone, serial):
+    """How a rebuilt coupled scene continues a running one (a grown zone, serial or MPI):
     ``mca_state(model) -> (model, state)`` gives the automata region's model and state,
     ``fe_state(solver)`` puts the continuum's state into the new FE solver, and the multi-rate
     step keeps its ``k`` and FE step ``dt`` [s] unless the continuum's limit fell below ``dt``
@@ -190,6 +192,8 @@ def build_coupled(scene, geo, checkpoint_dir: Path, geo_whole=None, *,
     fe_names = [n for n in cells if n != c.zone]
     fe_mat = _fe_material(scene, fe_names)
     geo_fe = restrict(geo, fe_names)
+    if geo.comm.size > 1:
+        _every_rank_has_fe_cells(geo_fe, c)
     geo_fe_w = geo_fe if geo_w is geo else restrict(geo_w, fe_names)
     layer_mat = scene.materials[c.layer]
     if not c.layer_breakable:
@@ -203,10 +207,20 @@ def build_coupled(scene, geo, checkpoint_dir: Path, geo_whole=None, *,
     if geo.comm.size == 1:
         coupler, groups, totals = _serial_coupler(*parts, carry)
     else:
-        if carry is not None:
-            raise NotImplementedError("a growing zone runs on one rank only so far")
-        coupler, groups, totals = _distributed_coupler(*parts, geo)
+        coupler, groups, totals = _distributed_coupler(*parts, geo, carry)
     return CoupledScene(coupler, geo_fe, zone, groups, totals, proj, n_body, layer_h, geo_w)
+
+
+def _every_rank_has_fe_cells(geo_fe, c) -> None:
+    """ValueError on every rank when some rank holds no continuum cell (collective)."""
+    counts = np.array(geo_fe.comm.allgather(geo_fe.mesh.topology.index_map(geo_fe.dim)
+                                            .size_local))
+    if counts.min() == 0:
+        raise ValueError(
+            f"mode 'coupled' on {counts.size} MPI ranks: rank(s) "
+            f"{np.flatnonzero(counts == 0).tolist()} hold no continuum cell outside the MCA "
+            f"zone {c.zone!r} (continuum cells per rank {counts.tolist()}). Use fewer ranks "
+            f"or a smaller zone")
 
 
 def _conditions(mca, scene, geo_w, geo_fe_w, overlap, n_body):
@@ -281,11 +295,13 @@ def _element_groups(coupler, c, mca_crit: float) -> None:
 
 
 def _distributed_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_body, fe,
-                         checkpoint_dir, geo):
+                         checkpoint_dir, geo, carry: Carry | None = None):
     """The coupled solver with the automata distributed by the rank owning their cell of the
     distributed mesh ``geo`` (:mod:`mca_fem.coupling.distributed`): the same steps, weights and
     constraint rows as a serial run. The weights are computed on the whole mesh (every rank),
-    put into the whole model before it is distributed."""
+    put into the whole model before it is distributed. ``carry``: as serially (a grown zone:
+    the whole carried state, the same on every rank, is distributed; the per-rank
+    accumulators of the automata's energy book stay on rank 0)."""
     from dataclasses import replace
 
     from mca_fem.coupling.distributed import DistributedConstraint, cell_owners
@@ -297,14 +313,33 @@ def _distributed_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_b
     from mca_fem.mca.state import initial_state
 
     c, comm = scene.mca, geo.comm
-    dt_crit_mca = model_critical_time_step(model)  # unweighted, as the serial run's
-    k, dt = subcycling(fe.dt_crit, dt_crit_mca, c.safety)
-    state = initial_state(model)
+    if carry is None:
+        dt_crit_mca = model_critical_time_step(model)  # unweighted, as the serial run's
+        k, dt = subcycling(fe.dt_crit, dt_crit_mca, c.safety)
+        state = initial_state(model)
+    else:  # the lattice's limit is known: no new eigen-solve
+        model, state = carry.mca_state(model)
+        k, dt, dt_crit_mca = carry.k, carry.dt, carry.mca_crit
+        if dt > fe.dt_crit:  # refined cells: a smaller continuum limit, a shorter step
+            k, dt = subcycling(fe.dt_crit, dt_crit_mca, c.safety)
+        state = state.copy()
+        if comm.rank != 0:  # summed over the ranks: the whole account on rank 0 only
+            from mca_fem.mca.parallel_layout import PER_RANK
+
+            for name in PER_RANK:
+                getattr(state, name)[:] = 0.0
     weights = compute_weights_on(geo_fe_w, model, state, zone)
     model = replace(model, wi=weights.wi.copy(), wm=weights.wm.copy())  # the weighted model
     state.wp[:] = weights.wp
-    proj.set_velocities(state.v)
+    if carry is None:
+        proj.set_velocities(state.v)
     owner = cell_owners(geo.mesh, np.asarray(model.x0))
+    # an automaton tied to the FE goes with its FE cell (the constraint finds it among the
+    # rank's own FE cells): on a zone/layer face the whole mesh may give it the zone's cell
+    # of another rank
+    tied = np.flatnonzero(overlap)
+    owner_fe = cell_owners(fe.model.mesh, np.asarray(model.x0)[tied])
+    owner[tied] = np.where(owner_fe >= 0, owner_fe, owner[tied])
     owner[owner < 0] = 0  # outside the mesh (projectiles): rank 0
     counts = np.bincount(owner, minlength=comm.size)
     if counts.min() == 0:
@@ -318,6 +353,9 @@ def _distributed_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_b
                             checkpoint_dir=checkpoint_dir, owner=owner, state=state,
                             dt_crit=dt_crit_mca, contacts=_contacts(proj))
     mca.allow_unsafe = False
+    if carry is not None:  # (the distributed layout starts its clock at 0)
+        mca.state.t, mca.state.step = state.t, state.step
+        carry.fe_state(fe)
     groups, totals = _conditions(mca, scene, geo_w, geo_fe_w, overlap, n_body)
     fe.dt = dt / k
     fe.model.alpha.x.array[:] = zone.nodal_alpha(fe.model)
@@ -337,6 +375,11 @@ def _distributed_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_b
     cs.initialise()
     coupler = MultiRateSolver(cs, k, dt)
     coupler.initialise()
+    if carry is not None and coupler.fe.dt_crit < dt:  # as serially (a grown zone only)
+        k, dt = subcycling(coupler.fe.dt_crit, dt_crit_mca, c.safety)
+        coupler = MultiRateSolver(coupler.coupled, k, dt)
+        coupler.coupled.dt = dt / k
+        coupler.initialise()
     _element_groups(coupler, c, dt_crit_mca)
     return coupler, groups, totals
 

@@ -15,7 +15,8 @@ run's: the checkpoint folder then also holds
 cells and the regrouping are deterministic: the same mesh, cell for cell) and builds the
 coupled scene of the last event from its saved state, as the run did; the weights, constraint
 rows and the layer's factor are then the run's own, bit for bit, and the restart's restore of
-the automata, FE and coupler state completes it. Serial, as growth is.
+the automata, FE and coupler state completes it. Serial and MPI (on the run's rank count: the
+whole mesh replayed on every rank and distributed as the run distributed it).
 """
 
 from __future__ import annotations
@@ -39,12 +40,20 @@ def save_growth(cs, folder: Path, origin: dict) -> None:
     """Write ``growth.npz`` and ``growth-state.npz`` of the grown coupled scene ``cs`` into the
     checkpoint ``folder`` (nothing when its zone never grew). ``origin``: the run's record
     origins (keys of :data:`_ORIGIN`: the book's initial energy [J; J/m in 2D], its half-step
-    origins [J], the FE steps per record and the FE step count of the frame schedule)."""
+    origins [J], the FE steps per record and the FE step count of the frame schedule).
+    Collective under MPI (rank 0 writes: every rank holds the same events and state)."""
+    if cs.conversions == 0:
+        return
+    comm = cs.fe.model.mesh.comm
+    if comm.rank == 0:  # the same on every rank (the whole events and state): rank 0 writes
+        _write_growth(cs, folder, origin)
+    comm.Barrier()
+
+
+def _write_growth(cs, folder: Path, origin: dict) -> None:
     from mca_fem.io.atomic import atomic_path
     from mca_fem.mca.state import save_state
 
-    if cs.conversions == 0:
-        return
     log, build = cs.growth_log, cs.growth_build
     sizes = np.array([e.cells.size for e in log], np.int64)
     with atomic_path(folder / GROWTH_FILE) as tmp, open(tmp, "wb") as fh:
@@ -59,18 +68,33 @@ def save_growth(cs, folder: Path, origin: dict) -> None:
     save_state(build.state, folder / GROWTH_STATE)
 
 
+def _min():
+    from mpi4py import MPI
+
+    return MPI.MIN
+
+
 def grown_scene(scene, geo, folder: Path, checkpoint_dir: Path):
     """The coupled scene (:class:`mca_fem.coupled_run.CoupledScene`) the run saved in the
     checkpoint ``folder`` had reached by growth, built from ``scene`` on its first mesh ``geo``
-    (module docstring); None when the run's zone never grew (no ``growth.npz``). Its
-    ``resume_origin`` holds the run's record origins for the stepper."""
+    (distributed under MPI: the events are replayed on the whole mesh loaded on every rank,
+    which is then distributed as the run distributed it; module docstring); None when the
+    run's zone never grew (no ``growth.npz``). Its ``resume_origin`` holds the run's record
+    origins for the stepper. Collective under MPI."""
     from mca_fem.coupled_run import Carry, build_coupled
     from mca_fem.mca.state import load_state
     from mca_fem.zone_growth import GrowthBuild, GrowthEvent, grown_geometry
 
     path = folder / GROWTH_FILE
-    if not path.is_file():
+    comm = geo.comm
+    if not comm.allreduce(int(path.is_file()), op=_min()):  # one answer on every rank
         return None
+    if comm.size > 1:  # the whole first mesh on every rank, as the run set its automata up
+        from mpi4py import MPI
+
+        from mca_fem.fem.geometry import load
+
+        geo = load(scene.geometry, MPI.COMM_SELF)
     with np.load(path) as d:
         saved = {name: d[name] for name in d.files}
     off = saved["offsets"]
@@ -83,7 +107,16 @@ def grown_scene(scene, geo, folder: Path, checkpoint_dir: Path):
     build = GrowthBuild(int(saved["k"]), float(saved["dt"]), state, capacity)
     carry = Carry(lambda model: (replace(model, capacity=capacity), copy.deepcopy(state)),
                   lambda fe: None, build.k, build.dt, float(saved["mca_crit"]))
-    cs = build_coupled(scene, geo, checkpoint_dir, carry=carry)
+    if comm.size == 1:
+        cs = build_coupled(scene, geo, checkpoint_dir, carry=carry)
+    else:  # the grown whole mesh distributed as the run distributed it (zone_growth.grow)
+        from mca_fem.fem.distribute import distribute
+        from mca_fem.fem.regroup import cell_group_of
+
+        tag, c = cell_group_of(geo), scene.mca
+        classes = np.isin(tag, [geo.groups[c.zone][1], geo.groups[c.layer][1]])
+        cs = build_coupled(scene, distribute(geo, comm, classes), checkpoint_dir, geo,
+                           carry=carry)
     for name in _BOOK:
         value = saved[name]
         setattr(cs, name, value.item() if value.ndim == 0 else value)

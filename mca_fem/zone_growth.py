@@ -25,8 +25,12 @@ element bound does not fall when cells leave it). The change of the coupled ener
 booked on the energy book's ``conversion`` line.
 
 2D and 3D (FCC automata in tetrahedra: the conversion patch and a sphere on a glass block
-against the all-MCA run, ``tests/coupling/test_zone_growth_3d.py``). Serial so far; a scene
-under MPI refuses growth with a clear message.
+against the all-MCA run, ``tests/coupling/test_zone_growth_3d.py``). Serial and MPI: under MPI
+every rank flags from the whole arrays (gathered) on its whole copy of the mesh and takes rank
+0's decision, grows the whole mesh alike, gathers the old automata and continuum whole
+(:func:`gathered_state`), carries them as a serial run does and distributes the grown
+mesh again (:mod:`mca_fem.fem.distribute`); a GrowthError on one rank is raised on all with one
+message.
 """
 
 from __future__ import annotations
@@ -45,7 +49,7 @@ if TYPE_CHECKING:
     from mca_fem.fem.geometry import Geometry
 
 __all__ = ["GrowthSettings", "GrowthEvent", "GrowthBuild", "flag_cells", "close_pockets",
-           "grown_geometry", "grow", "GrowthError"]
+           "grown_geometry", "grow", "GrowthError", "agreed", "gathered_state"]
 
 
 class GrowthError(ValueError):
@@ -137,19 +141,20 @@ def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: floa
 
     geo = cs.geo_whole
     d = 2.0 * scene.mca.radius
-    mca = cs.mca
-    x = mca.state.x[: cs.n_body]
+    comm = cs.fe.model.mesh.comm
+    x_all, v_all, damage = _whole_automata(cs)
+    x = x_all[: cs.n_body]
     h = cs.layer_h
     triggers = []  # (points, how far around them the zone grows [m])
-    damaged = x[mca.damage()[: cs.n_body] > 0]
+    damaged = x[damage[: cs.n_body] > 0]
     if damaged.shape[0] and cs.zone.inner.shape[0]:
         dist = distance_to_facets(damaged, cs.zone.inner)
         triggers.append((damaged[dist < settings.crack_distance * d],
                          crack_margin(scene, settings, interval) * d + h))
     # impactors ahead: projectile automata and rigid balls, looked ahead along their velocity
     reach = settings.lookahead * cs.coupler.dt
-    if mca.model.n > cs.n_body:
-        xp, vp = mca.state.x[cs.n_body:], mca.state.v[cs.n_body:]
+    if x_all.shape[0] > cs.n_body:
+        xp, vp = x_all[cs.n_body:], v_all[cs.n_body:]
         triggers.append((np.concatenate([xp, xp + reach * vp]), settings.margin * d + h))
     # the continuum approaching failure: its strain by the automata's own criterion
     from mca_fem.zone_strain import failing_cells
@@ -161,7 +166,19 @@ def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: floa
     fe_cells = _fe_cells(cs, scene)
     centres = _cell_centres(geo)[fe_cells]
     near = np.unique(np.concatenate([_near(p, centres, r) for p, r in triggers]))
-    return fe_cells[near]
+    cells = fe_cells[near]
+    # every rank judged the same whole arrays on the same whole mesh; rank 0's answer is the
+    # decision of all (the same cells, the same event, in the same order)
+    return comm.bcast(cells, root=0) if comm.size > 1 else cells
+
+
+def _whole_automata(cs: CoupledScene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions (N, dim) [m], velocities (N, dim) [m/s] and damage (N,) of every automaton
+    in global order (gathered on every rank under MPI; collective)."""
+    mca = cs.mca
+    if cs.fe.model.mesh.comm.size == 1:
+        return mca.state.x, mca.state.v, mca.damage()
+    return mca.gather("x"), mca.gather("v"), mca.damage()
 
 
 def _fe_cells(cs: CoupledScene, scene) -> np.ndarray:
@@ -315,6 +332,39 @@ def grown_geometry(geo: Geometry, c, event: GrowthEvent) -> tuple[Geometry, int]
     return with_cell_groups(geo, {c.layer: layer_cells, c.zone: zone_cells}), refined
 
 
+def agreed(comm, fn):
+    """``fn()`` on every rank of ``comm``; a GrowthError on any rank is raised on every rank
+    with the lowest failing rank's message (collective under MPI, so that no rank goes on into
+    the rebuild's collectives while another stops). Serial: ``fn()``."""
+    if comm.size == 1:
+        return fn()
+    out, err = None, None
+    try:
+        out = fn()
+    except GrowthError as e:
+        err = str(e)
+    errs = [e for e in comm.allgather(err) if e is not None]
+    if errs:
+        raise GrowthError(errs[0])
+    return out
+
+
+def gathered_state(cs: CoupledScene, scene):
+    """(whole automata model, whole automata state, whole continuum) of a distributed coupled
+    scene on every rank, in a serial run's layout: the automata by
+    :func:`mca_fem.mca.whole_state.whole_state`, the continuum's nodal state on the whole FE
+    region of ``cs.geo_whole`` (:func:`mca_fem.coupling.fe_whole.gather_fe`; collective)."""
+    from mca_fem.coupling.fe_whole import gather_fe
+    from mca_fem.fem.geometry import restrict
+    from mca_fem.mca.whole_state import whole_state
+
+    geo = cs.geo_whole
+    fe_names = sorted(n for n, (d, _) in geo.groups.items()
+                      if d == geo.dim and n != scene.mca.zone)
+    model, state = whole_state(cs.mca)
+    return model, state, gather_fe(cs.fe, restrict(geo, fe_names))
+
+
 def _coupled_energy(cs: CoupledScene) -> float:
     e = cs.coupler.energies()
     return e["fe_kinetic"] + e["mca_kinetic"] + e["fe_strain"] + e["mca_elastic"]
@@ -330,19 +380,31 @@ def grow(cs: CoupledScene, scene, add: np.ndarray, checkpoint_dir: Path) -> Coup
     from mca_fem.coupled_run import Carry, build_coupled
     from mca_fem.coupling.fe_sample import sample_vector_p1
     from mca_fem.coupling.fe_transfer import carry_fe_state
+    from mca_fem.fem.distribute import distribute
     from mca_fem.mca.conversion import adopt_affine_state
     from mca_fem.mca.remap import carry_state
 
     t0 = time.perf_counter()
     geo, c = cs.geo_whole, scene.mca
-    if geo.comm.size > 1:
-        raise GrowthError("the zone grows on one rank only so far: run the scene serially, "
-                          "or without growth (mca.grow = false)")
     old_cp, old_mca, old_fe = cs.coupler, cs.mca, cs.fe
+    comm = old_fe.model.mesh.comm
     before = _coupled_energy(cs)
     event = GrowthEvent(np.asarray(add, np.int64), cs.zone.width_min, _target_size(scene, cs))
-    grown, refined = grown_geometry(geo, c, event)
-    old_model, old_state = old_mca.model, old_mca.state
+    grown, refined = agreed(comm, lambda: grown_geometry(geo, c, event))
+    if comm.size == 1:
+        old_model, old_state = old_mca.model, old_mca.state
+        sampled, fields = old_fe.model, [old_fe.state.u, old_fe.state.v]
+
+        def fe_state(fe):
+            carry_fe_state(old_fe, fe)
+    else:  # the old automata and continuum gathered whole on every rank
+        from mca_fem.coupling.fe_whole import carry_fe_state_whole
+
+        old_model, old_state, sampled = gathered_state(cs, scene)
+        fields = [sampled.fields["u"], sampled.fields["v"]]
+
+        def fe_state(fe):
+            carry_fe_state_whole(sampled, old_fe, fe)
     added = {}
 
     def mca_state(model):
@@ -354,20 +416,25 @@ def grow(cs: CoupledScene, scene, add: np.ndarray, checkpoint_dir: Path) -> Coup
         new = region.new
         if new.size:
             x0 = np.asarray(region.model.x0)[new]
-            (u, v), (gu, gv), _ = sample_vector_p1(old_fe.model,
-                                                  [old_fe.state.u, old_fe.state.v], x0)
+            (u, v), (gu, gv), _ = sample_vector_p1(sampled, fields, x0)
             adopt_affine_state(region, new, u, v, gu, gv, evaluate=False)
         added["automata"] = int(new.size)
         # what a restart rebuilds this scene from (mca_fem.growth_restart)
         added["state"], added["capacity"] = copy.deepcopy(region.state), region.model.capacity
         return region.model, region.state
 
-    def fe_state(fe):
-        carry_fe_state(old_fe, fe)
-
     carry = Carry(mca_state, fe_state, old_cp.k, old_cp.dt, cs.mca_crit)
     try:
-        new_cs = build_coupled(scene, grown, checkpoint_dir, carry=carry)
+        if comm.size == 1:
+            new_cs = build_coupled(scene, grown, checkpoint_dir, carry=carry)
+        else:  # the grown whole mesh distributed for the continuum, the automata set up whole
+            from mca_fem.fem.regroup import cell_group_of
+
+            # every rank a share of the automata's cells (zone and layer) and of the rest
+            tag = cell_group_of(grown)
+            classes = np.isin(tag, [grown.groups[c.zone][1], grown.groups[c.layer][1]])
+            new_cs = build_coupled(scene, distribute(grown, comm, classes), checkpoint_dir,
+                                   grown, carry=carry)
     except ValueError as err:
         raise GrowthError(f"the zone cannot grow at t = {old_mca.state.t:.6g} s: {err}") from err
     cp = new_cs.coupler

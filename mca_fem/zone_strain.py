@@ -17,6 +17,10 @@ For the strain criterion a cell is probed only when it can pass: a bound of ever
 equivalent strain in its affine state (:func:`strain_bound`, with a margin) exceeds
 ``fraction`` × ε_crit; other criteria probe every cell, at most
 :data:`MAX_PROBES` (the most strained) per check.
+
+Under MPI each rank judges its owned cells; the candidates of all ranks are gathered on every
+rank and probed there in one order (by cell centre, as serially), so every rank flags the same
+cells.
 """
 
 from __future__ import annotations
@@ -144,6 +148,8 @@ def failing_cells(cs: CoupledScene, scene, fraction: float) -> np.ndarray:
 
     cells = np.arange(ncell, dtype=np.int32)
     centres = dm.compute_midpoints(geo.mesh, dim, cells)[:, :dim]
+    if geo.comm.size > 1:  # the ghost nodes' displacement, as their owners hold it
+        fe.state.u.x.scatter_forward()
     grad = cell_gradients(fe, cells, centres)
     norm = strain_bound(grad)
     for k, m in enumerate(mats):
@@ -154,10 +160,26 @@ def failing_cells(cs: CoupledScene, scene, fraction: float) -> np.ndarray:
         sel = which == k
         judged[sel] &= BOUND_FACTOR * cal * norm[sel] > fraction * s.eps_crit
     probe = np.flatnonzero(judged)
+    centres, which, grad, norm = _whole_candidates(geo.comm, centres[probe], which[probe],
+                                                   grad[probe], norm[probe])
+    probe = np.arange(centres.shape[0])
     if probe.size > MAX_PROBES:  # (criteria without a cheap bound) the most strained cells
-        probe = probe[np.argsort(-norm[probe], kind="stable")[:MAX_PROBES]]
+        probe = np.sort(np.argsort(-norm, kind="stable")[:MAX_PROBES])
     if probe.size == 0:
         return np.zeros((0, dim))
     hit = probe_failing(mats, which[probe], grad[probe], scene.mca.packing, scene.mca.radius,
                         fraction, scene.mca.c_moment)
     return centres[probe[hit]]
+
+
+def _whole_candidates(comm, centres: np.ndarray, which: np.ndarray, grad: np.ndarray,
+                      norm: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The candidate cells of every rank (collective under MPI: gathered on every rank), in
+    one order that does not depend on the partition (by centre coordinates): every rank
+    probes the same cells in the same order, as a serial run does, and takes the same
+    decision. Centres (C, dim) [m], material index (C,), gradients (C, dim, dim), bounds (C,)."""
+    if comm.size > 1:
+        parts = comm.allgather((centres, which, grad, norm))
+        centres, which, grad, norm = (np.concatenate([p[k] for p in parts]) for k in range(4))
+    order = np.lexsort(centres.T[::-1])
+    return centres[order], which[order], grad[order], norm[order]

@@ -128,10 +128,6 @@ def _execute(scene, mode: str, out: str | Path, progress: bool | None, control: 
         raise ValueError("mode 'coupled' needs mca.zone: the cell group of the MCA zone, or "
                          "\"auto\" for a zone from a pre-analysis (the mesh has "
                          f"{geo.describe_groups()})")
-    if mode == "coupled" and scene.mca.grow and geo.comm.size > 1:  # the same on every rank
-        raise ValueError(f"mca.grow: the zone grows on one rank only so far, this run has "
-                         f"{geo.comm.size} MPI ranks; run the scene serially, or set "
-                         f"mca.grow = false")
     if mode == "coupled" and scene.mca.zone == "auto" and geo.comm.size > 1:
         raise ValueError(f"mca.zone = \"auto\": the automatic zone (and the growth it starts) "
                          f"runs on one rank only so far, this run has {geo.comm.size} MPI "
