@@ -128,6 +128,23 @@ class VelocityConstraint:
                                    self.fe_dofs.astype(i64))
         return self._kernel_arrays
 
+    @property
+    def woodbury_arrays(self) -> tuple | None:
+        """(Gp, Gi, Gx, Gq, inv_mca, cols, Lp, Li, Lx, dinv) for
+        :func:`mca_fem.coupling.layer_kernels.close_step_woodbury` (None unless the factor is
+        the Woodbury form): G_FE as in :attr:`kernel_arrays`, each entry's position in K's
+        factor (int32, −1: a dof of infinite mass), the FE dof of each position and the
+        factor in its own order."""
+        own = self.factor.own_order
+        if own is None:
+            return None
+        if getattr(self, "_woodbury_arrays", None) is None:
+            Gp, Gi, Gx, inv = self.kernel_arrays[:4]
+            Lp, Li, Lx, dinv, colpos, cols = own
+            self._woodbury_arrays = (Gp, Gi, Gx, colpos[Gi].astype(np.int32), inv, cols,
+                                     Lp, Li, Lx, dinv)
+        return self._woodbury_arrays
+
     def corrections(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The automata's velocity changes M⁻¹ Gᵀ μ: dv_L (L, dim), dω_L (L, nrot); the FE's
         come from :meth:`on_dofs`."""

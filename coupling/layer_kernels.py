@@ -15,6 +15,13 @@ corrections of both regions (z += M⁻¹ Gᵀ μ) and the carried constraint for
 next opening kicks (automata: f, trq += μ_f / h_m; FE: a += −M⁻¹ G_FEᵀ μ_f / h_fe). The loops
 are over the layer's rows, its automata and its FE dofs only.
 
+:func:`close_step_woodbury` is the same step when the factor is the Woodbury form (3D, every
+row of finite mass): with w = K⁻¹ Gᵀ D⁻¹ g the FE correction is w itself and the automata's
+G w − g, so the step is two passes over G and two sweeps over K's factor (one int32 copy of
+L in its own order) instead of four G products, the sweeps and two permutations; the
+corrected automata velocities are G of the corrected FE velocities to round-off, whatever
+the solve's residual (docs/benchmarks.md, issue #17: 3D).
+
 Row order (as :class:`mca_fem.coupling.constraint.VelocityConstraint`): for the L overlap
 automata, translations first (row i·dim + c), then rotations (L·dim + i·nrot + c).
 """
@@ -168,6 +175,8 @@ class LayerFactor:
         self.nnz = 2 * int(self._arrays[0][-1]) + self.n
         #: "direct" (S factorised) or "woodbury" (the FE-side matrix factorised)
         self.kind = "direct"
+        #: the Woodbury form's arrays for :func:`close_step_woodbury` (None: direct)
+        self.own_order = None
 
     @classmethod
     def for_layer(cls, inv_rows: np.ndarray, G, minv_cols: np.ndarray,
@@ -201,6 +210,16 @@ class LayerFactor:
         self._arrays = ldl + _csr_arrays(Gf) + _csr_arrays(Gf.T) + (1.0 / inv_rows,)
         self.nnz = 2 * int(ldl[0][-1]) + cols.size
         self.kind = "woodbury"
+        # the same factor for close_step_woodbury: K's own order, one int32 copy of L, and
+        # where each FE dof sits in it (−1: infinite mass, not in K)
+        perm = ldl[7]
+        colpos = np.full(G.shape[1], -1, np.int64)
+        colpos[cols] = perm
+        cols_f = np.empty(cols.size, np.int64)
+        cols_f[perm] = cols
+        i32 = np.int32
+        self.own_order = (ldl[0].astype(i32), ldl[1].astype(i32), ldl[2], ldl[6], colpos,
+                          cols_f)
         return self
 
     @property
@@ -380,3 +399,126 @@ def drift_residual(idx, v, om, f, trq, inv, h, g_half, Gp, Gi, Gx, dv, rhs):
     for r in range(rhs.shape[0]):
         m = max(m, abs(rhs[r, 0]))
     return m
+
+
+@numba.njit(cache=True)
+def _sweeps_one_copy(Lp, Li, Lx, dinv, w):
+    """w ← K⁻¹ w in place, K = L D Lᵀ in the factor's own order: L strictly lower by rows
+    (Lp, Li, Lx; int32 indices), dinv = 1 / diag(D); w (m, 2). The forward sweep gathers
+    along the rows of L, the backward one scatters along the same rows (one copy of L)."""
+    m = Lp.size - 1
+    for i in range(m):  # L y = w
+        s0, s1 = w[i, 0], w[i, 1]
+        for p in range(Lp[i], Lp[i + 1]):
+            j = Li[p]
+            s0 -= Lx[p] * w[j, 0]
+            s1 -= Lx[p] * w[j, 1]
+        w[i, 0], w[i, 1] = s0, s1
+    for i in range(m):
+        w[i, 0] *= dinv[i]
+        w[i, 1] *= dinv[i]
+    for i in range(m - 1, -1, -1):  # Lᵀ x = D⁻¹ y: x[i] is final, scatter it down
+        s0, s1 = w[i, 0], w[i, 1]
+        for p in range(Lp[i], Lp[i + 1]):
+            j = Li[p]
+            w[j, 0] -= Lx[p] * s0
+            w[j, 1] -= Lx[p] * s1
+
+
+@numba.njit(cache=True)
+def close_step_woodbury(idx, v, om, f, trq, vfe, afe, afine, Gp, Gi, Gx, Gq, inv, cols,
+                        Lp, Li, Lx, dinv, h_m, h_fe, h_fine, mu_f_prev, rhs, w, mus, record):
+    """:func:`close_step` for a Woodbury layer factor (every row of finite mass), with two
+    passes over G and two sweeps over the factor of K = M + Gᵀ D⁻¹ G (D = diag(inv)).
+
+    With w = K⁻¹ Gᵀ D⁻¹ g (G on the FE dofs of finite mass), S⁻¹ g = D⁻¹ (g − G w), so the
+    multipliers μ = −D⁻¹ (g − G w) give the automata's correction D μ = G w − g and the FE's
+    −M⁻¹ Gᵀ μ = M⁻¹ (Gᵀ D⁻¹ g − (K − M) w) = w: the corrected automata velocities are G of the
+    corrected FE velocities, whatever the solve's round-off. The same for the opening kicks'
+    mismatch g_f (carried force μ_f / h).
+
+    Args:
+        idx, v, om, f, trq, vfe, afe, afine, Gp, Gi, Gx, inv, h_m, h_fe, h_fine, mu_f_prev,
+            record: as :func:`close_step` (G over all FE dofs, int64 CSR).
+        Gq (nnz(G),) int32: the factor position of each entry's FE dof (−1: a dof of
+            infinite mass, not in K); cols (m,) int64: the FE dof of each factor position.
+        Lp, Li, Lx, dinv: K's factor in its own order (:func:`_sweeps_one_copy`).
+        rhs, mus (rows, 2), w (m, 2): work; on return mus[:, 0] = μ, mus[:, 1] = μ_f.
+
+    Returns:
+        as :func:`close_step`.
+    """
+    nL = idx.size
+    dim = v.shape[1]
+    nrot = om.shape[1]
+    nt = nL * dim
+    m = w.shape[0]
+    for q in range(m):
+        w[q, 0] = 0.0
+        w[q, 1] = 0.0
+    gmax, hmax = 0.0, 0.0
+    fine = afine.size > 0
+    for i in range(nL):  # g, g_f by rows; w = Gᵀ D⁻¹ (g, g_f) scattered from each row
+        a = idx[i]
+        for c in range(dim + nrot):
+            if c < dim:
+                r = i * dim + c
+                z, fc = v[a, c], f[a, c]
+            else:
+                r = nt + i * nrot + c - dim
+                z, fc = om[a, c - dim], trq[a, c - dim]
+            s0, s1, s2 = 0.0, 0.0, 0.0
+            for p in range(Gp[r], Gp[r + 1]):
+                j = Gi[p]
+                s0 += Gx[p] * vfe[j]
+                s1 += Gx[p] * afe[j]
+                if fine:
+                    s2 += Gx[p] * afine[j]
+            g = z - s0
+            gf = h_m * inv[r] * fc - (h_fe * s1 + h_fine * s2)
+            rhs[r, 0], rhs[r, 1] = g, gf
+            gmax = max(gmax, abs(g))
+            hmax = max(hmax, abs(g - gf))
+            y0, y1 = g / inv[r], gf / inv[r]
+            for p in range(Gp[r], Gp[r + 1]):
+                q = Gq[p]
+                if q >= 0:
+                    w[q, 0] += Gx[p] * y0
+                    w[q, 1] += Gx[p] * y1
+    _sweeps_one_copy(Lp, Li, Lx, dinv, w)
+    work = 0.0
+    for i in range(nL):  # the automata: z += G w − g, f += μ_f / h_m
+        a = idx[i]
+        for c in range(dim + nrot):
+            r = i * dim + c if c < dim else nt + i * nrot + c - dim
+            t0, t1 = 0.0, 0.0
+            for p in range(Gp[r], Gp[r + 1]):
+                q = Gq[p]
+                if q >= 0:
+                    t0 += Gx[p] * w[q, 0]
+                    t1 += Gx[p] * w[q, 1]
+            dz0 = t0 - rhs[r, 0]
+            mu, mu_f = dz0 / inv[r], (t1 - rhs[r, 1]) / inv[r]
+            work += (mu + mu_f_prev[r]) * (rhs[r, 0] - rhs[r, 1])
+            mus[r, 0], mus[r, 1] = mu, mu_f
+            if c < dim:
+                v[a, c] += dz0
+                f[a, c] += mu_f / h_m
+            else:
+                om[a, c - dim] += dz0
+                trq[a, c - dim] += mu_f / h_m
+    for q in range(m):  # the FE dofs of finite mass: v += w, a += w_f / h_fe
+        vfe[cols[q]] += w[q, 0]
+        afe[cols[q]] += w[q, 1] / h_fe
+    after = 0.0
+    if record:
+        for i in range(nL):
+            a = idx[i]
+            for c in range(dim + nrot):
+                r = i * dim + c if c < dim else nt + i * nrot + c - dim
+                s0 = 0.0
+                for p in range(Gp[r], Gp[r + 1]):
+                    s0 += Gx[p] * vfe[Gi[p]]
+                z = v[a, c] if c < dim else om[a, c - dim]
+                after = max(after, abs(z - s0))
+    return work, gmax, hmax, after

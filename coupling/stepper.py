@@ -174,12 +174,22 @@ class CoupledSolver:
             n = c.n_rows
             self._work = (c, np.asarray(c.layer.automata, np.int64), np.empty((n, 2)),
                           np.empty((n, 2)), np.empty((n, 2)))
-        _, idx, rhs, y, mus = self._work
+        _, idx, rhs, y, mus = self._work[:5]
         st = self.fe.state
         fa = getattr(self, "_fe_arrays", None)
         if fa is None or fa[0] is not st.v or fa[1] is not st.a:  # dolfinx's x costs µs
             fa = self._fe_arrays = (st.v, st.a, st.v.x.array, st.a.x.array)
         n_auto = s.v.shape[0]
+        wb = c.woodbury_arrays
+        if wb is not None:  # 3D: two passes over G, two sweeps over K's factor
+            if len(self._work) < 6:
+                self._work += (np.empty((wb[5].size, 2)),)
+            out = layer_kernels.close_step_woodbury(
+                idx, s.v, s.om.reshape(n_auto, -1), s.f, s.trq.reshape(n_auto, -1), fa[2],
+                fa[3], _EMPTY if a_fine is None else a_fine, *wb, h_mca, h_fe, h_fine,
+                self._mu_f, rhs, self._work[5], mus, record)
+            self._mu_f = mus[:, 1].copy()
+            return out
         out = layer_kernels.close_step(
             idx, s.v, s.om.reshape(n_auto, -1), s.f, s.trq.reshape(n_auto, -1), fa[2], fa[3],
             _EMPTY if a_fine is None else a_fine, *c.kernel_arrays, h_mca, h_fe, h_fine,

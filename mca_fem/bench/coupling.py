@@ -21,6 +21,11 @@ cells with the automata, k substeps), and the two regions alone (one FE step of 
 k automaton steps). Reported: seconds per simulated microsecond of both coupled ways (their
 ratio is the gain of the far field's own step) and the overhead of one element-group step
 against FE + k MCA steps alone. Figures only; nothing is asserted.
+
+The 3D block (``block3d`` in the JSON, :mod:`mca_fem.bench.coupling3d`): a steel sphere over a
+glass block, coupled (layer 2.5 d, FE size 2 d in zone and layer), its step against the FE
+and MCA steps alone (target ratio ≤ 1.15), the layer's share of the automata; full size also
+``block3d_h1``, the same block with FE size d in the layer (the factor of K 4x larger).
 """
 
 from __future__ import annotations
@@ -200,6 +205,11 @@ def main(args: argparse.Namespace) -> int:
     r["fixed_cost_s"] = fixed["fixed_cost_s"]
     r["fixed_cost"] = fixed
     r["graded"] = measure_graded(args.quick, 10 if args.quick else 40)
+    from mca_fem.bench import coupling3d
+
+    r["block3d"] = coupling3d.measure_block("quick" if args.quick else "full")
+    if not args.quick:
+        r["block3d_h1"] = coupling3d.measure_block("full", h_over_d=1.0)
     if args.json:
         print(json.dumps(r))
         return 0
@@ -224,4 +234,7 @@ def main(args: argparse.Namespace) -> int:
     print(f"  one FE step (k = {g['subcycles']}) {1e3 * g['coupled_step_s']:.3f} ms; FE alone "
           f"{1e3 * g['fe_step_s']:.3f} ms + {g['subcycles']} x MCA alone "
           f"{1e3 * g['mca_step_s']:.3f} ms: overhead {100 * g['overhead_fraction']:.1f} %")
+    for key in ("block3d", "block3d_h1"):
+        if key in r:
+            print(coupling3d.report(r[key]))
     return 0
