@@ -7,6 +7,7 @@ map and the weight rules (:mod:`.layer`, :mod:`.segment`, :mod:`.consistency`).
 
 from __future__ import annotations
 
+import hashlib
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -83,6 +84,27 @@ def locate_cells(mesh: dolfinx.mesh.Mesh, points: np.ndarray, owned_only: bool =
     whatever part of the mesh a rank holds) tie each automaton to the same cell. (A step of
     the *rank's* mesh extent, as before, pushed a point 0.3 µm inside a cell into its
     neighbour serially and not on two ranks.)"""
+    points = np.asarray(points, np.float64)
+    key = (points.shape, hashlib.sha1(np.ascontiguousarray(points).tobytes()).hexdigest(),
+           bool(owned_only), float(padding))
+    known = mesh.__dict__.setdefault("_mca_fem_located", {})
+    if key not in known:
+        if len(known) >= LOCATIONS_KEPT:
+            known.pop(next(iter(known)))
+        known[key] = _locate(mesh, points, owned_only, padding)
+    cells, score = (a.copy() for a in known[key])
+    return (cells, score) if with_score else cells
+
+
+#: the last point sets located on a mesh, kept on the mesh object: a coupled scene's set-up
+#: locates the same automata centres on its continuum several times (the overlap, the
+#: weights, the supports' and loads' test, the consistency rows; the geometry never moves)
+LOCATIONS_KEPT = 6
+
+
+def _locate(mesh: dolfinx.mesh.Mesh, points: np.ndarray, owned_only: bool, padding: float
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """(cells, scores) of :func:`locate_cells`, searched."""
     tdim = mesh.topology.dim
     imap = mesh.topology.index_map(tdim)
     ncell = imap.size_local + (0 if owned_only else imap.num_ghosts)
@@ -99,7 +121,7 @@ def locate_cells(mesh: dolfinx.mesh.Mesh, points: np.ndarray, owned_only: bool =
         first = order[np.unique(rows[order], return_index=True)[1]]
         cells[rows[first]] = links[first]
         score[rows[first]] = cand_score[first]
-    return (cells, score) if with_score else cells
+    return cells, score
 
 
 def barycentric(mesh: dolfinx.mesh.Mesh, cells: np.ndarray,

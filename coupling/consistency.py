@@ -49,10 +49,11 @@ over the pair and pressure weights) that makes (1) vanish for the strains of a b
 Rows: the FE node components and the free automata's forces and torques / r, per basis strain,
 in units of E A per unit strain; columns: the pairs with a slaved end and the pressure weights
 of the slaved automata. (2) is solved by iterated Tikhonov on one sparse factorisation
-(:func:`_solve`: SuperLU in 2D, MUMPS Cholesky in 3D) to a ghost of 1e-6 E ε A. Rows left out:
-the body's own surface (FE nodes on exterior facets other than the zone interface or touching
-slaved automata that miss a neighbour outside the FE mesh; free automata that are not deep
-inside the zone), where an affine state is not an equilibrium of either region. The correction
+(:func:`~mca_fem.coupling.consistency_solve.tikhonov_solve`: SuperLU in 2D, MUMPS Cholesky
+in 3D) to a ghost of 1e-6 E ε A. Rows left out: the body's own surface (FE nodes on exterior
+facets other than the zone interface or touching slaved automata that miss a neighbour outside
+the FE mesh; free automata that are not deep inside the zone), where an affine state is not an
+equilibrium of either region. The correction
 is kept only when (2) can be met: fewer rows than unknowns in 2D, which needs h ≳ 2d (at h ≈ d
 every FE node has about four unknowns for six rows), at most 0.6 rows per unknown in 3D
 (:data:`MAX_ROW_RATIO`: a tetrahedral node carries 18 rows, 3 components × 6 strains, and an
@@ -81,17 +82,16 @@ Shapes: points (N, dim) [m]; per-side arrays (N·cap,) as ``state.wp``. Serial.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from mca_fem.mca import params as P
 
 from .cells import barycentric, locate_cells
+from .consistency_solve import tikhonov_solve
 
 if TYPE_CHECKING:
     from mca_fem.fem.model import ElasticModel
@@ -99,6 +99,7 @@ if TYPE_CHECKING:
     from mca_fem.mca.state import MCAState
 
 __all__ = ["ConsistencyReport", "ConsistencySystem", "linked_pairs", "affine_columns",
+           "PairGeometry", "pair_geometry",
            "consistency_system", "consistent_weights"]
 
 
@@ -125,7 +126,8 @@ def _cross(n: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def affine_columns(mca_model: MCAModel,
                    pairs: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-                   grad: np.ndarray) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+                   grad: np.ndarray, geometry: PairGeometry | None = None
+                   ) -> tuple[sp.csr_matrix, sp.csr_matrix]:
     """Generalized forces of the automata under the affine displacement u = grad·x (grad
     symmetric (dim, dim), no rotations), linearised, per unit weight.
 
@@ -133,27 +135,20 @@ def affine_columns(mca_model: MCAModel,
     (force [N or N/m], then torque / r [same units]): column p is the force of pair p at
     w_p = 1 (normal 2Ḡ e n, shear A τ, their torques q n × A τ), column i that of automaton i's
     pressure term at w_i = 1 (A (dim/2) λ_i ē_i n on i, the opposite on each neighbour). The
-    MCA kernels give the same to O(ε²) (tests/coupling/test_patch_nonconforming.py)."""
+    MCA kernels give the same to O(ε²) (tests/coupling/test_patch_nonconforming.py).
+    ``geometry``: the pairs' :func:`pair_geometry` when known (the same for every strain)."""
     i, j = pairs[0], pairs[1]
     m = mca_model
-    x0 = np.asarray(m.x0)
-    n_a, dim = x0.shape
-    nrot = 1 if dim == 2 else 3
-    nd = dim + nrot
+    pg = pair_geometry(mca_model, pairs) if geometry is None else geometry
+    n_a, dim, nrot, nd = pg.n_a, pg.dim, pg.nrot, pg.nd
     area, n_c = m.packing.contact_area, m.packing.n_c
     rscale = 1.0 / float(m.rad.max())
-    G, lam = m.mat[m.mid, P.G], m.mat[m.mid, P.LAM]
-    dx = x0[j] - x0[i]
-    r0 = np.linalg.norm(dx, axis=1)
-    n = dx / r0[:, None]
+    lam = m.mat[m.mid, P.LAM]
+    n, r0, qi = pg.n, pg.r0, pg.qi
     gn = n @ grad.T  # grad · n
     e = (n * gn).sum(axis=1)
-    ri, rj = m.rad[i], m.rad[j]
-    qi = r0 * ri / (ri + rj)
-    Gi, Gj = G[i], G[j]
-    kt_r0 = 2.0 * Gi * Gj * r0 / ((r0 - qi) * Gi + qi * Gj)  # traction per unit shear strain
-    tau = kt_r0[:, None] * (gn - e[:, None] * n)  # (P, dim): A-free shear traction
-    force = area * ((Gi + Gj) * e)[:, None] * n + area * tau  # on i at w_p = 1
+    tau = pg.kt_r0[:, None] * (gn - e[:, None] * n)  # (P, dim): A-free shear traction
+    force = area * (pg.g_sum * e)[:, None] * n + area * tau  # on i at w_p = 1
     arm = _cross(n, area * tau).reshape(len(i), nrot) * rscale  # (n × Aτ) / r
     npair = len(i)
     cols = np.arange(npair)
@@ -179,6 +174,43 @@ def affine_columns(mca_model: MCAModel,
     Ba = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols_))),
                        shape=(n_a * nd, n_a))
     return Bp, Ba
+
+
+@dataclass(frozen=True)
+class PairGeometry:
+    """What :func:`affine_columns` needs of the pairs that no strain changes: automata
+    ``n_a``, ``dim``, rotations ``nrot`` and rows per automaton ``nd``; per pair (P,): the
+    unit direction ``n`` (P, dim), length ``r0`` [m], contact point's distance from i ``qi``
+    [m], shear stiffness ``kt_r0`` [Pa] and ``g_sum`` = G_i + G_j [Pa]."""
+
+    n_a: int
+    dim: int
+    nrot: int
+    nd: int
+    n: np.ndarray
+    r0: np.ndarray
+    qi: np.ndarray
+    kt_r0: np.ndarray
+    g_sum: np.ndarray
+
+
+def pair_geometry(mca_model: MCAModel,
+                  pairs: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]) -> PairGeometry:
+    """The strain-free part of :func:`affine_columns` (computed once for the basis strains)."""
+    i, j = pairs[0], pairs[1]
+    m = mca_model
+    x0 = np.asarray(m.x0)
+    n_a, dim = x0.shape
+    nrot = 1 if dim == 2 else 3
+    G = m.mat[m.mid, P.G]
+    dx = x0[j] - x0[i]
+    r0 = np.linalg.norm(dx, axis=1)
+    n = dx / r0[:, None]
+    ri, rj = m.rad[i], m.rad[j]
+    qi = r0 * ri / (ri + rj)
+    Gi, Gj = G[i], G[j]
+    kt_r0 = 2.0 * Gi * Gj * r0 / ((r0 - qi) * Gi + qi * Gj)  # traction per unit shear strain
+    return PairGeometry(n_a, dim, nrot, dim + nrot, n, r0, qi, kt_r0, Gi + Gj)
 
 
 # --------------------------------------------------------------------------- the correction
@@ -263,9 +295,9 @@ def _slaving_map(space, mesh, x0, overlap, cells, rscale) -> tuple[sp.csr_matrix
     return Pm, nfe, free
 
 
-def _fe_forces(space, mesh, alpha, mu: float, lam: float, grad: np.ndarray) -> np.ndarray:
-    """FE internal force (n_nodes·dim,) [N or N/m] of u = grad·x: −Σ_e (∫_e α) σ ∇φ_I|_e
-    (P1: ∇φ constant per cell, α linear, so ∫_e α = |e| · mean nodal α)."""
+def _fe_cell_terms(space, mesh, alpha) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The strain-free part of :func:`_fe_forces`: per cell (C,) ∫_e α [m² or m³], the P1
+    gradients (C, nv, dim) [1/m] and the cells' dofs (C, nv)."""
     tdim = mesh.topology.dim
     ncell = mesh.topology.index_map(tdim).size_local + mesh.topology.index_map(tdim).num_ghosts
     cells = np.arange(ncell, dtype=np.int32)
@@ -273,7 +305,16 @@ def _fe_forces(space, mesh, alpha, mu: float, lam: float, grad: np.ndarray) -> n
     vol = np.abs(np.linalg.det(x[:, 1:] - x[:, :1])) / np.prod(np.arange(1, tdim + 1))
     _, grads = barycentric(mesh, cells, x.mean(axis=1))  # (C, nv, dim)
     dofs = space.dofmap.list[cells]
-    w = vol * alpha[dofs].mean(axis=1)
+    return vol * alpha[dofs].mean(axis=1), grads, dofs
+
+
+def _fe_forces(space, mesh, alpha, mu: float, lam: float, grad: np.ndarray,
+               terms: tuple | None = None) -> np.ndarray:
+    """FE internal force (n_nodes·dim,) [N or N/m] of u = grad·x: −Σ_e (∫_e α) σ ∇φ_I|_e
+    (P1: ∇φ constant per cell, α linear, so ∫_e α = |e| · mean nodal α). ``terms``: the
+    mesh's :func:`_fe_cell_terms` when known."""
+    tdim = mesh.topology.dim
+    w, grads, dofs = _fe_cell_terms(space, mesh, alpha) if terms is None else terms
     sig = 2.0 * mu * grad + lam * np.trace(grad) * np.eye(tdim)
     f = -(w[:, None, None] * (grads @ sig.T))  # (C, nv, dim): σ ∇φ per vertex
     nnode = space.dofmap.index_map.size_local + space.dofmap.index_map.num_ghosts
@@ -358,47 +399,7 @@ def _body_surface(mesh, mca_model, mca_state, pairs) -> np.ndarray:
     return out
 
 
-def _splu_solve(A: sp.csc_matrix) -> Callable[[np.ndarray], np.ndarray]:
-    """Solve with A (R, R): SuperLU with the COLAMD column order (the 2D solver). The symmetric
-    minimum-degree order (MMD_AT_PLUS_A) took 0.9 s at 6,700 unknowns but 9.9 s on a grown
-    zone's 11,581 × 12,321 system (h = 4 d, M Mᵀ with 1.2 M entries), where COLAMD took 0.62 s
-    and MUMPS Cholesky 0.77 s, the same solution to 1e-10 of |r|."""
-    return spla.splu(A, permc_spec="COLAMD").solve
-
-
-def _cholesky_solve(A: sp.csr_matrix, ordering: int = 4) -> Callable[[np.ndarray], np.ndarray]:
-    """Solve with the SPD matrix A (R, R): MUMPS sparse Cholesky through PETSc on this process
-    (COMM_SELF), fill-reducing ``ordering`` (MUMPS ICNTL(7); 4 = PORD). The 3D solver: M Mᵀ
-    has ~570 entries per row there (a tetrahedral node's 18 rows share pairs with its second
-    neighbours), where SuperLU's factorisation took 49 s at 9,900 rows and this one 4–7 s."""
-    from petsc4py import PETSc
-
-    A = A.tocsr()
-    A.sort_indices()
-    mat = PETSc.Mat().createAIJ(A.shape, csr=(A.indptr.astype(PETSc.IntType),
-                                              A.indices.astype(PETSc.IntType), A.data),
-                                comm=PETSc.COMM_SELF)
-    mat.setOption(PETSc.Mat.Option.SPD, True)
-    ksp = PETSc.KSP().create(PETSc.COMM_SELF)
-    ksp.setOperators(mat)
-    ksp.setType("preonly")
-    pc = ksp.getPC()
-    pc.setType("cholesky")
-    pc.setFactorSolverType("mumps")
-    pc.setFactorSetUpSolverType()
-    pc.getFactorMatrix().setMumpsIcntl(7, ordering)
-    ksp.setUp()
-    b, x = mat.createVecLeft(), mat.createVecRight()
-
-    def solve(rhs: np.ndarray) -> np.ndarray:
-        b.array[:] = rhs
-        ksp.solve(b, x)
-        return x.array.copy()
-
-    return solve
-
-
-#: the factorisation of (2) per dimension (:func:`_solve`)
+#: the factorisation of (2) per dimension (:func:`.consistency_solve.tikhonov_solve`)
 SOLVERS = {2: "splu", 3: "cholesky"}
 
 #: (2) is solved only with rows ≤ this × unknowns, per dimension. 2D: fewer rows than unknowns
@@ -406,34 +407,6 @@ SOLVERS = {2: "splu", 3: "cholesky"}
 #: 2.5d) ghost 8.6e-7; 0.51 (2d) 2.2e-5; 0.88 (1.5d) stuck at 3.6e-2 with weights −9 … 11
 #: after a 104 s factorisation: not met, and too costly to try
 MAX_ROW_RATIO = {2: 1.0, 3: 0.6}
-
-
-def _solve(M: sp.csr_matrix, r: np.ndarray, damping: float, tol: float,
-           iterations: int, solver: str = "splu") -> np.ndarray:
-    """The weight change δ of (2): iterated Tikhonov on the row space, δ ← δ + Mᵀ (M Mᵀ +
-    μ² I)⁻¹ (r − M δ), μ² = damping · mean diag(M Mᵀ), one sparse factorisation (``solver``:
-    "splu" or "cholesky", :data:`SOLVERS`); the iterates tend to the smallest-norm solution,
-    and stopping when max |r − M δ| ≤ tol leaves the directions the rows hardly constrain
-    (nearly dependent rows) alone. Krylov solvers are no substitute here: CG on M Mᵀ and LSMR
-    on M both stopped at a residual of 1e-5–1e-4 after 20,000 iterations on the 3D patch
-    (9,900 rows), the nearly dependent rows make M Mᵀ that ill-conditioned."""
-    A = (M @ M.T).tocsc()
-    mu2 = damping * float(A.diagonal().mean())
-    A = A + mu2 * sp.identity(A.shape[0], format="csc")
-    if solver == "splu":
-        apply_inverse = _splu_solve(A)
-    elif solver == "cholesky":
-        apply_inverse = _cholesky_solve(A)
-    else:
-        raise ValueError(f"solver must be 'splu' or 'cholesky', got {solver!r}")
-    MT = M.T.tocsr()
-    delta = np.zeros(M.shape[1])
-    for _ in range(iterations):
-        res = r - M @ delta
-        if np.abs(res).max() <= tol:
-            break
-        delta = delta + MT @ apply_inverse(res)
-    return delta
 
 
 @dataclass
@@ -502,11 +475,12 @@ def consistency_system(fe_model: ElasticModel, mca_model: MCAModel, mca_state: M
     col_p = overlap[i] | overlap[j]
     col_a = np.flatnonzero(overlap)
     blocks, rhs = [], []
+    geometry, terms = pair_geometry(mca_model, pairs), _fe_cell_terms(space, mesh, alpha)
     for g in _basis(dim):
-        Bp, Ba = affine_columns(mca_model, pairs, g)
+        Bp, Ba = affine_columns(mca_model, pairs, g, geometry)
         Mp = (PT @ Bp).tocsr()[keep_row] / scale
         Ma = (PT @ Ba).tocsr()[keep_row] / scale
-        g0 = (np.concatenate([_fe_forces(space, mesh, alpha, mu, lam, g),
+        g0 = (np.concatenate([_fe_forces(space, mesh, alpha, mu, lam, g, terms),
                               np.zeros(free.size * nd)])[keep_row] / scale
               + Mp @ wp[k] + Ma @ wi)
         blocks.append(sp.hstack([Mp[:, col_p], Ma[:, col_a]]).tocsr())
@@ -543,8 +517,9 @@ def consistent_weights(fe_model: ElasticModel, mca_model: MCAModel, mca_state: M
             one, else the automata's own λ, G: the plane-strain continuum they represent).
         alpha (n_nodes,): nodal α. overlap (N,) bool, cells (N,) int32: the slaved automata and
             their FE cells (:func:`mca_fem.coupling.layer.compute_weights`).
-        damping, tol, iterations: of the solve (:func:`_solve`); tol is the target of the
-            largest linearised ghost force, relative to E A per unit strain.
+        damping, tol, iterations: of the solve (:func:`.consistency_solve.tikhonov_solve`);
+            tol is the target of the largest linearised ghost force, relative to E A per
+            unit strain.
         solver: "splu" or "cholesky" (default :data:`SOLVERS` of the dimension: SuperLU in
             2D, MUMPS Cholesky in 3D).
         accept, bounds, dims: when the correction is kept (above).
@@ -558,7 +533,7 @@ def consistent_weights(fe_model: ElasticModel, mca_model: MCAModel, mca_state: M
     dim = np.asarray(mca_model.x0).shape[1]
     solvable = 0 < M.shape[0] <= MAX_ROW_RATIO[dim] * M.shape[1]
     solver = SOLVERS[dim] if solver is None else solver
-    delta = (_solve(M, r, damping, tol, iterations, solver) if solvable
+    delta = (tikhonov_solve(M, r, damping, tol, iterations, solver) if solvable
              else np.zeros(M.shape[1]))
     after = max(float(np.abs(M @ delta - r).max()) if r.size else 0.0, system.untouched)
     w = w0 + delta

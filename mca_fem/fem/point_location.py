@@ -23,47 +23,30 @@ __all__ = ["COLLISION_TOL", "colliding_cells", "facet_distance", "simplex_distan
 COLLISION_TOL = 1e-6
 
 
-def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ab = b - a
-    s = np.clip(np.einsum("kd,kd->k", p - a, ab) / np.einsum("kd,kd->k", ab, ab), 0.0, 1.0)
-    return np.linalg.norm(p - (a + s[:, None] * ab), axis=1)
-
-
 def facet_distance(p: np.ndarray, xf: np.ndarray) -> np.ndarray:
-    """Distance of points p (K, dim) to facets xf (K, dim, dim) (segments in 2D, triangles in
-    3D), row by row (exact)."""
-    if xf.shape[1] == 2:
-        return _segment_distance(p, xf[:, 0], xf[:, 1])
-    a, b, c = xf[:, 0], xf[:, 1], xf[:, 2]
-    n = np.cross(b - a, c - a)
-    n /= np.linalg.norm(n, axis=1)[:, None]
-    h = np.einsum("kd,kd->k", p - a, n)
-    q = p - h[:, None] * n  # projection on the plane; inside test by edge signs
-    inside = np.ones(p.shape[0], bool)
-    for u, v in ((a, b), (b, c), (c, a)):
-        inside &= np.einsum("kd,kd->k", np.cross(v - u, q - u), n) >= 0
-    edges = np.minimum.reduce([_segment_distance(p, a, b), _segment_distance(p, b, c),
-                               _segment_distance(p, c, a)])
-    return np.where(inside, np.abs(h), edges)
+    """Distance (K,) [m] of points p (K, dim) to facets xf (K, dim, dim) (segments in 2D,
+    triangles in 3D), row by row (exact; :func:`mca_fem.fem.facet_kernels.pair_distance`)."""
+    from mca_fem.fem.facet_kernels import pair_distance
+
+    if p.shape[0] == 0:
+        return np.zeros(0)
+    return pair_distance(np.ascontiguousarray(p, np.float64),
+                         np.ascontiguousarray(xf, np.float64))
 
 
 def simplex_distance(mesh: dolfinx.mesh.Mesh, cells: np.ndarray, points: np.ndarray
                      ) -> np.ndarray:
     """Exact distance (N,) [m] of each point (N, dim) to its affine simplex cell (N,): 0 inside,
-    else the distance to the nearest facet of the cell."""
+    else the distance to the nearest facet of the cell (one Numba kernel,
+    :func:`mca_fem.fem.facet_kernels.simplex_distance_rows`)."""
+    from mca_fem.fem.facet_kernels import simplex_distance_rows
+
     dim = mesh.topology.dim
+    if len(points) == 0:
+        return np.zeros(0)
     cx = mesh.geometry.x[mesh.geometry.dofmaps[0][cells]][:, :, :dim]  # (N, dim+1, dim)
-    J = np.transpose(cx[:, 1:] - cx[:, :1], (0, 2, 1))
-    lam = np.linalg.solve(J, (points - cx[:, 0])[..., None])[..., 0]
-    bary = np.column_stack([1.0 - lam.sum(axis=1), lam])
-    out = np.zeros(len(points))
-    far = np.flatnonzero(bary.min(axis=1) < 0.0)
-    if far.size == 0:
-        return out
-    p, v = points[far], cx[far]
-    faces = [[i for i in range(dim + 1) if i != k] for k in range(dim + 1)]
-    out[far] = np.minimum.reduce([facet_distance(p, v[:, f]) for f in faces])
-    return out
+    return simplex_distance_rows(np.ascontiguousarray(cx),
+                                 np.ascontiguousarray(points, np.float64))
 
 
 def _tree(mesh: dolfinx.mesh.Mesh, entities: np.ndarray, padding: float = 0.0):

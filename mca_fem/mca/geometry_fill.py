@@ -126,15 +126,17 @@ def nearest_facet_distance(points: np.ndarray, facets: np.ndarray) -> np.ndarray
 
     The same value, bit for bit, as the minimum of
     :func:`mca_fem.fem.point_location.facet_distance` over every facet:
-    each point is measured against the facets whose centres are its ``k`` nearest (a k-d tree),
+    each point is measured against the facets whose centres are its ``k`` nearest (a k-d tree;
+    the distances in one Numba kernel, :mod:`mca_fem.fem.facet_kernels`),
     and a point whose best distance could still be beaten by a facet further out (best >
     distance of its k-th centre − the largest facet radius) is measured again with twice as
     many, up to all of them."""
     from scipy.spatial import cKDTree
 
-    from mca_fem.fem.point_location import facet_distance
+    from mca_fem.fem.facet_kernels import nearest_of_candidates
 
-    points = np.asarray(points, float)
+    points = np.ascontiguousarray(points, np.float64)
+    facets = np.ascontiguousarray(facets, np.float64)
     n, nf = points.shape[0], facets.shape[0]
     out = np.full(n, np.inf)
     if n == 0 or nf == 0:
@@ -146,10 +148,8 @@ def nearest_facet_distance(points: np.ndarray, facets: np.ndarray) -> np.ndarray
     k = min(8, nf)
     while todo.size:
         dc, idx = tree.query(points[todo], k=k)
-        dc, idx = dc.reshape(todo.size, k), idx.reshape(todo.size, k)
-        d = facet_distance(np.repeat(points[todo], k, axis=0),
-                           facets[idx.ravel()]).reshape(todo.size, k)
-        out[todo] = d.min(axis=1)
+        dc, idx = dc.reshape(todo.size, k), idx.reshape(todo.size, k).astype(np.int64)
+        out[todo] = nearest_of_candidates(points[todo], facets, idx)
         if k == nf:
             break
         # a facet beyond the k-th centre is at least (its centre distance − reach) away

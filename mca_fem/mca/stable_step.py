@@ -75,14 +75,17 @@ def max_eigenvalue(
     from that vector) converges it. Both give Rayleigh quotients, i.e. lower bounds of λ_max; the
     larger is returned. Checked against dense eigen-solves to 1e-10 (tests). Cost on a 40,000
     automaton hex body: ≈ 400–900 products with K at tol = 1e-6, ≈ 150–220 at tol = 1e-4 (Δt then
-    still within 1e-5).
+    still within 1e-5). Run with one OpenBLAS thread (:mod:`mca_fem.mca.blas_threads`).
     """
+    from mca_fem.mca.blas_threads import one_blas_thread
+
     a = _scaled(K, mass)
-    lam_p, v = _power(a, max_iter)
-    if a.shape[0] <= 3:
-        dense = np.column_stack([a @ e for e in np.eye(a.shape[0])])
-        return max(lam_p, float(np.linalg.eigvalsh(0.5 * (dense + dense.T))[-1]))
-    lam_l = spla.eigsh(a, k=1, which="LA", v0=v, tol=tol, return_eigenvectors=False)[0]
+    with one_blas_thread():  # short vector operations: threads cost more than they give
+        lam_p, v = _power(a, max_iter)
+        if a.shape[0] <= 3:
+            dense = np.column_stack([a @ e for e in np.eye(a.shape[0])])
+            return max(lam_p, float(np.linalg.eigvalsh(0.5 * (dense + dense.T))[-1]))
+        lam_l = spla.eigsh(a, k=1, which="LA", v0=v, tol=tol, return_eigenvectors=False)[0]
     return max(lam_p, float(lam_l))
 
 

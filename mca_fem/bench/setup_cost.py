@@ -1,0 +1,145 @@
+"""The cost of building a coupled scene, and of rebuilding it at each growth event (issues 14
+and 17): ``python -m mca_fem.bench.setup_cost [--quick] [--json] [--steps N]``.
+
+Two figures, one thread, printed (no target is asserted; issue 17 asks set-up ≤ 25 % of the
+stepping):
+
+* **the main job** (``mca-fem demo``, :func:`mca_fem.demo.impact_scene`: coupled, the zone
+  grows): ``setup_s`` (mesh, fill, weights, stable steps, factor: the run's own ``setup_s``),
+  the growth rebuilds (``growth_wall_s``, per event), the stepping (the loop less the
+  rebuilds) and ``setup_fraction`` = set-up / stepping. ``--quick``: the demo's quick plate;
+* **a 3D sphere on a glass block** (issue 17's scene, :func:`block_scene`: 30 × 12 × 30 mm,
+  zone 10 × 5 × 10 mm under the top face's middle, 1.5 mm layer, FCC r = 0.3 mm, tetrahedra
+  of one automaton diameter in zone and layer, 3 mm away, a steel sphere R = 2.2 mm at
+  30 m/s; ``--quick``: 12 × 6 × 12 mm, zone 4 × 2 × 4 mm, r = 0.25 mm, R = 1 mm): the set-up
+  (mesh + :func:`mca_fem.coupled_run.build_coupled`), the coupled step (median over blocks
+  of steps before contact) and ``setup_fraction`` = set-up / (``RUN_STEPS`` × step): the
+  stepping of issue 17's run of that scene (21 s at 87 ms a step).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+#: FE steps of issue 17's 3D run (21 s of stepping at 87 ms per step)
+RUN_STEPS = 241
+
+#: (Lx, Ly, Lz, zone width, zone height, r, R, h far away) [m]
+BLOCKS = {"full": (0.030, 0.012, 0.030, 0.010, 0.005, 3e-4, 2.2e-3, 3e-3),
+          "quick": (0.012, 0.006, 0.012, 0.004, 0.002, 2.5e-4, 1e-3, 1.5e-3)}
+
+
+def block_scene(size: str = "full"):
+    """Issue 17's sphere on a glass block (module docstring), coupled, no growth."""
+    from mca_fem.scene import (MCASettings, MeshBuilder, Output, Projectile, Scene, Support,
+                               glass, steel)
+
+    if size not in BLOCKS:
+        raise ValueError(f"size must be one of {sorted(BLOCKS)}, got {size!r}")
+    Lx, Ly, Lz, zw, zh, r, R, h = BLOCKS[size]
+    cx, cz = 0.5 * Lx, 0.5 * Lz
+    geo = MeshBuilder("box", {"Lx": Lx, "Ly": Ly, "Lz": Lz, "h": h,
+                              "zone": [cx - zw / 2, Ly - zh, cz - zw / 2, cx + zw / 2, Ly,
+                                       cz + zw / 2],
+                              "layer": 5.0 * r, "h_zone": 2.0 * r})
+    mat = glass(3e-3)
+    ball = Projectile([cx, Ly + R + 1.1 * r, cz], R, [0.0, -30.0, 0.0], steel(), "ball")
+    return Scene(geo, {"mca_zone": mat, "handshake": mat, "domain": mat},
+                 MCASettings(radius=r, zone="mca_zone", packing="fcc"), end_time=2e-5,
+                 supports=[Support("bottom")], projectiles=[ball],
+                 output=Output(frames=2, energy_every=50), name="sphere on a glass block")
+
+
+def measure_block(size: str = "full", steps: int = 5, blocks: int = 6) -> dict:
+    """The 3D block's set-up [s] (mesh, build) and coupled step [s] (median of ``blocks``
+    blocks of ``steps`` FE steps, after 2 warm steps)."""
+    import tempfile
+    import warnings
+    from pathlib import Path
+
+    import dolfinx_solver  # noqa: F401  (before dolfinx)
+    import numpy as np
+
+    from mca_fem.coupled_run import build_coupled
+    from mca_fem.fem.geometry import load
+
+    sc = block_scene(size)
+    t0 = time.perf_counter()
+    geo = load(sc.geometry)
+    t1 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cs = build_coupled(sc, geo, Path(tempfile.mkdtemp(prefix="setup-cost-")))
+    t2 = time.perf_counter()
+    cp = cs.coupler
+    cp.step(2)
+    per = []
+    for _ in range(blocks):
+        t = time.perf_counter()
+        cp.step(steps)
+        per.append((time.perf_counter() - t) / steps)
+    step = float(np.median(per))
+    setup = t2 - t0
+    return {"size": size, "automata": int(cs.mca.model.n), "n_body": int(cs.n_body),
+            "dofs": int(cs.fe.state.u.x.array.size), "mesh_s": t1 - t0, "build_s": t2 - t1,
+            "setup_s": setup, "step_s": step, "setup_in_steps": setup / step,
+            "setup_fraction": setup / (RUN_STEPS * step)}
+
+
+def measure_main_job(quick: bool = False) -> dict:
+    """The main job coupled with growth (module docstring): set-up, rebuilds, stepping [s]."""
+    import tempfile
+    import warnings
+    from pathlib import Path
+
+    from mca_fem.demo import impact_scene
+    from mca_fem.runner.api import run
+
+    sc = impact_scene(quick=True) if quick else impact_scene()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        t = time.perf_counter()
+        res = run(sc, "coupled", Path(tempfile.mkdtemp(prefix="setup-cost-")) / "o",
+                  progress=False)
+        wall = time.perf_counter() - t
+    s = res.summary
+    zone = s.get("zone") or {}
+    growth = float(zone.get("growth_wall_s", 0.0))
+    events = int(zone.get("conversions", 0))
+    stepping = s["wall_s"] - growth
+    return {"quick": quick, "wall_s": wall, "setup_s": s["setup_s"], "loop_s": s["wall_s"],
+            "growth_s": growth, "events": events,
+            "growth_per_event_s": growth / events if events else 0.0,
+            "stepping_s": stepping, "setup_fraction": s["setup_s"] / stepping,
+            "automata_final": zone.get("automata_final"), "broken_pairs": s["broken_pairs"]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line (module docstring)."""
+    import numba
+
+    ap = argparse.ArgumentParser(prog="python -m mca_fem.bench.setup_cost")
+    ap.add_argument("--quick", action="store_true", help="the small plate and block")
+    ap.add_argument("--json", action="store_true", help="print the figures as JSON")
+    ap.add_argument("--only", choices=("main", "block"), help="one of the two figures")
+    args = ap.parse_args(argv)
+    numba.set_num_threads(1)
+    out = {}
+    if args.only in (None, "main"):
+        out["main_job"] = measure_main_job(args.quick)
+    if args.only in (None, "block"):
+        out["block_3d"] = measure_block("quick" if args.quick else "full")
+    if args.json:
+        print(json.dumps(out, indent=1))
+    else:
+        for name, figures in out.items():
+            print(name + ": " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else
+                                          f"{k} {v}" for k, v in figures.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
