@@ -375,7 +375,7 @@ class MCASettings:
             at its own stable step (:mod:`mca_fem.coupling.graded`); None (default): every FE
             cell at the step of the smallest (>= 1 when given) [-].
         grow: coupled mode: the zone grows with the fracture during the run
-            (:mod:`mca_fem.zone_growth`; serial): continuum cells become automata where a crack
+            (:mod:`mca_fem.zone_growth`; serial and MPI): continuum cells become automata where a crack
             approaches the layer or an impactor approaches the continuum.
         grow_crack_distance: damaged automata this close to the layer's inner edge make the
             zone grow [automaton diameters].

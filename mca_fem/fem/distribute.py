@@ -84,9 +84,10 @@ def distribute(geo: Geometry, comm: MPI.Comm, classes: np.ndarray | None = None)
 
     whole = geo.mesh
     tdim = whole.topology.dim
-    if whole.geometry.cmap.degree != 1:
+    degree = whole.geometry.cmaps[0].degree
+    if degree != 1:
         raise ValueError(f"distribute: the mesh must be of order 1, got geometry order "
-                         f"{whole.geometry.cmap.degree}")
+                         f"{degree}")
     root = comm.rank == 0
     x = whole.geometry.x[:, :tdim]
     cells = np.asarray(whole.geometry.dofmaps[0], np.int64)

@@ -16,10 +16,11 @@ positions and the FE field), and the uninterrupted run on the same ranks for a r
   within 1e-8 of its largest value, the energy book's conversion line within 1e-10 of the
   input;
 * that elastic run cut after its growth and restarted: bit for bit the uninterrupted run on
-  the same ranks;
+  the same ranks.
+
 * a growth that must fail (the zone would take the whole body) stops the run on every rank
-  with the serial run's message (no rank hangs; ``test_growth_fail_launch.py`` launches it
-  with a timeout).
+  with the serial run's message and a checkpoint (``test_growth_fail_launch.py`` launches the
+  same under mpiexec with a timeout, from the serial suite: no rank hangs).
 """
 
 from __future__ import annotations
@@ -46,15 +47,16 @@ TOL = 1e-8
 def growth_scene(eps_crit: float | None, end_time: float, dx: float = 0.0, margin: float = 2.0):
     """A 36 x 15 mm glass plate (one material everywhere, ``eps_crit`` None: elastic), first
     zone 6 x 3 mm under the impact point, r = 0.25 mm, a steel disc (R = 0.75 mm) at 30 m/s
-    moved by ``dx`` [m] along x; the zone grows (``mca.grow_margin`` = ``margin`` diameters),
-    checked every 8 automaton steps."""
+    moved by ``dx`` [m] along x and 70 um down (it touches at about 0.3 us instead of 3 us);
+    the zone grows (``mca.grow_margin`` = ``margin`` diameters), checked every 8 automaton
+    steps."""
     sc = plate_impact(W=0.036, H=0.015, zone_w=0.006, zone_h=0.003, layer=1e-3,
                       radius=2.5e-4, h=1.5e-3, R=0.75e-3, speed=30.0, frames=1,
                       end_time=end_time, energy_every=8)
     mat = glass(eps_crit)
     p = sc.projectiles[0]
     sc = replace(sc, materials={n: mat for n in sc.materials},
-                 projectiles=(replace(p, center=(p.center[0] + dx, p.center[1])),))
+                 projectiles=(replace(p, center=(p.center[0] + dx, p.center[1] - 7e-5)),))
     return replace(sc, mca=replace(sc.mca, grow=True, grow_margin=margin))
 
 
@@ -123,7 +125,7 @@ def _same_events(par, ser) -> None:
 
 def test_growing_fracture_run_matches_serial(shared_dir, monkeypatch):
     """The cone crack grows the zone: the same events, broken pairs and positions as serially."""
-    scene = growth_scene(1e-3, 4.6e-6)
+    scene = growth_scene(1e-3, 2.5e-6)
     par, ser = _compare(scene, shared_dir, monkeypatch, "crack")
     assert par["status"] == "completed"
     if COMM.rank != 0:
@@ -151,9 +153,8 @@ def test_growing_fracture_run_matches_serial(shared_dir, monkeypatch):
 
 def test_elastic_growth_matches_serial(shared_dir, monkeypatch):
     """The disc aimed 3 mm beside the middle of the first zone: the zone grows towards it
-    before contact (at about 3 us); the same events, positions, FE field and conversion line
-    as serially."""
-    scene = growth_scene(None, 5e-6, dx=0.003, margin=3.0)
+    before contact; the same events, positions, FE field and conversion line as serially."""
+    scene = growth_scene(None, 3e-6, dx=0.003, margin=3.0)
     par, ser = _compare(scene, shared_dir, monkeypatch, "elastic")
     assert par["status"] == "completed"
     if COMM.rank != 0:
@@ -179,7 +180,7 @@ def test_grown_run_restarts_bit_for_bit(shared_dir):
     """The elastic growing run cut after its growth and restarted on the same ranks (the grown
     mesh replayed and distributed again, mca_fem.growth_restart) ends where the uninterrupted
     run ends, bit for bit."""
-    scene = growth_scene(None, 4e-6, dx=0.003, margin=3.0)
+    scene = growth_scene(None, 2.5e-6, dx=0.003, margin=3.0)
     ref = _run(scene, shared_dir / "restart-ref")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -203,7 +204,7 @@ def test_grown_run_restarts_bit_for_bit(shared_dir):
 def test_a_growth_that_cannot_proceed_stops_every_rank_alike(shared_dir, monkeypatch):
     """The zone would take the whole body (a margin of 100 diameters): every rank stops with
     status "stopped" and the serial run's message, and leaves a checkpoint."""
-    scene = growth_scene(1e-3, 2e-6, margin=100.0)
+    scene = growth_scene(1e-3, 1e-6, margin=100.0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         par = run(scene, "coupled", shared_dir / "par-fail", progress=False)

@@ -251,18 +251,6 @@ def test_coupled_refuses_a_rank_without_zone_cells(shared_dir):
         assert not (shared_dir / "refused" / "summary.json").exists()
 
 
-def test_a_growing_zone_is_refused_on_every_rank(shared_dir):
-    """mca.grow under mpiexec (the demo's scene, breakable everywhere and growing): refused on
-    every rank alike, naming mca.grow and the rank count, before any output folder is made
-    (the growth decisions are rank-local so far: a growth event on some ranks only would
-    hang the others)."""
-    scene = plate_impact(speed=20.0, frames=1, uniform=True, grow=True)
-    with pytest.raises(ValueError, match=rf"mca.grow: .* {COMM.size} MPI ranks"):
-        run(scene, "coupled", shared_dir / "grow-refused", progress=False)
-    COMM.Barrier()
-    assert not (shared_dir / "grow-refused").exists()
-
-
 def test_coupled_3d_distributed_equals_serial(shared_dir, monkeypatch):
     """The loaded 3D block of tests/scenes/test_coupled_loaded.py (FCC automata, tetrahedra),
     4 µs: positions within 1e-8 of the displacement scale on 2 ranks (automata by FE cell;
