@@ -331,7 +331,7 @@ def steel() -> Material:
 
 
 def plate_impact(W: float = 0.06, H: float = 0.03, zone_w: float = 0.02, zone_h: float = 0.01,
-                 layer: float = 0.002, radius: float = 2.5e-4, h: float = 3e-3,
+                 layer: float | None = None, radius: float = 2.5e-4, h: float = 3e-3,
                  h_zone: float | None = None, speed: float = 30.0, R: float = 2e-3,
                  eps_crit: float = 1e-3, end_time: float = 20e-6, uniform: bool = False,
                  grow: bool = False, **output) -> Scene:
@@ -339,7 +339,9 @@ def plate_impact(W: float = 0.06, H: float = 0.03, zone_w: float = 0.02, zone_h:
     a steel disc of radius R [m] at ``speed`` [m/s] (2D plane strain).
 
     The MCA zone 'mca_zone' is the box zone_w x zone_h under the impact point (top edge),
-    surrounded by the handshake layer 'handshake' of width ``layer``; the FE mesh is graded
+    surrounded by the handshake layer 'handshake' of width ``layer`` (default: two automaton
+    diameters and at least two layer elements, max(2 d, 2 h_zone); 1 mm at the defaults, where
+    the layer holds 21 % of the automata, 33 % at the former 2 mm); the FE mesh is graded
     from ``h_zone`` (default one automaton diameter) in zone and layer to ``h`` far away. The
     disc's lowest automaton row starts 2.1 r above the plate's top row (clear, about to touch).
     ``uniform``: the whole plate is the breakable glass (else only the zone's glass breaks: the
@@ -349,9 +351,11 @@ def plate_impact(W: float = 0.06, H: float = 0.03, zone_w: float = 0.02, zone_h:
     ``coupled``."""
     x0 = 0.5 * (W - zone_w)
     zone = (x0, H - zone_h, x0 + zone_w, H)
+    h_zone = 2 * radius if h_zone is None else h_zone
+    layer = max(4 * radius, 2 * h_zone) if layer is None else layer
     geometry = MeshBuilder("rectangle", {"L": W, "H": H, "h": h, "zone": list(zone),
                                          "layer": layer,
-                                         "h_zone": 2 * radius if h_zone is None else h_zone})
+                                         "h_zone": h_zone})
     mat = glass(eps_crit)
     elastic = glass(None)
     top = math.floor(H / (math.sqrt(3.0) * radius) * (1 + 1e-12)) * math.sqrt(3.0) * radius

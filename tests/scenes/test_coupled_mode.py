@@ -91,7 +91,7 @@ def test_weights_ramp_across_the_layer(tmp_path):
     cs = build_coupled(scene, geo, tmp_path)
     alpha = cs.coupler.coupled.weights.alpha
     x = cs.fe.model.alpha.function_space.tabulate_dof_coordinates()[:, :2]
-    W, H, zw, zh, layer = 0.06, 0.03, 0.02, 0.01, 0.002
+    W, H, zw, zh, layer = 0.06, 0.03, 0.02, 0.01, 0.001  # plate_impact defaults
     x0, y0 = 0.5 * (W - zw), H - zh
     below = (np.abs(x[:, 0] - 0.5 * W) < 0.5 * zw - layer) & (x[:, 1] > y0 - layer - 1e-9) & (
         x[:, 1] < y0 + 1e-9)
