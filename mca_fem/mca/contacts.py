@@ -28,7 +28,8 @@ def init_contact_slots(x, rad, nbr, slots, st, r0, epl, tau, mom, nprev, wp):
             j = nbr[k]
             st[k] = P.CONTACT
             r0[k] = rad[i] + rad[j]
-            epl[k] = 0.0
+            if epl.shape[0]:  # held only when a material yields (mca.state)
+                epl[k] = 0.0
             wp[k] = 1.0
             dist = 0.0
             for d in range(dim):
@@ -64,7 +65,8 @@ class ContactSearch:
                 raise RuntimeError("contact insertion left pairs without a slot (capacity bug)")
             init_contact_slots(s.x, m.rad, s.nbr, slots, s.st, s.r0, s.epl, s.tau, s.mom, s.nprev,
                             s.wp)
-            s.heal[slots.ravel()] = 0.0
+            if s.heal.shape[0]:  # held only when a material heals (state.holds_healing)
+                s.heal[slots.ravel()] = 0.0
             self._has_contacts = True
         vmax = float(np.sqrt((s.v**2).sum(axis=1).max())) if m.n else 0.0
         steps = self.skin / (2.0 * max(vmax, 1e-300) * self.dt)
@@ -80,6 +82,8 @@ class ContactSearch:
         used = perm >= 0
         for name in ("st", "r0", "epl", "gpl", "tau", "mom", "nprev", "wp", "heal"):
             old = getattr(s, name)
+            if old.shape[0] == 0:  # an optional slot array not held (state.ensure_slot_state)
+                continue
             arr = np.zeros((perm.shape[0],) + old.shape[1:], old.dtype)
             arr[used] = old[perm[used]]
             setattr(s, name, arr)

@@ -253,9 +253,9 @@ def _set_pairs(solver: MCASolver, slots: np.ndarray) -> None:
         s.tau[slots] = np.where(linked[:, None], tau, 0.0)
         s.mom[slots] = np.where(linked[:, None], mom, 0.0)
     s.nprev[slots] = n
-    s.epl[slots] = 0.0
-    s.gpl[slots] = 0.0
-    s.heal[slots] = 0.0
+    for a in (s.epl, s.gpl, s.heal):  # optional slot arrays: empty when not held (mca.state)
+        if a.shape[0]:
+            a[slots] = 0.0
 
 
 # ---------------------------------------------------------------------------- adoption
@@ -380,7 +380,8 @@ def _evaluate(solver: MCASolver, slots: np.ndarray) -> int:
     breaks = solver.compute_forces()
     same = keep & (s.st == st0)  # a slot broken in this pass keeps its reset state
     s.tau[same], s.mom[same], s.nprev[same] = saved[0][same], saved[1][same], saved[2][same]
-    s.gpl[same] = saved[3][same]
+    if s.gpl.shape[0]:  # held only when a material yields (mca.state)
+        s.gpl[same] = saved[3][same]
     return breaks
 
 

@@ -196,6 +196,8 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev
     mu_f = mat[mi, P.FRICTION]
     km = mat[mi, P.C_MOMENT] * Gi * rad[i]
     yields = mat[mi, P.YIELD] > 0.0  # only a yielding automaton's sides hold a plastic shear
+    has_gpl = gpl.shape[0] > 0  # held only when a material yields (mca.state)
+    has_epl = epl.shape[0] > 0  # the same
     k0 = i * cap
     acc = 0.0
     for k in range(k0, k0 + cap):  # geometry and mean strain (as mean_strain)
@@ -244,11 +246,14 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev
                 w_friction[i] += area * r0[k] * t2 / (8.0 * Gi)
                 if km > 0.0:
                     w_friction[i] += area * m2 / (4.0 * km)
-            epl[k] = 0.0
+            if has_epl:
+                epl[k] = 0.0
             for d in range(3):
                 tau[k, d] = 0.0
                 mom[k, d] = 0.0
-                gpl[k, d] = 0.0
+            if has_gpl:
+                for d in range(3):
+                    gpl[k, d] = 0.0
             nprev[k, 0] = nx
             nprev[k, 1] = ny
             nprev[k, 2] = nz
@@ -378,7 +383,7 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev
                 my *= sc
                 mz *= sc
         else:
-            g = 2.0 * Gi * (e - epl[k])
+            g = 2.0 * Gi * (e - epl[k]) if has_epl else 2.0 * Gi * e
         tau[k, 0] = tx
         tau[k, 1] = ty
         tau[k, 2] = tz
@@ -562,6 +567,7 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
         ecrit = mat[mi, P.CRIT_A]
         ecrit2 = ecrit * ecrit
         inv2g = 1.0 / (2.0 * Gi)
+        has_epl = epl.shape[0] > 0  # held only when a material yields (mca.state)
         p_i = wi[i] * 3.0 * lami * ebar[i]
         ri = rad[i]
         marks = 0
@@ -600,8 +606,12 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
                 swi = wp[k] * gi
                 swj = wp[k] * gj
             else:
-                gi = 2.0 * Gi * (e - epl[k])
-                gj = 2.0 * Gj * (e - epl[m])
+                if has_epl:
+                    gi = 2.0 * Gi * (e - epl[k])
+                    gj = 2.0 * Gj * (e - epl[m])
+                else:  # e - 0.0 is e: the same bits
+                    gi = 2.0 * Gi * e
+                    gj = 2.0 * Gj * e
                 swi = wp[k] * gi + p_i
                 swj = wp[k] * gj + wi[j] * 3.0 * lamj * ebar[j]
             fn = area * 0.5 * (swi + swj)
@@ -673,6 +683,8 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, gpl, tau, mom, wp,
                  ebar, w_broken, heal):
     """Unlink the sides marked BREAKING and book the released energy (see kernels2d)."""
     n = x.shape[0]
+    has_gpl = gpl.shape[0] > 0  # optional slot arrays (mca.state): gpl, epl, heal may be empty
+    has_epl = epl.shape[0] > 0
     for i in prange(n):
         mi = mid[i]
         Gi = mat[mi, P.G]
@@ -695,9 +707,10 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, gpl, tau, mom, wp,
                     released += wp[k] * (before - after)
                 d_ebar += e_c / n_c
                 st[k] = P.LINKED
-                heal[k] = 0.0
-                for d in range(3):  # a contact slot may hold a stale one (never read there)
-                    gpl[k, d] = 0.0
+                heal[k] = 0.0  # HEALING: a healing material, whose state holds heal
+                if has_gpl:
+                    for d in range(3):  # a contact slot may hold a stale one (never read there)
+                        gpl[k, d] = 0.0
                 continue
             if st[k] != BREAKING:
                 continue
@@ -707,7 +720,7 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, gpl, tau, mom, wp,
             dz = x[j, 2] - x[i, 2]
             r = math.sqrt(dx * dx + dy * dy + dz * dz)
             e_old = (r - r0[k]) / r0[k]
-            g_old = 2.0 * Gi * (e_old - epl[k])
+            g_old = 2.0 * Gi * (e_old - epl[k]) if has_epl else 2.0 * Gi * e_old
             t2 = tau[k, 0] ** 2 + tau[k, 1] ** 2 + tau[k, 2] ** 2
             before = area * r0[k] * (g_old * g_old + t2) / (8.0 * Gi)
             if km > 0.0:
@@ -720,11 +733,14 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, gpl, tau, mom, wp,
             d_ebar -= e_old / n_c  # the pair leaves the mean strain
             released += wp[k] * (before - after)
             st[k] = P.CONTACT
-            epl[k] = 0.0
+            if has_epl:
+                epl[k] = 0.0
             for d in range(3):
                 tau[k, d] = 0.0
                 mom[k, d] = 0.0
-                gpl[k, d] = 0.0
+            if has_gpl:
+                for d in range(3):
+                    gpl[k, d] = 0.0
         if d_ebar != 0.0 or released != 0.0:
             e_after = ebar[i] + d_ebar
             released += wi[i] * 0.5 * DIM * DIM * lami * vol[i] * (ebar[i] ** 2 - e_after ** 2)
@@ -759,7 +775,7 @@ def stored_energy(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap
                                                       mat[mi, P.CONTACT_ONSET])
                                        + t2 / (8.0 * Gi))
             else:
-                g = 2.0 * Gi * (e - epl[k])
+                g = 2.0 * Gi * (e - epl[k]) if epl.shape[0] else 2.0 * Gi * e
                 side = area * r0[k] * (g * g + t2) / (8.0 * Gi)
             if km > 0.0:
                 side += area * (mom[k, 0] ** 2 + mom[k, 1] ** 2 + mom[k, 2] ** 2) / (4.0 * km)

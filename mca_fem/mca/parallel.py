@@ -56,7 +56,7 @@ from mca_fem.mca.parallel_results import SNAPSHOT_FIELDS, DistributedResults
 from mca_fem.mca.partition import rcb
 from mca_fem.mca.rows import Rows
 from mca_fem.mca.solver import DEFAULT_SAFETY, MCASolver, UnstableRunError
-from mca_fem.mca.state import MCAState, initial_state
+from mca_fem.mca.state import MCAState, full_slot_state, initial_state
 from mca_fem.mca.time_step import checked_time_step, model_critical_time_step
 
 if TYPE_CHECKING:
@@ -143,7 +143,8 @@ class ParallelMCASolver(DistributedLayout, DistributedContacts, DistributedResul
         self._switching = bool(np.any(model.mat[:, P.CRIT] != P.CRIT_NONE)
                                or np.any(model.mat[:, P.HEAL_P] > 0))
         self.asymmetric_switches = 0
-        g_state = initial_state(model) if state is None else state
+        # a distributed region holds every optional slot array (serial ones may be empty)
+        g_state = full_slot_state(initial_state(model) if state is None else state)
         self._auto_names, self._slot_names = field_kinds(model, g_state)
         rows = self._initial_rows(g_state, np.flatnonzero(self._owner0 == self.rank))
         self._install(rows, self._directory(rows), None, first=True, t=0.0, step=0,

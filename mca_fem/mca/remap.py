@@ -119,6 +119,8 @@ def carry_state(old_model: MCAModel, old: MCAState, new_model: MCAModel) -> Carr
     dest = slot_sorted[pos]
     src = np.flatnonzero(used)
     for name in SLOT_FIELDS:
-        getattr(state, name)[dest] = getattr(old, name)[src]
+        new_a, old_a = getattr(state, name), getattr(old, name)
+        if new_a.shape[0] and old_a.shape[0]:  # optional slot arrays may be empty (mca.state)
+            new_a[dest] = old_a[src]
     state.st[~occ] = P.FREE
     return CarriedRegion(model, state, index, np.flatnonzero(~is_old))

@@ -29,7 +29,7 @@ from mca_fem.mca.energy import EnergyBook, UnstableRunError
 from mca_fem.mca.model import MCAModel
 from mca_fem.mca.results import Results
 from mca_fem.mca.rigid import BallRecord, RigidBodies, WallRecord
-from mca_fem.mca.state import MCAState, initial_state
+from mca_fem.mca.state import MCAState, ensure_slot_state, initial_state
 from mca_fem.mca.time_step import (DEFAULT_SAFETY, MATRIX_FREE_ABOVE, checked_time_step,
                                    model_critical_time_step, model_safe_time_step)
 
@@ -75,6 +75,7 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         self.model = model
         self._set_threads()
         self.state = state if state is not None else initial_state(model)
+        ensure_slot_state(self.state, model)  # a given state: the slot arrays this model needs
         self.k = kernels2d if model.dim == 2 else kernels3d
         self.allow_unsafe = bool(allow_unsafe)
         # the stable step when known (a region grown on its lattice): no power iteration

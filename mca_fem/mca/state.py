@@ -13,13 +13,19 @@ params.FREE/LINKED/CONTACT), ``r0`` reference distance [m], ``epl`` plastic pair
 ``gpl`` plastic shear strain of the side (shaped like tau; used by the strain criterion's total
 measure), ``tau`` shear traction (2D (S,) scalar in the pair frame; 3D (S,3) vector) [Pa],
 ``mom`` specific moment [Pa m], ``nprev (S,dim)`` pair direction at the last force
-evaluation, ``wp`` coupling weight.
+evaluation, ``wp`` coupling weight, ``heal`` time pressed beyond the healing pressure [s].
+
+Optional slot state (3D): the plastic strains ``epl`` and ``gpl`` are held only when a material
+of the model yields and ``heal`` only when one heals (:func:`ensure_slot_state`); otherwise they
+are empty, (0,), (0, 3) and (0,), and the kernels never read them (an empty ``epl`` reads as
+zero: the same bits). 2D states hold them always. A distributed region holds them all
+(:func:`full_slot_state`).
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -83,6 +89,47 @@ class MCAState:
                 if isinstance(getattr(self, f.name), np.ndarray)}
 
 
+def holds_plastic_shear(model: MCAModel) -> bool:
+    """True when a state of ``model`` holds the per-slot plastic strains ``epl`` and ``gpl``
+    (2D always; 3D when a material yields)."""
+    return model.dim == 2 or bool(np.any(model.mat[:, P.YIELD] > 0.0))
+
+
+def holds_healing(model: MCAModel) -> bool:
+    """True when a state of ``model`` holds the per-slot healing clock ``heal`` (2D always; 3D
+    when a material heals)."""
+    return model.dim == 2 or bool(np.any(model.mat[:, P.HEAL_P] > 0.0))
+
+
+def ensure_slot_state(state: MCAState, model: MCAModel) -> None:
+    """Give ``state`` the optional slot arrays ``model`` needs (zeros, allocated in place when
+    they are empty: a state made for an elastic model handed to a yielding one); arrays it
+    holds already are kept (the slot count is the state's own, ``st``)."""
+    ns = state.st.shape[0]
+    tshape = (ns,) if model.dim == 2 else (ns, 3)
+    if holds_plastic_shear(model) and state.gpl.shape[0] != ns:
+        state.gpl = np.zeros(tshape)
+    if holds_plastic_shear(model) and state.epl.shape[0] != ns:
+        state.epl = np.zeros(ns)
+    if holds_healing(model) and state.heal.shape[0] != ns:
+        state.heal = np.zeros(ns)
+
+
+def full_slot_state(state: MCAState) -> MCAState:
+    """``state`` with every optional slot array held (zeros where it was empty): a new object
+    sharing the other arrays, or ``state`` itself when nothing is missing (a distributed region
+    lays its slot arrays out by their first dimension)."""
+    ns = state.st.shape[0]
+    missing = {}
+    if state.gpl.shape[0] != ns:
+        missing["gpl"] = np.zeros((ns,) + state.tau.shape[1:])
+    if state.epl.shape[0] != ns:
+        missing["epl"] = np.zeros(ns)
+    if state.heal.shape[0] != ns:
+        missing["heal"] = np.zeros(ns)
+    return replace(state, **missing) if missing else state
+
+
 def initial_state(model: MCAModel) -> MCAState:
     """The unstressed state at rest in the reference configuration, bonds linked."""
     n, dim, cap = model.n, model.dim, model.capacity
@@ -109,9 +156,11 @@ def initial_state(model: MCAModel) -> MCAState:
         sig_eq=np.zeros(n), eps_p=np.zeros(n), back=np.zeros((n, nsig)), zoff=np.zeros(n),
         w_plastic=np.zeros(n), w_friction=np.zeros(n), w_broken=np.zeros(n),
         e_boundary=np.zeros(3), w_clip=np.zeros(1), nbr=nbr, mir=mir, count=count, st=st, r0=r0,
-        epl=np.zeros(ns), gpl=np.zeros(tshape), tau=np.zeros(tshape), mom=np.zeros(tshape),
-        nprev=nprev,
-        wp=np.ones(ns), heal=np.zeros(ns), wtau=np.zeros((n, 0)) if dim == 2 else np.zeros((n, 0, 3)),
+        epl=np.zeros(ns if holds_plastic_shear(model) else 0),
+        gpl=np.zeros(tshape if holds_plastic_shear(model) else (0, 3)),
+        tau=np.zeros(tshape), mom=np.zeros(tshape), nprev=nprev, wp=np.ones(ns),
+        heal=np.zeros(ns if holds_healing(model) else 0),
+        wtau=np.zeros((n, 0)) if dim == 2 else np.zeros((n, 0, 3)),
         w_walls=np.zeros(n),
     )
 

@@ -165,6 +165,8 @@ def test_conversion_patch_stress(kind, case):
             keep = used.copy()
             keep[ad.slots] = False
             for name in ("tau", "mom", "nprev", "r0", "epl", "st"):
+                if getattr(s, name).shape[0] == 0:  # epl: held only when a material yields
+                    continue
                 assert np.array_equal(getattr(s, name)[keep], getattr(before, name)[keep]), name
             # the new-old pairs were wrong before the adoption
             assert np.abs(before.tau[ad.slots] - r.tau[ad.slots]).max() / href > 1e-2
