@@ -15,6 +15,9 @@ name                          shape      meaning
 ``angular_velocity``          (N, 3)     omega [rad/s] (2D: z-component only)
 ``sigma_m``                   (N,)       mean stress [Pa]
 ``sigma_eq``                  (N,)       von Mises equivalent stress [Pa]
+``stress``                    (N, 6)     stress tensor [Pa], ParaView's symmetric-tensor order
+                                         xx, yy, zz, xy, yz, xz (2D plane strain: zz the
+                                         out-of-plane stress, yz = xz = 0)
 ``damage``                    (N,)       fraction of the initial bonds no longer linked [-]
 ``fragment``                  (N,) int   fragment id, 0 = the largest (linked components)
 ``radius``                    (N,)       automaton radius [m]
@@ -33,7 +36,7 @@ import numpy as np
 
 from mca_fem.io.atomic import atomic_path, atomic_write_text
 
-__all__ = ["pad3", "automata_fields", "write_vtu", "read_vtu", "AutomataSeries", "read_pvd"]
+__all__ = ["pad3", "stress_tensor6", "automata_fields", "write_vtu", "read_vtu", "AutomataSeries", "read_pvd"]
 
 
 def pad3(a: np.ndarray) -> np.ndarray:
@@ -52,6 +55,20 @@ def pad3(a: np.ndarray) -> np.ndarray:
     return out
 
 
+def stress_tensor6(sig: np.ndarray) -> np.ndarray:
+    """The kernels' stress (N, 4) (2D: xx, yy, xy, zz) or (N, 6) (3D: xx, yy, zz, yz, xz, xy)
+    [Pa] as (N, 6) float64 in ParaView's symmetric-tensor order xx, yy, zz, xy, yz, xz."""
+    sig = np.asarray(sig, dtype=np.float64)
+    if sig.ndim != 2 or sig.shape[1] not in (4, 6):
+        raise ValueError(f"sig must have shape (N, 4) (2D) or (N, 6) (3D), got {sig.shape}")
+    out = np.zeros((sig.shape[0], 6))
+    if sig.shape[1] == 4:
+        out[:, [0, 1, 2, 3]] = sig[:, [0, 1, 3, 2]]
+    else:
+        out[:] = sig[:, [0, 1, 2, 5, 3, 4]]
+    return out
+
+
 def automata_fields(solver) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Current points (N, 3) [m] and the point data of an :class:`MCASolver` (table above)."""
     s, m = solver.state, solver.model
@@ -61,6 +78,7 @@ def automata_fields(solver) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         "angular_velocity": pad3(s.om),
         "sigma_m": np.array(s.sig_m, dtype=np.float64),
         "sigma_eq": np.array(s.sig_eq, dtype=np.float64),
+        "stress": stress_tensor6(s.sig),
         "damage": np.asarray(solver.damage(), dtype=np.float64),
         "fragment": np.asarray(solver.fragments(), dtype=np.int32),
         "radius": np.array(m.rad, dtype=np.float64),

@@ -98,3 +98,38 @@ def impose(solver: MCASolver, z: np.ndarray) -> None:
     else:
         s.rot[:] = quaternions(th)
     solver.compute_forces()
+
+
+def plain_love_weber_2d(solver: MCASolver) -> np.ndarray:
+    """The plain Love--Weber stress (N, 4) [Pa] (xx, yy, xy, zz) of a 2D solver's current state:
+    ``(1/V) sum_j q_j A (sigma_j n n + sym(tau_j t n))`` over the sides present with the full
+    cell volume V, i.e. missing sides as zero-traction faces in their own directions, and
+    ``szz = lam dim ebar + zoff``. The kernels use it for complete stars only; for automata with
+    missing neighbours they fit the stress to the sides present (:mod:`mca_fem.mca.surface`).
+    For comparisons (NumPy; one material and radius, no contacts: raises otherwise)."""
+    from mca_fem.mca import params as P
+
+    m, s = solver.model, solver.state
+    if (m.dim != 2 or len(m.materials) != 1 or np.any(s.st == P.CONTACT)
+            or np.ptp(m.rad) != 0.0):
+        raise ValueError("plain_love_weber_2d needs a 2D model of one material and one radius "
+                         "without contacts")
+    mat = m.materials[0]
+    cap = m.capacity
+    k = np.flatnonzero(s.st == P.LINKED)
+    i, j = k // cap, s.nbr[k]
+    d = s.x[j] - s.x[i]
+    r = np.linalg.norm(d, axis=1)
+    n = d / r[:, None]
+    e = (r - s.r0[k]) / s.r0[k]
+    sigma = 2.0 * mat.G * (e - s.epl[k]) + 2.0 * mat.lam * s.ebar[i]
+    wq = 0.5 * r * m.packing.contact_area
+    a = wq * (sigma * n[:, 0] - s.tau[k] * n[:, 1])
+    b = wq * (sigma * n[:, 1] + s.tau[k] * n[:, 0])
+    out = np.zeros((m.n, 4))
+    np.add.at(out[:, 0], i, a * n[:, 0])
+    np.add.at(out[:, 1], i, b * n[:, 1])
+    np.add.at(out[:, 2], i, 0.5 * (a * n[:, 1] + b * n[:, 0]))
+    out[:, :3] /= m.vol[:, None]
+    out[:, 3] = 2.0 * mat.lam * s.ebar + s.zoff
+    return out

@@ -9,8 +9,9 @@ count):
    update of automaton i needs only ebar_i), bit for bit the same; the separate pass is for the
    forces after breaks.
 2. :func:`update_sides` -- per side: tangential traction (exact finite-rotation increment),
-   moment, friction cap on unlinked pairs; the automaton's Love--Weber stress and the J2 return
-   that scales its sides.
+   moment, friction cap on unlinked pairs; the automaton's Love--Weber stress (for an automaton
+   with fewer than N_c sides, the tensor fitted to the tractions of the sides it has:
+   :mod:`mca_fem.mca.surface`) and the J2 return that scales its sides.
 3. :func:`pair_forces` -- forces and torques from both sides of every pair, the clipped tensile
    force of unlinked pairs, and the switching decision (marked, applied by
    :func:`apply_breaks` after the pass so that no slot is read while it is reset).
@@ -37,6 +38,7 @@ from numba import njit, prange
 from mca_fem.mca import params as P
 from mca_fem.mca.law import (contact_energy, contact_stress, pair_breaks, plastic_weight,
                               return_factor, strain_calibration, von_mises)
+from mca_fem.mca.surface import fabric_stress_2d, plane_strain_zz
 
 BREAKING = 3  # transient slot state: decided in pair_forces, applied in apply_breaks
 DIM = 2
@@ -137,6 +139,7 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, ta
     sxx = 0.0
     syy = 0.0
     sxy = 0.0
+    present = 0  # sides in the stress sum (linked, compressed contacts)
     for k in range(k0, k0 + cap):
         s = st[k]
         if s == P.FREE:
@@ -147,6 +150,7 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, ta
         r = geo[c, 2]
         e = geo[c, 3]
         if s == P.CONTACT and e >= 0.0:  # open crack / separated bodies: state reset
+            geo[c, 2] = -1.0  # not in the stress sum (read by the surface fabric below)
             if tau[k] != 0.0 or mom[k] != 0.0:  # energy left in the shear spring is lost
                 w_friction[i] += area * r0[k] * tau[k] * tau[k] / (8.0 * Gi)
                 if km > 0.0:
@@ -213,6 +217,7 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, ta
         nprev[k, 1] = ny
         sigma = g if s == P.CONTACT else g + p_i
         wq = qi * area
+        present += 1
         # wq (sigma n n + sym(t_new t n)), t = (-ny, nx)
         a = wq * (sigma * nx - t_new * ny)
         b = wq * (sigma * ny + t_new * nx)
@@ -220,17 +225,47 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, ta
         syy += b * ny
         sxy += 0.5 * (a * ny + b * nx)
     v = vol[i]
-    szz = p_i + zoff[i]
-    sig[i, 0] = sxx / v
-    sig[i, 1] = syy / v
-    sig[i, 2] = sxy / v
-    sig[i, 3] = szz
+    if present < n_c:  # missing neighbours: fit to the sides present (mca_fem.mca.surface)
+        _surface_stress(i, rad, nbr, st, cap, area, geo, sxx, syy, sxy, v, zoff[i], lami, Gi,
+                        sig)
+    else:
+        sig[i, 0] = sxx / v
+        sig[i, 1] = syy / v
+        sig[i, 2] = sxy / v
+        sig[i, 3] = p_i + zoff[i]
     if mat[mi, P.YIELD] > 0.0:
         _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area, ebar, zoff,
                     back, eps_p, sig, w_plastic)
     sm = (sig[i, 0] + sig[i, 1] + sig[i, 3]) / 3.0
     sig_m[i] = sm
     sig_eq[i] = von_mises(sig[i, 0], sig[i, 1], sig[i, 3], 0.0, 0.0, sig[i, 2])
+
+
+@njit(cache=True)  # a call: only surface automata take it, the bulk row stays as it was
+def _surface_stress(i, rad, nbr, st, cap, area, geo, mxx, myy, mxy, v, zoff_i, lami, Gi, sig):
+    """sig[i] of an automaton with missing neighbours: the fabric of its sides in the stress
+    sum (geo: n, r per slot; r < 0 for an open contact) and the fit of
+    :func:`mca_fem.mca.surface.fabric_stress_2d` to the Love--Weber sum (mxx, myy, mxy)
+    [Pa m^2/m]; szz by :func:`mca_fem.mca.surface.plane_strain_zz`."""
+    ri = rad[i]
+    k0 = i * cap
+    fxx = 0.0
+    fyy = 0.0
+    fxy = 0.0
+    for k in range(k0, k0 + cap):
+        c = k - k0
+        if st[k] == P.FREE or geo[c, 2] < 0.0:
+            continue
+        rj = rad[nbr[k]]
+        wq = geo[c, 2] * (0.5 if rj == ri else ri / (ri + rj)) * area
+        fxx += wq * geo[c, 0] * geo[c, 0]
+        fyy += wq * geo[c, 1] * geo[c, 1]
+        fxy += wq * geo[c, 0] * geo[c, 1]
+    sxx, syy, sxy = fabric_stress_2d(fxx, fyy, fxy, mxx, myy, mxy, v)
+    sig[i, 0] = sxx
+    sig[i, 1] = syy
+    sig[i, 2] = sxy
+    sig[i, 3] = plane_strain_zz(sxx, syy, zoff_i, lami, Gi)
 
 
 # inlined: as a call per yielding automaton (~20 array arguments) it cost the 2D side pass

@@ -20,7 +20,7 @@ from mca_fem.mca.state import load_state, save_state
 
 
 #: the state fields a :meth:`ParallelMCASolver.snapshot` gathers by default
-SNAPSHOT_FIELDS = ("x", "v", "om", "f", "trq", "sig_m", "sig_eq", "st", "nbr")
+SNAPSHOT_FIELDS = ("x", "v", "om", "f", "trq", "sig", "sig_m", "sig_eq", "st", "nbr")
 
 
 class DistributedResults:
