@@ -11,15 +11,14 @@ R = 1 mm. The sphere starts 3 r above the block, so the timed steps have no cont
 
 Figures (:func:`measure_block`): the coupled step (:class:`mca_fem.coupling.MultiRateSolver`
 at k = 1, as built by :func:`mca_fem.coupled_run.build_coupled`), the FE step alone (the same
-FE region without the coupling) and the MCA step alone (the same automata, contact search on
-as in the coupled region), at the coupled step's Δt, one thread. The three loops run in turn in
-``blocks`` blocks of ``steps`` steps (one block's loops see the same load of the shared
-machine); each figure is the median over the blocks, ``ratio`` = the median of the blocks'
-coupled / (FE + MCA). Each loop is timed by the process's CPU time (one thread: the time the
-step computed; on a machine loaded by other jobs the wall time also counts the waits for a
-core, which fall unevenly on the three loops) and by the wall clock (``wall``). Target (issue
-#17): ratio ≤ 1.15. Also the layer's share of the
-automata, its constraint rows, the factor's kind and entries and the set-up time.
+FE region without the coupling) and the MCA step alone (the same automata at rest, contact
+search on as in the coupled region), at the coupled step's Δt, one thread. The three loops run in turn in ``blocks`` blocks of ``steps`` steps
+(one block's loops see the same load of the shared machine); each figure is the median over
+the blocks, ``ratio`` = the median of the blocks' coupled / (FE + MCA). Each loop is timed by
+the process's CPU time (one thread: the time the step computed; on a machine loaded by other
+jobs the wall time also counts the waits for a core, which fall unevenly on the three loops)
+and by the wall clock (``wall``). Target (issue #17): ratio ≤ 1.15. Also the layer's share of
+the automata, its constraint rows, the factor's kind and entries and the set-up time.
 """
 
 from __future__ import annotations
