@@ -26,6 +26,8 @@ class CaseError(ValueError):
 
 NUM, INT, STR, BOOL, VEC, HIST, TABLE = "number", "integer", "string", "boolean", "vector", \
     "history", "table"
+#: mca.grow: true, false or "auto" (the same as absent: :func:`mca_fem.scene_parts.growth_on`)
+AUTO_BOOL = 'boolean or "auto"'
 
 #: section -> key -> (type, required)
 SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
@@ -45,7 +47,7 @@ SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
     "mca": {"radius": (NUM, True), "packing": (STR, False), "zone": (STR, False),
             "layer": (STR, False), "layer_breakable": (BOOL, False),
             "band": (NUM, False), "c_moment": (NUM, False), "safety": (NUM, False),
-            "fine_ratio": (NUM, False), "grow": (BOOL, False),
+            "fine_ratio": (NUM, False), "grow": (AUTO_BOOL, False),
             "grow_crack_distance": (NUM, False), "grow_margin": (NUM, False),
             "grow_lookahead": (NUM, False), "grow_fe_fraction": (NUM, False),
             "auto_threshold": (NUM, False), "auto_margin": (NUM, False),
@@ -77,6 +79,8 @@ def _is(kind: str, v) -> bool:
         return isinstance(v, str)
     if kind == BOOL:
         return isinstance(v, bool)
+    if kind == AUTO_BOOL:
+        return isinstance(v, bool) or v == "auto"
     if kind == VEC:
         return isinstance(v, list) and all(num(x) for x in v)
     if kind == HIST:
@@ -155,6 +159,8 @@ def parse_case(text: str, source: str = "<case>", base: Path | None = None) -> S
             raise CaseError(f"{source}: [materials].{group} must be a table, got {t!r}")
         mats[group] = _material(source, group, t)
     mca = _check(source, "mca", data["mca"], "mca")
+    if mca.get("grow") == "auto":  # the default: resolved when the run is built
+        mca = {k: v for k, v in mca.items() if k != "grow"}
     mca_rec = _build(source, "mca", lambda: MCASettings(**mca))
     sups = [_build(source, f"supports[{k}]", lambda t=_check(source, f"supports[{k}]", t,
                                                              "support"): Support(**t))

@@ -16,7 +16,7 @@ from mca_fem.materials import Material
 __all__ = ["HistoryLike", "SUPPORT_KINDS", "SPIN_MODES", "FORMULATIONS", "LOAD_KINDS",
            "PACKINGS", "finite_number", "finite_vector", "checked_history", "history_function",
            "history_integral", "MeshBuilder", "Support", "Load", "FlatPunch", "RigidBall",
-           "Projectile", "MCASettings", "FEMSettings", "Output", "Notch"]
+           "Projectile", "MCASettings", "FEMSettings", "Output", "Notch", "growth_on"]
 
 HistoryLike = Callable[[float], float] | Sequence[Sequence[float]] | None
 SUPPORT_KINDS = ("fixed", "velocity", "rotation")
@@ -376,7 +376,10 @@ class MCASettings:
             cell at the step of the smallest (>= 1 when given) [-].
         grow: coupled mode: the zone grows with the fracture during the run
             (:mod:`mca_fem.zone_growth`; serial and MPI): continuum cells become automata where a crack
-            approaches the layer or an impactor approaches the continuum.
+            approaches the layer or an impactor approaches the continuum. None (default,
+            absent in a case file): "auto", resolved when the run is built
+            (:func:`growth_on`): on in coupled mode for a scene with a breakable material, a
+            projectile or an impactor; True or False always wins.
         grow_crack_distance: damaged automata this close to the layer's inner edge make the
             zone grow [automaton diameters].
         grow_margin: the cells within this distance of a trigger join the zone [diameters].
@@ -406,7 +409,7 @@ class MCASettings:
     c_moment: float = 0.25
     safety: float = 0.9
     fine_ratio: float | None = None
-    grow: bool = False
+    grow: bool | None = None
     grow_crack_distance: float = 4.0
     grow_margin: float = 6.0
     grow_lookahead: float = 20.0
@@ -440,8 +443,10 @@ class MCASettings:
                              f"{2.0 + self.auto_h_over_d:g} automaton diameters (the layer is "
                              f"at least 2 diameters wide after its cells), got "
                              f"{self.auto_layer!r}")
-        if not isinstance(self.grow, bool):
-            raise ValueError(f"mca.grow must be true or false, got {self.grow!r}")
+        if self.grow is not None and not isinstance(self.grow, bool):
+            raise ValueError(f"mca.grow must be true, false or absent (auto: on in coupled "
+                             f"mode for a breakable material, a projectile or an impactor), "
+                             f"got {self.grow!r}")
         for name in ("grow_crack_distance", "grow_margin", "grow_lookahead",
                      "grow_fe_fraction"):
             finite_number(f"mca.{name}", getattr(self, name), positive=True)
@@ -545,3 +550,19 @@ class Notch:
         """The unit notch direction (dim,) [-]."""
         d = np.asarray(self.direction, float)
         return d / np.linalg.norm(d)
+
+
+def growth_on(scene, mode: str) -> bool:
+    """Whether the zone grows in a run of ``scene`` (a :class:`~mca_fem.scene.Scene`) in
+    ``mode`` ("mca", "fem", "coupled"): ``scene.mca.grow`` when given (True or False); else
+    ("auto", None) on in coupled mode when any material of the body can break (a fracture
+    criterion of a kind other than "none") or the scene has a projectile or an impactor (every
+    contact then happens with automata), off otherwise. Never on outside coupled mode."""
+    if mode != "coupled":
+        return False
+    grow = scene.mca.grow
+    if grow is not None:
+        return bool(grow)
+    breakable = any(m.strength is not None and getattr(m.strength, "kind", None) != "none"
+                    for m in scene.materials.values())
+    return breakable or bool(scene.projectiles) or bool(scene.impactors)

@@ -49,7 +49,8 @@ if TYPE_CHECKING:
     from mca_fem.fem.geometry import Geometry
 
 __all__ = ["GrowthSettings", "GrowthEvent", "GrowthBuild", "flag_cells", "close_pockets",
-           "grown_geometry", "grow", "GrowthError", "agreed", "gathered_state"]
+           "grown_geometry", "grow", "GrowthError", "agreed", "gathered_state",
+           "continuum_centres", "whole_automata"]
 
 
 class GrowthError(ValueError):
@@ -170,6 +171,17 @@ def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: floa
     # every rank judged the same whole arrays on the same whole mesh; rank 0's answer is the
     # decision of all (the same cells, the same event, in the same order)
     return comm.bcast(cells, root=0) if comm.size > 1 else cells
+
+
+def continuum_centres(cs: CoupledScene, scene) -> np.ndarray:
+    """Centres (C, dim) [m] of the whole mesh's cells outside the zone (the continuum and the
+    layer: the cells the triggers may flag)."""
+    return _cell_centres(cs.geo_whole)[_fe_cells(cs, scene)]
+
+
+def whole_automata(cs: CoupledScene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_whole_automata`: positions, velocities, damage in global order (collective)."""
+    return _whole_automata(cs)
 
 
 def _whole_automata(cs: CoupledScene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -41,7 +41,7 @@ def scene(radius: float, speed: float):
                                           "zone_radius": RZ, "layer": LAYER,
                                           "h_zone": 2 * radius})
     return Scene(geo, {"mca_zone": brittle, "handshake": elastic, "domain": elastic},
-                 MCASettings(radius=radius, zone="mca_zone"), end_time=16 * transit,
+                 MCASettings(radius=radius, zone="mca_zone", grow=False), end_time=16 * transit,
                  supports=[Support("left"),
                            Support("right", "velocity", [speed, 0.0],
                                    [[0.0, 0.0], [4 * transit, 1.0]])],

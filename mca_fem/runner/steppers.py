@@ -213,10 +213,13 @@ class CoupledStepper:
     with the coupled energy book, the load logs of both regions, the automata VTU series and
     the FE fields. A non-finite state or an energy that grows by half the balance scale stops
     it as unstable (checkpoint ``unstable-step<n>``); a crack reaching the layer draws one
-    :class:`~mca_fem.coupled_run.LayerCrackWarning`. With ``mca.grow`` the zone grows at the
-    record points where its triggers ask (:mod:`mca_fem.zone_growth`); a zone that cannot grow
-    stops the run with status "stopped", the reason and a checkpoint. The FE fields of a grown
-    continuum (another mesh) go on in ``fields-grow<n>.bp``."""
+    :class:`~mca_fem.coupled_run.LayerCrackWarning`. With growth (``mca.grow``, resolved by
+    :func:`~mca_fem.scene_parts.growth_on`) a pre-check runs after every FE step and the full
+    check of the triggers where it fires and on its own cadence, whatever the record cadence
+    (:mod:`mca_fem.runner.growth_watch`); the zone grows where they ask
+    (:mod:`mca_fem.zone_growth`); a zone that cannot grow stops the run with status "stopped",
+    the reason and a checkpoint. The FE fields of a grown continuum (another mesh) go on in
+    ``fields-grow<n>.bp``."""
 
     def __init__(self, cs, scene, out: Path, root: bool, resume=None):
         from mca_fem.coupled_run import coupled_book
@@ -227,7 +230,13 @@ class CoupledStepper:
 
         cp = cs.coupler
         self.cs, self.out, self.scene = cs, out, scene
-        self.growth = GrowthSettings.of(scene.mca) if scene.mca.grow else None
+        from mca_fem.scene_parts import growth_on
+
+        self.growth = GrowthSettings.of(scene.mca) if growth_on(scene, "coupled") else None
+        if self.growth is not None:
+            from mca_fem.runner.growth_watch import GrowthWatch
+
+            self.watch = GrowthWatch(self.growth)
         self.field_files: list[str] = []
         self.label, self.end_time = f"{scene.name} (coupled)", scene.end_time
         self.initial = coupled_book(cs, None)["initial"]  # of the state at t = 0
@@ -288,15 +297,15 @@ class CoupledStepper:
             present |= {s.boundary for s in self.scene.supports}
         return present
 
-    def _grow(self) -> None:
-        """Grow the zone where the triggers ask (serial), carrying the records over."""
+    def _grow(self) -> bool:
+        """Grow the zone where the triggers ask, carrying the records over; True if it grew."""
         from mca_fem.fem.output import FieldWriter
         from mca_fem.zone_growth import GrowthError, flag_cells, grow
 
         cells = flag_cells(self.cs, self.scene, self.growth,
-                           interval=self.record_every * self.cs.coupler.dt)
+                           interval=self.watch.interval(self.cs))
         if cells.size == 0:
-            return
+            return False
         try:
             new = grow(self.cs, self.scene, cells, self.out)
         except GrowthError as err:
@@ -317,6 +326,7 @@ class CoupledStepper:
         self.record_every = max(1, self.scene.output.energy_every // new.coupler.k)
         self.fields = FieldWriter(new.fe, self.out / f"fields-grow{new.conversions}")
         self.fields.__enter__()
+        return True
 
     def _book(self) -> dict[str, float]:
         from mca_fem.coupled_run import coupled_book
@@ -331,6 +341,22 @@ class CoupledStepper:
                                                           f"unstable-step{self._step}"))
 
     def advance(self, k: int) -> None:
+        """``k`` FE steps; with growth one at a time, the growth triggers checked after each
+        where :meth:`~mca_fem.runner.growth_watch.GrowthWatch.due` says (after a growth the
+        chunk keeps its automaton steps, so the records stay every ``energy_every`` of them,
+        and ends at the end time: a grown zone may step another k)."""
+        if self.growth is None:
+            self._steps(k)
+            return
+        while k > 0:
+            self._steps(1)
+            k -= 1
+            k_old = self.cs.coupler.k
+            if self.watch.due(self.cs, self.scene) and self._grow():
+                # the chunk's automaton steps left, in FE steps of the grown zone's k
+                k = min(int(round(k * k_old / self.cs.coupler.k)), self.steps_left())
+
+    def _steps(self, k: int) -> None:
         from mca_fem.coupled_run import finite_state
 
         self.cs.coupler.step(k)
@@ -362,8 +388,6 @@ class CoupledStepper:
                           f"t = {self.t:.4g} s ({cracks} broken pairs at automata tied to the "
                           f"FE); the layer stays coupled", LayerCrackWarning, stacklevel=2)
         self.layer_cracks = cracks
-        if self.growth is not None:
-            self._grow()
         return rel, broken_pairs(self.cs.mca)
 
     def record_first(self) -> None:

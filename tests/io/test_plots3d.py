@@ -83,7 +83,8 @@ def test_3d_runs_write_pictures(tmp_path):
     mat = glass(1e-3)
     ball = Projectile([c, H + R + 1.1 * r, c], R, [0.0, -60.0, 0.0], steel(), "ball")
     sc = Scene(geo, {"mca_zone": mat, "handshake": mat, "domain": mat},
-               MCASettings(radius=r, zone="mca_zone", packing="fcc"), end_time=6e-6,
+               MCASettings(radius=r, zone="mca_zone", packing="fcc", grow=False),
+               end_time=6e-6,
                supports=[Support("bottom")], projectiles=[ball],
                output=Output(frames=1, energy_every=10, progress=False), name="sphere")
     for mode in ("coupled", "mca"):

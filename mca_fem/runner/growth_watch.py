@@ -1,0 +1,120 @@
+"""When a coupled run checks its growth triggers: a cheap pre-check every FE step, the full
+check (:func:`mca_fem.zone_growth.flag_cells`) only where it fires, and on a fixed cadence.
+
+One full check costs about 5 FE steps on the main job's coupled scene (89 % of it the continuum
+strain trigger, :func:`mca_fem.zone_strain.failing_cells`; docs/coupling.md, "The growth
+check's cadence"), too much for every step. The pre-check judges the two triggers that move
+fast, with the full check's own criteria, in well under a step:
+
+* **a crack approaching**: only when the body's linked pair count changed since the last look
+  (a pair broke or healed), the damaged automata within ``crack_distance`` diameters of the
+  layer's inner edge;
+* **contact ahead**: the projectile automata and their look-ahead points (``lookahead`` FE
+  steps of travel) within ``margin`` diameters plus the layer's cell size of a continuum cell
+  centre (a k-d tree of those centres, built once per coupled scene).
+
+The full check also runs every :data:`FULL_CHECK_EVERY` automaton steps (counted from step 0 of
+the automata, so the same in a restarted run and with element groups of any k), for the
+continuum's own strain; the cadence never depends on the records (``output.energy_every``).
+Under MPI the pre-check reads the gathered whole arrays, as the full check does, and rank 0's
+answer is every rank's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["FULL_CHECK_EVERY", "GrowthWatch"]
+
+#: automaton steps between two unconditional full checks (the continuum strain trigger); the
+#: zone's margin ahead of a crack covers the run of a crack in this interval
+#: (:func:`mca_fem.zone_growth.crack_margin`). 10: on the demo's quick plate 11 growth events
+#: (20: 7, one FE step: 25 and twice the wall time), the sphere on the glass block of
+#: tests/coupling/test_zone_growth_3d.py completes (20: its zone reaches the block's far side).
+FULL_CHECK_EVERY = 10
+
+
+class GrowthWatch:
+    """The pre-check of one run's growth (``settings``: its
+    :class:`~mca_fem.zone_growth.GrowthSettings`)."""
+
+    def __init__(self, settings) -> None:
+        self.settings = settings
+        self._cs = None
+        self._tree = None
+        self._linked = -1
+        self._last = None  # the automaton step of the last look
+        self.fired = 0  # full checks the pre-check asked for (not counting the cadence's)
+
+    @staticmethod
+    def interval(cs) -> float:
+        """The time between two full checks of the continuum strain trigger [s]."""
+        return FULL_CHECK_EVERY * cs.coupler.dt_fine
+
+    def _prepare(self, cs, scene) -> None:
+        """The continuum cell centres' k-d tree of a (new) coupled scene."""
+        from scipy.spatial import cKDTree
+
+        from mca_fem.zone_growth import continuum_centres
+
+        self._cs, self._linked = cs, -1
+        centres = continuum_centres(cs, scene)
+        self._tree = cKDTree(centres) if centres.shape[0] else None
+
+    def due(self, cs, scene) -> bool:
+        """Whether the full check should run now, after an FE step (collective under MPI)."""
+        step = int(cs.mca.state.step)  # automaton steps, the whole run's
+        last, self._last = self._last, step
+        if last is None:  # the first look of a run or a restart: the FE step before
+            last = step - int(cs.coupler.k)
+        if step // FULL_CHECK_EVERY != last // FULL_CHECK_EVERY:
+            return True
+        if cs is not self._cs:
+            self._prepare(cs, scene)
+        if self._tree is None:
+            return False
+        fire = self._crack(cs, scene) or self._contact(cs, scene)
+        comm = cs.fe.model.mesh.comm
+        if comm.size > 1:
+            fire = bool(comm.bcast(fire, root=0))
+        self.fired += int(fire)
+        return fire
+
+    def _crack(self, cs, scene) -> bool:
+        from mca_fem.coupling.zones import distance_to_facets
+
+        linked = cs.mca.linked_sides()
+        if linked == self._linked or cs.zone.inner.shape[0] == 0:
+            return False
+        self._linked = linked
+        from mca_fem.zone_growth import whole_automata
+
+        x, _, damage = whole_automata(cs)
+        damaged = x[: cs.n_body][damage[: cs.n_body] > 0]
+        if damaged.shape[0] == 0:
+            return False
+        d = 2.0 * scene.mca.radius
+        return bool((distance_to_facets(damaged, cs.zone.inner)
+                     < self.settings.crack_distance * d).any())
+
+    def _contact(self, cs, scene) -> bool:
+        mca = cs.mca
+        if cs.fe.model.mesh.comm.size == 1:
+            xp, vp = mca.state.x[cs.n_body:], mca.state.v[cs.n_body:]
+        else:
+            xp, vp = mca.gather("x")[cs.n_body:], mca.gather("v")[cs.n_body:]
+        if xp.shape[0] == 0:
+            return False
+        reach = self.settings.lookahead * cs.coupler.dt
+        r = self.settings.margin * 2.0 * scene.mca.radius + cs.layer_h
+        # first one query around the projectiles' centroid: no continuum cell centre within
+        # their extent, their look-ahead travel and r of it -> none within r of any of them
+        centre = xp.mean(axis=0)
+        extent = float(np.sqrt(((xp - centre) ** 2).sum(axis=1).max()))
+        travel = reach * float(np.sqrt((vp * vp).sum(axis=1).max()))
+        if not np.isfinite(self._tree.query(centre, k=1,
+                                            distance_upper_bound=r + extent + travel)[0]):
+            return False
+        dist, _ = self._tree.query(np.concatenate([xp, xp + reach * vp]), k=1,
+                                   distance_upper_bound=r)
+        return bool(np.isfinite(dist).any())
