@@ -266,11 +266,15 @@ def impact_scene(quick: bool = False):
     zone under the impact point, the zone grows with the cone crack (``mca.grow``), and the FE
     continuum (h = 1 mm far away: a coarser one disperses the waves that drive the crack's
     branches) carries the rest (``quick``: the 60 x 30 mm plate of r = 0.25 mm automata of
-    :func:`mca_fem.scene.plate_impact`, 20 µs, also breakable everywhere and growing)."""
+    :func:`mca_fem.scene.plate_impact` with its 2 mm layer, 20 µs, also breakable everywhere
+    and growing)."""
     from mca_fem.scene import plate_impact
 
     if quick:
-        return plate_impact(speed=20.0, frames=5, uniform=True, grow=True)
+        # a growing zone keeps the 2 mm (4 d) layer: with plate_impact's thinner default (1 mm)
+        # the quick plate's broken pairs and rebound drift from all-MCA (-11.7 %, +9.8 %
+        # against -5.0 %, +5.1 % at 2 mm, single runs; docs/benchmarks.md, issue 17)
+        return plate_impact(speed=20.0, frames=5, uniform=True, grow=True, layer=2e-3)
     return plate_impact(W=0.08, H=0.04, zone_w=0.03, zone_h=0.015, layer=2e-3, radius=1.5e-4,
                         h=1e-3, R=2.5e-3, speed=20.0, end_time=25e-6, frames=25, uniform=True,
                         grow=True)
