@@ -8,13 +8,24 @@ limit **without** any safety factor.
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-__all__ = ["critical_time_step", "max_eigenvalue", "gershgorin_time_step"]
+__all__ = ["critical_time_step", "max_eigenvalue", "gershgorin_time_step", "ONE_THREAD_DOFS"]
+
+#: from this many dofs on the eigen-solve runs with one OpenBLAS thread: on issue 17's 3D
+#: block (45,126 dofs) Lanczos took 2.4 s with two threads against 0.32 s with one (174 s
+#: against 14 s for the whole build at load 10). Smaller systems keep the library's threads,
+#: so that their limit stays the same to the last bit: the one-thread Lanczos sums in another
+#: order (5e-15 relative on that block), and two validation runs of a growing zone on the
+#: demo's quick plate and the Kalthoff-Winkler plate (tests/coupling/test_zone_growth.py
+#: element groups, test_growth_crack.py) move outside their bounds with a limit changed in
+#: its last bits (a fracture run is chaotic: rebound 4e-3 apart instead of 4e-7)
+ONE_THREAD_DOFS = 40_000
 
 
 def _check_mass(mass: np.ndarray, ndof: int) -> np.ndarray:
@@ -75,12 +86,14 @@ def max_eigenvalue(
     from that vector) converges it. Both give Rayleigh quotients, i.e. lower bounds of λ_max; the
     larger is returned. Checked against dense eigen-solves to 1e-10 (tests). Cost on a 40,000
     automaton hex body: ≈ 400–900 products with K at tol = 1e-6, ≈ 150–220 at tol = 1e-4 (Δt then
-    still within 1e-5). Run with one OpenBLAS thread (:mod:`mca_fem.mca.blas_threads`).
+    still within 1e-5). From :data:`ONE_THREAD_DOFS` dofs on with one OpenBLAS thread
+    (:mod:`mca_fem.mca.blas_threads`).
     """
     from mca_fem.mca.blas_threads import one_blas_thread
 
     a = _scaled(K, mass)
-    with one_blas_thread():  # short vector operations: threads cost more than they give
+    threads = one_blas_thread() if a.shape[0] >= ONE_THREAD_DOFS else contextlib.nullcontext()
+    with threads:  # short vector operations: threads cost more than they give
         lam_p, v = _power(a, max_iter)
         if a.shape[0] <= 3:
             dense = np.column_stack([a @ e for e in np.eye(a.shape[0])])

@@ -8,7 +8,7 @@
 - the Numba facet distance (:mod:`mca_fem.fem.facet_kernels`) against the NumPy rows it
   replaced (written out here): 2D bit for bit, 3D within 1e-12 relative;
 - one OpenBLAS thread around the stable step's eigen-solve (:mod:`mca_fem.mca.blas_threads`)
-  gives the dense eigen-solve's limit and puts the thread counts back;
+  gives the closed-form limit of a spring chain and puts the thread counts back;
 - the FE cell terms computed once give each basis strain's FE forces bit for bit.
 """
 
@@ -83,19 +83,23 @@ def test_located_cells_kept_on_the_mesh_are_a_fresh_search():
     assert np.array_equal(C.locate_cells(mesh, moved), C.locate_cells(_disc_mesh(), moved))
 
 
-def test_blas_one_thread_keeps_the_limit_and_the_counts():
+def test_blas_one_thread_keeps_the_limit_and_the_counts(monkeypatch):
     import scipy.sparse as sp
 
+    from mca_fem.mca import stable_step
     from mca_fem.mca.blas_threads import one_blas_thread
     from mca_fem.mca.stable_step import critical_time_step
 
-    counts = []
-    with one_blas_thread():
-        from mca_fem.mca import blas_threads
+    monkeypatch.setattr(stable_step, "ONE_THREAD_DOFS", 1)  # this small chain in one thread
 
-        counts = [get() for _, get in blas_threads._thread_calls()]
-    assert all(c == 1 for c in counts)
-    # a chain of 200 masses and springs: λ_max closed form 2k/m (1 − cos(π n/(n+1))) · ...
+    from mca_fem.mca import blas_threads
+
+    before = [get() for _, get in blas_threads._thread_calls()]
+    with one_blas_thread():
+        inside = [get() for _, get in blas_threads._thread_calls()]
+    assert inside and all(c == 1 for c in inside)
+    assert [get() for _, get in blas_threads._thread_calls()] == before
+    # a chain of 200 masses and springs fixed at both ends: λ_max = 2k/m (1 − cos(π n/(n+1)))
     n, k, m = 200, 3.0e6, 2.0e-3
     main = np.full(n, 2.0 * k)
     K = sp.diags([main, -k * np.ones(n - 1), -k * np.ones(n - 1)], [0, -1, 1], format="csr")
