@@ -32,6 +32,8 @@ _BENCHES: dict[str, tuple[str, str]] = {
               "One scene in fem, mca and coupled side by side, pulled to failure."),
     "adaptive": ("mca_fem.bench.adaptive",
                  "The main job coupled with a growing zone against all-MCA, side by side."),
+    "indentation": ("mca_fem.bench.indentation",
+                    "Plastic flow under a flat punch against Prandtl and a J2 FE reference."),
 }
 
 

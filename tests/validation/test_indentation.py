@@ -1,0 +1,124 @@
+"""Plastic flow under a rigid flat punch against independent references (issue 18 item 5).
+
+Runs of :mod:`mca_fem.bench.indentation` (docs/validation.md, "Plastic flow under a punch").
+
+FE reference (:mod:`mca_fem.fem.plastic_reference`), checked itself:
+- plane strain, side rollers: the limit pressure converges on Prandtl's (2 + pi) k: +4.9 % on
+  4 and +1.4 % on 8 cells across the half-punch (checked: within 3 % on 8, the error at least
+  halved by the refinement);
+- 3D square punch: two graded meshes (2 and 3 cells across the half-punch) agree within 5 %
+  (measured 2.2-2.6 %) in force at every depth.
+
+Automata against them:
+- the staircase loading is quasi-static: at the end of every hold the kinetic energy is below
+  1e-7 of the plastic work (measured <= 1e-8);
+- 2D: the mean pressure stays above the limit and the excess over (2 + pi) k shrinks with the
+  resolution by at least 1.3 from 8 to 16 automata across the punch (measured +31 % -> +19 %
+  at delta/B = 0.006, a factor 1.6);
+- 3D: the force exceeds the FE force by an amount that falls like 1/m with the automata m
+  across the punch (m = 3, 5, 6 increments, FE on 2 cells: +59 %, +35 % at 6 yield strains of
+  depth; m * excess 1.76 and 1.75, checked within 10 %; 1.9 and 1.95 with 12 increments and
+  the FE on 3 cells).
+- Prandtl within 5 % at two resolutions and the 3D force within 10 % of the FE are the
+  issue's targets, not met: strict xfail tests, which fail once the automata meet them.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from mca_fem.bench import indentation as ind
+
+pytestmark = pytest.mark.validation
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    import numba
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    yield
+    numba.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def prandtl_runs():
+    return {n: ind.prandtl_2d(n, cycles=15) for n in (8, 16)}
+
+
+@pytest.fixture(scope="module")
+def punch_3d():
+    runs = {}
+    for m, cells in ((3, 8), (5, 12)):
+        mca = ind.punch_3d_mca(cells=cells, punch=m, cycles=6)
+        fe = ind.punch_3d_fe(mca["geometry"], mca["depth"], mca["yield_strain"],
+                             mca["hardening_ratio"], n_punch=2)
+        runs[m] = (mca, fe)
+    return runs
+
+
+def test_fe_reference_reaches_prandtl():
+    from mca_fem.fem.plastic_reference import PunchBlock, punch_force_depth
+
+    B, ey = 10e-3, 1e-4
+    prob = PunchBlock(width=5 * B, depth=2.5 * B, punch=B, E=ind.E, nu=ind.NU, sigma_y=ey * ind.E,
+                      dim=2, sides="roller")
+    pref = (2 + math.pi) * ey * ind.E / math.sqrt(3)
+    got = {}
+    for n in (4, 8):
+        out = punch_force_depth(prob, np.linspace(0.0004, 0.004, 10) * B, n_punch=n,
+                                solver="mumps")
+        got[n] = out["force"][-1] / B / pref
+    print(f"FE plane strain limit / (2+pi)k: {got}")
+    assert got[8] == pytest.approx(1.0, abs=0.03)
+    assert abs(got[8] - 1.0) < abs(got[4] - 1.0) / 2  # converging on Prandtl
+
+
+def test_fe_reference_mesh_converged_3d():
+    geom = {"width": 6.5e-3, "depth": 3.5e-3, "punch": 2.5e-3}
+    depths = np.linspace(1, 6, 6) * 1e-3 * geom["punch"]
+    f2 = ind.punch_3d_fe(geom, depths, 1e-3, 0.02, n_punch=2)["force"]
+    f3 = ind.punch_3d_fe(geom, depths, 1e-3, 0.02, n_punch=3)["force"]
+    rel = np.abs(f2 / f3 - 1)
+    print(f"3D FE, 2 vs 3 cells across the half-punch: |F2/F3 - 1| = {np.round(rel, 4)}")
+    assert rel.max() <= 0.05
+
+
+def test_prandtl_staircase_is_quasi_static(prandtl_runs):
+    for n, run in prandtl_runs.items():
+        ke = run["ke_ratio"][np.isfinite(run["ke_ratio"])]
+        print(f"n = {n}: max KE / plastic work at the holds {ke.max():.1e}")
+        assert ke.max() <= 1e-7
+
+
+def test_prandtl_excess_falls_with_resolution(prandtl_runs):
+    p = {n: run["pressure_ratio"][-1] for n, run in prandtl_runs.items()}
+    print(f"p / (2+pi)k at delta/B = 0.006: {p}")
+    assert p[8] > 1.0 and p[16] > 1.0  # above the limit (the FE reference: 1.014)
+    assert (p[16] - 1.0) < (p[8] - 1.0) / 1.3
+
+
+@pytest.mark.xfail(strict=True, reason="issue 18 item 5: the automata's mean pressure exceeds "
+                   "(2 + pi) k by 31 % (n = 8) and 19 % (n = 16), docs/validation.md")
+def test_prandtl_within_five_percent(prandtl_runs):
+    for n, run in prandtl_runs.items():
+        assert run["pressure_ratio"][-1] == pytest.approx(1.0, abs=0.05), n
+
+
+def test_3d_excess_over_fe_falls_like_one_over_m(punch_3d):
+    excess = {m: mca["force"][-1] / fe["force"][-1] - 1 for m, (mca, fe) in punch_3d.items()}
+    print(f"3D MCA / FE - 1 at the final depth: {excess}")
+    for mca, _ in punch_3d.values():
+        ke = mca["ke_ratio"][np.isfinite(mca["ke_ratio"])]
+        assert ke.max() <= 1e-7
+    assert excess[3] > excess[5] > 0
+    assert 3 * excess[3] == pytest.approx(5 * excess[5], rel=0.1)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 18 item 5: the automata's force exceeds the FE J2 "
+                   "force by about 1.8/m (m automata across the punch), docs/validation.md")
+def test_3d_force_within_ten_percent_of_fe(punch_3d):
+    mca, fe = punch_3d[5]
+    assert np.all(np.abs(mca["force"] / fe["force"] - 1) <= 0.10)
