@@ -11,7 +11,7 @@ FE reference (:mod:`mca_fem.fem.plastic_reference`), checked itself:
 
 Automata against them:
 - the staircase loading is quasi-static: at the end of every hold the kinetic energy is below
-  1e-7 of the plastic work (measured <= 1e-8);
+  1e-7 of the plastic work (measured <= 1.4e-8);
 - 2D: the mean pressure stays above the limit and the excess over (2 + pi) k shrinks with the
   resolution by at least 1.3 from 8 to 16 automata across the punch (measured +31 % -> +19 %
   at delta/B = 0.006, a factor 1.6);
