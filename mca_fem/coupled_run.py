@@ -270,9 +270,9 @@ def _serial_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_body, 
         carry.fe_state(fe)
     groups, totals = _conditions(mca, scene, geo_w, geo_fe_w, overlap, n_body)
     coupler = MultiRateSolver.create(fe, mca, zone, k=k, dt=dt, safety=c.safety)
-    if carry is not None and coupler.fe.dt_crit < dt:
-        # the weighted layer of refined cells has a smaller limit than the cells alone: step
-        # at the safety fraction of it (a grown zone only; the first build keeps its step)
+    if coupler.fe.dt_crit < dt:
+        # the weighted layer has a smaller limit than the cells alone (the 3D block at h = d:
+        # 4.48e-8 s against a step of 4.77e-8 s): step at the safety fraction of it
         k, dt = subcycling(coupler.fe.dt_crit, mca_crit, c.safety)
         coupler = MultiRateSolver(coupler.coupled, k, dt)
         coupler.coupled.dt = dt / k
@@ -375,7 +375,7 @@ def _distributed_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_b
     cs.initialise()
     coupler = MultiRateSolver(cs, k, dt)
     coupler.initialise()
-    if carry is not None and coupler.fe.dt_crit < dt:  # as serially (a grown zone only)
+    if coupler.fe.dt_crit < dt:  # as serially
         k, dt = subcycling(coupler.fe.dt_crit, dt_crit_mca, c.safety)
         coupler = MultiRateSolver(coupler.coupled, k, dt)
         coupler.coupled.dt = dt / k

@@ -80,13 +80,19 @@ def cell_grid(p3: np.ndarray, cell: float, dim: int) -> tuple[np.ndarray, np.nda
     O(N) and the cost O(N log N) even when a fragment flies far from the body.
     """
     lo = p3.min(axis=0)
-    ext = p3.max(axis=0) - lo
+    with np.errstate(over="ignore"):
+        ext = p3.max(axis=0) - lo
+    if not np.all(np.isfinite(ext)):
+        raise ValueError(f"points must span a finite box, got extents {ext} [m]")
     while True:
-        ncell = np.maximum(np.floor(ext / cell).astype(np.int64) + 1, 1)
+        # counted in floats: far-flung (finite) points would overflow an int64 cast, whose
+        # negative counts once let the binning kernel write outside its arrays (a segfault)
+        nf = np.floor(ext / cell) + 1.0
         if dim == 2:
-            ncell[2] = 1
-        total = float(np.prod(ncell.astype(np.float64)))
+            nf[2] = 1.0
+        total = float(np.prod(nf))
         if total < 2.0**62:
+            ncell = nf.astype(np.int64)
             return lo, ncell, cell, total <= _MAX_CELLS_PER_POINT * p3.shape[0] + 27
         cell *= 2.0
 

@@ -359,8 +359,14 @@ class CoupledStepper:
     def _steps(self, k: int) -> None:
         from mca_fem.coupled_run import finite_state
 
-        self.cs.coupler.step(k)
-        self._step += k
+        cp = self.cs.coupler
+        for _ in range(k):  # checked after each FE step, before a kernel meets a runaway
+            cp.step(1)
+            self._step += 1
+            why = cp.check_state()
+            if why:
+                raise self._unstable(f"{why} (dt = {cp.dt:.4g} s, k = {cp.k}, FE dt_crit = "
+                                     f"{cp.fe.dt_crit:.4g} s)")
         if not finite_state(self.cs):
             raise self._unstable("non-finite positions or velocities")
 
