@@ -363,8 +363,9 @@ class MultiRateSolver:
         position or velocity or FE velocity, or an automaton whose fine-step drift |v| δ
         exceeds the smallest radius (the contact search and the pair kinematics assume far
         less; an unstable run passes it tens of steps before its numbers overflow). The runner
-        calls it after every FE step (:class:`mca_fem.runner.steppers.CoupledStepper`); about
-        1e-4 of a 3D step (7,521 automata, 26,460 FE dofs). Collective under MPI."""
+        calls it after every FE step (:class:`mca_fem.runner.steppers.CoupledStepper`): 93 µs
+        against a 26.9 ms step on the 3D block at h = d (7,521 automata, 26,460 FE dofs; CPU
+        time, load 3.8), 0.35 %. Collective under MPI."""
         s = self.mca.state
         rad = np.asarray(self.mca.model.rad)
         r_min = float(rad.min()) if rad.size else math.inf
