@@ -34,6 +34,8 @@ _BENCHES: dict[str, tuple[str, str]] = {
                  "The main job coupled with a growing zone against all-MCA, side by side."),
     "indentation": ("mca_fem.bench.indentation",
                     "Plastic flow under a flat punch against Prandtl and a J2 FE reference."),
+    "hole-stress": ("mca_fem.bench.hole_stress",
+                    "Stress of the automata at a hole's rim against Kirsch's closed form."),
 }
 
 

@@ -183,8 +183,11 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m mca_fem.bench.hole_stress [--quick] [--json]``."""
+def main(argv: list[str] | argparse.Namespace | None = None) -> int:
+    """``python -m mca_fem.bench.hole_stress [--quick] [--json]``, or ``mca-fem bench
+    hole-stress`` (the command line hands over its parsed namespace)."""
+    if isinstance(argv, argparse.Namespace):
+        return run(argv)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_arguments(parser)
     return run(parser.parse_args(argv))
