@@ -140,6 +140,7 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, ta
     syy = 0.0
     sxy = 0.0
     present = 0  # sides in the stress sum (linked, compressed contacts)
+    linked = 0
     for k in range(k0, k0 + cap):
         s = st[k]
         if s == P.FREE:
@@ -211,6 +212,7 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, ta
                 m_new = m_cap
         else:
             g = 2.0 * Gi * (e - epl[k])
+            linked += 1
         tau[k] = t_new
         mom[k] = m_new
         nprev[k, 0] = nx
@@ -225,7 +227,8 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, ta
         syy += b * ny
         sxy += 0.5 * (a * ny + b * nx)
     v = vol[i]
-    if present < n_c:  # missing neighbours: fit to the sides present (mca_fem.mca.surface)
+    fitted = present < n_c
+    if fitted:  # missing neighbours: fit to the sides present (mca_fem.mca.surface)
         _surface_stress(i, rad, nbr, st, cap, area, geo, sxx, syy, sxy, v, zoff[i], lami, Gi,
                         sig)
     else:
@@ -235,7 +238,7 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, ta
         sig[i, 3] = p_i + zoff[i]
     if mat[mi, P.YIELD] > 0.0:
         _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area, ebar, zoff,
-                    back, eps_p, sig, w_plastic)
+                    back, eps_p, sig, w_plastic, linked < n_c, fitted, geo, v, lami)
     sm = (sig[i, 0] + sig[i, 1] + sig[i, 3]) / 3.0
     sig_m[i] = sm
     sig_eq[i] = von_mises(sig[i, 0], sig[i, 1], sig[i, 3], 0.0, 0.0, sig[i, 2])
@@ -272,10 +275,15 @@ def _surface_stress(i, rad, nbr, st, cap, area, geo, mxx, myy, mxy, v, zoff_i, l
 # 125 ns per automaton once gpl was added (yielding step at 0.67-0.78x of commit 485ff84)
 @njit(cache=True, inline="always")
 def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area, ebar, zoff,
-                back, eps_p, sig, w_plastic):
+                back, eps_p, sig, w_plastic, partial, fitted, geo, v, lami):
     """J2 radial return of automaton i on its sides (see theory: the deviatoric pair state is
     moved towards the back-stress by the fraction c of the return; what leaves the normal
-    stress and the shear traction is booked as plastic strain, epl and gpl)."""
+    stress and the shear traction is booked as plastic strain, epl and gpl).
+
+    ``partial``: fewer than N_c linked sides (missing neighbours or contacts in the sum). The
+    stress the next pass computes from the sides is then not sm + (1 - c) xi: c is solved on
+    that stress (:func:`_partial_return`), and the stress written is the one the pass will
+    compute (``fitted``: by the surface fit, else the plain sum over ``v``)."""
     mi = mid[i]
     Gi = mat[mi, P.G]
     H = mat[mi, P.HARD]
@@ -291,6 +299,13 @@ def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area,
     c, d_eps = return_factor(seq_rel, eps_p[i], mat[mi, P.YIELD], H, Gi, kin)
     if c == 0.0:
         return
+    if partial:
+        y_now = mat[mi, P.YIELD] if kin else mat[mi, P.YIELD] + H * eps_p[i]
+        c, d_eps, dxx, dyy, dxy, dzz = _partial_return(
+            i, rad, nbr, st, cap, area, geo, epl, tau, ebar, zoff, back, v, lami, Gi, H, fitted,
+            xxx, xyy, xzz, xxy, y_now)
+        if c == 0.0:
+            return
     two_thirds_2g = 2.0 * Gi * (2.0 / 3.0)
     w_removed = 0.0
     for k in range(i * cap, (i + 1) * cap):
@@ -328,17 +343,94 @@ def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area,
     zoff[i] -= c * (szz_dev - bzz)
     w_plastic[i] += w_removed
     eps_p[i] += d_eps
-    # deviatoric stress after the return: sm + b + (1 - c) xi
-    sig[i, 0] = sm + bxx + (1.0 - c) * xxx
-    sig[i, 1] = sm + byy + (1.0 - c) * xyy
-    sig[i, 2] = bxy + (1.0 - c) * xxy
-    sig[i, 3] = sm + bzz + (1.0 - c) * xzz
+    if partial:  # the stress the next pass computes from the sides
+        sig[i, 0] -= c * dxx
+        sig[i, 1] -= c * dyy
+        sig[i, 2] -= c * dxy
+        sig[i, 3] -= c * dzz
+    else:  # deviatoric stress after the return: sm + b + (1 - c) xi
+        sig[i, 0] = sm + bxx + (1.0 - c) * xxx
+        sig[i, 1] = sm + byy + (1.0 - c) * xyy
+        sig[i, 2] = bxy + (1.0 - c) * xxy
+        sig[i, 3] = sm + bzz + (1.0 - c) * xzz
     if kin:
         hk = H * d_eps / seq_rel
         back[i, 0] = bxx + hk * xxx
         back[i, 1] = byy + hk * xyy
         back[i, 2] = bxy + hk * xxy
         back[i, 3] = bzz + hk * xzz
+
+
+@njit(cache=True)  # a call: only automata with fewer than N_c linked sides take it
+def _partial_return(i, rad, nbr, st, cap, area, geo, epl, tau, ebar, zoff, back, v, lami, Gi, H,
+                    fitted, xxx, xyy, xzz, xxy, y_now):
+    """Return factor c of automaton i solved on the stress the force pass computes from its
+    sides. The return moves the relative side deviators (g - (4/3) G ebar - n.b.n, tau - t.b.n,
+    z - (4/3) G ebar - b_zz) by -c times themselves; the stress of the sides is linear in them,
+    so it moves by -c D, D (xx, yy, xy, zz) [Pa] the stress of the relative deviators alone (by
+    the surface fit when ``fitted``, else their sum over v; contacts are elastic and not in D).
+    c solves ``sigma_eq(xi - c dev D) = y_now + H d_eps`` with ``d_eps = c sigma_eq(dev D) /
+    3G`` (the bulk return when dev D = xi); when no c in (0, 1] reaches it (the part of the
+    stress the return cannot move exceeds the yield stress) c minimises sigma_eq(xi - c dev D),
+    so that a body at rest does not return again. Returns (c, d_eps, D).
+    """
+    k0 = i * cap
+    ri = rad[i]
+    e43 = 2.0 * Gi * (2.0 / 3.0) * ebar[i]
+    bxx, byy, bxy, bzz = back[i, 0], back[i, 1], back[i, 2], back[i, 3]
+    fxx = 0.0
+    fyy = 0.0
+    fxy = 0.0
+    mxx = 0.0
+    myy = 0.0
+    mxy = 0.0
+    for k in range(k0, k0 + cap):
+        c = k - k0
+        s = st[k]
+        if s == P.FREE or geo[c, 2] < 0.0:
+            continue
+        nx = geo[c, 0]
+        ny = geo[c, 1]
+        rj = rad[nbr[k]]
+        wq = geo[c, 2] * (0.5 if rj == ri else ri / (ri + rj)) * area
+        fxx += wq * nx * nx
+        fyy += wq * ny * ny
+        fxy += wq * nx * ny
+        if s != P.LINKED:
+            continue
+        rn = (2.0 * Gi * (geo[c, 3] - epl[k]) - e43
+              - (bxx * nx * nx + byy * ny * ny + 2.0 * bxy * nx * ny))
+        rt = tau[k] - (-bxx * ny * nx + byy * nx * ny + bxy * (nx * nx - ny * ny))
+        a = wq * (rn * nx - rt * ny)
+        b = wq * (rn * ny + rt * nx)
+        mxx += a * nx
+        myy += b * ny
+        mxy += 0.5 * (a * ny + b * nx)
+    rz = zoff[i] - e43 - bzz
+    if fitted:
+        dxx, dyy, dxy = fabric_stress_2d(fxx, fyy, fxy, mxx, myy, mxy, v)
+        dzz = plane_strain_zz(dxx, dyy, rz, lami, Gi)
+    else:
+        dxx, dyy, dxy, dzz = mxx / v, myy / v, mxy / v, rz
+    dm = (dxx + dyy + dzz) / 3.0
+    pxx, pyy, pzz = dxx - dm, dyy - dm, dzz - dm
+    a0 = 1.5 * (xxx * xxx + xyy * xyy + xzz * xzz + 2.0 * xxy * xxy)
+    a1 = 1.5 * (xxx * pxx + xyy * pyy + xzz * pzz + 2.0 * xxy * dxy)
+    a2 = 1.5 * (pxx * pxx + pyy * pyy + pzz * pzz + 2.0 * dxy * dxy)
+    if a2 <= 0.0 or a1 <= 0.0:
+        return 0.0, 0.0, dxx, dyy, dxy, dzz
+    seq_d = math.sqrt(a2)
+    h = H * seq_d / (3.0 * Gi)
+    qa = a2 - h * h
+    qb = a1 + y_now * h
+    qc = a0 - y_now * y_now
+    disc = qb * qb - qa * qc
+    c = 2.0  # no root in (0, 1]
+    if disc >= 0.0 and qb > 0.0:
+        c = qc / (qb + math.sqrt(disc))  # the smaller root, in its stable form
+    if not (0.0 < c <= 1.0):
+        c = min(a1 / a2, 1.0)
+    return c, c * seq_d / (3.0 * Gi), dxx, dyy, dxy, dzz
 
 
 @njit(parallel=True, cache=True)
