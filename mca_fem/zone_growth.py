@@ -6,7 +6,8 @@ triggers flag continuum cells that should be automata:
 * **a crack approaching**: damaged automata (a broken initial pair) within ``crack_distance``
   automaton diameters of the handshake layer's inner edge;
 * **contact ahead**: automata of a projectile, or a rigid ball, within the distance they travel
-  in ``lookahead`` FE steps (plus ``margin``) of a continuum cell, so that every contact happens
+  in ``lookahead`` automaton steps (at least two FE steps, :func:`contact_reach`; plus
+  ``margin``) of a continuum cell, so that every contact happens
   with automata;
 * **the continuum approaching failure**: continuum cells whose strain is over ``fe_fraction`` of
   their material's strength by the automata's own criterion (:mod:`mca_fem.zone_strain`).
@@ -50,7 +51,7 @@ if TYPE_CHECKING:
 
 __all__ = ["GrowthSettings", "GrowthEvent", "GrowthBuild", "flag_cells", "close_pockets",
            "grown_geometry", "grow", "GrowthError", "agreed", "gathered_state",
-           "continuum_centres", "whole_automata"]
+           "continuum_centres", "whole_automata", "contact_reach"]
 
 
 class GrowthError(ValueError):
@@ -64,7 +65,8 @@ class GrowthSettings:
     Attributes:
         crack_distance: damaged automata this close to the layer's inner edge trigger [d].
         margin: cells within this distance of the flagged ones join the zone too [d].
-        lookahead: FE steps of travel an impactor is looked ahead by [-].
+        lookahead: automaton steps of travel an impactor is looked ahead by, the same time
+            for any multi-rate k, and at least two FE steps (:func:`contact_reach`) [-].
         fe_fraction: continuum cells whose strain is over this fraction of their material's
             automata strength trigger (:mod:`mca_fem.zone_strain`) [-].
     """
@@ -134,13 +136,21 @@ def crack_margin(scene, settings: GrowthSettings, interval: float) -> float:
     return max(settings.margin, settings.crack_distance + 2.0 * max(speeds) * interval / d)
 
 
+def contact_reach(cs: CoupledScene, settings: GrowthSettings) -> float:
+    """The look-ahead time [s] of the contact trigger: ``settings.lookahead`` automaton steps
+    δ, the same interval for any multi-rate k (with element groups an FE step is k δ), and at
+    least two FE steps (the pre-check looks once an FE step: the next look must still be
+    ahead of the contact). A projectile's points are looked at ``reach × v`` ahead."""
+    cp = cs.coupler
+    return max(settings.lookahead * cp.dt_fine, 2.0 * cp.dt)
+
+
 def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: float = 0.0
                ) -> np.ndarray:
     """The continuum cells (local indices of the whole mesh) the triggers want converted now
     (empty: no growth); ``interval`` [s]: the time to the next check (:func:`crack_margin`)."""
     from mca_fem.coupling.zones import distance_to_facets
 
-    geo = cs.geo_whole
     d = 2.0 * scene.mca.radius
     comm = cs.fe.model.mesh.comm
     x_all, v_all, damage = _whole_automata(cs)
@@ -153,7 +163,7 @@ def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: floa
         triggers.append((damaged[dist < settings.crack_distance * d],
                          crack_margin(scene, settings, interval) * d + h))
     # impactors ahead: projectile automata and rigid balls, looked ahead along their velocity
-    reach = settings.lookahead * cs.coupler.dt
+    reach = contact_reach(cs, settings)
     if x_all.shape[0] > cs.n_body:
         xp, vp = x_all[cs.n_body:], v_all[cs.n_body:]
         triggers.append((np.concatenate([xp, xp + reach * vp]), settings.margin * d + h))
@@ -164,9 +174,8 @@ def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: floa
     triggers = [(p, r) for p, r in triggers if p.shape[0]]
     if not triggers:
         return np.zeros(0, np.int64)
-    fe_cells = _fe_cells(cs, scene)
-    centres = _cell_centres(geo)[fe_cells]
-    near = np.unique(np.concatenate([_near(p, centres, r) for p, r in triggers]))
+    fe_cells, _, tree = _continuum(cs, scene)
+    near = np.unique(np.concatenate([_near_tree(p, tree, r) for p, r in triggers]))
     cells = fe_cells[near]
     # every rank judged the same whole arrays on the same whole mesh; rank 0's answer is the
     # decision of all (the same cells, the same event, in the same order)
@@ -176,7 +185,38 @@ def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: floa
 def continuum_centres(cs: CoupledScene, scene) -> np.ndarray:
     """Centres (C, dim) [m] of the whole mesh's cells outside the zone (the continuum and the
     layer: the cells the triggers may flag)."""
-    return _cell_centres(cs.geo_whole)[_fe_cells(cs, scene)]
+    return _continuum(cs, scene)[1]
+
+
+def _near_tree(points: np.ndarray, tree, radius: float) -> np.ndarray:
+    """Indices (sorted, unique) of the centres of ``tree`` (a k-d tree) within ``radius`` [m]
+    of any point (:func:`_near` with the centres' tree kept)."""
+    if points.shape[0] == 0:
+        return np.zeros(0, np.int64)
+    from scipy.spatial import cKDTree
+
+    pairs = tree.sparse_distance_matrix(cKDTree(points), radius, output_type="ndarray")
+    return np.unique(pairs["i"]).astype(np.int64)
+
+
+#: (weak reference to the coupled scene, zone name, (cells, centres)) of the last one asked
+_CONTINUUM: list = []
+
+
+def _continuum(cs: CoupledScene, scene) -> tuple:
+    """(:func:`_fe_cells`, their centres (C, dim) [m], the centres' k-d tree) of ``cs``, kept while ``cs`` lives (a
+    growth event builds a new coupled scene: built again)."""
+    import weakref
+
+    from scipy.spatial import cKDTree
+
+    if _CONTINUUM and _CONTINUUM[0]() is cs and _CONTINUUM[1] == scene.mca.zone:
+        return _CONTINUUM[2]
+    cells = _fe_cells(cs, scene)
+    centres = _cell_centres(cs.geo_whole)[cells]
+    value = (cells, centres, cKDTree(centres))
+    _CONTINUUM[:] = [weakref.ref(cs), scene.mca.zone, value]
+    return value
 
 
 def whole_automata(cs: CoupledScene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -18,6 +18,12 @@ equivalent strain in its affine state (:func:`strain_bound`, with a margin) exce
 ``fraction`` × ε_crit; other criteria probe every cell, at most
 :data:`MAX_PROBES` (the most strained) per check.
 
+What does not change between two checks of one coupled scene is built once and kept
+(:func:`_geometry`: the cells, their centres, material and the P1 shape-function gradients,
+rebuilt for a new coupled scene, i.e. after a growth event; :func:`_probe_model`: the probe
+lattice and model, for a patch count rounded up to a power of two, the unused patches left
+at rest). Measured on the main job's scene: docs/coupling.md, "The growth check's cost".
+
 Under MPI each rank judges its owned cells; the candidates of all ranks are gathered on every
 rank and probed there in one order (by cell centre, as serially), so every rank flags the same
 cells.
@@ -25,6 +31,8 @@ cells.
 
 from __future__ import annotations
 
+import weakref
+from collections import OrderedDict
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -80,94 +88,206 @@ def strain_bound(grad_u: np.ndarray) -> np.ndarray:
     return np.abs(np.linalg.eigvalsh(a)).max(axis=1) if len(a) else np.zeros(0)
 
 
+#: probe models kept (:func:`_probe_model`), the least recently used dropped first
+_MODELS_KEPT = 8
+_MODELS: OrderedDict = OrderedDict()
+
+
+def _probe_model(materials: list, mid_key: tuple, kind: str, radius: float, dim: int,
+                 capacity: int, c_moment: float):
+    """(model, pristine state, the centre index (K,), the patch (N,) of every site) of
+    ``capacity`` probe patches, built once per key and kept (:data:`_MODELS_KEPT`)."""
+    import copy
+
+    from mca_fem.mca.model import build_model
+    from mca_fem.mca.state import initial_state
+
+    key = (tuple(materials), mid_key, kind, float(radius), dim, capacity, float(c_moment))
+    hit = _MODELS.get(key)
+    if hit is not None:
+        _MODELS.move_to_end(key)
+        return hit
+    pk, centre, patch = _probe_packing(kind, radius, dim, capacity)
+    mid = np.asarray(mid_key[1], np.int32)[patch] if mid_key[0] == "per-patch" else \
+        np.full(patch.shape[0], mid_key[1], np.int32)
+    model = build_model(pk, list(materials), mid=mid, c_moment=c_moment)
+    entry = (model, copy.deepcopy(initial_state(model)), centre, patch)
+    _MODELS[key] = entry
+    while len(_MODELS) > _MODELS_KEPT:
+        _MODELS.popitem(last=False)
+    return entry
+
+
 def probe_failing(materials: list, which: np.ndarray, grad_u: np.ndarray, kind: str,
                   radius: float, fraction: float, c_moment: float = 0.25) -> np.ndarray:
     """(K,) bool: the affine states of displacement gradient ``grad_u`` (K, dim, dim) (each of
     the material ``materials[which[k]]``) that are over ``fraction`` of the material's strength
-    by its automata criterion (module docstring); ``kind``, ``radius`` [m]: the lattice."""
+    by its automata criterion (module docstring); ``kind``, ``radius`` [m]: the lattice.
+    The probe model of 2^⌈log2 K⌉ patches is kept between calls (:func:`_probe_model`); the
+    patches beyond K stay at rest."""
+    import copy
+
     from mca_fem.mca import params as P
     from mca_fem.mca.conversion import adopt_affine_state
-    from mca_fem.mca.model import build_model
     from mca_fem.mca.solver import MCASolver
 
     count, dim = grad_u.shape[0], grad_u.shape[1]
     if count == 0:
         return np.zeros(0, bool)
-    pk, centre, patch = _probe_packing(kind, radius, dim, count)
-    model = build_model(pk, list(materials), mid=np.asarray(which, np.int32)[patch],
-                        c_moment=c_moment)
-    solver = MCASolver(model, dt=1e-30, dt_crit=1.0)  # no stepping: one force pass
+    which = np.asarray(which, np.int64)
+    capacity = max(8, 1 << int(count - 1).bit_length())
+    if np.all(which == which[0]):  # one material: one model for every call of this size
+        mid_key = ("one", int(which[0]))
+    else:
+        padded = np.full(capacity, which[0], np.int64)
+        padded[:count] = which
+        mid_key = ("per-patch", tuple(int(w) for w in padded))
+    model, pristine, centre, patch = _probe_model(materials, mid_key, kind, radius, dim,
+                                                  capacity, c_moment)
+    solver = MCASolver(model, dt=1e-30, dt_crit=1.0, state=copy.deepcopy(pristine))
+    sites = np.flatnonzero(patch < count)  # the patches in use; the others stay at rest
     x0 = np.asarray(model.x0)
-    g = grad_u[patch] / fraction
-    local = x0 - x0[centre][patch]
+    g = grad_u[patch[sites]] / fraction
+    local = x0[sites] - x0[centre][patch[sites]]
     u = np.einsum("nij,nj->ni", g, local)
-    adopt_affine_state(solver, np.arange(model.n), u, np.zeros_like(u), g,
-                       np.zeros_like(g), evaluate=True)
-    st = solver.state.st.reshape(model.n, model.capacity)[centre]
-    nbr = solver.state.nbr.reshape(model.n, model.capacity)[centre]
+    adopt_affine_state(solver, sites, u, np.zeros_like(u), g, np.zeros_like(g),
+                       evaluate=True)
+    st = solver.state.st.reshape(model.n, model.capacity)[centre[:count]]
+    nbr = solver.state.nbr.reshape(model.n, model.capacity)[centre[:count]]
     return np.any((nbr >= 0) & (st != P.LINKED), axis=1)
 
 
 def cell_gradients(fe, cells: np.ndarray, centres: np.ndarray) -> np.ndarray:
     """Displacement gradient (C, dim, dim) of the P1 continuum in each of its ``cells`` (one per
     cell), from the cells' own nodes (no point search)."""
+    nodes, grads = _shape_gradients(fe, cells, centres)
+    return _gradients(fe, nodes, grads)
+
+
+def _shape_gradients(fe, cells: np.ndarray, centres: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """(node blocks (C, dim+1), P1 shape-function gradients (C, dim+1, dim) [1/m]) of
+    ``cells``, in the cells' vertex order."""
     from mca_fem.coupling.cells import barycentric
 
     if fe.model.degree != 1:
         raise ValueError("judging the continuum's strain needs P1 elements, the model has "
                          f"degree {fe.model.degree}")
-    dim = fe.model.dim
     _, grads = barycentric(fe.model.mesh, cells, centres)  # (C, dim+1, dim)
-    nodes = fe.model.V.dofmap.list[cells]  # (C, dim+1) node blocks, the cells' vertex order
+    return fe.model.V.dofmap.list[cells], grads
+
+
+def _gradients(fe, nodes: np.ndarray, grads: np.ndarray) -> np.ndarray:
+    dim = fe.model.dim
     u = fe.state.u.x.array.reshape(-1, dim)[nodes]  # (C, dim+1, dim)
-    return np.einsum("cki,ckj->cij", u, grads)
+    return np.matmul(np.swapaxes(u, 1, 2), grads)  # sum over the nodes k of u_ki g_kj
+
+
+def _frobenius_deviator(grad_u: np.ndarray) -> np.ndarray:
+    """(K,) ‖A‖_F ≥ ‖A‖₂ of :func:`strain_bound`'s A: the cells below the bound with it are
+    below it with the spectral norm too (no eigenvalues needed for them)."""
+    dim = grad_u.shape[1]
+    eps = 0.5 * (grad_u + np.transpose(grad_u, (0, 2, 1)))
+    tr = np.trace(eps, axis1=1, axis2=2)
+    a = eps - (tr / 3.0)[:, None, None] * np.eye(dim)
+    return np.sqrt((a * a).sum(axis=(1, 2)))
+
+
+class _Geometry:
+    """What :func:`failing_cells` needs of one coupled scene's continuum that does not change
+    while the scene lives: its owned cells (C,), their centres (C, dim) [m], material index
+    (C,) (-1: none judged), node blocks and shape-function gradients, and per cell the strain
+    criterion's threshold of the bound, ε_crit / (BOUND_FACTOR cal) (``inf``: another
+    criterion, probed always; ``nan``: not judged)."""
+
+    def __init__(self, cs, scene) -> None:
+        import dolfinx.mesh as dm
+
+        from mca_fem.fem.regroup import cell_group_of
+        from mca_fem.mca.law import strain_calibration
+
+        geo, fe = cs.geo_fe, cs.fe
+        dim = geo.dim
+        tag = cell_group_of(geo)
+        ncell = geo.mesh.topology.index_map(dim).size_local
+        names = sorted(n for n, (d, _) in geo.groups.items() if d == dim)
+        # one index per distinct material (groups of one material share a probe model)
+        self.mats: list = []
+        index = np.full(int(tag.max(initial=0)) + 1, -1, np.int64)
+        for n in names:
+            m = scene.materials[n]
+            if m not in self.mats:
+                self.mats.append(m)
+            index[geo.groups[n][1]] = self.mats.index(m)
+        self.any = any(m.strength is not None for m in self.mats)
+        which = index[tag[:ncell]]
+        level = np.full(len(self.mats), np.nan)
+        for k, m in enumerate(self.mats):
+            if m.strength is None:
+                continue
+            level[k] = (m.strength.eps_crit / (BOUND_FACTOR * strain_calibration(dim, m.nu))
+                        if m.strength.kind == "strain" else np.inf)
+        judged = which >= 0
+        judged[judged] &= ~np.isnan(level[which[judged]])
+        cells = np.flatnonzero(judged).astype(np.int32)
+        self.which = which[cells]
+        self.level = level[self.which]
+        self.centres = dm.compute_midpoints(geo.mesh, dim, cells)[:, :dim]
+        self.nodes, self.grads = _shape_gradients(fe, cells, self.centres)
+
+
+#: the cell geometry of the last coupled scene judged (:class:`_Geometry`)
+_GEOMETRY: dict = {}
+
+
+def _geometry(cs, scene) -> _Geometry:
+    """:class:`_Geometry` of ``cs``, kept while ``cs`` lives and its scene's materials are the
+    same (a growth event builds a new coupled scene: built again)."""
+    key = id(cs)
+    hit = _GEOMETRY.get(key)
+    geo_key = (tuple(scene.materials.items()), id(cs.geo_fe), id(cs.fe))
+    if hit is not None and hit[0]() is cs and hit[1] == geo_key:
+        return hit[2]
+    g = _Geometry(cs, scene)
+    _GEOMETRY.clear()
+    _GEOMETRY[key] = (weakref.ref(cs), geo_key, g)
+    return g
 
 
 def failing_cells(cs: CoupledScene, scene, fraction: float) -> np.ndarray:
     """Centres (C, dim) [m] of the FE cells whose strain is over ``fraction`` of their
     material's automata strength (module docstring); cells of materials without a strength are
-    not judged."""
-    from mca_fem.fem.regroup import cell_group_of
-    from mca_fem.mca.law import strain_calibration
-
-    geo, fe = cs.geo_fe, cs.fe
-    dim = geo.dim
-    tag = cell_group_of(geo)
-    ncell = geo.mesh.topology.index_map(dim).size_local
-    names = sorted(n for n, (d, _) in geo.groups.items() if d == dim)
-    mats = [scene.materials[n] for n in names]
-    if all(m.strength is None for m in mats):
+    not judged. The cell geometry is kept for ``cs`` (:func:`_geometry`)."""
+    g = _geometry(cs, scene)
+    fe = cs.fe
+    dim = cs.geo_fe.dim
+    if not g.any:
         return np.zeros((0, dim))
-    index = np.full(int(tag.max(initial=0)) + 1, -1, np.int64)
-    for k, n in enumerate(names):
-        index[geo.groups[n][1]] = k
-    which = index[tag[:ncell]]
-    strong = np.array([m.strength is not None for m in mats])
-    judged = (which >= 0) & strong[np.maximum(which, 0)]
-    import dolfinx.mesh as dm
-
-    cells = np.arange(ncell, dtype=np.int32)
-    centres = dm.compute_midpoints(geo.mesh, dim, cells)[:, :dim]
-    if geo.comm.size > 1:  # the ghost nodes' displacement, as their owners hold it
+    if cs.geo_fe.comm.size > 1:  # the ghost nodes' displacement, as their owners hold it
         fe.state.u.x.scatter_forward()
-    grad = cell_gradients(fe, cells, centres)
-    norm = strain_bound(grad)
-    for k, m in enumerate(mats):
-        s = m.strength
-        if s is None or s.kind != "strain":
-            continue
-        cal = strain_calibration(dim, m.nu)
-        sel = which == k
-        judged[sel] &= BOUND_FACTOR * cal * norm[sel] > fraction * s.eps_crit
+    grad = _gradients(fe, g.nodes, g.grads)
+    # the strain criterion's cells over the bound: first by the Frobenius norm (≥ the
+    # spectral), then the spectral norm of the few left; other criteria: every cell
+    over = g.level < np.inf
+    cand = np.flatnonzero(over)
+    keep = _frobenius_deviator(grad[cand]) > fraction * g.level[cand]
+    cand = cand[keep]
+    norm = np.zeros(g.which.shape[0])
+    norm[cand] = strain_bound(grad[cand])
+    other = np.flatnonzero(~over)
+    if other.size:
+        norm[other] = strain_bound(grad[other])
+    judged = ~over
+    judged[cand] = norm[cand] > fraction * g.level[cand]
     probe = np.flatnonzero(judged)
-    centres, which, grad, norm = _whole_candidates(geo.comm, centres[probe], which[probe],
-                                                   grad[probe], norm[probe])
+    centres, which, grad, norm = _whole_candidates(cs.geo_fe.comm, g.centres[probe],
+                                                   g.which[probe], grad[probe], norm[probe])
     probe = np.arange(centres.shape[0])
     if probe.size > MAX_PROBES:  # (criteria without a cheap bound) the most strained cells
         probe = np.sort(np.argsort(-norm, kind="stable")[:MAX_PROBES])
     if probe.size == 0:
         return np.zeros((0, dim))
-    hit = probe_failing(mats, which[probe], grad[probe], scene.mca.packing, scene.mca.radius,
+    hit = probe_failing(g.mats, which[probe], grad[probe], scene.mca.packing, scene.mca.radius,
                         fraction, scene.mca.c_moment)
     return centres[probe[hit]]
 

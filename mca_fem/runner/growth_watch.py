@@ -9,8 +9,9 @@ fast, with the full check's own criteria, in well under a step:
 * **a crack approaching**: only when the body's linked pair count changed since the last look
   (a pair broke or healed), the damaged automata within ``crack_distance`` diameters of the
   layer's inner edge;
-* **contact ahead**: the projectile automata and their look-ahead points (``lookahead`` FE
-  steps of travel) within ``margin`` diameters plus the layer's cell size of a continuum cell
+* **contact ahead**: the projectile automata and their look-ahead points (the travel in
+  :func:`mca_fem.zone_growth.contact_reach`: ``lookahead`` automaton steps, the same for
+  any k) within ``margin`` diameters plus the layer's cell size of a continuum cell
   centre (a k-d tree of those centres, built once per coupled scene).
 
 The full check also runs every :data:`FULL_CHECK_EVERY` automaton steps (counted from step 0 of
@@ -98,6 +99,8 @@ class GrowthWatch:
                      < self.settings.crack_distance * d).any())
 
     def _contact(self, cs, scene) -> bool:
+        from mca_fem.zone_growth import contact_reach
+
         mca = cs.mca
         if cs.fe.model.mesh.comm.size == 1:
             xp, vp = mca.state.x[cs.n_body:], mca.state.v[cs.n_body:]
@@ -105,7 +108,7 @@ class GrowthWatch:
             xp, vp = mca.gather("x")[cs.n_body:], mca.gather("v")[cs.n_body:]
         if xp.shape[0] == 0:
             return False
-        reach = self.settings.lookahead * cs.coupler.dt
+        reach = contact_reach(cs, self.settings)
         r = self.settings.margin * 2.0 * scene.mca.radius + cs.layer_h
         # first one query around the projectiles' centroid: no continuum cell centre within
         # their extent, their look-ahead travel and r of it -> none within r of any of them

@@ -114,3 +114,34 @@ def test_rare_records_grow_as_frequent_ones(tmp_path, monkeypatch):
         assert abs(a - b) <= 1.5 * dt  # within one check interval (one FE step)
     for every in (5, 100000):
         assert pairs[every] == pytest.approx(ref, rel=0.10)
+
+
+def test_contact_look_ahead_is_the_same_time_for_any_k(tmp_path):
+    """The contact trigger looks a projectile ahead by the same time interval with element
+    groups (mca.fine_ratio = 2: an FE step is k automaton steps) as with one FE step: the
+    distance reach × |v| of the look-ahead is lookahead automaton steps of travel in both
+    (before it was lookahead FE steps: k times farther with groups)."""
+    import numpy as np
+
+    from mca_fem.coupled_run import build_coupled
+    from mca_fem.fem.geometry import load
+    from mca_fem.zone_growth import GrowthSettings, contact_reach
+
+    sc = _plate(end_time=1e-6)
+    settings = GrowthSettings.of(sc.mca)
+    out = {}
+    for name, ratio in (("plain", None), ("groups", 2.0)):
+        run = replace(sc, mca=replace(sc.mca, fine_ratio=ratio))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cs = build_coupled(run, load(run.geometry), tmp_path / name)
+        v = float(np.abs(cs.mca.state.v[cs.n_body:]).max(axis=0)[1])
+        out[name] = (cs.coupler.k, cs.coupler.dt_fine, contact_reach(cs, settings) * v)
+    (k1, dt1, dist1), (k2, dt2, dist2) = out["plain"], out["groups"]
+    print(f"k = {k1}, {k2}; automaton step {dt1:.4e}, {dt2:.4e} s; look-ahead distance "
+          f"{dist1:.5e}, {dist2:.5e} m")
+    assert k1 == 1 and k2 >= 2  # the groups' FE step is k automaton steps
+    assert dt2 == pytest.approx(dt1, rel=1e-12)
+    # the same time interval (lookahead automaton steps) -> the same distance at 20 m/s
+    assert dist1 == pytest.approx(settings.lookahead * dt1 * 20.0, rel=1e-9)
+    assert dist2 == pytest.approx(dist1, rel=1e-9)
