@@ -68,6 +68,9 @@ if TYPE_CHECKING:
     from .layer import LayerWeights
 
 RETURNS = ("substep", "end")
+#: the fine-step drift, in smallest radii, above which a coupled state counts as unstable
+#: (:meth:`MultiRateSolver.check_state`)
+DRIFT_LIMIT = 5.0
 
 
 def substeps(dt_far: float, dt_fine: float) -> int:
@@ -361,8 +364,9 @@ class MultiRateSolver:
     def check_state(self) -> str:
         """Why the current state cannot be stepped on ("" when it can): a non-finite automaton
         position or velocity or FE velocity, or an automaton whose fine-step drift |v| δ
-        exceeds the smallest radius (the contact search and the pair kinematics assume far
-        less; an unstable run passes it tens of steps before its numbers overflow). The runner
+        exceeds ``DRIFT_LIMIT`` smallest radii (an unstable run passes it tens of steps before
+        its numbers overflow; a drift of one radius per step is a fast but valid scene, which
+        :mod:`mca_fem.mca.validity` warns of: a 5,000 m/s disc moves 1.02 r per step). The runner
         calls it after every FE step (:class:`mca_fem.runner.steppers.CoupledStepper`): 93 µs
         against a 26.9 ms step on the 3D block at h = d (7,521 automata, 26,460 FE dofs; CPU
         time, load 3.8), 0.35 %. Collective under MPI."""
@@ -374,7 +378,7 @@ class MultiRateSolver:
         code = 0
         if not (math.isfinite(v2) and fe_ok and np.isfinite(s.x).all()):
             code = 2
-        elif math.sqrt(v2) * self.dt_fine > r_min:
+        elif math.sqrt(v2) * self.dt_fine > DRIFT_LIMIT * r_min:
             code = 1
         comm = self.fe.model.mesh.comm
         if comm.size > 1:
@@ -384,9 +388,10 @@ class MultiRateSolver:
         if code == 2:
             return "non-finite positions or velocities"
         if code == 1:
-            return (f"an automaton drifts more than the smallest radius {r_min:.3g} m in one "
-                    f"fine step of {self.dt_fine:.4g} s (speed above {r_min / self.dt_fine:.3g} "
-                    f"m/s): the state grows without bound")
+            return (f"an automaton drifts more than {DRIFT_LIMIT:g} times the smallest radius "
+                    f"{r_min:.3g} m in one fine step of {self.dt_fine:.4g} s (speed above "
+                    f"{DRIFT_LIMIT * r_min / self.dt_fine:.3g} m/s): the state grows without "
+                    "bound")
         return ""
 
     def _one_step(self) -> None:

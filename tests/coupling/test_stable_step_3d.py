@@ -124,6 +124,6 @@ def test_runaway_automaton_stops_as_unstable(tmp_path, monkeypatch):
     monkeypatch.setattr(MultiRateSolver, "_one_step", kick)
     res = run(sc, "coupled", tmp_path / "runaway", progress=False)
     assert res.status == "unstable"
-    assert "drifts more than the smallest radius" in res.summary["message"]
+    assert "drifts more than 5 times the smallest radius" in res.summary["message"]
     assert "FE step 7" in res.summary["message"]
     assert Path(res.summary["checkpoint"]).exists()

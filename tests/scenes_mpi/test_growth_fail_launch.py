@@ -42,6 +42,7 @@ SCENE = textwrap.dedent('''
 SCRIPT = SCENE + textwrap.dedent('''
     import sys
     import warnings
+    from pathlib import Path
     from mpi4py import MPI
     from mca_fem import run
 
@@ -49,7 +50,9 @@ SCRIPT = SCENE + textwrap.dedent('''
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = run(failing_scene(), "coupled", sys.argv[1], progress=False)
-    print(f"rank {comm.rank}: {res.status}: {res.summary.get('message')}", flush=True)
+    # one file per rank: the ranks' stdout lines reach mpiexec's pipe interleaved
+    line = f"rank {comm.rank}: {res.status}: {res.summary.get('message')}"
+    (Path(sys.argv[2]) / f"rank{comm.rank}.txt").write_text(line)
 ''')
 
 
@@ -77,11 +80,12 @@ def test_a_failing_growth_stops_every_rank_with_one_message(tmp_path, ranks=2):
                 "MCA_FEM_ERROR_GRACE_S": "10"})
     t0 = time.perf_counter()
     done = subprocess.run([str(MPIEXEC), "-n", str(ranks), sys.executable, str(script),
-                           str(tmp_path / "out")], check=False, env=env, cwd=ROOT,
+                           str(tmp_path / "out"), str(tmp_path)], check=False, env=env, cwd=ROOT,
                           capture_output=True, text=True, timeout=180)
     wall = time.perf_counter() - t0
     text = done.stdout + done.stderr
-    lines = sorted(line for line in done.stdout.splitlines() if line.startswith("rank "))
+    lines = [(tmp_path / f"rank{r}.txt").read_text() if (tmp_path / f"rank{r}.txt").exists()
+             else f"rank {r}: no line" for r in range(ranks)]
     print(f"\n{ranks} ranks, {wall:.1f} s, exit {done.returncode}:\n" + "\n".join(lines))
     assert done.returncode == 0, text[-2000:]
     expected = _serial_message(tmp_path)
