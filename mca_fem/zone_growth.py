@@ -37,6 +37,7 @@ message.
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -107,10 +108,12 @@ def _near(points: np.ndarray, centres: np.ndarray, radius: float) -> np.ndarray:
     return np.flatnonzero(np.asarray(hits) > 0)
 
 
+@functools.lru_cache(maxsize=64)
 def rayleigh_speed(material) -> float:
     """Rayleigh wave speed [m/s] of an isotropic material: c_R = c_S √ξ with ξ the root in
     (0, 1) of (2 − ξ)² = 4 √(1 − ξ) √(1 − κ ξ), κ = c_S²/c_P² = (1 − 2ν)/(2(1 − ν)),
-    c_S = √(G/ρ). The speed limit of a running crack in a brittle solid."""
+    c_S = √(G/ρ). The speed limit of a running crack in a brittle solid (kept per material: a
+    growth check asks for it every time)."""
     from scipy.optimize import brentq
 
     nu = material.nu

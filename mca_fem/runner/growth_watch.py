@@ -1,9 +1,10 @@
 """When a coupled run checks its growth triggers: a cheap pre-check every FE step, the full
 check (:func:`mca_fem.zone_growth.flag_cells`) only where it fires, and on a fixed cadence.
 
-One full check costs about 5 FE steps on the main job's coupled scene (89 % of it the continuum
-strain trigger, :func:`mca_fem.zone_strain.failing_cells`; docs/coupling.md, "The growth
-check's cadence"), too much for every step. The pre-check judges the two triggers that move
+One full check costs about 3 FE steps on the main job's coupled scene with its geometry and
+probe models kept per coupled scene (36–45 ms against a 12.7 ms step, 5 before; mostly the
+continuum strain trigger, :func:`mca_fem.zone_strain.failing_cells`; docs/coupling.md, "The
+growth check's cost"), too much for every step. The pre-check judges the two triggers that move
 fast, with the full check's own criteria, in well under a step:
 
 * **a crack approaching**: only when the body's linked pair count changed since the last look
