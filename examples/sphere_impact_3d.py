@@ -21,14 +21,20 @@ through the impact point: automata cut by the plane coloured by damage, the FE t
 coloured by von Mises stress) and ``damage.png`` (the damaged automata in 3D, the most
 stressed FE cells beside them).
 
+The all-MCA reference runs at ``MCA_REFERENCE_SAFETY`` = 0.6 of its stable step, where its
+broken pairs have converged in the step: 298 at the default 0.9, 256 at 0.733 and at 0.6 (the
+rebound the same). At 0.9 the reference is itself 16 % off. The coupled run keeps the
+default: its step is 0.9 of the weighted layer's FE limit (3.73e-8 s, 0.733 of the automata's
+own limit), and it matched the unconverged 298 only while its first build stepped above that
+limit (at 4.58e-8 s, before the build checked it).
+
 ``python examples/sphere_impact_3d.py --ci`` runs it (under a minute on one thread) and
 checks both figures within 10 % and both energy books within 1 % of the input. Measured:
-729 → 4,923 automata in 11 conversions, 301 broken pairs against 298 (+1.0 %), rebound
-49.55 m/s in both (−0.01 %), energy residuals −0.19 % and −0.27 % of the input. The coupled
-run is slower here: its loop took 13.0 s (9.7 s of it the 11 rebuilds of the whole 3D scene;
-141 FE steps against the all-MCA run's 110: the refined tetrahedra set a shorter step)
-against 1.9 s all-MCA (setup 2.2 s and 3.2 s): a block this small ends with 86 % of its
-volume in automata, and the rebuild is not incremental. With a 2 × 1 × 2 mm first zone the
+729 → 5,571 automata in 21 conversions, 249 broken pairs against 256 (−2.7 %), rebound
+49.56 against 49.65 m/s (−0.2 %), energy residuals −0.12 % and −0.07 % of the input. The coupled run is
+slower here (13–27 s against 2–4 s all-MCA at load 3–5): a block this small ends with most of
+its volume in automata, and the rebuild of the whole 3D scene at each of the conversions is
+not incremental. With a 2 × 1 × 2 mm first zone the
 broken pairs fall 9 % short (docs/coupling.md). Larger blocks (the issue's ≥ 100,000-automata
 plate) are not run here yet.
 """
@@ -37,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 import warnings
 from pathlib import Path
 
@@ -48,6 +55,9 @@ from mca_fem.scene import (MCASettings, MeshBuilder, Output, Projectile, Scene, 
 BAND = 0.10
 #: energy books closed within this fraction of the input
 ENERGY_BAND = 0.01
+#: the all-MCA reference's step as a fraction of its stable step: its broken pairs converged
+#: (module docstring)
+MCA_REFERENCE_SAFETY = 0.6
 
 
 def scene(radius: float = 2.5e-4) -> Scene:
@@ -94,7 +104,9 @@ def main() -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # a crack reaching the layer: the zone grows past it
         for mode in ("coupled", "mca"):
-            results[mode] = run(sc, mode, args.out / mode, overwrite=True,
+            run_sc = sc if mode == "coupled" else replace(
+                sc, mca=replace(sc.mca, safety=MCA_REFERENCE_SAFETY))
+            results[mode] = run(run_sc, mode, args.out / mode, overwrite=True,
                                 progress=not args.ci).summary
     c, m = results["coupled"], results["mca"]
     z = c["zone"]
