@@ -176,19 +176,21 @@ def sphere_block(grow: bool = True, zone: float = 1e-3):
 def test_sphere_impact_with_growth_against_all_mca(tmp_path):
     """The sphere on the block (first zone 3 x 1.5 x 3 mm), coupled with growth against the
     all-MCA run of the same block on the same lattice: broken pairs within the issue's 10 %,
-    the sphere's rebound within 0.5 %. Measured: coupled 729 -> 4,923 automata in 11
-    conversions (one refinement round), 301 broken pairs against 298 (+1.0 %), rebound
-    49.548 against 49.553 m/s (-0.01 %). With the 2 x 1 x 2 mm first zone of the other tests
-    (406 -> 3,205 automata, 15 conversions): 271 broken pairs (-9.1 %), and neither
-    mca.grow_margin 6 (275) nor grow_fe_fraction 0.5 (271) recovers them, and no broken
-    pair touches the layer in either run: the first zone's size sets the difference, the
-    triggers' thresholds do not (cause not found; docs/coupling.md)."""
+    the sphere's rebound within 0.5 %. The all-MCA reference steps at 0.6 of its stable step,
+    where its broken pairs have converged in the step (298 at the default 0.9, 256 at 0.733
+    and at 0.6); the coupled run steps at 0.9 of its weighted layer's FE limit (3.73e-8 s).
+    Measured: coupled 729 -> 5,571 automata in 21 conversions, 249 broken pairs against 256
+    (-2.7 %), rebound 49.56 against 49.65 m/s (-0.2 %); docs/coupling.md."""
+    from dataclasses import replace
+
     import mca_fem
 
     res = {}
     for mode in ("coupled", "mca"):
-        res[mode] = mca_fem.run(sphere_block(zone=1.5e-3), mode, tmp_path / mode,
-                                progress=False).summary
+        sc = sphere_block(zone=1.5e-3)
+        if mode == "mca":
+            sc = replace(sc, mca=replace(sc.mca, safety=0.6))
+        res[mode] = mca_fem.run(sc, mode, tmp_path / mode, progress=False).summary
     c, m = res["coupled"], res["mca"]
     z = c["zone"]
     vc = c["projectiles"]["ball"]["residual_velocity"][1]
