@@ -383,7 +383,8 @@ class MCASettings:
         grow_crack_distance: damaged automata this close to the layer's inner edge make the
             zone grow [automaton diameters].
         grow_margin: the cells within this distance of a trigger join the zone [diameters].
-        grow_lookahead: impactors are looked ahead by this many FE steps of travel [-].
+        grow_lookahead: impactors are looked ahead by this many automaton steps of travel
+            (and at least two FE steps; :func:`mca_fem.zone_growth.contact_reach`) [-].
         grow_fe_fraction: continuum cells whose strain is over this fraction of their
             material's automata strength join the zone [-] (in (0, 1]).
         auto_threshold: ``zone = "auto"``: cells whose peak strain in the pre-analysis is over
