@@ -27,30 +27,15 @@ import time
 #: FE steps of issue 17's 3D run (21 s of stepping at 87 ms per step)
 RUN_STEPS = 241
 
-#: (Lx, Ly, Lz, zone width, zone height, r, R, h far away) [m]
-BLOCKS = {"full": (0.030, 0.012, 0.030, 0.010, 0.005, 3e-4, 2.2e-3, 3e-3),
-          "quick": (0.012, 0.006, 0.012, 0.004, 0.002, 2.5e-4, 1e-3, 1.5e-3)}
-
-
 def block_scene(size: str = "full"):
-    """Issue 17's sphere on a glass block (module docstring), coupled, no growth."""
-    from mca_fem.scene import (MCASettings, MeshBuilder, Output, Projectile, Scene, Support,
-                               glass, steel)
+    """Issue 17's sphere on a glass block (module docstring), coupled, no growth: the scene of
+    ``bench coupling``'s 3D block (:func:`mca_fem.bench.coupling3d.sphere_block`) with a
+    layer of 2.5 d, tetrahedra of one d in zone and layer, the sphere 1.1 r above, 20 µs."""
+    from dataclasses import replace
 
-    if size not in BLOCKS:
-        raise ValueError(f"size must be one of {sorted(BLOCKS)}, got {size!r}")
-    Lx, Ly, Lz, zw, zh, r, R, h = BLOCKS[size]
-    cx, cz = 0.5 * Lx, 0.5 * Lz
-    geo = MeshBuilder("box", {"Lx": Lx, "Ly": Ly, "Lz": Lz, "h": h,
-                              "zone": [cx - zw / 2, Ly - zh, cz - zw / 2, cx + zw / 2, Ly,
-                                       cz + zw / 2],
-                              "layer": 5.0 * r, "h_zone": 2.0 * r})
-    mat = glass(3e-3)
-    ball = Projectile([cx, Ly + R + 1.1 * r, cz], R, [0.0, -30.0, 0.0], steel(), "ball")
-    return Scene(geo, {"mca_zone": mat, "handshake": mat, "domain": mat},
-                 MCASettings(radius=r, zone="mca_zone", packing="fcc"), end_time=2e-5,
-                 supports=[Support("bottom")], projectiles=[ball],
-                 output=Output(frames=2, energy_every=50), name="sphere on a glass block")
+    from mca_fem.bench.coupling3d import sphere_block
+
+    return replace(sphere_block(size, layer_d=2.5, h_over_d=1.0, gap=1.1), end_time=2e-5)
 
 
 def measure_block(size: str = "full", steps: int = 5, blocks: int = 6) -> dict:
