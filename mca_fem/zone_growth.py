@@ -52,7 +52,7 @@ if TYPE_CHECKING:
 
 __all__ = ["GrowthSettings", "GrowthEvent", "GrowthBuild", "flag_cells", "close_pockets",
            "grown_geometry", "grow", "GrowthError", "agreed", "gathered_state",
-           "continuum_centres", "whole_automata", "contact_reach"]
+           "continuum_tree", "whole_automata", "contact_reach"]
 
 
 class GrowthError(ValueError):
@@ -156,7 +156,7 @@ def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: floa
 
     d = 2.0 * scene.mca.radius
     comm = cs.fe.model.mesh.comm
-    x_all, v_all, damage = _whole_automata(cs)
+    x_all, v_all, damage = whole_automata(cs)
     x = x_all[: cs.n_body]
     h = cs.layer_h
     triggers = []  # (points, how far around them the zone grows [m])
@@ -185,10 +185,11 @@ def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: floa
     return comm.bcast(cells, root=0) if comm.size > 1 else cells
 
 
-def continuum_centres(cs: CoupledScene, scene) -> np.ndarray:
-    """Centres (C, dim) [m] of the whole mesh's cells outside the zone (the continuum and the
-    layer: the cells the triggers may flag)."""
-    return _continuum(cs, scene)[1]
+def continuum_tree(cs: CoupledScene, scene):
+    """The k-d tree (scipy cKDTree) of the centres [m] of the whole mesh's cells outside the
+    zone (the continuum and the layer: the cells the triggers may flag), kept per coupled
+    scene as the full check keeps it (:func:`_continuum`)."""
+    return _continuum(cs, scene)[2]
 
 
 def _near_tree(points: np.ndarray, tree, radius: float) -> np.ndarray:
@@ -207,8 +208,8 @@ _CONTINUUM: list = []
 
 
 def _continuum(cs: CoupledScene, scene) -> tuple:
-    """(:func:`_fe_cells`, their centres (C, dim) [m], the centres' k-d tree) of ``cs``, kept while ``cs`` lives (a
-    growth event builds a new coupled scene: built again)."""
+    """(:func:`_fe_cells`, their centres (C, dim) [m], the centres' k-d tree) of ``cs``, kept
+    while ``cs`` lives (a growth event builds a new coupled scene: built again)."""
     import weakref
 
     from scipy.spatial import cKDTree
@@ -223,11 +224,6 @@ def _continuum(cs: CoupledScene, scene) -> tuple:
 
 
 def whole_automata(cs: CoupledScene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`_whole_automata`: positions, velocities, damage in global order (collective)."""
-    return _whole_automata(cs)
-
-
-def _whole_automata(cs: CoupledScene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Positions (N, dim) [m], velocities (N, dim) [m/s] and damage (N,) of every automaton
     in global order (gathered on every rank under MPI; collective)."""
     mca = cs.mca

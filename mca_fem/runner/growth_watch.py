@@ -13,7 +13,7 @@ fast, with the full check's own criteria, in well under a step:
 * **contact ahead**: the projectile automata and their look-ahead points (the travel in
   :func:`mca_fem.zone_growth.contact_reach`: ``lookahead`` automaton steps, the same for
   any k) within ``margin`` diameters plus the layer's cell size of a continuum cell
-  centre (a k-d tree of those centres, built once per coupled scene).
+  centre (the full check's k-d tree of those centres, built once per coupled scene).
 
 The full check also runs every :data:`FULL_CHECK_EVERY` automaton steps (counted from step 0 of
 the automata, so the same in a restarted run and with element groups of any k), for the
@@ -54,14 +54,12 @@ class GrowthWatch:
         return FULL_CHECK_EVERY * cs.coupler.dt_fine
 
     def _prepare(self, cs, scene) -> None:
-        """The continuum cell centres' k-d tree of a (new) coupled scene."""
-        from scipy.spatial import cKDTree
-
-        from mca_fem.zone_growth import continuum_centres
+        """The continuum cell centres' k-d tree of a (new) coupled scene (the full check's)."""
+        from mca_fem.zone_growth import continuum_tree
 
         self._cs, self._linked = cs, -1
-        centres = continuum_centres(cs, scene)
-        self._tree = cKDTree(centres) if centres.shape[0] else None
+        tree = continuum_tree(cs, scene)
+        self._tree = tree if tree.n else None
 
     def due(self, cs, scene) -> bool:
         """Whether the full check should run now, after an FE step (collective under MPI)."""
