@@ -22,6 +22,9 @@ Figures per packing (r, lattice shift):
 The lattice shift moves the packing origin by ``shift`` of a row (and 0.37 shift of a spacing
 along x), i.e. changes where the lattice cuts the hole. ``python -m mca_fem.bench.hole_stress
 [--quick] [--json]``: radii 0.5 and 0.25 mm (quick: 0.5 mm), shifts 0, 0.25, 0.5, 0.75.
+``--stepped``: the rim at the lattice steps (:func:`stepped_check`: the stepped body that the
+packing makes of the plate, refined, against the round hole). ``--cavity [--quick]``: the 3D
+counterpart (:mod:`mca_fem.bench.cavity_stress`).
 """
 
 from __future__ import annotations
@@ -89,11 +92,18 @@ def hoop(sig: np.ndarray, x: np.ndarray) -> np.ndarray:
     return sig[:, 0] * st * st + sig[:, 1] * ct * ct - 2 * sig[:, 2] * st * ct
 
 
+def lattice_origin(radius: float, shift: float, half: float = HALF) -> list[float]:
+    """The packing origin [m] of a lattice shift (module docstring)."""
+    return [-half + 0.37 * shift * 2 * radius, -half + shift * math.sqrt(3.0) * radius]
+
+
 def solve_hole(radius: float, shift: float = 0.0, nu: float = 0.3, hole: float = HOLE,
-               half: float = HALF) -> dict:
+               half: float = HALF, region=None, origin=None) -> dict:
     """The equilibrium of the plate (module docstring) with automata of ``radius`` [m]:
     a dict with the model, the kernels' and the plain stresses (N, 4) [Pa], Kirsch's stress
-    (N, 3) [Pa] and the mask (N,) of the solved (not prescribed) automata."""
+    (N, 3) [Pa] and the mask (N,) of the solved (not prescribed) automata. ``region``: a
+    predicate (points (M, 2) -> (M,) bool) of the body instead of the plate with its round hole
+    (:func:`stepped_body`), ``origin`` the packing origin [m] instead of the shift's."""
     from mca_fem.materials import Material
     from mca_fem.mca import analysis
     from mca_fem.mca.model import build_model
@@ -102,9 +112,11 @@ def solve_hole(radius: float, shift: float = 0.0, nu: float = 0.3, hole: float =
 
     mat = Material(E=1e9, nu=nu, rho=1000.0)
     lo, hi = [-half, -half], [half, half]
-    origin = [-half + 0.37 * shift * 2 * radius, -half + shift * math.sqrt(3.0) * radius]
-    pk = fill_region("hex", radius, difference(box(lo, hi), ball([0.0, 0.0], hole)), lo, hi,
-                     origin=origin)
+    if origin is None:
+        origin = lattice_origin(radius, shift, half)
+    if region is None:
+        region = difference(box(lo, hi), ball([0.0, 0.0], hole))
+    pk = fill_region("hex", radius, region, lo, hi, origin=origin)
     model = build_model(pk, mat, c_moment=0.25)
     x0 = model.x0
     u, ref = kirsch(x0, hole, REMOTE, mat.G, nu)
@@ -137,6 +149,74 @@ def rim_ratio(sig: np.ndarray, sol: dict, side: int, half_angle: float = 10.0) -
     return float(hoop(sig, x0)[sel].mean() / hoop(sol["ref"], x0)[sel].mean())
 
 
+def stepped_body(radius: float, shift: float, hole: float = HOLE, half: float = HALF):
+    """The body that a packing of ``radius`` [m] and ``shift`` makes of the holed plate: the
+    union of the hexagonal (Voronoi) cells of its automata, whose edge steps where the lattice
+    cuts the hole. Returns (predicate (points (M, 2) -> (M,) bool), coarse sites (K, 2) [m],
+    kept (K,) bool); a point belongs to the body when its nearest site of the lattice is kept."""
+    from scipy.spatial import cKDTree
+
+    from mca_fem.mca.packing import box, fill_region
+
+    m = 4 * radius
+    lo, hi = [-half - m, -half - m], [half + m, half + m]
+    sites = np.asarray(fill_region("hex", radius, box(lo, hi), lo, hi,
+                                   origin=lattice_origin(radius, shift, half)).points)
+    kept = np.hypot(sites[:, 0], sites[:, 1]) >= hole
+    tree = cKDTree(sites)
+
+    def region(p: np.ndarray) -> np.ndarray:
+        return kept[tree.query(p)[1]] & np.all(np.abs(p) <= half, axis=1)
+
+    return region, sites, kept
+
+
+def stepped_check(radius: float, shift: float, refine: int = 3) -> dict:
+    """Is the rim's deficit at the lattice steps the steps' (a geometry) or the automata's (a
+    measure)? The stepped body of (``radius``, ``shift``) (:func:`stepped_body`) is filled with
+    automata ``refine`` times smaller and solved with the same Kirsch boundary; each coarse
+    rim automaton's cell is then compared in three ways, as ratios of hoop stress to Kirsch's:
+    the coarse automaton (``coarse``), the mean of the fine automata in its cell (``fine``,
+    Kirsch averaged over the same fine centres), and the fine automata of the plate with the
+    round hole in the same cell (``round``). Returns per-cell arrays over the coarse rim window
+    (one diameter, +-10 deg of the net section, both sides) and the window means: ``rim_*``
+    the ratio of the means, as :func:`rim_ratio`."""
+    from scipy.spatial import cKDTree
+
+    coarse = solve_hole(radius, shift)
+    region, _, _ = stepped_body(radius, shift)
+    rf = radius / refine
+    origin = [-HALF + 0.11 * rf, -HALF + 0.23 * rf]
+    fine = solve_hole(rf, region=region, origin=origin)
+    smooth = solve_hole(rf, origin=origin)
+    xc = coarse["model"].x0
+    dist = np.hypot(xc[:, 0], xc[:, 1])
+    th = np.degrees(np.arctan2(xc[:, 1], xc[:, 0]))
+    win = np.flatnonzero((dist - HOLE < 2 * radius) & (np.abs(np.abs(th) - 90.0) <= 10.0))
+    tree = cKDTree(xc)
+    out = {"cells": win, "theta": th[win], "depth": (dist[win] - HOLE) / radius,
+           "sides": np.bincount(coarse["model"].bonds.ravel(), minlength=len(xc))[win]}
+    hc, hk = hoop(coarse["sig"], xc), hoop(coarse["ref"], xc)
+    out["coarse"] = hc[win] / hk[win]
+    sums = {"coarse": (hc[win].sum(), hk[win].sum())}
+    for key, sol in (("fine", fine), ("round", smooth)):
+        xf = sol["model"].x0
+        owner = tree.query(xf)[1]
+        mine, ref = hoop(sol["sig"], xf), hoop(sol["ref"], xf)
+        num = np.bincount(owner, mine, minlength=len(xc))[win]
+        den = np.bincount(owner, ref, minlength=len(xc))[win]
+        cnt = np.bincount(owner, minlength=len(xc))[win]
+        # per cell: the mean of its fine automata against Kirsch's at the same centres; a
+        # cell-sized ref weight (the coarse centre's Kirsch) makes the window means comparable
+        ratio = np.where(cnt > 0, num / np.where(den != 0, den, 1.0), np.nan)
+        out[key] = ratio
+        ok = cnt > 0
+        sums[key] = ((ratio[ok] * hk[win][ok]).sum(), hk[win][ok].sum())
+    for key, (a, b) in sums.items():
+        out["rim_" + key] = float(a / b)
+    return out
+
+
 def l2(sig: np.ndarray, sol: dict, mask: np.ndarray) -> float:
     """Relative L2 error of the in-plane stress over the automata of ``mask`` [-]."""
     e = sig[mask, :3] - sol["ref"][mask]
@@ -162,13 +242,47 @@ def measure(radius: float, shift: float) -> HoleFigures:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of the bench: --quick (r = 0.5 mm only), --json."""
+    """Options of the bench: --quick (r = 0.5 mm only), --json, --stepped, --cavity."""
     parser.add_argument("--quick", action="store_true", help="r = 0.5 mm only")
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
+    parser.add_argument("--stepped", action="store_true",
+                        help="the rim at the lattice steps: the stepped body refined 2x "
+                             "against the round hole (stepped_check), r = 0.5 mm, shift 0.5")
+    parser.add_argument("--cavity", action="store_true",
+                        help="3D: FCC and simple cubic automata at a spherical cavity against "
+                             "Goodier's and Lame's fields (mca_fem.bench.cavity_stress)")
+
+
+def _stepped() -> int:
+    o = stepped_check(0.5e-3, 0.5, 2)
+    print(f"rim (one diameter, +-10 deg, both sides) over Kirsch: coarse {o['rim_coarse']:.3f}, "
+          f"stepped body at r/2 {o['rim_fine']:.3f}, round hole at r/2 {o['rim_round']:.3f}")
+    print("theta   depth/r sides coarse stepped round")
+    for k in np.argsort(o["theta"]):
+        print(f"{o['theta'][k]:7.2f} {o['depth'][k]:5.2f}  {o['sides'][k]:3d}  "
+              f"{o['coarse'][k]:.3f}  {o['fine'][k]:.3f}  {o['round'][k]:.3f}")
+    return 0
+
+
+def _cavity(quick: bool) -> int:
+    from mca_fem.bench import cavity_stress as C
+
+    rows = [C.measure("fcc", "uniaxial"), C.measure("fcc", "hydrostatic")]
+    if not quick:
+        rows += [C.measure("sc", "uniaxial"),
+                 C.measure("fcc", "uniaxial", 0.5e-3, half=12e-3, method="cg"),
+                 C.measure("fcc", "uniaxial", 0.5e-3, 0.5, half=12e-3, method="cg"),
+                 C.measure("fcc", "hydrostatic", 0.5e-3, half=12e-3, method="cg")]
+    print(C.table(rows))
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
     """Print the table (or JSON rows) of every radius and shift."""
+    if getattr(args, "stepped", False):
+        return _stepped()
+    if getattr(args, "cavity", False):
+        return _cavity(args.quick)
     radii = (0.5e-3,) if args.quick else (0.5e-3, 0.25e-3)
     rows = [measure(r, sh) for r in radii for sh in (0.0, 0.25, 0.5, 0.75)]
     if args.json:

@@ -18,6 +18,12 @@ name                          shape      meaning
 ``stress``                    (N, 6)     stress tensor [Pa], ParaView's symmetric-tensor order
                                          xx, yy, zz, xy, yz, xz (2D plane strain: zz the
                                          out-of-plane stress, yz = xz = 0)
+
+The stress of an automaton with missing neighbours is the tensor fitted to the tractions of the
+sides it has (docs/theory-mca.md, "Surface automata"): in 2D the kernels' own stress; in 3D the
+kernels keep the plain sum over the cell volume, and ``stress``, ``sigma_m`` and ``sigma_eq`` are
+the fit of :func:`mca_fem.mca.surface3d.surface_stress_3d` evaluated here (complete stars: the
+kernels' stress bit for bit).
 ``damage``                    (N,)       fraction of the initial bonds no longer linked [-]
 ``fragment``                  (N,) int   fragment id, 0 = the largest (linked components)
 ``radius``                    (N,)       automaton radius [m]
@@ -72,13 +78,20 @@ def stress_tensor6(sig: np.ndarray) -> np.ndarray:
 def automata_fields(solver) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Current points (N, 3) [m] and the point data of an :class:`MCASolver` (table above)."""
     s, m = solver.state, solver.model
+    if m.dim == 3:  # the surface fit (module docstring); the kernels' stress for full stars
+        from mca_fem.mca.surface3d import invariants, surface_stress_3d
+
+        sig = surface_stress_3d(solver)
+        sig_m, sig_eq = invariants(sig)
+    else:
+        sig, sig_m, sig_eq = s.sig, s.sig_m, s.sig_eq
     data = {
         "velocity": pad3(s.v),
         "displacement": pad3(s.x - m.x0),
         "angular_velocity": pad3(s.om),
-        "sigma_m": np.array(s.sig_m, dtype=np.float64),
-        "sigma_eq": np.array(s.sig_eq, dtype=np.float64),
-        "stress": stress_tensor6(s.sig),
+        "sigma_m": np.array(sig_m, dtype=np.float64),
+        "sigma_eq": np.array(sig_eq, dtype=np.float64),
+        "stress": stress_tensor6(sig),
         "damage": np.asarray(solver.damage(), dtype=np.float64),
         "fragment": np.asarray(solver.fragments(), dtype=np.int32),
         "radius": np.array(m.rad, dtype=np.float64),

@@ -47,15 +47,22 @@ def rotation_part(grad: np.ndarray) -> np.ndarray:
 
 
 def solve_equilibrium(model: MCAModel, prescribed: np.ndarray, z_prescribed: np.ndarray,
-                      material: Material | None = None) -> tuple[np.ndarray, float]:
+                      material: Material | None = None, method: str = "direct",
+                      rtol: float = 1e-12) -> tuple[np.ndarray, float]:
     """Linear static equilibrium with some automata's dofs prescribed and no load elsewhere.
 
     Args:
         prescribed (N,) bool: automata whose translations and rotations are given.
         z_prescribed (ndof,): full dof vector (linear.py ordering) holding the prescribed values.
+        method: "direct" (sparse LU) or "cg" (conjugate gradients with the diagonal as
+            preconditioner, for 3D systems beyond ~50,000 dofs; K_II is symmetric positive
+            definite once some automata are prescribed).
+        rtol: relative residual at which "cg" stops [-].
     Returns:
         (z (ndof,), relative residual ||K_II z_I + K_IB z_B|| / ||K_IB z_B||).
     """
+    if method not in ("direct", "cg"):
+        raise ValueError(f"method must be 'direct' or 'cg', got {method!r}")
     mat = material or model.materials[0]
     k = linear_stiffness(model.x0, model.bonds, model.packing, mat, model.c_moment)
     dim, nr = model.dim, model.n_rot
@@ -65,7 +72,16 @@ def solve_equilibrium(model: MCAModel, prescribed: np.ndarray, z_prescribed: np.
     kii = k[free][:, free].tocsc()
     rhs = -(k[free][:, fixed] @ z_prescribed[fixed])
     z = z_prescribed.copy()
-    z[free] = spla.spsolve(kii, rhs)
+    if method == "direct":
+        z[free] = spla.spsolve(kii, rhs)
+    else:
+        kii = kii.tocsr()
+        dinv = 1.0 / kii.diagonal()
+        pre = spla.LinearOperator(kii.shape, matvec=lambda y: dinv * y, dtype=float)
+        z[free], info = spla.cg(kii, rhs, rtol=rtol, atol=0.0, maxiter=20 * kii.shape[0],
+                                M=pre)
+        if info != 0:
+            raise RuntimeError(f"solve_equilibrium: CG did not reach rtol = {rtol} (info {info})")
     res = np.linalg.norm(kii @ z[free] - rhs) / max(np.linalg.norm(rhs), 1e-300)
     return z, float(res)
 

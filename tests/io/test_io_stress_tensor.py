@@ -2,7 +2,8 @@
 order xx, yy, zz, xy, yz, xz): read back bit for bit, and consistent with the other two stress
 fields written beside it -- sigma_m is its trace over 3 and sigma_eq its von Mises invariant
 (to round-off, 1e-12 of sigma_eq's largest value) -- in 2D (plane strain, zz out of plane) and
-3D."""
+3D (there the surface automata's tensor is the fit of mca/surface3d.py, the kernels' own for
+complete stars)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from mca_fem.io import automata as A
 from mca_fem.materials import Material
 from mca_fem.mca.scenes import block
 from mca_fem.mca.solver import MCASolver
+from mca_fem.mca.surface3d import surface_stress_3d
 
 MAT = Material(E=70e9, nu=0.22, rho=2500.0)
 
@@ -34,7 +36,14 @@ def test_stress_tensor_written_and_consistent(tmp_path, kind, cells):
     _, data = A.read_vtu(path)
     t = data["stress"]
     assert t.shape == (solver.model.n, 6)
-    np.testing.assert_array_equal(t, A.stress_tensor6(solver.state.sig))
+    if kind == "fcc":  # 3D: the surface fit (mca.surface3d), the kernels' stress for full stars
+        fitted = surface_stress_3d(solver)
+        np.testing.assert_array_equal(t, A.stress_tensor6(fitted))
+        full = np.bincount(solver.model.bonds.ravel(), minlength=solver.model.n) == 12
+        assert full.any() and not full.all()
+        np.testing.assert_array_equal(fitted[full], solver.state.sig[full])
+    else:
+        np.testing.assert_array_equal(t, A.stress_tensor6(solver.state.sig))
     xx, yy, zz, xy, yz, xz = t.T
     sm = (xx + yy + zz) / 3
     seq = np.sqrt(0.5 * ((xx - yy) ** 2 + (yy - zz) ** 2 + (zz - xx) ** 2)
