@@ -5,8 +5,9 @@ through the runner.
 
 References: bit-identity of carried state (nothing is recomputed for old automata); Hooke's
 plane-strain law sigma = lam tr(eps) I + 2 G eps (sigma_zz = lam tr eps) for the new automata;
-conservation of the coupled energy measure; an affine state at rest is an equilibrium (no
-kinetic energy).
+the closed form W(eps)|body| of the stored energy before and after the conversion; the
+uniform motion of a body in a uniform strain (no wave: docs/coupling.md, "Conversion
+accuracy").
 """
 
 import warnings
@@ -83,20 +84,25 @@ def test_carry_state_old_automata_bit_identical_new_at_reference():
 
 # ------------------------------------------------------------------ 4. conversion patch
 
-L, H, R_AUT = 0.012, 0.008, 2.5e-4
-ZONE = [0.004, 0.003, 0.007, 0.005]
+# A 18 x 14 mm plate, zone 3 x 2 mm, layer 2 mm (4 d) of gmsh triangles of 1 mm (h/d = 2, where
+# the layer's consistent weights apply, coupling/consistency.py), 1.5 mm (3 d) further out: the
+# grown layer stays within the size limit (no refinement) and neither layer touches the plate's
+# edges (docs/coupling.md, "Conversion accuracy")
+L, H, R_AUT = 0.018, 0.014, 2.5e-4
+ZONE = [0.005, 0.006, 0.008, 0.008]
+LAYER = 2e-3
+V0 = np.array([0.3, -0.2])  # the body's uniform velocity [m/s]
 
 
-def _patch_scene():
+def _patch_scene(v0=V0):
     from mca_fem.scene import MCASettings, MeshBuilder, Scene, Support
 
-    # zero velocity on all four sides; a (zero) history table makes the supports "timed", so
-    # that the FE keeps the boundary displacement we set (a constant zero velocity support is
-    # treated as fixed and its displacement reset to 0 by ExplicitSolver.initialise)
-    held = [Support(b, "velocity", [0.0, 0.0], history=((0.0, 0.0), (1.0, 0.0)))
+    # every edge moves at v0 (a history table makes the supports "timed": the FE keeps the
+    # boundary displacement the test sets, u = grad x, and moves it at v0)
+    held = [Support(b, "velocity", list(v0), history=((0.0, 1.0), (1.0, 1.0)))
             for b in ("left", "right", "bottom", "top")]
     return Scene(MeshBuilder("rectangle", {"L": L, "H": H, "h": 1.5e-3, "zone": ZONE,
-                                           "layer": 1e-3, "h_zone": 5e-4}),
+                                           "layer": LAYER, "h_zone": 1e-3}),
                  {"mca_zone": MAT, "handshake": MAT, "domain": MAT},
                  MCASettings(radius=R_AUT, zone="mca_zone"), end_time=1e-6, supports=held)
 
@@ -108,26 +114,57 @@ def _hooke(g):
     return np.array([s[0, 0], s[1, 1], s[0, 1], MAT.lam * tr])
 
 
+def _closed_form(g):
+    """Stored energy W(eps) |plate| [J/m] of the uniform strain (plane strain)."""
+    eps = 0.5 * (g + g.T)
+    s = _hooke(g)
+    return 0.5 * (s[0] * eps[0, 0] + s[1] * eps[1, 1] + 2 * s[2] * eps[0, 1]) * L * H
+
+
+def _stress_voigt(g):
+    """(N, 4) Hooke stress (xx, yy, xy, zz) [Pa] of displacement gradients g (N, 2, 2)."""
+    eps = 0.5 * (g + np.swapaxes(g, 1, 2))
+    tr = eps[:, 0, 0] + eps[:, 1, 1]
+    return np.column_stack([MAT.lam * tr + 2 * MAT.G * eps[:, 0, 0],
+                            MAT.lam * tr + 2 * MAT.G * eps[:, 1, 1], 2 * MAT.G * eps[:, 0, 1],
+                            MAT.lam * tr])
+
+
 @pytest.mark.parametrize("case", ["tension", "shear"])
-def test_conversion_patch_coupled(tmp_path, case):
-    """The coupled scene (94 automata, r = 0.25 mm, h = d in the layer) in u = grad x, v = 0
-    (strain 1e-5; automata adopted with the same gradient), then 16 FE cells right of the
-    layer converted (94 -> 138 automata). Measured (tension): the 27 new automata with six
-    linked neighbours carry Hooke's stress within 1.15e-5 of max|sigma| (the kernels'
-    geometric O(strain), checked at 1.2e-4); conversion energy 9.0e-4 of the stored energy
-    (checked at 9e-3; the issue's 1e-3 is met); kinetic energy over the next 500 FE steps at
-    most 1.4e-4 of the stored energy (shear: stress 1.56e-5, jump 6.7e-4, kinetic 2.7e-4),
-    checked at 3e-3: NOT the issue's 1e-5, because the
-    coupled scene without any growth in the same state reaches 1.2e-4 too (the pre-existing
-    layer's imbalance at O(strain) relative, not the conversion's wave)."""
+@pytest.mark.parametrize("before_steps", [0, 50])
+def test_conversion_patch_coupled(tmp_path, case, before_steps):
+    """The coupled plate (203 automata, r = 0.25 mm, layer h/d = 2 with its consistent weights)
+    in u = grad x (strain 1e-5) translating at v0 = (0.3, -0.2) m/s (automata adopted with the
+    same state); after 0 or 50 FE steps the 2 x 2 mm of cells right of the zone (a block of the
+    layer and beyond) converted: 203 -> 295 automata, the new layer as fine as the size limit
+    allows without refinement; then 500 FE steps.
+
+    References: the continuum's stress at each new automaton's site (the old P1 field's
+    gradient there; at step 0 Hooke's law of grad), the closed form W(eps)|plate|, the uniform
+    motion v0 (no wave). Measured (tension / shear):
+
+    - the 57 new automata with six linked neighbours carry the continuum's stress within
+      1.15e-5 / 1.56e-5 of max|sigma| at step 0 (the kernels' geometric O(strain)), checked at
+      1.2e-4; at step 50 within 1.8e-3 / 1.3e-3 (the plate's own motion: its small zone's
+      automata, whose rows the consistent weights leave out, move at up to 4e-4 m/s after 50
+      steps; the automata see that field's strain averaged over their pairs, the continuum
+      cell by cell), checked at 2e-2, not the issue's 1e-3;
+    - the stored energy against the closed form +1.0e-7 / +3.4e-9 before, +1.6e-7 / +2.4e-9
+      after at step 0 (checked at 2e-6; the stored part of the conversion 6e-8, checked at
+      1e-6), +5.5e-6 / +9.5e-6 after at step 50 (the motion's share; checked at 1e-4);
+    - the conversion energy +7.4e-5 / +7.6e-5 of the total (2.9e-3 / 8.9e-3 of the stored):
+      the translation's kinetic energy of the mass the layer's mass weights miss (the coupled
+      mass is -1.38e-4 of rho |plate| before, -6.1e-5 after: 1/2 dM v0^2 = 7.5e-5 of the
+      total), checked at 7e-4 (the issue's 1e-3 is met);
+    - the wave (kinetic energy relative to v0, both regions) over the 500 steps at most
+      1.7e-6 / 2.3e-6 of the stored energy at step 0, 3.0e-6 / 2.4e-6 at step 50, checked at
+      the issue's 1e-5; the same plate without conversion reaches 1.8e-6 / 1.7e-6 by itself.
+    """
+    from conversion_helpers import block, new_full, stored, uniform_motion, wave_energy
     from mca_fem import zone_growth as Z
     from mca_fem.coupled_run import build_coupled
+    from mca_fem.coupling.fe_sample import sample_vector_p1
     from mca_fem.fem.geometry import load
-    from mca_fem.fem.regroup import cell_group_of
-    from mca_fem.mca import params as P
-    from coupled_helpers import put_at_rest_in_uniform_strain
-    from mca_fem.mca.remap import site_map
-    import dolfinx.mesh as dm
 
     sc = _patch_scene()
     with warnings.catch_warnings():
@@ -135,43 +172,52 @@ def test_conversion_patch_coupled(tmp_path, case):
         cs = build_coupled(sc, load(sc.geometry), tmp_path)
     g = np.zeros((2, 2))
     g[(0, 0) if case == "tension" else (0, 1)] = 1e-5
-    put_at_rest_in_uniform_strain(cs, g)
-    fe, mca = cs.fe, cs.mca
-    x = fe.model.V.tabulate_dof_coordinates()[:, :2]
-    m = mca.model
-    assert np.array_equal(fe.state.u.x.array, (x @ g.T).ravel())  # the supports kept u
-
-    geo = cs.geo_whole
-    tag = cell_group_of(geo)
-    c = dm.compute_midpoints(geo.mesh, 2, np.arange(tag.size, dtype=np.int32))[:, :2]
-    x1 = ZONE[2] + 1e-3
-    add = np.flatnonzero((tag == geo.groups["domain"][1]) & (c[:, 0] > x1)
-                         & (c[:, 0] < x1 + 1e-3) & (c[:, 1] > ZONE[1]) & (c[:, 1] < ZONE[3]))
+    uniform_motion(cs, g, V0)
+    exact = _closed_form(g)
+    before = stored(cs) / exact - 1.0
+    w_before = 0.0
+    for _ in range(before_steps // 25):
+        cs.coupler.step(25)
+        w_before = max(w_before, wave_energy(cs, V0) / exact)
+    add = block(cs, "mca_zone", [ZONE[2], ZONE[1]], [ZONE[2] + 2e-3, ZONE[3]])
     assert add.size >= 8
+    total_before = Z._coupled_energy(cs)
     new = Z.grow(cs, sc, add, tmp_path)
-    nm, ns = new.mca.model, new.mca.state
-    idx = site_map(np.asarray(m.x0), np.asarray(nm.x0), R_AUT)
-    is_new = np.ones(nm.n, bool)
-    is_new[idx] = False
-    linked = (ns.st.reshape(nm.n, nm.capacity) == P.LINKED).sum(axis=1)
-    full = is_new & (linked == 6)
-    hk = _hooke(g)
-    err = float(np.abs(ns.sig[full] - hk).max() / np.abs(hk).max())
-    e = new.coupler.energies()
-    stored = e["fe_strain"] + e["mca_elastic"]
-    jump = new.conversion_energy / stored
-    print(f"{case}: {m.n} -> {nm.n} automata, {full.sum()} new with full neighbourhood: "
-          f"stress error {err:.2e}; conversion energy {jump:+.2e} of stored")
-    assert full.sum() >= 10 and new.conversions == 1
-    assert err <= 1.2e-4
-    assert abs(jump) <= 9e-3
-    kmax = 0.0
-    for _ in range(10):
-        new.coupler.step(50)
-        e = new.coupler.energies()
-        kmax = max(kmax, (e["fe_kinetic"] + e["mca_kinetic"]) / stored)
-    print(f"{case}: kinetic energy over 500 steps <= {kmax:.2e} of stored")
-    assert kmax <= 3e-3
+    assert new.conversions == 1 and new.refinements == 0
+    # the premise: both layers with the consistent weights, the grown automata off the edges
+    assert cs.coupler.weights.report.applied and new.coupler.weights.report.applied
+    x0 = np.asarray(new.mca.model.x0)
+    assert x0.min() > 2 * R_AUT and np.all(x0.max(axis=0) < np.array([L, H]) - 2 * R_AUT)
+    ns = new.mca.state
+    full = new_full(cs, new, R_AUT, 6)
+    _, (gu,), _ = sample_vector_p1(cs.fe.model, [cs.fe.state.u], x0[full])
+    fe_sig = _stress_voigt(gu)
+    scale = np.abs(_hooke(g)).max()
+    err = float(np.abs(ns.sig[full] - fe_sig).max() / scale)
+    e_stored = stored(new)
+    after = e_stored / exact - 1.0
+    jump = new.conversion_energy / total_before
+    print(f"{case}, step {before_steps}: {cs.mca.model.n} -> {new.mca.model.n} automata, "
+          f"{full.sum()} new with full neighbourhood: stress against the continuum's "
+          f"{err:.2e}; stored against the closed form {before:+.2e} before, {after:+.2e} "
+          f"after; conversion energy {jump:+.2e} of the total "
+          f"({new.conversion_energy / e_stored:+.2e} of the stored)")
+    wave = 0.0
+    for _ in range(20):
+        new.coupler.step(25)
+        wave = max(wave, wave_energy(new, V0) / e_stored)
+    print(f"{case}, step {before_steps}: wave over 500 steps <= {wave:.2e} of stored (before "
+          f"the conversion {w_before:.2e})")
+    assert full.sum() >= 10
+    assert abs(before) <= 2e-6
+    if before_steps == 0:
+        assert err <= 1.2e-4
+        assert abs(after) <= 2e-6 and abs(after - before) <= 1e-6
+    else:
+        assert err <= 2e-2
+        assert abs(after) <= 1e-4
+    assert abs(jump) <= 7e-4
+    assert wave <= 1e-5
 
 
 # ------------------------------------------------------------------ 5. growth run (runner)
