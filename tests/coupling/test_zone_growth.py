@@ -148,7 +148,9 @@ def test_conversion_patch_coupled(tmp_path, case, before_steps):
       1.2e-4; at step 50 within 1.8e-3 / 1.3e-3 (the plate's own motion: its small zone's
       automata, whose rows the consistent weights leave out, move at up to 4e-4 m/s after 50
       steps; the automata see that field's strain averaged over their pairs, the continuum
-      cell by cell), checked at 2e-2, not the issue's 1e-3;
+      cell by cell: its stress varies over an automaton's pair midpoints by up to 3.5e-3,
+      median 7e-4), checked at 2e-2, not the issue's 1e-3; against the continuum's stress
+      averaged over the six pairs' midpoints within 6.9e-4 / 6.9e-4, checked at 7e-3;
     - the stored energy against the closed form +1.0e-7 / +3.4e-9 before, +1.6e-7 / +2.4e-9
       after at step 0 (checked at 2e-6; the stored part of the conversion 6e-8, checked at
       1e-6), +5.5e-6 / +9.5e-6 after at step 50 (the motion's share; checked at 1e-4);
@@ -165,6 +167,7 @@ def test_conversion_patch_coupled(tmp_path, case, before_steps):
     from mca_fem.coupled_run import build_coupled
     from mca_fem.coupling.fe_sample import sample_vector_p1
     from mca_fem.fem.geometry import load
+    from mca_fem.mca import params as P
 
     sc = _patch_scene()
     with warnings.catch_warnings():
@@ -194,12 +197,22 @@ def test_conversion_patch_coupled(tmp_path, case, before_steps):
     fe_sig = _stress_voigt(gu)
     scale = np.abs(_hooke(g)).max()
     err = float(np.abs(ns.sig[full] - fe_sig).max() / scale)
+    # the continuum's stress where the automaton's pairs sample it: the mean over its pairs'
+    # midpoints (every midpoint of these automata lies in the old continuum)
+    nm = new.mca.model
+    nb, st = ns.nbr.reshape(nm.n, -1)[full], ns.st.reshape(nm.n, -1)[full]
+    rows, cols = np.nonzero((nb >= 0) & (st == P.LINKED))
+    mids = 0.5 * (x0[full][rows] + x0[nb[rows, cols]])
+    _, (gm,), _ = sample_vector_p1(cs.fe.model, [cs.fe.state.u], mids)
+    mean = np.zeros((int(full.sum()), 4))
+    np.add.at(mean, rows, _stress_voigt(gm) / 6.0)
+    err_mid = float(np.abs(ns.sig[full] - mean).max() / scale)
     e_stored = stored(new)
     after = e_stored / exact - 1.0
     jump = new.conversion_energy / total_before
     print(f"{case}, step {before_steps}: {cs.mca.model.n} -> {new.mca.model.n} automata, "
           f"{full.sum()} new with full neighbourhood: stress against the continuum's "
-          f"{err:.2e}; stored against the closed form {before:+.2e} before, {after:+.2e} "
+          f"{err:.2e} (its mean over the pairs' midpoints {err_mid:.2e}); stored against the closed form {before:+.2e} before, {after:+.2e} "
           f"after; conversion energy {jump:+.2e} of the total "
           f"({new.conversion_energy / e_stored:+.2e} of the stored)")
     wave = 0.0
@@ -214,7 +227,7 @@ def test_conversion_patch_coupled(tmp_path, case, before_steps):
         assert err <= 1.2e-4
         assert abs(after) <= 2e-6 and abs(after - before) <= 1e-6
     else:
-        assert err <= 2e-2
+        assert err <= 2e-2 and err_mid <= 7e-3
         assert abs(after) <= 1e-4
     assert abs(jump) <= 7e-4
     assert wave <= 1e-5
