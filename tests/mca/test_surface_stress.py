@@ -153,3 +153,22 @@ def test_yield_of_the_outer_row():
           f"{s.sig_eq[outer].max() / mat.yield_stress:.12f}")
     assert np.all(s.eps_p[solved] > 0)
     assert np.abs(s.sig_eq[outer] / mat.yield_stress - 1).max() <= 1e-12
+
+
+@pytest.mark.validation
+def test_rim_deficit_is_the_steps():
+    """The rim's deficit at the lattice steps (r = 0.5 mm, half a row's shift) is the stepped
+    body's, not the stress measure's: the same stepped body (the union of the automata's cells)
+    filled with automata half the size carries the same rim hoop stress as the coarse automata
+    (measured 0.861 against 0.894, bound 0.1) and the terrace ends (3 sides) even less than the
+    coarse ones (0.27-0.39 against 0.46-0.49), while the round hole at the fine size carries
+    0.953 (at least 0.05 above the stepped body: measured 0.092)."""
+    o = H.stepped_check(0.5e-3, 0.5, 2)
+    ends = o["sides"] == 3
+    print(f"rim: coarse {o['rim_coarse']:.3f}, stepped body at r/2 {o['rim_fine']:.3f}, round "
+          f"hole at r/2 {o['rim_round']:.3f}; terrace ends coarse {o['coarse'][ends].min():.2f}-"
+          f"{o['coarse'][ends].max():.2f}, stepped {o['fine'][ends].min():.2f}-"
+          f"{o['fine'][ends].max():.2f}")
+    assert abs(o["rim_fine"] - o["rim_coarse"]) <= 0.1
+    assert o["rim_round"] - o["rim_fine"] >= 0.05
+    assert ends.sum() >= 4 and np.all(o["fine"][ends] <= o["coarse"][ends] + 0.05)
