@@ -237,7 +237,8 @@ def write_outputs(out: Path, fine: Geometry, coarse: Geometry, pre: Any, scene
 def _picture(path: Path, fine: Geometry, indicator: np.ndarray, code: np.ndarray,
              pre: Any, scene) -> None:
     """The peak indicator on the new mesh with the zone's and the layer's edges (2D), or the
-    indicator of the cell centres seen along z and along y (3D)."""
+    indicator, the zone and the layer of the cells two sections through the zone's centre cut
+(normal to z and to y; 3D)."""
     from mca_fem.coupling.zones import interface_facets
     from mca_fem.io.plots import pyplot, save_figure
 
@@ -279,13 +280,21 @@ def _picture(path: Path, fine: Geometry, indicator: np.ndarray, code: np.ndarray
         import dolfinx.mesh as dm
 
         mid = dm.compute_midpoints(fine.mesh, dim, np.arange(code.size, dtype=np.int32)) * 1e3
+        size = np.cbrt(6.0 * cell_volumes(fine)[: code.size]) * 1e3  # a cell's edge [mm]
+        inner = code > 0
+        centre = np.median(mid[code == 2] if (code == 2).any() else mid, axis=0)
         fig, axes = plt.subplots(1, 2, figsize=(12.0, 5.5), dpi=110)
-        order = np.argsort(indicator, kind="stable")
-        for ax, (a, b) in zip(axes, ((0, 1), (0, 2))):
-            tpc = ax.scatter(mid[order, a], mid[order, b], c=indicator[order], s=2,
+        # two sections through the zone's centre: the cells a plane normal to z (to y) cuts
+        for ax, (a, b), n in zip(axes, ((0, 1), (0, 2)), (2, 1)):
+            cut = np.abs(mid[:, n] - centre[n]) < 0.5 * size
+            order = np.flatnonzero(cut)[np.argsort(indicator[cut], kind="stable")]
+            tpc = ax.scatter(mid[order, a], mid[order, b], c=indicator[order], s=4,
                              cmap="magma_r", vmin=0.0, vmax=top)
-            z = code == 2
-            ax.scatter(mid[z, a], mid[z, b], s=0.3, color="tab:blue", label="zone cells")
+            z = cut & (code == 2)
+            ax.scatter(mid[z, a], mid[z, b], s=0.8, color="tab:blue", label="zone cells")
+            lay = cut & inner & (code == 1)
+            ax.scatter(mid[lay, a], mid[lay, b], s=0.8, color="tab:green", label="layer cells")
+            ax.set_title(f"section {'xyz'[n]} = {centre[n]:.2f} mm", fontsize=8)
             ax.set_aspect("equal")
             ax.set_xlabel("xyz"[a] + " [mm]")
             ax.set_ylabel("xyz"[b] + " [mm]")

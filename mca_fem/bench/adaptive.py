@@ -36,7 +36,10 @@ and the ``strip_*`` keys. Then the large plate of issue 16 (:mod:`mca_fem.bench.
 "auto"``, one run per mode): ``speedup_large_2d`` and the ``large_2d`` block (the issue's keys
 ``zone_fraction_initial``, ``zone_fraction_final``, ``pre_analysis_fraction``,
 ``damage_overlap``, ``crack_surface_error``, ``rebound_error`` of that plate, its automata
-counts and wall times). ``speedup_vs_mca`` and ``interface_damage_ratio`` are the issue's
+counts and wall times). Last the 3D plate (:mod:`mca_fem.bench.adaptive_large3d`: a steel
+sphere on a glass plate 40 x 6 x 40 mm at r = 0.25 mm, quick 20 x 4 x 20 mm; all-MCA against
+``mca.zone = "auto"``): ``speedup_large_3d`` and the ``large_3d`` block (the same keys).
+``speedup_vs_mca`` and ``interface_damage_ratio`` are the issue's
 names of ``speedup`` and ``interface_band_ratio``.
 
 Figures only: nothing is asserted on speed (tests/bench checks the measures).
@@ -112,6 +115,9 @@ def run_adaptive(quick: bool, rounds: int) -> dict:
     from mca_fem.bench.adaptive_large import run_large_case
 
     large = run_large_case(quick)
+    from mca_fem.bench.adaptive_large3d import run_large3d_case
+
+    large3d = run_large3d_case(quick)
     ratios = [m / c for m, c in zip(walls["mca"], walls["coupled"])]
     speedup = statistics.median(ratios)
     return {"scene": scene.name, "quick": quick, "rounds": rounds,
@@ -120,7 +126,8 @@ def run_adaptive(quick: bool, rounds: int) -> dict:
             "interface_damage_ratio": figures["interface_band_ratio"],
             "crack_length_error": strip["crack_length_error"],
             **{"strip_" + k: v for k, v in strip.items()},
-            "speedup_large_2d": large["speedup_large_2d"], "large_2d": large}
+            "speedup_large_2d": large["speedup_large_2d"], "large_2d": large,
+            "speedup_large_3d": large3d["speedup_large_3d"], "large_3d": large3d}
 
 
 def _print(f: dict) -> None:
@@ -164,13 +171,17 @@ def _print(f: dict) -> None:
     from mca_fem.bench.adaptive_large import print_large
 
     print_large(f["large_2d"])
+    from mca_fem.bench.adaptive_large3d import print_large3d
+
+    print_large3d(f["large_3d"])
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``mca-fem bench adaptive``."""
     parser.add_argument("--quick", action="store_true",
                         help="the demo's quick plate (60 x 30 mm, r = 0.25 mm) and the large "
-                        "plate at 120 x 60 mm, r = 0.3 mm instead")
+                        "plate at 120 x 60 mm, r = 0.3 mm and the 3D plate at 20 x 4 x 20 mm "
+                        "instead")
     parser.add_argument("--rounds", type=int, default=None,
                         help="alternated rounds (default 3, quick 1)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")

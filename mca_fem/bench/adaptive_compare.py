@@ -18,7 +18,8 @@ def _relative(a: float, ref: float) -> float:
 
 def compare(coupled, allmca) -> dict:
     """The coupled run's figures against the all-MCA run's (two :class:`mca_fem.runner.api.
-    Result` of the same scene; the keys: :mod:`mca_fem.bench.adaptive`)."""
+    Result` of the same scene with one projectile, moving along y; the keys:
+    :mod:`mca_fem.bench.adaptive`)."""
     cs, mca = coupled.solver, allmca.solver
     sc, sm = coupled.summary, allmca.summary
     r = float(sc["radius_m"])
@@ -32,8 +33,9 @@ def compare(coupled, allmca) -> dict:
     edge = cs.zone_outline_initial
     band_c = band_count(xc, hc, edge, 4.0 * r)
     band_m = band_count(xm, hm, edge, 4.0 * r)
-    vc = sc["projectiles"]["disc"]["residual_velocity"][1]
-    vm = sm["projectiles"]["disc"]["residual_velocity"][1]
+    name = next(iter(sc["projectiles"]))  # the scene's one projectile (the disc, the ball)
+    vc = sc["projectiles"][name]["residual_velocity"][1]
+    vm = sm["projectiles"][name]["residual_velocity"][1]
     z = sc["zone"]
     return {
         "automata_mca": int(sm["automata"]), "automata_initial": int(z["automata_initial"]),
