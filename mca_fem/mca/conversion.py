@@ -64,6 +64,13 @@ curl" of the design note is its first-order part and is available as ``rotation=
 :func:`mca_fem.mca.analysis.affine_dofs` uses); they differ at O(|grad_u|^2) (3e-14 for a
 simple shear of 1e-4), nothing for a symmetric gradient.
 
+In a coupled scene (docs/coupling.md, "Conversion accuracy"): after a conversion of a body in a
+uniform strain and velocity the automata are in the affine state to 0.0 (adopting it again on
+every automaton changes nothing); what a conversion changes there is the layer's: its ghost
+forces and stored-energy error where its weights are the midpoint ones (h ≈ d), and the
+kinetic energy of the mass its mass weights miss. With the consistent weights the wave after a
+conversion is 1.7e-6 of the stored energy against 1.8e-6 without one (2D), 6e-7 in 3D.
+
 Everything is vectorised NumPy over the M automata and the affected slots.
 """
 
