@@ -444,6 +444,19 @@ class ConsistencySystem:
         return wp, wi
 
 
+def _keep_columns(A: sp.csr_matrix, keep: np.ndarray) -> sp.csr_matrix:
+    """``A[:, keep]`` (``keep`` (n_cols,) bool) for a CSR matrix: the same entries in the same
+    order, without scipy's general column indexing (a tenth of a rebuild's consistency
+    system on the large plate)."""
+    new_col = np.cumsum(keep) - 1
+    sel = keep[A.indices]
+    rows = np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))
+    indptr = np.zeros(A.shape[0] + 1, np.int64)
+    indptr[1:] = np.cumsum(np.bincount(rows[sel], minlength=A.shape[0]))
+    return sp.csr_matrix((A.data[sel], new_col[A.indices[sel]], indptr),
+                         shape=(A.shape[0], int(keep.sum())))
+
+
 def consistency_system(fe_model: ElasticModel, mca_model: MCAModel, mca_state: MCAState,
                        alpha: np.ndarray, overlap: np.ndarray,
                        cells: np.ndarray, wp: np.ndarray, wi: np.ndarray) -> ConsistencySystem:
@@ -476,14 +489,17 @@ def consistency_system(fe_model: ElasticModel, mca_model: MCAModel, mca_state: M
     col_a = np.flatnonzero(overlap)
     blocks, rhs = [], []
     geometry, terms = pair_geometry(mca_model, pairs), _fe_cell_terms(space, mesh, alpha)
+    PTk = PT[keep_row]  # the kept rows once (the same entries as the product's rows)
+    keep_a = np.zeros(mca_model.n, bool)
+    keep_a[col_a] = True
     for g in _basis(dim):
         Bp, Ba = affine_columns(mca_model, pairs, g, geometry)
-        Mp = (PT @ Bp).tocsr()[keep_row] / scale
-        Ma = (PT @ Ba).tocsr()[keep_row] / scale
+        Mp = (PTk @ Bp).tocsr() / scale
+        Ma = (PTk @ Ba).tocsr() / scale
         g0 = (np.concatenate([_fe_forces(space, mesh, alpha, mu, lam, g, terms),
                               np.zeros(free.size * nd)])[keep_row] / scale
               + Mp @ wp[k] + Ma @ wi)
-        blocks.append(sp.hstack([Mp[:, col_p], Ma[:, col_a]]).tocsr())
+        blocks.append(sp.hstack([_keep_columns(Mp, col_p), _keep_columns(Ma, keep_a)]).tocsr())
         rhs.append(-g0)
     M = sp.vstack(blocks).tocsr()
     r = np.concatenate(rhs)

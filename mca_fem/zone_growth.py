@@ -52,7 +52,8 @@ if TYPE_CHECKING:
 
 __all__ = ["GrowthSettings", "GrowthEvent", "GrowthBuild", "flag_cells", "close_pockets",
            "grown_geometry", "grow", "GrowthError", "agreed", "gathered_state",
-           "continuum_tree", "whole_automata", "contact_reach"]
+           "continuum_tree", "whole_automata", "contact_reach", "amortised_cells",
+           "widened", "AMORTISE_CAP", "WIDEN_MAX"]
 
 
 class GrowthError(ValueError):
@@ -70,12 +71,16 @@ class GrowthSettings:
             for any multi-rate k, and at least two FE steps (:func:`contact_reach`) [-].
         fe_fraction: continuum cells whose strain is over this fraction of their material's
             automata strength trigger (:mod:`mca_fem.zone_strain`) [-].
+        amortise: an event adds at least this fraction of the zone's and layer's measure
+            (area in 2D, volume in 3D) of continuum cells, its margins widened alike until it
+            does (:func:`amortised_cells`; at most half the continuum) [-].
     """
 
     crack_distance: float = 4.0
     margin: float = 6.0
     lookahead: float = 20.0
     fe_fraction: float = 0.9
+    amortise: float = 0.25
 
     @classmethod
     def of(cls, settings) -> "GrowthSettings":
@@ -84,7 +89,7 @@ class GrowthSettings:
                    settings.grow_fe_fraction)
 
     def __post_init__(self) -> None:
-        for name in ("crack_distance", "margin", "lookahead", "fe_fraction"):
+        for name in ("crack_distance", "margin", "lookahead", "fe_fraction", "amortise"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"mca.growth.{name} must be a number > 0, got {v!r}")
@@ -163,8 +168,9 @@ def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: floa
     damaged = x[damage[: cs.n_body] > 0]
     if damaged.shape[0] and cs.zone.inner.shape[0]:
         dist = distance_to_facets(damaged, cs.zone.inner)
-        triggers.append((damaged[dist < settings.crack_distance * d],
-                         crack_margin(scene, settings, interval) * d + h))
+        near_d = settings.crack_distance * d  # one trigger takes every crack within WIDEN_MAX
+        near_d *= WIDEN_MAX if (dist < near_d).any() else 1.0  # x it (the cone's other branch)
+        triggers.append((damaged[dist < near_d], crack_margin(scene, settings, interval) * d + h))
     # impactors ahead: projectile automata and rigid balls, looked ahead along their velocity
     reach = contact_reach(cs, settings)
     if x_all.shape[0] > cs.n_body:
@@ -177,12 +183,93 @@ def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: floa
     triggers = [(p, r) for p, r in triggers if p.shape[0]]
     if not triggers:
         return np.zeros(0, np.int64)
-    fe_cells, _, tree = _continuum(cs, scene)
-    near = np.unique(np.concatenate([_near_tree(p, tree, r) for p, r in triggers]))
+    fe_cells, centres, tree = _continuum(cs, scene)
+    hits = [_near_tree(p, tree, r) for p, r in triggers]
+    near = np.unique(np.concatenate(hits))
+    # the margins of the triggers that flag cells, widened to a fixed share of the zone
+    fired = [t for t, hit in zip(triggers, hits) if hit.size]
+    near = amortised_cells(cs, scene, fired, near, settings.amortise)
     cells = fe_cells[near]
     # every rank judged the same whole arrays on the same whole mesh; rank 0's answer is the
     # decision of all (the same cells, the same event, in the same order)
     return comm.bcast(cells, root=0) if comm.size > 1 else cells
+
+
+#: the largest share of the continuum's measure one event's widened margins may take, and
+#: the largest factor they are widened by (:func:`amortised_cells`)
+AMORTISE_CAP, WIDEN_MAX = 0.5, 2.0
+
+
+def amortised_cells(cs: CoupledScene, scene, triggers: list, near: np.ndarray,
+                    fraction: float) -> np.ndarray:
+    """The cells (indices into :func:`_continuum`'s cells, sorted) one event converts: ``near``
+    (the cells within each trigger's radius of its points; ``triggers``: (points (n, dim) [m],
+    radius [m]) pairs of the triggers that flagged cells; ``near`` empty: no event), widened
+    until they take continuum cells (the layer's already hold automata) of at least
+    ``fraction`` × the measure (area, volume) of the zone and layer: every radius scaled by
+    the one factor s ≥ 1 that reaches it, s at most :data:`WIDEN_MAX`, the cells taken at
+    most :data:`AMORTISE_CAP` of the continuum's measure.
+
+    Why (docs/coupling.md, "Fewer growth events"): a rebuild costs about as much as the
+    automata it builds; a share f per event bounds the rebuilds by (1 + 1/f) rebuilds of the
+    final zone; the bound on s keeps a disc around a crack tip from growing the zone with the
+    square of the crack's length."""
+    from scipy.spatial import cKDTree
+
+    if not (fraction > 0.0 and near.size and triggers):
+        return near
+    _, centres, _ = _continuum(cs, scene)
+    measure, continuum, held = _measures(cs, scene)
+    target = fraction * held
+    cap = AMORTISE_CAP * float(measure[continuum].sum())
+    if float(measure[near][continuum[near]].sum()) >= min(target, cap):
+        return near
+    q = np.full(centres.shape[0], np.inf)  # distance to the nearest trigger over its radius
+    for p, r in triggers:
+        q = np.minimum(q, cKDTree(p).query(centres, k=1)[0] / r)
+    if WIDEN_MAX < np.inf:  # the target within the widest margins allowed
+        inside = continuum & (q <= WIDEN_MAX)
+        target = min(target, float(measure[inside].sum()))
+    return widened(q, measure, continuum, near, target, cap)
+
+
+def widened(q: np.ndarray, measure: np.ndarray, continuum: np.ndarray, near: np.ndarray,
+            target: float, cap: float) -> np.ndarray:
+    """``near`` (sorted cell indices) with every cell of scaled distance ``q`` (C,) [-] ≤ s,
+    s the smallest value at which the continuum cells (``continuum`` (C,) bool) so taken
+    measure at least ``target`` (``measure`` (C,) [m² or m³]), and no more than ``cap``:
+    then the largest s below it (``near`` alone if there is none)."""
+    idx = np.flatnonzero(continuum)
+    if idx.size == 0:
+        return near
+    order = idx[np.argsort(q[idx], kind="stable")]
+    total = np.cumsum(measure[order])
+    last = min(int(np.searchsorted(total, min(target, cap))), total.size - 1)
+    while last >= 0 and total[last] > cap:  # stop before the cap
+        last -= 1
+    if last < 0:
+        return near
+    s = float(q[order[last]])
+    taken = np.flatnonzero(q <= s)
+    if float(measure[taken][continuum[taken]].sum()) > cap:  # ties at s: stay below the cap
+        taken = order[: last + 1][q[order[: last + 1]] < s]
+    return np.union1d(near, taken).astype(np.int64)
+
+
+def _measures(cs: CoupledScene, scene) -> tuple[np.ndarray, np.ndarray, float]:
+    """Of :func:`_continuum`'s cells: their measures (C,) [m² or m³], which are continuum
+    (not layer) (C,) bool; the zone's and layer's measure [m² or m³] (kept with them)."""
+    cells = _continuum(cs, scene)[0]
+    if len(_CONTINUUM) == 3:
+        from mca_fem.fem.regroup import cell_group_of
+
+        geo = cs.geo_whole
+        x = geo.mesh.geometry.x[:, : geo.dim][geo.mesh.geometry.dofmaps[0]]
+        vol = np.abs(np.linalg.det(x[:, 1:] - x[:, :1])) / math.factorial(geo.dim)
+        layer = cell_group_of(geo)[cells] == geo.groups[scene.mca.layer][1]
+        held = float(vol.sum() - vol[cells].sum() + vol[cells][layer].sum())
+        _CONTINUUM.append((vol[cells], ~layer, held))
+    return _CONTINUUM[3]
 
 
 def continuum_tree(cs: CoupledScene, scene):
@@ -319,17 +406,17 @@ def _target_size(scene, cs: CoupledScene) -> float:
 
 
 def _refined_for(geo: Geometry, c, add: np.ndarray, width: float, h_max: float,
-                 rounds: int = 6) -> tuple[Geometry, np.ndarray, int]:
+                 rounds: int = 6) -> tuple[Geometry, int, tuple[np.ndarray, np.ndarray]]:
     """The mesh refined (dolfinx's refinement of marked cells) until every cell of the grown
-    zone's new layer is at most ``h_max`` [m]; returns (geometry, the cells to add on it, the
-    number of refinement rounds). GrowthError when ``rounds`` do not suffice."""
+    zone's new layer is at most ``h_max`` [m]; returns (geometry, the number of refinement
+    rounds, :func:`_new_groups` on it). GrowthError when ``rounds`` do not suffice."""
     from mca_fem.fem.refine import cell_sizes, refine_cells
 
     for k in range(rounds + 1):
         h = cell_sizes(geo)
-        _, layer_cells = _new_groups(geo, c.zone, c.layer, add, width)
+        zone_cells, layer_cells = _new_groups(geo, c.zone, c.layer, add, width)
         if not np.any(h[layer_cells] > h_max):
-            return geo, add, k
+            return geo, k, (zone_cells, layer_cells)
         if k == rounds:
             break
         # every coarse cell within the layer's width and two target sizes of the new zone:
@@ -373,8 +460,8 @@ def grown_geometry(geo: Geometry, c, event: GrowthEvent) -> tuple[Geometry, int]
     events of a run on its first mesh and gets the same mesh."""
     from mca_fem.fem.regroup import with_cell_groups
 
-    geo, add, refined = _refined_for(geo, c, event.cells, event.width, event.h_max)
-    zone_cells, layer_cells = _new_groups(geo, c.zone, c.layer, add, event.width)
+    geo, refined, (zone_cells, layer_cells) = _refined_for(geo, c, event.cells, event.width,
+                                                          event.h_max)
     if layer_cells.size == 0:
         raise GrowthError(f"the zone would take the whole body ({zone_cells.size} cells): no "
                           "cell is left for the handshake layer; run the scene all automata "

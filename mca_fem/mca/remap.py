@@ -20,7 +20,6 @@ import numpy as np
 
 from mca_fem.mca import params as P
 from mca_fem.mca.state import initial_state
-from mca_fem.mca.topology import build_slots
 
 if TYPE_CHECKING:
     from mca_fem.mca.model import MCAModel
@@ -106,8 +105,7 @@ def carry_state(old_model: MCAModel, old: MCAState, new_model: MCAModel) -> Carr
         value = getattr(old, name)
         setattr(state, name, value.copy() if isinstance(value, np.ndarray) else value)
     # per slot: each old pair side moves to the slot of the same side in the new layout
-    nbr, _, _ = build_slots(n, pairs, cap)
-    assert np.array_equal(nbr, state.nbr)  # the layout initial_state made from the same pairs
+    nbr = state.nbr  # the layout initial_state made from the pairs (build_slots: sorted rows)
     rows_new = np.repeat(np.arange(n), cap)
     occ = nbr >= 0
     key_new = rows_new[occ] * n + nbr[occ]

@@ -1,0 +1,74 @@
+"""The consistency system (2) assembled with the kept rows taken once and the unknown columns
+kept by :func:`coupling.consistency._keep_columns` is the system of the per-strain products
+sliced by scipy (the form before): the same entries, bit for bit, on a gmsh layer."""
+
+import numpy as np
+import scipy.sparse as sp
+
+from coupling.consistency import _keep_columns, consistency_system
+from nonconforming_helpers import build
+
+
+def test_keep_columns_is_scipy_column_indexing():
+    rng = np.random.default_rng(3)
+    for t in range(30):
+        A = sp.random(40, 30, density=0.15, random_state=t, format="csr")
+        A = sp.vstack([sp.csr_matrix((2, 30)), A, sp.csr_matrix((3, 30))]).tocsr()
+        keep = rng.random(30) < 0.4
+        B, C = _keep_columns(A, keep), A[:, keep]
+        assert B.shape == C.shape
+        assert np.array_equal(B.toarray(), C.toarray())
+
+
+def _system_sliced(cfg, w):
+    """(2)'s matrix and right-hand side as assembled before: each strain's product over every
+    row, then scipy's row and column indexing."""
+    import coupling.consistency as C
+
+    fe_model, m, s = cfg.fe.model, cfg.mca.model, cfg.mca.state
+    alpha, overlap, cells, wp, wi = w.alpha, w.overlap, w.cells, w.wp, w.wi
+    space, mesh = fe_model.alpha.function_space, fe_model.mesh
+    x0 = np.asarray(m.x0)
+    dim = x0.shape[1]
+    nd = dim + 1
+    pairs = C.linked_pairs(m, s)
+    i, j, k, _ = pairs
+    Pm, _, free = C._slaving_map(space, mesh, x0, overlap, cells, 1.0 / float(m.rad.max()))
+    PT = Pm.T.tocsr()
+    mu, lam = fe_model.lame()
+    scale = m.packing.contact_area * float(m.mat[:, C.P.E].max())
+    surface = C._surface_nodes(space, mesh, alpha)
+    on_body = C._body_surface(mesh, m, s, pairs) & overlap
+    if on_body.any():
+        surface[np.unique(space.dofmap.list[cells[on_body]])] = True
+    deep_free = np.repeat(C._deep(m, s)[free], nd)
+    keep_row = np.concatenate([~np.repeat(surface, dim), deep_free])
+    col_p, col_a = overlap[i] | overlap[j], np.flatnonzero(overlap)
+    geometry, terms = C.pair_geometry(m, pairs), C._fe_cell_terms(space, mesh, alpha)
+    blocks, rhs = [], []
+    for g in C._basis(dim):
+        Bp, Ba = C.affine_columns(m, pairs, g, geometry)
+        Mp = (PT @ Bp).tocsr()[keep_row] / scale
+        Ma = (PT @ Ba).tocsr()[keep_row] / scale
+        g0 = (np.concatenate([C._fe_forces(space, mesh, alpha, mu, lam, g, terms),
+                              np.zeros(free.size * nd)])[keep_row] / scale
+              + Mp @ wp[k] + Ma @ wi)
+        blocks.append(sp.hstack([Mp[:, col_p], Ma[:, col_a]]).tocsr())
+        rhs.append(-g0)
+    M = sp.vstack(blocks).tocsr()
+    touched = np.diff(M.indptr) > 0
+    return M[touched], np.concatenate(rhs)[touched]
+
+
+def test_system_is_the_sliced_one_bit_for_bit():
+    from mca_fem.coupling.layer import compute_weights
+
+    cfg = build("box")
+    w = compute_weights(cfg.fe.model, cfg.mca.model, cfg.mca.state, cfg.zone,
+                        pair_rule="midpoint")
+    system = consistency_system(cfg.fe.model, cfg.mca.model, cfg.mca.state, w.alpha,
+                                w.overlap, w.cells, w.wp, w.wi)
+    M, r = _system_sliced(cfg, w)
+    assert M.shape == system.M.shape and M.shape[0] > 100
+    assert np.array_equal(M.toarray(), system.M.toarray())
+    assert np.array_equal(r, system.r)
