@@ -34,6 +34,22 @@ def test_full_3d_plate_is_the_issue_size_and_bad_sizes_are_refused():
         plate3d_scene(0.005, 0.004, 2.5e-4)
 
 
+@pytest.mark.parametrize("T, r", [(0.004, 2.5e-4), (0.006, 2.5e-4), (0.003, 3e-4)])
+def test_sphere_starts_a_tenth_of_a_radius_clear_of_the_plate_automata(T, r):
+    """The FCC lattice's layers lie sqrt(2) r apart along y from the mesh's lower corner: the
+    plate's top row is at floor(T / (sqrt(2) r)) sqrt(2) r, the sphere's lowest site (its own
+    lattice centred on it, sites within R) at the largest even multiple of sqrt(2) r that fits
+    in R (an odd layer's sites need an x or z offset of sqrt(2) r too). The sphere's lowest
+    automaton then starts 2.1 r above the top row: 0.1 r clear (closed form; 1e-12 m)."""
+    s = np.sqrt(2.0) * r
+    top = np.floor(T / s * (1 + 1e-12)) * s
+    ball = plate3d_scene(0.02, T, r).projectiles[0]
+    R = ball.radius
+    j = max(j for j in range(int(R / s) + 1)
+            if (j % 2 == 0 and j * s <= R) or (j % 2 == 1 and np.hypot(j, 1) * s <= R))
+    assert ball.center[1] - j * s - top == pytest.approx(2.1 * r, abs=1e-12)
+
+
 def _broken_midpoints(solver) -> np.ndarray:
     """Midpoints (B, dim) [m] of the reference positions of the broken initial pairs."""
     from mca_fem.mca import params as P
