@@ -63,7 +63,7 @@ def cell_owners(mesh: dolfinx.mesh.Mesh, points: np.ndarray) -> np.ndarray:
     return owner
 
 
-class _RowGather:
+class RowGather:
     """Own rows of this rank -> the full row vector on every rank (``Allgatherv``)."""
 
     def __init__(self, comm: MPI.Comm, own_rows: np.ndarray, n_rows: int):
@@ -80,12 +80,41 @@ class _RowGather:
         self._buf = np.empty(n_rows)
 
     def __call__(self, own_values: np.ndarray) -> np.ndarray:
+        """Own values (n_own,) or (n_own, k) -> all rows (n_rows,) or (n_rows, k) in row
+        order: one ``Allgatherv`` whatever k (the columns travel together)."""
         send = np.ascontiguousarray(own_values, np.float64)
+        k = 1 if send.ndim == 1 else send.shape[1]
+        if self._buf.size != self.n_rows * k:
+            self._buf = np.empty(self.n_rows * k)
         self.comm.Allgatherv([send, MPI.DOUBLE],
-                             [self._buf, (self.counts, self.displs), MPI.DOUBLE])
-        out = np.empty(self.n_rows)
-        out[self.order] = self._buf
+                             [self._buf, (self.counts * k, self.displs * k), MPI.DOUBLE])
+        out = np.empty((self.n_rows,) + send.shape[1:])
+        out[self.order] = self._buf.reshape(out.shape)
         return out
+
+
+class PairScatter:
+    """Current ghost values of two dof vectors of one FE space in one forward scatter (instead
+    of one per vector): their owned blocks side by side in a vector of twice the block size,
+    scattered, the ghost blocks copied back (the same values as two ``scatter_forward``)."""
+
+    def __init__(self, V):
+        import dolfinx.la as dla
+
+        imap, bs = V.dofmap.index_map, V.dofmap.index_map_bs
+        self._w = dla.vector(imap, 2 * bs)
+        self._bs, self._n_own = bs, imap.size_local
+
+    def __call__(self, a: np.ndarray, b: np.ndarray) -> None:
+        """Ghost entries of the local dof arrays ``a`` and ``b`` (ndof_local,) set from their
+        owners (collective, in place)."""
+        bs, n = self._bs, self._n_own
+        w = self._w.array.reshape(-1, 2, bs)
+        w[:n, 0] = a[: n * bs].reshape(n, bs)
+        w[:n, 1] = b[: n * bs].reshape(n, bs)
+        self._w.scatter_forward()
+        a[n * bs:] = w[n:, 0].ravel()
+        b[n * bs:] = w[n:, 1].ravel()
 
 
 class DistributedConstraint:
@@ -131,8 +160,9 @@ class DistributedConstraint:
         self.layer = LayerMap(local, lmap.N, lmap.R)
         own_rows = np.concatenate([(pos[:, None] * dim + np.arange(dim)).ravel(),
                                    (L * dim + pos[:, None] * nrot + np.arange(nrot)).ravel()])
-        self._gather = _RowGather(comm, own_rows, self.n_rows)
+        self._gather = RowGather(comm, own_rows, self.n_rows)
         self._G_own = lmap.G  # (own rows, ndof_local), own-row order of own_rows
+        self._pair = PairScatter(fe_model.V)
         self._own_rows = own_rows
         self._n_own_t = local.size * dim
         # global triplets of G: rows (global), FE columns (global unrolled dofs)
@@ -161,6 +191,7 @@ class DistributedConstraint:
         Gc = sp.csr_matrix((vals_g, (rows_g, col_index)), shape=(self.n_rows, layer_cols.size))
         self.inv_mca = np.concatenate([np.repeat(inv_m[gids_overlap], dim),
                                        np.repeat(inv_j[gids_overlap], nrot)])
+        self._inv_own = self.inv_mca[own_rows]
         # the serial run's factor and sweeps
         self.factor = LayerFactor.for_layer(self.inv_mca, Gc, minv_layer, dim)
         # G on this rank's local FE dofs (every row, the columns this rank holds)
@@ -186,6 +217,34 @@ class DistributedConstraint:
     def fe_rows(self, a: np.ndarray) -> np.ndarray:
         """G a for a local FE dof vector a (ndof_local,) with current ghosts, all rows."""
         return self._gather(self._G_own @ a)
+
+    def close_mismatch(self, v: np.ndarray, om: np.ndarray, f: np.ndarray, trq: np.ndarray,
+                       v_fe: np.ndarray, kick_fe: np.ndarray, h: float) -> np.ndarray:
+        """Both right-hand sides of a closing projection in one gather (collective): column 0
+        the mismatch g = (v_L, ω_L) − G v_FE [m/s, rad/s], column 1 what the next opening
+        kicks add to the rows, h M⁻¹ (F_L, T_L) − G kick_FE; (rows, 2). Each rank computes its
+        own rows with the operations :meth:`mismatch` and the serial opening mismatch apply
+        to all rows (elementwise: the same numbers), then one ``Allgatherv`` instead of four.
+
+        Args:
+            v (n_local, dim), om, f (n_local, dim), trq: the automata's velocities [m/s],
+                spins [rad/s], forces [N] and torques [N m] (local rows).
+            v_fe, kick_fe (ndof_local,): the FE velocity and its next opening kick [m/s] with
+                current ghost values.
+            h: the automata's half step [s]."""
+        idx = self.layer.automata
+        n = om.shape[0]
+        z = np.concatenate([v[idx].ravel(), om.reshape(n, -1)[idx].ravel()])
+        zf = np.concatenate([f[idx].ravel(), trq.reshape(n, -1)[idx].ravel()])
+        own = np.empty((z.size, 2))
+        own[:, 0] = z - self._G_own @ v_fe
+        own[:, 1] = h * self._inv_own * zf - self._G_own @ kick_fe
+        return self._gather(own)
+
+    def sync_fe(self, v_fe: np.ndarray, a_fe: np.ndarray) -> None:
+        """Current ghost values of the FE velocity and acceleration (ndof_local,), which the
+        rows read, in one scatter (collective, in place)."""
+        self._pair(v_fe, a_fe)
 
     def on_dofs(self, dofs: np.ndarray
                 ) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]]:

@@ -339,6 +339,10 @@ class MultiRateSolver:
         """Current ghost values of the FE velocity and acceleration (the FE step updates the
         owned dofs; the constraint rows of a distributed run read ghosts). Serial: nothing."""
         if self.fe.model.mesh.comm.size > 1:
+            sync = getattr(self.constraint, "sync_fe", None)  # both in one scatter
+            if sync is not None:
+                sync(self.fe.state.v.x.array, self.fe.state.a.x.array)
+                return
             self.fe.state.v.x.scatter_forward()
             self.fe.state.a.x.scatter_forward()
 
@@ -466,8 +470,13 @@ class MultiRateSolver:
                                       else self._a_fine, self.h)
             return
         c = self.constraint
-        g = c.mismatch(self._mca_z(), self.fe.state.v.x.array)
-        mus = c.multipliers(np.column_stack([g, self._open_mismatch()]))
+        if hasattr(c, "close_mismatch"):  # distributed: both right-hand sides in one gather
+            s = self.mca.state
+            mus = c.multipliers(c.close_mismatch(s.v, s.om, s.f, s.trq, self.fe.state.v.x.array,
+                                                  self._fe_open_kick(), self.h))
+        else:
+            g = c.mismatch(self._mca_z(), self.fe.state.v.x.array)
+            mus = c.multipliers(np.column_stack([g, self._open_mismatch()]))
         self.coupled.transfer.correct(np.ascontiguousarray(mus[:, 0]))
         self._carry_open(np.ascontiguousarray(mus[:, 1]))
 

@@ -358,6 +358,7 @@ def _distributed_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_b
         carry.fe_state(fe)
     groups, totals = _conditions(mca, scene, geo_w, geo_fe_w, overlap, n_body)
     fe.dt = dt / k
+    fe.book_half_step = False  # not in the coupled book: two reductions per FE step saved
     fe.model.alpha.x.array[:] = zone.nodal_alpha(fe.model)
     fe.model.alpha.x.scatter_forward()
     unsafe, fe.allow_unsafe = fe.allow_unsafe, True

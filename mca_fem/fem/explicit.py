@@ -142,7 +142,7 @@ class ExplicitSolver:
         self.bcs = resolve(model, bcs)
         self.rayleigh = tuple(float(x) for x in rayleigh)
         self.internal_force = internal_force
-        self.track_energy = track_energy
+        self.track_energy, self.book_half_step = track_energy, True  # coupled runs: no half_step
         self.allow_unsafe = allow_unsafe
         self.K = model.assemble_stiffness()
         self.m = model.lumped_mass()
@@ -296,7 +296,7 @@ class ExplicitSolver:
         if self.track_energy:
             self._book_works(v)
         self.drift(u, v)
-        if self.track_energy:
+        if self.track_energy and self.book_half_step:
             self._half_step_energy(u, v)
         for c in self.contacts:  # their bodies' half kick and drift; the work of the moving
             self.energies.impactor_work += c.drift(dt, s.t + dt)

@@ -66,21 +66,29 @@ class HaloPlan:
                 a[idx] = rbuf[q][off: off + idx.size * w].reshape(idx.size, w)
                 off += idx.size * w
 
-    def exchange_marks(self, st: np.ndarray, out: np.ndarray) -> None:
+    def exchange_marks(self, st: np.ndarray, out: np.ndarray, count: int = 0) -> int:
         """Send the states (int8) of the owned cross-rank slots; ``out`` (local slots) receives
-        the neighbours' states of the mirror sides at the ghost slots."""
+        the neighbours' states of the mirror sides at the ghost slots. ``count`` (this rank's
+        number of marks) travels in the same messages; returns the sum of the neighbours'
+        counts (0 without neighbours)."""
         if not self.nbrs:
-            return
+            return 0
         sbuf, rbuf = self._bufs.setdefault(("marks", st.shape), (
-            {q: np.empty(self.send_slot[q].size, np.int8) for q in self.nbrs},
-            {q: np.empty(self.recv_slot[q].size, np.int8) for q in self.nbrs}))
+            {q: np.empty(self.send_slot[q].size + 8, np.int8) for q in self.nbrs},
+            {q: np.empty(self.recv_slot[q].size + 8, np.int8) for q in self.nbrs}))
         reqs = [self.comm.Irecv(rbuf[q], source=q, tag=_TAG + 1) for q in self.nbrs]
         for q in self.nbrs:
-            np.take(st, self.send_slot[q], out=sbuf[q])
+            n = self.send_slot[q].size
+            np.take(st, self.send_slot[q], out=sbuf[q][:n])
+            sbuf[q][n:].view(np.int64)[0] = count
             reqs.append(self.comm.Isend(sbuf[q], dest=q, tag=_TAG + 1))
         MPI.Request.Waitall(reqs)
+        theirs = 0
         for q in self.nbrs:
-            out[self.recv_slot[q]] = rbuf[q]
+            n = self.recv_slot[q].size
+            out[self.recv_slot[q]] = rbuf[q][:n]
+            theirs += int(rbuf[q][n:].view(np.int64)[0])
+        return theirs
 
     def _buffers(self, key, wa, ws, arrays):
         shape_key = (key, tuple(a.shape for a in arrays))

@@ -235,21 +235,29 @@ class ParallelMCASolver(DistributedLayout, DistributedContacts, DistributedResul
         elif stage == "marks":
             if not self._switching:
                 return count
-            count += self._mirror_marks()
+            before = count
+            theirs, added = self._mirror_marks(count)
+            count += added
+            if self._nbrs_all and before + theirs == 0:
+                # every other rank is a neighbour and none marked a side before the exchange:
+                # no side is marked anywhere (a mirror mark needs a mark on the other side),
+                # known on every rank alike without the Allreduce
+                return 0
             buf = np.array([count], np.int64)
             self.comm.Allreduce(MPI.IN_PLACE, buf, op=MPI.SUM)
             return int(buf[0])
         return count
 
-    def _mirror_marks(self) -> int:
+    def _mirror_marks(self, count: int = 0) -> tuple[int, int]:
         """The serial :func:`~mca_fem.mca.topology.mirror_breaks` across ranks: the other
         rank's decisions on the mirror sides of this rank's cross-rank pairs (received into the
         ghost slots), and a linked owned side whose mirror side is BREAKING marked BREAKING
-        too. Returns the number of sides marked here. The decisions made by one side only
-        (which the serial run makes symmetric the same way) are counted in
+        too. ``count``: this rank's marks before, sent along. Returns (the neighbours' marks
+        before the exchange, the number of sides marked here). The decisions made by one side
+        only (which the serial run makes symmetric the same way) are counted in
         ``asymmetric_switches``."""
         s, out = self.state, self._mark_buf
-        self._plan.exchange_marks(s.st, out)
+        before = self._plan.exchange_marks(s.st, out, count)
         added = 0
         for q in self._plan.nbrs:
             m = self._plan.recv_slot[q]
@@ -261,7 +269,7 @@ class ParallelMCASolver(DistributedLayout, DistributedContacts, DistributedResul
             flip = k[(out[m] == P.BREAKING) & (s.st[k] == P.LINKED)]
             s.st[flip] = P.BREAKING
             added += int(flip.size)
-        return added
+        return before, added
 
     def check_stability(self, growth: float = 0.5) -> None:
         """As :meth:`MCASolver.check_stability`, decided the same on every rank (collective)."""

@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import fields, replace
 
 import numpy as np
+from mpi4py import MPI
 
 from mca_fem.mca import params as P
 from mca_fem.mca.halo import HaloPlan
@@ -105,6 +106,10 @@ class DistributedLayout:
         self.gid, self.n_own, self._owner = gid, n_own, owner
         self.model = self._local_model(gid)
         self._plan = self._make_plan(gid, nbr_g, source, owner, n_own)
+        # every rank's neighbours are all the other ranks (decided together): the marks'
+        # exchange then carries the global "any mark" (ParallelMCASolver._sync)
+        self._nbrs_all = bool(self.comm.allreduce(len(self._plan.nbrs) == self.size - 1,
+                                                  op=MPI.LAND))
         self._mark_buf = np.zeros(nloc * cap, np.int8)
         fbc = np.concatenate([rows.auto["_fbc"], ghosts.auto["_fbc"]])
         if not first:
