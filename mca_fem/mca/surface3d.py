@@ -97,13 +97,23 @@ def fabric_stress_3d(fxx: float, fyy: float, fzz: float, fyz: float, fxz: float,
     m[1, 2] = m[2, 1] = myz
     m[0, 2] = m[2, 0] = mxz
     m[0, 1] = m[1, 0] = mxy
-    b = q.T @ m @ q  # M in the eigenframe
     f = (f0, f1, f2)
+    b = np.empty((3, 3))  # M in the eigenframe, divided by the mean eigenvalues
     for p in range(3):
-        for r in range(3):
-            b[p, r] = 2.0 * b[p, r] / (f[p] + f[r])
-    s = q @ b @ q.T
-    return s[0, 0], s[1, 1], s[2, 2], s[1, 2], s[0, 2], s[0, 1]
+        for r in range(p, 3):
+            acc = 0.0
+            for k in range(3):
+                for kk in range(3):
+                    acc += q[k, p] * m[k, kk] * q[kk, r]
+            b[p, r] = b[r, p] = 2.0 * acc / (f[p] + f[r])
+    out = np.empty(6)  # back: S = Q b Q^T, kernels' order
+    for c, (i, j) in enumerate(((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1))):
+        acc = 0.0
+        for p in range(3):
+            for r in range(3):
+                acc += q[i, p] * b[p, r] * q[j, r]
+        out[c] = acc
+    return out[0], out[1], out[2], out[3], out[4], out[5]
 
 
 @njit(parallel=True, cache=True)
@@ -116,6 +126,14 @@ def fitted_stress_3d(x, rad, vol, nbr, st, r0, cap, area, n_c, sig, out):
     n = x.shape[0]
     for i in prange(n):
         k0 = i * cap
+        linked = 0
+        for k in range(k0, k0 + cap):
+            if st[k] == P.LINKED:
+                linked += 1
+        if linked >= n_c:  # a complete star of linked sides: the kernels' stress
+            for c in range(6):
+                out[i, c] = sig[i, c]
+            continue
         ri = rad[i]
         fxx = fyy = fzz = fyz = fxz = fxy = 0.0
         present = 0

@@ -11,7 +11,7 @@ Measured (the figures each test prints; load 12 on 2 cores):
 * the fit against NumPy's eigh, 300 random fabrics (full rank, floored, repeated eigenvalues):
   3.8e-15, tolerance 1e-12;
 * affine strain at nu = 0 on a block with a cavity, every automaton: FCC (3 to 12 sides)
-  6.9e-9 relative (plain sum over V: 0.72), simple cubic (3 to 6 sides) 5.6e-9 (plain 0.50),
+  6.5e-9 relative (plain sum over V: 0.72), simple cubic (3 to 6 sides) 4.9e-9 (plain 0.50),
   tolerance 1e-7; complete stars bit for bit the kernels' stress;
 * the references: Goodier's field traction-free to 1.2e-9 s, Southwell's equator stress and the
   pole stress to 1e-9, tolerance 1e-8;
