@@ -196,3 +196,25 @@ def test_cavity_uniaxial_fcc_fine(shift):
     assert abs(f["all"] - 1) <= 0.10 and abs(p["all"] - 1) > 0.10
     assert f["asymmetry"] <= 0.05
     assert l2in <= 0.05
+
+
+def test_fit_3d_without_rest_lengths():
+    """A gathered MPI snapshot holds no r0: the fit then takes a contact's rest length as
+    r_i + r_j. With some pairs unlinked into contacts (compressed and open ones) on a lattice,
+    whose r0 is 2r, both give the same stress."""
+    from types import SimpleNamespace
+
+    from mca_fem.mca import params as P
+
+    model, _ = _holed_block("fcc", 0.3)
+    solver = MCASolver(model, dt=1e-12)
+    grad = EPS * np.array([[-1.0, 0.2, 0.0], [0.2, 0.5, 0.1], [0.0, 0.1, 0.3]])
+    analysis.impose(solver, analysis.affine_dofs(model, grad))
+    s = solver.state
+    linked = np.flatnonzero(s.st == P.LINKED)
+    s.st[linked[::7]] = P.CONTACT  # compressed along x, stretched along y: both kinds
+    full = surface_stress_3d(solver)
+    view = SimpleNamespace(x=s.x, nbr=s.nbr, st=s.st, sig=s.sig)
+    bare = surface_stress_3d(SimpleNamespace(model=model, state=view))
+    assert np.count_nonzero(np.any(full != s.sig, axis=1)) > 100
+    np.testing.assert_allclose(bare, full, rtol=0, atol=1e-12 * np.abs(full).max())
