@@ -121,8 +121,8 @@ def fitted_stress_3d(x, rad, vol, nbr, st, r0, cap, area, n_c, sig, out):
     """Fitted stress ``out (N, 6)`` [Pa] from the kernels' plain stress ``sig (N, 6)`` (the sum
     over V): automata with fewer than ``n_c`` sides in the sum (linked, compressed contacts)
     take :func:`fabric_stress_3d` of their sides' fabric and ``M = V sig``; the others are
-    copied. x (N, 3) [m], rad, vol (N,), per-slot nbr, st, r0 (N*cap,), area the packing's contact area
-    per side [m^2] (the kernels' ``area``)."""
+    copied. x (N, 3) [m], rad, vol (N,), per-slot nbr, st, r0 (N*cap,), area the packing's
+    contact area per side [m^2] (the kernels' ``area``)."""
     n = x.shape[0]
     for i in prange(n):
         k0 = i * cap
