@@ -18,8 +18,8 @@ which the automaton has (almost) no side -- a chain, a corner automaton -- are n
 its tractions: the eigenvalues of F are floored at ``KAPPA * V``, i.e. such a direction counts
 as a traction-free face as in the plain average.
 
-Numba helpers, inlined into the side pass of :mod:`mca_fem.mca.kernels2d` (3D needs the 6 x 6
-counterpart ``sym(S F) = M`` in the eigenframe of the 3 x 3 fabric; not done).
+Numba helpers, inlined into the side pass of :mod:`mca_fem.mca.kernels2d`. The 3D counterpart
+(``sym(S F) = M`` in the eigenframe of the 3 x 3 fabric) is :mod:`mca_fem.mca.surface3d`.
 """
 
 from __future__ import annotations
