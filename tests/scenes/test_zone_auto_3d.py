@@ -50,6 +50,51 @@ def test_sphere_starts_a_tenth_of_a_radius_clear_of_the_plate_automata(T, r):
     assert ball.center[1] - j * s - top == pytest.approx(2.1 * r, abs=1e-12)
 
 
+def test_first_zone_in_3d_is_the_sphere_path_margin_and_its_layer():
+    """prepare() on the 14 x 3 x 14 mm plate (the example's --ci plate), where the coarse
+    pre-analysis presses no node (no flagged cell): the zone is then the points within the
+    contact margin of the sphere's path. Closed form of that distance for a ball moving
+    along -y from its start c by at most its travel s: every cell centre within margin - 1e-9
+    of the start's ball (|x - c| - R) is a zone cell, and none farther than margin + the
+    travel from it; the layer's cells all lie within the layer width (plus a cell) of it,
+    tetrahedra there about one diameter (mean edge within 0.6-1.6 d). Measured: margin 3.00
+    mm, travel 0.30 mm; the nearest cell outside the zone 3.097 mm from the start's ball, zone
+    cells reach 3.495 mm (cells all of whose vertices lie on zone cells join it), layer cells
+    5.642 mm (bound 6.5 mm with two edges), layer edge 1.20 d; 12 s."""
+    from mca_fem.fem.geometry import load
+    from mca_fem.zone_auto import AUTO_LAYER, AUTO_ZONE, contact_margin, prepare
+    from mca_fem.zone_auto_mesh import cell_volumes
+    import dolfinx.mesh as dm
+
+    scene = plate3d_scene(0.014, 0.003, 2.5e-4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        auto, fine, facts = prepare(scene, load(scene.geometry, MPI.COMM_SELF), None)
+    d = 2.0 * scene.mca.radius
+    ball = scene.projectiles[0]
+    c, R = np.asarray(ball.center), ball.radius
+    margin = contact_margin(scene) * d
+    travel = abs(ball.velocity[1]) * scene.end_time
+    assert facts["flagged_cells"] == 0, "the zone is not the path margin alone here"
+    n = fine.mesh.topology.index_map(3).size_local
+    mid = dm.compute_midpoints(fine.mesh, 3, np.arange(n, dtype=np.int32))
+    dist = np.linalg.norm(mid - c, axis=1) - R  # to the start's ball
+    zone = np.zeros(n, bool)
+    zone[fine.entities(AUTO_ZONE)[1]] = True
+    layer = np.zeros(n, bool)
+    layer[fine.entities(AUTO_LAYER)[1]] = True
+    edge = np.cbrt(6.0 * np.sqrt(2.0) * cell_volumes(fine)[:n])  # a regular tetrahedron's
+    assert zone[dist <= margin - 1e-9].all()
+    assert not zone[dist > margin + travel + edge].any()
+    assert not layer[dist > margin + travel + scene.mca.auto_layer * d + 2 * edge].any()
+    assert 0.6 < edge[layer].mean() / d < 1.6
+    assert auto.mca.zone == AUTO_ZONE and auto.mca.grow
+    print(f"\n3D path margin {margin * 1e3:.2f} mm, travel {travel * 1e3:.2f} mm: zone cells "
+          f"reach {dist[zone].max() * 1e3:.3f} mm from the start's ball, the nearest other "
+          f"cell {dist[~zone].min() * 1e3:.3f} mm; layer cells reach "
+          f"{dist[layer].max() * 1e3:.3f} mm; layer edge {edge[layer].mean() / d:.2f} d")
+
+
 def _broken_midpoints(solver) -> np.ndarray:
     """Midpoints (B, dim) [m] of the reference positions of the broken initial pairs."""
     from mca_fem.mca import params as P
