@@ -56,7 +56,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from . import graded, layer_kernels
+from . import graded, layer_kernels, state_kernels
 from .layer import BoxZone
 from .stepper import CoupledSolver
 
@@ -109,7 +109,8 @@ class MultiRateSolver:
         ``floor``, ``floor_energy``, ``inline_axis`` pass through).
 
         Args:
-            dt: the FE step Δ [s]; default ``safety`` × the FE region's Δt_crit.
+            dt: the FE step Δ [s]; default ``safety`` × the FE region's Δt_crit, the weighted
+                one (after the layer's weights) where that is the smaller.
             k: substeps of the automata per FE step; default ceil(Δ / (safety · Δt_crit,MCA)).
                 δ = Δ / k must not exceed the MCA region's Δt_crit.
             returns: ``"substep"`` or ``"end"`` (module docstring).
@@ -122,6 +123,7 @@ class MultiRateSolver:
         if fine_ratio is not None:
             return cls._create_graded(fe, mca, zone, k, safety, returns, fine_ratio, kw)
         fe_crit, mca_crit = fe.dt_crit, mca.dt_crit  # unweighted limits (before the weights)
+        auto_dt, auto_k = dt is None, k is None
         dt = safety * fe_crit if dt is None else float(dt)
         if not (math.isfinite(dt) and 0 < dt <= fe_crit):
             raise ValueError(f"dt = {dt!r} s must lie in (0, {fe_crit:.6g}] s (FE Δt_crit)")
@@ -131,6 +133,10 @@ class MultiRateSolver:
                              f"exceed the MCA Δt_crit {mca_crit:.6g} s (k >= "
                              f"{substeps(dt, mca_crit)})")
         cs = CoupledSolver.create(fe, mca, zone, dt=dt / k, record=False, **kw)
+        if auto_dt and safety * cs.fe.dt_crit < dt:  # the weighted layer's limit is lower
+            dt = safety * cs.fe.dt_crit  # (the 3D block at h = d: 4.48e-8 s against 4.77e-8 s)
+            k = substeps(dt, safety * mca_crit) if auto_k else k
+            cs.dt = dt / k
         self = cls(cs, k, dt, returns)
         self.initialise()
         return self
@@ -338,7 +344,10 @@ class MultiRateSolver:
     def _sync_fe(self) -> None:
         """Current ghost values of the FE velocity and acceleration (the FE step updates the
         owned dofs; the constraint rows of a distributed run read ghosts). Serial: nothing."""
-        if self.fe.model.mesh.comm.size > 1:
+        serial = getattr(self, "_serial", None)
+        if serial is None:  # dolfinx's mesh.comm costs µs per FE step
+            serial = self._serial = self.fe.model.mesh.comm.size == 1
+        if not serial:
             sync = getattr(self.constraint, "sync_fe", None)  # both in one scatter
             if sync is not None:
                 sync(self.fe.state.v.x.array, self.fe.state.a.x.array)
@@ -371,20 +380,19 @@ class MultiRateSolver:
         exceeds ``DRIFT_LIMIT`` smallest radii (an unstable run passes it tens of steps before
         its numbers overflow; a drift of one radius per step is a fast but valid scene, which
         :mod:`mca_fem.mca.validity` warns of: a 5,000 m/s disc moves 1.02 r per step). The runner
-        calls it after every FE step (:class:`mca_fem.runner.steppers.CoupledStepper`): 93 µs
-        against a 26.9 ms step on the 3D block at h = d (7,521 automata, 26,460 FE dofs; CPU
-        time, load 3.8), 0.35 %. Collective under MPI."""
-        s = self.mca.state
-        rad = np.asarray(self.mca.model.rad)
-        r_min = float(rad.min()) if rad.size else math.inf
-        v2 = np.einsum("ij,ij->i", s.v, s.v).max(initial=0.0) if s.v.size else 0.0
-        fe_ok = bool(np.isfinite(self.fe.state.v.x.array).all())
-        code = 0
-        if not (math.isfinite(v2) and fe_ok and np.isfinite(s.x).all()):
-            code = 2
-        elif math.sqrt(v2) * self.dt_fine > DRIFT_LIMIT * r_min:
-            code = 1
-        comm = self.fe.model.mesh.comm
+        calls it after every FE step (:class:`mca_fem.runner.steppers.CoupledStepper`): one
+        Numba pass (:func:`.state_kernels.max_speed2_finite`; NumPy's five reductions took
+        93 µs against a 26.9 ms step on the 3D block at h = d, and 31 µs of a 1.5 ms step on
+        the Kalthoff–Winkler plate at r = 0.5 mm). Collective under MPI."""
+        s, model = self.mca.state, self.mca.model
+        memo = getattr(self, "_check_memo", None)
+        if memo is None or memo[0] is not model:  # the model is fixed for a solver
+            rad = np.asarray(model.rad)
+            self._check_memo = memo = (model, float(rad.min()) if rad.size else math.inf,
+                                       self.fe.model.mesh.comm)
+        _, r_min, comm = memo
+        v2 = state_kernels.max_speed2_finite(s.x, s.v, self.fe.state.v.x.array)
+        code = 2 if v2 < 0.0 else 1 if math.sqrt(v2) * self.dt_fine > DRIFT_LIMIT * r_min else 0
         if comm.size > 1:
             from mpi4py import MPI
 

@@ -12,8 +12,9 @@ its error is measured against the problem's trusted answer:
   form E' A / L (E' = E / (1 − ν²), plane strain, in-plane uniaxial stress); that measurement
   has a dynamic floor of about 0.7 % (P1 elements are exact for this state). The coupled runs
   put a square MCA zone in the middle of the bar (in its interior the automata see a uniform
-  strain, which the MCA reproduces exactly), the FE graded from one automaton diameter at the
-  layer to H / 2; the all-MCA bar is softer by its free surfaces (converging with r / H).
+  strain, which the MCA reproduces exactly), the FE graded from 1.5 automaton diameters in zone
+  and layer (a layer of 3 d, :func:`mca_fem.bench.kalthoff.chart_layout`) to H / 2; the all-MCA
+  bar is softer by its free surfaces (converging with r / H).
 * ``fracture`` -- the disc impact on a glass plate (:func:`mca_fem.scene.plate_impact`,
   20 m/s): the disc's rebound velocity and the crack surface (broken pairs times the pair's
   contact area S0: a length per unit thickness in 2D) against the finest all-MCA run; error =
@@ -117,7 +118,9 @@ BAR_L, BAR_H = 0.024, 0.008
 
 def bar_scene(radius: float, zone: float | None):
     """The bar of the elastic problem; with ``zone`` the coupled layout (a zone x zone square
-    [m] in the middle of the bar, a layer of four automaton diameters around it)."""
+    [m] in the middle of the bar) of :func:`mca_fem.bench.kalthoff.chart_layout`: FE size
+    1.5 d in zone and layer, a layer of 3 d (before issue #17: h = d and 4 d; at h = d a 2 d
+    layer, and at 1.5 d a 2.1 d one, has a sliver at r = 0.4 mm that shortens the FE step)."""
     from mca_fem.scene import MeshBuilder, bar_in_tension
 
     L, H = BAR_L, BAR_H
@@ -126,10 +129,13 @@ def bar_scene(radius: float, zone: float | None):
     if zone is None:
         args = {"L": L, "H": H, "h": 2 * radius}
         return replace(sc, geometry=MeshBuilder("rectangle", args))
-    layer = 8 * radius
+    from mca_fem.bench.kalthoff import chart_layout
+
+    lay = chart_layout(radius, layer_d=3.0)
+    h_zone, layer = lay["h_over_d"] * 2 * radius, lay["layer"]
     x0, y0 = 0.5 * (L - zone), 0.5 * (H - zone)
     args = {"L": L, "H": H, "h": H / 2, "zone": [x0, y0, x0 + zone, y0 + zone],
-            "layer": layer, "h_zone": 2 * radius}
+            "layer": layer, "h_zone": h_zone}
     mat = sc.materials["domain"]
     return replace(sc, geometry=MeshBuilder("rectangle", args),
                    materials={"domain": mat, "handshake": mat, "mca_zone": mat},

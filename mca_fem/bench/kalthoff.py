@@ -7,9 +7,10 @@ criterion calibrated to G_c = 2.2e4 J/m² at every automaton size; the edge 'imp
 y < 25 mm) driven at 16.5 m/s along x, ramped over 1 µs; 90 µs), run through
 :func:`mca_fem.run.run` in mode ``mca`` (all automata) or ``coupled``: automata in a box zone
 around the notch tip and the crack path (:data:`ZONES`, 20 and 30 % of the plate) and in a
-handshake layer around it (``LAYER`` wide, at least 2.1 d), P1 elements elsewhere, graded from
-one automaton diameter in the layer to ``H_FAR``. The layer's automata are unbreakable (the
-scenes' default).
+handshake layer around it (:func:`scene`: ``LAYER`` wide, at least 2.1 d, FE size d; the
+chart's runs: :func:`chart_layout`, FE size 1.5 d and a 2.1 d layer), P1 elements elsewhere,
+graded from the layer's size to ``H_FAR``. The layer's automata are unbreakable (the scenes'
+default).
 
 One difference from the example: the symmetry line y = 0 is a **free edge** here, in both
 modes. The example puts a rigid frictionless wall there (it stands in for the mirror plane
@@ -74,12 +75,29 @@ def _turn(theta_deg: float) -> np.ndarray:
 
 def layer_width(radius: float) -> float:
     """The handshake-layer width [m] at automaton radius ``radius`` [m]: ``LAYER``, at least
-    2.1 automaton diameters (the coupled mode refuses less than 2)."""
+    2.1 automaton diameters (the coupled mode refuses less than 2). :func:`scene`'s default;
+    the chart's runs (:func:`run_config`) take :func:`chart_layout` instead."""
     return max(LAYER, 4.2 * radius)
 
 
+#: FE size over the automaton diameter in zone and layer of the chart's coupled runs
+CHART_H_OVER_D = 1.5
+
+
+def chart_layout(radius: float, layer_d: float = 2.1) -> dict:
+    """The chart's coupled layout at automaton radius ``radius`` [m] (issue #17): FE size
+    ``CHART_H_OVER_D`` d in zone and layer and a layer of ``layer_d`` d, at least one element
+    (the plate: ``layer_d`` = 2.1, the thinnest the coupled mode takes with a margin, 2.1 mm
+    at r = 0.5 mm; the elastic bar: 3 d, below which its coarse mesh has a sliver). At h = d
+    the FE step of the plate's layer elements (1.10e-7 s at r = 0.5 mm, 1.85e-7 s at 1 mm) is
+    below the automata's (1.17e-7, 2.34e-7 s); at 1.5 d the automata step at their own limit,
+    as all-MCA. Returns :func:`scene`'s keywords ``h_over_d`` and ``layer`` [m]."""
+    d = 2.0 * radius
+    return {"h_over_d": CHART_H_OVER_D, "layer": max(layer_d * d, CHART_H_OVER_D * d)}
+
+
 def scene(radius: float, rotation_deg: float = 0.0, zone: tuple | None = None,
-          h_over_d: float = 1.0):
+          h_over_d: float = 1.0, layer: float | None = None):
     """The KW half plate at automaton radius ``radius`` [m], turned by −``rotation_deg`` [deg]
     (the lattice by +θ against the plate); with ``zone`` (x0, y0, x1, y1) [m] (plate frame)
     the coupled layout, FE size ``h_over_d`` automaton diameters in the layer."""
@@ -95,7 +113,7 @@ def scene(radius: float, rotation_deg: float = 0.0, zone: tuple | None = None,
     else:
         geometry = kalthoff_winkler_turned(-rotation_deg, H_FAR, h_zone=2 * radius * h_over_d,
                                            notch_width=notch, zone=tuple(zone),
-                                           layer=layer_width(radius))
+                                           layer=layer_width(radius) if layer is None else layer)
         materials = {"mca_zone": mat, "handshake": mat, "domain": mat.with_(strength=None)}
     v = _turn(-rotation_deg) @ np.array([IMPACT_SPEED, 0.0])
     return Scene(geometry, materials,
@@ -153,11 +171,14 @@ def run_orientation(radius: float, rotation_deg: float, zone: tuple | None, out:
 
 
 def run_config(radius: float, zone: tuple | None, rotations, tmp: Path) -> dict:
-    """All orientations of one configuration; the summed cost, the mean angle and its spread
-    over the orientations with an angle (NaN when none has one)."""
+    """All orientations of one configuration (coupled: :func:`chart_layout`); the summed cost,
+    the mean angle and its spread over the orientations with an angle (NaN when none has
+    one)."""
     runs = []
+    kw = {} if zone is None else chart_layout(radius)
     for rot in rotations:
-        runs.append(run_orientation(radius, rot, zone, tmp / f"kw{len(list(tmp.iterdir()))}"))
+        runs.append(run_orientation(radius, rot, zone, tmp / f"kw{len(list(tmp.iterdir()))}",
+                                    **kw))
     angles = np.array([r["angle_deg"] for r in runs])
     ok = angles[np.isfinite(angles)]
     return {"runs": runs, "angle_deg": float(ok.mean()) if ok.size else math.nan,

@@ -512,21 +512,19 @@ class ExplicitSolver:
             e.support_work += self._support_work(v_half)
 
     def _support_work(self, v_half) -> float:
-        """Work of the reactions r = M (v_{n+1/2} − v_{n−1/2})/Δt − M a_free at driven dofs."""
-        from mpi4py import MPI
-
-        nown = self.model.V.dofmap.index_map.size_local * self.model.V.dofmap.index_map_bs
-        vh = self.state.v.x.array
-        with self._w.v_prev.localForm() as lp:
-            vp = lp.array
-        m = self._mass_view()
+        """Work of the reactions r = M (v_{n+1/2} − v_{n−1/2})/Δt − M a_free at the owned driven
+        dofs (summed over the ranks; serially no collective)."""
+        w = self._w
+        if "own" not in w.extras:  # each driven constraint's owned dofs (mask, dofs), once
+            nown = self.model.V.dofmap.index_map.size_local * self.model.V.dofmap.index_map_bs
+            w.extras["own"] = [(c.dofs < nown, c.dofs[c.dofs < nown]) for c in self._driven]
+        vh, vp, m = self.state.v.x.array, w.v_prev.getArray(readonly=True), self._mass_view()
         total = 0.0
-        for c, ma in zip(self._driven, self._w.extras.get("ma", [])):
-            own = c.dofs < nown
-            d = c.dofs[own]
+        for (own, d), ma in zip(w.extras["own"], w.extras.get("ma", [])):
             r = m[d] * (vh[d] - vp[d]) / self.dt - ma[own]
             total += 0.5 * self.dt * float(np.dot(r, vh[d] + vp[d]))
-        return self.model.mesh.comm.allreduce(total, op=MPI.SUM)
+        comm = self.model.mesh.comm
+        return total if comm.size == 1 else comm.allreduce(total)
 
     def _half_step_energy(self, u_new, v_half) -> None:
         e, w = self.energies, self._w
