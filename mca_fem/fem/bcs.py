@@ -16,6 +16,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .assemble import petsc_matrix
+
 if TYPE_CHECKING:
     from petsc4py import PETSc
     
@@ -223,7 +225,6 @@ def load_vector(model: ElasticModel, bc: Traction | Pressure | BodyForce) -> Loa
 def dashpot_matrix(model: ElasticModel, groups: Sequence[str]) -> PETSc.Mat:
     """Lysmer–Kuhlemeyer dashpot matrix C [N s/m] on the boundary groups (consistent)."""
     import dolfinx.fem as fem
-    import dolfinx.fem.petsc as fpetsc
     import ufl
 
     mu, lam = model.lame()
@@ -237,9 +238,7 @@ def dashpot_matrix(model: ElasticModel, groups: Sequence[str]) -> PETSc.Mat:
         _check_on_boundary(model, g, ds)
         un, wn = ufl.dot(u, n), ufl.dot(w, n)
         form += (zp * un * wn + zs * ufl.dot(u - un * n, w - wn * n)) * ds
-    C = fpetsc.assemble_matrix(fem.form(form))
-    C.assemble()
-    return C
+    return petsc_matrix(fem.form(form))
 
 
 def rotation_matrix(omega: np.ndarray, t: float) -> np.ndarray:

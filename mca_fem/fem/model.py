@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     from ufl.core.expr import Expr
 
 from ..materials import Material
+from .assemble import petsc_matrix
 from .geometry import Geometry
 
 PLANES = ("strain", "stress")
@@ -129,12 +130,9 @@ class ElasticModel:
         """K as an assembled PETSc matrix (no boundary conditions), [N/m]; ``cells``: only
         those local cells' contributions (default all); ``weighted=False``: without α."""
         import dolfinx.fem as fem
-        import dolfinx.fem.petsc as fpetsc
 
         dx = None if cells is None else self.cell_measure(cells)
-        K = fpetsc.assemble_matrix(fem.form(self.stiffness_form(dx=dx, weighted=weighted)))
-        K.assemble()
-        return K
+        return petsc_matrix(fem.form(self.stiffness_form(dx=dx, weighted=weighted)))
 
     def lumped_mass(self, *, weighted: bool = True) -> PETSc.Vec:
         """Diagonal lumped mass [kg] as a ghosted PETSc vector (ghost values up to date);
@@ -163,8 +161,7 @@ class ElasticModel:
         import ufl
 
         u, w = ufl.TrialFunction(self.V), ufl.TestFunction(self.V)
-        M = fpetsc.assemble_matrix(fem.form(self.alpha * rho * ufl.inner(u, w) * ufl.dx))
-        M.assemble()
+        M = petsc_matrix(fem.form(self.alpha * rho * ufl.inner(u, w) * ufl.dx))
         diag = fpetsc.create_vector(self.V)
         M.getDiagonal(diag)
         diag.scale(rowsum.sum() / diag.sum())
