@@ -293,9 +293,12 @@ def test_projectile_outside_the_zone_meets_automata(tmp_path):
 def test_growth_with_element_groups(tmp_path):
     """The demo's quick plate with element groups (mca.fine_ratio = 2: the far field at its
     own, longer step) grows its zone as the run with one FE step does: the same crack (broken
-    pairs within 5 %; measured +1.0 %), the disc's rebound (within 1e-3; measured 4e-7) and a
-    zone of the same size (within 10 %; 5,556 against 5,866 automata), its energy book closed
-    (within 1 % of the input; measured -0.68 %), and the records every energy_every automaton
+    pairs within 5 %; measured +0.3 %), the disc's rebound (within 1e-3) and a zone of the
+    same size within one event's share (an event adds at least GrowthSettings.amortise = 1/4
+    of the zone, so two runs whose events fall at other steps differ by up to that; measured
+    6,025 against 6,700 automata, -10.1 %; 5,556 against 5,866 before events were widened),
+    its energy book closed
+    (within 1 % of the input; measured -0.54 %), and the records every energy_every automaton
     steps all through the run: their spacing in time stays within one step of the first (a
     grown zone's groups step with another k; before the records followed the first k and one
     interval of 3 µs let the crack outrun the margin: the zone took the whole plate)."""
@@ -315,7 +318,10 @@ def test_growth_with_element_groups(tmp_path):
     va = a["projectiles"]["disc"]["residual_velocity"][1]
     vb = b["projectiles"]["disc"]["residual_velocity"][1]
     assert vb == pytest.approx(va, rel=1e-3)
-    assert b["zone"]["automata_final"] == pytest.approx(a["zone"]["automata_final"], rel=0.10)
+    from mca_fem.zone_growth import GrowthSettings
+
+    share = GrowthSettings().amortise
+    assert b["zone"]["automata_final"] == pytest.approx(a["zone"]["automata_final"], rel=share)
     assert abs(b["residual_over_input"]) < 0.01
     rows = (tmp_path / "groups" / "energy.csv").read_text().splitlines()
     col = rows[0].split(",").index("time")
