@@ -148,7 +148,11 @@ def test_kalthoff_rows_of_the_quick_suite(kw):
                    and r["radius_mm"] == pytest.approx(rad * 1e3))
         for c in (r for r in kw if r["mode"] == "coupled"
                   and r["radius_mm"] == pytest.approx(rad * 1e3)):
-            assert 0 < c["automata"] < 0.7 * mca["automata"] and c["dofs"] > 0
+            # the zone grows with the crack across this small plate; an event converts at
+            # least a quarter of the zone (zone_growth GrowthSettings.amortise, 9eb66b2), so
+            # the grown zone ends larger than the crack alone needs: measured 2,072 of the
+            # all-MCA 2,879 automata at r = 1 mm (0.72; 0.55 before the widened events)
+            assert 0 < c["automata"] < 0.8 * mca["automata"] and c["dofs"] > 0
     g = chart.gains(kw)
     assert "kalthoff_coupled_speedup" in g and g["kalthoff_time_ratio_by_r"]
 
