@@ -25,10 +25,6 @@ from mca_fem.mca.law import (contact_energy, contact_stress, pair_breaks, plasti
 
 BREAKING = 3
 DIM = 3
-#: LLVM fast-math flags of the side pass (geometry and side rows): fused multiply-adds,
-#: reciprocals and reassociation (no nnan/ninf: the kernels test for zeros and signs; no afn:
-#: libm as before). Round-off only: docs/benchmarks.md, optimisation log 2026-12-25.
-FASTMATH = {"contract", "arcp", "nsz", "reassoc"}
 
 
 @njit(cache=True, inline="always")
@@ -92,13 +88,21 @@ def _rotvec(w, x, y, z):
 
 @njit(parallel=True, cache=True)
 def mean_strain(x, nbr, st, r0, cap, n_c, ebar):
-    """Mean pair strain ``ebar (N,)`` of every automaton from the current positions (that of
-    :func:`update_sides`, bit for bit: the same compiled :func:`_geometry_chunk`)."""
+    """Mean pair strain ``ebar (N,)`` of every automaton from the current positions."""
     n = x.shape[0]
-    nchunk = (n + CHUNK - 1) // CHUNK
-    for ch in prange(nchunk):
-        lo, hi = ch * CHUNK, min(n, (ch + 1) * CHUNK)
-        _geometry_chunk(lo, hi, x, nbr, st, r0, cap, n_c, ebar, np.empty(((hi - lo) * cap, 5)))
+    for i in prange(n):
+        acc = 0.0
+        for k in range(i * cap, (i + 1) * cap):
+            s = st[k]
+            if s == P.FREE:
+                continue
+            j = nbr[k]
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            dz = x[j, 2] - x[i, 2]
+            if s == P.LINKED:  # unlinked pairs carry their own contact law (kernels2d)
+                acc += (math.sqrt(dx * dx + dy * dy + dz * dz) - r0[k]) / r0[k]
+        ebar[i] = acc / n_c
 
 
 CHUNK = 64  # automata per parallel task of update_sides (each task owns a small scratch)
@@ -130,61 +134,11 @@ def update_sides(
             store_dq(q, q_prev, dq, i)
     nchunk = (n + CHUNK - 1) // CHUNK
     for ch in prange(nchunk):
-        lo, hi = ch * CHUNK, min(n, (ch + 1) * CHUNK)
-        geo = np.empty(((hi - lo) * cap, 5))  # per slot of the task: n, r, e
-        _geometry_chunk(lo, hi, x, nbr, st, r0, cap, n_c, ebar, geo)  # ebar as mean_strain's
-        _sides_chunk(lo, hi, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev, cap,
-                     area, ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq, geo)
-
-
-@njit(cache=True, fastmath=FASTMATH)
-def _geometry_chunk(lo, hi, x, nbr, st, r0, cap, n_c, ebar, geo):
-    """Direction n, length r and strain e of every occupied slot of the automata lo..hi-1 into
-    geo ((hi-lo)*cap, 5) and their mean strains ebar[lo:hi]. The one compiled function of both
-    :func:`mean_strain` and :func:`update_sides`, so their ebar are the same bits (with
-    :data:`FASTMATH` n = d (1/r); the stored n_prev is this n)."""
-    for i in range(lo, hi):
-        _geometry_row(i, x, nbr, st, r0, cap, n_c, ebar, geo, (i - lo) * cap)
-
-
-@njit(cache=True, inline="always")
-def _geometry_row(i, x, nbr, st, r0, cap, n_c, ebar, geo, g0):
-    """:func:`_geometry_chunk` of automaton i into geo[g0 + slot]."""
-    k0 = i * cap
-    acc = 0.0
-    for k in range(k0, k0 + cap):
-        s = st[k]
-        if s == P.FREE:
-            continue
-        j = nbr[k]
-        dx = x[j, 0] - x[i, 0]
-        dy = x[j, 1] - x[i, 1]
-        dz = x[j, 2] - x[i, 2]
-        r = math.sqrt(dx * dx + dy * dy + dz * dz)
-        e = (r - r0[k]) / r0[k]
-        if s == P.LINKED:
-            acc += e
-        c = g0 + k - k0
-        geo[c, 0] = dx / r
-        geo[c, 1] = dy / r
-        geo[c, 2] = dz / r
-        geo[c, 3] = r
-        geo[c, 4] = e
-    ebar[i] = acc / n_c
-
-
-@njit(cache=True, fastmath=FASTMATH)
-def _sides_chunk(lo, hi, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev, cap,
-                 area, ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq, geo):
-    """The side rows lo..hi-1 (one parallel task of :func:`update_sides`) from their geometry
-    ``geo ((hi-lo)*cap, 5)`` (:func:`_geometry_row`), compiled apart with :data:`FASTMATH`: the
-    incremental rotations (:func:`store_dq`) keep the arithmetic of the drift that also stores
-    them (fused and unfused steps: the same bits) and the mean strain that of
-    :func:`mean_strain`."""
-    for i in range(lo, hi):
-        _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev, cap,
-                    area, ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq, geo,
-                    (i - lo) * cap)
+        geo = np.empty((cap, 5))  # per slot: n, r, e of the current geometry
+        for i in range(ch * CHUNK, min(n, (ch + 1) * CHUNK)):
+            _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev, cap,
+                        area, n_c, ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction,
+                        dq, geo)
 
 
 @njit(cache=True, inline="always")
@@ -235,7 +189,7 @@ def _twist_dq(dq, i, nx, ny, nz):
 
 @njit(cache=True, inline="always")
 def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev, cap, area,
-                ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq, geo, g0):
+                n_c, ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq, geo):
     mi = mid[i]
     Gi = mat[mi, P.G]
     lami = mat[mi, P.LAM]
@@ -245,7 +199,27 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev
     has_gpl = gpl.shape[0] > 0  # held only when a material yields (mca.state)
     has_epl = epl.shape[0] > 0  # the same
     k0 = i * cap
-    eb = ebar[i]
+    acc = 0.0
+    for k in range(k0, k0 + cap):  # geometry and mean strain (as mean_strain)
+        s = st[k]
+        if s == P.FREE:
+            continue
+        j = nbr[k]
+        dx = x[j, 0] - x[i, 0]
+        dy = x[j, 1] - x[i, 1]
+        dz = x[j, 2] - x[i, 2]
+        r = math.sqrt(dx * dx + dy * dy + dz * dz)
+        e = (r - r0[k]) / r0[k]
+        if s == P.LINKED:
+            acc += e
+        c = k - k0
+        geo[c, 0] = dx / r  # a division, as in the stored n_prev: p x n is round-off sensitive
+        geo[c, 1] = dy / r
+        geo[c, 2] = dz / r
+        geo[c, 3] = r
+        geo[c, 4] = e
+    eb = acc / n_c
+    ebar[i] = eb
     p_i = 3.0 * lami * eb
     iw, ix, iy, iz = dq[i, 0], dq[i, 1], dq[i, 2], dq[i, 3]
     ri = rad[i]
@@ -259,7 +233,7 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev
         s = st[k]
         if s == P.FREE:
             continue
-        c = g0 + k - k0
+        c = k - k0
         nx = geo[c, 0]
         ny = geo[c, 1]
         nz = geo[c, 2]
