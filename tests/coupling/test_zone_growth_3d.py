@@ -284,20 +284,23 @@ def test_sphere_impact_with_growth_against_all_mca(tmp_path):
 
 @pytest.mark.validation
 def test_sphere_impact_with_growth_restarts_bit_for_bit(tmp_path):
-    """The sphere on the block with growth (4.7 µs), cut after 60 FE steps (11 growth events
-    and one refinement round behind it) and restarted from the checkpoint
-    (mca_fem.growth_restart replays the events on the first tetrahedral mesh): the restart
-    grows the zone through the remaining events and ends with the uninterrupted run's
-    positions, velocities, spins, FE displacements and energy.csv (measured: identical, 15
-    events in both)."""
+    """The sphere on the block with growth (4.7 µs), cut after its first growth event and
+    restarted from the checkpoint (mca_fem.growth_restart replays the events on the first
+    tetrahedral mesh): the restart grows the zone through the remaining event and ends with
+    the uninterrupted run's positions, velocities, spins, FE displacements and energy.csv.
+    With events widened to a quarter of the zone (zone_growth.amortised_cells) this block's
+    zone grows in two events, at FE steps 1 and 2 (before: 15 events, 11 of them in the
+    first 60 steps); records every FE step put the cut between them (a run stops at a
+    record)."""
     from dataclasses import replace
 
     from mca_fem import run
     from mca_fem.restart import restart
 
-    sc = replace(sphere_block(), end_time=4.7e-6)
+    sc = sphere_block()
+    sc = replace(sc, end_time=4.7e-6, output=replace(sc.output, energy_every=1))
     ref = run(sc, "coupled", tmp_path / "ref", progress=False)
-    first = run(sc, "coupled", tmp_path / "cut", progress=False, stop_after_steps=60)
+    first = run(sc, "coupled", tmp_path / "cut", progress=False, stop_after_steps=1)
     assert first.status == "interrupted" and first.summary["zone"]["conversions"] >= 1
     assert (tmp_path / "cut" / "checkpoint" / "growth.npz").exists()
     final = restart(tmp_path / "cut", progress=False)
