@@ -92,16 +92,10 @@ def test_first_zone_distance_of_a_ball_path_and_of_flagged_cells():
 
 def _broken_midpoints(solver) -> np.ndarray:
     """Midpoints (B, dim) [m] of the reference positions of the broken initial pairs."""
-    from mca_fem.mca import params as P
+    from mca_fem.crack import bond_linked
 
-    m, st = solver.model, solver.state
-    rows = np.repeat(np.arange(m.n), m.capacity)
-    sel = st.st == P.LINKED
-    a, c = rows[sel], st.nbr[sel]
-    linked = np.unique(np.minimum(a, c) * m.n + np.maximum(a, c))
-    b = m.bonds
-    keys = np.minimum(b[:, 0], b[:, 1]) * m.n + np.maximum(b[:, 0], b[:, 1])
-    broken = b[~np.isin(keys, linked)]
+    m = solver.model
+    broken = np.asarray(m.bonds)[~bond_linked(m, solver.state)]
     x0 = np.asarray(m.x0)
     return 0.5 * (x0[broken[:, 0]] + x0[broken[:, 1]])
 
