@@ -9,7 +9,7 @@ import numpy as np
 
 from mca_fem.bench.damage_measures import band_count, damage_overlap
 
-__all__ = ["compare", "auto_scene", "auto_figures"]
+__all__ = ["compare", "auto_scene", "auto_figures", "run_both"]
 
 
 def _relative(a: float, ref: float) -> float:
@@ -84,3 +84,28 @@ def auto_figures(res, allmca, wall: float, wall_mca: list[float]) -> dict:
             "zone_fraction_initial": float(z["zone_fraction_initial"]),
             "wall_auto_s": wall, "speedup_auto": statistics.median(wall_mca) / wall,
             **{f"auto_{k}": errors[k] for k in keep}}
+
+
+def run_both(scenes: dict, label: str) -> tuple[dict, dict]:
+    """Run each of ``scenes`` ({mode: Scene}, e.g. "mca" and "coupled") one after the other in
+    a temporary folder; returns (results, wall times [s]) by mode. A run that does not
+    complete raises RuntimeError naming ``label`` and the mode."""
+    import tempfile
+    import time
+    import warnings
+    from pathlib import Path
+
+    from mca_fem.runner.api import run
+
+    walls, res = {}, {}
+    with tempfile.TemporaryDirectory(prefix="mca-fem-adaptive-") as tmp, \
+            warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the zone-growth and scene notes
+        for mode, sc in scenes.items():
+            t0 = time.perf_counter()
+            res[mode] = run(sc, mode, Path(tmp) / mode, progress=False)
+            walls[mode] = time.perf_counter() - t0
+            if res[mode].status != "completed":
+                raise RuntimeError(f"bench adaptive, {label}: the {mode} run ended "
+                                   f"{res[mode].status}: {res[mode].summary.get('message')}")
+    return res, walls

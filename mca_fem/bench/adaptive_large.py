@@ -23,10 +23,6 @@ and the automaton radius.
 from __future__ import annotations
 
 import math
-import tempfile
-import time
-import warnings
-from pathlib import Path
 
 __all__ = ["FULL", "QUICK", "hex_sites", "large_scene", "run_large_case"]
 
@@ -70,21 +66,10 @@ def run_large_case(quick: bool = False, radius: float | None = None,
                    h: float | None = None) -> dict:
     """Both runs of the plate (:func:`large_scene`'s arguments) and their figures (module
     docstring)."""
-    from mca_fem.bench.adaptive_compare import auto_figures, auto_scene, compare
-    from mca_fem.runner.api import run
+    from mca_fem.bench.adaptive_compare import auto_figures, auto_scene, compare, run_both
 
     scene = large_scene(quick, radius, h)
-    walls, res = {}, {}
-    with tempfile.TemporaryDirectory(prefix="mca-fem-large-") as tmp, \
-            warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the zone-growth and scene notes
-        for mode, sc in (("mca", scene), ("coupled", auto_scene(scene))):
-            t0 = time.perf_counter()
-            res[mode] = run(sc, mode, Path(tmp) / mode, progress=False)
-            walls[mode] = time.perf_counter() - t0
-            if res[mode].status != "completed":
-                raise RuntimeError(f"bench adaptive, large plate: the {mode} run ended "
-                                   f"{res[mode].status}: {res[mode].summary.get('message')}")
+    res, walls = run_both({"mca": scene, "coupled": auto_scene(scene)}, "large plate")
     err = compare(res["coupled"], res["mca"])
     auto = auto_figures(res["coupled"], res["mca"], walls["coupled"], [walls["mca"]])
     g = scene.geometry.args

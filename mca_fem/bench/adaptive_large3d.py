@@ -24,7 +24,6 @@ with ``speedup_large_3d``.
 from __future__ import annotations
 
 import tempfile
-import time
 import warnings
 from pathlib import Path
 
@@ -99,23 +98,12 @@ def run_large3d_case(quick: bool = False, radius: float | None = None,
     override the automaton radius and the far tetrahedra) one after the other, mode ``mca``
     first, after :func:`warm_up_3d`, and their figures (module docstring). The caller sets
     the threads."""
-    from mca_fem.bench.adaptive_compare import auto_figures, compare
-    from mca_fem.runner.api import run
+    from mca_fem.bench.adaptive_compare import auto_figures, compare, run_both
 
     L, T, r = QUICK if quick else FULL
     scene = plate3d_scene(L, T, r if radius is None else radius, h)
     warm_up_3d()
-    walls, res = {}, {}
-    with tempfile.TemporaryDirectory(prefix="mca-fem-large3d-") as tmp, \
-            warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the zone-growth and scene notes
-        for mode in ("mca", "coupled"):
-            t0 = time.perf_counter()
-            res[mode] = run(scene, mode, Path(tmp) / mode, progress=False)
-            walls[mode] = time.perf_counter() - t0
-            if res[mode].status != "completed":
-                raise RuntimeError(f"bench adaptive, 3D plate: the {mode} run ended "
-                                   f"{res[mode].status}: {res[mode].summary.get('message')}")
+    res, walls = run_both({"mca": scene, "coupled": scene}, "3D plate")
     err = compare(res["coupled"], res["mca"])
     auto = auto_figures(res["coupled"], res["mca"], walls["coupled"], [walls["mca"]])
     sc, sm = res["coupled"].summary, res["mca"].summary
