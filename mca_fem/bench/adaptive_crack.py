@@ -7,8 +7,18 @@ Figures (:func:`run_crack_case`; ``mca-fem bench adaptive`` reports them under `
 keys and ``crack_length_error``):
 
 * ``crack_length_error``: the largest difference of the crack's reach from the notch tip
-  (:func:`mca_fem.crack.crack_reach`) between the two runs over the records, over the all-MCA
-  run's final reach;
+  (:func:`mca_fem.crack.crack_reach`) between the two runs **at equal times**
+  (:func:`reach_difference`), over the all-MCA run's final reach, and the time of it
+  (``crack_length_error_at_s``). Both runs record every ``RECORD_EVERY`` of their own steps;
+  their steps differ (at r = 1 mm the coupled run steps at its layer's FE limit, 0.80 of the
+  automata's step), so the records are compared at the same times, each run's reach
+  interpolated between its records, not record by record (the k-th records of the two runs
+  were 20 % apart in time at r = 1 mm, which read as a 32 % error: docs/coupling.md, "The
+  Kalthoff–Winkler crack length"). ``record_interval_s`` is the longest interval between two
+  records of either run and ``reach_step`` the largest growth of either run's reach between
+  two records over the final reach: the interpolation's resolution;
+* ``off_crack_pairs``: the broken pairs of each run (coupled, all-MCA) at the end that are
+  not on the notch crack (damage elsewhere would count in the reach);
 * ``path_distance_d``: the largest distance of a point of one run's notch-crack path from the
   other's, in automaton diameters;
 * ``broken_pairs_error``, ``angle_deg`` (both runs), ``interface_band`` (damaged automata within
@@ -26,7 +36,11 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["first_zone", "run_crack_case", "path_distance"]
+__all__ = ["first_zone", "run_crack_case", "path_distance", "reach_difference", "RECORD_EVERY"]
+
+#: steps between two crack-length records, in each run (~0.5 µs at r = 0.5 mm: the crack, at
+#: ~1 km/s, runs about a diameter between records)
+RECORD_EVERY = 5
 
 
 def first_zone(radius: float, diameters: float = 12.0) -> tuple[float, float, float, float]:
@@ -45,6 +59,35 @@ def path_distance(a: np.ndarray, b: np.ndarray) -> float:
     if a.shape[0] == 0 or b.shape[0] == 0:
         return float("inf")
     return float(max(cKDTree(b).query(a)[0].max(), cKDTree(a).query(b)[0].max()))
+
+
+def reach_difference(ref: np.ndarray, other: np.ndarray) -> tuple[float, float]:
+    """The largest difference [m] between two runs' crack reach at equal times, and its time [s].
+
+    Args:
+        ref, other: (R, 2) and (Q, 2) series of (time [s], reach [m]), times increasing (a
+            run's records; the two runs' records may be at different times).
+
+    Returns:
+        (max |reach_other(t) - reach_ref(t)| [m], the t [s] of it), over every record time of
+        either series within the span both cover, each series interpolated linearly in time
+        between its own records; (nan, nan) when the spans do not overlap.
+    """
+    ref, other = np.asarray(ref, float), np.asarray(other, float)
+    for name, s in (("ref", ref), ("other", other)):
+        if s.ndim != 2 or s.shape[1] != 2 or s.shape[0] == 0:
+            raise ValueError(f"{name} must be a non-empty (R, 2) array of (time [s], reach [m]), "
+                             f"got shape {s.shape}")
+        if np.any(np.diff(s[:, 0]) <= 0):
+            raise ValueError(f"{name}'s times must increase")
+    lo, hi = max(ref[0, 0], other[0, 0]), min(ref[-1, 0], other[-1, 0])
+    t = np.union1d(ref[:, 0], other[:, 0])
+    t = t[(t >= lo) & (t <= hi)]
+    if t.size == 0:
+        return float("nan"), float("nan")
+    diff = np.abs(np.interp(t, other[:, 0], other[:, 1]) - np.interp(t, ref[:, 0], ref[:, 1]))
+    k = int(np.argmax(diff))
+    return float(diff[k]), float(t[k])
 
 
 def _run(radius: float, mode: str, out: Path):
@@ -68,6 +111,7 @@ def _run(radius: float, mode: str, out: Path):
         def note(cs):
             m = cs.mca
             series.append((m.state.t, crack_reach(m.model, m.state, kw.TIP, cs.n_body)))
+    sc = replace(sc, output=replace(sc.output, energy_every=RECORD_EVERY))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the zone-growth and scene notes
         res = run(sc, mode, out, progress=False, on_record=note)
@@ -77,7 +121,9 @@ def _run(radius: float, mode: str, out: Path):
     return res, np.array(series)
 
 
-def _notch_crack(solver, n_body: int, radius: float) -> dict:
+def _notch_crack(solver, n_body: int, radius: float) -> tuple[dict, int]:
+    """The notch crack's report (path, angle) of the body automata, and the broken pairs that
+    are not on it."""
     from mca_fem.bench import kalthoff as kw
     from mca_fem.crack import bond_linked, crack_report
 
@@ -86,7 +132,8 @@ def _notch_crack(solver, n_body: int, radius: float) -> dict:
     body = (b[:, 0] < n_body) & (b[:, 1] < n_body)
     rep = crack_report(np.asarray(m.x0), b[body], ~bond_linked(m, solver.state)[body], radius,
                        kw.TIP, (1.0, 0.0), start_radii=kw.START_RADII)
-    return rep["notch_crack"] or {"path_m": [], "angle_deg": None}
+    crack = rep["notch_crack"] or {"path_m": [], "angle_deg": None, "pairs": 0}
+    return crack, int(rep["broken_pairs"] - crack["pairs"])
 
 
 def run_crack_case(radius: float = 0.5e-3) -> dict:
@@ -103,14 +150,14 @@ def run_crack_case(radius: float = 0.5e-3) -> dict:
         cpl, s_cpl = _run(radius, "coupled", Path(tmp) / "coupled")
         walls["coupled"] = time.perf_counter() - t0
     cs = cpl.solver
-    crack_m = _notch_crack(ref.solver, ref.solver.model.n, radius)
-    crack_c = _notch_crack(cs.mca, cs.n_body, radius)
-    n = min(len(s_ref), len(s_cpl))
+    crack_m, off_m = _notch_crack(ref.solver, ref.solver.model.n, radius)
+    crack_c, off_c = _notch_crack(cs.mca, cs.n_body, radius)
     final = float(s_ref[-1, 1]) if len(s_ref) else 0.0
-    length_err = (float(np.abs(s_cpl[:n, 1] - s_ref[:n, 1]).max() / final) if final > 0
-                  else float("nan"))
-    record_offset = (float(np.abs(s_cpl[:n, 0] - s_ref[:n, 0]).max() / s_ref[n - 1, 0])
-                     if n else float("nan"))
+    diff, at = reach_difference(s_ref, s_cpl) if len(s_ref) and len(s_cpl) else (np.nan,) * 2
+    length_err = diff / final if final > 0 else float("nan")
+    many = [s for s in (s_ref, s_cpl) if len(s) > 1]
+    interval = max((float(np.diff(s[:, 0]).max()) for s in many), default=float("nan"))
+    step = max((float(np.diff(s[:, 1]).max()) for s in many), default=float("nan"))
     edge = cs.zone_outline_initial
     hc = cs.mca.damage()[: cs.n_body] > 0
     band_c = band_count(np.asarray(cs.mca.model.x0)[: cs.n_body], hc, edge, 2 * d)
@@ -122,8 +169,10 @@ def run_crack_case(radius: float = 0.5e-3) -> dict:
             "automata_final": int(z["automata_final"]), "conversions": int(z["conversions"]),
             "wall_mca_s": walls["mca"], "wall_coupled_s": walls["coupled"],
             "speedup": walls["mca"] / walls["coupled"],
-            "crack_length_error": length_err, "final_reach_m": final,
-            "record_time_offset": record_offset,
+            "crack_length_error": length_err, "crack_length_error_at_s": at,
+            "final_reach_m": final, "record_interval_s": interval,
+            "reach_step": step / final if final > 0 else float("nan"),
+            "off_crack_pairs": [off_c, off_m],
             "path_distance_d": path_distance(np.asarray(crack_m["path_m"]),
                                              np.asarray(crack_c["path_m"])) / d,
             "broken_pairs": [int(nb_c), int(nb_m)],

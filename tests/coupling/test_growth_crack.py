@@ -8,7 +8,8 @@ notch tip (12 diameters; the crack runs ~70 mm) and growth on, against the all-M
 Reference: the all-MCA run. Bounds (the issue's; d = 2r):
 
 * the notch crack's path: every point of one run's path within 2 d of the other's;
-* the crack's reach from the tip against time, at every record: within 5 % of the final reach;
+* the crack's reach from the tip against time, at equal times (each run's reach interpolated
+  between its records, every 5 of its own steps): within 5 % of the final reach;
 * broken pairs within 10 %, the crack angle the same;
 * no interface artefact: damaged automata within 2 d of the first zone's edge at most
   1.2 × the all-MCA run's.
@@ -27,7 +28,8 @@ def test_crack_runs_out_of_the_first_zone_as_all_mca():
     print("\n", f)
     assert f["conversions"] >= 1 and f["automata_final"] > 4 * f["automata_initial"]
     assert f["final_reach_m"] > 0.05  # the crack ran far out of the 12 mm first zone
-    assert f["record_time_offset"] < 0.01  # the records compared are at the same times
+    assert f["record_interval_s"] <= 0.6e-6  # the crack runs about a diameter between records
+    assert f["off_crack_pairs"] == [0, 0]  # the reach is the notch crack's
     assert f["path_distance_d"] <= 2.0
     assert f["crack_length_error"] <= 0.05
     assert abs(f["broken_pairs_error"]) <= 0.10
