@@ -182,6 +182,13 @@ class PeriodicMCASolver(MCASolver):
             s.e_boundary[0] -= 0.25 * float(np.sum((self._f_prev + f) * dc))
         self._c_prev, self._f_prev = c, f
 
+    def restore(self, path: str | Path) -> None:
+        """As :meth:`MCASolver.restore` (a checkpoint of this periodic region); the cell's work
+        book continues from the saved forces on the images."""
+        super().restore(path)
+        self._c_prev = self._offsets(self.state.t)[0]
+        self._f_prev = self.state.f[self.n_own:].copy()
+
     def _sum(self, a: np.ndarray) -> float:
         """Sums over the originals (the images' rows repeat them)."""
         return float(a[: self.n_own].sum())

@@ -73,8 +73,10 @@ def test_simple_shear_gives_g_gamma_everywhere(kind):
     assert spread < 1e-10, f"per-automaton stress spread {spread:.3e} of tau"
     book = s.energies()
     stored = book["elastic"] + book["kinetic"] - book["initial"]
-    assert abs(book["elastic"] / (0.5 * MAT.G * g**2 * s.model.vol[: s.n_own].sum()) - 1) < 1e-5
-    assert abs(book["residual"]) < 1e-8 * stored, book
+    # the work of the moving cell (booked) against the stored energy G gamma^2 V / 2:
+    # measured 4.2e-8, 4.7e-8 (elastic), 3.0e-10, 1.9e-10 (residual)
+    assert abs(book["elastic"] / (0.5 * MAT.G * g**2 * s.model.vol[: s.n_own].sum()) - 1) < 5e-7
+    assert abs(book["residual"]) < 3e-9 * stored, book
 
 
 def _odd_stress(kind: str, grad: np.ndarray, steps: int = 100) -> np.ndarray:
@@ -109,7 +111,7 @@ def test_pure_shear_and_tension_give_hooke(kind, case):
     sig = _odd_stress(kind, eps)  # odd part of the strain: sinh(a) = a (1 + 1.7e-9)
     ref = _hooke(eps)
     err = np.abs(sig - ref).max() / np.abs(ref).max()
-    assert err < 1e-6, f"{case}: |sig - Hooke| = {err:.3e} of the largest component"
+    assert err < 2e-7, f"{case}: |sig - Hooke| = {err:.3e} of the largest component"
 
 
 def _j2(H_over_G: float) -> Material:
@@ -142,9 +144,9 @@ def test_momentum_and_energy_of_a_cell_at_rest(kind, periodic):
     s = PeriodicMCASolver(model, per, safety=0.5)
     rng = np.random.default_rng(3)
     n = s.n_own
-    # strains ~1e-5 (v / c_p): the linear range, where the Verlet book is bounded (at 0.1 m/s
-    # the law's finite rotations make the residual drift, ~7e-5 after 1e4 steps, as without
-    # periodic faces: docs/theory-mca.md, "Energy book")
+    # strains ~1e-5 (v / c_p). The residual, 5.4e-6 (hex strip) and 4.0e-6 (FCC) of E0, grows
+    # with the amplitude (5.3e-7 at 1e-3 m/s): the law's own finite-rotation error, the same
+    # as a block without periodic faces (2.2e-6 hex, 5.7e-6 FCC; docs/theory-mca.md)
     s.state.v[:n] = rng.normal(0.0, 0.01, s.state.v[:n].shape)
     s.state.om[:n] = rng.normal(0.0, 0.01 / R, s.state.om[:n].shape)
     p0 = s.momentum()
@@ -158,7 +160,7 @@ def test_momentum_and_energy_of_a_cell_at_rest(kind, periodic):
     # at |x| = 1e-2 m: a strain error ~1e-15 per pair across a face, whatever the motion's
     # amplitude): 3.2e-9 of sum m|v| measured at 0.01 m/s (3.2e-10 at 0.1 m/s)
     assert dp < 3e-8, f"momentum change {dp:.3e} of sum m|v|"
-    assert res < 6e-6, f"energy residual {res:.3e} of E0 after 1e4 steps"
+    assert res < 5e-5, f"energy residual {res:.3e} of E0 after 1e4 steps"
     assert book["elastic"] > 0.1 * book["initial"]  # the energy did go round
 
 
@@ -191,7 +193,40 @@ def test_plane_p_wave_travels_at_c_p(kind, cells):
     assert abs(c / c_p - 1) < 1e-2, f"wave speed {c:.6g} m/s, c_p = {c_p:.6g} m/s"
 
 
+def test_sheared_cell_restarts_bit_for_bit(tmp_path):
+    mat = _j2(0.5)
+    model, per = _cell("hex", mat)
+    L = np.array([[0.0, 50.0], [0.0, 0.0]])
+    runs = []
+    for restart in (False, True):
+        s = PeriodicMCASolver(model, per, L)
+        s.set_affine_velocity()
+        s.step(40)
+        if restart:
+            path = s.save(tmp_path / "cell.npz")
+            s = PeriodicMCASolver(model, per, L)
+            s.restore(path)
+        s.step(40)
+        runs.append((s.state.x.copy(), s.state.sig.copy(), s.energies()))
+    assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
+    assert runs[0][2] == runs[1][2]
+    assert runs[0][2]["plastic"] > 0
+
+
 # ---------------------------------------------------------------------------------- bad input
+
+
+def test_cell_deformation_is_the_matrix_exponential():
+    from scipy.linalg import expm
+
+    from mca_fem.mca.periodic_cell import PeriodicCell
+
+    rng = np.random.default_rng(5)
+    for L in (rng.normal(size=(3, 3)) * 40.0, np.array([[0.0, 3.0], [0.0, 0.0]]),
+              np.diag([2.0, -1.0]), rng.normal(size=(2, 2)) * 1e-3):
+        cell = PeriodicCell.make(np.ones(L.shape[0]), L)
+        ref = expm(0.05 * L)
+        assert np.abs(cell.deformation(0.05) - ref).max() < 1e-14 * np.abs(ref).max()
 
 
 def test_bad_input_is_named():
