@@ -76,7 +76,9 @@ class PeriodicMCASolver(MCASolver):
             weights, no fracture or healing.
         period (dim,) [m]: period per axis, 0 = not periodic; a period must exceed 2 x the
             pair cutoff (2r (1 + 1e-3)) and the automata's span along its axis.
-        velocity_gradient (dim, dim) [1/s]: L of the cell (``dH/dt = L H``), default at rest.
+        velocity_gradient (dim, dim) [1/s]: L of the cell, default at rest.
+        rate: "true" (default, ``dH/dt = L H``, F = expm(t L)) or "engineering" (the cell's
+            vectors at a constant velocity, F = I + t L): :class:`PeriodicCell`.
         dt, safety, allow_unsafe, checkpoint_dir: as :class:`MCASolver`; the stable step is
             the periodic region's (:func:`periodic_critical_time_step`).
         contacts: must be None or False (no contact search across the faces).
@@ -88,7 +90,7 @@ class PeriodicMCASolver(MCASolver):
     """
 
     def __init__(self, model: MCAModel, period: ArrayLike, velocity_gradient: ArrayLike | None = None,
-                 dt: float | None = None, safety: float = DEFAULT_SAFETY,
+                 rate: str = "true", dt: float | None = None, safety: float = DEFAULT_SAFETY,
                  allow_unsafe: bool = False, contacts: bool | None = None,
                  checkpoint_dir: str | Path | None = None):
         _refuse_mpi()
@@ -103,7 +105,7 @@ class PeriodicMCASolver(MCASolver):
                              "across the cell faces (use contacts=None or False)")
         if not np.all(model.rad == model.rad[0]):
             raise ValueError("periodic boundaries need automata of one radius")
-        self.cell = PeriodicCell.make(period, velocity_gradient, dim=model.dim)
+        self.cell = PeriodicCell.make(period, velocity_gradient, dim=model.dim, rate=rate)
         self.layout = periodic_layout(model.x0, float(model.rad[0]), self.cell)
         self.n_own = model.n
         self.base_model = model
@@ -196,12 +198,16 @@ class PeriodicMCASolver(MCASolver):
     # ------------------------------------------------------------------ set-up
 
     def set_affine_velocity(self) -> None:
-        """Velocities of the originals ``v = L x`` [m/s] and spins the vorticity of L
-        [rad/s] (the homogeneous flow of the cell), for a cell deforming from rest to move
-        with it from the start."""
+        """Velocities of the originals ``v = dF/dt F^-1 x`` [m/s] (``L x`` at t = 0) and spins
+        the vorticity of L [rad/s] (the homogeneous flow of the cell at the current time), for
+        the automata to move with the cell from the start. Force-free, hence exactly kept, for
+        simple shear and the "engineering" rate; with the "true" rate of a non-nilpotent L
+        the flow accelerates (a = L^2 x), which the automata follow only through their pairs."""
         s, n, L = self.state, self.n_own, self.cell.velocity_gradient
-        s.v[:n] = s.x[:n] @ L.T
-        w = 0.5 * (L - L.T)
+        F = self.cell.deformation(s.t)
+        grad = L if self.cell.rate == "true" else L @ np.linalg.inv(F)
+        s.v[:n] = s.x[:n] @ grad.T
+        w = 0.5 * (grad - grad.T)
         if self.model.dim == 2:
             s.om[:n] = w[1, 0]
         else:

@@ -51,16 +51,25 @@ class PeriodicCell:
         velocity_gradient (dim, dim) [1/s]: L, with ``dH/dt = L H`` (row i, column j:
             dv_i/dx_j); zeros = a cell at rest. Simple shear at rate g along x on y:
             ``L[0, 1] = g``; pure shear: ``diag(e, -e)``; tension: ``diag(e, 0)``.
+        rate: "true" (default): L is the true velocity gradient, ``dH/dt = L H``,
+            ``F(t) = expm(t L)`` (a constant true strain rate); "engineering": the cell's
+            vectors move at a constant velocity, ``F(t) = I + t L`` (``dH/dt = L H0``), so an
+            affine motion of the automata at ``v = L x0`` is force-free and stays homogeneous.
+            The two agree for simple shear (L L = 0).
     """
 
     period: np.ndarray
     velocity_gradient: np.ndarray
+    rate: str = "true"
 
     @classmethod
     def make(cls, period: ArrayLike, velocity_gradient: ArrayLike | None = None,
-             dim: int | None = None) -> "PeriodicCell":
+             dim: int | None = None, rate: str = "true") -> "PeriodicCell":
         """Checked cell: ``period`` (dim,) [m], a number >= 0 per axis (0 or None: not
-        periodic); ``velocity_gradient`` (dim, dim) [1/s] or None (at rest)."""
+        periodic); ``velocity_gradient`` (dim, dim) [1/s] or None (at rest); ``rate``
+        "true" or "engineering"."""
+        if rate not in ("true", "engineering"):
+            raise ValueError(f"rate must be 'true' or 'engineering', got {rate!r}")
         try:
             per = np.array([0.0 if p is None else float(p) for p in np.ravel(period)])
         except (TypeError, ValueError):
@@ -82,7 +91,7 @@ class PeriodicCell:
                              f"{velocity_gradient!r}")
         per.setflags(write=False)
         L.setflags(write=False)
-        return cls(per, L)
+        return cls(per, L, rate)
 
     @property
     def dim(self) -> int:
@@ -100,16 +109,20 @@ class PeriodicCell:
         return bool(np.any(self.velocity_gradient != 0.0))
 
     def deformation(self, t: float) -> np.ndarray:
-        """F(t) = expm(t L) (dim, dim) [-], the cell's deformation gradient at time t [s]."""
+        """F(t) (dim, dim) [-], the cell's deformation gradient at time t [s]: expm(t L)
+        ("true" rate) or I + t L ("engineering")."""
         if not self.deforming:
             return np.eye(self.dim)
+        if self.rate == "engineering":
+            return np.eye(self.dim) + t * self.velocity_gradient
         return _expm(t * self.velocity_gradient)
 
     def offsets(self, shifts: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Image offsets ``H(t) s`` (G, dim) [m] and their rates ``L H(t) s`` [m/s] of the
+        """Image offsets ``H(t) s`` (G, dim) [m] and their rates ``dH/dt s`` [m/s] of the
         integer shifts (G, dim)."""
-        c = (shifts * self.period) @ self.deformation(t).T
-        return c, c @ self.velocity_gradient.T
+        h0 = shifts * self.period
+        c = h0 @ self.deformation(t).T
+        return c, (h0 if self.rate == "engineering" else c) @ self.velocity_gradient.T
 
 
 def _expm(a: np.ndarray) -> np.ndarray:

@@ -20,8 +20,12 @@ Measured figures (and the tolerances, about ten times them) are in docs/theory-m
 from __future__ import annotations
 
 import math
+import os
+import subprocess
 import sys
+import textwrap
 import types
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -79,18 +83,23 @@ def test_simple_shear_gives_g_gamma_everywhere(kind):
     assert abs(book["residual"]) < 3e-9 * stored, book
 
 
-def _odd_stress(kind: str, grad: np.ndarray, steps: int = 100) -> np.ndarray:
+def _odd_stress(kind: str, grad: np.ndarray, rate: str, steps: int = 100):
     """Odd part (sig(+) - sig(-))/2 (N, nsig) of the stress after the cell's deformation
-    F = expm(+/- grad) (dim, dim), reached at a constant velocity gradient in ``steps`` steps."""
+    F = expm(+/- grad) ("true" rate) or I +/- grad ("engineering"), (dim, dim), reached at a
+    constant rate in ``steps`` steps; and the largest spread of the per-automaton stress
+    over its largest component in the two runs."""
     model, per = _cell(kind)
     probe = PeriodicMCASolver(model, per)
-    out = []
+    out, spread = [], 0.0
     for sign in (1.0, -1.0):
-        s = PeriodicMCASolver(model, per, sign * grad / (steps * probe.dt), dt=probe.dt)
+        s = PeriodicMCASolver(model, per, sign * grad / (steps * probe.dt), rate=rate,
+                              dt=probe.dt)
         s.set_affine_velocity()
         s.step(steps)
-        out.append(s.state.sig[: s.n_own])
-    return 0.5 * (out[0] - out[1])
+        sig = s.state.sig[: s.n_own]
+        out.append(sig)
+        spread = max(spread, np.ptp(sig, axis=0).max() / np.abs(sig).max())
+    return 0.5 * (out[0] - out[1]), spread
 
 
 def _hooke(eps: np.ndarray) -> np.ndarray:
@@ -103,15 +112,22 @@ def _hooke(eps: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("kind", ["hex", "fcc"])
 @pytest.mark.parametrize("case", ["pure shear", "tension"])
-def test_pure_shear_and_tension_give_hooke(kind, case):
+@pytest.mark.parametrize("rate", ["engineering", "true"])
+def test_pure_shear_and_tension_give_hooke(kind, case, rate):
     d = 2 if kind == "hex" else 3
     a = 1e-4
     eps = np.diag([a, -a] + [0.0] * (d - 2)) if case == "pure shear" else np.diag(
         [a] + [0.0] * (d - 1))
-    sig = _odd_stress(kind, eps)  # odd part of the strain: sinh(a) = a (1 + 1.7e-9)
+    # odd part of the strain: a ("engineering"), sinh(a) = a (1 + 1.7e-9) ("true")
+    sig, spread = _odd_stress(kind, eps, rate)
     ref = _hooke(eps)
     err = np.abs(sig - ref).max() / np.abs(ref).max()
-    assert err < 2e-7, f"{case}: |sig - Hooke| = {err:.3e} of the largest component"
+    # measured 0.9e-9 .. 3.1e-9 (engineering), 1.4e-8 .. 2.4e-8 (true)
+    tol = 3e-8 if rate == "engineering" else 2e-7
+    assert err < tol, f"{case}: |sig - Hooke| = {err:.3e} of the largest component"
+    if rate == "engineering":  # the affine motion at v = L x0 is force-free: homogeneous
+        # (true rate: the flow accelerates, a = L^2 x; measured 4e-8 .. 2.5e-7 there)
+        assert spread < 1e-9, f"per-automaton stress spread {spread:.3e}"  # 3.3e-11 .. 8.2e-11
 
 
 def _j2(H_over_G: float) -> Material:
@@ -286,3 +302,32 @@ def test_mpi_is_refused(monkeypatch):
     model, per = _cell("hex")
     with pytest.raises(ValueError, match="one process only"):
         PeriodicMCASolver(model, per)
+
+
+_MPI_SCRIPT = textwrap.dedent("""
+    from mpi4py import MPI
+    from mca_fem.materials import Material
+    from mca_fem.mca.periodic import PeriodicMCASolver
+    from mca_fem.mca.periodic_cell import periodic_block
+    model, per = periodic_block("hex", (6, 3), 1e-3, Material(E=2e9, nu=0.25, rho=1500.0))
+    try:
+        PeriodicMCASolver(model, per)
+        print(f"rank {MPI.COMM_WORLD.rank}: ran", flush=True)
+    except ValueError as err:
+        print(f"rank {MPI.COMM_WORLD.rank}: refused: {err}", flush=True)
+""")
+
+
+def test_mpiexec_two_ranks_refuses_on_every_rank(tmp_path):
+    mpiexec = Path(sys.executable).parent / "mpiexec"
+    if not mpiexec.exists():
+        pytest.skip("no mpiexec beside the interpreter")
+    script = tmp_path / "periodic_mpi.py"
+    script.write_text(_MPI_SCRIPT)
+    root = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    out = subprocess.run([str(mpiexec), "-n", "2", sys.executable, str(script)], env=env,
+                         capture_output=True, text=True, timeout=300, cwd=root)
+    lines = sorted(line for line in out.stdout.splitlines() if line.startswith("rank"))
+    assert len(lines) == 2, out.stdout + out.stderr
+    assert all("refused: periodic boundaries run in one process only" in x for x in lines)
