@@ -265,6 +265,15 @@ class PeriodicMCASolver(MCASolver):
                                  f"faces for a wall)")
         return super().add_wall(point, normal, friction, velocity)
 
+    def wall_forces(self) -> np.ndarray:
+        """Force of the rigid walls on each original (N, dim) [N; N/m in 2D] at the last force
+        pass (the images' rows repeat them)."""
+        return self._fwall[: self.n_own]
+
+    def ball_force(self, k: int) -> np.ndarray:
+        """Force of the originals on ball k (dim,) [N; N/m in 2D] at the last force pass."""
+        return -self._fball[: self.n_own, k].sum(axis=0)
+
     def set_weights(self, wi, wm, wp) -> None:
         """Refused: periodic boundaries are for all-MCA runs (no coupling)."""
         raise ValueError("periodic boundaries are for all-MCA runs: coupling weights "

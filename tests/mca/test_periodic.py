@@ -283,15 +283,23 @@ def test_bad_input_is_named():
 
 
 def test_supports_on_the_faces_of_a_non_periodic_axis():
-    model, per = _cell("hex", periodic=(True, False))
-    s = PeriodicMCASolver(model, per)
+    # a strip periodic along x, stretched along x, fixed at the bottom, pushed by a wall at
+    # the top: the supports sit on the y faces (also where they reach the x seam); the energy
+    # book closes with the cell's, the support's and the wall's work together
+    model, per = _cell("hex", cells=(8, 4), periodic=(True, False))
+    s = PeriodicMCASolver(model, per, np.diag([20.0, 0.0]))
     y = model.x0[:, 1]
     bottom = y < y.min() + 0.1 * R
-    assert not s.layout.seam[bottom, 1].any()
+    assert s.layout.seam[bottom, 0].any() and not s.layout.seam[:, 1].any()
     s.add_bc(bottom, "fixed")
-    s.add_wall([0.0, y.max() + R], [0.0, -1.0])
-    s.step(10)
+    s.add_wall([0.0, y.max() + R], [0.0, -1.0], velocity=[0.0, -0.5])
+    s.step(400)
     assert np.all(s.state.v[: s.n_own][bottom] == 0.0)
+    assert s.wall_forces().shape == (s.n_own, 2) and s.wall_forces()[:, 1].sum() < 0
+    book = s.energies()
+    res = abs(book["residual"]) / book["boundary"]
+    print(f"strip: residual {res:.3e} of the boundary work")
+    assert res < 1e-4, book
     with pytest.raises(ValueError, match="periodic axis x"):
         s.add_wall([0.0, 0.0], [1.0, 0.0])
 
