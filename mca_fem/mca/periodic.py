@@ -16,9 +16,10 @@ with the offset ``c_g = H(t) s_g``, and each physical pair across a face is seen
 so the power is ``-1/2 sum_g f_g . dc_g/dt``; it is booked (trapezoid) as boundary work, so the
 energy book closes for a deforming cell as well.
 
-Serial only (an MPI run is refused), all-MCA only (coupling weights are refused), no fracture,
-healing or contact search (the images do not switch); supports and walls only away from the
-periodic faces.
+Pairs break across the faces as inside (a mark on any of a pair's four sides, two real and two
+image ones, marks all four); a broken pair stays a contact pair, but no contact search runs
+(new contacts are not found) and no pair heals. Serial only (an MPI run is refused), all-MCA
+only (coupling weights are refused); supports and walls only away from the periodic faces.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from numpy.typing import ArrayLike
 from mca_fem.mca import params as P
 from mca_fem.mca.model import MCAModel
 from mca_fem.mca.periodic_cell import (PeriodicCell, PeriodicLayout, extended_model, image_slots,
-                                       periodic_layout, refuse_switching)
+                                       periodic_layout, refuse_healing)
 from mca_fem.mca.solver import DEFAULT_SAFETY, MCASolver
 from mca_fem.mca.state import initial_state
 from mca_fem.mca.time_step import MATRIX_FREE_ABOVE
@@ -73,7 +74,7 @@ class PeriodicMCASolver(MCASolver):
     Args:
         model: the originals (one period cell; e.g.
             :func:`mca_fem.mca.periodic_cell.periodic_block`), equal radii, no coupling
-            weights, no fracture or healing.
+            weights, no healing (fracture: pairs break, no contact search).
         period (dim,) [m]: period per axis, 0 = not periodic; a period must exceed 2 x the
             pair cutoff (2r (1 + 1e-3)) and the automata's span along its axis.
         velocity_gradient (dim, dim) [1/s]: L of the cell, default at rest.
@@ -99,7 +100,7 @@ class PeriodicMCASolver(MCASolver):
         if model.wm is not None or not np.all(model.wi == 1.0):
             raise ValueError("periodic boundaries are for all-MCA runs: this model carries "
                              "coupling weights (coupled mode is not supported)")
-        refuse_switching(model)
+        refuse_healing(model)
         if contacts:
             raise ValueError("contacts=True: periodic boundaries do not search contacts "
                              "across the cell faces (use contacts=None or False)")
@@ -114,6 +115,10 @@ class PeriodicMCASolver(MCASolver):
         self._images = self.layout.orig
         cap = model.capacity
         self._src_slots = (self._images[:, None] * cap + np.arange(cap)).ravel()
+        linked = np.flatnonzero(state.nbr[model.n * cap:] >= 0)
+        self._img_slot = model.n * cap + linked  # the linked image sides ...
+        self._img_src = self._src_slots[linked]  # ... the real sides they copy ...
+        self._img_mir = state.mir[self._img_slot].astype(np.int64)  # ... and their mirrors
         self._c_prev: np.ndarray | None = None
         self._f_prev: np.ndarray | None = None
         super().__init__(ext, dt=dt, safety=safety, allow_unsafe=allow_unsafe, contacts=False,
@@ -153,6 +158,8 @@ class PeriodicMCASolver(MCASolver):
         s, o = self.state, self._images
         n = self.n_own
         if stage == "positions":
+            if self.cell.deforming and self._c_prev is not None:
+                self._f_prev = self._image_pair_forces()  # the last pass's, for the trapezoid
             t = s.t + self.dt if self._stepping else s.t
             c, cdot = self._offsets(t)
             np.add(s.x[o], c, out=s.x[n:])
@@ -168,28 +175,60 @@ class PeriodicMCASolver(MCASolver):
                 if a.shape[0]:
                     a[ns0:] = a[self._src_slots]
         elif stage == "marks":
-            self._book_cell_work()
+            if count:
+                count += self._mirror_image_marks()
+            if s.fclip.shape[0]:
+                s.fclip[n:] = 0.0  # the clipped work is the originals' (energy book)
+            self._book_cell_work(s.f[n:])  # before the walls' and balls' forces join f
         return count
 
-    def _book_cell_work(self) -> None:
-        """Work of the moving images on the region (module docstring), trapezoid over the step
-        between the last two force passes, into the boundary work ``e_boundary[0]``."""
-        if not self.cell.deforming:
-            return
+    def _mirror_image_marks(self) -> int:
+        """Breaks across the faces: a pair there has two real sides (in two originals' rows)
+        and two image sides (their copies, each the mirror of one real side); a mark on any of
+        the four marks all four (as :func:`~mca_fem.mca.topology.mirror_breaks` does for the
+        two sides of an inner pair). Returns the number of sides marked here."""
+        st = self.state.st
+        img, src, mir = self._img_slot, self._img_src, self._img_mir
+        added = 0
+        for _ in range(2):  # the second image side of a pair sees the first's marks
+            flag = (st[img] == P.BREAKING) | (st[src] == P.BREAKING) | (st[mir] == P.BREAKING)
+            for rows in (img[flag], src[flag], mir[flag]):
+                new = rows[st[rows] == P.LINKED]
+                st[new] = P.BREAKING
+                added += int(new.size)
+        return added
+
+    def _image_pair_forces(self) -> np.ndarray:
+        """(G, dim) the pair forces on the images at the last force pass (``state.f`` of the
+        images' rows without the walls' and balls' forces; after the breaks of a step that
+        broke, as the step's next opening kick uses)."""
         s, n = self.state, self.n_own
         f = s.f[n:].copy()
+        if self._walls:
+            f -= self._fwall[n:]
+        if self._balls:
+            f -= self._fball[n:].sum(axis=1)
+        return f
+
+    def _book_cell_work(self, f_images: np.ndarray) -> None:
+        """Work of the moving images on the region (module docstring), trapezoid over the step
+        between the last two force passes, into the boundary work ``e_boundary[0]``;
+        ``f_images`` (G, dim): the pair forces on the images of this pass."""
+        if not self.cell.deforming:
+            return
+        s = self.state
         c = self._c_now
         if self._c_prev is not None and self._c_prev is not c:
             dc = c - self._c_prev
-            s.e_boundary[0] -= 0.25 * float(np.sum((self._f_prev + f) * dc))
-        self._c_prev, self._f_prev = c, f
+            s.e_boundary[0] -= 0.25 * float(np.sum((self._f_prev + f_images) * dc))
+        self._c_prev = c
 
     def restore(self, path: str | Path) -> None:
         """As :meth:`MCASolver.restore` (a checkpoint of this periodic region); the cell's work
-        book continues from the saved forces on the images."""
+        book continues from the saved forces on the images (add the walls and balls before
+        restoring)."""
         super().restore(path)
         self._c_prev = self._offsets(self.state.t)[0]
-        self._f_prev = self.state.f[self.n_own:].copy()
 
     def _sum(self, a: np.ndarray) -> float:
         """Sums over the originals (the images' rows repeat them)."""
@@ -280,6 +319,12 @@ class PeriodicMCASolver(MCASolver):
                          "(coupled mode) are not supported")
 
     # ------------------------------------------------------------------ results
+
+    @property
+    def image_sides(self) -> tuple[np.ndarray, np.ndarray]:
+        """(K,) int64 each: the linked slots of the images and the originals' slots (real
+        sides) whose state they copy."""
+        return self._img_slot, self._img_src
 
     def cell_stress(self) -> np.ndarray:
         """The cell's mean Love--Weber stress (nsig,) [Pa] (the originals' volume-weighted

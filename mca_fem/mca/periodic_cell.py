@@ -318,9 +318,9 @@ def periodic_block(kind: str, cells: tuple[int, ...], radius: float, material: M
     return model, np.where(per_axes, length, 0.0)
 
 
-def refuse_switching(model: MCAModel) -> None:
-    """A periodic region holds no fracture or healing model (its images do not switch)."""
-    if np.any(model.mat[:, P.CRIT] != P.CRIT_NONE) or np.any(model.mat[:, P.HEAL_P] > 0):
-        raise ValueError("periodic boundaries: the materials must have no fracture criterion "
-                         "and no healing (strength=None, healing_pressure=None): pair breaks "
-                         "and contacts across the cell faces are not supported")
+def refuse_healing(model: MCAModel) -> None:
+    """A periodic region holds no healing model (pairs across the faces break, never relink)."""
+    if np.any(model.mat[:, P.HEAL_P] > 0):
+        raise ValueError("periodic boundaries: the materials must not heal "
+                         "(healing_pressure=None): relinking across the cell faces is not "
+                         "supported")

@@ -11,6 +11,7 @@ references:
 * a cell at rest with random velocities and spins: momentum conserved to round-off, the
   energy book closes over 1e4 steps;
 * a plane P wave in a long periodic cell travels at c_p = sqrt((lam + 2G) / rho);
+* a cell in uniaxial stress with the strain criterion breaks its axial pairs at eps_crit;
 * bad input: clear errors.
 
 Measured figures (and the tolerances, about ten times them) are in docs/theory-mca.md,
@@ -31,6 +32,7 @@ import numpy as np
 import pytest
 
 from mca_fem.materials import Material
+from mca_fem.mca import params as P
 from mca_fem.mca.periodic import PeriodicMCASolver
 from mca_fem.mca.periodic_cell import periodic_block
 from mca_fem.mca.response import Fracture
@@ -209,6 +211,48 @@ def test_plane_p_wave_travels_at_c_p(kind, cells):
     assert abs(c / c_p - 1) < 1e-2, f"wave speed {c:.6g} m/s, c_p = {c_p:.6g} m/s"
 
 
+@pytest.mark.parametrize("kind", ["hex", "fcc"])
+def test_uniaxial_stress_cell_breaks_at_eps_crit(kind):
+    """The strain criterion is calibrated so that a bar in uniaxial stress (2D: in-plane,
+    plane strain) breaks when its axial strain reaches eps_crit (mca_fem.mca.law): a periodic
+    cell stretched along a pair direction (hex: x; FCC: [110]) with the lateral contraction
+    of uniaxial stress breaks all its axial pairs, across the faces too, at that strain."""
+    eps_crit = 1e-3
+    mat = Material(E=MAT.E, nu=MAT.nu, rho=MAT.rho,
+                   strength=Fracture("strain", eps_crit=eps_crit))
+    cells = (6, 3) if kind == "hex" else (2, 2, 2)
+    model, per = _cell(kind, mat, cells=cells)
+    if model.dim == 2:
+        a, lateral, nu = np.array([1.0, 0.0]), [np.array([0.0, 1.0])], MAT.nu / (1 - MAT.nu)
+    else:
+        a = np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0)
+        lateral, nu = [np.array([1.0, -1.0, 0.0]) / math.sqrt(2.0), np.eye(3)[2]], MAT.nu
+    grad = np.outer(a, a) - nu * sum(np.outer(b, b) for b in lateral)
+    probe = PeriodicMCASolver(model, per)
+    steps = 2000
+    rate = 1.5 * eps_crit / (steps * probe.dt)  # 7.5e-7 of strain per step
+    s = PeriodicMCASolver(model, per, rate * grad, rate="engineering", dt=probe.dt)
+    s.set_affine_velocity()
+    n, cap = s.n_own, model.capacity
+    for _ in range(steps):
+        if s.step(1):
+            break
+    strain = rate * s.state.t
+    broken = s.state.st[: n * cap] == P.CONTACT
+    rows = np.repeat(np.arange(n), cap)[broken]
+    d = s.state.x[s.state.nbr[: n * cap][broken]] - s.state.x[rows]
+    along = np.abs(d @ a) / np.linalg.norm(d, axis=1)
+    book = s.energies()
+    print(f"{kind}: first break at {strain / eps_crit - 1:.2e} of eps_crit, "
+          f"{broken.sum()} sides, residual {book['residual'] / book['boundary']:.2e}")
+    assert abs(strain / eps_crit - 1) < 2e-3  # measured 5.0e-4 (step: 7.5e-4)
+    assert broken.sum() == 2 * n and np.all(along > 0.999)  # every axial pair, no other
+    img, src = s.image_sides
+    assert np.array_equal(s.state.st[img], s.state.st[src])  # the images' sides follow
+    assert book["broken"] > 0.4 * book["boundary"]
+    assert abs(book["residual"]) < 1e-7 * book["boundary"]  # measured 3.4e-12, 1.1e-8
+
+
 def test_sheared_cell_restarts_bit_for_bit(tmp_path):
     mat = _j2(0.5)
     model, per = _cell("hex", mat)
@@ -260,9 +304,10 @@ def test_bad_input_is_named():
         PeriodicMCASolver(model, per, np.eye(3))
     with pytest.raises(ValueError, match="contacts=True"):
         PeriodicMCASolver(model, per, contacts=True)
-    brittle = Material(E=MAT.E, nu=MAT.nu, rho=MAT.rho, strength=Fracture("strain", eps_crit=1e-3))
-    with pytest.raises(ValueError, match="fracture"):
-        PeriodicMCASolver(periodic_block("hex", (6, 3), R, brittle)[0], per)
+    healing = Material(E=MAT.E, nu=MAT.nu, rho=MAT.rho, healing_pressure=1e6,
+                       strength=Fracture("strain", eps_crit=1e-3))
+    with pytest.raises(ValueError, match="must not heal"):
+        PeriodicMCASolver(periodic_block("hex", (6, 3), R, healing)[0], per)
     coupled = model.__class__(**{**model.__dict__, "wi": np.full(model.n, 0.5)})
     with pytest.raises(ValueError, match="coupled mode"):
         PeriodicMCASolver(coupled, per)
