@@ -32,15 +32,53 @@ def _linearised(model: MCAModel, matrix_free: bool = False):
     return kmat, mass * w
 
 
-def model_critical_time_step(model: MCAModel) -> float:
-    """Stable step [s] of the model's linearised law (translations and rotations together, the
-    coupling weights on the masses): power iteration refined by Lanczos, no safety factor.
+def lattice_step(model: MCAModel) -> float | None:
+    """The step [s] of the model's lattice (:func:`mca_fem.mca.lattice_limit.lattice_time_step`,
+    a Bloch analysis of one cell, no safety factor), or None where it does not stand for the
+    model: coupling weights other than 1 on the masses, radii or rotational inertias other than
+    the packing's, an automaton with more than N_c pairs, or a material with ν > 0.45."""
+    from mca_fem.mca.lattice_limit import lattice_time_step
 
-    Large models use the matrix-free operator (memory O(pairs) instead of O(nnz K)) and a
-    Lanczos tolerance of 1e-4 on lambda_max; the Ritz value is a lower bound of lambda_max, so
-    the step is reduced by that tolerance to stay on the safe side."""
+    pk = model.packing
+    w = model.wi if getattr(model, "wm", None) is None else model.wm
+    if w is not None and not np.all(w == 1.0):
+        return None
+    if not np.all(model.rad == pk.radius):
+        return None
+    factor = 0.5 if model.dim == 2 else 0.4
+    if not np.allclose(model.inertia, factor * model.mass * pk.radius**2, rtol=1e-12, atol=0):
+        return None
+    if model.bonds.size and np.bincount(model.bonds.ravel(), minlength=model.n).max() > pk.n_c:
+        return None
+    used = [model.materials[k] for k in np.unique(model.mid)]
+    return lattice_time_step(pk.kind, used, model.c_moment, pk.radius)
+
+
+def model_critical_time_step(model: MCAModel, method: str = "auto") -> float:
+    """Stable step [s] of the model's linearised law (translations and rotations together, the
+    coupling weights on the masses), no safety factor.
+
+    ``method``: ``"lattice"`` the lattice's own limit (:func:`lattice_step`; ValueError where
+    it does not apply), ``"eigen"`` the body's eigen-solve, ``"auto"`` (default) the lattice's
+    limit where it applies, else the eigen-solve. The lattice's limit lies at 1.0008–1.2 × the
+    body's λ_max on the bodies measured (free faces, holes; Δt 0.04–9 % below the eigen-solve's;
+    tests/mca/test_lattice_limit.py) and costs < 0.2 s once per material.
+
+    The eigen-solve: power iteration refined by Lanczos. Large models use the matrix-free
+    operator (memory O(pairs) instead of O(nnz K)) and a Lanczos tolerance of 1e-4 on
+    lambda_max; the Ritz value is a lower bound of lambda_max, so the step is reduced by that
+    tolerance to stay on the safe side."""
     from mca_fem.mca.stable_step import critical_time_step
 
+    if method not in ("auto", "lattice", "eigen"):
+        raise ValueError(f"method must be 'auto', 'lattice' or 'eigen', got {method!r}")
+    if method != "eigen":
+        dt = lattice_step(model)
+        if dt is not None:
+            return dt
+        if method == "lattice":
+            raise ValueError("the lattice's limit does not apply to this model (weights, radii, "
+                             "inertias, more than N_c pairs, or nu > 0.45): use method='eigen'")
     if model.n > MATRIX_FREE_ABOVE:
         tol = 1e-4
         return critical_time_step(*_linearised(model, matrix_free=True), tol=tol) * (1 - tol)
