@@ -62,6 +62,30 @@ def mean_strain(x, nbr, st, r0, cap, n_c, ebar):
         ebar[i] = acc / n_c
 
 
+@njit(parallel=True, cache=True)
+def strain_pass(x, nbr, st, r0, cap, n_c, ebar, rl):
+    """:func:`mean_strain` (ebar (N,), bit for bit) that also keeps each used slot's length r
+    [m] and strain e in ``rl`` (N*cap, 2) for :func:`sides_forces` (its sqrt and division are
+    then done once per side and step)."""
+    n = x.shape[0]
+    for i in prange(n):
+        acc = 0.0
+        for k in range(i * cap, (i + 1) * cap):
+            s = st[k]
+            if s == P.FREE:
+                continue
+            j = nbr[k]
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            r = math.sqrt(dx * dx + dy * dy)
+            e = (r - r0[k]) / r0[k]
+            rl[k, 0] = r
+            rl[k, 1] = e
+            if s == P.LINKED:
+                acc += e
+        ebar[i] = acc / n_c
+
+
 @njit(cache=True, inline="always")
 def _side_stress_2d(g, lam, ebar):
     return g + 2.0 * lam * ebar
@@ -172,7 +196,9 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, ta
         qi = r * frac
         qj = r - qi
         dth_j = th[j] - th_prev[j]
-        dl = r * dphi - qi * dth_i - qj * dth_j
+        # the rotations' part summed first: for equal radii (qi = qj exactly) the two sides of
+        # a pair then get the same dl bit for bit, so their tractions stay equal (sides_forces)
+        dl = r * dphi - (qi * dth_i + qj * dth_j)
         mj = mid[j]
         # traction per unit slip [Pa/m] on the reference arms, so that the stored energy
         # area r0 tau^2 / (8G) changes by exactly the work of the mean traction on the slip
@@ -499,6 +525,168 @@ def forces_step(
     return marked.sum()
 
 
+def one_pass_applies(model) -> bool:
+    """True when a force evaluation of ``model`` may take the one-pass form (:func:`mean_strain`
+    then :func:`sides_forces`) as long as no pair is in contact: 2D, every material elastic
+    (no J2 return, so both sides of a pair keep equal tractions and opposite moments), a
+    criterion that needs no stress of the neighbour (none or strain), one material and one
+    radius in the region (the two sides of a pair then run the same arithmetic)."""
+    mat = model.mat
+    crit = mat[:, P.CRIT]
+    crit_ok = (crit == P.CRIT_NONE) | (crit == P.CRIT_STRAIN) | (crit == P.CRIT_STRAIN_ELASTIC)
+    return bool(model.dim == DIM and model.n > 0 and np.all(mat[:, P.YIELD] <= 0.0)
+                and np.all(crit_ok) and np.all(model.mid == model.mid[0])
+                and model.rad.min() == model.rad.max())
+
+
+@njit(cache=True)
+def _fill_geometry(i, x, nbr, st, cap, geo):
+    """geo (cap, 4): n, r, e = 0 of the sides of automaton i as the side pass computes them
+    (the surface fit reads n and r; no open contact here)."""
+    k0 = i * cap
+    for k in range(k0, k0 + cap):
+        if st[k] == P.FREE:
+            continue
+        j = nbr[k]
+        dx = x[j, 0] - x[i, 0]
+        dy = x[j, 1] - x[i, 1]
+        r = math.sqrt(dx * dx + dy * dy)
+        geo[k - k0, 0] = dx / r
+        geo[k - k0, 1] = dy / r
+        geo[k - k0, 2] = r
+        geo[k - k0, 3] = 0.0
+
+
+@njit(parallel=True, cache=True)
+def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, nprev,
+                 wp, cap, area, n_c, ebar, rl, zoff, sig, sig_m, sig_eq, f, trq, fclip, check):
+    """:func:`update_sides` and :func:`pair_forces` in one pass over the pairs, for a region
+    where :func:`one_pass_applies` holds and no slot is in contact; ebar (N,) and rl (N*cap, 2)
+    must hold the current :func:`strain_pass`.
+
+    Each automaton advances its own sides (tau, mom, nprev) and sums its stress (sig (N,4),
+    sig_m, sig_eq) and its forces f (N,2) [N/m], torque trq (N,) [N m/m] from them: the
+    mirror side of a linked pair is not read, since in such a region it holds the same
+    traction and the opposite moment bit for bit (equal radii: the same dl on both sides,
+    :func:`update_sides`). So the results are those of update_sides then pair_forces, bit for
+    bit (``tests/mca/test_one_pass.py``). fclip is zeroed; linked sides meeting the fracture
+    criterion are marked BREAKING when ``check``. Returns the number of sides marked.
+
+    The row is the arithmetic of :func:`_update_row` (a linked side, one material, equal
+    radii) and of :func:`_forces_row`, term by term (written out here: as an inlined call
+    Numba's parfor pass refused it)."""
+    n = x.shape[0]
+    nchunk = (n + CHUNK - 1) // CHUNK
+    marked = np.zeros(nchunk, dtype=np.int64)
+    if n == 0:
+        return 0
+    # one material and one radius (one_pass_applies): its constants once
+    mi = mid[0]
+    Gi = mat[mi, P.G]
+    lami = mat[mi, P.LAM]
+    km = mat[mi, P.C_MOMENT] * Gi * rad[0]
+    crit = int(mat[mi, P.CRIT])
+    strain_crit = check and (crit == P.CRIT_STRAIN or crit == P.CRIT_STRAIN_ELASTIC)
+    cal = strain_calibration(DIM, mat[mi, P.NU])
+    cal2 = cal * cal
+    ecrit = mat[mi, P.CRIT_A]
+    ecrit2 = ecrit * ecrit
+    inv2g = 1.0 / (2.0 * Gi)
+    g2 = 2.0 * Gi
+    lam2 = 2.0 * lami
+    held = fclip.shape[0] > 0  # (held in 2D; no clipped force without contacts)
+    ucap = np.uint64(cap)
+    for ch in prange(nchunk):
+        geo = np.empty((cap, 4))  # the surface fit's n, r per slot (rows with missing sides)
+        marks = 0
+        for i in range(ch * CHUNK, min(n, (ch + 1) * CHUNK)):
+            # unsigned slot and neighbour indices: no negative-index wraparound per access
+            k0 = np.uint64(i) * ucap
+            eb = ebar[i]
+            p_s = lam2 * eb  # the side stress's pressure (update_sides)
+            p_f = wi[i] * 2.0 * lami * eb  # the weighted one of the forces (pair_forces)
+            dth_i = th[i] - th_prev[i]
+            xi0 = x[i, 0]
+            xi1 = x[i, 1]
+            sxx = 0.0
+            syy = 0.0
+            sxy = 0.0
+            fx = 0.0
+            fy = 0.0
+            ti = 0.0
+            present = 0
+            for k in range(k0, k0 + ucap):
+                if st[k] == P.FREE:
+                    continue
+                j = np.uint64(nbr[k])
+                dx = x[j, 0] - xi0
+                dy = x[j, 1] - xi1
+                r = rl[k, 0]
+                e = rl[k, 1]
+                r0k = r0[k]
+                nx = dx / r
+                ny = dy / r
+                # the side update (update_sides, a linked side)
+                px = nprev[k, 0]
+                py = nprev[k, 1]
+                dphi = _angle(px * ny - py * nx, px * nx + py * ny)
+                qi = r * 0.5
+                dth_j = th[j] - th_prev[j]
+                dl = r * dphi - (qi * dth_i + qi * dth_j)
+                t_new = tau[k] + g2 / r0k * dl
+                m_new = mom[k] + km * (dth_j - dth_i)
+                tau[k] = t_new
+                mom[k] = m_new
+                nprev[k, 0] = nx
+                nprev[k, 1] = ny
+                gi = g2 * (e - epl[k])
+                sigma = gi + p_s
+                wq = qi * area
+                present += 1
+                a = wq * (sigma * nx - t_new * ny)
+                b = wq * (sigma * ny + t_new * nx)
+                sxx += a * nx
+                syy += b * ny
+                sxy += 0.5 * (a * ny + b * nx)
+                # the pair's forces (pair_forces; mirror side: tau[m] = t_new, mom[m] = -m_new)
+                gj = g2 * (e - epl[np.uint64(mir[k])])
+                wpk = wp[k]
+                swi = wpk * gi + p_f
+                swj = wpk * gj + wi[j] * 2.0 * lami * ebar[j]
+                fn = area * 0.5 * (swi + swj)
+                tbar = 0.5 * (t_new + t_new)
+                ft = wpk * area * tbar
+                fx += fn * nx - ft * ny
+                fy += fn * ny + ft * nx
+                ti += qi * ft + wpk * area * 0.5 * (m_new + m_new)
+                if strain_crit and e > 0.0:
+                    dev = e - DIM / 3.0 * (0.5 * (eb + ebar[j]))
+                    t2 = (tbar * tbar) * (inv2g * inv2g)
+                    if cal2 * (dev * dev + t2) > ecrit2:
+                        st[k] = BREAKING
+                        marks += 1
+            v = vol[i]
+            if present < n_c:  # missing neighbours: fit to the sides present (mca.surface)
+                _fill_geometry(i, x, nbr, st, cap, geo)
+                _surface_stress(i, rad, nbr, st, cap, area, geo, sxx, syy, sxy, v, zoff[i], lami,
+                                Gi, sig)
+            else:
+                sig[i, 0] = sxx / v
+                sig[i, 1] = syy / v
+                sig[i, 2] = sxy / v
+                sig[i, 3] = p_s + zoff[i]
+            sig_m[i] = (sig[i, 0] + sig[i, 1] + sig[i, 3]) / 3.0
+            sig_eq[i] = von_mises(sig[i, 0], sig[i, 1], sig[i, 3], 0.0, 0.0, sig[i, 2])
+            f[i, 0] = fx
+            f[i, 1] = fy
+            trq[i] = ti
+            if held:
+                fclip[i, 0] = 0.0
+                fclip[i, 1] = 0.0
+        marked[ch] = marks
+    return marked.sum()
+
+
 @njit(cache=True, inline="always")  # inlined: a call per automaton costs ~10 % (kernels3d)
 def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, wp, cap, area,
                 ebar, sig_m, sig_eq, f, trq, fclip, check, heal, dt):
@@ -539,9 +727,8 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
             if s == P.CONTACT and e >= 0.0:
                 continue
             m = mir[k]
-            inv = 1.0 / r
-            nx = dx * inv
-            ny = dy * inv
+            nx = dx / r  # as in the side pass (sides_forces computes both with one n)
+            ny = dy / r
             mj = mid[j]
             Gj = Gi if mj == mi else mat[mj, P.G]
             lamj = lami if mj == mi else mat[mj, P.LAM]

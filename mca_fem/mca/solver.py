@@ -220,6 +220,14 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         s, m, k = self.state, self.model, self.k
         cap, area, n_c = m.capacity, m.packing.contact_area, m.packing.n_c
         self._sync("positions")
+        if self._one_pass():  # 2D: the side update inside the force pass, the same bits
+            rl = self._scratch("rl", (s.st.shape[0], 2))  # slot lengths and strains
+            k.strain_pass(s.x, s.nbr, s.st, s.r0, cap, n_c, s.ebar, rl)
+            marked = k.sides_forces(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, m.wi,
+                                    s.nbr, s.mir, s.st, s.r0, s.epl, s.tau, s.mom, s.nprev, s.wp,
+                                    cap, area, n_c, s.ebar, rl, s.zoff, s.sig, s.sig_m,
+                                    s.sig_eq, s.f, s.trq, s.fclip, True)
+            return self._after_pair_forces(marked)
         # the mean strain is computed in the side pass (kernels: mean_strain, bit for bit)
         if m.dim == 2:
             k.update_sides(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, s.nbr, s.st, s.r0,
@@ -243,6 +251,13 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
                                    self._scratch("x_alt", s.x.shape),
                                    self._scratch("vc", s.v.shape),
                                    self._scratch("omc", s.om.shape), *dq)
+        return self._after_pair_forces(marked)
+
+    def _after_pair_forces(self, marked: int) -> int:
+        """The rest of :meth:`_forces`: mirror and apply this pass's switches, wall and ball
+        forces; returns the number of sides switched."""
+        s, m, k = self.state, self.model, self.k
+        cap, area, n_c = m.capacity, m.packing.contact_area, m.packing.n_c
         if marked:
             marked += topology.mirror_breaks(s.st, s.mir, cap)
         marked = self._sync("marks", marked)
@@ -253,6 +268,17 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
                            s.gpl, s.tau, s.mom, s.wp, cap, area, n_c, s.ebar, s.w_broken, s.heal)
             self._has_contacts = True
         return int(marked)
+
+    def _one_pass(self) -> bool:
+        """True when this force pass runs as kernels2d.strain_pass + sides_forces: a serial 2D
+        region of one elastic material and radius (kernels2d.one_pass_applies), no contact
+        pair, and the unfused step (the fused one drifts in the force pass)."""
+        if self.model.dim != 2 or self._fuse is not None or getattr(self, "_has_contacts", True):
+            return False
+        cache = self.__dict__.get("_one_pass_of")
+        if cache is None or cache[0] is not self.model:
+            cache = self._one_pass_of = (self.model, kernels2d.one_pass_applies(self.model))
+        return cache[1] and getattr(self._sync, "__func__", None) is vars(MCASolver)["_sync"]
 
     def _forces_after_breaks(self) -> None:
         """Forces of the state after this step's breaks, for the next opening kick.
