@@ -107,7 +107,8 @@ class PeriodicMCASolver(MCASolver):
         if not np.all(model.rad == model.rad[0]):
             raise ValueError("periodic boundaries need automata of one radius")
         self.cell = PeriodicCell.make(period, velocity_gradient, dim=model.dim, rate=rate)
-        self.layout = periodic_layout(model.x0, float(model.rad[0]), self.cell)
+        self.layout = periodic_layout(model.x0, float(model.rad[0]), self.cell,
+                                      n_c=model.packing.n_c)
         self.n_own = model.n
         self.base_model = model
         ext = extended_model(model, self.layout, self.cell.period)

@@ -176,13 +176,17 @@ class PeriodicLayout:
         return int(self.orig.size)
 
 
-def periodic_layout(points: np.ndarray, radius: float, cell: PeriodicCell) -> PeriodicLayout:
+def periodic_layout(points: np.ndarray, radius: float, cell: PeriodicCell,
+                    n_c: int | None = None) -> PeriodicLayout:
     """The images and pairs of a periodic region (vectorised).
 
     Args:
         points (N, dim) [m]: the originals, within one period along each periodic axis.
         radius: automaton radius r [m] (pairs at 2r ± 0.1 %).
         cell: the periods.
+        n_c: the lattice's coordination number: when given, every automaton farther than
+            2.5 r from the extreme lattice planes of the non-periodic axes must have n_c pairs
+            (else the lattice does not repeat with this period: ValueError).
     """
     p = np.asarray(points, dtype=float)
     n, dim = p.shape
@@ -219,6 +223,19 @@ def periodic_layout(points: np.ndarray, radius: float, cell: PeriodicCell) -> Pe
     # the periodic region's pairs between originals, each physical pair once
     vec = tiled[bt] - p[a]
     keep = inner | (a < b)
+    if n_c is not None:
+        count = np.bincount(a, minlength=n) + np.bincount(b[inner], minlength=n)
+        inside = np.ones(n, bool)
+        for k in np.flatnonzero(~cell.periodic):
+            inside &= (p[:, k] > p[:, k].min() + 2.5 * radius) & (
+                p[:, k] < p[:, k].max() - 2.5 * radius)
+        short = np.flatnonzero(inside & (count != n_c))
+        if short.size:
+            raise ValueError(f"period {per.tolist()} m does not repeat the lattice: "
+                             f"{short.size} automata away from the free faces have other than "
+                             f"N_c = {n_c} pairs (automaton {int(short[0])}: "
+                             f"{int(count[short[0]])}); make each period a whole number of "
+                             f"lattice repeats (periodic_block)")
     seam = np.zeros((n, dim), bool)
     for k in axes:
         cross = shifts[sid, k] != 0

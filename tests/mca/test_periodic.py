@@ -300,6 +300,11 @@ def test_bad_input_is_named():
         PeriodicMCASolver(model, [0.0, 0.0])
     with pytest.raises(ValueError, match="span"):
         PeriodicMCASolver(model, [0.5 * per[0], per[1]])
+    with pytest.raises(ValueError, match="does not repeat the lattice"):
+        PeriodicMCASolver(model, per + np.array([R, 0.0]))  # a gap of 2r - r at the x faces
+    odd, _ = periodic_block("hex", (6, 3), R, MAT, periodic=(True, False))  # rows: 7, not 6
+    with pytest.raises(ValueError, match="does not repeat the lattice"):
+        PeriodicMCASolver(odd, [per[0], odd.x0[:, 1].max() + 1.7320508 * R])
     with pytest.raises(ValueError, match="velocity_gradient"):
         PeriodicMCASolver(model, per, np.eye(3))
     with pytest.raises(ValueError, match="contacts=True"):
