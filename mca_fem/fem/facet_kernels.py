@@ -15,7 +15,7 @@ import math
 import numba as nb
 import numpy as np
 
-__all__ = ["pair_distance", "nearest_of_candidates"]
+__all__ = ["pair_distance", "nearest_of_candidates", "nearest_distance"]
 
 
 @nb.njit(cache=True, inline="always", error_model="numpy")
@@ -152,4 +152,115 @@ def simplex_distance_rows(cx: np.ndarray, points: np.ndarray) -> np.ndarray:
                     m += 1
             best = min(best, _distance(points[r], face))
         out[r] = best
+    return out
+
+
+# --------------------------------------------------------------------------- nearest facet (BVH)
+
+_LEAF = 4  # facets per leaf of the bounding-volume tree
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _build_tree(facets: np.ndarray):
+    """A bounding-volume tree of the facets (F, dim, dim): nodes split at the median centre
+    along their widest axis down to ``_LEAF`` facets. Returns (order (F,) facet ids in leaf
+    order, lo (M, dim), hi (M, dim) node boxes [m], left (M,), right (M,) children (-1 at a
+    leaf), start (M,), stop (M,) ranges into ``order``, node count M)."""
+    nf, nv, dim = facets.shape
+    centre = np.empty((nf, dim))
+    for f in range(nf):
+        for c in range(dim):
+            s = 0.0
+            for v in range(nv):
+                s += facets[f, v, c]
+            centre[f, c] = s / nv
+    order = np.arange(nf)
+    cap = 2 * nf + 1
+    lo, hi = np.empty((cap, dim)), np.empty((cap, dim))
+    left, right = np.full(cap, -1), np.full(cap, -1)
+    start, stop = np.empty(cap, np.int64), np.empty(cap, np.int64)
+    stack = np.empty(cap, np.int64)
+    start[0], stop[0], count, top = 0, nf, 1, 1
+    stack[0] = 0
+    while top:
+        top -= 1
+        node = stack[top]
+        a, b = start[node], stop[node]
+        for c in range(dim):
+            lo[node, c], hi[node, c] = np.inf, -np.inf
+        for k in range(a, b):
+            for v in range(nv):
+                for c in range(dim):
+                    x = facets[order[k], v, c]
+                    lo[node, c] = min(lo[node, c], x)
+                    hi[node, c] = max(hi[node, c], x)
+        if b - a <= _LEAF:
+            continue
+        axis, width = 0, -1.0
+        for c in range(dim):
+            cmin, cmax = np.inf, -np.inf
+            for k in range(a, b):
+                cmin = min(cmin, centre[order[k], c])
+                cmax = max(cmax, centre[order[k], c])
+            if cmax - cmin > width:
+                axis, width = c, cmax - cmin
+        seg = order[a:b].copy()
+        seg = seg[np.argsort(centre[seg, axis], kind="mergesort")]
+        order[a:b] = seg
+        mid = (a + b) // 2
+        for child, (s0, s1) in ((count, (a, mid)), (count + 1, (mid, b))):
+            start[child], stop[child] = s0, s1
+            stack[top] = child
+            top += 1
+        left[node], right[node] = count, count + 1
+        count += 2
+    return order, lo, hi, left, right, start, stop, count
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _box_distance(p, lo, hi):
+    s = 0.0
+    for c in range(p.shape[0]):
+        d = max(lo[c] - p[c], 0.0, p[c] - hi[c])
+        s += d * d
+    return math.sqrt(s)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def nearest_distance(points: np.ndarray, facets: np.ndarray) -> np.ndarray:
+    """Distance (N,) [m] of each point (N, dim) to the nearest of the facets (F, dim, dim):
+    the minimum over the facets a bounding-volume tree cannot rule out (a box farther than the
+    best distance so far, with a 1e-9 relative margin, holds no nearer facet), nearer boxes
+    first. The same kernel measures every facet it visits, so the value is that of the
+    brute-force minimum bit for bit; ``inf`` for no facet."""
+    n = points.shape[0]
+    out = np.full(n, np.inf)
+    if facets.shape[0] == 0:
+        return out
+    order, lo, hi, left, right, start, stop, count = _build_tree(facets)
+    stack = np.empty(count + 1, np.int64)
+    for i in range(n):
+        p = points[i]
+        best = np.inf
+        stack[0], top = 0, 1
+        while top:
+            top -= 1
+            node = stack[top]
+            if _box_distance(p, lo[node], hi[node]) > best * (1.0 + 1e-9):
+                continue
+            if left[node] < 0:
+                for k in range(start[node], stop[node]):
+                    d = _distance(p, facets[order[k]])
+                    if d < best:
+                        best = d
+                continue
+            l, r = left[node], right[node]
+            dl = _box_distance(p, lo[l], hi[l])
+            dr = _box_distance(p, lo[r], hi[r])
+            if dl <= dr:  # the nearer child on top: popped first
+                stack[top], stack[top + 1] = r, l
+            else:
+                stack[top], stack[top + 1] = l, r
+            top += 2
+        out[i] = best
     return out
