@@ -42,6 +42,7 @@ import scipy.sparse as sp
 # the cell search and P1 evaluation live in .cells (the weight rules import them from there);
 # re-exported here, where callers have always found them
 from .cells import NUDGE, barycentric, interpolate_p1, locate_cells, nudged  # noqa: F401
+from .consistency_mass import floor_compensated
 
 if TYPE_CHECKING:
     import dolfinx.mesh
@@ -150,6 +151,7 @@ def compute_weights(fe_model: ElasticModel | _AlphaCarrier, mca_model: MCAModel,
     overlap = cells >= 0
     wi = 1.0 - interpolate_p1(space, mesh, cells, x0, alpha)
     wm = np.where(overlap, np.maximum(wi, floor), wi)
+    wm = floor_compensated(wm, wi, mca_model.mass, x0, overlap)  # the floor's mass moved
     cap = mca_model.capacity
     nbr = mca_state.nbr
     rows = np.repeat(np.arange(mca_model.n), cap)

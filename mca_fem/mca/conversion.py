@@ -6,8 +6,9 @@ automata must carry the continuum's kinematics and stress at once.
 their gradients) and sets
 
 - **per automaton** (the new ones only): ``x = x0 + u``, ``v``; the orientation from the
-  rotation of ``F = I + grad_u`` and the spin ``om`` = half the curl of v (the axial vector of
-  skew(grad_v)); no plastic strain, back-stress or s_zz offset (the continuum is elastic:
+  rotation of ``F = I + grad_u`` and the spin ``om`` = half the curl of v in the current
+  configuration (the axial vector of skew(grad_v F^-1), grad_v taken w.r.t. the reference
+  position; for a rigid spin W of a strained body exactly W's); no plastic strain, back-stress or s_zz offset (the continuum is elastic:
   convert before it would yield); no wall shear traction; ``rot_prev = rot`` (the state just
   after a force evaluation; the next drift overwrites it anyway);
 - **per slot**, both sides of every pair with at least one new automaton, the value the law's
@@ -301,7 +302,8 @@ def adopt_affine_state(solver: MCASolver, automata: ArrayLike, u: ArrayLike,
             component a`` (None: zero).
         rotation: "polar" (the rotation of the polar decomposition of I + grad_u, exact for
             finite rigid rotations) or "curl" (the exponential map of half the curl of u, as
-            :func:`mca_fem.mca.analysis.affine_dofs`); the spin is half the curl of v.
+            :func:`mca_fem.mca.analysis.affine_dofs`); the spin is half the curl of v in the
+            current configuration (of grad_v F^-1).
         evaluate: run the force pass at the new state (stresses ``state.sig``, forces and
             torques for the next kick, possible breaks) without advancing the incremental state
             of the other pairs (their orientation increments since the last pass are not applied
@@ -350,7 +352,9 @@ def adopt_affine_state(solver: MCASolver, automata: ArrayLike, u: ArrayLike,
     s.v[idx] = vv
     s.rot[idx] = rot
     s.rot_prev[idx] = rot
-    s.om[idx] = axial_vector(gv)
+    # the spin of the spatial velocity gradient grad_v F^-1 (a rigid spin W of a strained body:
+    # grad_v = W F, so exactly W's; grad_v alone gives omega (1 + tr(eps)/2))
+    s.om[idx] = axial_vector(gv @ np.linalg.inv(f))
     s.eps_p[idx] = 0.0
     s.back[idx] = 0.0
     s.zoff[idx] = 0.0

@@ -152,9 +152,10 @@ def test_conversion_patch_consistent_layer_3d(tmp_path, monkeypatch, case):
     Measured (tension / shear): 2,916 -> 4,828 automata, the 1,057 new with twelve linked
     neighbours carry Hooke's stress within 1.33e-5 / 1.56e-5 of max|sigma| (checked at
     1.2e-4); the stored energy against the closed form +1.9e-7 / +1.0e-8 before, -2.2e-7 /
-    +3.2e-7 after (checked at 4e-6); conversion energy -2.2e-5 / -2.2e-5 of the total
-    (-9.3e-4 / -2.8e-3 of the stored: the translation's energy of the mass the layer's mass
-    weights miss, as in 2D), checked at 3e-4 (the issue's 1e-3 is met); wave (kinetic energy relative to
+    +3.2e-7 after (checked at 4e-6); conversion energy -1.9e-5 / -1.9e-5 of the total
+    (-8.0e-4 / -2.4e-3 of the stored: the translation's energy of the mass the layer's mass
+    weights miss, as in 2D; -2.2e-5 before the floor's mass was moved to the other overlap
+    automata, coupling/consistency_mass.py), checked at 3e-4 (the issue's 1e-3 is met); wave (kinetic energy relative to
     v0) over 200 FE steps 6.0e-7 / 4.1e-7 of the stored energy, checked at 6e-6 (the issue's
     1e-5 is met).
     65-115 s at load 12-14."""

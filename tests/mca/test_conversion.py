@@ -273,7 +273,9 @@ def test_rigid_motion_objectivity_and_kinetic_energy(kind):
     x_all = model.x0 @ (np.eye(dim) + eps).T
     v_all = v0 + x_all @ w.T
     dt = dt_of(kind, cells)
-    moving, _, _ = converted(model, eps, inner, dt=dt, v=v_all[inner], grad_v=w)
+    # grad_v w.r.t. the reference position (as grad_u): W F for the spin W of the strained body
+    moving, _, _ = converted(model, eps, inner, dt=dt, v=v_all[inner],
+                             grad_v=w @ (np.eye(dim) + eps))
     calm, _, _ = converted(model, eps, inner, dt=dt)
     assert np.array_equal(moving.state.sig, calm.state.sig)
     spin = axial_vector(w[None])[0]
