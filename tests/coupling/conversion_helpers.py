@@ -219,3 +219,4 @@ def corotated_cell_stress(cs_old, xs: np.ndarray, mat, radius: float, n_quad: in
     rt = np.stack([np.stack([c, s], -1), np.stack([-s, c], -1)], -2)  # R^T
     strain = rt @ f - np.eye(2)
     return hooke_voigt(mat, strain).reshape(xs.shape[0], -1, 4).mean(axis=1)
+

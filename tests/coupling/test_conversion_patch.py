@@ -166,23 +166,37 @@ def test_conversion_patch_conforming_spin(tmp_path, monkeypatch, case):
     - the book against the rigid motion's change −1.6e-9 / +1.2e-9 of the total (checked at
       1.5e-8); the jump itself −1.3e-5 / −1.4e-5 of the total (checked at the issue's 1e-3) (the issue's 1e-3 is met, its 1e-6 on a
       conforming layout is not: the spin's +4.6e-6 / +4.8e-6 is the automata's own inertia,
-      the orbital −1.8e-5 / −1.9e-5 is the layer's mass distribution, whose mass and first
-      moments are kept but not its second moments: the FE's HRZ lumping of the α-weighted mass
-      is not the row sum where α varies, docs/coupling.md);
+      the orbital −1.8e-5 / −1.9e-5 is the layer's mass distribution: at a layer node the
+      continuum's row sum of rho α φ_I plus the automaton's (1 − α_I) m is not m where α
+      varies, so the point masses' moments change as the layer moves, docs/coupling.md);
     - the wave (kinetic energy relative to the rigid motion) over the next 500 steps 6.4e-9 /
       1.4e-8 of the stored (checked at 1.5e-7; issue: 1e-5).
     """
-    from conversion_helpers import block, corotated, corotated_cell_stress, new_full, stored
-    from mca_fem import zone_growth as Z
-    from mca_fem.mca.conversion import adopt_affine_state
     from mca_fem.scene import Support
 
     centre = np.array([L / 2, H / 2 + 0.01])
+    # strain 1e-5: at 1e-7 the spin's own dynamic stress (the drive's centripetal pull,
+    # rho omega^2 L^2 ~ 1e-4 E 1e-5) would be the larger part
     sc = _scene([Support("edge", "rotation", centre=list(centre), omega=OMEGA)],
                 "corotational")
     cs = _build(sc, tmp_path, monkeypatch)
-    g = _grad(case) * 100.0  # 1e-5: at 1e-7 the spin's own dynamic stress (the drive's
-    # centripetal pull, rho omega^2 L^2 ~ 1e-4 E 1e-5) would be the larger part
+    out = _spin_conversion(cs, sc, _grad(case) * 100.0, centre, BLOCK, R, tmp_path, case)
+    assert out["full"] >= 20
+    assert out["rot"] <= 5e-9 and out["om"] <= 1e-3
+    assert abs(out["book"]) <= 1.5e-8
+    assert abs(out["jump"]) <= 1e-3
+    assert out["sig"] <= 1.3e-4
+    assert out["wave"] <= 1.5e-7
+
+
+def _spin_conversion(cs, sc, g, centre, blk, radius, tmp_path, case):
+    """The built scene ``cs`` in u = g x and the rigid motion v = W (x − centre) (spin OMEGA),
+    50 FE steps, the cells of the box ``blk`` converted, 500 more steps; the measures of
+    :func:`test_conversion_patch_conforming_spin`."""
+    from conversion_helpers import block, corotated, corotated_cell_stress, new_full, stored
+    from mca_fem import zone_growth as Z
+    from mca_fem.mca.conversion import adopt_affine_state
+
     w = OMEGA * np.array([[0.0, -1.0], [1.0, 0.0]])
 
     def rigid(x):
@@ -224,17 +238,17 @@ def test_conversion_patch_conforming_spin(tmp_path, monkeypatch, case):
     total = Z._coupled_energy(cs)
     orb0, spin0 = rigid_kinetic(cs)
     e0 = stored(cs)
-    new = Z.grow(cs, sc, block(cs, "mca_zone", *BLOCK), tmp_path)
+    new = Z.grow(cs, sc, block(cs, "mca_zone", *blk), tmp_path)
     orb1, spin1 = rigid_kinetic(new)
     expect = orb1 - orb0 + spin1 - spin0 + stored(new) - e0
     book = (new.conversion_energy - expect) / total
     ns = new.mca.state
-    full = new_full(cs, new, R, 6)
+    full = new_full(cs, new, radius, 6)
     theta = OMEGA * ns.t + np.arctan2(g[1, 0] - g[0, 1], 2.0 + g[0, 0] + g[1, 1])
     d_rot = float(np.abs(ns.rot[full] - theta).max())
     d_om = float(np.abs(ns.om[full] / OMEGA - 1.0).max())
     sig = corotated(ns.sig[full], ns.rot[full])
-    ref = corotated_cell_stress(cs, np.asarray(new.mca.model.x0)[full], MAT, R)
+    ref = corotated_cell_stress(cs, np.asarray(new.mca.model.x0)[full], MAT, radius)
     scale = float(np.abs(ref).max())
     d_sig = float(np.abs(sig - ref).max() / scale)
     w_max = 0.0
@@ -245,9 +259,54 @@ def test_conversion_patch_conforming_spin(tmp_path, monkeypatch, case):
           f"off; co-rotated stress {d_sig:.2e}; jump {new.conversion_energy / total:+.2e} of "
           f"the total (spin {(spin1 - spin0) / total:+.2e}, orbital {(orb1 - orb0) / total:+.2e}"
           f"), book against the rigid motion {book:+.2e}; wave {w_max:.2e}")
-    assert full.sum() >= 20
-    assert d_rot <= 5e-9 and d_om <= 1e-3
-    assert abs(book) <= 1.5e-8
-    assert abs(new.conversion_energy / total) <= 1e-3
-    assert d_sig <= 1.3e-4
-    assert w_max <= 1.5e-7
+    return {"full": int(full.sum()), "rot": d_rot, "om": d_om, "sig": d_sig, "book": book,
+            "jump": new.conversion_energy / total, "wave": w_max}
+
+
+@pytest.mark.parametrize("case", ["tension", "shear"])
+def test_conversion_patch_gmsh_spin(tmp_path, case):
+    """The spin case on the gmsh plate of test_zone_growth.py::test_conversion_patch_coupled
+    (18 x 14 mm, triangles of 1 mm in zone and layer, h/d = 2 with the consistent weights):
+    the same rigid motion (omega = 20 rad/s about a centre 10 mm above the middle), its four
+    edges on that rotation, the continuum corotational, strain 1e-5, the 2 x 2 mm right of the
+    zone converted after 50 steps. Measured (tension / shear):
+
+    - rotation 1.1e-8 / 8.3e-9 rad off omega t (checked at 1.2e-7); spin 6.3e-3 / 2.0e-3 of
+      omega off (the continuum's own velocity field on 1 mm cells after 50 steps, with the
+      layer's motion; checked at 6e-2);
+    - co-rotated stress against the continuum's cell average 8.3e-4 / 6.3e-4 of max|sigma|
+      (as without spin; checked at the issue's 1e-3);
+    - the book against the rigid motion's change −1.4e-6 / −6.7e-7 of the total (the motion
+      after 50 steps is not exactly rigid; checked at 1.5e-5); the jump −4.2e-5 / −4.7e-5 of
+      the total (spin +1.0e-5, orbital −5.4e-5 / −5.6e-5; checked at 5e-4, the issue's gmsh
+      bound 1e-3);
+    - the wave over the next 500 steps 3.3e-6 / 2.3e-6 of the stored (checked at the issue's
+      1e-5; the layer's own, as without spin).
+    """
+    import test_zone_growth as G
+    from mca_fem.coupled_run import build_coupled
+    from mca_fem.fem.geometry import load
+    from mca_fem.scene import MCASettings, MeshBuilder, Scene, Support
+    from mca_fem.scene_parts import FEMSettings
+
+    centre = np.array([G.L / 2, G.H / 2 + 0.01])
+    held = [Support(b, "rotation", centre=list(centre), omega=OMEGA)
+            for b in ("left", "right", "bottom", "top")]
+    sc = Scene(MeshBuilder("rectangle", {"L": G.L, "H": G.H, "h": 1.5e-3, "zone": G.ZONE,
+                                         "layer": G.LAYER, "h_zone": 1e-3}),
+               {"mca_zone": MAT, "handshake": MAT, "domain": MAT},
+               MCASettings(radius=G.R_AUT, zone="mca_zone"), end_time=1e-6, supports=held,
+               fem=FEMSettings(formulation="corotational"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cs = build_coupled(sc, load(sc.geometry), tmp_path)
+    assert cs.coupler.weights.report.applied
+    z = G.ZONE
+    blk = ([z[2], z[1]], [z[2] + 2e-3, z[3]])
+    out = _spin_conversion(cs, sc, _grad(case) * 100.0, centre, blk, G.R_AUT, tmp_path, case)
+    assert out["full"] >= 20
+    assert out["rot"] <= 1.2e-7 and out["om"] <= 6e-2
+    assert abs(out["book"]) <= 1.5e-5
+    assert abs(out["jump"]) <= 5e-4
+    assert out["sig"] <= 1e-3
+    assert out["wave"] <= 1e-5
