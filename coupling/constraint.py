@@ -42,10 +42,12 @@ class VelocityConstraint:
             [1/kg, 1/(kg m²)] (2D: per unit thickness); 0 for automata under a kinematic BC.
         minv_fe (ndof,): inverse lumped FE masses per unrolled dof; 0 at constrained dofs.
         dim: 2 or 3.
+        factor_form: the layer factor's form, "auto" (the cheaper), "direct" or "woodbury"
+            (:meth:`mca_fem.coupling.layer_kernels.LayerFactor.for_layer`).
     """
 
     def __init__(self, layer: LayerMap, inv_m: np.ndarray, inv_j: np.ndarray,
-                 minv_fe: np.ndarray, dim: int):
+                 minv_fe: np.ndarray, dim: int, factor_form: str = "auto"):
         self.layer = layer
         self.dim = dim
         self.nrot = 1 if dim == 2 else 3
@@ -54,7 +56,8 @@ class VelocityConstraint:
         self.inv_mca = np.concatenate([np.repeat(inv_m, dim), np.repeat(inv_j, self.nrot)])
         self.minv_fe = np.asarray(minv_fe, float)
         #: the layer factor (:class:`mca_fem.coupling.layer_kernels.LayerFactor`)
-        self.factor = LayerFactor.for_layer(self.inv_mca, self.Gfe, self.minv_fe, dim)
+        self.factor = LayerFactor.for_layer(self.inv_mca, self.Gfe, self.minv_fe, dim,
+                                             factor_form)
         self.GfeT_minv = (sp.diags(self.minv_fe) @ self.Gfe.T).tocsr()
         self._kernel_arrays = None
 

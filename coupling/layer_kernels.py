@@ -15,9 +15,9 @@ corrections of both regions (z += M⁻¹ Gᵀ μ) and the carried constraint for
 next opening kicks (automata: f, trq += μ_f / h_m; FE: a += −M⁻¹ G_FEᵀ μ_f / h_fe). The loops
 are over the layer's rows, its automata and its FE dofs only.
 
-:func:`close_step_woodbury` is the same step when the factor is the Woodbury form (3D, every
-row of finite mass): with w = K⁻¹ Gᵀ D⁻¹ g the FE correction is w itself and the automata's
-G w − g, so the step is two passes over G and two sweeps over K's factor (one int32 copy of
+:func:`close_step_woodbury` is the same step when the factor is the Woodbury form (every row
+of finite mass; 3D, and 2D where it is the cheaper, :data:`WOODBURY_G_COST`): with
+w = K⁻¹ Gᵀ D⁻¹ g the FE correction is w itself and the automata's G w − g, so the step is two passes over G and two sweeps over K's factor (one int32 copy of
 L in its own order) instead of four G products, the sweeps and two permutations; the
 corrected automata velocities are G of the corrected FE velocities to round-off, whatever
 the solve's residual (docs/benchmarks.md, issue #17: 3D).
@@ -160,6 +160,16 @@ def _ldl(S) -> tuple:
             np.asarray(lu.perm_r, i64))
 
 
+#: The 2D choice of :meth:`LayerFactor.for_layer`: the Woodbury closing step costs about this
+#: many factor entries more per entry of G than the direct one (its two passes over G gather
+#: and scatter two columns each), so it is taken where nnz(K's factor) + this · nnz(G) is below
+#: nnz(S's factor). Fitted to the closing steps of both kernels (CPU, one thread) on the
+#: conforming strip (288–1,632 rows), the main job's plate (744) and the Kalthoff–Winkler
+#: plate (921–2,286): about 1.2 ns per factor entry either way, 2.5 ns (direct) against 4.8 ns
+#: (Woodbury) per entry of G (docs/benchmarks.md, issue #17, 2026-12-25b).
+WOODBURY_G_COST = 2.0
+
+
 class LayerFactor:
     """The SPD layer matrix S (n, n) factorised once (L D Lᵀ, :func:`_ldl`); :meth:`solve`
     in Numba. :meth:`for_layer` may factorise the FE side instead (Woodbury).
@@ -179,27 +189,57 @@ class LayerFactor:
         self.own_order = None
 
     @classmethod
-    def for_layer(cls, inv_rows: np.ndarray, G, minv_cols: np.ndarray,
-                  dim: int) -> "LayerFactor":
+    def for_layer(cls, inv_rows: np.ndarray, G, minv_cols: np.ndarray, dim: int,
+                  form: str = "auto") -> "LayerFactor":
         """The factor of S = diag(inv_rows) + G diag(minv_cols) Gᵀ (rows, rows).
 
-        In 3D, when no row has an infinite mass (every inv_rows > 0), S⁻¹ is applied by the
+        When no row has an infinite mass (every inv_rows > 0), S⁻¹ may be applied by the
         Woodbury identity with the factor of K = diag(1/minv) + Gᵀ diag(1/inv_rows) G on the
-        FE columns with a finite mass (measured on a 3D layer of 15,282 rows and 7,866 FE
-        dofs: 1.3 M factor entries against 14.1 M for S, 1.7–2.1 ms against 20 ms per
-        two-column solve, the same residual); otherwise (2D, where S's factor is small, or
-        automata under a kinematic condition in the layer) S itself.
+        FE columns with a finite mass (:func:`close_step_woodbury`). ``form`` "auto" takes it
+        in 3D always (measured on a 3D layer of 15,282 rows and 7,866 FE dofs: 1.3 M factor
+        entries against 14.1 M for S, 1.7–2.1 ms against 20 ms per two-column solve, the same
+        residual) and in 2D where its estimated cost is the lower (:data:`WOODBURY_G_COST`:
+        the Kalthoff–Winkler layer at r = 0.5 mm, 2,286 rows, 844 FE dofs: 11.5k entries
+        against 118k, 68 against 163 µs per closing step; the conforming strip keeps S's
+        10.5k against 15.7k); otherwise (automata under a kinematic condition in the layer)
+        S itself. "direct" and "woodbury" force a form (the latter raises where it cannot).
 
         Args:
             inv_rows (rows,): the automata's inverse masses by row [1/kg, 1/(kg m²)].
             G: (rows, ncols) sparse; minv_cols (ncols,): inverse FE masses (0: constrained).
             dim: 2 or 3.
+            form: "auto", "direct" or "woodbury".
         """
+        if form not in ("auto", "direct", "woodbury"):
+            raise ValueError(f"form must be 'auto', 'direct' or 'woodbury', got {form!r}")
         inv_rows = np.asarray(inv_rows, np.float64)
         minv_cols = np.asarray(minv_cols, np.float64)
         G = sp.csr_matrix(G)
-        if dim != 3 or not np.all(inv_rows > 0):
+        finite = bool(np.all(inv_rows > 0))
+        if form == "woodbury" and not finite:
+            raise ValueError("form 'woodbury' needs every row of finite mass (inv_rows > 0)")
+
+        def direct() -> "LayerFactor":
             return cls(sp.diags(inv_rows) + G @ sp.diags(minv_cols) @ G.T)
+
+        if form == "direct" or not finite:
+            return direct()
+        wood = cls._woodbury(inv_rows, G, minv_cols)
+        if form == "woodbury" or dim == 3:
+            return wood
+        # 2D: S's factor has at least S's entries; factorise it only where that could win
+        cost = wood.nnz + WOODBURY_G_COST * G.nnz
+        S = sp.diags(inv_rows) + G @ sp.diags(minv_cols) @ G.T
+        if sp.csr_matrix(S).nnz >= cost:
+            return wood
+        d = cls(S)
+        return d if d.nnz <= cost else wood
+
+    @classmethod
+    def _woodbury(cls, inv_rows: np.ndarray, G: sp.csr_matrix,
+                  minv_cols: np.ndarray) -> "LayerFactor":
+        """The Woodbury form (every inv_rows > 0): the factor of K on the finite-mass FE
+        columns, for :func:`_layer_solve` and :func:`close_step_woodbury`."""
         cols = np.unique(G.indices)
         cols = cols[minv_cols[cols] > 0]
         Gf = G[:, cols].tocsr()
@@ -443,7 +483,9 @@ def close_step_woodbury(idx, v, om, f, trq, vfe, afe, afine, Gp, Gi, Gx, Gq, inv
         Gq (nnz(G),) int32: the factor position of each entry's FE dof (−1: a dof of
             infinite mass, not in K); cols (m,) int64: the FE dof of each factor position.
         Lp, Li, Lx, dinv: K's factor in its own order (:func:`_sweeps_one_copy`).
-        rhs, mus (rows, 2), w (m, 2): work; on return mus[:, 0] = μ, mus[:, 1] = μ_f.
+        rhs, mus (rows, 2), w (m, 5): work (columns 2–4 take v_FE, a_FE and the fine
+            acceleration in the factor's order: the G passes gather from m rows instead of
+            the whole FE field); on return mus[:, 0] = μ, mus[:, 1] = μ_f.
 
     Returns:
         as :func:`close_step`.
@@ -453,11 +495,16 @@ def close_step_woodbury(idx, v, om, f, trq, vfe, afe, afine, Gp, Gi, Gx, Gq, inv
     nrot = om.shape[1]
     nt = nL * dim
     m = w.shape[0]
-    for q in range(m):
+    fine = afine.size > 0
+    for q in range(m):  # the FE fields in the factor's order (compact gathers below)
+        j = cols[q]
         w[q, 0] = 0.0
         w[q, 1] = 0.0
+        w[q, 2] = vfe[j]
+        w[q, 3] = afe[j]
+        if fine:
+            w[q, 4] = afine[j]
     gmax, hmax = 0.0, 0.0
-    fine = afine.size > 0
     for i in range(nL):  # g, g_f by rows; w = Gᵀ D⁻¹ (g, g_f) scattered from each row
         a = idx[i]
         for c in range(dim + nrot):
@@ -469,11 +516,18 @@ def close_step_woodbury(idx, v, om, f, trq, vfe, afe, afine, Gp, Gi, Gx, Gq, inv
                 z, fc = om[a, c - dim], trq[a, c - dim]
             s0, s1, s2 = 0.0, 0.0, 0.0
             for p in range(Gp[r], Gp[r + 1]):
-                j = Gi[p]
-                s0 += Gx[p] * vfe[j]
-                s1 += Gx[p] * afe[j]
-                if fine:
-                    s2 += Gx[p] * afine[j]
+                q = Gq[p]
+                if q >= 0:
+                    s0 += Gx[p] * w[q, 2]
+                    s1 += Gx[p] * w[q, 3]
+                    if fine:
+                        s2 += Gx[p] * w[q, 4]
+                else:  # a dof of infinite mass (its velocity may be prescribed)
+                    j = Gi[p]
+                    s0 += Gx[p] * vfe[j]
+                    s1 += Gx[p] * afe[j]
+                    if fine:
+                        s2 += Gx[p] * afine[j]
             g = z - s0
             gf = h_m * inv[r] * fc - (h_fe * s1 + h_fine * s2)
             rhs[r, 0], rhs[r, 1] = g, gf

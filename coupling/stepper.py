@@ -181,9 +181,9 @@ class CoupledSolver:
             fa = self._fe_arrays = (st.v, st.a, st.v.x.array, st.a.x.array)
         n_auto = s.v.shape[0]
         wb = c.woodbury_arrays
-        if wb is not None:  # 3D: two passes over G, two sweeps over K's factor
+        if wb is not None:  # Woodbury: two passes over G, two sweeps over K's factor
             if len(self._work) < 6:
-                self._work += (np.empty((wb[5].size, 2)),)
+                self._work += (np.empty((wb[5].size, 5)),)
             out = layer_kernels.close_step_woodbury(
                 idx, s.v, s.om.reshape(n_auto, -1), s.f, s.trq.reshape(n_auto, -1), fa[2],
                 fa[3], _EMPTY if a_fine is None else a_fine, *wb, h_mca, h_fe, h_fine,

@@ -1,8 +1,8 @@
 """The constraint step's kernels (issue #17, :mod:`mca_fem.coupling.layer_kernels`).
 
 * :class:`LayerFactor` against SciPy's sparse direct solve (an independent factorisation) on a
-  layer-shaped system S = D + G M⁻¹ Gᵀ, both forms (S factorised; in 3D the Woodbury form on
-  the FE side), one and two right-hand sides: relative difference ≤ 1e-14 (measured 1.2e-15
+  layer-shaped system S = D + G M⁻¹ Gᵀ, both forms (S factorised; the Woodbury form on the FE
+  side, 2D and 3D), one and two right-hand sides: relative difference ≤ 1e-14 (measured 1.2e-15
   direct, 6.4e-16 Woodbury).
 * The fused closing step of :class:`mca_fem.coupling.CoupledSolver` against its NumPy/SciPy path
   from the same state on the conforming strip: the same velocities, forces and accelerations to
@@ -33,10 +33,10 @@ def _layer_system(dim: int, rows: int = 240, cols: int = 150, seed: int = 0):
     return inv_rows, G, minv
 
 
-@pytest.mark.parametrize("dim, kind", [(2, "direct"), (3, "woodbury")])
+@pytest.mark.parametrize("dim, kind", [(2, "direct"), (2, "woodbury"), (3, "woodbury")])
 def test_layer_factor_matches_a_sparse_direct_solve(dim, kind):
     inv_rows, G, minv = _layer_system(dim)
-    F = LayerFactor.for_layer(inv_rows, G, minv, dim)
+    F = LayerFactor.for_layer(inv_rows, G, minv, dim, form=kind)
     assert F.kind == kind
     S = (sp.diags(inv_rows) + G @ sp.diags(minv) @ G.T).tocsc()
     b = np.random.default_rng(1).normal(size=(S.shape[0], 2))
@@ -45,6 +45,24 @@ def test_layer_factor_matches_a_sparse_direct_solve(dim, kind):
         x = F.solve(rhs)
         assert x.shape == rhs.shape
         assert np.abs(x - want).max() <= 1e-14 * np.abs(want).max()
+
+
+@pytest.mark.parametrize("per_col", [0.5, 8.0])
+def test_2d_form_is_the_cheaper_by_the_rule(per_col):
+    """2D "auto": the Woodbury form where nnz(K's factor) + WOODBURY_G_COST · nnz(G) is below
+    nnz(S's factor), else S's, on two layers: few rows per FE column (S sparse, the conforming
+    strip's case) and many (S dense: the Kalthoff–Winkler layer's)."""
+    from mca_fem.coupling.layer_kernels import WOODBURY_G_COST
+
+    cols = 150
+    inv_rows, G, minv = _layer_system(2, rows=int(per_col * cols), cols=cols)
+    d = LayerFactor.for_layer(inv_rows, G, minv, 2, form="direct")
+    w = LayerFactor.for_layer(inv_rows, G, minv, 2, form="woodbury")
+    want = "woodbury" if w.nnz + WOODBURY_G_COST * G.nnz < d.nnz else "direct"
+    assert want == ("direct" if per_col < 1 else "woodbury")  # the two cases are covered
+    assert LayerFactor.for_layer(inv_rows, G, minv, 2).kind == want
+    with pytest.raises(ValueError, match="form"):
+        LayerFactor.for_layer(inv_rows, G, minv, 2, form="dense")
 
 
 def test_kinematic_rows_use_the_direct_factor():
