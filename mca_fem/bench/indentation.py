@@ -77,7 +77,7 @@ def _staircase(solver: MCASolver, punch: np.ndarray, rest: np.ndarray, depth: fl
 
 
 def prandtl_2d(n_punch: int, yield_strain: float = 1e-4, depth_ratio: float = 0.006,
-               cycles: int = 30, width: float = 10e-3) -> dict:
+               cycles: int = 30, width: float = 10e-3, keep_state: bool = False) -> dict:
     """Flat rough punch on an elastic-perfectly plastic plane-strain block (2D hex).
 
     Args:
@@ -86,6 +86,9 @@ def prandtl_2d(n_punch: int, yield_strain: float = 1e-4, depth_ratio: float = 0.
         depth_ratio: final depth over B [-].
         cycles: move-and-hold increments.
         width: punch width B [m].
+        keep_state: also return "state" (the end of the last hold, for :func:`excess_map` and
+            :func:`punch_profile`): x0 (N, 2) [m], sig (N, 4) [Pa] (xx, yy, xy, zz), f (N, 2)
+            [N/m], ebar (N,), eps_p (N,), punch (n,) indices, r [m], k [Pa].
     Returns:
         dict: depth_ratio (K,) delta / B, pressure_ratio (K,) p / ((2 + pi) k) with
         p = F / B, ke_ratio (K,), geometry (width, depth, punch of the same continuum block
@@ -122,10 +125,77 @@ def prandtl_2d(n_punch: int, yield_strain: float = 1e-4, depth_ratio: float = 0.
     res = _staircase(solver, punch, rest, depth_ratio * B, cycles, height, 1)
     pref = (2.0 + math.pi) * sy / math.sqrt(3.0)
     geom = {"width": 2.0 * (xmax + r), "depth": height + math.sqrt(3.0) * r, "punch": B}
-    return {"n_punch": n_punch, "geometry": geom, "yield_strain": yield_strain, "n_automata": model.n,
-            "depth_ratio": res["depth"] / B, "pressure_ratio": res["force"] / B / pref,
-            "ke_ratio": res["ke_ratio"], "eps_p_max": res["eps_p_max"], "steps": res["steps"],
-            "seconds": time.perf_counter() - t0}
+    out = {"n_punch": n_punch, "geometry": geom, "yield_strain": yield_strain, "n_automata": model.n,
+           "depth_ratio": res["depth"] / B, "pressure_ratio": res["force"] / B / pref,
+           "ke_ratio": res["ke_ratio"], "eps_p_max": res["eps_p_max"], "steps": res["steps"],
+           "seconds": time.perf_counter() - t0}
+    if keep_state:
+        s = solver.state
+        out["state"] = {"x0": x0.copy(), "sig": s.sig[: model.n].copy(),
+                        "f": s.f[: model.n].copy(), "ebar": s.ebar[: model.n].copy(),
+                        "eps_p": s.eps_p[: model.n].copy(), "punch": punch.copy(), "r": r,
+                        "k": sy / math.sqrt(3.0)}
+    return out
+
+
+def punch_profile(run: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The punch automata's share of the force of a :func:`prandtl_2d` run (``keep_state``):
+    x / r (n,) of the punch automata in order, and the vertical pair force on each over
+    2 r (2 + pi) k (1 everywhere for Prandtl's uniform pressure)."""
+    st = run["state"]
+    punch, r = st["punch"], st["r"]
+    order = np.argsort(st["x0"][punch, 0])
+    share = st["f"][punch[order], 1] / (2.0 * r * (2.0 + math.pi) * st["k"])
+    return st["x0"][punch[order], 0] / r, share
+
+
+def excess_map(run: dict, fe: dict) -> dict:
+    """Where the automata's stress at the end of a :func:`prandtl_2d` run (``keep_state``)
+    departs from the FE field of :func:`prandtl_fe` on the same block (interpolated linearly
+    from the FE's quadrature points to each automaton's reference centre; x mirrored onto the
+    FE's half). Returns per region (name -> dict): count, mean (4,) and rms (4,) of
+    (sigma_MCA - sigma_FE) / k for xx, yy, xy, zz, and d_mean, the mean of the mean-stress
+    difference over k (negative: the automata more compressed)."""
+    from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
+
+    st = run["state"]
+    x0, r, k = st["x0"], st["r"], st["k"]
+    B = run["geometry"]["punch"]
+    ytop = float(x0[:, 1].max())
+    pts = np.c_[np.abs(x0[:, 0]), x0[:, 1] - ytop - 0.5 * math.sqrt(3.0) * r]
+    flat = fe["stress"].reshape(-1, 9)
+    ref = LinearNDInterpolator(fe["points"], flat)(pts)
+    miss = np.isnan(ref[:, 0])
+    ref[miss] = NearestNDInterpolator(fe["points"], flat)(pts[miss])
+    ref = ref.reshape(-1, 3, 3)
+    sig = st["sig"]
+    sgn = np.where(x0[:, 0] < 0.0, -1.0, 1.0)  # sigma_xy is odd in x
+    d = np.c_[sig[:, 0] - ref[:, 0, 0], sig[:, 1] - ref[:, 1, 1],
+              sig[:, 2] - sgn * ref[:, 0, 1], sig[:, 3] - ref[:, 2, 2]] / k
+    row = np.round((ytop - x0[:, 1]) / (math.sqrt(3.0) * r)).astype(int)
+    ax = np.abs(x0[:, 0])
+    edge = np.abs(ax - 0.5 * B)
+    wall = ax >= ax.max() - 2.0 * r
+    regions = {
+        "punch automata (top row, |x| < B/2)": (row == 0) & (ax < 0.5 * B),
+        "free surface, within 4r of the punch edge": (row == 0) & (ax > 0.5 * B) & (edge < 4 * r),
+        "free surface, farther": (row == 0) & (ax > 0.5 * B) & (edge >= 4 * r) & ~wall,
+        "rows 1-2 within 3r of the punch edge": (row >= 1) & (row <= 2) & (edge < 3 * r),
+        "rows 1-2 under the punch": (row >= 1) & (row <= 2) & (ax < 0.5 * B) & (edge >= 3 * r),
+        "rows 1-2 beside the punch": (row >= 1) & (row <= 2) & (ax > 0.5 * B) & (edge >= 3 * r)
+        & ~wall,
+        "rows >= 3 within B of the punch edge": (row >= 3) & (edge < B) & ~wall,
+        "rows >= 3 farther": (row >= 3) & (edge >= B) & ~wall,
+        "within 2r of the side walls": wall,
+    }
+    out = {}
+    for name, m in regions.items():
+        if m.any():
+            dm = d[m]
+            out[name] = {"count": int(m.sum()), "mean": dm.mean(axis=0),
+                         "rms": np.sqrt((dm * dm).mean(axis=0)),
+                         "d_mean": float((dm[:, 0] + dm[:, 1] + dm[:, 3]).mean() / 3.0)}
+    return out
 
 
 def punch_3d_mca(cells: int = 12, punch: int = 5, yield_strain: float = 1e-3,
@@ -195,7 +265,9 @@ def punch_3d_fe(geometry: dict, depths: np.ndarray, yield_strain: float, hardeni
 def prandtl_fe(n_cells: int, geometry: dict, yield_strain: float = 1e-4,
                depth_ratio: float = 0.006, steps: int = 15) -> dict:
     """The plane-strain FE reference of :func:`prandtl_2d` (side rollers, rough punch):
-    depth_ratio (K,), pressure_ratio (K,) p / ((2 + pi) k), dofs, seconds."""
+    depth_ratio (K,), pressure_ratio (K,) p / ((2 + pi) k), dofs, seconds, and the field at
+    the last depth: points (M, 2) [m] (the half x >= 0, top face at y = 0), stress (M, 3, 3)
+    [Pa]."""
     from mca_fem.fem.plastic_reference import PunchBlock, punch_force_depth
 
     t0 = time.perf_counter()
@@ -206,7 +278,8 @@ def prandtl_fe(n_cells: int, geometry: dict, yield_strain: float = 1e-4,
     out = punch_force_depth(prob, depths, n_punch=n_cells, solver="mumps")
     pref = (2.0 + math.pi) * yield_strain * E / math.sqrt(3.0)
     return {"depth_ratio": depths / B, "pressure_ratio": out["force"] / B / pref,
-            "dofs": out["dofs"], "seconds": time.perf_counter() - t0}
+            "dofs": out["dofs"], "seconds": time.perf_counter() - t0,
+            "points": out["points"], "stress": out["stress"]}
 
 
 QUICK = {"prandtl_n": (8,), "prandtl_cycles": 15, "prandtl_fe": (4,),
@@ -266,11 +339,34 @@ def print_report(res: dict, out=sys.stdout) -> None:
               file=out)
 
 
+def map_report(n_punch: int = 8, fe_cells: int = 8, out=sys.stdout) -> dict:
+    """Run the 2D check at ``n_punch`` automata across the punch and its FE reference on
+    ``fe_cells`` cells across the half-punch, and print the punch automata's shares of the
+    force (:func:`punch_profile`) and the stress map (:func:`excess_map`); returns both."""
+    run = prandtl_2d(n_punch, keep_state=True)
+    fe = prandtl_fe(fe_cells, run["geometry"])
+    xr, share = punch_profile(run)
+    print(f"n = {n_punch}: p/(2+pi)k = {run['pressure_ratio'][-1]:.4f} (FE "
+          f"{fe['pressure_ratio'][-1]:.4f}); the punch automata's shares, x/r: share", file=out)
+    print("  " + "  ".join(f"{a:+.0f}: {b:.3f}" for a, b in zip(xr, share)), file=out)
+    table = excess_map(run, fe)
+    print("(MCA - FE)/k per region: count, mean xx yy xy zz, rms xx yy xy zz, mean stress",
+          file=out)
+    for name, row in table.items():
+        mean, rms = (np.array2string(row[c], precision=2, suppress_small=True)
+                     for c in ("mean", "rms"))
+        print(f"  {name:44s} {row['count']:5d}  {mean}  {rms}  {row['d_mean']:+.2f}", file=out)
+    return {"profile": (xr, share), "map": table, "pressure_ratio": run["pressure_ratio"][-1],
+            "fe_pressure_ratio": fe["pressure_ratio"][-1]}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``mca-fem bench indentation``."""
     parser.add_argument("--quick", action="store_true",
                         help="one resolution of each check (about 1 min)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--map", action="store_true",
+                        help="only the 2D stress map at n = 8 against the FE field (about 4 min)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -278,6 +374,9 @@ def main(args: argparse.Namespace) -> int:
     import numba
 
     numba.set_num_threads(1)
+    if getattr(args, "map", False):
+        map_report()
+        return 0
     res = collect(QUICK if args.quick else FULL)
     if args.json:
         print(json.dumps(res, default=float))

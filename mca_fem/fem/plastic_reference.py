@@ -183,7 +183,9 @@ def punch_force_depth(prob: PunchBlock, depths: np.ndarray, n_punch: int = 4,
     Returns:
         dict with "depth" (K,) [m], "force" (K,) [N; N/m in 2D] (whole block, the punch
         pushing down), "dofs" (number of displacement unknowns of the quarter or half), "newton" (K,) iterations,
-        "plastic_volume" (K,) the yielded fraction of the meshed volume.
+        "plastic_volume" (K,) the yielded fraction of the meshed volume, "points" (M, dim)
+        [m] the quadrature points of the meshed part and "stress" (M, 3, 3) [Pa] there at the
+        last depth.
     """
     import basix
     import basix.ufl
@@ -342,5 +344,8 @@ def punch_force_depth(prob: PunchBlock, depths: np.ndarray, n_punch: int = 4,
             vol_q = fem.assemble_vector(fem.form(ufl.TestFunction(QS) * dx)).array[qs_dofs]
         plastic.append(float(vol_q[state["p"] > 0].sum() / vol_q.sum()))
     ksp.destroy()
+    points = fem.Expression(ufl.SpatialCoordinate(msh), pts).eval(msh, cells)
     return {"depth": depths.copy(), "force": np.array(forces), "newton": np.array(its),
-            "dofs": int(V.dofmap.index_map.size_global * bs), "plastic_volume": np.array(plastic)}
+            "dofs": int(V.dofmap.index_map.size_global * bs), "plastic_volume": np.array(plastic),
+            "points": points.reshape(ncell * nq, dim),
+            "stress": sig_q.x.array.reshape(-1, bt)[qt_dofs].reshape(ncell * nq, 3, 3).copy()}

@@ -20,7 +20,12 @@ Automata against them:
   depth; m * excess 1.76 and 1.75, checked within 10 %; 1.9 and 1.95 with 12 increments and
   the FE on 3 cells).
 - Prandtl within 5 % at two resolutions and the 3D force within 10 % of the FE are the
-  issue's targets, not met: strict xfail tests, which fail once the automata meet them.
+  issue's targets, not met: strict xfail tests, which fail once the automata meet them. Where
+  the excess lies (docs/validation.md, "Where the excess comes from"): not in the bulk flow
+  (periodic cells, tests/mca/test_plastic_cell.py), but at the punch corner (the edge automaton
+  carries 2.1 shares of the mean pressure at n = 8 and 16) and in the surface automata's mean
+  strain (an isochoric strain gives them one; the inner punch automata 1.065 high, rising with
+  depth).
 """
 
 import math
@@ -101,7 +106,10 @@ def test_prandtl_excess_falls_with_resolution(prandtl_runs):
 
 
 @pytest.mark.xfail(strict=True, reason="issue 18 item 5: the automata's mean pressure exceeds "
-                   "(2 + pi) k by 31 % (n = 8) and 19 % (n = 16), docs/validation.md")
+                   "(2 + pi) k by 31 % (n = 8) and 19 % (n = 16); the bulk flow is right "
+                   "(tests/mca/test_plastic_cell.py): the edge automaton carries 2.1 shares "
+                   "at both n, the inner ones 1.065 (surface mean strain: with it fitted "
+                   "1.008 at n = 16), docs/validation.md")
 def test_prandtl_within_five_percent(prandtl_runs):
     for n, run in prandtl_runs.items():
         assert run["pressure_ratio"][-1] == pytest.approx(1.0, abs=0.05), n
@@ -118,7 +126,8 @@ def test_3d_excess_over_fe_falls_like_one_over_m(punch_3d):
 
 
 @pytest.mark.xfail(strict=True, reason="issue 18 item 5: the automata's force exceeds the FE J2 "
-                   "force by about 1.8/m (m automata across the punch), docs/validation.md")
+                   "force by about 1.8/m (m automata across the punch; the bulk SC flow is "
+                   "right: tests/mca/test_plastic_cell.py), docs/validation.md")
 def test_3d_force_within_ten_percent_of_fe(punch_3d):
     mca, fe = punch_3d[5]
     assert np.all(np.abs(mca["force"] / fe["force"] - 1) <= 0.10)
