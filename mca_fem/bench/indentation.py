@@ -200,7 +200,7 @@ def excess_map(run: dict, fe: dict) -> dict:
 
 def punch_3d_mca(cells: int = 12, punch: int = 5, yield_strain: float = 1e-3,
                  hardening_ratio: float = 0.02, depth_strains: float = 6.0, cycles: int = 12,
-                 radius: float = 0.25e-3) -> dict:
+                 radius: float = 0.25e-3, keep_state: bool = False) -> dict:
     """Rough square punch on a simple-cubic J2 block (3D).
 
     Args:
@@ -212,6 +212,8 @@ def punch_3d_mca(cells: int = 12, punch: int = 5, yield_strain: float = 1e-3,
         depth_strains: final depth in units of yield_strain * B.
         cycles: move-and-hold increments.
         radius: automaton radius r [m].
+        keep_state: also return "punch_x" (m*m, 2) [m] the punch automata's reference centres
+            (x, y) and "punch_f" (m*m,) [N] the vertical pair force on each at the end.
     Returns:
         dict: depth (K,) [m], force (K,) [N], geometry (width, depth, punch of the same
         continuum block [m]: each face r beyond the outer automata's centres), ke_ratio (K,),
@@ -243,10 +245,14 @@ def punch_3d_mca(cells: int = 12, punch: int = 5, yield_strain: float = 1e-3,
     B = 2.0 * r * punch
     res = _staircase(solver, stamp, rest, depth_strains * yield_strain * B, cycles, height, 2)
     geom = {"width": 2.0 * r * (cells + 1), "depth": 2.0 * r * (nz + 1), "punch": B}
-    return {"depth": res["depth"], "force": res["force"], "geometry": geom,
-            "ke_ratio": res["ke_ratio"], "n_automata": model.n, "steps": res["steps"],
-            "yield_strain": yield_strain, "hardening_ratio": hardening_ratio,
-            "seconds": time.perf_counter() - t0}
+    out = {"depth": res["depth"], "force": res["force"], "geometry": geom,
+           "ke_ratio": res["ke_ratio"], "n_automata": model.n, "steps": res["steps"],
+           "yield_strain": yield_strain, "hardening_ratio": hardening_ratio,
+           "seconds": time.perf_counter() - t0}
+    if keep_state:
+        out["punch_x"] = x0[stamp, :2].copy()
+        out["punch_f"] = solver.state.f[stamp, 2].copy()
+    return out
 
 
 def punch_3d_fe(geometry: dict, depths: np.ndarray, yield_strain: float, hardening_ratio: float,
