@@ -68,13 +68,15 @@ def strain_pass(x, nbr, st, r0, cap, n_c, ebar, rl):
     [m] and strain e in ``rl`` (N*cap, 2) for :func:`sides_forces` (its sqrt and division are
     then done once per side and step)."""
     n = x.shape[0]
+    ucap = np.uint64(cap)
     for i in prange(n):
         acc = 0.0
-        for k in range(i * cap, (i + 1) * cap):
+        k0 = np.uint64(i) * ucap
+        for k in range(k0, k0 + ucap):
             s = st[k]
             if s == P.FREE:
                 continue
-            j = nbr[k]
+            j = np.uint64(nbr[k])
             dx = x[j, 0] - x[i, 0]
             dy = x[j, 1] - x[i, 1]
             r = math.sqrt(dx * dx + dy * dy)
@@ -576,8 +578,7 @@ def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, 
     radii) and of :func:`_forces_row`, term by term (written out here: as an inlined call
     Numba's parfor pass refused it)."""
     n = x.shape[0]
-    nchunk = (n + CHUNK - 1) // CHUNK
-    marked = np.zeros(nchunk, dtype=np.int64)
+    marked = np.zeros(n, dtype=np.int64)
     if n == 0:
         return 0
     # one material and one radius (one_pass_applies): its constants once
@@ -596,94 +597,94 @@ def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, 
     lam2 = 2.0 * lami
     held = fclip.shape[0] > 0  # (held in 2D; no clipped force without contacts)
     ucap = np.uint64(cap)
-    for ch in prange(nchunk):
-        geo = np.empty((cap, 4))  # the surface fit's n, r per slot (rows with missing sides)
+    for i in prange(n):
+        # unsigned slot and neighbour indices: no negative-index wraparound per access
+        k0 = np.uint64(i) * ucap
+        eb = ebar[i]
+        p_s = lam2 * eb  # the side stress's pressure (update_sides)
+        p_f = wi[i] * 2.0 * lami * eb  # the weighted one of the forces (pair_forces)
+        dth_i = th[i] - th_prev[i]
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        sxx = 0.0
+        syy = 0.0
+        sxy = 0.0
+        fx = 0.0
+        fy = 0.0
+        ti = 0.0
+        present = 0
         marks = 0
-        for i in range(ch * CHUNK, min(n, (ch + 1) * CHUNK)):
-            # unsigned slot and neighbour indices: no negative-index wraparound per access
-            k0 = np.uint64(i) * ucap
-            eb = ebar[i]
-            p_s = lam2 * eb  # the side stress's pressure (update_sides)
-            p_f = wi[i] * 2.0 * lami * eb  # the weighted one of the forces (pair_forces)
-            dth_i = th[i] - th_prev[i]
-            xi0 = x[i, 0]
-            xi1 = x[i, 1]
-            sxx = 0.0
-            syy = 0.0
-            sxy = 0.0
-            fx = 0.0
-            fy = 0.0
-            ti = 0.0
-            present = 0
-            for k in range(k0, k0 + ucap):
-                if st[k] == P.FREE:
-                    continue
-                j = np.uint64(nbr[k])
-                dx = x[j, 0] - xi0
-                dy = x[j, 1] - xi1
-                r = rl[k, 0]
-                e = rl[k, 1]
-                r0k = r0[k]
-                nx = dx / r
-                ny = dy / r
-                # the side update (update_sides, a linked side)
-                px = nprev[k, 0]
-                py = nprev[k, 1]
-                dphi = _angle(px * ny - py * nx, px * nx + py * ny)
-                qi = r * 0.5
-                dth_j = th[j] - th_prev[j]
-                dl = r * dphi - (qi * dth_i + qi * dth_j)
-                t_new = tau[k] + g2 / r0k * dl
-                m_new = mom[k] + km * (dth_j - dth_i)
-                tau[k] = t_new
-                mom[k] = m_new
-                nprev[k, 0] = nx
-                nprev[k, 1] = ny
-                gi = g2 * (e - epl[k])
-                sigma = gi + p_s
-                wq = qi * area
-                present += 1
-                a = wq * (sigma * nx - t_new * ny)
-                b = wq * (sigma * ny + t_new * nx)
-                sxx += a * nx
-                syy += b * ny
-                sxy += 0.5 * (a * ny + b * nx)
-                # the pair's forces (pair_forces; mirror side: tau[m] = t_new, mom[m] = -m_new)
-                gj = g2 * (e - epl[np.uint64(mir[k])])
-                wpk = wp[k]
-                swi = wpk * gi + p_f
-                swj = wpk * gj + wi[j] * 2.0 * lami * ebar[j]
-                fn = area * 0.5 * (swi + swj)
-                tbar = 0.5 * (t_new + t_new)
-                ft = wpk * area * tbar
-                fx += fn * nx - ft * ny
-                fy += fn * ny + ft * nx
-                ti += qi * ft + wpk * area * 0.5 * (m_new + m_new)
-                if strain_crit and e > 0.0:
-                    dev = e - DIM / 3.0 * (0.5 * (eb + ebar[j]))
-                    t2 = (tbar * tbar) * (inv2g * inv2g)
-                    if cal2 * (dev * dev + t2) > ecrit2:
-                        st[k] = BREAKING
-                        marks += 1
-            v = vol[i]
-            if present < n_c:  # missing neighbours: fit to the sides present (mca.surface)
-                _fill_geometry(i, x, nbr, st, cap, geo)
-                _surface_stress(i, rad, nbr, st, cap, area, geo, sxx, syy, sxy, v, zoff[i], lami,
-                                Gi, sig)
-            else:
-                sig[i, 0] = sxx / v
-                sig[i, 1] = syy / v
-                sig[i, 2] = sxy / v
-                sig[i, 3] = p_s + zoff[i]
-            sig_m[i] = (sig[i, 0] + sig[i, 1] + sig[i, 3]) / 3.0
-            sig_eq[i] = von_mises(sig[i, 0], sig[i, 1], sig[i, 3], 0.0, 0.0, sig[i, 2])
-            f[i, 0] = fx
-            f[i, 1] = fy
-            trq[i] = ti
-            if held:
-                fclip[i, 0] = 0.0
-                fclip[i, 1] = 0.0
-        marked[ch] = marks
+        for k in range(k0, k0 + ucap):
+            if st[k] == P.FREE:
+                continue
+            j = np.uint64(nbr[k])
+            dx = x[j, 0] - xi0
+            dy = x[j, 1] - xi1
+            r = rl[k, 0]
+            e = rl[k, 1]
+            r0k = r0[k]
+            nx = dx / r
+            ny = dy / r
+            # the side update (update_sides, a linked side)
+            px = nprev[k, 0]
+            py = nprev[k, 1]
+            dphi = _angle(px * ny - py * nx, px * nx + py * ny)
+            qi = r * 0.5
+            dth_j = th[j] - th_prev[j]
+            dl = r * dphi - (qi * dth_i + qi * dth_j)
+            t_new = tau[k] + g2 / r0k * dl
+            m_new = mom[k] + km * (dth_j - dth_i)
+            tau[k] = t_new
+            mom[k] = m_new
+            nprev[k, 0] = nx
+            nprev[k, 1] = ny
+            gi = g2 * (e - epl[k])
+            sigma = gi + p_s
+            wq = qi * area
+            present += 1
+            a = wq * (sigma * nx - t_new * ny)
+            b = wq * (sigma * ny + t_new * nx)
+            sxx += a * nx
+            syy += b * ny
+            sxy += 0.5 * (a * ny + b * nx)
+            # the pair's forces (pair_forces; mirror side: tau[m] = t_new, mom[m] = -m_new)
+            gj = g2 * (e - epl[np.uint64(mir[k])])
+            wpk = wp[k]
+            swi = wpk * gi + p_f
+            swj = wpk * gj + wi[j] * 2.0 * lami * ebar[j]
+            fn = area * 0.5 * (swi + swj)
+            tbar = 0.5 * (t_new + t_new)
+            ft = wpk * area * tbar
+            fx += fn * nx - ft * ny
+            fy += fn * ny + ft * nx
+            ti += qi * ft + wpk * area * 0.5 * (m_new + m_new)
+            # the criterion evaluated on every side and tested once (tension and beyond
+            # eps_crit: a branch that is almost never taken, where e > 0 alone is a coin)
+            dev = e - DIM / 3.0 * (0.5 * (eb + ebar[j]))
+            t2 = (tbar * tbar) * (inv2g * inv2g)
+            if strain_crit and (e > 0.0) & (cal2 * (dev * dev + t2) > ecrit2):
+                st[k] = BREAKING
+                marks += 1
+        v = vol[i]
+        if present < n_c:  # missing neighbours: fit to the sides present (mca.surface)
+            geo = np.empty((cap, 4))
+            _fill_geometry(i, x, nbr, st, cap, geo)
+            _surface_stress(i, rad, nbr, st, cap, area, geo, sxx, syy, sxy, v, zoff[i], lami,
+                            Gi, sig)
+        else:
+            sig[i, 0] = sxx / v
+            sig[i, 1] = syy / v
+            sig[i, 2] = sxy / v
+            sig[i, 3] = p_s + zoff[i]
+        sig_m[i] = (sig[i, 0] + sig[i, 1] + sig[i, 3]) / 3.0
+        sig_eq[i] = von_mises(sig[i, 0], sig[i, 1], sig[i, 3], 0.0, 0.0, sig[i, 2])
+        f[i, 0] = fx
+        f[i, 1] = fy
+        trq[i] = ti
+        if held:
+            fclip[i, 0] = 0.0
+            fclip[i, 1] = 0.0
+        marked[i] = marks
     return marked.sum()
 
 
