@@ -73,7 +73,8 @@ def test_quick_json_has_the_figures(quick):
             _positive(quick, f"threads_busy_core_ratio{sfx}")
             _positive(quick, f"speedup_alternated{sfx}")
             assert quick[f"threads_busy_core_default{sfx}"] >= 1
-            assert quick[f"ns_per_automaton{sfx}"]["pair_forces"] > 0
+            ns = quick[f"ns_per_automaton{sfx}"]  # 2D elastic: the one-pass force kernel
+            assert ns["pair_forces" if "pair_forces" in ns else "sides_forces"] > 0
 
 
 def _lammps_installed() -> str | None:
