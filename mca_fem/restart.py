@@ -2,7 +2,9 @@
 never stopped (bit for bit on the same rank count; serial here).
 
 A run of ``mca-fem run`` (:func:`mca_fem.run`) stopped by Ctrl-C or by
-``stop_after_steps`` stops at an energy record and leaves in its folder what it takes to go on:
+``stop_after_steps`` stops at an energy record and leaves in its folder what it takes to go on
+(so does a coupled run whose zone cannot grow, status "stopped", recorded where it stopped: its
+restart stops there again unless ``scene.toml`` is changed first, e.g. the support or the first zone):
 
 * ``scene.toml`` -- the scene as a case file (:func:`mca_fem.case.dump_case`);
 * ``summary.json`` -- the mode, the status and ``restart``: whether the run can be continued,
@@ -213,7 +215,7 @@ def check_restartable(folder: str | Path) -> tuple[dict, Path]:
         raise RestartError(f"{folder}: the run went unstable ({summary.get('message', '')}); "
                            "its checkpoint holds the blow-up and continuing would repeat it. "
                            "Run the scene again with a smaller mca.safety")
-    if status != "interrupted" or mode not in MODES:
+    if status not in ("interrupted", "stopped") or mode not in MODES:
         raise RestartError(f"{path}: status {status!r}, mode {mode!r}: not a stopped run")
     info = summary.get("restart")
     if not isinstance(info, dict):

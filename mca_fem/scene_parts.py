@@ -387,6 +387,10 @@ class MCASettings:
             (and at least two FE steps; :func:`mca_fem.zone_growth.contact_reach`) [-].
         grow_fe_fraction: continuum cells whose strain is over this fraction of their
             material's automata strength join the zone [-] (in (0, 1]).
+        grow_crack_ahead: a crack that triggers grows the zone along its own direction by
+            its run at the Rayleigh speed in this many automaton steps, at most 5 % of the
+            body per event (:mod:`mca_fem.zone_reach`) [-] (>= 0; 0: only the margin around
+            the crack).
         auto_threshold: ``zone = "auto"``: cells whose peak strain in the pre-analysis is over
             this fraction of their material's automata strength are in the first zone [-]
             (in (0, 10]).
@@ -415,6 +419,7 @@ class MCASettings:
     grow_margin: float = 6.0
     grow_lookahead: float = 20.0
     grow_fe_fraction: float = 0.9
+    grow_crack_ahead: float = 50.0
     auto_threshold: float = 1.0
     auto_margin: float = 6.0
     auto_layer: float = 4.0
@@ -451,6 +456,7 @@ class MCASettings:
         for name in ("grow_crack_distance", "grow_margin", "grow_lookahead",
                      "grow_fe_fraction"):
             finite_number(f"mca.{name}", getattr(self, name), positive=True)
+        finite_number("mca.grow_crack_ahead", self.grow_crack_ahead, nonneg=True)
         if self.grow_fe_fraction > 1.0:
             raise ValueError(f"mca.grow_fe_fraction must lie in (0, 1] (a fraction of the "
                              f"strength), got {self.grow_fe_fraction!r}")

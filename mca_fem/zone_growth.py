@@ -12,7 +12,9 @@ triggers flag continuum cells that should be automata:
 * **the continuum approaching failure**: continuum cells whose strain is over ``fe_fraction`` of
   their material's strength by the automata's own criterion (:mod:`mca_fem.zone_strain`).
 
-The flagged cells, every cell within ``margin`` diameters of them and the layer cells next to
+The flagged cells, every cell within ``margin`` diameters of them (around a crack: within
+:func:`~mca_fem.zone_reach.crack_margin`, and on along the crack's direction by its run in
+``crack_ahead`` automaton steps, :mod:`mca_fem.zone_reach`) and the layer cells next to
 them join the zone; the layer moves outward and keeps its width (cells whose centre lies within
 the layer's width of the new zone). The coupled scene is then built again on the same mesh with
 the new cell groups (:func:`mca_fem.coupled_run.build_coupled` with a
@@ -37,7 +39,6 @@ message.
 from __future__ import annotations
 
 import copy
-import functools
 import math
 import time
 from dataclasses import dataclass
@@ -46,14 +47,17 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from mca_fem.zone_reach import (BODY_SHARE_MAX, crack_ahead_length, crack_directions,
+                                crack_margin, rayleigh_speed, reach_ahead)
+
 if TYPE_CHECKING:
     from mca_fem.coupled_run import CoupledScene
     from mca_fem.fem.geometry import Geometry
 
 __all__ = ["GrowthSettings", "GrowthEvent", "GrowthBuild", "flag_cells", "close_pockets",
            "grown_geometry", "grow", "GrowthError", "agreed", "gathered_state",
-           "continuum_tree", "whole_automata", "contact_reach", "amortised_cells",
-           "widened", "AMORTISE_CAP", "WIDEN_MAX"]
+           "continuum_tree", "whole_automata", "contact_reach", "crack_margin",
+           "rayleigh_speed", "check_supports", "DRIVEN"]
 
 
 class GrowthError(ValueError):
@@ -71,28 +75,32 @@ class GrowthSettings:
             for any multi-rate k, and at least two FE steps (:func:`contact_reach`) [-].
         fe_fraction: continuum cells whose strain is over this fraction of their material's
             automata strength trigger (:mod:`mca_fem.zone_strain`) [-].
-        amortise: an event adds at least this fraction of the zone's and layer's measure
-            (area in 2D, volume in 3D) of continuum cells, its margins widened alike until it
-            does (:func:`amortised_cells`; at most half the continuum) [-].
+        crack_ahead: a crack that triggers grows the zone along its direction by its run at
+            the Rayleigh speed in this many automaton steps (:mod:`mca_fem.zone_reach`; at
+            most :data:`~mca_fem.zone_reach.BODY_SHARE_MAX` of the body per event; 0: the
+            discs around the trigger only) [-].
     """
 
     crack_distance: float = 4.0
     margin: float = 6.0
     lookahead: float = 20.0
     fe_fraction: float = 0.9
-    amortise: float = 0.25
+    crack_ahead: float = 50.0
 
     @classmethod
     def of(cls, settings) -> "GrowthSettings":
         """The growth settings of a scene's :class:`~mca_fem.scene.MCASettings`."""
         return cls(settings.grow_crack_distance, settings.grow_margin, settings.grow_lookahead,
-                   settings.grow_fe_fraction)
+                   settings.grow_fe_fraction, settings.grow_crack_ahead)
 
     def __post_init__(self) -> None:
-        for name in ("crack_distance", "margin", "lookahead", "fe_fraction", "amortise"):
+        for name in ("crack_distance", "margin", "lookahead", "fe_fraction", "crack_ahead"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"mca.growth.{name} must be a number > 0, got {v!r}")
+            zero = name == "crack_ahead"  # 0: no reach along the crack
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                    and (v >= 0 if zero else v > 0)):
+                raise ValueError(f"mca.grow_{name} must be a number {'>=' if zero else '>'} 0, "
+                                 f"got {v!r}")
 
 
 def _cell_centres(geo: Geometry) -> np.ndarray:
@@ -101,47 +109,6 @@ def _cell_centres(geo: Geometry) -> np.ndarray:
     imap = geo.mesh.topology.index_map(geo.dim)
     cells = np.arange(imap.size_local + imap.num_ghosts, dtype=np.int32)
     return dm.compute_midpoints(geo.mesh, geo.dim, cells)[:, : geo.dim]
-
-
-def _near(points: np.ndarray, centres: np.ndarray, radius: float) -> np.ndarray:
-    """Indices of the centres within ``radius`` [m] of any point."""
-    from scipy.spatial import cKDTree
-
-    if points.shape[0] == 0:
-        return np.zeros(0, np.int64)
-    hits = cKDTree(points).query_ball_point(centres, r=radius, return_length=True)
-    return np.flatnonzero(np.asarray(hits) > 0)
-
-
-@functools.lru_cache(maxsize=64)
-def rayleigh_speed(material) -> float:
-    """Rayleigh wave speed [m/s] of an isotropic material: c_R = c_S √ξ with ξ the root in
-    (0, 1) of (2 − ξ)² = 4 √(1 − ξ) √(1 − κ ξ), κ = c_S²/c_P² = (1 − 2ν)/(2(1 − ν)),
-    c_S = √(G/ρ). The speed limit of a running crack in a brittle solid (kept per material: a
-    growth check asks for it every time)."""
-    from scipy.optimize import brentq
-
-    nu = material.nu
-    c_s = math.sqrt(material.E / (2.0 * (1.0 + nu) * material.rho))
-    kappa = (1.0 - 2.0 * nu) / (2.0 * (1.0 - nu))
-
-    def rayleigh(xi: float) -> float:
-        return (2.0 - xi) ** 2 - 4.0 * math.sqrt(1.0 - xi) * math.sqrt(1.0 - kappa * xi)
-
-    return c_s * math.sqrt(brentq(rayleigh, 0.5, 1.0 - 1e-12, xtol=1e-14))
-
-
-def crack_margin(scene, settings: GrowthSettings, interval: float) -> float:
-    """How far [automaton diameters] the zone grows ahead of a crack that triggers: at least
-    ``settings.margin``, and at least the trigger distance plus twice the distance a crack can
-    run (at the Rayleigh speed of the fastest breakable material) in ``interval`` [s], the time
-    between two checks: so a crack front can never outrun the zone between checks, and the zone
-    grows at most every other check (each growth costs a rebuild)."""
-    speeds = [rayleigh_speed(m) for m in scene.materials.values() if m.strength is not None]
-    if not speeds or interval <= 0.0:
-        return settings.margin
-    d = 2.0 * scene.mca.radius
-    return max(settings.margin, settings.crack_distance + 2.0 * max(speeds) * interval / d)
 
 
 def contact_reach(cs: CoupledScene, settings: GrowthSettings) -> float:
@@ -166,11 +133,13 @@ def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: floa
     h = cs.layer_h
     triggers = []  # (points, how far around them the zone grows [m])
     damaged = x[damage[: cs.n_body] > 0]
+    tips = np.zeros((0, x.shape[1]))
+    r_crack = crack_margin(scene, settings, interval) * d + h
     if damaged.shape[0] and cs.zone.inner.shape[0]:
         dist = distance_to_facets(damaged, cs.zone.inner)
-        near_d = settings.crack_distance * d  # one trigger takes every crack within WIDEN_MAX
-        near_d *= WIDEN_MAX if (dist < near_d).any() else 1.0  # x it (the cone's other branch)
-        triggers.append((damaged[dist < near_d], crack_margin(scene, settings, interval) * d + h))
+        tips = damaged[dist < settings.crack_distance * d]
+        if tips.shape[0]:
+            triggers.append((tips, r_crack))
     # impactors ahead: projectile automata and rigid balls, looked ahead along their velocity
     reach = contact_reach(cs, settings)
     if x_all.shape[0] > cs.n_body:
@@ -186,74 +155,16 @@ def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: floa
     fe_cells, centres, tree = _continuum(cs, scene)
     hits = [_near_tree(p, tree, r) for p, r in triggers]
     near = np.unique(np.concatenate(hits))
-    # the margins of the triggers that flag cells, widened to a fixed share of the zone
-    fired = [t for t, hit in zip(triggers, hits) if hit.size]
-    near = amortised_cells(cs, scene, fired, near, settings.amortise)
+    if tips.shape[0]:  # on along the cracks' directions, at most a share of the body
+        length = crack_ahead_length(scene, settings, cs.coupler.dt_fine)
+        measure, continuum, held = _measures(cs, scene)
+        cap = BODY_SHARE_MAX * (held + float(measure[continuum].sum()))
+        near, _ = reach_ahead(_near_tree, tree, measure, continuum, near, tips,
+                              crack_directions(damaged, tips, r_crack), length, r_crack, cap)
     cells = fe_cells[near]
     # every rank judged the same whole arrays on the same whole mesh; rank 0's answer is the
     # decision of all (the same cells, the same event, in the same order)
     return comm.bcast(cells, root=0) if comm.size > 1 else cells
-
-
-#: the largest share of the continuum's measure one event's widened margins may take, and
-#: the largest factor they are widened by (:func:`amortised_cells`)
-AMORTISE_CAP, WIDEN_MAX = 0.5, 2.0
-
-
-def amortised_cells(cs: CoupledScene, scene, triggers: list, near: np.ndarray,
-                    fraction: float) -> np.ndarray:
-    """The cells (indices into :func:`_continuum`'s cells, sorted) one event converts: ``near``
-    (the cells within each trigger's radius of its points; ``triggers``: (points (n, dim) [m],
-    radius [m]) pairs of the triggers that flagged cells; ``near`` empty: no event), widened
-    until they take continuum cells (the layer's already hold automata) of at least
-    ``fraction`` × the measure (area, volume) of the zone and layer: every radius scaled by
-    the one factor s ≥ 1 that reaches it, s at most :data:`WIDEN_MAX`, the cells taken at
-    most :data:`AMORTISE_CAP` of the continuum's measure.
-
-    Why (docs/coupling.md, "Fewer growth events"): a rebuild costs about as much as the
-    automata it builds; a share f per event bounds the rebuilds by (1 + 1/f) rebuilds of the
-    final zone; the bound on s keeps a disc around a crack tip from growing the zone with the
-    square of the crack's length."""
-    from scipy.spatial import cKDTree
-
-    if not (fraction > 0.0 and near.size and triggers):
-        return near
-    _, centres, _ = _continuum(cs, scene)
-    measure, continuum, held = _measures(cs, scene)
-    target = fraction * held
-    cap = AMORTISE_CAP * float(measure[continuum].sum())
-    if float(measure[near][continuum[near]].sum()) >= min(target, cap):
-        return near
-    q = np.full(centres.shape[0], np.inf)  # distance to the nearest trigger over its radius
-    for p, r in triggers:
-        q = np.minimum(q, cKDTree(p).query(centres, k=1)[0] / r)
-    if WIDEN_MAX < np.inf:  # the target within the widest margins allowed
-        inside = continuum & (q <= WIDEN_MAX)
-        target = min(target, float(measure[inside].sum()))
-    return widened(q, measure, continuum, near, target, cap)
-
-
-def widened(q: np.ndarray, measure: np.ndarray, continuum: np.ndarray, near: np.ndarray,
-            target: float, cap: float) -> np.ndarray:
-    """``near`` (sorted cell indices) with every cell of scaled distance ``q`` (C,) [-] ≤ s,
-    s the smallest value at which the continuum cells (``continuum`` (C,) bool) so taken
-    measure at least ``target`` (``measure`` (C,) [m² or m³]), and no more than ``cap``:
-    then the largest s below it (``near`` alone if there is none)."""
-    idx = np.flatnonzero(continuum)
-    if idx.size == 0:
-        return near
-    order = idx[np.argsort(q[idx], kind="stable")]
-    total = np.cumsum(measure[order])
-    last = min(int(np.searchsorted(total, min(target, cap))), total.size - 1)
-    while last >= 0 and total[last] > cap:  # stop before the cap
-        last -= 1
-    if last < 0:
-        return near
-    s = float(q[order[last]])
-    taken = np.flatnonzero(q <= s)
-    if float(measure[taken][continuum[taken]].sum()) > cap:  # ties at s: stay below the cap
-        taken = order[: last + 1][q[order[: last + 1]] < s]
-    return np.union1d(near, taken).astype(np.int64)
 
 
 def _measures(cs: CoupledScene, scene) -> tuple[np.ndarray, np.ndarray, float]:
@@ -470,6 +381,63 @@ def grown_geometry(geo: Geometry, c, event: GrowthEvent) -> tuple[Geometry, int]
     return with_cell_groups(geo, {c.layer: layer_cells, c.zone: zone_cells}), refined
 
 
+#: support kinds whose face is not converted to automata: a face the continuum drives
+#: (velocity, rotation) would pass its drive from the FE nodes to a band of automata mid-run
+DRIVEN = ("velocity", "rotation")
+
+
+def _zone_face(geo: Geometry, zone: str, boundary: str) -> float:
+    """The measure [m or m²] of the facets of group ``boundary`` on cells of group ``zone``."""
+    import dolfinx.mesh as dm
+
+    from mca_fem.fem.regroup import cell_group_of
+
+    tdim, mesh = geo.dim, geo.mesh
+    _, facets = geo.entities(boundary)
+    if facets.size == 0:
+        return 0.0
+    mesh.topology.create_connectivity(tdim - 1, tdim)
+    f2c = mesh.topology.connectivity(tdim - 1, tdim)
+    in_zone = cell_group_of(geo) == geo.groups[zone][1]
+    on = in_zone[f2c.array[f2c.offsets[facets]]]  # (a boundary facet has one cell)
+    if not on.any():
+        return 0.0
+    x = mesh.geometry.x[dm.entities_to_geometry(mesh, tdim - 1, facets[on].astype(np.int32))]
+    x = x[:, :, :tdim]
+    edge = x[:, 1:] - x[:, :1]
+    size = (np.linalg.norm(edge[:, 0], axis=1) if tdim == 2
+            else 0.5 * np.linalg.norm(np.cross(edge[:, 0], edge[:, 1]), axis=1))
+    return float(size.sum())
+
+
+def check_supports(old: Geometry, new: Geometry, scene, t: float, ranks: int = 1) -> None:
+    """GrowthError naming the support's group when the grown zone ``new`` (whole geometries,
+    before and after the event) takes more of a face that cannot be converted than ``old``
+    did: a driven support (:data:`DRIVEN`), or under MPI (``ranks`` > 1) a support with a
+    free spin (the automata's free spin is serial only). A fixed support is converted: the
+    automata on it are held as an all-automata run holds them (the main job's zone reaches its
+    held bottom face). ``t`` [s]: the run's time, for the message."""
+    c = scene.mca
+    for sup in scene.supports:
+        name = sup.boundary
+        if name not in new.groups or new.groups[name][0] != new.dim - 1:
+            continue
+        why = (f"kind {sup.kind!r}: the drive would pass from the continuum's nodes to the "
+               "automata mid-run" if sup.kind in DRIVEN else
+               "spin 'free': the automata's free spin is not available under mpiexec"
+               if ranks > 1 and sup.spin == "free" else None)
+        if why is None:
+            continue
+        before, after = _zone_face(old, c.zone, name), _zone_face(new, c.zone, name)
+        if after > before * (1.0 + 1e-9) + 1e-15:
+            raise GrowthError(
+                f"the zone would reach the support on {name!r} at t = {t:.6g} s ({why}; "
+                f"{after:.4g} m{'' if new.dim == 2 else '²'} of its face in the zone against "
+                f"{before:.4g} before): a face that cannot be converted to automata. Stopped "
+                f"before the growth event, with a checkpoint: move the first zone "
+                f"(mca.zone) or the support apart, or set mca.grow = false")
+
+
 def agreed(comm, fn):
     """``fn()`` on every rank of ``comm``; a GrowthError on any rank is raised on every rank
     with the lowest failing rank's message (collective under MPI, so that no rank goes on into
@@ -510,9 +478,10 @@ def _coupled_energy(cs: CoupledScene) -> float:
 
 def grow(cs: CoupledScene, scene, add: np.ndarray, checkpoint_dir: Path) -> CoupledScene:
     """The coupled scene of ``cs`` with the cells ``add`` (local cells of the whole mesh)
-    converted to automata, continuing ``cs``'s state (module docstring). GrowthError when the
-    grown zone would reach a boundary that cannot be converted (a support or a loaded boundary
-    of the continuum) or the layer would leave the handshake's size limits."""
+    converted to automata, continuing ``cs``'s state (module docstring). GrowthError (before
+    any rebuild, on every rank alike) when the grown zone would take the whole body, reach a
+    support that cannot be converted (:func:`check_supports`) or the layer would leave the
+    handshake's size limits."""
     from dataclasses import replace
 
     from mca_fem.coupled_run import Carry, build_coupled
@@ -529,6 +498,7 @@ def grow(cs: CoupledScene, scene, add: np.ndarray, checkpoint_dir: Path) -> Coup
     before = _coupled_energy(cs)
     event = GrowthEvent(np.asarray(add, np.int64), cs.zone.width_min, _target_size(scene, cs))
     grown, refined = agreed(comm, lambda: grown_geometry(geo, c, event))
+    agreed(comm, lambda: check_supports(geo, grown, scene, old_mca.state.t, comm.size))
     if comm.size == 1:
         old_model, old_state = old_mca.model, old_mca.state
         sampled, fields = old_fe.model, [old_fe.state.u, old_fe.state.v]

@@ -156,8 +156,8 @@ LAYERS = [
     ("mca_fem.scene_parts", "mca_fem.scene", "mca_fem.case", "mca_fem.projectiles",
      "mca_fem.crack"),
     ("mca_fem.coupled_run", "mca_fem.zone_growth", "mca_fem.growth_restart",
-     "mca_fem.zone_strain", "mca_fem.zone_auto", "mca_fem.zone_auto_mesh", "mca_fem.runner",
-     "mca_fem.restart", "mca_fem.demo"),
+     "mca_fem.zone_strain", "mca_fem.zone_reach", "mca_fem.zone_auto",
+     "mca_fem.zone_auto_mesh", "mca_fem.runner", "mca_fem.restart", "mca_fem.demo"),
     ("mca_fem.bench", "mca_fem.cli", "mca_fem"),
 ]
 

@@ -118,8 +118,8 @@ def restart_fields(facts: dict, control: RunControl) -> dict:
     elif facts["status"] == "unstable":
         why = ("the run went unstable: continuing from its checkpoint repeats the blow-up; run "
                "the scene again with a smaller mca.safety")
-    elif facts["status"] == "stopped":
-        why = f"the run stopped: {facts['message']}; continuing would stop there again"
+    elif facts["status"] == "stopped" and not facts["checkpoint"]:
+        why = f"the run stopped: {facts['message']}; no checkpoint was written"
     elif control.restart_note:
         why = control.restart_note
     elif not facts["clean"] or not facts["checkpoint"]:

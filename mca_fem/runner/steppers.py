@@ -308,11 +308,9 @@ class CoupledStepper:
             return False
         try:
             new = grow(self.cs, self.scene, cells, self.out)
-        except GrowthError as err:
-            from mca_fem.coupled_run import save_coupled_checkpoint
-
-            raise Unstable(str(err), save_coupled_checkpoint(self.cs, self.out, "checkpoint"),
-                           status="stopped") from err
+        except GrowthError as err:  # the state before the event, recorded and restartable
+            self._record()
+            raise Unstable(str(err), self.save_checkpoint(), status="stopped") from err
         loads, fe_loads = self.loads, self.fe_loads
         self.loads = LoadLog(new.mca, self.scene, new.groups, new.totals, new.projectiles,
                              every_group=True)

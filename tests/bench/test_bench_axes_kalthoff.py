@@ -18,8 +18,8 @@ What is checked, with the measured values the tolerances rest on:
   there (reference, all-MCA, coupled), every run completes, the crack angle to the notch line
   runs along the quick lattice's 60° rows (within 1°; measured 60.00° in both modes; the
   experiment's 60–75°, validation.md, needs the full suite's four orientations) and matches
-  the finer all-MCA reference (relative error <= 0.02, measured 0), the coupled plate has fewer automata than the all-MCA one
-  (1,136 of 2,879) and the energy book closes within 2 % of the input (measured 5e-4);
+  the finer all-MCA reference (relative error <= 0.02, measured 0), the coupled plate has fewer automata than 0.7 of the all-MCA one
+  (1,469 of 2,879) and the energy book closes within 2 % of the input (measured 5e-4);
 - the turned Kalthoff–Winkler mesh keeps its groups where the plate's frame puts them (1e-9 m).
 """
 
@@ -148,11 +148,13 @@ def test_kalthoff_rows_of_the_quick_suite(kw):
                    and r["radius_mm"] == pytest.approx(rad * 1e3))
         for c in (r for r in kw if r["mode"] == "coupled"
                   and r["radius_mm"] == pytest.approx(rad * 1e3)):
-            # the zone grows with the crack across this small plate; an event converts at
-            # least a quarter of the zone (zone_growth GrowthSettings.amortise, 9eb66b2), so
-            # the grown zone ends larger than the crack alone needs: measured 2,072 of the
-            # all-MCA 2,879 automata at r = 1 mm (0.72; 0.55 before the widened events)
-            assert 0 < c["automata"] < 0.8 * mca["automata"] and c["dofs"] > 0
+            # the zone grows with the crack across this small plate, each event by the
+            # crack's reach (zone_reach, at most 5 % of the plate along the crack): measured
+            # 1,469 of the all-MCA 2,879 automata at r = 1 mm (0.51; 0.72 with the events
+            # widened to a quarter of the zone, 0.55 before them)
+            print(f"coupled r = {rad * 1e3:g} mm: {c['automata']} of {mca['automata']} "
+                  f"automata ({c['automata'] / mca['automata']:.3f})")
+            assert 0 < c["automata"] < 0.7 * mca["automata"] and c["dofs"] > 0
     g = chart.gains(kw)
     assert "kalthoff_coupled_speedup" in g and g["kalthoff_time_ratio_by_r"]
 

@@ -217,3 +217,41 @@ def test_a_growth_that_cannot_proceed_stops_every_rank_alike(shared_dir, monkeyp
         assert messages == [("stopped", ser["message"])] * COMM.size
         assert "the zone would take the whole body" in ser["message"]
         assert (shared_dir / "par-fail" / "checkpoint").is_dir()
+
+
+def test_a_driven_face_stops_every_rank_alike_and_restarts(shared_dir, monkeypatch):
+    """The zone would reach the velocity-driven face 'right' (tests/coupling/
+    test_growth_supports.py's plate: its first zone 4 mm from it, a contact margin of 14
+    diameters): every rank stops at the first check with the serial run's message naming
+    'right', recorded there with a checkpoint; the restart on the same ranks stops every rank
+    again one FE step later with the same message."""
+    from mca_fem.scene import Support
+
+    sc = plate_impact(W=0.024, H=0.012, zone_w=0.006, zone_h=0.004, layer=1e-3,
+                      radius=2.5e-4, h=1.5e-3, R=0.75e-3, speed=20.0, frames=1,
+                      end_time=1e-6, grow=True)
+    disc = sc.projectiles[0]
+    scene = replace(sc, geometry=replace(sc.geometry, args={**sc.geometry.args,
+                                                            "zone": [0.014, 0.008, 0.020,
+                                                                     0.012]}),
+                    projectiles=[replace(disc, center=[0.017, disc.center[1]])],
+                    supports=[Support("bottom"),
+                              Support("right", "velocity", velocity=[0.0, 0.0])],
+                    mca=replace(sc.mca, grow_margin=14.0))
+    out = shared_dir / "par-driven"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        par = run(scene, "coupled", out, progress=False)
+        messages = COMM.allgather((par.status, par.summary.get("message")))
+        again = restart(out, progress=False)
+    again_msgs = COMM.allgather((again.status, again.summary.get("message")))
+    ser = serial_on_root(lambda: run(scene, "coupled", shared_dir / "ser-driven",
+                                     progress=False).summary, monkeypatch)
+    if COMM.rank == 0:
+        print(f"\ndriven face on {COMM.size} ranks: {messages[0]}; restart: {again_msgs[0]}")
+        assert ser["status"] == "stopped" and "the support on 'right'" in ser["message"]
+        assert messages == [("stopped", ser["message"])] * COMM.size
+        t0, t1 = par.summary["end_time_s"], again.summary["end_time_s"]
+        assert t1 - t0 == pytest.approx(again.solver.coupler.dt, rel=1e-9)
+        msg = ser["message"].replace(f"t = {t0:.6g} s", f"t = {t1:.6g} s")
+        assert again_msgs == [("stopped", msg)] * COMM.size

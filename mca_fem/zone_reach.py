@@ -1,0 +1,148 @@
+"""How far one growth event reaches ahead of a running crack (:mod:`mca_fem.zone_growth`).
+
+A crack that triggers an event (damaged automata within ``crack_distance`` diameters of the
+layer's inner edge) is given
+
+* **a disc** of :func:`crack_margin` diameters (plus a layer cell) around each damaged
+  automaton near the edge: at least the trigger distance plus twice the crack's run at the
+  Rayleigh speed until the next full check, so that no crack front outruns the zone between
+  two checks, in whatever direction it turns;
+* **a reach along its direction**: from each of those automata at the front of the damage
+  around it (the damaged automata within the disc's radius lie behind it:
+  :func:`crack_directions`), a ray of :func:`crack_ahead_length`: the
+  distance the crack runs at the Rayleigh speed in ``crack_ahead`` automaton steps, with the
+  disc's radius around it. A crack runs on along its path; the zone reaches what it can reach
+  in that time (a running crack turns slowly and branches at small angles, which the disc's
+  radius around the ray covers), instead of a disc of that radius (the crack needs a band, a
+  disc of radius L adds L² where the crack uses L). Fewer events for the same zone: an event
+  lasts until the crack has run the ray's length.
+
+The rays' cells are bounded by :data:`BODY_SHARE_MAX` of the body's measure per event: on a
+small body the crack crosses (the demo's quick plate, the Kalthoff-Winkler quick plate) the
+reach is shortened (halved until it fits) so that one event never converts more than that
+share beyond its discs; the discs themselves are the safety margin and are never cut.
+docs/coupling.md, "Events sized by the crack's reach".
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+__all__ = ["BODY_SHARE_MAX", "FRONT", "rayleigh_speed", "crack_speed",
+           "crack_margin", "crack_ahead_length", "crack_directions", "ray_points",
+           "reach_ahead"]
+
+#: the largest share of the body's measure (area in 2D, volume in 3D) the reach along the
+#: cracks may add to one event beyond its discs
+BODY_SHARE_MAX = 0.05
+#: a damaged automaton is at the front of the damage around it when its offset from the
+#: centroid of the damaged automata within the disc's radius is at least this fraction of the
+#: radius (at the front of a half-disc of damage 4/(3π) = 0.42, along a thin crack's tip 1/2)
+FRONT = 0.25
+
+
+@functools.lru_cache(maxsize=64)
+def rayleigh_speed(material) -> float:
+    """Rayleigh wave speed [m/s] of an isotropic material: c_R = c_S √ξ with ξ the root in
+    (0, 1) of (2 − ξ)² = 4 √(1 − ξ) √(1 − κ ξ), κ = c_S²/c_P² = (1 − 2ν)/(2(1 − ν)),
+    c_S = √(G/ρ). The speed limit of a running crack in a brittle solid (kept per material: a
+    growth check asks for it every time)."""
+    from scipy.optimize import brentq
+
+    nu = material.nu
+    c_s = math.sqrt(material.E / (2.0 * (1.0 + nu) * material.rho))
+    kappa = (1.0 - 2.0 * nu) / (2.0 * (1.0 - nu))
+
+    def rayleigh(xi: float) -> float:
+        return (2.0 - xi) ** 2 - 4.0 * math.sqrt(1.0 - xi) * math.sqrt(1.0 - kappa * xi)
+
+    return c_s * math.sqrt(brentq(rayleigh, 0.5, 1.0 - 1e-12, xtol=1e-14))
+
+
+def crack_speed(scene) -> float:
+    """The fastest crack of ``scene`` [m/s]: the largest Rayleigh speed of its breakable
+    materials (0 when none can break)."""
+    speeds = [rayleigh_speed(m) for m in scene.materials.values() if m.strength is not None]
+    return max(speeds, default=0.0)
+
+
+def crack_margin(scene, settings, interval: float) -> float:
+    """How far [automaton diameters] the zone grows around a crack that triggers: at least
+    ``settings.margin``, and at least the trigger distance plus twice the distance a crack can
+    run (at the Rayleigh speed of the fastest breakable material) in ``interval`` [s], the time
+    between two checks: so a crack front can never outrun the zone between checks, and the zone
+    grows at most every other check (each growth costs a rebuild)."""
+    speed = crack_speed(scene)
+    if speed == 0.0 or interval <= 0.0:
+        return settings.margin
+    d = 2.0 * scene.mca.radius
+    return max(settings.margin, settings.crack_distance + 2.0 * speed * interval / d)
+
+
+def crack_ahead_length(scene, settings, dt_fine: float) -> float:
+    """The reach [m] along a crack's direction: its run at the Rayleigh speed in
+    ``settings.crack_ahead`` automaton steps of ``dt_fine`` [s] (0: discs only)."""
+    return crack_speed(scene) * settings.crack_ahead * dt_fine
+
+
+def crack_directions(damaged: np.ndarray, tips: np.ndarray, radius: float) -> np.ndarray:
+    """Unit directions (n, dim) a crack's damage advances in at each of ``tips`` (n, dim) [m]
+    (damaged automata), from the damaged automata ``damaged`` (m, dim) [m] within ``radius``
+    [m] of it: where the tip lies at their front (its offset from their centroid at least
+    :data:`FRONT` × ``radius``: the damage lies behind it), the direction of that offset; a
+    zero row elsewhere (a point inside a crack or a damaged region rather than at its front).
+    At the tip of a thin crack the offset runs along the crack; at the front of a wide damaged
+    band (the main job's cone, several diameters thick) along its outward normal."""
+    from scipy.spatial import cKDTree
+
+    n, dim = tips.shape
+    out = np.zeros((n, dim))
+    if n == 0 or damaged.shape[0] < 2:
+        return out
+    pairs = cKDTree(tips).sparse_distance_matrix(cKDTree(damaged), radius,
+                                                output_type="ndarray")
+    i, j = pairs["i"], pairs["j"]
+    count = np.bincount(i, minlength=n).astype(float)
+    centre = np.stack([np.bincount(i, damaged[j, a], n) for a in range(dim)], 1)
+    centre /= np.maximum(count, 1.0)[:, None]
+    off = tips - centre
+    size = np.linalg.norm(off, axis=1)
+    good = (count >= 3) & (size >= FRONT * radius)
+    out[good] = off[good] / size[good, None]
+    return out
+
+
+def ray_points(tips: np.ndarray, dirs: np.ndarray, length: float, spacing: float
+               ) -> np.ndarray:
+    """Points (k, dim) [m] along the rays from ``tips`` (n, dim) [m] in the directions ``dirs``
+    (n, dim) (zero rows: no ray), ``length`` [m] long, at most ``spacing`` [m] apart (the tip
+    itself not included)."""
+    has = np.linalg.norm(dirs, axis=1) > 0
+    if length <= 0.0 or not has.any():
+        return np.zeros((0, tips.shape[1]))
+    m = max(1, int(math.ceil(length / spacing)))
+    t = np.linspace(length / m, length, m)
+    return (tips[has, None, :] + t[None, :, None] * dirs[has, None, :]).reshape(-1, tips.shape[1])
+
+
+def reach_ahead(near_cells, tree, measure: np.ndarray, continuum: np.ndarray,
+                near: np.ndarray, tips: np.ndarray, dirs: np.ndarray, length: float,
+                radius: float, cap: float) -> tuple[np.ndarray, float]:
+    """The cells ``near`` (sorted indices of the cells ``tree`` holds) with those within
+    ``radius`` [m] of the rays from ``tips`` along ``dirs`` (:func:`ray_points`), the rays
+    ``length`` [m] long or halved until the continuum cells (``continuum`` (C,) bool, measures
+    ``measure`` (C,) [m² or m³]) they add beyond ``near`` measure at most ``cap``;
+    ``near_cells(points, tree, radius)``: the cells of ``tree`` within ``radius`` of the points.
+    Returns (cells, the rays' length used [m]; 0 when none fit)."""
+    for _ in range(8):
+        pts = ray_points(tips, dirs, length, 0.5 * radius)
+        if pts.shape[0] == 0:
+            return near, 0.0
+        extra = np.setdiff1d(near_cells(pts, tree, radius), near)
+        if float(measure[extra][continuum[extra]].sum()) <= cap:
+            return np.union1d(near, extra).astype(np.int64), length
+        length *= 0.5
+    return near, 0.0
