@@ -289,10 +289,10 @@ def test_sphere_impact_with_growth_restarts_bit_for_bit(tmp_path):
     restarted from the checkpoint (mca_fem.growth_restart replays the events on the first
     tetrahedral mesh): the restart grows the zone through the remaining event and ends with
     the uninterrupted run's positions, velocities, spins, FE displacements and energy.csv.
-    With events widened to a quarter of the zone (zone_growth.amortised_cells) this block's
-    zone grows in two events, at FE steps 1 and 2 (before: 15 events, 11 of them in the
-    first 60 steps); records every FE step put the cut between them (a run stops at a
-    record)."""
+    Records every FE step put the cut after the first event (a run stops at a record): with
+    events sized by the crack's reach (zone_reach; its 5 % cap binds on this small block)
+    measured 1 event at the cut, 31 after the restart and uninterrupted (with the events
+    widened to a quarter of the zone: 2 events, at FE steps 1 and 2)."""
     from dataclasses import replace
 
     from mca_fem import run
