@@ -330,7 +330,7 @@ def _distributed_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_b
                 getattr(state, name)[:] = 0.0
     weights = compute_weights_on(geo_fe_w, model, state, zone)
     model = replace(model, wi=weights.wi.copy(), wm=weights.wm.copy())  # the weighted model
-    state.wp[:] = weights.wp
+    state.wp = np.array(weights.wp, dtype=float)  # a 3D state holds wp only when weighted
     if carry is None:
         proj.set_velocities(state.v)
     owner = cell_owners(geo.mesh, np.asarray(model.x0))

@@ -64,5 +64,9 @@ def excite(solver, seed: int = 0) -> None:
     rng = np.random.default_rng(seed)
     s, m = solver.state, solver.model
     v = 1e-5 * m.materials[0].c_p
-    s.v[:] = v * rng.standard_normal(s.v.shape)
-    s.om[:] = (v / RADIUS) * rng.standard_normal(s.om.shape)
+    # in place (the same numbers as ``v * rng.standard_normal(shape)``): no (N, dim) temporaries
+    # in the peak memory that ``bench mca`` measures
+    rng.standard_normal(out=s.v)
+    s.v *= v
+    rng.standard_normal(out=s.om)
+    s.om *= v / RADIUS

@@ -19,7 +19,7 @@ MAX_SEARCH_INTERVAL = 100  # steps: a body at rest now may be fast before the ne
 def init_contact_slots(x, rad, nbr, slots, st, r0, epl, tau, mom, nprev, wp):
     """Per-slot state of newly inserted contact pairs (Numba): for each side k of ``slots``
     (Q, 2) int64 the contact state, r0 = r_i + r_j [m], no plastic strain, shear or moment,
-    weight 1 and the pair direction ``nprev`` from the positions x (N, dim) [m]."""
+    weight 1 (when ``wp`` is held) and the pair direction ``nprev`` from the positions x (N, dim) [m]."""
     dim = x.shape[1]
     for q in range(slots.shape[0]):
         for side in range(2):
@@ -30,7 +30,8 @@ def init_contact_slots(x, rad, nbr, slots, st, r0, epl, tau, mom, nprev, wp):
             r0[k] = rad[i] + rad[j]
             if epl.shape[0]:  # held only when a material yields (mca.state)
                 epl[k] = 0.0
-            wp[k] = 1.0
+            if wp.shape[0]:  # held only with coupling weights (mca.state)
+                wp[k] = 1.0
             dist = 0.0
             for d in range(dim):
                 dist += (x[j, d] - x[i, d]) ** 2
@@ -52,6 +53,9 @@ class ContactSearch:
     def _search_contacts(self) -> None:
         s, m = self.state, self.model
         cap = m.capacity
+        # the incremental rotations are dead here (the next drift or side pass writes them all):
+        # freed during the search, whose work arrays would otherwise add to the peak memory
+        self.__dict__.get("_work", {}).pop("dq", None)
         new, overflow = topology.find_new_contacts(s.x, m.rad, s.nbr, s.mir, s.count, cap,
                                                    self.skin)
         while overflow or (new.shape[0] and self._needs_room(new)):  # grow until all fit

@@ -8,8 +8,30 @@ import math
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from mca_fem.mca import balls, walls
+
+
+@njit(cache=True)
+def _kinetic_terms(v, om, f, fbc, trq, inv_m, inv_j, constrained, hh, out, translation):
+    """Per automaton the translational (``translation`` True) or the rotational kinetic term,
+    out (N,) = m v^2 or J w^2 [J x 2], with ``hh`` = (dt/2)^2 > 0 the half-step term
+    ``- hh |a|^2`` of the free automata (``constrained`` (N,) bool False) taken off (``hh`` = 0:
+    none). v, f, fbc (N, dim); om, trq (N, n_rot); inv_m, inv_j (N,). The arithmetic of the
+    numpy expressions it replaced, element by element (squares summed left to right,
+    ``1/(1/m)``): the same bits, without their (N, dim) temporaries."""
+    u, g, inv = (v, f, inv_m) if translation else (om, trq, inv_j)
+    for i in range(u.shape[0]):
+        u2 = 0.0
+        a2 = 0.0
+        for d in range(u.shape[1]):
+            u2 = u2 + u[i, d] * u[i, d] if d else u[i, d] * u[i, d]
+            c = ((g[i, d] + fbc[i, d]) if translation else g[i, d]) * inv[i]
+            a2 = a2 + c * c if d else c * c
+        if hh > 0.0 and not constrained[i]:
+            u2 = u2 - hh * a2
+        out[i] = (1.0 / inv[i]) * u2
 
 
 class UnstableRunError(RuntimeError):
@@ -82,18 +104,15 @@ class EnergyBook:
         conserves with W(u_n)), computed as ``1/2 M (v_n^2 - (h a_n)^2)`` on free automata.
         """
         s = self.state
-        m_eff = 1.0 / self._inv_m
-        j_eff = 1.0 / self._inv_j
-        v2 = (s.v**2).sum(axis=1)
-        w2 = (self._om2() ** 2).sum(axis=1)
-        if half_step:
-            h = 0.5 * self.dt
-            free = ~self._constrained
-            a2 = (((s.f + self._fbc) * self._inv_m[:, None]) ** 2).sum(axis=1)
-            b2 = ((s.trq.reshape(self.model.n, -1) * self._inv_j[:, None]) ** 2).sum(axis=1)
-            v2 = v2 - np.where(free, h * h * a2, 0.0)
-            w2 = w2 - np.where(free, h * h * b2, 0.0)
-        return float(0.5 * self._sum(m_eff * v2) + 0.5 * self._sum(j_eff * w2))
+        n = self.model.n
+        h = 0.5 * self.dt
+        ek = np.empty(n)  # one (N,) buffer: translation, then rotation (peak memory)
+        args = (s.v, self._om2(), s.f, self._fbc, s.trq.reshape(n, -1), self._inv_m, self._inv_j,
+                self._constrained, h * h if half_step else 0.0)
+        _kinetic_terms(*args, ek, True)
+        e_trans = self._sum(ek)
+        _kinetic_terms(*args, ek, False)
+        return float(0.5 * e_trans + 0.5 * self._sum(ek))
 
     def energies(self) -> dict[str, float]:
         """The energy book [J] (2D: J per metre of thickness).

@@ -506,7 +506,7 @@ def pair_forces(
     criterion is that of :func:`mca_fem.mca.kernels2d.pair_forces` (d = e - ebar_pair; the
     pair's mean traction and plastic shear are ``(tau_k - tau_m)/2``, ``(gpl_k - gpl_m)/2``)."""
     n = x.shape[0]
-    marked = np.zeros(n, dtype=np.int64)
+    marked = np.zeros(n, dtype=np.int16)  # marks of a row <= its slots; 2 B per automaton
     for i in prange(n):
         marked[i] = _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom,
                                 wp, cap, area, ebar, sig_m, sig_eq, f, trq, fclip, check, heal,
@@ -525,7 +525,7 @@ def forces_step(
     rotation dq: as :func:`mca_fem.mca.kernels2d.forces_step` (q, q_prev (N,4) in place of
     th, th_prev; vc (N,3), omc (N,3) keep the closing velocities)."""
     n = x.shape[0]
-    marked = np.zeros(n, dtype=np.int64)
+    marked = np.zeros(n, dtype=np.int16)  # marks of a row <= its slots; 2 B per automaton
     for i in prange(n):
         marked[i] = _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom,
                                 wp, cap, area, ebar, sig_m, sig_eq, f, trq, fclip, check, heal,
@@ -568,6 +568,7 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
         ecrit2 = ecrit * ecrit
         inv2g = 1.0 / (2.0 * Gi)
         has_epl = epl.shape[0] > 0  # held only when a material yields (mca.state)
+        has_wp = wp.shape[0] > 0  # held only with coupling weights; else 1 (1.0 * a is a)
         p_i = wi[i] * 3.0 * lami * ebar[i]
         ri = rad[i]
         marks = 0
@@ -593,6 +594,7 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
             if s == P.CONTACT and e >= 0.0:
                 continue
             m = mir[k]
+            wk = wp[k] if has_wp else 1.0
             inv = 1.0 / r
             nx = dx * inv
             ny = dy * inv
@@ -603,8 +605,8 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
             if s == P.CONTACT:  # e < 0 here: the contact law, no pressure share
                 gi = contact_stress(lami + 2.0 * Gi, e, mat[mi, P.CONTACT_ONSET])
                 gj = contact_stress(lamj + 2.0 * Gj, e, mat[mj, P.CONTACT_ONSET])
-                swi = wp[k] * gi
-                swj = wp[k] * gj
+                swi = wk * gi
+                swj = wk * gj
             else:
                 if has_epl:
                     gi = 2.0 * Gi * (e - epl[k])
@@ -612,8 +614,8 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
                 else:  # e - 0.0 is e: the same bits
                     gi = 2.0 * Gi * e
                     gj = 2.0 * Gj * e
-                swi = wp[k] * gi + p_i
-                swj = wp[k] * gj + wi[j] * 3.0 * lamj * ebar[j]
+                swi = wk * gi + p_i
+                swj = wk * gj + wi[j] * 3.0 * lamj * ebar[j]
             fn = area * 0.5 * (swi + swj)
             if check and s == P.CONTACT and mat[mi, P.HEAL_P] > 0.0:
                 # healing: both sides see the same pair pressure, so they relink together
@@ -632,7 +634,7 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
             hx = 0.5 * (tau[k, 0] - tau[m, 0])
             hy = 0.5 * (tau[k, 1] - tau[m, 1])
             hz = 0.5 * (tau[k, 2] - tau[m, 2])
-            a = wp[k] * area
+            a = wk * area
             ftx = a * hx
             fty = a * hy
             ftz = a * hz
@@ -672,9 +674,10 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
         trq[i, 0] = tx
         trq[i, 1] = ty
         trq[i, 2] = tz
-        fclip[i, 0] = cx
-        fclip[i, 1] = cy
-        fclip[i, 2] = cz
+        if fclip.shape[0]:  # held once the region may hold contacts (mca.state); else all 0
+            fclip[i, 0] = cx
+            fclip[i, 1] = cy
+            fclip[i, 2] = cz
     return marks
 
 
@@ -685,6 +688,7 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, gpl, tau, mom, wp,
     n = x.shape[0]
     has_gpl = gpl.shape[0] > 0  # optional slot arrays (mca.state): gpl, epl, heal may be empty
     has_epl = epl.shape[0] > 0
+    has_wp = wp.shape[0] > 0  # 1 when not held (mca.state)
     for i in prange(n):
         mi = mid[i]
         Gi = mat[mi, P.G]
@@ -704,7 +708,7 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, gpl, tau, mom, wp,
                 if e_c < 0.0:
                     before = area * r0[k] * contact_energy(mod_c, e_c, onset)
                     after = area * r0[k] * Gi * e_c * e_c / 2.0  # (2G e)^2 / (8G)
-                    released += wp[k] * (before - after)
+                    released += (wp[k] if has_wp else 1.0) * (before - after)
                 d_ebar += e_c / n_c
                 st[k] = P.LINKED
                 heal[k] = 0.0  # HEALING: a healing material, whose state holds heal
@@ -731,7 +735,7 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, gpl, tau, mom, wp,
             if e_new < 0.0:  # a compressed contact from now on
                 after = area * r0[k] * contact_energy(mod_c, e_new, onset)
             d_ebar -= e_old / n_c  # the pair leaves the mean strain
-            released += wp[k] * (before - after)
+            released += (wp[k] if has_wp else 1.0) * (before - after)
             st[k] = P.CONTACT
             if has_epl:
                 epl[k] = 0.0
@@ -779,6 +783,6 @@ def stored_energy(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap
                 side = area * r0[k] * (g * g + t2) / (8.0 * Gi)
             if km > 0.0:
                 side += area * (mom[k, 0] ** 2 + mom[k, 1] ** 2 + mom[k, 2] ** 2) / (4.0 * km)
-            acc += wp[k] * side
+            acc += (wp[k] if wp.shape[0] else 1.0) * side
         acc += wi[i] * 0.5 * DIM * DIM * mat[mi, P.LAM] * vol[i] * ebar[i] * ebar[i]
         out[i] = acc

@@ -16,6 +16,10 @@ from mca_fem.mca.packing import Packing, check_points
 from mca_fem.mca.response import Fracture
 
 
+#: default slots per automaton beyond N_c, by dimension (:func:`build_model`)
+SPARE_SLOTS = {2: 2, 3: 0}
+
+
 def material_table(materials: list[Material], c_moment: float) -> np.ndarray:
     """The kernels' material table (n_materials, params.N_PARAM) float64.
 
@@ -57,7 +61,7 @@ class MCAModel:
         mass (N,) [kg or kg/m in 2D], inertia (N,) [kg m^2 (/m in 2D)], rad (N,) [m],
         vol (N,) [m^3 or m^2]: per automaton.
         capacity: slots per automaton (N_c plus room for new contacts).
-        bonds (P,2) int64: the initially linked pairs, i < j.
+        bonds (P,2) int (int32 from :func:`build_model`): the initially linked pairs, i < j.
         wi (N,): coupling weight on mass and on the pressure term (1 outside a handshake).
         wm (N,) or None: mass weight when it differs from ``wi`` (the coupling floors the mass
             weight of automata whose energy weight is 0 at the layer's edge); None = ``wi``.
@@ -112,7 +116,7 @@ def build_model(
     materials: Material | list[Material],
     mid: np.ndarray | None = None,
     c_moment: float = 0.25,
-    spare_slots: int = 2,
+    spare_slots: int | None = None,
     inertia_factor: float | None = None,
 ) -> MCAModel:
     """Make the model of a packing: bonds every nearest-neighbour pair (linked).
@@ -122,7 +126,9 @@ def build_model(
         materials: one material, or a list indexed by ``mid``.
         mid (N,) int: material of each automaton (default all 0).
         c_moment: moment stiffness k_m = c_moment G r per unit contact area [-].
-        spare_slots: slots per automaton beyond N_c for new contacts.
+        spare_slots: slots per automaton beyond N_c for new contacts; default 2 in 2D, 0 in 3D
+            (a 3D slot holds ~90 B: the contact search grows the rows when a contact needs
+            room, keeping every side at its position, so the results do not depend on it).
         inertia_factor: J = factor m r^2; default 1/2 (2D disc) or 2/5 (3D ball).
     """
     mats = [materials] if isinstance(materials, Material) else list(materials)
@@ -137,6 +143,8 @@ def build_model(
         raise ValueError(f"mid must have shape ({n},) (one material id per automaton), got {mid.shape}")
     if mid.min() < 0 or mid.max() >= len(mats):
         raise ValueError(f"mid must lie in [0, {len(mats) - 1}] (the materials given)")
+    if spare_slots is None:
+        spare_slots = SPARE_SLOTS[packing.dim]
     if not (isinstance(spare_slots, int) and spare_slots >= 0):
         raise ValueError(f"spare_slots must be an integer >= 0, got {spare_slots!r}")
     tab = material_table(mats, c_moment)
@@ -149,7 +157,11 @@ def build_model(
     if not inertia_factor > 0:
         raise ValueError(f"inertia_factor must be > 0, got {inertia_factor!r}")
     inertia = inertia_factor * mass * rad**2
+    bonds = packing.bonds()
+    if n < 2**31:  # int32: the list is kept with the model (48 against 96 B per automaton in 3D)
+        bonds = bonds.astype(np.int32)
+    most = int(np.bincount(np.asarray(bonds).ravel(), minlength=n).max()) if len(bonds) else 0
     return MCAModel(
         packing=packing, materials=mats, mid=mid, mat=tab, mass=mass, inertia=inertia, rad=rad,
-        vol=vol, capacity=packing.n_c + spare_slots, bonds=packing.bonds(), c_moment=c_moment,
+        vol=vol, capacity=max(packing.n_c + spare_slots, most), bonds=bonds, c_moment=c_moment,
     )

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mca_fem.mca import params as P
-from mca_fem.mca.state import initial_state
+from mca_fem.mca.state import hold_pair_weights, initial_state
 
 if TYPE_CHECKING:
     from mca_fem.mca.model import MCAModel
@@ -100,7 +100,10 @@ def carry_state(old_model: MCAModel, old: MCAState, new_model: MCAModel) -> Carr
     state = ref
     # per automaton and global entries: the old automata's as they were
     for name in row_fields(old):
-        getattr(state, name)[index] = getattr(old, name)
+        value = getattr(old, name)
+        if getattr(state, name).shape[0] != n:  # held by the old state only (mca.state: fclip)
+            setattr(state, name, np.zeros((n,) + value.shape[1:], value.dtype))
+        getattr(state, name)[index] = value
     for name in GLOBAL_FIELDS:
         value = getattr(old, name)
         setattr(state, name, value.copy() if isinstance(value, np.ndarray) else value)
@@ -116,6 +119,8 @@ def carry_state(old_model: MCAModel, old: MCAState, new_model: MCAModel) -> Carr
     pos = np.searchsorted(key_sorted, key_old)
     dest = slot_sorted[pos]
     src = np.flatnonzero(used)
+    if old.wp.shape[0]:  # the old region's weights (mca.state: 3D holds wp only when weighted)
+        hold_pair_weights(state)
     for name in SLOT_FIELDS:
         new_a, old_a = getattr(state, name), getattr(old, name)
         if new_a.shape[0] and old_a.shape[0]:  # optional slot arrays may be empty (mca.state)

@@ -29,7 +29,7 @@ from mca_fem.mca.energy import EnergyBook, UnstableRunError
 from mca_fem.mca.model import MCAModel
 from mca_fem.mca.results import Results
 from mca_fem.mca.rigid import BallRecord, RigidBodies, WallRecord
-from mca_fem.mca.state import MCAState, ensure_slot_state, initial_state
+from mca_fem.mca.state import MCAState, ensure_slot_state, hold_pair_weights, initial_state
 from mca_fem.mca.time_step import (DEFAULT_SAFETY, MATRIX_FREE_ABOVE, checked_time_step,
                                    model_critical_time_step, model_safe_time_step)
 
@@ -105,6 +105,7 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         self._fball = np.zeros((0, 0, model.dim))  # (N, B, dim) ball forces on the automata
         self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir else Path.cwd()
         self.refresh_weights()
+        self._has_contacts = bool(np.any(self.state.st == P.CONTACT))  # before: fclip held
         self._forces()
         self.e0: float | None = None  # set at the first step (after initial conditions)
         self._has_contacts = bool(np.any(self.state.st == P.CONTACT))
@@ -127,6 +128,24 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         of the clipped tensile contact forces. Saved and restored with the checkpoint."""
         return self._has_contacts
 
+    @property
+    def _has_contacts(self) -> bool:
+        """:attr:`has_contacts` (set by the break, the contact search and a restore); setting it
+        True gives the state its clipped-force array ``fclip`` (mca.state: a 3D state holds it
+        only then)."""
+        return self.__dict__.get("_contacts_flag", False)
+
+    @_has_contacts.setter
+    def _has_contacts(self, value: bool) -> None:
+        self.__dict__["_contacts_flag"] = bool(value)
+        if value:
+            self._hold_fclip()
+
+    def _hold_fclip(self) -> None:
+        s = self.__dict__.get("state")
+        if s is not None and s.fclip.shape[0] != s.x.shape[0]:
+            s.fclip = np.zeros(s.x.shape)
+
     def _set_threads(self) -> None:
         """The thread count for this region when an entry point asked for the automatic one
         (:func:`mca_fem.mca.threads.for_region`, whose governor then follows the load from the
@@ -145,7 +164,7 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         solver was built with is not changed."""
         self.model = replace(self.model, wi=np.array(wi, dtype=float),
                              wm=None if wm is None else np.array(wm, dtype=float))
-        self.state.wp[:] = wp
+        hold_pair_weights(self.state)[:] = wp
         self.refresh_weights()
 
     @property
@@ -219,6 +238,8 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         """:meth:`compute_forces` (the step calls this name; a test hooks it)."""
         s, m, k = self.state, self.model, self.k
         cap, area, n_c = m.capacity, m.packing.contact_area, m.packing.n_c
+        if self._has_contacts:  # a state swapped in without its fclip
+            self._hold_fclip()
         self._sync("positions")
         if self._one_pass():  # 2D: the side update inside the force pass, the same bits
             rl = self._scratch("rl", (s.st.shape[0], 2))  # slot lengths and strains

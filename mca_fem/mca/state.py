@@ -18,8 +18,13 @@ evaluation, ``wp`` coupling weight, ``heal`` time pressed beyond the healing pre
 Optional slot state (3D): the plastic strains ``epl`` and ``gpl`` are held only when a material
 of the model yields and ``heal`` only when one heals (:func:`ensure_slot_state`); otherwise they
 are empty, (0,), (0, 3) and (0,), and the kernels never read them (an empty ``epl`` reads as
-zero: the same bits). 2D states hold them always. A distributed region holds them all
-(:func:`full_slot_state`).
+zero: the same bits). The pair-side coupling weights ``wp`` (3D) are held only once weights
+are put in (:func:`hold_pair_weights`, ``MCASolver.set_weights``); empty, (0,), they read as 1
+(``1.0 * a`` is ``a``: the same bits). Likewise the per-automaton clipped tensile contact
+forces ``fclip`` (3D) are held only once the region may hold contact pairs (``MCASolver``
+allocates them; until then they are all zero and never read). 2D states hold all of them
+always. A distributed region
+holds them all (:func:`full_slot_state`).
 """
 
 from __future__ import annotations
@@ -115,10 +120,19 @@ def ensure_slot_state(state: MCAState, model: MCAModel) -> None:
         state.heal = np.zeros(ns)
 
 
+def hold_pair_weights(state: MCAState) -> np.ndarray:
+    """``state.wp`` (S,), allocated as ones when it is empty (a 3D state without coupling
+    weights): for code that writes weights into it."""
+    ns = state.st.shape[0]
+    if state.wp.shape[0] != ns:
+        state.wp = np.ones(ns)
+    return state.wp
+
+
 def full_slot_state(state: MCAState) -> MCAState:
-    """``state`` with every optional slot array held (zeros where it was empty): a new object
-    sharing the other arrays, or ``state`` itself when nothing is missing (a distributed region
-    lays its slot arrays out by their first dimension)."""
+    """``state`` with every optional slot array held (zeros, ``wp`` ones, where it was empty): a
+    new object sharing the other arrays, or ``state`` itself when nothing is missing (a
+    distributed region lays its slot arrays out by their first dimension)."""
     ns = state.st.shape[0]
     missing = {}
     if state.gpl.shape[0] != ns:
@@ -127,6 +141,10 @@ def full_slot_state(state: MCAState) -> MCAState:
         missing["epl"] = np.zeros(ns)
     if state.heal.shape[0] != ns:
         missing["heal"] = np.zeros(ns)
+    if state.wp.shape[0] != ns:
+        missing["wp"] = np.ones(ns)
+    if state.fclip.shape[0] != state.x.shape[0]:
+        missing["fclip"] = np.zeros(state.x.shape)
     return replace(state, **missing) if missing else state
 
 
@@ -152,13 +170,13 @@ def initial_state(model: MCAModel) -> MCAState:
     return MCAState(
         t=0.0, step=0, x=x, v=np.zeros((n, dim)), rot=rot, rot_prev=rot.copy(),
         om=np.zeros(rshape), f=np.zeros((n, dim)), trq=np.zeros(rshape),
-        fclip=np.zeros((n, dim)), ebar=np.zeros(n), sig=np.zeros((n, nsig)), sig_m=np.zeros(n),
+        fclip=np.zeros((n if dim == 2 else 0, dim)), ebar=np.zeros(n), sig=np.zeros((n, nsig)), sig_m=np.zeros(n),
         sig_eq=np.zeros(n), eps_p=np.zeros(n), back=np.zeros((n, nsig)), zoff=np.zeros(n),
         w_plastic=np.zeros(n), w_friction=np.zeros(n), w_broken=np.zeros(n),
         e_boundary=np.zeros(3), w_clip=np.zeros(1), nbr=nbr, mir=mir, count=count, st=st, r0=r0,
         epl=np.zeros(ns if holds_plastic_shear(model) else 0),
         gpl=np.zeros(tshape if holds_plastic_shear(model) else (0, 3)),
-        tau=np.zeros(tshape), mom=np.zeros(tshape), nprev=nprev, wp=np.ones(ns),
+        tau=np.zeros(tshape), mom=np.zeros(tshape), nprev=nprev, wp=np.ones(ns if dim == 2 else 0),
         heal=np.zeros(ns if holds_healing(model) else 0),
         wtau=np.zeros((n, 0)) if dim == 2 else np.zeros((n, 0, 3)),
         w_walls=np.zeros(n),

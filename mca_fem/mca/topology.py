@@ -130,6 +130,11 @@ def _check_unique_pairs(pr: np.ndarray) -> None:
 # --------------------------------------------------------------------------- contacts
 
 
+def _writable(a: np.ndarray) -> np.ndarray:
+    """``a`` when it is writable and C-contiguous (read only here), else a copy that is."""
+    return a if a.flags.writeable and a.flags.c_contiguous else np.array(a)
+
+
 def find_new_contacts(
     x: np.ndarray,
     radius: np.ndarray,
@@ -160,7 +165,7 @@ def find_new_contacts(
         True when inserting all of them would exceed ``capacity`` in some row.
     """
     p = as_points(x, "x")
-    r = np.array(radius, dtype=np.float64)  # a writable copy (one Numba specialisation)
+    r = _writable(np.asarray(radius, dtype=np.float64))  # one Numba specialisation
     if r.shape != (p.shape[0],) or not np.all(np.isfinite(r) & (r > 0)):
         raise ValueError(f"radius must be a finite positive (N,) array with N = {p.shape[0]}")
     skin = float(skin)
@@ -171,7 +176,7 @@ def find_new_contacts(
         raise ValueError(f"count has {n} rows but x has {p.shape[0]} automata")
     if n < 2:
         return np.empty((0, 2), np.int64), False
-    p3 = pad3(p)
+    p3 = p if p.shape[1] == 3 and _writable(p) is p else pad3(p)  # 3D state: no copy of x
     grid = cell_grid(p3, 2.0 * r.max() + skin, p.shape[1])
     new = search_pairs(p3, grid, 0.0, r, skin, 1, nbr, capacity, n)
     add = np.bincount(new.ravel(), minlength=n) if new.size else np.zeros(n, np.int64)

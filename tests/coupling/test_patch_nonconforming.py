@@ -120,6 +120,7 @@ def test_linear_model_matches_the_kernels(dim):
     from mca_fem.mca.model import build_model
     from mca_fem.mca.packing import box, fill_region
     from mca_fem.mca.solver import MCASolver
+    from mca_fem.mca.state import hold_pair_weights
 
     rng = np.random.default_rng(5)
     r = 2.5e-4
@@ -130,6 +131,7 @@ def test_linear_model_matches_the_kernels(dim):
     m, s = mca.model, mca.state
     pairs = linked_pairs(m, s)
     w_pair = rng.uniform(0.2, 1.0, pairs[0].size)
+    hold_pair_weights(s)  # a 3D state holds wp only once weighted (mca.state)
     s.wp[pairs[2]] = w_pair
     s.wp[pairs[3]] = w_pair
     m.wi = rng.uniform(0.2, 1.0, m.n)

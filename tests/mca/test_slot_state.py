@@ -14,7 +14,7 @@ from mca_fem.mca.scenes import block
 from mca_fem.mca.solver import MCASolver
 from mca_fem.mca.state import MCAState, ensure_slot_state, full_slot_state, initial_state
 
-OPTIONAL = ("epl", "gpl", "heal")
+OPTIONAL = ("epl", "gpl", "heal", "wp")  # wp: the coupling weights, held as ones
 
 
 def _bar(healing: bool, yield_stress: float | None = None):
@@ -55,15 +55,17 @@ def test_empty_optional_slot_state_gives_the_held_state_bit_for_bit(healing):
         b = getattr(r, name)
         if name in OPTIONAL and a.shape[0] == 0:
             assert b.shape[0] == ns
-            if name != "heal":
+            if name == "wp":
+                assert np.all(b == 1.0), "wp of the held run is not 1"
+            elif name != "heal":
                 assert not b.any(), f"{name} of the held run is not zero"
             continue
         assert np.array_equal(a, b), f"{name} differs"
     assert lean.energies() == held.energies()
-    # the lean region's slot arrays: 40 B per slot less (epl 8, gpl 24, heal 8; heal held
-    # when healing)
+    # the lean region's slot arrays: 48 B per slot less (epl 8, gpl 24, heal 8, wp 8; heal
+    # held when healing)
     saved = sum(getattr(r, k).nbytes - getattr(s, k).nbytes for k in OPTIONAL)
-    assert saved == ns * (32 if healing else 40)
+    assert saved == ns * (40 if healing else 48)
 
 
 def test_a_yielding_model_given_an_elastic_state_gets_its_plastic_state():
