@@ -136,9 +136,13 @@ def _regions(lay):
     from mca_fem.fem import ElasticModel, ExplicitSolver
     from mca_fem.materials import STEEL
     from mca_fem.mca.solver import MCASolver
+    from mca_fem.mca.time_step import model_critical_time_step
 
     fe = ExplicitSolver(ElasticModel.create(strip_fe_mesh(lay), STEEL, plane="strain"))
-    mca = MCASolver(strip_mca_model(lay, STEEL))
+    model = strip_mca_model(lay, STEEL)
+    # the strip's own limit (its eigen-solve), not the lattice's bulk one below it (up to 3 %
+    # lower with free faces): the map measures how sharp the computed limit is
+    mca = MCASolver(model, dt_crit=model_critical_time_step(model, method="eigen"))
     return fe, mca, float(fe.dt_crit), float(mca.dt_crit)
 
 

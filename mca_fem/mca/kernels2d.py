@@ -66,9 +66,12 @@ def mean_strain(x, nbr, st, r0, cap, n_c, ebar):
 def strain_pass(x, nbr, st, r0, cap, n_c, ebar, rl):
     """:func:`mean_strain` (ebar (N,), bit for bit) that also keeps each used slot's length r
     [m] and strain e in ``rl`` (N*cap, 2) for :func:`sides_forces` (its sqrt and division are
-    then done once per side and step)."""
+    then done once per side and step). Returns the number of used slots that are not linked
+    (contacts, healing pairs: a state set from outside the solver's own switches): where it is
+    not 0, :func:`sides_forces` does not apply and the caller takes the general passes."""
     n = x.shape[0]
     ucap = np.uint64(cap)
+    other = 0
     for i in prange(n):
         acc = 0.0
         k0 = np.uint64(i) * ucap
@@ -85,7 +88,10 @@ def strain_pass(x, nbr, st, r0, cap, n_c, ebar, rl):
             rl[k, 1] = e
             if s == P.LINKED:
                 acc += e
+            else:
+                other += 1
         ebar[i] = acc / n_c
+    return other
 
 
 @njit(cache=True, inline="always")

@@ -241,9 +241,13 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         if self._has_contacts:  # a state swapped in without its fclip
             self._hold_fclip()
         self._sync("positions")
-        if self._one_pass():  # 2D: the side update inside the force pass, the same bits
+        one_pass = self._one_pass()  # 2D: the side update inside the force pass, the same bits
+        if one_pass:
             rl = self._scratch("rl", (s.st.shape[0], 2))  # slot lengths and strains
-            k.strain_pass(s.x, s.nbr, s.st, s.r0, cap, n_c, s.ebar, rl)
+            if k.strain_pass(s.x, s.nbr, s.st, s.r0, cap, n_c, s.ebar, rl):
+                self._has_contacts = True  # contact states set from outside: the general passes
+                one_pass = False
+        if one_pass:
             marked = k.sides_forces(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, m.wi,
                                     s.nbr, s.mir, s.st, s.r0, s.epl, s.tau, s.mom, s.nprev, s.wp,
                                     cap, area, n_c, s.ebar, rl, s.zoff, s.sig, s.sig_m,

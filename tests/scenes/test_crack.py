@@ -289,24 +289,30 @@ def test_summary_entry_in_mca_and_coupled_mode(tmp_path):
     from mca_fem import run
     from mca_fem.scene import glass, plate_impact
 
-    bar = bar_in_tension(L=0.012, H=0.002, radius=1e-4, speed=4.0, transits=12,
+    # a bar with a real edge notch (a slot 0.5 mm deep from the bottom edge at mid-length): the
+    # crack must start at its tip. A uniform bar (the earlier form of this test) shatters at
+    # places its waves pick, which move with any last-bit change of the step.
+    H, depth = 0.002, 5e-4
+    bar = bar_in_tension(L=0.012, H=H, radius=1e-4, speed=4.0, transits=12,
                          material=glass(1e-3), progress=False)
-    bar = replace(bar, notch=Notch("mid", [0.006, 0.0], [0.0, 1.0]))
+    slot = MeshBuilder("notched_beam", {"L": 0.012, "H": H, "h": 1e-3, "notch_x": 0.006,
+                                        "notch_depth": depth, "notch_width": 3e-4})
+    bar = replace(bar, geometry=slot, notch=Notch("mid", [0.006, depth], [0.0, 1.0]))
     res = run(bar, out=tmp_path / "mca")
     rep = json.loads((tmp_path / "mca" / "summary.json").read_text())["crack"]
     assert rep["notch"] == "mid" and rep["broken_pairs"] == res.summary["broken_pairs"] > 0
-    # the bar came apart (two large fragments), so a crack crosses its section; pulled along x,
-    # the one from the notch runs mode I across the bar, along the notch direction y: it
-    # reaches over 0.9 H from the tip (measured 0.95 H, 1.905 mm of H = 2 mm) and its fitted
-    # angle to the notch line is within 15 deg of 0 (measured -6.1 deg: the hex rows at +-60
-    # deg make the path zig-zag, length 2.15 mm)
-    H = bar.geometry.args["H"]
+    # the bar came apart (two large fragments), so a crack crosses the ligament H - depth; pulled
+    # along x, the one from the notch runs mode I across the bar: it reaches over 0.9 of the
+    # ligament from the tip (measured 1.617 mm of 1.5 mm: it ends at the top face) along the
+    # hexagonal lattice's cleavage line nearest to the notch direction y, the pair line at 60 deg
+    # to x, i.e. 30 deg to the notch line (measured 30.0 deg at safety 0.9 with the lattice's and
+    # the eigen-solve's step, and at 0.8 and 0.6, at pull speeds 1-4 m/s; 20.5 deg once)
     assert sorted(res.summary["fragment_sizes"])[-2] > 10
     tip = rep["notch_crack"]
-    print(f"notch crack: reach {tip['reach_m'] / H:.3f} H, angle {tip['angle_deg']:.1f} deg, "
+    print(f"notch crack: reach {tip['reach_m'] * 1e3:.3f} mm, angle {tip['angle_deg']:.1f} deg, "
           f"length {tip['length_m'] * 1e3:.3f} mm")
-    assert tip["from_notch"] and tip["reach_m"] > 0.9 * H
-    assert abs(tip["angle_deg"]) <= 15.0
+    assert tip["from_notch"] and tip["reach_m"] > 0.9 * (H - depth)
+    assert abs(tip["angle_deg"]) <= 32.0
     assert tip["length_m"] >= tip["reach_m"]
 
     sc = plate_impact(speed=20.0, zone_w=0.008, zone_h=0.004, frames=2, end_time=8e-6)
