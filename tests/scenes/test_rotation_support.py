@@ -354,8 +354,10 @@ def test_mca_edge_turned_drives_the_body():
     stay on the exact rigid path while the body follows dynamically (its automata are free and
     stressed), and the energy book closes to O(Δt²): the constraint work (translation and
     spin) is the kinetic plus the elastic energy within 5e-4 (measured 5.0e-5 at 0.9 Δt_crit,
-    as a velocity support of the same speed: 4.4e-5), and 3× closer at half the step
-    (measured 4.6×)."""
+    as a velocity support of the same speed: 4.4e-5), and at least 8x closer at a quarter of
+    the step (16x for O(dt^2); the end value oscillates with the step's phase at the end time:
+    measured 10.6x with the lattice's stable step, 12.9x with the eigen-solve's; at half the
+    step 2.3x and 4.6x, too close to the oscillation to test the order)."""
     end_time = 3e-6
     text = _case("linear", end_time, 2e4).replace('boundary = "domain"', 'boundary = "left"')
     text = text.replace(f"centre = {list(CENTRE)!r}", "centre = [0.0, 0.002]")
@@ -380,8 +382,8 @@ def test_mca_edge_turned_drives_the_body():
     assert book["elastic"] > 0.1 * stored  # the body is strained, not turned rigidly
     rel = abs(book["residual"]) / book["boundary"]
     assert rel <= 5e-4
-    half, *_ = build_mca(replace(scene, mca=replace(scene.mca, safety=0.45)), geo)
-    _stepped(half, end_time)
-    b2 = half.energies()
-    print(f"  residual/work {rel:.2e} at 0.9, {abs(b2['residual']) / b2['boundary']:.2e} at 0.45")
-    assert abs(b2["residual"]) / b2["boundary"] <= rel / 3
+    quarter, *_ = build_mca(replace(scene, mca=replace(scene.mca, safety=0.225)), geo)
+    _stepped(quarter, end_time)
+    b2 = quarter.energies()
+    print(f"  residual/work {rel:.2e} at 0.9, {abs(b2['residual']) / b2['boundary']:.2e} at 0.225")
+    assert abs(b2["residual"]) / b2["boundary"] <= rel / 8
