@@ -41,7 +41,7 @@ def test_coupled_energy_conserved():
     """A smooth P-like pulse started in the left FE part, 2000 steps at 0.9 of the smaller
     region limit: it crosses the overlap into the automata and back out."""
     cs = coupled_strip(LAYOUT)
-    fe, mca = cs.fe, cs.mca
+    fe = cs.fe
     X = fe.model.V.tabulate_dof_coordinates()[:, :2]
     x_c, width = LAYOUT.x(4), 4 * LAYOUT.dx
     bump = np.exp(-(((X[:, 0] - x_c) / width) ** 2))

@@ -18,7 +18,6 @@ References and tolerances:
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from mca_fem import run
