@@ -75,9 +75,10 @@ def test_lattice_step_is_safe_and_close_on_bodies_with_faces_and_holes(kind, cel
 @pytest.mark.parametrize("kind,cells", [("hex", 40), ("fcc", 14)])
 def test_lattice_step_with_cut_pairs_and_two_materials(kind, cells):
     """A notch (every pair crossing a half plane cut): measured ratio 0.998 (hex), 0.985 (FCC).
-    Two materials (glass below, steel above; the pairs between them are series springs, so the
-    body's limit lies between its all-glass and all-steel forms): the lattice's step against the
-    smaller of the two bodies' eigen-solves, measured 0.9985 (hex), 0.990 (FCC). (The eigen-solve
+    Two materials (glass below, steel above): the lattice's step (with
+    :data:`~mca_fem.mca.time_step.MIXED_MARGIN`) against the smaller of the two bodies'
+    eigen-solves, measured 0.9785 (hex), 0.970 (FCC); the stepping test below checks that it is
+    stable. (The eigen-solve
     of a mixed model takes the larger-c_p material for all: steel, whose G/rho is 10 % below
     glass's, so its step is 5 % above the glass body's own limit.)"""
     from dataclasses import replace
@@ -126,3 +127,31 @@ def test_weighted_models_take_the_eigen_solve_and_bad_input():
     with pytest.raises(ValueError, match="kind"):
         periodic_supercell("bcc", R)
     assert math.isfinite(lattice_time_step("fcc", [GLASS, STEEL], 0.25, R))
+
+
+def _grows(model, dt: float, steps: int = 3000) -> bool:
+    """True when small random motion of ``model`` stepped at ``dt`` [s] grows (unstable)."""
+    from mca_fem.bench.lattice import excite
+    from mca_fem.mca.solver import MCASolver
+
+    s = MCASolver(model, dt=dt, allow_unsafe=True, contacts=False)
+    excite(s, 1)
+    s.step(20)
+    e0 = s.energies()["kinetic"] + s.energies()["elastic"]
+    s.step(steps)
+    e1 = s.energies()["kinetic"] + s.energies()["elastic"]
+    return not (np.isfinite(e1) and e1 < 1.01 * e0)
+
+
+@pytest.mark.parametrize("kind,cells", [("hex", 30), ("fcc", 10)])
+def test_two_material_body_is_stable_at_its_critical_step(kind, cells):
+    """The reference is the dynamics itself: a glass/steel body with small random velocities,
+    3,000 steps. The interface's pairs are stiffer than glass's while the glass automata keep
+    their mass, so the lattice's own limit is not a bound there (measured: unstable at 1.0 x
+    the glass lattice's step, stable at 0.995 (hex) and 0.99 (FCC)); with the margin the body
+    is stable at dt_crit and unstable 3 % above it (the limit stays sharp)."""
+    pk = _body(kind, cells, hole=False)
+    mixed = build_model(pk, [GLASS, STEEL], mid=(pk.points[:, 1] > cells * R / 2).astype(np.int32))
+    dt = model_critical_time_step(mixed)
+    assert not _grows(mixed, dt)
+    assert _grows(mixed, 1.03 * dt)
