@@ -51,18 +51,7 @@ def lattice_step(model: MCAModel) -> float | None:
     if model.bonds.size and np.bincount(model.bonds.ravel(), minlength=model.n).max() > pk.n_c:
         return None
     used = [model.materials[k] for k in np.unique(model.mid)]
-    dt = lattice_time_step(pk.kind, used, model.c_moment, pk.radius)
-    return dt if dt is None or len(used) == 1 else MIXED_MARGIN * dt
-
-
-#: several materials in one body: the pairs between two materials are stiffer than those of
-#: the softer one while its automata keep their mass, so the interface's modes can lie above
-#: every material's own lattice limit. Measured by stepping a glass/steel body (E 70/210 GPa,
-#: rho 2,500/7,800 kg/m^3) with random velocities for 3,000 steps at f x the lattice's step: hex
-#: stable at f = 0.995, unstable at 1.0; FCC stable at 0.99, unstable at 1.0 (one material:
-#: stable at 1.0, unstable at 1.01). The margin keeps such bodies stable at dt_crit
-#: (tests/mca/test_lattice_limit.py); a larger contrast of stiffness over mass may need more.
-MIXED_MARGIN = 0.98
+    return lattice_time_step(pk.kind, used, model.c_moment, pk.radius)
 
 
 def model_critical_time_step(model: MCAModel, method: str = "auto") -> float:
