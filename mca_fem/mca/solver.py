@@ -298,7 +298,7 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         """True when this force pass runs as kernels2d.strain_pass + sides_forces: a serial 2D
         region of one elastic material and radius (kernels2d.one_pass_applies), no contact
         pair, and the unfused step (the fused one drifts in the force pass)."""
-        if self.model.dim != 2 or self._fuse is not None or getattr(self, "_has_contacts", True):
+        if self.model.dim != 2 or self._fuse is not None or self._has_contacts:
             return False
         cache = self.__dict__.get("_one_pass_of")
         if cache is None or cache[0] is not self.model:

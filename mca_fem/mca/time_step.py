@@ -62,7 +62,10 @@ def model_critical_time_step(model: MCAModel, method: str = "auto") -> float:
     it does not apply), ``"eigen"`` the body's eigen-solve, ``"auto"`` (default) the lattice's
     limit where it applies, else the eigen-solve. The lattice's limit lies at 1.0008–1.2 × the
     body's λ_max on the bodies measured (free faces, holes; Δt 0.04–9 % below the eigen-solve's;
-    tests/mca/test_lattice_limit.py) and costs < 0.2 s once per material.
+    tests/mca/test_lattice_limit.py) and costs < 0.2 s once per material. A body of several
+    materials is the exception: it can be unstable at the lattice's step of its fastest
+    material (glass/steel: stable at 0.99–0.995 of it; open, docs/theory-mca.md "Several
+    materials"), so keep its safety at or below the default 0.9.
 
     The eigen-solve: power iteration refined by Lanczos. Large models use the matrix-free
     operator (memory O(pairs) instead of O(nnz K)) and a Lanczos tolerance of 1e-4 on
