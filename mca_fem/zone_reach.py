@@ -21,7 +21,20 @@ The rays' cells are bounded by :data:`BODY_SHARE_MAX` of the body's measure per 
 small body the crack crosses (the demo's quick plate, the Kalthoff-Winkler quick plate) the
 reach is shortened (halved until it fits) so that one event never converts more than that
 share beyond its discs; the discs themselves are the safety margin and are never cut.
-docs/coupling.md, "Events sized by the crack's reach".
+The share is of the body's measure in both dimensions (area in 2D, volume in 3D): a crack's
+reach is a band of width 2R along its run, whose measure per unit run is 2R in 2D (the front
+is a point) and 2R times the front's length in 3D (the front is a line), so a crack through
+the thickness of a plate reaches the same share of it for the same run L in 2D and in 3D
+(tests/coupling/test_growth_reach_cover.py).
+
+A projectile's event (:func:`contact_growth_radius`, :func:`contact_cells`) grows the zone
+farther than the contact trigger's radius: by twice the projectile's travel in the trigger's
+look-ahead time and one cell, so that the next contact event waits until the projectile has
+run that far (without it, every cell centre the projectile's motion brought within the
+trigger radius was an event of its own: the 3D sphere on the glass block grew in 21-36 events
+of 1-13 tetrahedra each).
+docs/coupling.md, "Events sized by the crack's reach" and "Where the main job's interface
+excess comes from".
 """
 
 from __future__ import annotations
@@ -33,7 +46,7 @@ import numpy as np
 
 __all__ = ["BODY_SHARE_MAX", "FRONT", "rayleigh_speed", "crack_speed",
            "crack_margin", "crack_ahead_length", "crack_directions", "ray_points",
-           "reach_ahead"]
+           "reach_ahead", "contact_growth_radius", "contact_cells"]
 
 #: the largest share of the body's measure (area in 2D, volume in 3D) the reach along the
 #: cracks may add to one event beyond its discs
@@ -146,3 +159,38 @@ def reach_ahead(near_cells, tree, measure: np.ndarray, continuum: np.ndarray,
             return np.union1d(near, extra).astype(np.int64), length
         length *= 0.5
     return near, 0.0
+
+
+def contact_growth_radius(trigger: float, speed: float, look_ahead: float, cell: float
+                          ) -> float:
+    """How far [m] the zone grows around a projectile's points once the contact trigger has
+    fired within ``trigger`` [m] of a continuum cell centre: the trigger's radius, plus twice
+    the travel of its fastest automaton (``speed`` [m/s]) in the trigger's look-ahead time
+    ``look_ahead`` [s], plus one cell size ``cell`` [m] (the layer's).
+
+    The hysteresis between the trigger's radius and the growth's is what makes an event last:
+    with both equal (before) every cell centre that the projectile's motion brings within the
+    trigger radius fires an event of its own, one rebuild for one to four tetrahedra (the
+    sphere on the glass block, 3D: 35 of 36 events). With it the next contact event waits
+    until the projectile has run two look-aheads and a cell further (the crack's disc,
+    :func:`crack_margin`, is the trigger distance plus twice the crack's run for the same
+    reason). The same rule in 2D and 3D: a length, not a measure."""
+    for name, v in (("trigger", trigger), ("speed", speed), ("look_ahead", look_ahead),
+                    ("cell", cell)):
+        if not (math.isfinite(v) and v >= 0.0):
+            raise ValueError(f"contact_growth_radius: {name} must be a finite number >= 0, "
+                             f"got {v!r}")
+    return trigger + 2.0 * speed * look_ahead + cell
+
+
+def contact_cells(near_cells, tree, points: np.ndarray, trigger: float, grow: float
+                  ) -> np.ndarray:
+    """The cells (sorted indices of ``tree``'s centres) of a contact event: none when no
+    centre lies within ``trigger`` [m] of ``points`` (k, dim) [m] (the trigger does not fire),
+    else every centre within ``grow`` [m] >= ``trigger`` of them (:func:`contact_growth_radius`);
+    ``near_cells(points, tree, radius)`` as in :func:`reach_ahead`."""
+    if grow < trigger:
+        raise ValueError(f"contact_cells: grow must be >= trigger ({trigger!r}), got {grow!r}")
+    if points.shape[0] == 0 or near_cells(points, tree, trigger).size == 0:
+        return np.zeros(0, np.int64)
+    return near_cells(points, tree, grow)
