@@ -47,8 +47,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mca_fem.zone_reach import (BODY_SHARE_MAX, crack_ahead_length, crack_directions,
-                                crack_margin, rayleigh_speed, reach_ahead)
+from mca_fem.zone_reach import (BODY_SHARE_MAX, contact_cells, contact_growth_radius,
+                                crack_ahead_length, crack_directions, crack_margin,
+                                rayleigh_speed, reach_ahead)
 
 if TYPE_CHECKING:
     from mca_fem.coupled_run import CoupledScene
@@ -142,18 +143,24 @@ def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: floa
             triggers.append((tips, r_crack))
     # impactors ahead: projectile automata and rigid balls, looked ahead along their velocity
     reach = contact_reach(cs, settings)
+    contact = None  # (points, trigger radius, growth radius [m]): zone_reach.contact_cells
     if x_all.shape[0] > cs.n_body:
         xp, vp = x_all[cs.n_body:], v_all[cs.n_body:]
-        triggers.append((np.concatenate([xp, xp + reach * vp]), settings.margin * d + h))
+        speed = float(np.sqrt((vp * vp).sum(axis=1).max()))
+        r_t = settings.margin * d + h
+        contact = (np.concatenate([xp, xp + reach * vp]), r_t,
+                   contact_growth_radius(r_t, speed, reach, h))
     # the continuum approaching failure: its strain by the automata's own criterion
     from mca_fem.zone_strain import failing_cells
 
     triggers.append((failing_cells(cs, scene, settings.fe_fraction), settings.margin * d + h))
     triggers = [(p, r) for p, r in triggers if p.shape[0]]
-    if not triggers:
+    if not triggers and contact is None:
         return np.zeros(0, np.int64)
     fe_cells, centres, tree = _continuum(cs, scene)
     hits = [_near_tree(p, tree, r) for p, r in triggers]
+    if contact is not None:
+        hits.append(contact_cells(_near_tree, tree, *contact))
     near = np.unique(np.concatenate(hits))
     if tips.shape[0]:  # on along the cracks' directions, at most a share of the body
         length = crack_ahead_length(scene, settings, cs.coupler.dt_fine)
