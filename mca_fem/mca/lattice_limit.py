@@ -191,11 +191,12 @@ def lattice_time_step(kind: str, materials: list[Material], c_moment: float, rad
     """The lattice's stable step [s] (no safety factor) for a body of these materials, or None
     where it may not stand for the body (a material with ν > :data:`NU_MAX_BLOCH`).
 
-    Several materials: the largest of their lattice limits. That is not a bound of the body:
-    the pairs between two materials are stiffer than the softer one's own while its automata
-    keep their mass (a glass/steel body is unstable at 1.0 x glass's step, stable at 0.99-0.995;
-    open: tests/mca/test_lattice_limit.py, the strict xfail
-    ``test_two_material_body_is_stable_at_its_critical_step``).
+    Several materials: the largest of their lattice limits, a bound of a body in which no bond
+    joins two of them (its law is block-diagonal by material). Where bonds join them it is not
+    one: the pairs between two materials are stiffer than the softer one's own while its
+    automata keep their mass (a bonded glass/steel block is unstable at glass's step);
+    :func:`mca_fem.mca.time_step.lattice_step` then returns None and the body's own
+    eigen-solve gives the limit (tests/mca/test_lattice_limit.py).
     """
     if not materials:
         raise ValueError("materials must name at least one Material")

@@ -15,20 +15,62 @@ DEFAULT_SAFETY = 0.9
 
 MATRIX_FREE_ABOVE = 20_000  # automata: above this the stable step uses the matrix-free operator
 
+#: a body of several materials takes its eigen-solve's exact limit times (1 - BELOW_EXACT): the
+#: exact limit is marginal for velocity Verlet (omega dt = 2: a double eigenvalue -1, the top
+#: mode grows linearly) and near it the top mode's displacement is 1/sqrt(1 - (omega dt/2)^2)
+#: times its velocity's (x 22 here), so small motion turns nonlinear. Measured over 3,000 steps
+#: of small random motion at f x the dense eigen-solve's limit: a glass/steel FCC block grows
+#: 0.5 % at f = 0.9999, 2 % at 0.99995, 46 % at 0.99999; at 0.999 it holds to 4e-5 (one glass
+#: hex body: blown up at 1.0, 0.3 % at 0.999997). A body of one material keeps the lattice's
+#: limit, which lies 4e-4 to 3e-2 below the body's own.
+BELOW_EXACT = 1e-3
+
+
+def _elastic_class(model: MCAModel) -> np.ndarray:
+    """(N,) int: each automaton's class of elastic constants (G, λ, ρ): materials that differ
+    only in strength, yield or friction share a class (the linearised law cannot tell them
+    apart)."""
+    from mca_fem.mca import params as P
+
+    keys = model.mat[:, [P.G, P.LAM, P.RHO]]
+    _, cls = np.unique(keys, axis=0, return_inverse=True)
+    return np.asarray(cls).ravel()[model.mid]
+
+
+def interface_bonds(model: MCAModel) -> int:
+    """The number of the model's bonds that join automata of different elastic constants
+    (G, λ, ρ): where there is none, the linearised law is block-diagonal by material."""
+    if not model.bonds.size:
+        return 0
+    cls = _elastic_class(model)
+    b = np.asarray(model.bonds)
+    return int(np.count_nonzero(cls[b[:, 0]] != cls[b[:, 1]]))
+
 
 def _linearised(model: MCAModel, matrix_free: bool = False):
-    """Stiffness (assembled, or matrix-free) and weighted lumped mass of the linearised law;
-    for several materials the one with the largest c_p stands for all (an estimate for
-    multi-material bodies). The mass carries the mass weight (``model.wm``, else ``wi``)."""
+    """Stiffness (assembled, or matrix-free) and weighted lumped mass of the linearised law.
+    Elastically one material: that material's law (:mod:`mca_fem.mca.linear`). Several: each
+    automaton's own constants, the pairs between two materials as the kernels join them, each
+    automaton's own mass and inertia (:mod:`mca_fem.mca.linear_mixed`). The mass carries the
+    mass weight (``model.wm``, else ``wi``)."""
+    wm = model.wi if getattr(model, "wm", None) is None else model.wm
+    w = np.concatenate([np.repeat(wm, model.dim), np.repeat(wm, model.n_rot)])
+    if np.unique(_elastic_class(model)).size > 1:
+        from mca_fem.mca import params as P
+        from mca_fem.mca.linear_mixed import mixed_stiffness
+
+        tab = model.mat[model.mid]
+        kmat = mixed_stiffness(model.x0, model.bonds, model.packing, tab[:, P.G],
+                               tab[:, P.LAM], model.c_moment, matrix_free=matrix_free)
+        mass = np.concatenate([np.repeat(model.mass, model.dim),
+                               np.repeat(model.inertia, model.n_rot)])
+        return kmat, mass * w
     from mca_fem.mca.linear import linear_stiffness, lumped_mass, stiffness_operator
 
-    cp = [mt.c_p for mt in model.materials]
-    mat = model.materials[int(np.argmax(cp))]
+    mat = model.materials[int(model.mid[0])]
     build = stiffness_operator if matrix_free else linear_stiffness
     kmat = build(model.x0, model.bonds, model.packing, mat, model.c_moment)
     mass = lumped_mass(model.packing, mat)
-    wm = model.wi if getattr(model, "wm", None) is None else model.wm
-    w = np.concatenate([np.repeat(wm, model.dim), np.repeat(wm, model.n_rot)])
     return kmat, mass * w
 
 
@@ -36,7 +78,18 @@ def lattice_step(model: MCAModel) -> float | None:
     """The step [s] of the model's lattice (:func:`mca_fem.mca.lattice_limit.lattice_time_step`,
     a Bloch analysis of one cell, no safety factor), or None where it does not stand for the
     model: coupling weights other than 1 on the masses, radii or rotational inertias other than
-    the packing's, an automaton with more than N_c pairs, or a material with ν > 0.45."""
+    the packing's, an automaton with more than N_c pairs, a material with ν > 0.45, or a bond
+    between two materials of different elastic constants (:func:`interface_bonds`).
+
+    Several materials and no such bond: the body's linearised law is block-diagonal by
+    material, its spectrum the union of its one-material parts', each below its material's
+    lattice limit, so the largest of these limits bounds it. A bond between two materials
+    joins automata that keep their own mass with pair constants between the two materials'
+    (:mod:`mca_fem.mca.linear_mixed`): the interface's modes can lie above every material's
+    lattice limit (measured lambda_max of a bonded two-material block over the larger lattice
+    limit, hex and FCC: glass/steel 1.0033, 1.0076; steel on a soft light material of the
+    same wave speed 1.136, 1.260), and the body's own eigen-solve gives its limit
+    (docs/theory-mca.md, "Several materials")."""
     from mca_fem.mca.lattice_limit import lattice_time_step
 
     pk = model.packing
@@ -50,6 +103,8 @@ def lattice_step(model: MCAModel) -> float | None:
         return None
     if model.bonds.size and np.bincount(model.bonds.ravel(), minlength=model.n).max() > pk.n_c:
         return None
+    if interface_bonds(model):
+        return None
     used = [model.materials[k] for k in np.unique(model.mid)]
     return lattice_time_step(pk.kind, used, model.c_moment, pk.radius)
 
@@ -62,10 +117,12 @@ def model_critical_time_step(model: MCAModel, method: str = "auto") -> float:
     it does not apply), ``"eigen"`` the body's eigen-solve, ``"auto"`` (default) the lattice's
     limit where it applies, else the eigen-solve. The lattice's limit lies at 1.0008–1.2 × the
     body's λ_max on the bodies measured (free faces, holes; Δt 0.04–9 % below the eigen-solve's;
-    tests/mca/test_lattice_limit.py) and costs < 0.2 s once per material. A body of several
-    materials is the exception: it can be unstable at the lattice's step of its fastest
-    material (glass/steel: stable at 0.99–0.995 of it; open, docs/theory-mca.md "Several
-    materials"), so keep its safety at or below the default 0.9.
+    tests/mca/test_lattice_limit.py) and costs < 0.2 s once per material. A body whose bonds
+    join two materials takes the eigen-solve of its own law (each automaton's constants and
+    mass, :mod:`mca_fem.mca.linear_mixed`) times 1 − :data:`BELOW_EXACT`: stable at it and
+    unstable 1 % above it, where the largest lattice limit was unstable (glass/steel) or
+    11 % too long (steel on a soft light material, FCC; docs/theory-mca.md "Several
+    materials").
 
     The eigen-solve: power iteration refined by Lanczos. Large models use the matrix-free
     operator (memory O(pairs) instead of O(nnz K)) and a Lanczos tolerance of 1e-4 on
@@ -81,11 +138,16 @@ def model_critical_time_step(model: MCAModel, method: str = "auto") -> float:
             return dt
         if method == "lattice":
             raise ValueError("the lattice's limit does not apply to this model (weights, radii, "
-                             "inertias, more than N_c pairs, or nu > 0.45): use method='eigen'")
+                             "inertias, more than N_c pairs, nu > 0.45, or bonds between two "
+                             "materials): use method='eigen'")
     if model.n > MATRIX_FREE_ABOVE:
         tol = 1e-4
-        return critical_time_step(*_linearised(model, matrix_free=True), tol=tol) * (1 - tol)
-    return critical_time_step(*_linearised(model))
+        dt = critical_time_step(*_linearised(model, matrix_free=True), tol=tol) * (1 - tol)
+    elif np.unique(_elastic_class(model)).size > 1:  # its Ritz value's error 1e-4 < BELOW_EXACT
+        return critical_time_step(*_linearised(model), tol=1e-4) * (1 - BELOW_EXACT)
+    else:
+        return critical_time_step(*_linearised(model))
+    return dt * (1 - BELOW_EXACT) if np.unique(_elastic_class(model)).size > 1 else dt
 
 
 def model_safe_time_step(model: MCAModel) -> float:

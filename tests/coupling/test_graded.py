@@ -9,12 +9,21 @@ References and tolerances:
 * k = 1 is the common step: the same state as the plain scheme (1e-9 of the displacement);
 * the energy book (half-step measure, each group with its own half step) is bounded and
   second order in Δ: halving Δ at fixed k = 3 cuts its largest deviation by ≥ 3× (Δ², 4×);
-  measured 5.6e-3 → 1.5e-3 of E0;
-* the displacement converges to the common-step solution as Δ²: halving Δ cuts the
-  difference by ≥ 3×.
+  measured 4.70e-3 → 1.18e-3 of E0 (3.98×; 3.98× again at the next halving);
+* the displacement converges as Δ² to a finer solution, the common step (k = 1) at a quarter
+  of the plain one: halving Δ cuts the difference by ≥ 3× (measured 1.11e-2 → 2.62e-3,
+  4.2×; 4.85× at the next halving). Every run ends at the same time, a whole number of
+  each run's checks (the runs step in checks of 5 FE steps to the first check past the end
+  time: compared at their own end times, up to one check apart, the difference was the
+  pulse's motion over that offset, not the step's error: 0.17, 0.12, 0.055, 2.9e-3, 0.043
+  at safety 0.9, 0.8, 0.7, 0.6, 0.45, so one halving gave 4.0× or 2.1× as the last bits of
+  the step moved the end by a check). The plain step is not the reference: its own error
+  (2.9e-3 of the finer solution) exceeds the multi-rate one's at the half step.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
@@ -36,17 +45,26 @@ def test_k1_is_the_common_step(tmp_path):
 
 
 def test_energy_and_displacement_second_order_in_the_far_field_step(tmp_path):
-    ref = pulse_run(1.0, None, tmp_path / "ref", ratio=None)
-    coarse = pulse_run(1.0, 3, tmp_path / "c", ratio=4.0, safety=0.9)
-    half = pulse_run(1.0, 3, tmp_path / "h", ratio=4.0, safety=0.45)
-    print(f"k = 3: book {coarse.drift:.2e} -> {half.drift:.2e}; u vs common step "
-          f"{_rel(coarse.u, ref.u):.2e} -> {_rel(half.u, ref.u):.2e}; fine cells "
+    probe = pulse_run(1.0, 3, tmp_path / "p", ratio=4.0, safety=0.9, end_time=1e-12)
+    check = 5  # FE steps per check of pulse_run
+    end = math.ceil(12e-6 / (check * probe.dt)) * check * probe.dt  # whole checks of each run
+    fine = pulse_run(1.0, 1, tmp_path / "f", ratio=4.0, safety=0.225, end_time=end)
+    coarse = pulse_run(1.0, 3, tmp_path / "c", ratio=4.0, safety=0.9, end_time=end)
+    half = pulse_run(1.0, 3, tmp_path / "h", ratio=4.0, safety=0.45, end_time=end)
+    print(f"k = 3: book {coarse.drift:.2e} -> {half.drift:.2e}; u vs the finer common step "
+          f"{_rel(coarse.u, fine.u):.2e} -> {_rel(half.u, fine.u):.2e}; fine cells "
           f"{coarse.fine_fraction:.2f}")
-    assert coarse.status == half.status == "stable"
+    assert coarse.status == half.status == fine.status == "stable"
     assert coarse.k_auto >= 3  # the far field can step ≥ 3x the automata here
+    # the regime the ratios measure: Δ halved at k = 3 (no coarse cap), every run at one end
+    assert coarse.k == half.k == 3 and fine.k == 1
+    assert half.dt == pytest.approx(coarse.dt / 2, rel=1e-12)
+    assert fine.dt == pytest.approx(coarse.dt / 12, rel=1e-12)
+    for r in (fine, coarse, half):
+        assert r.fe_steps * r.dt == pytest.approx(end, rel=1e-9)
     assert coarse.drift <= 1e-2
     assert half.drift <= coarse.drift / 3.0
-    assert _rel(half.u, ref.u) <= _rel(coarse.u, ref.u) / 3.0
+    assert _rel(half.u, fine.u) <= _rel(coarse.u, fine.u) / 3.0
 
 
 @pytest.mark.validation

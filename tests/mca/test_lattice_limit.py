@@ -15,9 +15,11 @@ from mca_fem.mca import packing as P
 from mca_fem.mca.lattice_limit import (bloch_matrices, lattice_max_eigenvalue, lattice_time_step,
                                        periodic_supercell)
 from mca_fem.mca.linear import linear_stiffness, lumped_mass
+from mca_fem.mca.linear_mixed import mixed_stiffness
 from mca_fem.mca.model import build_model
 from mca_fem.mca.stable_step import max_eigenvalue
-from mca_fem.mca.time_step import lattice_step, model_critical_time_step
+from mca_fem.mca.time_step import (BELOW_EXACT, interface_bonds, lattice_step,
+                                   model_critical_time_step)
 
 GLASS = Material(E=70e9, nu=0.22, rho=2500.0)
 STEEL = Material(E=210e9, nu=0.3, rho=7800.0)
@@ -75,11 +77,11 @@ def test_lattice_step_is_safe_and_close_on_bodies_with_faces_and_holes(kind, cel
 @pytest.mark.parametrize("kind,cells", [("hex", 40), ("fcc", 14)])
 def test_lattice_step_with_cut_pairs_and_two_materials(kind, cells):
     """A notch (every pair crossing a half plane cut): measured ratio 0.998 (hex), 0.985 (FCC).
-    Two materials (glass below, steel above): the lattice's step against the smaller of the two
-    bodies' eigen-solves, measured 0.9985 (hex), 0.990 (FCC); that is not the two-material
-    body's own limit (the stepping test below: an open defect). (The eigen-solve
-    of a mixed model takes the larger-c_p material for all: steel, whose G/rho is 10 % below
-    glass's, so its step is 5 % above the glass body's own limit.)"""
+    Two materials with no bond between them (a glass and a steel block side by side, one row
+    apart): the law is block-diagonal by material, the lattice's step is that of the faster
+    lattice (glass) and lies below both blocks' eigen-solves (measured 0.9985 (hex), 0.990
+    (FCC) of the smaller). Bonded (glass below, steel above): the interface's modes can lie
+    above both lattices' limits, so the lattice's step is not used (the stepping test below)."""
     from dataclasses import replace
 
     pk = _body(kind, cells, hole=False)
@@ -91,10 +93,76 @@ def test_lattice_step_with_cut_pairs_and_two_materials(kind, cells):
     assert cut.sum() > 10
     ratio = _ratio(replace(glass, bonds=b[~cut]))
     assert 0.95 <= ratio <= 1.0 + 1e-3, ratio
-    mixed = build_model(pk, [GLASS, STEEL], mid=(x[:, 1] > cells * R / 2).astype(np.int32))
-    each = min(model_critical_time_step(build_model(pk, m), "eigen") for m in (GLASS, STEEL))
-    ratio = model_critical_time_step(mixed, "lattice") / each
+    upper = (x[:, 1] > cells * R / 2).astype(np.int32)
+    bonded = build_model(pk, [GLASS, STEEL], mid=upper)
+    assert interface_bonds(bonded) > 0 and lattice_step(bonded) is None
+    with pytest.raises(ValueError, match="between two materials"):
+        model_critical_time_step(bonded, "lattice")
+    bb = bonded.bonds
+    apart = replace(bonded, bonds=bb[upper[bb[:, 0]] == upper[bb[:, 1]]])
+    assert interface_bonds(apart) == 0
+    # each block alone: its material's law on its own bonds (the other block's automata free)
+    def block(k: int, mat: Material):
+        own = (upper[bb[:, 0]] == k) & (upper[bb[:, 1]] == k)
+        return replace(build_model(pk, mat), bonds=bb[own])
+
+    each = min(model_critical_time_step(block(k, m), "eigen")
+               for k, m in enumerate((GLASS, STEEL)))
+    assert lattice_step(apart) == lattice_time_step(kind, [GLASS], 0.25, R)
+    ratio = lattice_step(apart) / each
     assert 0.95 <= ratio <= 1.0 + 1e-3, ratio
+    # the eigen-solve of the unbonded body (its own masses and constants): the smaller block's
+    ratio = model_critical_time_step(apart, "eigen") / each
+    assert ratio == pytest.approx(1.0 - BELOW_EXACT, rel=1e-6), ratio
+
+
+def test_mixed_law_of_one_material_is_the_one_material_law():
+    """:func:`mixed_stiffness` with every automaton's constants equal is
+    :func:`linear_stiffness` (measured 3e-16 of its largest entry, hex and FCC, with and
+    without the moment term), dense and matrix-free."""
+    for kind, cells in (("hex", 8), ("fcc", 4)):
+        pk = _body(kind, cells, hole=False)
+        b = pk.bonds()
+        for cm in (0.0, 0.25):
+            ref = linear_stiffness(pk.points, b, pk, GLASS, cm)
+            args = (pk.points, b, pk, np.full(pk.n, GLASS.G), np.full(pk.n, GLASS.lam), cm)
+            k = mixed_stiffness(*args)
+            assert abs(k - ref).max() <= 1e-14 * abs(ref).max()
+            z = np.sin(np.arange(ref.shape[0]) * 0.7)
+            op = mixed_stiffness(*args, matrix_free=True)
+            assert np.allclose(op @ z, ref @ z, rtol=0, atol=1e-13 * np.abs(ref @ z).max())
+    with pytest.raises(ValueError, match="G and lam"):
+        mixed_stiffness(pk.points, b, pk, np.ones(3), np.ones(pk.n))
+
+
+@pytest.mark.parametrize("kind,cells", [("hex", 10), ("fcc", 4)])
+def test_mixed_mean_strain_term_is_each_automatons_own(kind, cells):
+    """Each automaton's λ on its own mean-strain term, against the energy evaluated directly
+    (:func:`mca_fem.mca.linear.elastic_energy`, automaton by automaton, not through K): with
+    G = 1 everywhere, ½ zᵀ (K(λ_i) − K(0)) z = Σ_i λ_i ½ dim² V0 ē_i², ē_i² from the energy at
+    λ = 1 less that at λ = 0. A body with a hole (automata with missing neighbours), glass's
+    λ below, steel's above; measured 0 (hex) and 2e-16 (FCC) relative."""
+    from mca_fem.mca.linear import elastic_energy
+
+    pk = _body(kind, cells, hole=True)
+    b = pk.bonds()
+    lam = np.where(pk.points[:, 1] > cells * R / 2, STEEL.lam, GLASS.lam)
+    one = np.ones(pk.n)
+    k = (mixed_stiffness(pk.points, b, pk, one, lam, 0.25)
+         - mixed_stiffness(pk.points, b, pk, one, 0 * lam, 0.25))
+    lam1, lam0 = Material(E=2.5, nu=0.25, rho=1.0), Material(E=2.0, nu=0.0, rho=1.0)
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        z = rng.standard_normal(k.shape[0]) * R * 1e-3
+        ebar2 = elastic_energy(pk.points, b, pk, lam1, z, 0.25) - elastic_energy(
+            pk.points, b, pk, lam0, z, 0.25)  # ½ dim² V0 ē_i² per automaton
+        ref = float(np.sum(lam * ebar2))
+        assert 0.5 * z @ (k @ z) == pytest.approx(ref, rel=1e-12)
+    # the matrix-free form of the two-material law is the assembled one
+    g = np.where(lam == STEEL.lam, STEEL.G, GLASS.G)
+    full = mixed_stiffness(pk.points, b, pk, g, lam, 0.25)
+    op = mixed_stiffness(pk.points, b, pk, g, lam, 0.25, matrix_free=True)
+    assert np.allclose(op @ z, full @ z, rtol=0, atol=1e-13 * np.abs(full @ z).max())
 
 
 def test_near_incompressible_bodies_take_the_eigen_solve():
@@ -142,19 +210,32 @@ def _grows(model, dt: float, steps: int = 3000) -> bool:
     return not (np.isfinite(e1) and e1 < 1.01 * e0)
 
 
-@pytest.mark.xfail(strict=True, reason="open: a body of two materials is unstable at the "
-                   "lattice's step of its fastest material (hex stable at 0.995, FCC at 0.99 of "
-                   "it); a margin of 0.98 moved two growth/convergence tests, not applied yet "
-                   "(docs/theory-mca.md, 'Several materials')")
+#: a stiff heavy material and a soft light one of about the same wave speed (G/rho 10.4e6 against
+#: 10.4e6 m^2/s^2), and a stiff light one on a soft heavy one (alumina on lead)
+SOFT_LIGHT = Material(E=21e9, nu=0.3, rho=780.0)
+ALUMINA = Material(E=380e9, nu=0.22, rho=3900.0)
+LEAD = Material(E=16e9, nu=0.44, rho=11300.0)
+
+
+@pytest.mark.parametrize("pair", ["glass/steel", "steel/soft-light", "alumina/lead"])
 @pytest.mark.parametrize("kind,cells", [("hex", 30), ("fcc", 10)])
-def test_two_material_body_is_stable_at_its_critical_step(kind, cells):
-    """The reference is the dynamics itself: a glass/steel body with small random velocities,
-    3,000 steps. The interface's pairs are stiffer than glass's while the glass automata keep
-    their mass, so the lattice's own limit is not a bound there (measured: unstable at 1.0 x
-    the glass lattice's step, stable at 0.995 (hex) and 0.99 (FCC)). Passes once the body is
-    stable at dt_crit and unstable 3 % above it (the limit stays sharp)."""
+def test_two_material_body_is_stable_at_its_critical_step(kind, cells, pair):
+    """The reference is the dynamics itself: a bonded body of two materials (one below, one
+    above) with small random velocities, 3,000 steps, stable at dt_crit and unstable 3 % above
+    it (measured: stable at 1.0 (energy within 4e-5), blown up at 1.01, every case).
+
+    The pairs between two materials are stiffer than the softer one's own while its automata
+    keep their mass, so the interface's modes can lie above both lattices' limits: the body's
+    lambda_max over the larger lattice limit, measured (hex, FCC): glass/steel 1.0033, 1.0076;
+    steel/soft-light 1.136, 1.260; alumina/lead 0.988, 0.934. Glass/steel is unstable at the
+    glass lattice's step (the limit taken before)."""
+    a, b = {"glass/steel": (GLASS, STEEL), "steel/soft-light": (STEEL, SOFT_LIGHT),
+            "alumina/lead": (ALUMINA, LEAD)}[pair]
     pk = _body(kind, cells, hole=False)
-    mixed = build_model(pk, [GLASS, STEEL], mid=(pk.points[:, 1] > cells * R / 2).astype(np.int32))
+    mixed = build_model(pk, [a, b], mid=(pk.points[:, 1] > cells * R / 2).astype(np.int32))
     dt = model_critical_time_step(mixed)
+    assert dt == model_critical_time_step(mixed, "eigen")
     assert not _grows(mixed, dt)
     assert _grows(mixed, 1.03 * dt)
+    if pair == "glass/steel":
+        assert _grows(mixed, lattice_time_step(kind, [a, b], mixed.c_moment, R))

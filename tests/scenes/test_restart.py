@@ -165,25 +165,44 @@ def test_coupled_run_continues_bit_for_bit(tmp_path):
 
 
 def test_grown_coupled_run_continues_bit_for_bit(tmp_path):
-    """A coupled run whose zone grows (the demo's quick plate, breakable everywhere: 3 growth
-    events with mesh refinement), cut after the first event and again later: the
-    restart rebuilds the grown mesh and scene from the checkpoint (mca_fem.growth_restart)
-    and ends where the uninterrupted run ends."""
+    """A coupled run whose zone grows (the demo's quick plate, breakable everywhere: several
+    growth events with mesh refinement), cut at the record where the uninterrupted run first
+    shows a growth event and again at the record where it shows the next one: the restarts
+    rebuild the grown mesh and scene from the checkpoint (mca_fem.growth_restart) and end where
+    the uninterrupted run ends. The cuts follow the run's own events (read from its records),
+    not fixed step counts, so a change of the step in its last bits moves them with the events
+    (a fixed cut at 150 FE steps came before the first event once the step was 2 % shorter)."""
     from mca_fem.demo import impact_scene
+    from mca_fem.io.energy import read_energy_csv
 
     scene = impact_scene(quick=True)
-    ref = _quiet(run, scene, "coupled", tmp_path / "ref", progress=False)
+    seen: list[tuple[float, int]] = []  # (t [s], growth events) at each record
+    ref = _quiet(run, scene, "coupled", tmp_path / "ref", progress=False,
+                 on_record=lambda cs: seen.append((cs.mca.state.t, int(cs.conversions))))
+    rows = read_energy_csv(ref.out / "energy.csv")
+
+    def step_at(t: float) -> int:  # the record's FE step count (energy.csv: step, time)
+        return int(rows["step"][np.argmin(np.abs(rows["time"] - t))])
+
+    grown = [(t, c) for t, c in seen if c > 0]
+    assert grown, "the reference run has no growth event"
+    t1, c1 = grown[0]
+    later = [t for t, c in grown if c > c1]
+    assert later, f"the reference run grows only at one record ({c1} events)"
+    s1, s2 = step_at(t1), step_at(later[0])
+    assert 0 < s1 < s2 < int(rows["step"][-1])
     out = tmp_path / "cut"
-    first = _quiet(run, scene, "coupled", out, progress=False, stop_after_steps=150)
+    first = _quiet(run, scene, "coupled", out, progress=False, stop_after_steps=s1)
     assert first.status == "interrupted" and first.summary["restart"]["available"]
     assert (out / "checkpoint" / "growth.npz").exists()
-    second = _quiet(restart, out, progress=False, stop_after_steps=150)
+    second = _quiet(restart, out, progress=False, stop_after_steps=s2 - s1)
+    assert second.status == "interrupted"
     final = _quiet(restart, out, progress=False)
     events = [r.summary["zone"]["conversions"] for r in (first, second, final)]
-    print("growth events at the cuts and the end:", events, "of", ref.summary["zone"])
+    print(f"growth events at the cuts (FE steps {s1}, {s2}) and the end:", events, "of",
+          ref.summary["zone"])
     # the zone grew before the first cut and again after a restart
-    assert 0 < events[0] <= events[1] <= events[2] == ref.summary["zone"]["conversions"]
-    assert events[2] > events[0]
+    assert events[0] == c1 and c1 < events[1] <= events[2] == ref.summary["zone"]["conversions"]
     _assert_same_run(ref, final, "coupled")
 
 
