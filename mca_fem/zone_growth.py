@@ -50,6 +50,7 @@ import numpy as np
 from mca_fem.zone_reach import (BODY_SHARE_MAX, contact_cells, contact_growth_radius,
                                 crack_ahead_length, crack_directions, crack_margin,
                                 rayleigh_speed, reach_ahead)
+from mca_fem.coupling.zone_regroup import NewZone, close_pockets
 
 if TYPE_CHECKING:
     from mca_fem.coupled_run import CoupledScene
@@ -246,68 +247,6 @@ def _fe_cells(cs: CoupledScene, scene) -> np.ndarray:
     return np.flatnonzero(tag != geo.groups[scene.mca.zone][1])
 
 
-def _new_groups(geo: Geometry, zone: str, layer: str, add: np.ndarray, width: float
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """(zone cells, layer cells) after the cells ``add`` join the zone: the old layer outside
-    the new zone stays layer, and every other cell whose centre lies within ``width`` [m] of the
-    new zone's boundary joins the layer."""
-    from mca_fem.coupling.zones import distance_to_facets
-    from mca_fem.fem.regroup import cell_group_of
-
-    tag = cell_group_of(geo)
-    zone_tag, layer_tag = geo.groups[zone][1], geo.groups[layer][1]
-    in_zone = tag == zone_tag
-    in_zone[add] = True
-    close_pockets(geo.mesh.geometry.dofmaps[0], geo.mesh.geometry.x.shape[0], in_zone)
-    facets = _boundary_facets(geo, in_zone)
-    x = geo.mesh.geometry.x[:, : geo.dim]
-    cells = geo.mesh.geometry.dofmaps[0]
-    # vertices closer than the width to the new zone: every cell with one of them is layer, so
-    # the layer's outer edge (vertices of continuum cells only) is at least the width away
-    close = np.zeros(x.shape[0], bool)
-    if facets.shape[0]:
-        from scipy.spatial import cKDTree
-
-        mid = facets.mean(axis=1)
-        size = float(np.linalg.norm(facets[:, 1] - facets[:, 0], axis=1).max())
-        cand = np.flatnonzero(cKDTree(mid).query(x, k=1)[0] < width + size)
-        close[cand] = distance_to_facets(x[cand], facets) < width
-    in_layer = (tag == layer_tag) & ~in_zone
-    in_layer |= ~in_zone & close[cells].any(axis=1)
-    return np.flatnonzero(in_zone), np.flatnonzero(in_layer)
-
-
-def close_pockets(cells: np.ndarray, n_nodes: int, in_zone: np.ndarray) -> None:
-    """Put into the zone, in place, every other cell whose vertices all lie on zone cells: its
-    continuum nodes would carry no mass (α = 0 at each of them). ``cells`` (C, nv): the cells'
-    vertex (geometry node) indices, ``n_nodes`` the mesh's node count, ``in_zone`` (C,) bool."""
-    while True:
-        on_zone = np.zeros(n_nodes, bool)
-        on_zone[cells[in_zone].ravel()] = True
-        pocket = ~in_zone & on_zone[cells].all(axis=1)
-        if not pocket.any():
-            return
-        in_zone |= pocket
-
-
-def _boundary_facets(geo: Geometry, inside: np.ndarray) -> np.ndarray:
-    """Vertex coordinates (F, dim, dim) of the facets between cells ``inside`` and the rest
-    (the body's outer boundary not included)."""
-    import dolfinx.mesh as dm
-
-    tdim, mesh = geo.dim, geo.mesh
-    mesh.topology.create_connectivity(tdim - 1, tdim)
-    f2c = mesh.topology.connectivity(tdim - 1, tdim)
-    off, links = f2c.offsets, f2c.array
-    two = np.flatnonzero(np.diff(off) == 2)
-    c0, c1 = links[off[two]], links[off[two] + 1]
-    hit = two[inside[c0] != inside[c1]].astype(np.int32)
-    if hit.size == 0:
-        return np.zeros((0, tdim, tdim))
-    nodes = dm.entities_to_geometry(mesh, tdim - 1, hit)
-    return mesh.geometry.x[nodes][:, :tdim, :tdim]
-
-
 #: the largest FE cell size of a moved layer, in automaton diameters, unless the first layer's
 #: cells are larger: inside the handshake's range (h/d ≤ 4 without a warning), and a cell
 #: refined once from just above it leaves children of ≥ 1.5 d, whose stable step is above the
@@ -327,19 +266,21 @@ def _refined_for(geo: Geometry, c, add: np.ndarray, width: float, h_max: float,
                  rounds: int = 6) -> tuple[Geometry, int, tuple[np.ndarray, np.ndarray]]:
     """The mesh refined (dolfinx's refinement of marked cells) until every cell of the grown
     zone's new layer is at most ``h_max`` [m]; returns (geometry, the number of refinement
-    rounds, :func:`_new_groups` on it). GrowthError when ``rounds`` do not suffice."""
+    rounds, :func:`~mca_fem.coupling.zone_regroup.new_groups` on it). GrowthError when
+    ``rounds`` do not suffice."""
     from mca_fem.fem.refine import cell_sizes, refine_cells
 
     for k in range(rounds + 1):
         h = cell_sizes(geo)
-        zone_cells, layer_cells = _new_groups(geo, c.zone, c.layer, add, width)
+        split = NewZone(geo, c.zone, c.layer, add)
+        zone_cells, layer_cells = split.groups([width])[0]
         if not np.any(h[layer_cells] > h_max):
             return geo, k, (zone_cells, layer_cells)
         if k == rounds:
             break
         # every coarse cell within the layer's width and two target sizes of the new zone:
         # the closure's coarse neighbours then stay outside the layer
-        _, band = _new_groups(geo, c.zone, c.layer, add, width + 2.0 * h_max)
+        _, band = split.groups([width + 2.0 * h_max])[0]
         marked = np.zeros(h.size, bool)
         marked[add] = True
         geo, parent = refine_cells(geo, band[h[band] > h_max])

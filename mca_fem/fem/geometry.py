@@ -307,11 +307,20 @@ def _carry_facet_tags(geo: Geometry, sub, vertex_map):
         np.arange(sub.topology.index_map(0).size_local + sub.topology.index_map(0).num_ghosts,
                   dtype=np.int32), False)
     sub_keys = np.sort(sub_vertices[sf2v], axis=1)
-    both = np.concatenate([parent_keys, sub_keys])
-    _, inverse = np.unique(both, axis=0, return_inverse=True)
-    inverse = inverse.ravel()
-    code_tag = np.full(inverse.max() + 1, -1, np.int64)
-    code_tag[inverse[: len(parent_keys)]] = ftags.values
-    tags = code_tag[inverse[len(parent_keys):]]
+    n = int(max(parent_keys.max(), sub_keys.max())) + 1
+    if float(n) ** tdim < 2.0**62:  # each facet's sorted vertices as one integer
+        weights = n ** np.arange(tdim - 1, -1, -1, dtype=np.int64)
+        pcode, scode = parent_keys.astype(np.int64) @ weights, sub_keys.astype(np.int64) @ weights
+        order = np.argsort(pcode, kind="stable")
+        at = np.minimum(np.searchsorted(pcode[order], scode), order.size - 1)
+        found = pcode[order][at] == scode
+        tags = np.where(found, np.asarray(ftags.values, np.int64)[order][at], -1)
+    else:
+        both = np.concatenate([parent_keys, sub_keys])
+        _, inverse = np.unique(both, axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        code_tag = np.full(inverse.max() + 1, -1, np.int64)
+        code_tag[inverse[: len(parent_keys)]] = ftags.values
+        tags = code_tag[inverse[len(parent_keys):]]
     keep = np.flatnonzero(tags >= 0).astype(np.int32)
     return dmesh.meshtags(sub, fdim, keep, tags[keep].astype(np.int32))

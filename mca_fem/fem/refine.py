@@ -15,12 +15,20 @@ __all__ = ["cell_sizes", "refine_cells"]
 
 
 def cell_sizes(geo: Geometry) -> np.ndarray:
-    """Longest edge (C,) [m] of every local cell (owned then ghosts)."""
-    x = geo.mesh.geometry.x[:, : geo.dim]
+    """Longest edge (C,) [m] of every local cell (owned then ghosts); kept on the mesh (a
+    growing zone asks again at every event on the same, unmoved mesh). Read-only."""
+    x = geo.mesh.geometry.x
+    kept = geo.mesh.__dict__.get("_mca_fem_cell_sizes")
+    if kept is not None and kept[0] == x.shape[0]:
+        return kept[1]
+    x = x[:, : geo.dim]
     cx = x[geo.mesh.geometry.dofmaps[0]]
     nv = cx.shape[1]
     edges = [np.linalg.norm(cx[:, a] - cx[:, b], axis=1) for a in range(nv) for b in range(a)]
-    return np.max(edges, axis=0)
+    h = np.max(edges, axis=0)
+    h.flags.writeable = False
+    geo.mesh.__dict__["_mca_fem_cell_sizes"] = (x.shape[0], h)
+    return h
 
 
 def refine_cells(geo: Geometry, cells: np.ndarray) -> tuple[Geometry, np.ndarray]:
