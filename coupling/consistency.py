@@ -224,7 +224,9 @@ class ConsistencyReport:
     Attributes:
         ghost_before, ghost_after: largest linearised ghost force over the constrained rows
             and the basis strains, with the estimate w⁰ and with the corrected weights.
-        rows, unknowns: size of the system (2).
+        rows, unknowns: size of the system (2). A system taller than :data:`MAX_ROW_RATIO` ×
+            the unknowns is assembled only until its rows exceed that (a lower bound of its
+            rows; the ghost figures over those rows): it is not solved.
         change_max, change_rms: the weight change δ (pair and pressure weights).
         w_min, w_max: the range of the corrected weights (below 0 only where the FE carries
             most of the energy; module docstring).
@@ -422,6 +424,9 @@ class ConsistencySystem:
         sides (Pu,), mirrors (Pu,): the slots of the unknown pairs (both carry the weight).
         automata (Au,): the automata whose pressure weight is unknown.
         untouched: the largest |r| on rows no unknown reaches (not correctable).
+        complete: False when the assembly stopped after the basis strains whose rows already
+            outnumbered ``max_ratio`` × the unknowns (:func:`consistency_system`): M and r
+            hold those strains' rows only.
     """
 
     M: sp.csr_matrix
@@ -432,6 +437,7 @@ class ConsistencySystem:
     mirrors: np.ndarray
     automata: np.ndarray
     untouched: float
+    complete: bool = True
 
     def weights(self, delta: np.ndarray, wp: np.ndarray, wi: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -459,8 +465,14 @@ def _keep_columns(A: sp.csr_matrix, keep: np.ndarray) -> sp.csr_matrix:
 
 def consistency_system(fe_model: ElasticModel, mca_model: MCAModel, mca_state: MCAState,
                        alpha: np.ndarray, overlap: np.ndarray,
-                       cells: np.ndarray, wp: np.ndarray, wi: np.ndarray) -> ConsistencySystem:
-    """Assemble (2) for the estimates ``wp`` (per side) and ``wi`` (:func:`consistent_weights`)."""
+                       cells: np.ndarray, wp: np.ndarray, wi: np.ndarray,
+                       max_ratio: float | None = None) -> ConsistencySystem:
+    """Assemble (2) for the estimates ``wp`` (per side) and ``wi`` (:func:`consistent_weights`).
+
+    ``max_ratio``: stop after the first basis strains whose touched rows exceed ``max_ratio`` ×
+    the unknowns (a system too tall to be solved; ``complete`` False: at h = d in 3D the rows
+    are ~3 × the unknowns, so two of the six strains tell, a third of the assembly). None:
+    every strain."""
     space, mesh = fe_model.alpha.function_space, fe_model.mesh
     x0 = np.asarray(mca_model.x0)
     dim = x0.shape[1]
@@ -492,7 +504,11 @@ def consistency_system(fe_model: ElasticModel, mca_model: MCAModel, mca_state: M
     PTk = PT[keep_row]  # the kept rows once (the same entries as the product's rows)
     keep_a = np.zeros(mca_model.n, bool)
     keep_a[col_a] = True
+    unknowns, rows, complete = int(col_p.sum()) + col_a.size, 0, True
     for g in _basis(dim):
+        if max_ratio is not None and rows > max_ratio * unknowns:
+            complete = False
+            break
         Bp, Ba = affine_columns(mca_model, pairs, g, geometry)
         Mp = (PTk @ Bp).tocsr() / scale
         Ma = (PTk @ Ba).tocsr() / scale
@@ -501,13 +517,14 @@ def consistency_system(fe_model: ElasticModel, mca_model: MCAModel, mca_state: M
               + Mp @ wp[k] + Ma @ wi)
         blocks.append(sp.hstack([_keep_columns(Mp, col_p), _keep_columns(Ma, keep_a)]).tocsr())
         rhs.append(-g0)
+        rows += int(np.count_nonzero(np.diff(blocks[-1].indptr)))
     M = sp.vstack(blocks).tocsr()
     r = np.concatenate(rhs)
     touched = np.diff(M.indptr) > 0
     untouched = float(np.abs(r[~touched]).max()) if (~touched).any() else 0.0
     w0 = np.concatenate([wp[k[col_p]], wi[col_a]])
     return ConsistencySystem(M[touched], r[touched], w0, 1.0 - w0, k[col_p], m[col_p], col_a,
-                             untouched)
+                             untouched, complete)
 
 
 def consistent_weights(fe_model: ElasticModel, mca_model: MCAModel, mca_state: MCAState,
@@ -543,11 +560,12 @@ def consistent_weights(fe_model: ElasticModel, mca_model: MCAModel, mca_state: M
     if np.asarray(mca_model.x0).shape[1] not in dims:
         return wp.copy(), wi.copy(), ConsistencyReport(float("nan"), float("nan"), 0, 0, 0.0,
                                                        0.0, 1.0, 1.0, False)
-    system = consistency_system(fe_model, mca_model, mca_state, alpha, overlap, cells, wp, wi)
+    dim = np.asarray(mca_model.x0).shape[1]
+    system = consistency_system(fe_model, mca_model, mca_state, alpha, overlap, cells, wp, wi,
+                                max_ratio=MAX_ROW_RATIO[dim])
     M, r, w0 = system.M, system.r, system.w0
     before = max(float(np.abs(r).max()) if r.size else 0.0, system.untouched)
-    dim = np.asarray(mca_model.x0).shape[1]
-    solvable = 0 < M.shape[0] <= MAX_ROW_RATIO[dim] * M.shape[1]
+    solvable = system.complete and 0 < M.shape[0] <= MAX_ROW_RATIO[dim] * M.shape[1]
     solver = SOLVERS[dim] if solver is None else solver
     delta = (tikhonov_solve(M, r, damping, tol, iterations, solver) if solvable
              else np.zeros(M.shape[1]))

@@ -14,7 +14,13 @@ stepping):
   30 m/s; ``--quick``: 12 × 6 × 12 mm, zone 4 × 2 × 4 mm, r = 0.25 mm, R = 1 mm): the set-up
   (mesh + :func:`mca_fem.coupled_run.build_coupled`), the coupled step (median over blocks
   of steps before contact) and ``setup_fraction`` = set-up / (``RUN_STEPS`` × step): the
-  stepping of issue 17's run of that scene (21 s at 87 ms a step).
+  stepping of issue 17's run of that scene (21 s at 87 ms a step). The set-up is the first
+  scene of a fresh process: it includes the kernels' Numba cache loads (and any compilation)
+  and the imports made inside the build, not those of dolfinx and the package before it.
+  ``setup_warm_s`` / ``setup_fraction_warm``: the same scene built again in that process (a
+  second scene of a session, or a growth rebuild's share of it). ``*_cpu_s``: the process's
+  CPU time of the same, ``setup_fraction_cpu`` / ``setup_fraction_warm_cpu`` their ratios
+  to 241 steps' CPU time (less sensitive to the other processes of a loaded machine).
 """
 
 from __future__ import annotations
@@ -39,8 +45,8 @@ def block_scene(size: str = "full"):
 
 
 def measure_block(size: str = "full", steps: int = 5, blocks: int = 6) -> dict:
-    """The 3D block's set-up [s] (mesh, build) and coupled step [s] (median of ``blocks``
-    blocks of ``steps`` FE steps, after 2 warm steps)."""
+    """The 3D block's set-up [s] (mesh, build; cold and again warm) and coupled step [s]
+    (median of ``blocks`` blocks of ``steps`` FE steps, after 2 warm steps)."""
     import tempfile
     import warnings
     from pathlib import Path
@@ -52,6 +58,7 @@ def measure_block(size: str = "full", steps: int = 5, blocks: int = 6) -> dict:
     from mca_fem.fem.geometry import load
 
     sc = block_scene(size)
+    c0 = time.process_time()
     t0 = time.perf_counter()
     geo = load(sc.geometry)
     t1 = time.perf_counter()
@@ -59,19 +66,41 @@ def measure_block(size: str = "full", steps: int = 5, blocks: int = 6) -> dict:
         warnings.simplefilter("ignore")
         cs = build_coupled(sc, geo, Path(tempfile.mkdtemp(prefix="setup-cost-")))
     t2 = time.perf_counter()
+    cpu = time.process_time() - c0
     cp = cs.coupler
+    cs_n = (cs.mca.model.n, cs.n_body, cs.fe.state.u.x.array.size)
     cp.step(2)
-    per = []
+    per, per_cpu = [], []
     for _ in range(blocks):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         cp.step(steps)
         per.append((time.perf_counter() - t) / steps)
-    step = float(np.median(per))
+        per_cpu.append((time.process_time() - c) / steps)
+    step, step_cpu = float(np.median(per)), float(np.median(per_cpu))
     setup = t2 - t0
-    return {"size": size, "automata": int(cs.mca.model.n), "n_body": int(cs.n_body),
-            "dofs": int(cs.fe.state.u.x.array.size), "mesh_s": t1 - t0, "build_s": t2 - t1,
+    cells = int(geo.mesh.topology.index_map(geo.dim).size_global)
+    fe_crit = float(cp.fe.dt_crit)
+    dt = float(cp.dt)
+    del cs, cp, geo
+    c3 = time.process_time()
+    t3 = time.perf_counter()
+    geo = load(sc.geometry)
+    t4 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        build_coupled(sc, geo, Path(tempfile.mkdtemp(prefix="setup-cost-")))
+    t5 = time.perf_counter()
+    warm, cpu_warm = t5 - t3, time.process_time() - c3
+    return {"size": size, "automata": int(cs_n[0]), "n_body": int(cs_n[1]),
+            "dofs": int(cs_n[2]), "cells": cells, "dt_s": dt, "fe_crit_s": fe_crit,
+            "mesh_s": t1 - t0, "build_s": t2 - t1,
             "setup_s": setup, "step_s": step, "setup_in_steps": setup / step,
-            "setup_fraction": setup / (RUN_STEPS * step)}
+            "setup_fraction": setup / (RUN_STEPS * step),
+            "setup_cpu_s": cpu, "mesh_warm_s": t4 - t3, "build_warm_s": t5 - t4,
+            "setup_warm_s": warm, "setup_warm_cpu_s": cpu_warm, "step_cpu_s": step_cpu,
+            "setup_fraction_cpu": cpu / (RUN_STEPS * step_cpu),
+            "setup_fraction_warm_cpu": cpu_warm / (RUN_STEPS * step_cpu),
+            "setup_fraction_warm": warm / (RUN_STEPS * step)}
 
 
 def measure_main_job(quick: bool = False) -> dict:

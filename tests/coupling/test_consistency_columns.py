@@ -72,3 +72,29 @@ def test_system_is_the_sliced_one_bit_for_bit():
     assert M.shape == system.M.shape and M.shape[0] > 100
     assert np.array_equal(M.toarray(), system.M.toarray())
     assert np.array_equal(r, system.r)
+
+
+def test_tall_system_stops_early_with_the_same_rows_and_weights():
+    """At h = d in 3D (2) has ~3 rows per unknown, beyond MAX_ROW_RATIO: its assembly stops
+    after the strains that show it; those rows are the full system's first rows bit for bit,
+    and the weights are the estimates, as the full system's (not solvable) gives them."""
+    import coupling.consistency as C
+    from mca_fem.coupling.layer import compute_weights
+    from nonconforming_helpers import build_3d
+
+    cfg = build_3d(r=2.5e-4, h_over_d=1.0, layer_d=2.5)
+    w = compute_weights(cfg.fe.model, cfg.mca.model, cfg.mca.state, cfg.zone,
+                        pair_rule="midpoint")
+    args = (cfg.fe.model, cfg.mca.model, cfg.mca.state, w.alpha, w.overlap, w.cells, w.wp, w.wi)
+    full = consistency_system(*args)
+    short = consistency_system(*args, max_ratio=C.MAX_ROW_RATIO[3])
+    print(f"\nfull {full.M.shape}, stopped {short.M.shape}")
+    assert full.complete and not short.complete
+    assert full.M.shape[0] > C.MAX_ROW_RATIO[3] * full.M.shape[1]  # too tall: not solved
+    n = short.M.shape[0]
+    assert C.MAX_ROW_RATIO[3] * full.M.shape[1] < n < full.M.shape[0]
+    assert np.array_equal(short.M.toarray(), full.M[:n].toarray())
+    assert np.array_equal(short.r, full.r[:n])
+    wp, wi, rep = C.consistent_weights(*args)
+    assert not rep.applied and rep.rows == n and rep.unknowns == full.M.shape[1]
+    assert np.array_equal(wp, w.wp) and np.array_equal(wi, w.wi)
