@@ -9,6 +9,16 @@
    sides a block 5B wide fails by extrusion towards them below Prandtl's value (the FE
    reference gives 0.83 (2 + pi) k; Hill's block needs W/B >= 8.7), while side rollers leave
    Prandtl's mechanism admissible and forbid only weaker ones, so the limit is (2 + pi) k.
+   **The width a punch of n automata stands for** is B_eff = 2 r (n + 2), not the nominal
+   B = 2 r n: the n driven automata are the rigid punch (a rigid flat body against the top
+   row would touch the same n automata for any width from 2r(n - 1) to 2r(n + 1), so the
+   geometry alone does not fix the width to better than +-2r), and at its corner the lattice
+   carries the velocity jump over one pair: the free neighbour of the edge automaton, linked
+   to it, is dragged down with ~0.3 of the punch's depth, so the punch acts on one more
+   automaton spacing at each side. The length is a property of the lattice's corner, fixed in
+   units of r (the excess over the continuum scales as 1/n: measured 0.029 + 2.0/n), so the
+   continuum punch it represents is 2r(n + 2) wide (docs/validation.md, "The corner").
+   Both pressures are reported: p = F/B (nominal) and p_eff = F/B_eff.
 2. **3D flat punch (simple cubic).** A rough square punch (the m x m top-layer automata,
    B = 2 r m) on a J2 block with linear isotropic hardening; reference: the force against depth of the same
    problem by :func:`mca_fem.fem.plastic_reference.punch_force_depth` (small-strain J2, P2
@@ -28,6 +38,7 @@ import json
 import math
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -77,7 +88,8 @@ def _staircase(solver: MCASolver, punch: np.ndarray, rest: np.ndarray, depth: fl
 
 
 def prandtl_2d(n_punch: int, yield_strain: float = 1e-4, depth_ratio: float = 0.006,
-               cycles: int = 30, width: float = 10e-3, keep_state: bool = False) -> dict:
+               cycles: int = 30, width: float = 10e-3, keep_state: bool = False,
+               surface_strain: str = "fitted") -> dict:
     """Flat rough punch on an elastic-perfectly plastic plane-strain block (2D hex).
 
     Args:
@@ -86,13 +98,17 @@ def prandtl_2d(n_punch: int, yield_strain: float = 1e-4, depth_ratio: float = 0.
         depth_ratio: final depth over B [-].
         cycles: move-and-hold increments.
         width: punch width B [m].
+        surface_strain: the automata's mean strain at the surface (``MCAModel.surface_strain``:
+            "fitted", the energy-exact weights, or "plain").
         keep_state: also return "state" (the end of the last hold, for :func:`excess_map` and
             :func:`punch_profile`): x0 (N, 2) [m], sig (N, 4) [Pa] (xx, yy, xy, zz), f (N, 2)
             [N/m], ebar (N,), eps_p (N,), punch (n,) indices, r [m], k [Pa].
     Returns:
         dict: depth_ratio (K,) delta / B, pressure_ratio (K,) p / ((2 + pi) k) with
-        p = F / B, ke_ratio (K,), geometry (width, depth, punch of the same continuum block
-        [m]), n_automata, steps, seconds, plus the inputs.
+        p = F / B, pressure_ratio_eff (K,) with the punch's effective width
+        B_eff = 2 r (n + 2) (module docstring), ke_ratio (K,), geometry (width, depth, punch
+        of the same continuum block [m], punch_eff B_eff [m]), n_automata, steps, seconds,
+        plus the inputs.
     """
     if not (isinstance(n_punch, int) and n_punch >= 2 and n_punch % 2 == 0):
         raise ValueError(f"n_punch must be an even integer >= 2, got {n_punch!r}")
@@ -105,7 +121,7 @@ def prandtl_2d(n_punch: int, yield_strain: float = 1e-4, depth_ratio: float = 0.
     mat = Material(E=E, nu=NU, rho=RHO, yield_stress=sy, hardening=0.0)
     ny = int(round(2.5 * B / (math.sqrt(3.0) * r)))
     for _ in range(2):  # the top row must hold n automata symmetric about x = 0
-        model = block("hex", (5 * n_punch, ny), r, mat)
+        model = replace(block("hex", (5 * n_punch, ny), r, mat), surface_strain=surface_strain)
         x0 = model.x0
         top = np.flatnonzero(np.isclose(x0[:, 1], x0[:, 1].max()))
         punch = top[np.abs(x0[top, 0]) < (n_punch - 0.5) * r]
@@ -124,9 +140,12 @@ def prandtl_2d(n_punch: int, yield_strain: float = 1e-4, depth_ratio: float = 0.
     height = float(x0[:, 1].max() - x0[:, 1].min())
     res = _staircase(solver, punch, rest, depth_ratio * B, cycles, height, 1)
     pref = (2.0 + math.pi) * sy / math.sqrt(3.0)
-    geom = {"width": 2.0 * (xmax + r), "depth": height + math.sqrt(3.0) * r, "punch": B}
+    b_eff = 2.0 * r * (n_punch + 2)
+    geom = {"width": 2.0 * (xmax + r), "depth": height + math.sqrt(3.0) * r, "punch": B,
+            "punch_eff": b_eff}
     out = {"n_punch": n_punch, "geometry": geom, "yield_strain": yield_strain, "n_automata": model.n,
            "depth_ratio": res["depth"] / B, "pressure_ratio": res["force"] / B / pref,
+           "pressure_ratio_eff": res["force"] / b_eff / pref,
            "ke_ratio": res["ke_ratio"], "eps_p_max": res["eps_p_max"], "steps": res["steps"],
            "seconds": time.perf_counter() - t0}
     if keep_state:
@@ -302,6 +321,7 @@ def collect(cfg: dict) -> dict:
         run = prandtl_2d(n, cycles=cfg["prandtl_cycles"])
         geom2 = run["geometry"]
         res["prandtl"][n] = {"pressure_ratio": float(run["pressure_ratio"][-1]),
+                             "pressure_ratio_eff": float(run["pressure_ratio_eff"][-1]),
                              "depth_ratio": float(run["depth_ratio"][-1]),
                              "ke_ratio_max": float(np.nanmax(run["ke_ratio"])),
                              "n_automata": run["n_automata"], "seconds": run["seconds"]}
@@ -332,7 +352,8 @@ def print_report(res: dict, out=sys.stdout) -> None:
     """The figures of :func:`collect`, one line each."""
     for n, r in res["prandtl"].items():
         print(f"prandtl 2D  n={n:3d} ({r['n_automata']} automata): p/(2+pi)k = "
-              f"{r['pressure_ratio']:.4f} at delta/B = {r['depth_ratio']:.4f}; KE/plastic max "
+              f"{r['pressure_ratio']:.4f} (B = 2rn), {r['pressure_ratio_eff']:.4f} (B_eff = "
+              f"2r(n+2)) at delta/B = {r['depth_ratio']:.4f}; KE/plastic max "
               f"{r['ke_ratio_max']:.1e}; {r['seconds']:.0f} s", file=out)
     for n, r in res["prandtl_fe"].items():
         print(f"prandtl FE  {n} cells/half-punch ({r['dofs']} dofs): p/(2+pi)k = "

@@ -38,20 +38,75 @@ from numba import njit, prange
 from mca_fem.mca import params as P
 from mca_fem.mca.law import (contact_energy, contact_stress, pair_breaks, plastic_weight,
                               return_factor, strain_calibration, von_mises)
-from mca_fem.mca.surface import fabric_stress_2d, plane_strain_zz
+from mca_fem.mca.surface import fabric_stress_2d, plane_strain_zz, star_weights_2d
 
 BREAKING = 3  # transient slot state: decided in pair_forces, applied in apply_breaks
 DIM = 2
 
 
+@njit(cache=True)  # a call: only automata with fewer than N_c linked pairs take it
+def _weighted_ebar(i, x, x0, nbr, st, r0, cap, n_c, aw):
+    """ebar of automaton i with fewer than N_c linked pairs: its star's weights into aw
+    (:func:`mca_fem.mca.surface.star_weights_2d`), then ``(1/N_c) sum_k aw[k] e_k``."""
+    star_weights_2d(i, x0, nbr, st, cap, n_c, P.LINKED, aw)
+    acc = 0.0
+    for k in range(i * cap, (i + 1) * cap):
+        if st[k] != P.LINKED:
+            continue
+        j = nbr[k]
+        dx = x[j, 0] - x[i, 0]
+        dy = x[j, 1] - x[i, 1]
+        acc += aw[k] * ((math.sqrt(dx * dx + dy * dy) - r0[k]) / r0[k])
+    return acc / n_c
+
+
+@njit(cache=True)
+def _stress_scale(i, st, cap, n_c, aw):
+    """The scale s of automaton i's weights (:func:`mca_fem.mca.surface.star_weights_2d`):
+    sum of its linked slots' aw over N_c, 1 where they are the plain 1.0 (a complete star, a
+    singular one). The stress measure's mean strain is ebar_i / s: half the fitted trace."""
+    acc = 0.0
+    plain = True
+    for k in range(i * cap, (i + 1) * cap):
+        if st[k] == P.LINKED:
+            acc += aw[k]
+            plain = plain and aw[k] == 1.0
+    return 1.0 if plain else acc / n_c
+
+
+@njit(cache=True)
+def _ebar_row(i, x, x0, nbr, st, r0, cap, n_c, aw):
+    """ebar of automaton i and its slot weights into aw: one row of :func:`mean_strain`, the
+    same arithmetic (for :func:`apply_breaks`)."""
+    acc = 0.0
+    nl = 0
+    for k in range(i * cap, (i + 1) * cap):
+        s = st[k]
+        aw[k] = 1.0
+        if s == P.FREE:
+            continue
+        j = nbr[k]
+        dx = x[j, 0] - x[i, 0]
+        dy = x[j, 1] - x[i, 1]
+        if s == P.LINKED:
+            acc += (math.sqrt(dx * dx + dy * dy) - r0[k]) / r0[k]
+            nl += 1
+    return acc / n_c if nl >= n_c else _weighted_ebar(i, x, x0, nbr, st, r0, cap, n_c, aw)
+
+
 @njit(parallel=True, cache=True)
-def mean_strain(x, nbr, st, r0, cap, n_c, ebar):
-    """Mean pair strain ``ebar (N,)`` of every automaton from the current positions."""
+def mean_strain(x, x0, nbr, st, r0, cap, n_c, ebar, aw):
+    """Mean pair strain ``ebar (N,)`` of every automaton from the current positions, and the
+    per-slot weights ``aw (N*cap,)`` of its pairs in it (1.0 for a star of N_c or more linked
+    pairs: ``ebar = (1/N_c) sum e``; fewer: :func:`_weighted_ebar`, isochoric strain gives 0).
+    x0 (N,2) [m]: the reference positions (the weights' directions)."""
     n = x.shape[0]
     for i in prange(n):
         acc = 0.0
+        nl = 0
         for k in range(i * cap, (i + 1) * cap):
             s = st[k]
+            aw[k] = 1.0
             if s == P.FREE:
                 continue
             j = nbr[k]
@@ -59,24 +114,28 @@ def mean_strain(x, nbr, st, r0, cap, n_c, ebar):
             dy = x[j, 1] - x[i, 1]
             if s == P.LINKED:
                 acc += (math.sqrt(dx * dx + dy * dy) - r0[k]) / r0[k]
-        ebar[i] = acc / n_c
+                nl += 1
+        ebar[i] = acc / n_c if nl >= n_c else _weighted_ebar(i, x, x0, nbr, st, r0, cap, n_c, aw)
 
 
 @njit(parallel=True, cache=True)
-def strain_pass(x, nbr, st, r0, cap, n_c, ebar, rl):
-    """:func:`mean_strain` (ebar (N,), bit for bit) that also keeps each used slot's length r
-    [m] and strain e in ``rl`` (N*cap, 2) for :func:`sides_forces` (its sqrt and division are
-    then done once per side and step). Returns the number of used slots that are not linked
-    (contacts, healing pairs: a state set from outside the solver's own switches): where it is
-    not 0, :func:`sides_forces` does not apply and the caller takes the general passes."""
+def strain_pass(x, x0, nbr, st, r0, cap, n_c, ebar, aw, rl):
+    """:func:`mean_strain` (ebar (N,), aw (N*cap,), bit for bit) that also keeps each used
+    slot's length r [m] and strain e in ``rl`` (N*cap, 2) for :func:`sides_forces` (its sqrt
+    and division are then done once per side and step). Returns the number of used slots that
+    are not linked (contacts, healing pairs: a state set from outside the solver's own
+    switches): where it is not 0, :func:`sides_forces` does not apply and the caller takes the
+    general passes."""
     n = x.shape[0]
     ucap = np.uint64(cap)
     other = 0
     for i in prange(n):
         acc = 0.0
+        nl = 0
         k0 = np.uint64(i) * ucap
         for k in range(k0, k0 + ucap):
             s = st[k]
+            aw[k] = 1.0
             if s == P.FREE:
                 continue
             j = np.uint64(nbr[k])
@@ -88,9 +147,10 @@ def strain_pass(x, nbr, st, r0, cap, n_c, ebar, rl):
             rl[k, 1] = e
             if s == P.LINKED:
                 acc += e
+                nl += 1
             else:
                 other += 1
-        ebar[i] = acc / n_c
+        ebar[i] = acc / n_c if nl >= n_c else _weighted_ebar(i, x, x0, nbr, st, r0, cap, n_c, aw)
     return other
 
 
@@ -115,12 +175,12 @@ def _angle(sn, cs):
 @njit(parallel=True, cache=True)
 def update_sides(
     x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev, cap, area, n_c,
-    ebar, zoff, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction,
+    ebar, zoff, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, x0, aw,
 ):
     """Advance every side's shear traction and moment, then stress and J2 return per automaton.
 
-    Computes ebar first (as :func:`mean_strain`, bit for bit, in the same pass: the side update
-    of automaton i needs only its own mean strain). Writes tau, mom, nprev, epl (plastic pair
+    Computes ebar and the slot weights aw first (as :func:`mean_strain`, bit for bit, in the
+    same pass: the side update of automaton i needs only its own mean strain). Writes tau, mom, nprev, epl (plastic pair
     strain), gpl (plastic shear strain of the side, in the sign of tau), zoff (plastic offset
     of s_zz), back (back-stress, kinematic hardening), eps_p, sig (N,4), sig_m, sig_eq, and
     adds the energy removed by the return (w_plastic) and by friction slip (w_friction) per
@@ -133,22 +193,27 @@ def update_sides(
         for i in range(ch * CHUNK, min(n, (ch + 1) * CHUNK)):
             _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom,
                         nprev, cap, area, n_c, ebar, zoff, back, eps_p, sig, sig_m, sig_eq,
-                        w_plastic, w_friction, geo)
+                        w_plastic, w_friction, geo, (x0, aw))
 
 
 @njit(cache=True, inline="always")
 def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev,
                 cap, area, n_c, ebar, zoff, back, eps_p, sig, sig_m, sig_eq, w_plastic,
-                w_friction, geo):
+                w_friction, geo, wts):
     mi = mid[i]
     Gi = mat[mi, P.G]
     lami = mat[mi, P.LAM]
     mu_f = mat[mi, P.FRICTION]
     km = mat[mi, P.C_MOMENT] * Gi * rad[i]
     k0 = i * cap
+    # (x0, aw) as one argument: a call of more than 30 arguments compiles as a *args call,
+    # which Numba does not inline
+    aw = wts[1]
     acc = 0.0
+    nl = 0
     for k in range(k0, k0 + cap):  # geometry and mean strain (as mean_strain)
         s = st[k]
+        aw[k] = 1.0
         if s == P.FREE:
             continue
         j = nbr[k]
@@ -158,14 +223,18 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, ta
         e = (r - r0[k]) / r0[k]
         if s == P.LINKED:
             acc += e
+            nl += 1
         c = k - k0
         geo[c, 0] = dx / r  # a division, as in the stored n_prev: p x n is round-off sensitive
         geo[c, 1] = dy / r
         geo[c, 2] = r
         geo[c, 3] = e
-    eb = acc / n_c
+    eb = acc / n_c if nl >= n_c else _weighted_ebar(i, x, wts[0], nbr, st, r0, cap, n_c, aw)
     ebar[i] = eb
-    p_i = 2.0 * lami * eb
+    # the stress measure's mean strain: ebar / s at a surface (half the fitted trace)
+    ebs = eb if nl >= n_c else eb / _stress_scale(i, st, cap, n_c, aw)
+    p_i = 2.0 * lami * ebs
+    p_f = 2.0 * lami * eb
     ri = rad[i]
     dth_i = th[i] - th_prev[i]
     sxx = 0.0
@@ -251,7 +320,8 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, ta
         mom[k] = m_new
         nprev[k, 0] = nx
         nprev[k, 1] = ny
-        sigma = g if s == P.CONTACT else g + p_i
+        # the pressure share of the side as in the forces (aw: 1.0 in a complete star)
+        sigma = g if s == P.CONTACT else g + p_f * aw[k]
         wq = qi * area
         present += 1
         # wq (sigma n n + sym(t_new t n)), t = (-ny, nx)
@@ -271,7 +341,7 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, ta
         sig[i, 2] = sxy / v
         sig[i, 3] = p_i + zoff[i]
     if mat[mi, P.YIELD] > 0.0:
-        _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area, ebar, zoff,
+        _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area, ebs, zoff,
                     back, eps_p, sig, w_plastic, linked < n_c, fitted, geo, v, lami)
     sm = (sig[i, 0] + sig[i, 1] + sig[i, 3]) / 3.0
     sig_m[i] = sm
@@ -308,7 +378,7 @@ def _surface_stress(i, rad, nbr, st, cap, area, geo, mxx, myy, mxy, v, zoff_i, l
 # inlined: as a call per yielding automaton (~20 array arguments) it cost the 2D side pass
 # 125 ns per automaton once gpl was added (yielding step at 0.67-0.78x of commit 485ff84)
 @njit(cache=True, inline="always")
-def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area, ebar, zoff,
+def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area, ebs, zoff,
                 back, eps_p, sig, w_plastic, partial, fitted, geo, v, lami):
     """J2 radial return of automaton i on its sides (see theory: the deviatoric pair state is
     moved towards the back-stress by the fraction c of the return; what leaves the normal
@@ -317,7 +387,8 @@ def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area,
     ``partial``: fewer than N_c linked sides (missing neighbours or contacts in the sum). The
     stress the next pass computes from the sides is then not sm + (1 - c) xi: c is solved on
     that stress (:func:`_partial_return`), and the stress written is the one the pass will
-    compute (``fitted``: by the surface fit, else the plain sum over ``v``)."""
+    compute (``fitted``: by the surface fit, else the plain sum over ``v``). ``ebs``: the
+    stress measure's mean strain of i (ebar_i in a complete star)."""
     mi = mid[i]
     Gi = mat[mi, P.G]
     H = mat[mi, P.HARD]
@@ -336,7 +407,7 @@ def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area,
     if partial:
         y_now = mat[mi, P.YIELD] if kin else mat[mi, P.YIELD] + H * eps_p[i]
         c, d_eps, dxx, dyy, dxy, dzz = _partial_return(
-            i, rad, nbr, st, cap, area, geo, epl, tau, ebar, zoff, back, v, lami, Gi, H, fitted,
+            i, rad, nbr, st, cap, area, geo, epl, tau, ebs, zoff, back, v, lami, Gi, H, fitted,
             xxx, xyy, xzz, xxy, y_now)
         if c == 0.0:
             return
@@ -356,7 +427,7 @@ def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area,
         if s == P.CONTACT:  # contacts are elastic (their own law)
             continue
         g = 2.0 * Gi * (e - epl[k])
-        s_dev = g - two_thirds_2g * ebar[i]
+        s_dev = g - two_thirds_2g * ebs
         b_nn = bxx * nx * nx + byy * ny * ny + 2.0 * bxy * nx * ny
         b_tn = -bxx * ny * nx + byy * nx * ny + bxy * (nx * nx - ny * ny)
         dg = c * (s_dev - b_nn)
@@ -373,7 +444,7 @@ def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area,
         tau[k] = t_new
         mom[k] = m_new
     # out-of-plane deviator s_zz = zoff - (4/3) G ebar, moved the same way
-    szz_dev = zoff[i] - two_thirds_2g * ebar[i]
+    szz_dev = zoff[i] - two_thirds_2g * ebs
     zoff[i] -= c * (szz_dev - bzz)
     w_plastic[i] += w_removed
     eps_p[i] += d_eps
@@ -396,7 +467,7 @@ def _return_map(i, x, rad, mid, mat, nbr, st, r0, epl, gpl, tau, mom, cap, area,
 
 
 @njit(cache=True)  # a call: only automata with fewer than N_c linked sides take it
-def _partial_return(i, rad, nbr, st, cap, area, geo, epl, tau, ebar, zoff, back, v, lami, Gi, H,
+def _partial_return(i, rad, nbr, st, cap, area, geo, epl, tau, ebs, zoff, back, v, lami, Gi, H,
                     fitted, xxx, xyy, xzz, xxy, y_now):
     """Return factor c of automaton i solved on the stress the force pass computes from its
     sides. The return moves the relative side deviators (g - (4/3) G ebar - n.b.n, tau - t.b.n,
@@ -410,7 +481,7 @@ def _partial_return(i, rad, nbr, st, cap, area, geo, epl, tau, ebar, zoff, back,
     """
     k0 = i * cap
     ri = rad[i]
-    e43 = 2.0 * Gi * (2.0 / 3.0) * ebar[i]
+    e43 = 2.0 * Gi * (2.0 / 3.0) * ebs
     bxx, byy, bxy, bzz = back[i, 0], back[i, 1], back[i, 2], back[i, 3]
     fxx = 0.0
     fyy = 0.0
@@ -470,13 +541,14 @@ def _partial_return(i, rad, nbr, st, cap, area, geo, epl, tau, ebar, zoff, back,
 @njit(parallel=True, cache=True)
 def pair_forces(
     x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, wp, cap, area, ebar, sig_m,
-    sig_eq, f, trq, fclip, check, heal, dt,
+    sig_eq, f, trq, fclip, check, heal, dt, aw,
 ):
     """Forces f (N,2) [N/m] and torques trq (N,) [N m/m] from the current pair state.
 
     The normal force of pair (i,j) on i is ``area * (sw_i + sw_j)/2 * n_ij`` with the weighted
     side stress ``sw_i = w_p (g_i + 2G (dim/3) ebar_i - 2G (dim/3) ebar_i) ... `` written as
-    ``w_p g_i + w_i lam dim ebar_i`` (the gradient of the weighted energy, coupling.md);
+    ``w_p g_i + aw_i(j) w_i lam dim ebar_i`` (the gradient of the weighted energy, coupling.md;
+    aw (N*cap,) the slot weights of :func:`mean_strain`, 1.0 in a complete star);
     tangential ``w_p area (tau_i + tau_j)/2 t_ij``, moment ``w_p area (mom_i - mom_j)/2``.
     Unlinked pairs carry no tension: the clipped force is returned in fclip (N,2) for the
     energy balance. Linked pairs meeting the fracture criterion are marked BREAKING.
@@ -492,15 +564,15 @@ def pair_forces(
     for i in prange(n):
         marked[i] = _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom,
                                 wp, cap, area, ebar, sig_m, sig_eq, f, trq, fclip, check, heal,
-                                dt)
+                                dt, aw)
     return marked.sum()
 
 
 @njit(parallel=True, cache=True)
 def forces_step(
     x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, wp, cap, area, ebar, sig_m,
-    sig_eq, f, trq, fclip, check, heal, dt, v, om, th, th_prev, inv_m, inv_j, h, drift, x_new,
-    vc, omc,
+    sig_eq, f, trq, fclip, check, heal, dt, aw, v, om, th, th_prev, inv_m, inv_j, h, drift,
+    x_new, vc, omc,
 ):
     """:func:`pair_forces`, then per automaton the step's closing half kick ``v += h f/m``,
     ``om += h trq/J`` (as :func:`mca_fem.mca.motion.kick`, bit for bit), in one parallel region.
@@ -515,7 +587,7 @@ def forces_step(
     for i in prange(n):
         marked[i] = _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom,
                                 wp, cap, area, ebar, sig_m, sig_eq, f, trq, fclip, check, heal,
-                                dt)
+                                dt, aw)
         v[i, 0] += h * f[i, 0] * inv_m[i]
         v[i, 1] += h * f[i, 1] * inv_m[i]
         om[i] += h * trq[i] * inv_j[i]
@@ -567,10 +639,11 @@ def _fill_geometry(i, x, nbr, st, cap, geo):
 
 @njit(parallel=True, cache=True)
 def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, nprev,
-                 wp, cap, area, n_c, ebar, rl, zoff, sig, sig_m, sig_eq, f, trq, fclip, check):
+                 wp, cap, area, n_c, ebar, rl, zoff, sig, sig_m, sig_eq, f, trq, fclip, check,
+                 aw):
     """:func:`update_sides` and :func:`pair_forces` in one pass over the pairs, for a region
-    where :func:`one_pass_applies` holds and no slot is in contact; ebar (N,) and rl (N*cap, 2)
-    must hold the current :func:`strain_pass`.
+    where :func:`one_pass_applies` holds and no slot is in contact; ebar (N,), aw (N*cap,) and
+    rl (N*cap, 2) must hold the current :func:`strain_pass`.
 
     Each automaton advances its own sides (tau, mom, nprev) and sums its stress (sig (N,4),
     sig_m, sig_eq) and its forces f (N,2) [N/m], torque trq (N,) [N m/m] from them: the
@@ -607,7 +680,7 @@ def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, 
         # unsigned slot and neighbour indices: no negative-index wraparound per access
         k0 = np.uint64(i) * ucap
         eb = ebar[i]
-        p_s = lam2 * eb  # the side stress's pressure (update_sides)
+        p_s = lam2 * eb  # the side stress's pressure (update_sides), times the slot's weight
         p_f = wi[i] * 2.0 * lami * eb  # the weighted one of the forces (pair_forces)
         dth_i = th[i] - th_prev[i]
         xi0 = x[i, 0]
@@ -645,7 +718,7 @@ def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, 
             nprev[k, 0] = nx
             nprev[k, 1] = ny
             gi = g2 * (e - epl[k])
-            sigma = gi + p_s
+            sigma = gi + p_s * aw[k]
             wq = qi * area
             present += 1
             a = wq * (sigma * nx - t_new * ny)
@@ -654,10 +727,11 @@ def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, 
             syy += b * ny
             sxy += 0.5 * (a * ny + b * nx)
             # the pair's forces (pair_forces; mirror side: tau[m] = t_new, mom[m] = -m_new)
-            gj = g2 * (e - epl[np.uint64(mir[k])])
+            mk = np.uint64(mir[k])
+            gj = g2 * (e - epl[mk])
             wpk = wp[k]
-            swi = wpk * gi + p_f
-            swj = wpk * gj + wi[j] * 2.0 * lami * ebar[j]
+            swi = wpk * gi + p_f * aw[k]
+            swj = wpk * gj + wi[j] * 2.0 * lami * ebar[j] * aw[mk]
             fn = area * 0.5 * (swi + swj)
             tbar = 0.5 * (t_new + t_new)
             ft = wpk * area * tbar
@@ -696,7 +770,7 @@ def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, 
 
 @njit(cache=True, inline="always")  # inlined: a call per automaton costs ~10 % (kernels3d)
 def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, wp, cap, area,
-                ebar, sig_m, sig_eq, f, trq, fclip, check, heal, dt):
+                ebar, sig_m, sig_eq, f, trq, fclip, check, heal, dt, aw):
     """Forces, torque, clipped force and switching marks of automaton i; returns its marks."""
     if True:
         mi = mid[i]
@@ -747,8 +821,9 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
             else:
                 gi = 2.0 * Gi * (e - epl[k])
                 gj = 2.0 * Gj * (e - epl[m])
-                swi = wp[k] * gi + p_i
-                swj = wp[k] * gj + wi[j] * 2.0 * lamj * ebar[j]
+                # the pressure shares aw (1.0 in a complete star: the same bits)
+                swi = wp[k] * gi + p_i * aw[k]
+                swj = wp[k] * gj + wi[j] * 2.0 * lamj * ebar[j] * aw[m]
             fn = area * 0.5 * (swi + swj)
             if check and s == P.CONTACT and mat[mi, P.HEAL_P] > 0.0:
                 # healing: both sides see the same pair pressure, so they relink together
@@ -799,17 +874,19 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
 
 @njit(parallel=True, cache=True)
 def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, gpl, tau, mom, wp, cap, area, n_c,
-                 ebar, w_broken, heal):
+                 ebar, w_broken, heal, x0, aw):
     """Unlink the sides marked BREAKING: reset them to the contact geometry (r0 = r_i + r_j,
     no plastic strain, traction or moment) and book the elastic energy released per automaton
-    (stored energy just before minus just after, same geometry) in w_broken [J/m]."""
+    (stored energy just before minus just after, same geometry) in w_broken [J/m]. The mean
+    strain after is that of the new linked set with its weights (:func:`mean_strain`, the same
+    arithmetic), written to ebar and aw."""
     n = x.shape[0]
     for i in prange(n):
         mi = mid[i]
         Gi = mat[mi, P.G]
         lami = mat[mi, P.LAM]
         km = mat[mi, P.C_MOMENT] * Gi * rad[i]
-        d_ebar = 0.0
+        changed = False
         released = 0.0
         mod_c = lami + 2.0 * Gi  # contact modulus M
         onset = mat[mi, P.CONTACT_ONSET]
@@ -823,7 +900,7 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, gpl, tau, mom, wp,
                     before = area * r0[k] * contact_energy(mod_c, e_c, onset)
                     after = area * r0[k] * Gi * e_c * e_c / 2.0  # (2G e)^2 / (8G)
                     released += wp[k] * (before - after)
-                d_ebar += e_c / n_c
+                changed = True
                 st[k] = P.LINKED
                 heal[k] = 0.0
                 gpl[k] = 0.0  # a contact slot may hold a stale one (contact slots never read it)
@@ -844,15 +921,15 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, gpl, tau, mom, wp,
             after = 0.0
             if e_new < 0.0:  # a compressed contact from now on
                 after = area * r0[k] * contact_energy(mod_c, e_new, onset)
-            d_ebar -= e_old / n_c  # the pair leaves the mean strain
+            changed = True  # the pair leaves the mean strain
             released += wp[k] * (before - after)
             st[k] = P.CONTACT
             epl[k] = 0.0
             gpl[k] = 0.0
             tau[k] = 0.0
             mom[k] = 0.0
-        if d_ebar != 0.0 or released != 0.0:
-            e_after = ebar[i] + d_ebar
+        if changed:
+            e_after = _ebar_row(i, x, x0, nbr, st, r0, cap, n_c, aw)
             released += wi[i] * 0.5 * DIM * DIM * lami * vol[i] * (ebar[i] ** 2 - e_after ** 2)
             ebar[i] = e_after
             w_broken[i] += released

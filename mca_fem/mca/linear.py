@@ -6,7 +6,9 @@ About an unstressed reference state with equal radii r and one material, the ela
     W = Σ_pairs A r0 [G e_p² + τ_p²/(4G)]  +  Σ_i ½ dim² λ V0 ē_i²  +  Σ_pairs ½ A k_m |θ_j − θ_i|²
 
     e_p  = n·(u_j − u_i) / r0                     pair strain
-    ē_i  = (1/N_c) Σ_j e_ij                       over the automaton's pairs (missing slots = 0)
+    ē_i  = (1/N_c) Σ_j e_ij                       over the automaton's pairs (missing slots = 0;
+                                                   2D, fewer than N_c pairs: Σ_j a_ij e_ij,
+                                                   :func:`mean_strain_weights`)
     τ_p  = 2G l_t / r0                            shear traction, so the term is A G |l_t|² / r0
     l_t  = P_t (u_j − u_i) − q (θ_i + θ_j) × n    3D, P_t = I − n⊗n
     l_t  = t·(u_j − u_i) − q (θ_i + θ_j)          2D, t = ẑ × n
@@ -197,9 +199,60 @@ def _relative_rotation_operator(pp: _Pairs) -> sp.csr_matrix:
     )
 
 
-def _mean_strain_operator(pp: _Pairs, strain: sp.csr_matrix, n_c: int) -> sp.csr_matrix:
-    """(N, ndof): ē_i = (1/N_c) Σ_j e_ij (the many-body mean strain)."""
+# a star's fabric is singular below this (det M / (tr M / 3)^3): plain weights 1/N_c
+_WEIGHT_DET_MIN = 1e-6
+
+
+def mean_strain_weights(n: int, ends: np.ndarray, nvec: np.ndarray, n_c: int) -> np.ndarray:
+    """2D weights a (2P,) of the pair ends in the mean strain, ē_i = Σ a e over the pairs of i.
+
+    ``ends`` (2P,) the automaton of each pair end, ``nvec`` (2P, 2) its unit direction. An
+    automaton with N_c or more pairs: a = 1/N_c. Fewer: a = s b, where Σ b e is half the trace
+    of the strain tensor fitted in least squares to its pair strains e = n·ε·n (so an
+    isochoric strain gives ē = 0), b_k = c·M⁻¹ v_k with v = (n_x², n_y², 2 n_x n_y),
+    M = Σ v vᵀ, c = (½, ½, 0); the scale s balances the automaton's pressure shares N_c a_k s
+    against uniform ones on its sides in least squares, s² = (Σ n)·(Σ b n) / (N_c |Σ b n|²)
+    (Σ b / (N_c Σ b²) where Σ b n vanishes or s² leaves (0, 1]). A singular M (a chain, two
+    directions) keeps 1/N_c. (docs/theory-mca.md, "Plasticity of automata with missing
+    neighbours"; the kernels' form: :func:`mca_fem.mca.surface.star_weights_2d`.)"""
+    v = np.stack([nvec[:, 0] ** 2, nvec[:, 1] ** 2, 2.0 * nvec[:, 0] * nvec[:, 1]], axis=1)
+    count = np.bincount(ends, minlength=n)
+    m = np.zeros((n, 3, 3))
+    np.add.at(m, ends, v[:, :, None] * v[:, None, :])
+    a = np.full(ends.shape[0], 1.0 / n_c)
+    tr = np.trace(m, axis1=1, axis2=2) / 3.0
+    fit = (count < n_c) & (np.linalg.det(m) > _WEIGHT_DET_MIN * tr**3)
+    if np.any(fit):
+        y = np.zeros((n, 3))
+        c = np.broadcast_to([0.5, 0.5, 0.0], (int(fit.sum()), 3))[..., None]
+        y[fit] = np.linalg.solve(m[fit], c)[..., 0]
+        sel = fit[ends]
+        e = ends[sel]
+        b = np.einsum("kc,kc->k", y[e], v[sel])
+        s1 = np.zeros((n, 2))
+        s2 = np.zeros((n, 2))
+        np.add.at(s1, e, nvec[sel])
+        np.add.at(s2, e, b[:, None] * nvec[sel])
+        sb = np.bincount(e, b, minlength=n)
+        sb2 = np.bincount(e, b * b, minlength=n)
+        q = (s2 * s2).sum(axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sq = np.where(q > 1e-6 * sb * sb, (s1 * s2).sum(axis=1) / (n_c * q), 0.0)
+            sq = np.where((sq > 0.0) & (sq <= 1.0), sq, sb / (n_c * sb2))
+        a[sel] = np.sqrt(sq[e]) * b
+    return a
+
+
+def _mean_strain_operator(pp: _Pairs, strain: sp.csr_matrix, n_c: int,
+                          fitted: bool) -> sp.csr_matrix:
+    """(N, ndof): ē_i = Σ_j a_ij e_ij, the many-body mean strain (a = 1/N_c; ``fitted``, 2D:
+    the weights of :func:`mean_strain_weights`, 1/N_c in a complete star)."""
     k = np.arange(pp.p)
+    if fitted:
+        ends = np.r_[pp.i, pp.j]
+        a = mean_strain_weights(pp.n, ends, np.r_[pp.nvec, -pp.nvec], n_c)
+        incidence = _csr([pp.i, pp.j], [k, k], [a[: pp.p], a[pp.p:]], (pp.n, pp.p))
+        return incidence @ strain
     incidence = _csr([pp.i, pp.j], [k, k], [np.ones(pp.p), np.ones(pp.p)], (pp.n, pp.p))
     return (incidence @ strain) / float(n_c)
 
@@ -214,9 +267,19 @@ def _check_c_moment(c_moment: float) -> float:
 # --------------------------------------------------------------------------- public
 
 
-def _factors(points, pairs, packing_geometry, material, c_moment, bond_vectors):
+def _fitted(surface_strain: str, dim: int) -> bool:
+    if surface_strain not in ("plain", "fitted"):
+        raise ValueError(f"surface_strain must be 'plain' or 'fitted', got {surface_strain!r}")
+    if surface_strain == "fitted" and dim != 2:
+        raise ValueError("surface_strain='fitted' is 2D only")
+    return surface_strain == "fitted"
+
+
+def _factors(points, pairs, packing_geometry, material, c_moment, bond_vectors,
+             surface_strain="plain"):
     """K = Σ_k w_k B_kᵀ B_k: the strain operators B_k and their weights w_k."""
     geo = _geometry(packing_geometry)
+    fitted = _fitted(surface_strain, geo.dim)
     cm = _check_c_moment(c_moment)
     pp = _Pairs(points, pairs, geo, bond_vectors)
     r, a = geo.radius, geo.contact_area
@@ -225,7 +288,8 @@ def _factors(points, pairs, packing_geometry, material, c_moment, bond_vectors):
     factors = [
         (strain, 2.0 * a * g * r0),  # A r0 G e_p²
         (_slip_operator(pp, r), 2.0 * a * g / r0),  # A G |l_t|² / r0
-        (_mean_strain_operator(pp, strain, geo.n_c), geo.dim**2 * lam * geo.cell_volume),
+        (_mean_strain_operator(pp, strain, geo.n_c, fitted),
+         geo.dim**2 * lam * geo.cell_volume),
     ]
     if cm > 0:  # ½ A k_m |θ_j − θ_i|²
         factors.append((_relative_rotation_operator(pp), a * cm * g * r))
@@ -240,6 +304,7 @@ def linear_stiffness(
     c_moment: float = 0.0,
     *,
     bond_vectors: np.ndarray | None = None,
+    surface_strain: str = "plain",
 ) -> sp.csr_matrix:
     """Assembled stiffness of the linearised elastic many-body law (the Hessian of W above).
 
@@ -258,6 +323,9 @@ def linear_stiffness(
     bond_vectors : (P, dim) float64 [m], optional
         ``x_j − x_i`` of each pair, default from ``points``; pass minimum-image vectors for a
         periodic body.
+    surface_strain : "plain" or "fitted"
+        The mean strain of automata with fewer than N_c pairs (``MCAModel.surface_strain``;
+        "fitted": 2D, :func:`mean_strain_weights`).
 
     Returns
     -------
@@ -266,7 +334,8 @@ def linear_stiffness(
         an automaton, so K has second-neighbour blocks (3D FCC: ≈ 1,500 entries per automaton;
         use :func:`stiffness_operator` for large models).
     """
-    factors, _ = _factors(points, pairs, packing_geometry, material, c_moment, bond_vectors)
+    factors, _ = _factors(points, pairs, packing_geometry, material, c_moment, bond_vectors,
+                          surface_strain)
     k = sum(w * (b.T @ b) for b, w in factors)
     k = 0.5 * (k + k.T)  # exact symmetry (the products are symmetric up to summation order)
     k = sp.csr_matrix(k)
@@ -283,6 +352,7 @@ def stiffness_operator(
     c_moment: float = 0.0,
     *,
     bond_vectors: np.ndarray | None = None,
+    surface_strain: str = "plain",
 ) -> spla.LinearOperator:
     """The same K as :func:`linear_stiffness`, matrix-free: ``K z = Σ_k w_k B_kᵀ (B_k z)``.
 
@@ -290,7 +360,8 @@ def stiffness_operator(
     built (FCC: about 20x less memory and set-up time). Accepted by
     :func:`mca_fem.mca.stable_step.critical_time_step`.
     """
-    factors, ndof = _factors(points, pairs, packing_geometry, material, c_moment, bond_vectors)
+    factors, ndof = _factors(points, pairs, packing_geometry, material, c_moment, bond_vectors,
+                             surface_strain)
     pairs_t = [(b.T.tocsr(), w, b) for b, w in factors]
 
     def matvec(v: np.ndarray) -> np.ndarray:
@@ -307,12 +378,13 @@ def elastic_energy(
     material: Material,
     z: np.ndarray,
     c_moment: float = 0.0,
+    surface_strain: str = "plain",
 ) -> np.ndarray:
     """Elastic energy W(z) of the linearised law, evaluated directly (not through K).
 
     Parameters
     ----------
-    points, pairs, packing_geometry, material, c_moment
+    points, pairs, packing_geometry, material, c_moment, surface_strain
         As in :func:`linear_stiffness`.
     z : (ndof,) float64
         Displacements [m] and rotations [rad], dof ordering as in the module docstring.
@@ -343,7 +415,11 @@ def elastic_energy(
         lt2 = np.einsum("pk,pk->p", slip, slip)
     w_pair = a * r0 * g * e**2 + a * g * lt2 / r0
     w_pair = w_pair + 0.5 * a * cm * g * r * np.sum((th[pp.j] - th[pp.i]) ** 2, axis=1)
-    ebar = (np.bincount(pp.i, e, pp.n) + np.bincount(pp.j, e, pp.n)) / geo.n_c
+    if _fitted(surface_strain, pp.dim):  # the surface weights (1/N_c in a complete star)
+        a = mean_strain_weights(pp.n, np.r_[pp.i, pp.j], np.r_[pp.nvec, -pp.nvec], geo.n_c)
+        ebar = (np.bincount(pp.i, a[: pp.p] * e, pp.n) + np.bincount(pp.j, a[pp.p:] * e, pp.n))
+    else:
+        ebar = (np.bincount(pp.i, e, pp.n) + np.bincount(pp.j, e, pp.n)) / geo.n_c
     w = 0.5 * geo.dim**2 * lam * geo.cell_volume * ebar**2
     return w + 0.5 * (np.bincount(pp.i, w_pair, pp.n) + np.bincount(pp.j, w_pair, pp.n))
 

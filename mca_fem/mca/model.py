@@ -50,6 +50,10 @@ def material_table(materials: list[Material], c_moment: float) -> np.ndarray:
     return tab
 
 
+#: the mean strain of surface automata (:attr:`MCAModel.surface_strain`)
+SURFACE_STRAINS = ("plain", "fitted")
+
+
 @dataclass(eq=False)
 class MCAModel:
     """Automata of one packing, their materials and the initial (bonded) topology.
@@ -65,6 +69,11 @@ class MCAModel:
         wi (N,): coupling weight on mass and on the pressure term (1 outside a handshake).
         wm (N,) or None: mass weight when it differs from ``wi`` (the coupling floors the mass
             weight of automata whose energy weight is 0 at the layer's edge); None = ``wi``.
+        surface_strain: the mean strain of automata with fewer than N_c linked pairs,
+            ``"plain"`` (default: (1/N_c) sum e, the missing pairs count 0) or ``"fitted"``
+            (2D only: energy-exact per-slot weights from the reference directions, so that an
+            isochoric strain gives 0 as in the bulk; :func:`mca_fem.mca.surface.star_weights_2d`,
+            docs/theory-mca.md "The mean strain of a surface automaton").
     """
 
     packing: Packing
@@ -80,10 +89,17 @@ class MCAModel:
     c_moment: float
     wi: np.ndarray = field(default=None)  # type: ignore[assignment]
     wm: np.ndarray | None = None
+    surface_strain: str = "plain"
 
     def __post_init__(self) -> None:
         if self.wi is None:
             self.wi = np.ones(self.n)
+        if self.surface_strain not in SURFACE_STRAINS:
+            raise ValueError(f"surface_strain must be one of {SURFACE_STRAINS}, got "
+                             f"{self.surface_strain!r}")
+        if self.surface_strain == "fitted" and self.dim != 2:
+            raise ValueError("surface_strain='fitted' is 2D only (kernels3d keeps the plain "
+                             f"mean strain); got a {self.dim}D model")
 
     @property
     def n(self) -> int:

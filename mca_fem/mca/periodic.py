@@ -172,7 +172,7 @@ class PeriodicMCASolver(MCASolver):
             for a in (s.ebar, s.sig_m, s.sig_eq):
                 a[n:] = a[o]
             ns0 = n * self.model.capacity
-            for a in (s.epl, s.gpl, s.tau, s.mom):
+            for a in (s.epl, s.gpl, s.tau, s.mom, self.mean_weights):  # 2D: ē's slot weights
                 if a.shape[0]:
                     a[ns0:] = a[self._src_slots]
         elif stage == "marks":

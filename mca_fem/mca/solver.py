@@ -48,6 +48,9 @@ def _power(fc, v):
     return acc
 
 
+_NO_POINTS = np.zeros((0, 2))  # plain mean-strain weights (kernels2d)
+
+
 class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Results):
     """Explicit dynamics of one MCA region.
 
@@ -82,6 +85,12 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         self._dt_crit: float | None = None if dt_crit is None else float(dt_crit)
         if not (0 < safety <= 1):
             raise ValueError(f"safety must lie in (0, 1], got {safety!r}")
+        if (model.surface_strain == "fitted" and dt is None and dt_crit is None
+                and max(mt.nu for mt in model.materials) > 0.45):
+            # the eigen-solve of time_step reads the plain law (mca.linear's default); the
+            # fitted weights stiffen a free surface's mode there (0.75 of the bulk table at 0.49)
+            raise ValueError("surface_strain='fitted' with nu > 0.45: give dt (or dt_crit) "
+                             "from mca.linear.linear_stiffness(..., surface_strain='fitted')")
         self.dt = self._checked_dt(dt, safety)
         fracture = bool(np.any(model.mat[:, P.CRIT] != P.CRIT_NONE))
         self.contacts = fracture if contacts is None else bool(contacts)
@@ -219,6 +228,23 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         """Sum of a per-process accumulator over the region (hook for a distributed region)."""
         return value
 
+    @property
+    def mean_weights(self) -> np.ndarray:
+        """2D: the per-slot weights (N*cap,) of the mean strain in units of 1/N_c, written by
+        every mean-strain pass (1.0 in a complete star; kernels2d.mean_strain) and read by the
+        pair forces of both sides of a pair (a region with ghosts or images copies them with
+        the other per-slot side state); 3D: empty (kernels3d: 1/N_c)."""
+        if self.model.dim != 2:
+            return np.zeros(0)
+        return self._scratch("aw", (self.state.st.shape[0],))
+
+    @property
+    def _weight_points(self) -> np.ndarray:
+        """The reference positions the 2D mean-strain weights read: the model's x0 (N, 2) [m]
+        with ``surface_strain="fitted"``, else an empty (0, 2) (plain weights)."""
+        m = self.model
+        return m.x0 if m.surface_strain == "fitted" else _NO_POINTS
+
     def _scratch(self, name: str, shape: tuple) -> np.ndarray:
         """A work array of the kernels, kept between steps (re-made when the layout changes)."""
         cache = self.__dict__.setdefault("_work", {})
@@ -244,20 +270,23 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         one_pass = self._one_pass()  # 2D: the side update inside the force pass, the same bits
         if one_pass:
             rl = self._scratch("rl", (s.st.shape[0], 2))  # slot lengths and strains
-            if k.strain_pass(s.x, s.nbr, s.st, s.r0, cap, n_c, s.ebar, rl):
+            aw = self.mean_weights
+            if k.strain_pass(s.x, self._weight_points, s.nbr, s.st, s.r0, cap, n_c, s.ebar, aw,
+                             rl):
                 self._has_contacts = True  # contact states set from outside: the general passes
                 one_pass = False
         if one_pass:
             marked = k.sides_forces(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, m.wi,
                                     s.nbr, s.mir, s.st, s.r0, s.epl, s.tau, s.mom, s.nprev, s.wp,
                                     cap, area, n_c, s.ebar, rl, s.zoff, s.sig, s.sig_m,
-                                    s.sig_eq, s.f, s.trq, s.fclip, True)
+                                    s.sig_eq, s.f, s.trq, s.fclip, True, aw)
             return self._after_pair_forces(marked)
         # the mean strain is computed in the side pass (kernels: mean_strain, bit for bit)
         if m.dim == 2:
             k.update_sides(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, s.nbr, s.st, s.r0,
                            s.epl, s.gpl, s.tau, s.mom, s.nprev, cap, area, n_c, s.ebar, s.zoff,
-                           s.back, s.eps_p, s.sig, s.sig_m, s.sig_eq, s.w_plastic, s.w_friction)
+                           s.back, s.eps_p, s.sig, s.sig_m, s.sig_eq, s.w_plastic, s.w_friction,
+                           self._weight_points, self.mean_weights)
         else:
             k.update_sides(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, s.nbr, s.st, s.r0,
                            s.epl, s.gpl, s.tau, s.mom, s.nprev, cap, area, n_c, s.ebar, s.back,
@@ -267,11 +296,13 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         self._sync("sides")
         args = (s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.gpl, s.tau,
                 s.mom, s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip)
+        aw = (self.mean_weights,) if m.dim == 2 else ()  # 2D: the mean strain's slot weights
         if self._fuse is None:
-            marked = k.pair_forces(*args, True, s.heal, self.dt if self._stepping else 0.0)
+            marked = k.pair_forces(*args, True, s.heal, self.dt if self._stepping else 0.0, *aw)
         else:  # with the closing kick (and the next opening kick and drift) in the same pass
             dq = (self._scratch("dq", (s.x.shape[0], 5)),) if m.dim == 3 else ()
-            marked = k.forces_step(*args, True, s.heal, self.dt, s.v, s.om, s.rot, s.rot_prev,
+            marked = k.forces_step(*args, True, s.heal, self.dt, *aw, s.v, s.om, s.rot,
+                                   s.rot_prev,
                                    self._inv_m, self._inv_j, 0.5 * self.dt, self._fuse,
                                    self._scratch("x_alt", s.x.shape),
                                    self._scratch("vc", s.v.shape),
@@ -289,8 +320,10 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         self._add_wall_forces(update=True)
         self._add_ball_forces(update=True)
         if marked:
+            aw = (self._weight_points, self.mean_weights) if m.dim == 2 else ()
             k.apply_breaks(s.x, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0, s.epl,
-                           s.gpl, s.tau, s.mom, s.wp, cap, area, n_c, s.ebar, s.w_broken, s.heal)
+                           s.gpl, s.tau, s.mom, s.wp, cap, area, n_c, s.ebar, s.w_broken, s.heal,
+                           *aw)
             self._has_contacts = True
         return int(marked)
 
@@ -319,11 +352,16 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         s, m, k = self.state, self.model, self.k
         cap, area, n_c = m.capacity, m.packing.contact_area, m.packing.n_c
         f_pre, t_pre = s.f.copy(), s.trq.copy()
-        k.mean_strain(s.x, s.nbr, s.st, s.r0, cap, n_c, s.ebar)
+        if m.dim == 2:
+            aw = (self.mean_weights,)
+            k.mean_strain(s.x, self._weight_points, s.nbr, s.st, s.r0, cap, n_c, s.ebar, *aw)
+        else:
+            aw = ()
+            k.mean_strain(s.x, s.nbr, s.st, s.r0, cap, n_c, s.ebar)
         self._sync("sides")
         k.pair_forces(s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.gpl,
                       s.tau, s.mom, s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip,
-                      False, s.heal, 0.0)
+                      False, s.heal, 0.0, *aw)
         self._add_wall_forces(update=False)
         self._add_ball_forces(update=False)
         h2 = 0.25 * self.dt * self.dt
