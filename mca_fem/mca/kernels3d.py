@@ -9,6 +9,11 @@ as two reflections, and small angles go by series (exact to round-off). The mome
 ``mom (N*cap, 3)`` (bending and twist) and the plastic shear strain ``gpl (N*cap, 3)`` of a
 linked side (what the J2 return took out of tau, over 2G) are carried the same way. Stress
 (N,6) in the order xx, yy, zz, yz, xz, xy.
+
+The side pass is compiled with FMA contraction (``SIDES_FASTMATH``) and takes, for an elastic
+row whose sides are all linked to automata of its material and radius with small incremental
+rotations, a branch-free slot loop over a structure-of-arrays scratch that vectorises
+(:func:`_fast_row`; every other row: :func:`_update_row`, the same tractions bit for bit).
 """
 
 from __future__ import annotations
@@ -117,7 +122,16 @@ def _small_rotvec_factor(s2):
     return -1.0
 
 
-@njit(parallel=True, cache=True)
+# FMA contraction only (LLVM `contract`): deterministic for a given compile and independent of
+# array addresses (no reassociation, so no vectorised reduction peeled to an alignment). The
+# geometry (and so ebar, as mean_strain's) and the incremental rotations stay IEEE-strict in
+# their own non-inlined functions: the same bits as mean_strain and the drift's store_dq. Every
+# function the sides call is inlined (mca.law) or declares fastmath=False: Numba compiles a
+# callee that sets no flags with its first caller's, and keeps that one overload per signature.
+SIDES_FASTMATH = {"contract"}
+
+
+@njit(parallel=True, cache=True, fastmath=SIDES_FASTMATH)
 def update_sides(
     x, q, q_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev, cap, area, n_c,
     ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq, dq_ready,
@@ -129,16 +143,60 @@ def update_sides(
     every automaton and 1/w (:func:`store_dq`), computed here first unless ``dq_ready`` (the
     drift stored it: :func:`kick_drift_dq`, :func:`forces_step`; one parallel region less)."""
     n = x.shape[0]
-    if not dq_ready:
-        for i in prange(n):  # incremental rotations, once per automaton (not once per side)
-            store_dq(q, q_prev, dq, i)
     nchunk = (n + CHUNK - 1) // CHUNK
+    if not dq_ready:
+        for ch in prange(nchunk):  # incremental rotations, once per automaton (not per side)
+            _dq_rows(q, q_prev, dq, ch * CHUNK, min(n, (ch + 1) * CHUNK))
     for ch in prange(nchunk):
-        geo = np.empty((cap, 5))  # per slot: n, r, e of the current geometry
-        for i in range(ch * CHUNK, min(n, (ch + 1) * CHUNK)):
+        i0 = ch * CHUNK
+        i1 = min(n, i0 + CHUNK)
+        geo = np.empty(((i1 - i0) * cap, 5))  # per slot: n, r, e of the current geometry
+        buf = np.empty(_NF * SIMD_SLOTS)
+        _geometry_rows(i0, i1, x, nbr, st, r0, cap, n_c, ebar, geo)
+        for i in range(i0, i1):
+            if _fast_row(i, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, area, ebar,
+                         sig, sig_m, sig_eq, dq, geo, (i - i0) * cap, buf):
+                continue
             _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev, cap,
                         area, n_c, ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction,
-                        dq, geo)
+                        dq, geo, (i - i0) * cap)
+
+
+@njit(cache=True, fastmath=False)  # explicit: Numba lets a callee inherit the caller's flags
+def _dq_rows(q, q_prev, dq, i0, i1):
+    """:func:`store_dq` for the automata i0 <= i < i1 (IEEE-strict: not inlined)."""
+    for i in range(i0, i1):
+        store_dq(q, q_prev, dq, i)
+
+
+@njit(cache=True, fastmath=False)  # explicit (see _dq_rows)
+def _geometry_rows(i0, i1, x, nbr, st, r0, cap, n_c, ebar, geo):
+    """Slot geometry of the automata i0 <= i < i1 into geo ((i1 - i0) cap, 5): the direction
+    n = d/r, the length r [m] and the strain e; ebar[i] as :func:`mean_strain` (IEEE-strict:
+    not inlined, so the same bits as mean_strain and the force pass's lengths)."""
+    for i in range(i0, i1):
+        k0 = i * cap
+        g0 = (i - i0) * cap
+        acc = 0.0
+        for k in range(k0, k0 + cap):
+            s = st[k]
+            if s == P.FREE:
+                continue
+            j = nbr[k]
+            dx = x[j, 0] - x[i, 0]
+            dy = x[j, 1] - x[i, 1]
+            dz = x[j, 2] - x[i, 2]
+            r = math.sqrt(dx * dx + dy * dy + dz * dz)
+            e = (r - r0[k]) / r0[k]
+            if s == P.LINKED:
+                acc += e
+            c = g0 + k - k0
+            geo[c, 0] = dx / r  # a division, as in the stored n_prev: p x n is round-off sensitive
+            geo[c, 1] = dy / r
+            geo[c, 2] = dz / r
+            geo[c, 3] = r
+            geo[c, 4] = e
+        ebar[i] = acc / n_c
 
 
 @njit(cache=True, inline="always")
@@ -189,7 +247,8 @@ def _twist_dq(dq, i, nx, ny, nz):
 
 @njit(cache=True, inline="always")
 def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev, cap, area,
-                n_c, ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq, geo):
+                n_c, ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq, geo, g0):
+    """Side update of automaton i from its slot geometry geo[g0:g0 + cap] (_geometry_rows)."""
     mi = mid[i]
     Gi = mat[mi, P.G]
     lami = mat[mi, P.LAM]
@@ -199,27 +258,7 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev
     has_gpl = gpl.shape[0] > 0  # held only when a material yields (mca.state)
     has_epl = epl.shape[0] > 0  # the same
     k0 = i * cap
-    acc = 0.0
-    for k in range(k0, k0 + cap):  # geometry and mean strain (as mean_strain)
-        s = st[k]
-        if s == P.FREE:
-            continue
-        j = nbr[k]
-        dx = x[j, 0] - x[i, 0]
-        dy = x[j, 1] - x[i, 1]
-        dz = x[j, 2] - x[i, 2]
-        r = math.sqrt(dx * dx + dy * dy + dz * dz)
-        e = (r - r0[k]) / r0[k]
-        if s == P.LINKED:
-            acc += e
-        c = k - k0
-        geo[c, 0] = dx / r  # a division, as in the stored n_prev: p x n is round-off sensitive
-        geo[c, 1] = dy / r
-        geo[c, 2] = dz / r
-        geo[c, 3] = r
-        geo[c, 4] = e
-    eb = acc / n_c
-    ebar[i] = eb
+    eb = ebar[i]
     p_i = 3.0 * lami * eb
     iw, ix, iy, iz = dq[i, 0], dq[i, 1], dq[i, 2], dq[i, 3]
     ri = rad[i]
@@ -233,7 +272,7 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev
         s = st[k]
         if s == P.FREE:
             continue
-        c = k - k0
+        c = g0 + k - k0
         nx = geo[c, 0]
         ny = geo[c, 1]
         nz = geo[c, 2]
@@ -420,6 +459,202 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev
                     eps_p, sig, w_plastic)
     sig_m[i] = (sig[i, 0] + sig[i, 1] + sig[i, 2]) / 3.0
     sig_eq[i] = von_mises(sig[i, 0], sig[i, 1], sig[i, 2], sig[i, 3], sig[i, 4], sig[i, 5])
+
+
+SIMD_SLOTS = 16  # field stride of the slot scratch of _fast_row (rows of more slots: _update_row)
+_NF = 34  # fields of that scratch (see _fast_row)
+
+
+@njit(cache=True, inline="always")
+def _fast_row(i, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, area, ebar, sig,
+              sig_m, sig_eq, dq, geo, g0, buf):
+    """:func:`_update_row` of an elastic automaton whose used slots are all linked to automata of
+    its material and radius, with every incremental rotation small enough for the series (the
+    per-step case); returns False, having written nothing, when the row is not such a row.
+
+    The slot state is gathered into the structure of arrays ``buf`` (_NF fields of SIMD_SLOTS),
+    the carry runs branch-free over the slots (a loop that vectorises: the series' ranges are
+    checked per slot and any miss sends the whole row to _update_row), then the new tractions
+    and moments are scattered back and the stress summed in slot order."""
+    S = SIMD_SLOTS
+    mi = mid[i]
+    if mat[mi, P.YIELD] > 0.0 or cap > S or dq[i, 4] <= 0.0:
+        return False
+    ri = rad[i]
+    has_epl = epl.shape[0] > 0
+    k0 = i * cap
+    m = 0
+    for k in range(k0, k0 + cap):  # gather
+        s = st[k]
+        if s == P.FREE:
+            continue
+        j = nbr[k]
+        if s != P.LINKED or mid[j] != mi or rad[j] != ri:
+            return False
+        c = g0 + k - k0
+        buf[m] = geo[c, 0]
+        buf[S + m] = geo[c, 1]
+        buf[2 * S + m] = geo[c, 2]
+        buf[3 * S + m] = geo[c, 3]
+        buf[4 * S + m] = geo[c, 4]
+        buf[5 * S + m] = nprev[k, 0]
+        buf[6 * S + m] = nprev[k, 1]
+        buf[7 * S + m] = nprev[k, 2]
+        buf[8 * S + m] = dq[j, 0]
+        buf[9 * S + m] = dq[j, 1]
+        buf[10 * S + m] = dq[j, 2]
+        buf[11 * S + m] = dq[j, 3]
+        buf[12 * S + m] = dq[j, 4]
+        buf[13 * S + m] = tau[k, 0]
+        buf[14 * S + m] = tau[k, 1]
+        buf[15 * S + m] = tau[k, 2]
+        buf[16 * S + m] = mom[k, 0]
+        buf[17 * S + m] = mom[k, 1]
+        buf[18 * S + m] = mom[k, 2]
+        buf[19 * S + m] = r0[k]
+        buf[20 * S + m] = epl[k] if has_epl else 0.0  # e - 0.0 is e: the same bits
+        m += 1
+    Gi = mat[mi, P.G]
+    km = mat[mi, P.C_MOMENT] * Gi * ri
+    p_i = 3.0 * mat[mi, P.LAM] * ebar[i]
+    iw, ix, iy, iz, iiw = dq[i, 0], dq[i, 1], dq[i, 2], dq[i, 3], dq[i, 4]
+    mp = (m + 7) & ~7  # whole vectors of 8 lanes: the padding repeats slot 0 (never read back)
+    for f in range(21):
+        for c in range(m, mp):
+            buf[f * S + c] = buf[f * S]
+    for c in range(mp):  # the carry, branch-free
+        nx = buf[c]
+        ny = buf[S + c]
+        nz = buf[2 * S + c]
+        r = buf[3 * S + c]
+        e = buf[4 * S + c]
+        px = buf[5 * S + c]
+        py = buf[6 * S + c]
+        pz = buf[7 * S + c]
+        jw = buf[8 * S + c]
+        jx = buf[9 * S + c]
+        jy = buf[10 * S + c]
+        jz = buf[11 * S + c]
+        jiw = buf[12 * S + c]
+        qi = r * 0.5
+        qj = r - qi
+        aix, aiy, aiz = _rotate(iw, ix, iy, iz, px, py, pz)
+        ajx, ajy, ajz = _rotate(jw, jx, jy, jz, px, py, pz)
+        bx = qi * aix + qj * ajx
+        by = qi * aiy + qj * ajy
+        bz = qi * aiz + qj * ajz
+        bn = bx * nx + by * ny + bz * nz
+        lx = bn * nx - bx
+        ly = bn * ny - by
+        lz = bn * nz - bz
+        ti = (ix * nx + iy * ny + iz * nz) * iiw
+        tj = (jx * nx + jy * ny + jz * nz) * jiw
+        ti2 = ti * ti
+        tj2 = tj * tj
+        psi = 0.5 * (2.0 * ti * (1.0 - ti2 * (1.0 / 3.0 - ti2 * (0.2 - ti2 * (1.0 / 7.0))))
+                     + 2.0 * tj * (1.0 - tj2 * (1.0 / 3.0 - tj2 * (0.2 - tj2 * (1.0 / 7.0)))))
+        kt = 2.0 * Gi / buf[19 * S + c]
+        hx = px + nx
+        hy = py + ny
+        hz = pz + nz
+        inv1c = 1.0 / (1.0 + (px * nx + py * ny + pz * nz))
+        a2 = psi * psi
+        cs = 1.0 - a2 * (0.5 - a2 * (1.0 / 24.0 - a2 * (1.0 / 720.0)))
+        sn = psi * (1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0 - a2 * (1.0 / 5040.0))))
+        t0x = buf[13 * S + c]
+        t0y = buf[14 * S + c]
+        t0z = buf[15 * S + c]
+        vp = 2.0 * (t0x * px + t0y * py + t0z * pz)
+        vh = (t0x * hx + t0y * hy + t0z * hz) * inv1c
+        ax = t0x + vp * nx - vh * hx
+        ay = t0y + vp * ny - vh * hy
+        az = t0z + vp * nz - vh * hz
+        dd = ax * nx + ay * ny + az * nz
+        ax -= dd * nx
+        ay -= dd * ny
+        az -= dd * nz
+        tx = ax * cs + (ny * az - nz * ay) * sn + kt * lx
+        ty = ay * cs + (nz * ax - nx * az) * sn + kt * ly
+        tz = az * cs + (nx * ay - ny * ax) * sn + kt * lz
+        m0x = buf[16 * S + c]
+        m0y = buf[17 * S + c]
+        m0z = buf[18 * S + c]
+        vp = 2.0 * (m0x * px + m0y * py + m0z * pz)
+        vh = (m0x * hx + m0y * hy + m0z * hz) * inv1c
+        ax = m0x + vp * nx - vh * hx
+        ay = m0y + vp * ny - vh * hy
+        az = m0z + vp * nz - vh * hz
+        ee = (ax * nx + ay * ny + az * nz) * (1.0 - cs)
+        rw = jw * iw + jx * ix + jy * iy + jz * iz
+        rx = -jw * ix + jx * iw - jy * iz + jz * iy
+        ry = -jw * iy + jx * iz + jy * iw - jz * ix
+        rz = -jw * iz - jx * iy + jy * ix + jz * iw
+        s2 = rx * rx + ry * ry + rz * rz
+        fr = 2.0 + s2 * (1.0 / 3.0 + s2 * (0.15 + s2 * (5.0 / 56.0 + s2 * (35.0 / 576.0))))
+        buf[21 * S + c] = tx
+        buf[22 * S + c] = ty
+        buf[23 * S + c] = tz
+        buf[24 * S + c] = ax * cs + (ny * az - nz * ay) * sn + ee * nx + km * (fr * rx)
+        buf[25 * S + c] = ay * cs + (nz * ax - nx * az) * sn + ee * ny + km * (fr * ry)
+        buf[26 * S + c] = az * cs + (nx * ay - ny * ax) * sn + ee * nz + km * (fr * rz)
+        sigma = 2.0 * Gi * (e - buf[20 * S + c]) + p_i
+        wq = qi * area
+        ux = sigma * nx + tx
+        uy = sigma * ny + ty
+        uz = sigma * nz + tz
+        wx = wq * nx
+        wy = wq * ny
+        wz = wq * nz
+        buf[27 * S + c] = wx * ux
+        buf[28 * S + c] = wy * uy
+        buf[29 * S + c] = wz * uz
+        buf[30 * S + c] = 0.5 * (wy * uz + wz * uy)
+        buf[31 * S + c] = 0.5 * (wx * uz + wz * ux)
+        buf[32 * S + c] = 0.5 * (wx * uy + wy * ux)
+        ok = (abs(ti) < 0.01) & (abs(tj) < 0.01) & (jiw > 0.0) & (abs(psi) < 0.01) \
+            & (rw >= 0.0) & (s2 < 1e-4)
+        buf[33 * S + c] = 0.0 if ok else 1.0
+    miss = 0.0
+    for c in range(m):
+        miss += buf[33 * S + c]
+    if miss != 0.0:
+        return False
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    s4 = 0.0
+    s5 = 0.0
+    c = 0
+    for k in range(k0, k0 + cap):  # scatter, and the stress summed in slot order
+        if st[k] == P.FREE:
+            continue
+        tau[k, 0] = buf[21 * S + c]
+        tau[k, 1] = buf[22 * S + c]
+        tau[k, 2] = buf[23 * S + c]
+        mom[k, 0] = buf[24 * S + c]
+        mom[k, 1] = buf[25 * S + c]
+        mom[k, 2] = buf[26 * S + c]
+        nprev[k, 0] = buf[c]
+        nprev[k, 1] = buf[S + c]
+        nprev[k, 2] = buf[2 * S + c]
+        s0 += buf[27 * S + c]
+        s1 += buf[28 * S + c]
+        s2 += buf[29 * S + c]
+        s3 += buf[30 * S + c]
+        s4 += buf[31 * S + c]
+        s5 += buf[32 * S + c]
+        c += 1
+    v = vol[i]
+    sig[i, 0] = s0 / v
+    sig[i, 1] = s1 / v
+    sig[i, 2] = s2 / v
+    sig[i, 3] = s3 / v
+    sig[i, 4] = s4 / v
+    sig[i, 5] = s5 / v
+    sig_m[i] = (sig[i, 0] + sig[i, 1] + sig[i, 2]) / 3.0
+    sig_eq[i] = von_mises(sig[i, 0], sig[i, 1], sig[i, 2], sig[i, 3], sig[i, 4], sig[i, 5])
+    return True
 
 
 # inlined: as a call per yielding automaton (~20 array arguments) it cost the 2D side pass
