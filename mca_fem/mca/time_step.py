@@ -140,14 +140,15 @@ def model_critical_time_step(model: MCAModel, method: str = "auto") -> float:
             raise ValueError("the lattice's limit does not apply to this model (weights, radii, "
                              "inertias, more than N_c pairs, nu > 0.45, or bonds between two "
                              "materials): use method='eigen'")
+    mixed = np.unique(_elastic_class(model)).size > 1
+    below = 1.0 - BELOW_EXACT if mixed else 1.0  # x 1.0 is exact: one material as before
     if model.n > MATRIX_FREE_ABOVE:
         tol = 1e-4
-        dt = critical_time_step(*_linearised(model, matrix_free=True), tol=tol) * (1 - tol)
-    elif np.unique(_elastic_class(model)).size > 1:  # its Ritz value's error 1e-4 < BELOW_EXACT
-        return critical_time_step(*_linearised(model), tol=1e-4) * (1 - BELOW_EXACT)
-    else:
-        return critical_time_step(*_linearised(model))
-    return dt * (1 - BELOW_EXACT) if np.unique(_elastic_class(model)).size > 1 else dt
+        return (critical_time_step(*_linearised(model, matrix_free=True), tol=tol) * (1 - tol)
+                * below)
+    if mixed:  # its Ritz value's error (tol 1e-4) lies well inside BELOW_EXACT
+        return critical_time_step(*_linearised(model), tol=1e-4) * below
+    return critical_time_step(*_linearised(model))
 
 
 def model_safe_time_step(model: MCAModel) -> float:
