@@ -46,16 +46,21 @@ def _zone_boxes(occ, dim: int, zone, layer: float, outer: tuple[int, int]) -> No
         occ.intersect([(dim, tag)], occ.copy([outer]))
 
 
-def _sizes(model, dim: int, h: float, zone, layer: float, h_zone: float | None) -> None:
+def _sizes(model, dim: int, h: float, zone, layer: float, h_zone: float | None,
+           transition: float | None = None) -> None:
+    """Size ``h_zone`` in the zone and its layer, graded linearly to ``h`` over ``transition``
+    [m] beyond the layer (None: 5 h)."""
     if zone is None or h_zone is None:
         return
     lo = [a - layer for a in zone[:dim]]
     hi = [b + layer for b in zone[dim:]]
-    f = sizing.box_field(model, lo, hi, h_zone, h, thickness=5 * h)
+    f = sizing.box_field(model, lo, hi, h_zone, h,
+                         thickness=5 * h if transition is None else transition)
     sizing.use_fields(model, [f])
 
 
-def _finish(model, dim: int, lo, hi, h: float, zone, layer: float, h_zone, extra=None) -> None:
+def _finish(model, dim: int, lo, hi, h: float, zone, layer: float, h_zone, extra=None,
+            transition: float | None = None) -> None:
     """Fragment, classify cells into zone groups and outer boundaries by side, set sizes."""
     occ = model.occ
     cells = occ.getEntities(dim)
@@ -73,7 +78,7 @@ def _finish(model, dim: int, lo, hi, h: float, zone, layer: float, h_zone, extra
         rules[names[1][ax]] = on_plane(ax, hi[ax], tol)
     add_groups(model, dim - 1, classify(model, dim - 1, outer_boundary(model, dim), rules))
     model.mesh.setSize(model.getEntities(0), h)
-    _sizes(model, dim, h, zone, layer, h_zone)
+    _sizes(model, dim, h, zone, layer, h_zone, transition)
 
 
 def rectangle(
@@ -105,20 +110,28 @@ def rectangle(
 def box(
     Lx: float, Ly: float, Lz: float, h: float, *, origin: Sequence[float] = (0.0, 0.0, 0.0),
     zone: Sequence[float] | None = None, layer: float = 0.0, h_zone: float | None = None,
-    structured: bool = False,
+    structured: bool = False, transition: float | None = None,
 ) -> Builder:
     """Box [x0, x0+Lx] x [y0, y0+Ly] x [z0, z0+Lz] of tetrahedra; zone as in :func:`rectangle`.
 
-    ``zone`` = (x0, y0, z0, x1, y1, z1) [m].
+    ``zone`` = (x0, y0, z0, x1, y1, z1) [m]. ``transition`` [m]: the width beyond the layer
+    over which the size grades linearly from ``h_zone`` to ``h`` (None: 5 h, as
+    :func:`rectangle`). For a zone that does not grow, 2 h (a size gradient of about 0.5)
+    keeps the FE stable step, set by zone and layer, with far fewer cells: issue 17's 30 mm
+    block 57,483 → 41,014 (56 % → 38 % of them outside zone and layer). A zone that grows
+    grows into that band and refines it at each event: examples/sphere_impact_3d.py took 36
+    conversions at 2 h against 21 and 4x the wall time, so the default stays 5 h.
     """
     check_sizes(Lx=Lx, Ly=Ly, Lz=Lz, h=h)
+    if transition is not None:
+        check_sizes(transition=transition)
     o = list(origin)
 
     def build(model: type[gmsh.model]) -> None:
         outer = (3, model.occ.addBox(*o, Lx, Ly, Lz))
         _zone_boxes(model.occ, 3, zone, layer, outer)
         hi = (o[0] + Lx, o[1] + Ly, o[2] + Lz)
-        _finish(model, 3, o, hi, h, zone, layer, h_zone)
+        _finish(model, 3, o, hi, h, zone, layer, h_zone, transition=transition)
         if structured and zone is None:
             _transfinite(model, 3, {0: Lx, 1: Ly, 2: Lz}, h)
 

@@ -11,7 +11,8 @@ stepping):
 * **a 3D sphere on a glass block** (issue 17's scene, :func:`block_scene`: 30 × 12 × 30 mm,
   zone 10 × 5 × 10 mm under the top face's middle, 1.5 mm layer, FCC r = 0.3 mm, tetrahedra
   of one automaton diameter in zone and layer, 3 mm away, a steel sphere R = 2.2 mm at
-  30 m/s; ``--quick``: 12 × 6 × 12 mm, zone 4 × 2 × 4 mm, r = 0.25 mm, R = 1 mm): the set-up
+  30 m/s, the size graded over 2 h beyond the layer; ``--quick``: 12 × 6 × 12 mm, zone
+  4 × 2 × 4 mm, r = 0.25 mm, R = 1 mm): the set-up
   (mesh + :func:`mca_fem.coupled_run.build_coupled`), the coupled step (median over blocks
   of steps before contact) and ``setup_fraction`` = set-up / (``RUN_STEPS`` × step): the
   stepping of issue 17's run of that scene (21 s at 87 ms a step). The set-up is the first
@@ -32,19 +33,30 @@ import time
 
 #: FE steps of issue 17's 3D run (21 s of stepping at 87 ms per step)
 RUN_STEPS = 241
+#: the block's size transition beyond the layer, in far sizes h (``meshes.box``'s
+#: ``transition``): its zone does not grow, so 2 h (docs/benchmarks.md, 2026-12-25d)
+TRANSITION = 2.0
 
-def block_scene(size: str = "full"):
+def block_scene(size: str = "full", transition: float | None = TRANSITION):
     """Issue 17's sphere on a glass block (module docstring), coupled, no growth: the scene of
     ``bench coupling``'s 3D block (:func:`mca_fem.bench.coupling3d.sphere_block`) with a
-    layer of 2.5 d, tetrahedra of one d in zone and layer, the sphere 1.1 r above, 20 µs."""
+    layer of 2.5 d, tetrahedra of one d in zone and layer, the sphere 1.1 r above, 20 µs; the
+    mesh graded to the far size over ``transition`` × h beyond the layer (the ``box``
+    builder's keyword; None: its default 5 h)."""
     from dataclasses import replace
 
     from mca_fem.bench.coupling3d import sphere_block
 
-    return replace(sphere_block(size, layer_d=2.5, h_over_d=1.0, gap=1.1), end_time=2e-5)
+    sc = replace(sphere_block(size, layer_d=2.5, h_over_d=1.0, gap=1.1), end_time=2e-5)
+    if transition is None:
+        return sc
+    args = dict(sc.geometry.args)
+    args["transition"] = transition * args["h"]
+    return replace(sc, geometry=replace(sc.geometry, args=args))
 
 
-def measure_block(size: str = "full", steps: int = 5, blocks: int = 6) -> dict:
+def measure_block(size: str = "full", steps: int = 5, blocks: int = 6,
+                  transition: float | None = TRANSITION) -> dict:
     """The 3D block's set-up [s] (mesh, build; cold and again warm) and coupled step [s]
     (median of ``blocks`` blocks of ``steps`` FE steps, after 2 warm steps)."""
     import tempfile
@@ -57,7 +69,7 @@ def measure_block(size: str = "full", steps: int = 5, blocks: int = 6) -> dict:
     from mca_fem.coupled_run import build_coupled
     from mca_fem.fem.geometry import load
 
-    sc = block_scene(size)
+    sc = block_scene(size, transition)
     c0 = time.process_time()
     t0 = time.perf_counter()
     geo = load(sc.geometry)
@@ -139,13 +151,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="the small plate and block")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     ap.add_argument("--only", choices=("main", "block"), help="one of the two figures")
+    ap.add_argument("--transition", type=float, default=TRANSITION,
+                    help="the block's size transition beyond the layer in far sizes h "
+                         "(0: the box builder's default, 5 h)")
     args = ap.parse_args(argv)
     numba.set_num_threads(1)
     out = {}
     if args.only in (None, "main"):
         out["main_job"] = measure_main_job(args.quick)
     if args.only in (None, "block"):
-        out["block_3d"] = measure_block("quick" if args.quick else "full")
+        out["block_3d"] = measure_block("quick" if args.quick else "full",
+                                        transition=args.transition or None)
     if args.json:
         print(json.dumps(out, indent=1))
     else:
