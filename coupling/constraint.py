@@ -32,6 +32,13 @@ import scipy.sparse as sp
 from .layer import LayerMap
 from .layer_kernels import LayerFactor
 
+#: where the serial coupled step takes the cell-form closing kernel
+#: (:func:`mca_fem.coupling.layer_p1.close_step_p1`): 3D only. In 2D a P1 triangle's rows are
+#: 12 entries per automaton and a node's 2 dofs make small supernodes: on the main job's plate
+#: (744 rows, K 546 dofs) it took 36 µs against 32 µs for the CSR kernel (kernel alone, load
+#: 9), so 2D keeps ``close_step_woodbury`` (and its bits).
+P1_DIMS = (3,)
+
 
 class VelocityConstraint:
     """Strong velocity (and rotation) compatibility of the overlap automata with the FE field.
@@ -147,6 +154,24 @@ class VelocityConstraint:
             self._woodbury_arrays = (Gp, Gi, Gx, colpos[Gi].astype(np.int32), inv, cols,
                                      Lp, Li, Lx, dinv)
         return self._woodbury_arrays
+
+    @property
+    def p1_arrays(self) -> tuple | None:
+        """(nodes, N, hg, qp, inv_mca, cols, sps, rp, ri, bp, bx, dinv) for
+        :func:`mca_fem.coupling.layer_p1.close_step_p1`: the layer's rows in their cell form
+        (:func:`mca_fem.coupling.layer_p1.cell_form`) with the Woodbury factor by supernodes
+        (:func:`mca_fem.coupling.layer_p1.supernodal`); None unless
+        the factor is the Woodbury form, the map carries its cells (checked against G) and the
+        layer's dimension is in :data:`P1_DIMS`."""
+        own = self.factor.own_order
+        if own is None:
+            return None
+        if not hasattr(self, "_p1_arrays"):
+            from .layer_p1 import kernel_arrays
+
+            self._p1_arrays = (kernel_arrays(self.layer, own, self.inv_mca, self.dim)
+                               if self.dim in P1_DIMS else None)
+        return self._p1_arrays
 
     def corrections(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The automata's velocity changes M⁻¹ Gᵀ μ: dv_L (L, dim), dω_L (L, nrot); the FE's

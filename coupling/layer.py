@@ -278,11 +278,18 @@ class LayerMap:
         automata (L,) int64: indices of the overlap automata.
         N (L·dim, ndof) CSR: v_i = Σ_I N_I(x_i) v_I, rows i·dim + k, FE unrolled dofs.
         R (L·nrot, ndof) CSR: ω_i = ½ curl v(x_i) (2D nrot = 1; 3D 3).
+        nodes (L, dim + 1) int64 or None: the FE nodes of each automaton's cell (the rows'
+            dofs are node·dim + c); shape (L, dim + 1): N_a(x_i); half_grad (L, dim + 1, dim):
+            ½ ∇N_a [1/m]. The cell form of N and R (:mod:`.layer_p1`); None where a map was
+            built from its matrices only.
     """
 
     automata: np.ndarray
     N: sp.csr_matrix
     R: sp.csr_matrix
+    nodes: np.ndarray | None = None
+    shape: np.ndarray | None = None
+    half_grad: np.ndarray | None = None
 
     @property
     def G(self) -> sp.csr_matrix:
@@ -322,4 +329,5 @@ def build_layer_map(fe_model: ElasticModel, points: np.ndarray, automata: np.nda
         rv.append(0.5 * sign * grads[:, :, j].ravel())
     R = sp.csr_matrix((np.concatenate(rv), (np.concatenate(ri), np.concatenate(rj))),
                       shape=(L * nrot, ndof))
-    return LayerMap(np.asarray(automata, np.int64), N, R)
+    return LayerMap(np.asarray(automata, np.int64), N, R, np.asarray(nodes, np.int64),
+                    np.asarray(vals, np.float64), 0.5 * np.asarray(grads, np.float64))

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import layer_kernels
+from . import layer_kernels, layer_p1
 from .constraint import VelocityConstraint
 from .transfer import ConstraintTransfer
 from .layer import (BoxZone, LayerWeights, apply_weights, balance_inline_pairs, build_layer_map,
@@ -180,6 +180,16 @@ class CoupledSolver:
         if fa is None or fa[0] is not st.v or fa[1] is not st.a:  # dolfinx's x costs µs
             fa = self._fe_arrays = (st.v, st.a, st.v.x.array, st.a.x.array)
         n_auto = s.v.shape[0]
+        p1 = c.p1_arrays
+        if p1 is not None:  # Woodbury with G read from the layer's cells (.layer_p1)
+            if len(self._work) < 6:
+                self._work += (np.empty((p1[5].size, 5)),)
+            out = layer_p1.close_step_p1(
+                idx, s.v, s.om.reshape(n_auto, -1), s.f, s.trq.reshape(n_auto, -1), fa[2],
+                fa[3], _EMPTY if a_fine is None else a_fine, *p1, h_mca, h_fe, h_fine,
+                self._mu_f, rhs, self._work[5], mus, record)
+            self._mu_f = mus[:, 1].copy()
+            return out
         wb = c.woodbury_arrays
         if wb is not None:  # Woodbury: two passes over G, two sweeps over K's factor
             if len(self._work) < 6:

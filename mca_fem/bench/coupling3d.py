@@ -12,7 +12,8 @@ R = 1 mm. The sphere starts 3 r above the block, so the timed steps have no cont
 Figures (:func:`measure_block`): the coupled step (:class:`mca_fem.coupling.MultiRateSolver`
 at k = 1, as built by :func:`mca_fem.coupled_run.build_coupled`), the FE step alone (the same
 FE region without the coupling) and the MCA step alone (the same automata at rest, contact
-search on as in the coupled region), at the coupled step's Δt, one thread. The three loops run in turn in ``blocks`` blocks of ``steps`` steps
+search on as in the coupled region; the model without the coupling weights), at the
+coupled step's Δt, one thread. The three loops run in turn in ``blocks`` blocks of ``steps`` steps
 (one block's loops see the same load of the shared machine); each figure is the median over
 the blocks, ``ratio`` = the median of the blocks' coupled / (FE + MCA). Each loop is timed by
 the process's CPU time (one thread: the time the step computed; on a machine loaded by other
@@ -64,6 +65,7 @@ def measure_block(size: str = "full", layer_d: float = 2.5, h_over_d: float = 2.
     its regions alone, their ratio, the layer's share of the automata and the set-up [s]."""
     import tempfile
     import warnings
+    from dataclasses import replace
     from pathlib import Path
 
     import dolfinx_solver  # noqa: F401  (before dolfinx)
@@ -85,8 +87,11 @@ def measure_block(size: str = "full", layer_d: float = 2.5, h_over_d: float = 2.
     co, con = cp.coupled, cp.constraint
     fe_alone = ExplicitSolver(ElasticModel.create(cs.geo_fe, co.fe.model.material))
     fe_alone.dt = cp.dt
-    mca_alone = MCASolver(co.mca.model, dt=co.mca.dt, dt_crit=co.mca.dt_crit, contacts=True,
-                          allow_unsafe=True)
+    # the automata alone without the coupling weights: the coupled model carries the layer's
+    # mass weights (floored to 1e-3 at its FE-side edge), which without the constraint and
+    # with unit pair weights step unstably (NaN after ~60 steps at h = d, slower before)
+    mca_alone = MCASolver(replace(co.mca.model, wi=None, wm=None), dt=co.mca.dt,
+                          dt_crit=co.mca.dt_crit, contacts=True, allow_unsafe=True)
     loops = (cp.step, fe_alone.step, mca_alone.step)
     for loop in loops:
         loop(2)  # warm
