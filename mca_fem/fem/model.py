@@ -191,5 +191,14 @@ class ElasticModel:
 
         out = fem.Function(self.stress_space(), name="von_mises") if out is None else out
         V = out.function_space
-        out.interpolate(fem.Expression(self.von_mises_expr(u), V.element.interpolation_points))
+        # the compiled expression kept per (u, out) pair: a writer asks again every frame, and
+        # compiling (or finding the compiled form again) costs ~20 ms each time on the main job
+        key = (id(u), id(out))
+        cache = self.__dict__.setdefault("_vm_exprs", {})
+        hit = cache.get(key)
+        if hit is None or hit[0] is not u or hit[1] is not out:
+            expr = fem.Expression(self.von_mises_expr(u), V.element.interpolation_points)
+            cache.clear()  # one pair at a time (a writer's): no stale entries kept alive
+            cache[key] = hit = (u, out, expr)
+        out.interpolate(hit[2])
         return out

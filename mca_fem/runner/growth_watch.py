@@ -45,6 +45,8 @@ class GrowthWatch:
         self._cs = None
         self._tree = None
         self._linked = -1
+        self._dist = self._xref = self._known = None
+        self._bonds = None  # (the automata model, its bonds per automaton at the start)
         self._last = None  # the automaton step of the last look
         self.fired = 0  # full checks the pre-check asked for (not counting the cadence's)
 
@@ -58,6 +60,7 @@ class GrowthWatch:
         from mca_fem.zone_growth import continuum_tree
 
         self._cs, self._linked = cs, -1
+        self._dist = self._xref = self._known = None  # the last exact crack distances
         tree = continuum_tree(cs, scene)
         self._tree = tree if tree.n else None
 
@@ -87,15 +90,46 @@ class GrowthWatch:
         if linked == self._linked or cs.zone.inner.shape[0] == 0:
             return False
         self._linked = linked
-        from mca_fem.zone_growth import whole_automata
-
-        x, _, damage = whole_automata(cs)
-        damaged = x[: cs.n_body][damage[: cs.n_body] > 0]
-        if damaged.shape[0] == 0:
+        idx, x = self._damaged(cs)
+        if idx.size == 0:
             return False
-        d = 2.0 * scene.mca.radius
-        return bool((distance_to_facets(damaged, cs.zone.inner)
-                     < self.settings.crack_distance * d).any())
+        limit = self.settings.crack_distance * 2.0 * scene.mca.radius
+        # a distance is 1-Lipschitz in the point: an automaton whose last exact distance,
+        # less its move since, is at or beyond the limit (with a rounding allowance) cannot be
+        # within it now; only the others are measured again (the same answer as measuring all)
+        if self._dist is None:
+            self._dist = np.full(cs.n_body, np.inf)
+            self._xref = np.zeros((cs.n_body, x.shape[1]))
+            self._known = np.zeros(cs.n_body, bool)
+        moved = np.sqrt(((x - self._xref[idx]) ** 2).sum(axis=1))
+        need = ~self._known[idx] | (self._dist[idx] - moved < limit * (1.0 + 1e-9))
+        if not need.any():
+            return False
+        sel = idx[need]
+        dist = distance_to_facets(x[need], cs.zone.inner)
+        self._dist[sel], self._xref[sel], self._known[sel] = dist, x[need], True
+        return bool((dist < limit).any())
+
+    def _damaged(self, cs) -> tuple[np.ndarray, np.ndarray]:
+        """The body's damaged automata (fewer linked sides than bonds at the start): their
+        indices (D,) and positions (D, dim) [m], in global order (gathered under MPI)."""
+        n = cs.n_body
+        mca = cs.mca
+        if cs.fe.model.mesh.comm.size > 1:
+            from mca_fem.zone_growth import whole_automata
+
+            x, _, damage = whole_automata(cs)
+            idx = np.flatnonzero(damage[:n] > 0)
+            return idx, x[idx]
+        model, st = mca.model, mca.state.st
+        if self._bonds is None or self._bonds[0] is not model:  # per model: its first bonds
+            self._bonds = (model, np.bincount(model.bonds.ravel(), minlength=model.n)[:n])
+        from mca_fem.mca import params as P
+
+        linked = (st.reshape(model.n, model.capacity)[:n] == P.LINKED).sum(axis=1)
+        initial = self._bonds[1]
+        idx = np.flatnonzero((initial > 0) & (linked < initial))
+        return idx, mca.state.x[idx]
 
     def _contact(self, cs, scene) -> bool:
         from mca_fem.zone_growth import contact_reach
