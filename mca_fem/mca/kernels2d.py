@@ -78,11 +78,13 @@ def _stress_scale(i, st, cap, n_c, aw):
 def _ebar_row(i, x, x0, nbr, st, r0, cap, n_c, aw):
     """ebar of automaton i and its slot weights into aw: one row of :func:`mean_strain`, the
     same arithmetic (for :func:`apply_breaks`)."""
+    fit = aw.shape[0] > 0
     acc = 0.0
     nl = 0
     for k in range(i * cap, (i + 1) * cap):
         s = st[k]
-        aw[k] = 1.0
+        if fit:
+            aw[k] = 1.0
         if s == P.FREE:
             continue
         j = nbr[k]
@@ -91,7 +93,8 @@ def _ebar_row(i, x, x0, nbr, st, r0, cap, n_c, aw):
         if s == P.LINKED:
             acc += (math.sqrt(dx * dx + dy * dy) - r0[k]) / r0[k]
             nl += 1
-    return acc / n_c if nl >= n_c else _weighted_ebar(i, x, x0, nbr, st, r0, cap, n_c, aw)
+    return acc / n_c if nl >= n_c or not fit else _weighted_ebar(i, x, x0, nbr, st, r0, cap,
+                                                                 n_c, aw)
 
 
 @njit(parallel=True, cache=True)
@@ -99,14 +102,18 @@ def mean_strain(x, x0, nbr, st, r0, cap, n_c, ebar, aw):
     """Mean pair strain ``ebar (N,)`` of every automaton from the current positions, and the
     per-slot weights ``aw (N*cap,)`` of its pairs in it (1.0 for a star of N_c or more linked
     pairs: ``ebar = (1/N_c) sum e``; fewer: :func:`_weighted_ebar`, isochoric strain gives 0).
-    x0 (N,2) [m]: the reference positions (the weights' directions)."""
+    x0 (N,2) [m]: the reference positions (the weights' directions). An empty aw (0,): the
+    plain mean everywhere (``MCAModel.surface_strain = "plain"``), no weights read or written.
+    """
     n = x.shape[0]
+    fit = aw.shape[0] > 0
     for i in prange(n):
         acc = 0.0
         nl = 0
         for k in range(i * cap, (i + 1) * cap):
             s = st[k]
-            aw[k] = 1.0
+            if fit:
+                aw[k] = 1.0
             if s == P.FREE:
                 continue
             j = nbr[k]
@@ -115,7 +122,8 @@ def mean_strain(x, x0, nbr, st, r0, cap, n_c, ebar, aw):
             if s == P.LINKED:
                 acc += (math.sqrt(dx * dx + dy * dy) - r0[k]) / r0[k]
                 nl += 1
-        ebar[i] = acc / n_c if nl >= n_c else _weighted_ebar(i, x, x0, nbr, st, r0, cap, n_c, aw)
+        ebar[i] = (acc / n_c if nl >= n_c or not fit
+                   else _weighted_ebar(i, x, x0, nbr, st, r0, cap, n_c, aw))
 
 
 @njit(parallel=True, cache=True)
@@ -129,13 +137,15 @@ def strain_pass(x, x0, nbr, st, r0, cap, n_c, ebar, aw, rl):
     n = x.shape[0]
     ucap = np.uint64(cap)
     other = 0
+    fit = aw.shape[0] > 0
     for i in prange(n):
         acc = 0.0
         nl = 0
         k0 = np.uint64(i) * ucap
         for k in range(k0, k0 + ucap):
             s = st[k]
-            aw[k] = 1.0
+            if fit:
+                aw[k] = 1.0
             if s == P.FREE:
                 continue
             j = np.uint64(nbr[k])
@@ -150,7 +160,8 @@ def strain_pass(x, x0, nbr, st, r0, cap, n_c, ebar, aw, rl):
                 nl += 1
             else:
                 other += 1
-        ebar[i] = acc / n_c if nl >= n_c else _weighted_ebar(i, x, x0, nbr, st, r0, cap, n_c, aw)
+        ebar[i] = (acc / n_c if nl >= n_c or not fit
+                   else _weighted_ebar(i, x, x0, nbr, st, r0, cap, n_c, aw))
     return other
 
 
@@ -209,11 +220,13 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, ta
     # (x0, aw) as one argument: a call of more than 30 arguments compiles as a *args call,
     # which Numba does not inline
     aw = wts[1]
+    fit = aw.shape[0] > 0
     acc = 0.0
     nl = 0
     for k in range(k0, k0 + cap):  # geometry and mean strain (as mean_strain)
         s = st[k]
-        aw[k] = 1.0
+        if fit:
+            aw[k] = 1.0
         if s == P.FREE:
             continue
         j = nbr[k]
@@ -229,10 +242,11 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, ta
         geo[c, 1] = dy / r
         geo[c, 2] = r
         geo[c, 3] = e
-    eb = acc / n_c if nl >= n_c else _weighted_ebar(i, x, wts[0], nbr, st, r0, cap, n_c, aw)
+    full = nl >= n_c or not fit
+    eb = acc / n_c if full else _weighted_ebar(i, x, wts[0], nbr, st, r0, cap, n_c, aw)
     ebar[i] = eb
     # the stress measure's mean strain: ebar / s at a surface (half the fitted trace)
-    ebs = eb if nl >= n_c else eb / _stress_scale(i, st, cap, n_c, aw)
+    ebs = eb if full else eb / _stress_scale(i, st, cap, n_c, aw)
     p_i = 2.0 * lami * ebs
     p_f = 2.0 * lami * eb
     ri = rad[i]
@@ -321,7 +335,7 @@ def _update_row(i, x, th, th_prev, rad, vol, mid, mat, nbr, st, r0, epl, gpl, ta
         nprev[k, 0] = nx
         nprev[k, 1] = ny
         # the pressure share of the side as in the forces (aw: 1.0 in a complete star)
-        sigma = g if s == P.CONTACT else g + p_f * aw[k]
+        sigma = g if s == P.CONTACT else g + (p_f * aw[k] if fit else p_f)
         wq = qi * area
         present += 1
         # wq (sigma n n + sym(t_new t n)), t = (-ny, nx)
@@ -675,6 +689,7 @@ def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, 
     g2 = 2.0 * Gi
     lam2 = 2.0 * lami
     held = fclip.shape[0] > 0  # (held in 2D; no clipped force without contacts)
+    fit = aw.shape[0] > 0  # the surface weights (else 1: the plain mean strain)
     ucap = np.uint64(cap)
     for i in prange(n):
         # unsigned slot and neighbour indices: no negative-index wraparound per access
@@ -718,7 +733,7 @@ def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, 
             nprev[k, 0] = nx
             nprev[k, 1] = ny
             gi = g2 * (e - epl[k])
-            sigma = gi + p_s * aw[k]
+            sigma = gi + (p_s * aw[k] if fit else p_s)
             wq = qi * area
             present += 1
             a = wq * (sigma * nx - t_new * ny)
@@ -730,8 +745,9 @@ def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, 
             mk = np.uint64(mir[k])
             gj = g2 * (e - epl[mk])
             wpk = wp[k]
-            swi = wpk * gi + p_f * aw[k]
-            swj = wpk * gj + wi[j] * 2.0 * lami * ebar[j] * aw[mk]
+            pj = wi[j] * 2.0 * lami * ebar[j]
+            swi = wpk * gi + (p_f * aw[k] if fit else p_f)
+            swj = wpk * gj + (pj * aw[mk] if fit else pj)
             fn = area * 0.5 * (swi + swj)
             tbar = 0.5 * (t_new + t_new)
             ft = wpk * area * tbar
@@ -789,6 +805,7 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
         ecrit2 = ecrit * ecrit
         inv2g = 1.0 / (2.0 * Gi)
         p_i = wi[i] * 2.0 * lami * ebar[i]
+        fit = aw.shape[0] > 0  # the surface weights (else 1: the plain mean strain)
         ri = rad[i]
         marks = 0
         fx = 0.0
@@ -822,8 +839,9 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
                 gi = 2.0 * Gi * (e - epl[k])
                 gj = 2.0 * Gj * (e - epl[m])
                 # the pressure shares aw (1.0 in a complete star: the same bits)
-                swi = wp[k] * gi + p_i * aw[k]
-                swj = wp[k] * gj + wi[j] * 2.0 * lamj * ebar[j] * aw[m]
+                pj = wi[j] * 2.0 * lamj * ebar[j]
+                swi = wp[k] * gi + (p_i * aw[k] if fit else p_i)
+                swj = wp[k] * gj + (pj * aw[m] if fit else pj)
             fn = area * 0.5 * (swi + swj)
             if check and s == P.CONTACT and mat[mi, P.HEAL_P] > 0.0:
                 # healing: both sides see the same pair pressure, so they relink together

@@ -231,7 +231,7 @@ class ParallelMCASolver(DistributedLayout, DistributedContacts, DistributedResul
         if stage == "positions":
             self._plan.exchange([s.x, s.v, s.rot, s.rot_prev, s.om], [], "positions")
         elif stage == "sides":
-            weights = [self.mean_weights] if self.model.dim == 2 else []  # 2D mean-strain weights
+            weights = [self.mean_weights] if self.mean_weights.size else []  # 2D "fitted" ē
             self._plan.exchange([s.ebar, s.sig_m, s.sig_eq], [s.epl, s.gpl, s.tau, s.mom, *weights],
                                 "sides")
         elif stage == "marks":

@@ -49,6 +49,7 @@ def _power(fc, v):
 
 
 _NO_POINTS = np.zeros((0, 2))  # plain mean-strain weights (kernels2d)
+_NO_WEIGHTS = np.zeros(0)
 
 
 class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Results):
@@ -230,12 +231,13 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
 
     @property
     def mean_weights(self) -> np.ndarray:
-        """2D: the per-slot weights (N*cap,) of the mean strain in units of 1/N_c, written by
-        every mean-strain pass (1.0 in a complete star; kernels2d.mean_strain) and read by the
-        pair forces of both sides of a pair (a region with ghosts or images copies them with
-        the other per-slot side state); 3D: empty (kernels3d: 1/N_c)."""
-        if self.model.dim != 2:
-            return np.zeros(0)
+        """``surface_strain="fitted"`` (2D): the per-slot weights (N*cap,) of the mean strain in
+        units of 1/N_c, written by every mean-strain pass (1.0 in a complete star;
+        kernels2d.mean_strain) and read by the pair forces of both sides of a pair (a region
+        with ghosts or images copies them with the other per-slot side state). "plain": empty
+        (0,), the kernels' plain mean strain (3D: kernels3d, always plain)."""
+        if self.model.surface_strain != "fitted":
+            return _NO_WEIGHTS
         return self._scratch("aw", (self.state.st.shape[0],))
 
     @property

@@ -106,12 +106,10 @@ def star_weights_2d(i, x0, nbr, st, cap, n_c, linked, aw):
     0) takes s^2 = sum a / (N_c sum a^2) (the shares closest to 1). The weights depend on the
     reference directions and the linked set only (constant between breaks: the forces stay
     the gradient of the stored energy). Where M is singular (fewer than three independent
-    directions) the plain weights 1.0 are kept, and everywhere when x0 is empty (0, 2) (the
+    directions) the plain weights 1.0 are kept; x0 or aw empty: nothing is written (the
     model's plain mean strain). ``linked`` is the code of a linked slot (params.LINKED)."""
     k0 = i * cap
-    if x0.shape[0] == 0:
-        for k in range(k0, k0 + cap):
-            aw[k] = 1.0
+    if x0.shape[0] == 0 or aw.shape[0] == 0:
         return 1.0
     m00 = m01 = m02 = m11 = m12 = m22 = 0.0
     for k in range(k0, k0 + cap):

@@ -186,6 +186,47 @@ def test_linear_operator_with_the_weights_matches_the_kernels():
     assert 0.5 * z @ (k @ z) == pytest.approx(w.sum(), rel=1e-12)
 
 
+def test_energy_is_conserved_with_the_weights():
+    """Velocity Verlet's half-step energy of a free hex block with random velocities (strain
+    ~1e-4, dt = 0.5 dt_crit, 5,000 steps) stays within 5e-5 of E0 (measured 4.7e-6 over
+    10,000 steps; the plain law 5.0e-6; the non-energy-exact h10 form drifted 1.7e-1)."""
+    model = _fitted("hex", (20, 20), 1e-3, Material(E=1e9, nu=0.3, rho=1000.0), c_moment=0.25)
+    solver = MCASolver(model, safety=0.5)
+    rng = np.random.default_rng(11)
+    s = solver.state
+    c, r = MAT.c_p, model.packing.radius
+    s.v[:] = 1e-4 * c * rng.standard_normal(s.v.shape) / np.sqrt(2)
+    s.om[:] = 1e-4 * c / r * rng.standard_normal(s.om.shape)
+    en = []
+    for _ in range(50):
+        solver.step(100)
+        en.append(solver.total_energy())
+    dev = np.abs(np.array(en) - solver.e0).max() / solver.e0
+    print(f"fitted: max |E - E0| / E0 = {dev:.1e}")
+    assert dev <= 5e-5
+
+
+def test_energy_book_closes_through_breaks_with_the_weights():
+    """Random velocities break about a quarter of the sides (strain criterion, 2,000 steps):
+    the book (kinetic + stored + released + dissipated) closes to 1e-2 of E0 (measured
+    1.1e-3; the plain law 1.0e-3 on the same run; each break recomputes the weights and the
+    mean strain of the new linked set, apply_breaks)."""
+    from mca_fem.mca.response import Fracture
+
+    mat = Material(E=1e9, nu=0.3, rho=1000.0, strength=Fracture("strain", eps_crit=3e-4))
+    model = _fitted("hex", (16, 16), 1e-3, mat, c_moment=0.25)
+    solver = MCASolver(model, safety=0.5)
+    rng = np.random.default_rng(4)
+    s = solver.state
+    s.v[:] = 4e-4 * mat.c_p * rng.standard_normal(s.v.shape) / np.sqrt(2)
+    solver.step(2000)
+    book = solver.energies()
+    broken = int((s.st == P.CONTACT).sum())
+    print(f"fitted: {broken} sides broken, residual {book['residual'] / solver.e0:.1e} of E0")
+    assert broken > 500
+    assert abs(book["residual"]) <= 1e-2 * solver.e0
+
+
 def test_plain_default_keeps_the_plain_mean():
     model = block("hex", (8, 6), 1e-3, MAT)
     solver = MCASolver(model)

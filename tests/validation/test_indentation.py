@@ -24,7 +24,8 @@ Automata against them:
   "The corner": the n driven automata are the rigid punch, and the lattice carries the
   velocity jump at its corner over one pair, so it acts one automaton spacing wider at each
   side; a length fixed in units of r): measured 1.017 (n = 8) and 1.031 (n = 16) with the
-  surface automata's mean strain fitted (kernels2d, energy-exact weights); with the nominal
+  surface automata's mean strain fitted (surface_strain="fitted", energy-exact weights,
+  the bench's default; with the model's default "plain" 1.050 and 1.060); with the nominal
   B = 2rn 1.272 and 1.160 (the corner's 1/n), a strict xfail. The inner punch automata (not
   the outer three a side) carry Prandtl's uniform pressure: 0.999 at n = 16 (FE 0.98-1.00).
 - 3D force within 10 % of the FE: the issue's target, not met (kernels3d keeps the plain
