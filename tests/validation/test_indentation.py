@@ -19,8 +19,9 @@ Automata against them:
   across the punch (m = 3, 5, 6 increments, FE on 2 cells: +59 %, +35 % at 6 yield strains of
   depth; m * excess 1.76 and 1.75, checked within 10 %; 1.9 and 1.95 with 12 increments and
   the FE on 3 cells).
-- 2D, Prandtl within 5 % at two resolutions (the issue's target) with the width the punch of
-  n automata stands for, B_eff = 2r(n + 2) (mca_fem/bench/indentation.py, docs/validation.md
+- 2D, Prandtl within 5 % at two resolutions with the width the punch of n automata stands
+  for (a reading of the corner, measured on the automata themselves: not an independent
+  reference, so the issue's target counts on the nominal width only, the strict xfail below), B_eff = 2r(n + 2) (mca_fem/bench/indentation.py, docs/validation.md
   "The corner": the n driven automata are the rigid punch, and the lattice carries the
   velocity jump at its corner over one pair, so it acts one automaton spacing wider at each
   side; a length fixed in units of r): measured 1.017 (n = 8) and 1.031 (n = 16) with the
@@ -111,10 +112,14 @@ def test_prandtl_excess_falls_with_resolution(prandtl_runs):
     assert (p[16] - 1.0) < (p[8] - 1.0) / 1.3
 
 
-def test_prandtl_within_five_percent(prandtl_runs):
+def test_prandtl_at_the_automata_punch_width(prandtl_runs):
     """p = F / B_eff, B_eff = 2r(n + 2) the width a punch of n automata stands for: within 5 %
     of (2 + pi) k at n = 8 and 16 (measured +1.7 %, +3.1 %), and the two resolutions agree
-    within 4 % (measured 1.4 %: the corner's 1/n is taken out by the width)."""
+    within 4 % (measured 1.4 %: the corner's 1/n is taken out by the width). B_eff comes from
+    last session's reading of the automata's own corner (docs/validation.md, "The corner"), so
+    what this checks independently is that the corner is a length fixed in units of r (the two
+    resolutions agree) and that the rest is Prandtl's pressure; the issue's 5 % on the nominal
+    width is the strict xfail below."""
     p = {n: run["pressure_ratio_eff"][-1] for n, run in prandtl_runs.items()}
     print(f"p_eff / (2+pi)k at delta/B = 0.006: {p}")
     for n in p:
@@ -135,7 +140,7 @@ def test_prandtl_inner_punch_carries_prandtls_pressure(prandtl_runs):
 @pytest.mark.xfail(strict=True, reason="issue 18 item 5: with the nominal width B = 2rn the "
                    "corner adds about 2.0/n: p/(2 + pi)k = 1.272 (n = 8), 1.160 (n = 16); "
                    "with the width the automata's punch stands for, 2r(n + 2), within 5 % "
-                   "(test_prandtl_within_five_percent), docs/validation.md")
+                   "(test_prandtl_at_the_automata_punch_width), docs/validation.md")
 def test_prandtl_within_five_percent_of_the_nominal_width(prandtl_runs):
     for n, run in prandtl_runs.items():
         assert run["pressure_ratio"][-1] == pytest.approx(1.0, abs=0.05), n
