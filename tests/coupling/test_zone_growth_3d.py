@@ -255,8 +255,9 @@ def test_sphere_impact_with_growth_against_all_mca(tmp_path):
     the sphere's rebound within 0.5 %. The all-MCA reference steps at 0.6 of its stable step,
     where its broken pairs have converged in the step (298 at the default 0.9, 256 at 0.733
     and at 0.6); the coupled run steps at 0.9 of its weighted layer's FE limit (3.73e-8 s).
-    Measured: coupled 729 -> 5,571 automata in 21 conversions, 249 broken pairs against 256
-    (-2.7 %), rebound 49.56 against 49.65 m/s (-0.2 %); docs/coupling.md."""
+    Measured (contact events with hysteresis, zone_reach.contact_growth_radius): coupled
+    729 -> 4,343 automata in 2 conversions, 267 broken pairs against 256 (+4.3 %), rebound
+    49.611 against 49.655 m/s (-0.09 %); docs/coupling.md."""
     from dataclasses import replace
 
     import mca_fem
@@ -290,9 +291,9 @@ def test_sphere_impact_with_growth_restarts_bit_for_bit(tmp_path):
     tetrahedral mesh): the restart grows the zone through the remaining event and ends with
     the uninterrupted run's positions, velocities, spins, FE displacements and energy.csv.
     Records every FE step put the cut after the first event (a run stops at a record): with
-    events sized by the crack's reach (zone_reach; its 5 % cap binds on this small block)
-    measured 1 event at the cut, 31 after the restart and uninterrupted (with the events
-    widened to a quarter of the zone: 2 events, at FE steps 1 and 2)."""
+    contact events with hysteresis (zone_reach.contact_growth_radius) measured 1 event at the
+    cut, 2 after the restart and uninterrupted (before the hysteresis every cell the sphere
+    brought within the trigger radius was an event of its own: 31)."""
     from dataclasses import replace
 
     from mca_fem import run
