@@ -131,8 +131,24 @@ class ElasticModel:
         those local cells' contributions (default all); ``weighted=False``: without α."""
         import dolfinx.fem as fem
 
-        dx = None if cells is None else self.cell_measure(cells)
-        return petsc_matrix(fem.form(self.stiffness_form(dx=dx, weighted=weighted)))
+        if cells is not None:
+            return petsc_matrix(fem.form(self.stiffness_form(dx=self.cell_measure(cells),
+                                                             weighted=weighted)))
+        return petsc_matrix(self._compiled(("K", weighted),
+                                           lambda: self.stiffness_form(weighted=weighted)))
+
+    def _compiled(self, key, ufl_form):
+        """The compiled dolfinx form of ``ufl_form()`` kept on this model under ``key``: the
+        whole-mesh K and lumped mass are asked again when α changes (the handshake's weights,
+        a growth event's second assembly), and compiling (or finding the compiled form again)
+        is about as costly as assembling on the main job. α is a coefficient: its new values
+        enter every assembly of the kept form; E, ν, ρ are fixed per model."""
+        import dolfinx.fem as fem
+
+        forms = self.__dict__.setdefault("_forms", {})
+        if key not in forms:
+            forms[key] = fem.form(ufl_form())
+        return forms[key]
 
     def lumped_mass(self, *, weighted: bool = True) -> PETSc.Vec:
         """Diagonal lumped mass [kg] as a ghosted PETSc vector (ghost values up to date);
@@ -143,10 +159,14 @@ class ElasticModel:
         from petsc4py import PETSc
 
         rho = fem.Constant(self.mesh, float(self.material.rho))
-        w = ufl.TestFunction(self.V)
-        ones = fem.Constant(self.mesh, np.ones(self.dim))
-        density = self.alpha * rho if weighted else rho
-        m = fpetsc.assemble_vector(fem.form(density * ufl.inner(ones, w) * ufl.dx))
+
+        def form():
+            w = ufl.TestFunction(self.V)
+            ones = fem.Constant(self.mesh, np.ones(self.dim))
+            density = self.alpha * rho if weighted else rho
+            return density * ufl.inner(ones, w) * ufl.dx
+
+        m = fpetsc.assemble_vector(self._compiled(("m", weighted), form))
         m.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         if self.degree == 2:
             m = self._hrz(m, rho)
