@@ -9,7 +9,8 @@ fast, with the full check's own criteria, in well under a step:
 
 * **a crack approaching**: only when the body's linked pair count changed since the last look
   (a pair broke or healed), the damaged automata within ``crack_distance`` diameters of the
-  layer's inner edge;
+  layer's inner edge; an automaton whose last exact distance, less its move since, is still
+  beyond that limit is not measured again (a distance is 1-Lipschitz: the same answer);
 * **contact ahead**: the projectile automata and their look-ahead points (the travel in
   :func:`mca_fem.zone_growth.contact_reach`: ``lookahead`` automaton steps, the same for
   any k) within ``margin`` diameters plus the layer's cell size of a continuum cell
