@@ -139,6 +139,15 @@ def barycentric(mesh: dolfinx.mesh.Mesh, cells: np.ndarray,
     return vals, grads
 
 
+def p1_gradients(mesh: dolfinx.mesh.Mesh, cells: np.ndarray) -> np.ndarray:
+    """Physical gradients (N, dim+1, dim) [1/m] of the vertex basis of each (affine simplex)
+    cell: those of :func:`barycentric` bit for bit, without its point values."""
+    dim = mesh.topology.dim
+    cx = mesh.geometry.x[:, :dim][mesh.geometry.dofmaps[0][cells]]  # (N, dim+1, dim)
+    ginv = np.linalg.inv(np.transpose(cx[:, 1:] - cx[:, :1], (0, 2, 1)))
+    return np.concatenate([-ginv.sum(axis=1, keepdims=True), ginv], axis=1)
+
+
 def interpolate_p1(space: dolfinx.fem.FunctionSpace, mesh: dolfinx.mesh.Mesh, cells: np.ndarray,
                    points: np.ndarray, nodal: np.ndarray) -> np.ndarray:
     """Value (N,) of the scalar P1 field with dof values ``nodal`` at points (N, dim) in cells;

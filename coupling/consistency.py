@@ -90,7 +90,7 @@ import scipy.sparse as sp
 
 from mca_fem.mca import params as P
 
-from .cells import barycentric, locate_cells
+from .cells import barycentric, locate_cells, p1_gradients
 from .consistency_solve import tikhonov_solve
 
 if TYPE_CHECKING:
@@ -115,6 +115,15 @@ def linked_pairs(mca_model: MCAModel,
     k = np.flatnonzero((nbr >= 0) & (st == P.LINKED))
     k = k[owner[k] < nbr[k]]
     return owner[k], nbr[k].astype(np.int64), k, mca_state.mir[k].astype(np.int64)
+
+
+def _row_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Σ_c a[:, c] b[:, c] (P,) of (P, dim) arrays, left to right: ``(a * b).sum(axis=1)``
+    bit for bit (numpy adds a row shorter than 8 in order) without its slow short reduction."""
+    out = a[:, 0] * b[:, 0]
+    for c in range(1, a.shape[1]):
+        out = out + a[:, c] * b[:, c]
+    return out
 
 
 def _cross(n: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -146,7 +155,7 @@ def affine_columns(mca_model: MCAModel,
     lam = m.mat[m.mid, P.LAM]
     n, r0, qi = pg.n, pg.r0, pg.qi
     gn = n @ grad.T  # grad · n
-    e = (n * gn).sum(axis=1)
+    e = _row_dot(n, gn)
     tau = pg.kt_r0[:, None] * (gn - e[:, None] * n)  # (P, dim): A-free shear traction
     force = area * (pg.g_sum * e)[:, None] * n + area * tau  # on i at w_p = 1
     arm = _cross(n, area * tau).reshape(len(i), nrot) * rscale  # (n × Aτ) / r
@@ -305,7 +314,7 @@ def _fe_cell_terms(space, mesh, alpha) -> tuple[np.ndarray, np.ndarray, np.ndarr
     cells = np.arange(ncell, dtype=np.int32)
     x = mesh.geometry.x[:, :tdim][mesh.geometry.dofmaps[0][cells]]
     vol = np.abs(np.linalg.det(x[:, 1:] - x[:, :1])) / np.prod(np.arange(1, tdim + 1))
-    _, grads = barycentric(mesh, cells, x.mean(axis=1))  # (C, nv, dim)
+    grads = p1_gradients(mesh, cells)  # (C, nv, dim)
     dofs = space.dofmap.list[cells]
     return vol * alpha[dofs].mean(axis=1), grads, dofs
 
@@ -320,10 +329,11 @@ def _fe_forces(space, mesh, alpha, mu: float, lam: float, grad: np.ndarray,
     sig = 2.0 * mu * grad + lam * np.trace(grad) * np.eye(tdim)
     f = -(w[:, None, None] * (grads @ sig.T))  # (C, nv, dim): σ ∇φ per vertex
     nnode = space.dofmap.index_map.size_local + space.dofmap.index_map.num_ghosts
-    out = np.zeros((nnode, tdim))
-    for c in range(tdim):
-        np.add.at(out[:, c], dofs.ravel(), f[:, :, c].ravel())
-    return out.ravel()
+    # per component the sums in the order of the cells' vertices, from 0: np.add.at's, bit
+    # for bit, without its slow unbuffered loop
+    flat = dofs.ravel()
+    return np.column_stack([np.bincount(flat, f[:, :, c].ravel(), nnode)
+                            for c in range(tdim)]).ravel()
 
 
 def _surface_nodes(space, mesh, alpha, tol: float = 1e-9) -> np.ndarray:
@@ -377,8 +387,9 @@ def _body_surface(mesh, mca_model, mca_state, pairs) -> np.ndarray:
     if incomplete.size == 0 or i.size == 0:
         return out
     bond = x0[j] - x0[i]
-    length = float(np.median(np.linalg.norm(bond, axis=1)))
-    unit = bond / np.linalg.norm(bond, axis=1)[:, None]
+    blen = np.linalg.norm(bond, axis=1)
+    length = float(np.median(blen))
+    unit = bond / blen[:, None]
     both = np.vstack([unit, -unit])
     key = np.round(both * 8.0).astype(np.int64) + 8  # the lattice's bond directions, ±
     # one integer per rounded direction, in the rows' lexicographic order (np.unique over
@@ -386,11 +397,16 @@ def _body_surface(mesh, mca_model, mca_state, pairs) -> np.ndarray:
     code = key @ (17 ** np.arange(dim - 1, -1, -1, dtype=np.int64))
     dirs = both[np.unique(code, return_index=True)[1]]
     # per incomplete automaton: which directions have a bond
+    # (only the bonds of incomplete automata are looked at: the others' rows are not read)
     own = np.zeros((n_a, len(dirs)), bool)
+    is_inc = np.zeros(n_a, bool)
+    is_inc[incomplete] = True
     for side, sign in ((i, 1.0), (j, -1.0)):
-        hit = np.argmax((sign * unit) @ dirs.T, axis=1)
-        ok = ((sign * unit) * dirs[hit]).sum(axis=1) > np.cos(np.radians(10.0))
-        own[side[ok], hit[ok]] = True
+        near = np.flatnonzero(is_inc[side])
+        su = sign * unit[near]
+        hit = np.argmax(su @ dirs.T, axis=1)
+        ok = (su * dirs[hit]).sum(axis=1) > np.cos(np.radians(10.0))
+        own[side[near[ok]], hit[ok]] = True
     a_idx, d_idx = np.nonzero(~own[incomplete])
     if a_idx.size == 0:
         return out
@@ -456,9 +472,9 @@ def _keep_columns(A: sp.csr_matrix, keep: np.ndarray) -> sp.csr_matrix:
     system on the large plate)."""
     new_col = np.cumsum(keep) - 1
     sel = keep[A.indices]
-    rows = np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))
-    indptr = np.zeros(A.shape[0] + 1, np.int64)
-    indptr[1:] = np.cumsum(np.bincount(rows[sel], minlength=A.shape[0]))
+    kept = np.zeros(sel.size + 1, np.int64)
+    np.cumsum(sel, out=kept[1:])
+    indptr = kept[A.indptr]  # kept entries before each row's start
     return sp.csr_matrix((A.data[sel], new_col[A.indices[sel]], indptr),
                          shape=(A.shape[0], int(keep.sum())))
 
