@@ -160,18 +160,15 @@ def affine_columns(mca_model: MCAModel,
     force = area * (pg.g_sum * e)[:, None] * n + area * tau  # on i at w_p = 1
     arm = _cross(n, area * tau).reshape(len(i), nrot) * rscale  # (n × Aτ) / r
     npair = len(i)
-    cols = np.arange(npair)
-    rows, cols_, vals = [], [], []
-    for c in range(dim):
-        rows += [i * nd + c, j * nd + c]
-        vals += [force[:, c], -force[:, c]]
-        cols_ += [cols, cols]
-    for c in range(nrot):  # q_i n × Aτ on i, q_j n × Aτ on j: the same sign
-        rows += [i * nd + dim + c, j * nd + dim + c]
-        vals += [qi * arm[:, c], (r0 - qi) * arm[:, c]]
-        cols_ += [cols, cols]
-    Bp = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols_))),
-                       shape=(n_a * nd, npair))
+    # column p: rows i·nd + (0..nd−1) then j·nd + (0..nd−1), no two alike, so CSC → CSR gives
+    # the canonical arrays of the COO → CSR (the same entries, sorted) without its row sort
+    data = np.empty((npair, 2, nd))
+    data[:, 0, :dim], data[:, 1, :dim] = force, -force
+    data[:, 0, dim:] = qi[:, None] * arm  # q_i n × Aτ on i, q_j n × Aτ on j: one sign
+    data[:, 1, dim:] = (r0 - qi)[:, None] * arm
+    idx = (np.stack([i, j], axis=1)[:, :, None] * nd + np.arange(nd)).ravel()
+    Bp = sp.csc_matrix((data.ravel(), idx, np.arange(0, 2 * nd * npair + 1, 2 * nd)),
+                       shape=(n_a * nd, npair)).tocsr()
     ebar = (np.bincount(i, e, n_a) + np.bincount(j, e, n_a)) / n_c
     fi = (area * 0.5 * dim * lam[i] * ebar[i])[:, None] * n  # automaton i's term on pair (i,j)
     fj = (area * 0.5 * dim * lam[j] * ebar[j])[:, None] * n  # automaton j's term
