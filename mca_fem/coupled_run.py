@@ -248,6 +248,21 @@ def _contacts(proj) -> bool | None:
     return True if proj.names else None
 
 
+def grown_mca_limit(model, limit: float) -> float:
+    """The automata's stable step [s] of a grown zone's ``model`` (unweighted), given the
+    first zone's ``limit``. A zone of one material (or of several with no bond between two
+    of different elastic constants) keeps it: the lattice's limit does not depend on the
+    zone's extent. Bonds between two materials make the limit the body's own eigen-solve
+    (:func:`mca_fem.mca.time_step.model_critical_time_step`), which falls as the interface
+    grows (docs/theory-mca.md, "Several materials"): it is solved again, and the smaller of
+    the two is kept."""
+    from mca_fem.mca.time_step import interface_bonds, model_critical_time_step
+
+    if not interface_bonds(model):
+        return limit
+    return min(limit, model_critical_time_step(model))
+
+
 def _serial_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_body, fe,
                     checkpoint_dir, carry: Carry | None = None):
     from mca_fem.coupling.multirate import MultiRateSolver
@@ -262,8 +277,8 @@ def _serial_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_body, 
         k, dt = subcycling(fe.dt_crit, mca_crit, c.safety)
     else:  # the lattice's limit is known: no new eigen-solve
         model, state = carry.mca_state(model)
-        k, dt, mca_crit = carry.k, carry.dt, carry.mca_crit
-        if dt > fe.dt_crit:  # refined cells: a smaller continuum limit, a shorter step
+        k, dt, mca_crit = carry.k, carry.dt, grown_mca_limit(model, carry.mca_crit)
+        if dt > fe.dt_crit or mca_crit < carry.mca_crit:  # a smaller limit, a shorter step
             k, dt = subcycling(fe.dt_crit, mca_crit, c.safety)
         mca = MCASolver(model, dt=dt / k, state=state, checkpoint_dir=checkpoint_dir,
                         dt_crit=mca_crit, contacts=_contacts(proj))
@@ -319,8 +334,8 @@ def _distributed_coupler(scene, geo_w, geo_fe_w, zone, model, proj, overlap, n_b
         state = initial_state(model)
     else:  # the lattice's limit is known: no new eigen-solve
         model, state = carry.mca_state(model)
-        k, dt, dt_crit_mca = carry.k, carry.dt, carry.mca_crit
-        if dt > fe.dt_crit:  # refined cells: a smaller continuum limit, a shorter step
+        k, dt, dt_crit_mca = carry.k, carry.dt, grown_mca_limit(model, carry.mca_crit)
+        if dt > fe.dt_crit or dt_crit_mca < carry.mca_crit:  # a smaller limit, a shorter step
             k, dt = subcycling(fe.dt_crit, dt_crit_mca, c.safety)
         state = state.copy()
         if comm.rank != 0:  # summed over the ranks: the whole account on rank 0 only
