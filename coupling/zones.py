@@ -140,9 +140,9 @@ class GroupZone:
         code = _cell_group_codes(geo, [self.layer])
         dofs = space.dofmap.list
         in_layer = np.zeros(coords.shape[0], bool)
-        in_layer[np.unique(dofs[code == 0])] = True
+        in_layer[dofs[code == 0].ravel()] = True  # (no np.unique: a flag set twice is set)
         in_other = np.zeros(coords.shape[0], bool)
-        in_other[np.unique(dofs[code != 0])] = True
+        in_other[dofs[code != 0].ravel()] = True
         alpha = np.ones(coords.shape[0])
         ramp = np.flatnonzero(in_layer & ~in_other)
         if ramp.size:
