@@ -70,3 +70,21 @@ def excite(solver, seed: int = 0) -> None:
     s.v *= v
     rng.standard_normal(out=s.om)
     s.om *= v / RADIUS
+
+
+def motion_grows(model, dt: float, steps: int = 3000, seed: int = 1) -> bool:
+    """True when small random motion (:func:`excite`) of ``model`` stepped at ``dt`` [s] for
+    ``steps`` steps grows: the elastic + kinetic energy after them is not finite or above 1.01
+    of its value after 20 settling steps (no contacts; the dynamics as the reference of a
+    stable step, tests/mca/test_lattice_limit.py)."""
+    import numpy as np
+
+    from mca_fem.mca.solver import MCASolver
+
+    s = MCASolver(model, dt=dt, allow_unsafe=True, contacts=False)
+    excite(s, seed)
+    s.step(20)
+    e0 = s.energies()["kinetic"] + s.energies()["elastic"]
+    s.step(steps)
+    e1 = s.energies()["kinetic"] + s.energies()["elastic"]
+    return not (np.isfinite(e1) and e1 < 1.01 * e0)

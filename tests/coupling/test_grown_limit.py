@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from mca_fem.coupled_run import grown_mca_limit
+from mca_fem.bench.lattice import motion_grows
 from mca_fem.materials import Material
 from mca_fem.mca import packing as P
 from mca_fem.mca.lattice_limit import lattice_time_step
@@ -28,19 +29,6 @@ def _block(cells: int = 30) -> P.Packing:
     return P.fill_region("hex", R, P.box(lo, hi), lo, hi)
 
 
-def _grows(model, dt: float, steps: int = 3000) -> bool:
-    from mca_fem.bench.lattice import excite
-    from mca_fem.mca.solver import MCASolver
-
-    s = MCASolver(model, dt=dt, allow_unsafe=True, contacts=False)
-    excite(s, 1)
-    s.step(20)
-    e0 = s.energies()["kinetic"] + s.energies()["elastic"]
-    s.step(steps)
-    e1 = s.energies()["kinetic"] + s.energies()["elastic"]
-    return not (np.isfinite(e1) and e1 < 1.01 * e0)
-
-
 def test_one_material_zone_keeps_its_limit():
     model = build_model(_block(), GLASS)
     limit = lattice_time_step("hex", [GLASS], model.c_moment, R)
@@ -53,6 +41,6 @@ def test_bonded_two_material_zone_takes_its_own_smaller_limit():
     first = lattice_time_step("hex", [GLASS, STEEL], mixed.c_moment, R)  # a one-material start
     dt = grown_mca_limit(mixed, first)
     assert dt == model_critical_time_step(mixed) < first
-    assert not _grows(mixed, dt)
-    assert _grows(mixed, first)
+    assert not motion_grows(mixed, dt)
+    assert motion_grows(mixed, first)
     assert grown_mca_limit(mixed, 0.5 * dt) == 0.5 * dt  # a smaller carried limit is kept

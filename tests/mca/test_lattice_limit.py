@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 
+from mca_fem.bench.lattice import motion_grows
 from mca_fem.materials import Material
 from mca_fem.mca import packing as P
 from mca_fem.mca.lattice_limit import (bloch_matrices, lattice_max_eigenvalue, lattice_time_step,
@@ -196,20 +197,6 @@ def test_weighted_models_take_the_eigen_solve_and_bad_input():
     assert math.isfinite(lattice_time_step("fcc", [GLASS, STEEL], 0.25, R))
 
 
-def _grows(model, dt: float, steps: int = 3000) -> bool:
-    """True when small random motion of ``model`` stepped at ``dt`` [s] grows (unstable)."""
-    from mca_fem.bench.lattice import excite
-    from mca_fem.mca.solver import MCASolver
-
-    s = MCASolver(model, dt=dt, allow_unsafe=True, contacts=False)
-    excite(s, 1)
-    s.step(20)
-    e0 = s.energies()["kinetic"] + s.energies()["elastic"]
-    s.step(steps)
-    e1 = s.energies()["kinetic"] + s.energies()["elastic"]
-    return not (np.isfinite(e1) and e1 < 1.01 * e0)
-
-
 #: a stiff heavy material and a soft light one of about the same wave speed (G/rho 10.4e6 against
 #: 10.4e6 m^2/s^2), and a stiff light one on a soft heavy one (alumina on lead)
 SOFT_LIGHT = Material(E=21e9, nu=0.3, rho=780.0)
@@ -235,7 +222,7 @@ def test_two_material_body_is_stable_at_its_critical_step(kind, cells, pair):
     mixed = build_model(pk, [a, b], mid=(pk.points[:, 1] > cells * R / 2).astype(np.int32))
     dt = model_critical_time_step(mixed)
     assert dt == model_critical_time_step(mixed, "eigen")
-    assert not _grows(mixed, dt)
-    assert _grows(mixed, 1.03 * dt)
+    assert not motion_grows(mixed, dt)
+    assert motion_grows(mixed, 1.03 * dt)
     if pair == "glass/steel":
-        assert _grows(mixed, lattice_time_step(kind, [a, b], mixed.c_moment, R))
+        assert motion_grows(mixed, lattice_time_step(kind, [a, b], mixed.c_moment, R))
