@@ -55,60 +55,59 @@ def block_scene(size: str = "full", transition: float | None = TRANSITION):
     return replace(sc, geometry=replace(sc.geometry, args=args))
 
 
+def _timed_build(sc, folder):
+    """Mesh and build ``sc`` in ``folder``: (geo, coupled scene, mesh wall [s], build wall [s],
+    process CPU of both [s])."""
+    import warnings
+    from pathlib import Path
+
+    from mca_fem.coupled_run import build_coupled
+    from mca_fem.fem.geometry import load
+
+    c0, t0 = time.process_time(), time.perf_counter()
+    geo = load(sc.geometry)
+    t1 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cs = build_coupled(sc, geo, Path(folder))  # folder: an existing directory
+    return geo, cs, t1 - t0, time.perf_counter() - t1, time.process_time() - c0
+
+
 def measure_block(size: str = "full", steps: int = 5, blocks: int = 6,
                   transition: float | None = TRANSITION) -> dict:
     """The 3D block's set-up [s] (mesh, build; cold and again warm) and coupled step [s]
     (median of ``blocks`` blocks of ``steps`` FE steps, after 2 warm steps)."""
     import tempfile
-    import warnings
-    from pathlib import Path
 
     import dolfinx_solver  # noqa: F401  (before dolfinx)
     import numpy as np
 
-    from mca_fem.coupled_run import build_coupled
-    from mca_fem.fem.geometry import load
-
     sc = block_scene(size, transition)
-    c0 = time.process_time()
-    t0 = time.perf_counter()
-    geo = load(sc.geometry)
-    t1 = time.perf_counter()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        cs = build_coupled(sc, geo, Path(tempfile.mkdtemp(prefix="setup-cost-")))
-    t2 = time.perf_counter()
-    cpu = time.process_time() - c0
-    cp = cs.coupler
-    cs_n = (cs.mca.model.n, cs.n_body, cs.fe.state.u.x.array.size)
-    cp.step(2)
-    per, per_cpu = [], []
-    for _ in range(blocks):
-        t, c = time.perf_counter(), time.process_time()
-        cp.step(steps)
-        per.append((time.perf_counter() - t) / steps)
-        per_cpu.append((time.process_time() - c) / steps)
-    step, step_cpu = float(np.median(per)), float(np.median(per_cpu))
-    setup = t2 - t0
-    cells = int(geo.mesh.topology.index_map(geo.dim).size_global)
-    fe_crit = float(cp.fe.dt_crit)
-    dt = float(cp.dt)
-    del cs, cp, geo
-    c3 = time.process_time()
-    t3 = time.perf_counter()
-    geo = load(sc.geometry)
-    t4 = time.perf_counter()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        build_coupled(sc, geo, Path(tempfile.mkdtemp(prefix="setup-cost-")))
-    t5 = time.perf_counter()
-    warm, cpu_warm = t5 - t3, time.process_time() - c3
+    with tempfile.TemporaryDirectory(prefix="setup-cost-") as tmp:
+        geo, cs, mesh_s, build_s, cpu = _timed_build(sc, tmp)
+        cp = cs.coupler
+        cs_n = (cs.mca.model.n, cs.n_body, cs.fe.state.u.x.array.size)
+        cp.step(2)
+        per, per_cpu = [], []
+        for _ in range(blocks):
+            t, c = time.perf_counter(), time.process_time()
+            cp.step(steps)
+            per.append((time.perf_counter() - t) / steps)
+            per_cpu.append((time.process_time() - c) / steps)
+        step, step_cpu = float(np.median(per)), float(np.median(per_cpu))
+        setup = mesh_s + build_s
+        cells = int(geo.mesh.topology.index_map(geo.dim).size_global)
+        fe_crit = float(cp.fe.dt_crit)
+        dt = float(cp.dt)
+        del cs, cp, geo
+        _, _, mesh_warm, build_warm, cpu_warm = _timed_build(sc, tmp)
+    warm = mesh_warm + build_warm
     return {"size": size, "automata": int(cs_n[0]), "n_body": int(cs_n[1]),
             "dofs": int(cs_n[2]), "cells": cells, "dt_s": dt, "fe_crit_s": fe_crit,
-            "mesh_s": t1 - t0, "build_s": t2 - t1,
+            "mesh_s": mesh_s, "build_s": build_s,
             "setup_s": setup, "step_s": step, "setup_in_steps": setup / step,
             "setup_fraction": setup / (RUN_STEPS * step),
-            "setup_cpu_s": cpu, "mesh_warm_s": t4 - t3, "build_warm_s": t5 - t4,
+            "setup_cpu_s": cpu, "mesh_warm_s": mesh_warm, "build_warm_s": build_warm,
             "setup_warm_s": warm, "setup_warm_cpu_s": cpu_warm, "step_cpu_s": step_cpu,
             "setup_fraction_cpu": cpu / (RUN_STEPS * step_cpu),
             "setup_fraction_warm_cpu": cpu_warm / (RUN_STEPS * step_cpu),
