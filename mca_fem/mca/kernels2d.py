@@ -74,10 +74,10 @@ def _stress_scale(i, st, cap, n_c, aw):
     return 1.0 if plain else acc / n_c
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _ebar_row(i, x, x0, nbr, st, r0, cap, n_c, aw):
-    """ebar of automaton i and its slot weights into aw: one row of :func:`mean_strain`, the
-    same arithmetic (for :func:`apply_breaks`)."""
+    """ebar of automaton i and its slot weights into aw: one row of :func:`mean_strain` (and
+    of :func:`apply_breaks`)."""
     fit = aw.shape[0] > 0
     acc = 0.0
     nl = 0
@@ -105,25 +105,8 @@ def mean_strain(x, x0, nbr, st, r0, cap, n_c, ebar, aw):
     x0 (N,2) [m]: the reference positions (the weights' directions). An empty aw (0,): the
     plain mean everywhere (``MCAModel.surface_strain = "plain"``), no weights read or written.
     """
-    n = x.shape[0]
-    fit = aw.shape[0] > 0
-    for i in prange(n):
-        acc = 0.0
-        nl = 0
-        for k in range(i * cap, (i + 1) * cap):
-            s = st[k]
-            if fit:
-                aw[k] = 1.0
-            if s == P.FREE:
-                continue
-            j = nbr[k]
-            dx = x[j, 0] - x[i, 0]
-            dy = x[j, 1] - x[i, 1]
-            if s == P.LINKED:
-                acc += (math.sqrt(dx * dx + dy * dy) - r0[k]) / r0[k]
-                nl += 1
-        ebar[i] = (acc / n_c if nl >= n_c or not fit
-                   else _weighted_ebar(i, x, x0, nbr, st, r0, cap, n_c, aw))
+    for i in prange(x.shape[0]):
+        ebar[i] = _ebar_row(i, x, x0, nbr, st, r0, cap, n_c, aw)
 
 
 @njit(parallel=True, cache=True)
