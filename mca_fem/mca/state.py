@@ -25,6 +25,14 @@ forces ``fclip`` (3D) are held only once the region may hold contact pairs (``MC
 allocates them; until then they are all zero and never read). 2D states hold all of them
 always. A distributed region
 holds them all (:func:`full_slot_state`).
+
+Layout: the 3D slot vectors ``tau, mom, nprev, gpl`` (S, 3) are held in Fortran order (each
+component contiguous across the slots: ``tau[s, c]`` at ``s + c S``), so that the kernels'
+slot loops read each component as one stream (:mod:`mca_fem.mca.kernels3d`). Every array
+assigned to one of them is converted once (:meth:`MCAState.__setattr__`: a creator that builds
+them in C order, ``np.concatenate`` or ``np.zeros((S, 3))``, gets the layout on assignment);
+NumPy indexing is unchanged, and the kernels give the same bits in either layout. 2D slot
+arrays ((S,) and ``nprev`` (S, 2)) keep C order.
 """
 
 from __future__ import annotations
@@ -40,6 +48,15 @@ from mca_fem.mca.model import MCAModel
 from mca_fem.mca.topology import build_slots
 
 FORMAT = "mca-fem-mca-state-1"
+SLOT_VECTORS = frozenset(("tau", "mom", "nprev", "gpl"))  # 3D (S, 3): Fortran order
+
+
+def slot_vector_layout(a: np.ndarray) -> np.ndarray:
+    """``a`` in the layout of a 3D slot vector: Fortran order when it is (S, 3) (a copy only
+    when it is not already), unchanged otherwise (2D slot arrays, empty ones)."""
+    if a.ndim == 2 and a.shape[1] == 3 and not a.flags.f_contiguous:
+        return np.asfortranarray(a)
+    return a
 
 
 @dataclass(eq=False)
@@ -83,10 +100,17 @@ class MCAState:
     wtau: np.ndarray  # wall shear tractions (2D (N,W); 3D (N,W,3)) [Pa]
     w_walls: np.ndarray  # (N,) work done by moving walls [J]
 
+    def __setattr__(self, name: str, value) -> None:
+        """Set a field; a 3D slot vector (:data:`SLOT_VECTORS`) is stored in Fortran order."""
+        if name in SLOT_VECTORS and isinstance(value, np.ndarray):
+            value = slot_vector_layout(value)
+        object.__setattr__(self, name, value)
+
     def copy(self) -> "MCAState":
-        """A deep copy."""
+        """A deep copy (each array in its own layout)."""
         kw = {f.name: getattr(self, f.name) for f in fields(self)}
-        return MCAState(**{k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in kw.items()})
+        return MCAState(**{k: (v.copy(order="K") if isinstance(v, np.ndarray) else v)
+                           for k, v in kw.items()})
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The state's arrays by name."""
