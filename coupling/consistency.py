@@ -59,7 +59,9 @@ every FE node has about four unknowns for six rows), at most 0.6 rows per unknow
 (:data:`MAX_ROW_RATIO`: a tetrahedral node carries 18 rows, 3 components × 6 strains, and an
 FCC automaton about 7 unknowns, 6 pairs and its pressure weight), the ghost cut at least
 tenfold, the weights inside [−1, 2]; otherwise the midpoint weights stay (``report.applied``
-False).
+False). The rows are counted before anything is assembled (:func:`count_rows`, exact,
+:mod:`.consistency_rows`), and a system taller than that is never assembled (a growth event
+of the main job: 1.2–1.5 rows per unknown).
 
 3D (tests/coupling/test_patch_nonconforming_3d.py: tetrahedra of gmsh size 2.5d, mean longest
 edge 3.7d, box ring 5d wide, 4,620 automata): ghost 0.26–0.65 E ε A with midpoint weights,
@@ -90,7 +92,9 @@ import scipy.sparse as sp
 
 from mca_fem.mca import params as P
 
-from .cells import barycentric, locate_cells, p1_gradients
+from .cells import p1_gradients
+from .consistency_rows import (body_surface, deep_automata, pair_ends, slaving_map, surface_nodes,
+                               touched_rows)
 from .consistency_solve import tikhonov_solve
 
 if TYPE_CHECKING:
@@ -146,9 +150,26 @@ def affine_columns(mca_model: MCAModel,
     pressure term at w_i = 1 (A (dim/2) λ_i ē_i n on i, the opposite on each neighbour). The
     MCA kernels give the same to O(ε²) (tests/coupling/test_patch_nonconforming.py).
     ``geometry``: the pairs' :func:`pair_geometry` when known (the same for every strain)."""
+    pg = pair_geometry(mca_model, pairs) if geometry is None else geometry
+    data, _, _, Ba = _column_values(mca_model, pairs, grad, pg)
+    npair, nd = len(pairs[0]), pg.nd
+    # column p: rows i·nd + (0..nd−1) then j·nd + (0..nd−1), no two alike, so CSC → CSR gives
+    # the canonical arrays of the COO → CSR (the same entries, sorted) without its row sort
+    idx = (np.stack([pairs[0], pairs[1]], axis=1)[:, :, None] * nd + np.arange(nd)).ravel()
+    Bp = sp.csc_matrix((data.ravel(), idx, np.arange(0, 2 * nd * npair + 1, 2 * nd)),
+                       shape=(pg.n_a * nd, npair)).tocsr()
+    return Bp, Ba
+
+
+def _column_values(mca_model: MCAModel,
+                   pairs: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                   grad: np.ndarray, pg: PairGeometry, auto_matrix: bool = True
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, sp.csr_matrix | None]:
+    """The values :func:`affine_columns`'s matrices hold: B_pair's entries (P, 2, nd)
+    (column p: on i's rows ``[p, 0]``, on j's ``[p, 1]``), the pressure terms f_i, f_j
+    (P, dim) of the pair's automata, and B_auto (N·nd, N) CSR (None unless ``auto_matrix``)."""
     i, j = pairs[0], pairs[1]
     m = mca_model
-    pg = pair_geometry(mca_model, pairs) if geometry is None else geometry
     n_a, dim, nrot, nd = pg.n_a, pg.dim, pg.nrot, pg.nd
     area, n_c = m.packing.contact_area, m.packing.n_c
     rscale = 1.0 / float(m.rad.max())
@@ -159,19 +180,15 @@ def affine_columns(mca_model: MCAModel,
     tau = pg.kt_r0[:, None] * (gn - e[:, None] * n)  # (P, dim): A-free shear traction
     force = area * (pg.g_sum * e)[:, None] * n + area * tau  # on i at w_p = 1
     arm = _cross(n, area * tau).reshape(len(i), nrot) * rscale  # (n × Aτ) / r
-    npair = len(i)
-    # column p: rows i·nd + (0..nd−1) then j·nd + (0..nd−1), no two alike, so CSC → CSR gives
-    # the canonical arrays of the COO → CSR (the same entries, sorted) without its row sort
-    data = np.empty((npair, 2, nd))
+    data = np.empty((len(i), 2, nd))
     data[:, 0, :dim], data[:, 1, :dim] = force, -force
     data[:, 0, dim:] = qi[:, None] * arm  # q_i n × Aτ on i, q_j n × Aτ on j: one sign
     data[:, 1, dim:] = (r0 - qi)[:, None] * arm
-    idx = (np.stack([i, j], axis=1)[:, :, None] * nd + np.arange(nd)).ravel()
-    Bp = sp.csc_matrix((data.ravel(), idx, np.arange(0, 2 * nd * npair + 1, 2 * nd)),
-                       shape=(n_a * nd, npair)).tocsr()
     ebar = (np.bincount(i, e, n_a) + np.bincount(j, e, n_a)) / n_c
     fi = (area * 0.5 * dim * lam[i] * ebar[i])[:, None] * n  # automaton i's term on pair (i,j)
     fj = (area * 0.5 * dim * lam[j] * ebar[j])[:, None] * n  # automaton j's term
+    if not auto_matrix:
+        return data, fi, fj, None
     rows, cols_, vals = [], [], []
     for c in range(dim):
         rows += [i * nd + c, j * nd + c, j * nd + c, i * nd + c]
@@ -179,7 +196,7 @@ def affine_columns(mca_model: MCAModel,
         vals += [fi[:, c], -fi[:, c], -fj[:, c], fj[:, c]]
     Ba = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols_))),
                        shape=(n_a * nd, n_a))
-    return Bp, Ba
+    return data, fi, fj, Ba
 
 
 @dataclass(frozen=True)
@@ -231,8 +248,11 @@ class ConsistencyReport:
         ghost_before, ghost_after: largest linearised ghost force over the constrained rows
             and the basis strains, with the estimate w⁰ and with the corrected weights.
         rows, unknowns: size of the system (2). A system taller than :data:`MAX_ROW_RATIO` ×
-            the unknowns is assembled only until its rows exceed that (a lower bound of its
-            rows; the ghost figures over those rows): it is not solved.
+            the unknowns is found so by counting its rows (:func:`count_rows`, exact) and is
+            neither assembled nor solved; the count stops after the first basis strains whose
+            rows exceed that (then a lower bound of the rows: the same figure as an assembly
+            that stops there), and its ghost figures are NaN unless asked for
+            (``tall_ghost``: over the rows counted).
         change_max, change_rms: the weight change δ (pair and pressure weights).
         w_min, w_max: the range of the corrected weights (below 0 only where the FE carries
             most of the energy; module docstring).
@@ -266,43 +286,6 @@ def _basis(dim: int) -> list[np.ndarray]:
     return out
 
 
-def _slaving_map(space, mesh, x0, overlap, cells, rscale) -> tuple[sp.csr_matrix, int, np.ndarray]:
-    """Pᵀ-ready map (N·nd, n_gen) of the automata's forces and torques/r onto the generalized
-    degrees of freedom: FE nodes · dim (slaved automata: N_I, ½ curl rows), then nd per free
-    automaton. Returns (map, number of FE rows, free automata)."""
-    n_a, dim = x0.shape
-    nrot = 1 if dim == 2 else 3
-    nd = dim + nrot
-    nnode = space.dofmap.index_map.size_local + space.dofmap.index_map.num_ghosts
-    nfe = nnode * dim
-    sl = np.flatnonzero(overlap)
-    free = np.flatnonzero(~overlap)
-    vals, grads = barycentric(mesh, cells[sl], x0[sl])
-    nodes = space.dofmap.list[cells[sl]]  # (L, nv)
-    nv = nodes.shape[1]
-    a_rep = np.repeat(sl, nv)
-    rows, cols, data = [], [], []
-    for c in range(dim):
-        rows.append(a_rep * nd + c)
-        cols.append(nodes.ravel() * dim + c)
-        data.append(vals.ravel())
-    terms = [(0, 0, 1, 1.0), (0, 1, 0, -1.0)] if dim == 2 else [
-        (0, 1, 2, 1.0), (0, 2, 1, -1.0), (1, 2, 0, 1.0), (1, 0, 2, -1.0),
-        (2, 0, 1, 1.0), (2, 1, 0, -1.0)]
-    for comp, jd, kd, sign in terms:  # ω_comp = ½ Σ sign ∂_j v_k; the torque row holds T / r
-        rows.append(a_rep * nd + dim + comp)
-        cols.append(nodes.ravel() * dim + kd)
-        data.append(0.5 * sign * grads[:, :, jd].ravel() / rscale)
-    fr = np.arange(free.size)
-    for c in range(nd):
-        rows.append(free * nd + c)
-        cols.append(nfe + fr * nd + c)
-        data.append(np.ones(free.size))
-    Pm = sp.csr_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))),
-                       shape=(n_a * nd, nfe + free.size * nd))
-    return Pm, nfe, free
-
-
 def _fe_cell_terms(space, mesh, alpha) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The strain-free part of :func:`_fe_forces`: per cell (C,) ∫_e α [m² or m³], the P1
     gradients (C, nv, dim) [1/m] and the cells' dofs (C, nv)."""
@@ -331,87 +314,6 @@ def _fe_forces(space, mesh, alpha, mu: float, lam: float, grad: np.ndarray,
     flat = dofs.ravel()
     return np.column_stack([np.bincount(flat, f[:, :, c].ravel(), nnode)
                             for c in range(tdim)]).ravel()
-
-
-def _surface_nodes(space, mesh, alpha, tol: float = 1e-9) -> np.ndarray:
-    """FE nodes (bool (n_nodes,)) on exterior facets of the FE mesh other than the zone
-    interface (where every node of the facet has α = 0, to ``tol``): the body's own surface."""
-    import dolfinx.mesh as dm
-
-    tdim = mesh.topology.dim
-    mesh.topology.create_connectivity(tdim - 1, tdim)
-    facets = dm.exterior_facet_indices(mesh.topology)
-    nnode = space.dofmap.index_map.size_local + space.dofmap.index_map.num_ghosts
-    out = np.zeros(nnode, bool)
-    if facets.size == 0:
-        return out
-    # facet -> nodes through a cell: the dofs of the cell's vertices on the facet
-    f2c = mesh.topology.connectivity(tdim - 1, tdim)
-    mesh.topology.create_connectivity(tdim, tdim - 1)
-    c2f = mesh.topology.connectivity(tdim, tdim - 1).array.reshape(-1, tdim + 1)
-    cell = f2c.array[f2c.offsets[facets]]
-    local = np.argmax(c2f[cell] == facets[:, None], axis=1)  # facet k is opposite vertex k
-    dofs = space.dofmap.list[cell]  # (F, nv)
-    keep = np.arange(tdim + 1)[None, :] != local[:, None]
-    fn = dofs[keep].reshape(len(facets), tdim)
-    interface = (alpha[fn] <= tol).all(axis=1)
-    out[fn[~interface].ravel()] = True
-    return out
-
-
-def _deep(mca_model, mca_state) -> np.ndarray:
-    """Automata (bool (N,)) with a full lattice neighbourhood whose neighbours have one too."""
-    cap, n_c = mca_model.capacity, mca_model.packing.n_c
-    st = mca_state.st.reshape(mca_model.n, cap)
-    nbr = mca_state.nbr.reshape(mca_model.n, cap)
-    linked = st == P.LINKED
-    full = linked.sum(axis=1) >= n_c
-    return full & np.where(linked, full[np.maximum(nbr, 0)], True).all(axis=1)
-
-
-def _body_surface(mesh, mca_model, mca_state, pairs) -> np.ndarray:
-    """Automata (bool (N,)) on the body's own surface: a lattice neighbour is missing and its
-    place lies outside the FE mesh (inside the mesh it is the layer's outer edge, where the
-    continuum takes over; the zone itself is filled). The lattice directions are those of the
-    bonds; a place counts as missing when no bond of the automaton points within 10° of it."""
-    i, j = pairs[0], pairs[1]
-    x0 = np.asarray(mca_model.x0)
-    n_a, dim = x0.shape
-    cap, n_c = mca_model.capacity, mca_model.packing.n_c
-    st = mca_state.st.reshape(n_a, cap)
-    incomplete = np.flatnonzero((st == P.LINKED).sum(axis=1) < n_c)
-    out = np.zeros(n_a, bool)
-    if incomplete.size == 0 or i.size == 0:
-        return out
-    bond = x0[j] - x0[i]
-    blen = np.linalg.norm(bond, axis=1)
-    length = float(np.median(blen))
-    unit = bond / blen[:, None]
-    both = np.vstack([unit, -unit])
-    key = np.round(both * 8.0).astype(np.int64) + 8  # the lattice's bond directions, ±
-    # one integer per rounded direction, in the rows' lexicographic order (np.unique over
-    # rows, axis=0, took 61 ms a call on the main job's layer; this the same first rows)
-    code = key @ (17 ** np.arange(dim - 1, -1, -1, dtype=np.int64))
-    dirs = both[np.unique(code, return_index=True)[1]]
-    # per incomplete automaton: which directions have a bond
-    # (only the bonds of incomplete automata are looked at: the others' rows are not read)
-    own = np.zeros((n_a, len(dirs)), bool)
-    is_inc = np.zeros(n_a, bool)
-    is_inc[incomplete] = True
-    for side, sign in ((i, 1.0), (j, -1.0)):
-        near = np.flatnonzero(is_inc[side])
-        su = sign * unit[near]
-        hit = np.argmax(su @ dirs.T, axis=1)
-        ok = (su * dirs[hit]).sum(axis=1) > np.cos(np.radians(10.0))
-        own[side[near[ok]], hit[ok]] = True
-    a_idx, d_idx = np.nonzero(~own[incomplete])
-    if a_idx.size == 0:
-        return out
-    a_idx = incomplete[a_idx]
-    places = x0[a_idx] + length * dirs[d_idx]
-    outside = locate_cells(mesh, places) < 0
-    out[a_idx[outside]] = True
-    return out
 
 
 #: the factorisation of (2) per dimension (:func:`.consistency_solve.tikhonov_solve`)
@@ -476,25 +378,45 @@ def _keep_columns(A: sp.csr_matrix, keep: np.ndarray) -> sp.csr_matrix:
                          shape=(A.shape[0], int(keep.sum())))
 
 
-def consistency_system(fe_model: ElasticModel, mca_model: MCAModel, mca_state: MCAState,
-                       alpha: np.ndarray, overlap: np.ndarray,
-                       cells: np.ndarray, wp: np.ndarray, wi: np.ndarray,
-                       max_ratio: float | None = None) -> ConsistencySystem:
-    """Assemble (2) for the estimates ``wp`` (per side) and ``wi`` (:func:`consistent_weights`).
+@dataclass
+class SystemLayout:
+    """The rows and columns of (2) for one configuration (no strain in it): shared by the row
+    count (:func:`count_rows`) and the assembly (:func:`consistency_system`).
 
-    ``max_ratio``: stop after the first basis strains whose touched rows exceed ``max_ratio`` ×
-    the unknowns (a system too tall to be solved; ``complete`` False: at h = d in 3D the rows
-    are ~3 × the unknowns, so two of the six strains tell, a third of the assembly). None:
-    every strain."""
+    Attributes:
+        pairs: :func:`linked_pairs`. geometry: their :func:`pair_geometry`.
+        PT (n_gen, N·nd) CSR: the slaving map's transpose (FE node components, then nd per
+            free automaton). keep_row (n_gen,) bool: the constrained rows (the body's surface
+            left out). free (F,): the free automata.
+        col_p (P,) bool, col_a (Au,), keep_a (N,) bool: the unknown pairs and automata.
+        unknowns: their number. scale: E A [N or N/m per unit strain]. mu, lam: the
+            continuum's Lamé constants [Pa].
+    """
+
+    pairs: tuple
+    geometry: PairGeometry
+    PT: sp.csr_matrix
+    keep_row: np.ndarray
+    free: np.ndarray
+    col_p: np.ndarray
+    col_a: np.ndarray
+    keep_a: np.ndarray
+    unknowns: int
+    scale: float
+    mu: float
+    lam: float
+
+
+def system_layout(fe_model: ElasticModel, mca_model: MCAModel, mca_state: MCAState,
+                  alpha: np.ndarray, overlap: np.ndarray, cells: np.ndarray) -> SystemLayout:
+    """The :class:`SystemLayout` of (2) (arguments as :func:`consistent_weights`)."""
     space, mesh = fe_model.alpha.function_space, fe_model.mesh
     x0 = np.asarray(mca_model.x0)
     dim = x0.shape[1]
     nd = dim + (1 if dim == 2 else 3)
     pairs = linked_pairs(mca_model, mca_state)
-    i, j, k, m = pairs
     rscale = 1.0 / float(mca_model.rad.max())
-    Pm, nfe, free = _slaving_map(space, mesh, x0, overlap, cells, rscale)
-    PT = Pm.T.tocsr()
+    Pm, nfe, free = slaving_map(space, mesh, x0, overlap, cells, rscale)
     if hasattr(fe_model, "lame"):
         mu, lam = fe_model.lame()
     else:  # the material of the first slaved automaton (the layer's)
@@ -504,28 +426,92 @@ def consistency_system(fe_model: ElasticModel, mca_model: MCAModel, mca_state: M
     scale = mca_model.packing.contact_area * float(mca_model.mat[:, P.E].max())
     # rows left out: the body's own surface (FE nodes on its facets or touching automata on
     # it, free automata that are not deep inside the zone)
-    surface = _surface_nodes(space, mesh, alpha)
-    on_body = _body_surface(mesh, mca_model, mca_state, pairs) & overlap
+    surface = surface_nodes(space, mesh, alpha)
+    on_body = body_surface(mesh, mca_model, mca_state, pairs) & overlap
     if on_body.any():
         surface[np.unique(space.dofmap.list[cells[on_body]])] = True
-    deep_free = np.repeat(_deep(mca_model, mca_state)[free], nd)
+    deep_free = np.repeat(deep_automata(mca_model, mca_state)[free], nd)
     keep_row = np.concatenate([~np.repeat(surface, dim), deep_free])
-    col_p = overlap[i] | overlap[j]
+    col_p = overlap[pairs[0]] | overlap[pairs[1]]
     col_a = np.flatnonzero(overlap)
-    blocks, rhs = [], []
-    geometry, terms = pair_geometry(mca_model, pairs), _fe_cell_terms(space, mesh, alpha)
-    PTk = PT[keep_row]  # the kept rows once (the same entries as the product's rows)
     keep_a = np.zeros(mca_model.n, bool)
     keep_a[col_a] = True
-    unknowns, rows, complete = int(col_p.sum()) + col_a.size, 0, True
-    for g in _basis(dim):
+    return SystemLayout(pairs, pair_geometry(mca_model, pairs), Pm.T.tocsr(), keep_row, free,
+                        col_p, col_a, keep_a, int(col_p.sum()) + col_a.size, scale, mu, lam)
+
+
+def count_rows(layout: SystemLayout, mca_model: MCAModel, max_ratio: float | None = None
+               ) -> tuple[int, list]:
+    """The rows of (2) as :func:`consistency_system` assembles them, counted without its
+    products (:func:`.consistency_rows.touched_rows`, exact): (rows, the column values
+    (B_pair's entries, f_i, f_j) of each strain counted). With ``max_ratio`` the count stops,
+    as the assembly does, after the first basis strains whose rows exceed ``max_ratio`` × the
+    unknowns (then fewer strains than the basis has)."""
+    pg = layout.geometry
+    ends = pair_ends(layout.pairs[0], layout.pairs[1], pg.n_a)
+    own_sums = np.diff(ends[0]).max(initial=0) <= 8  # B_auto's sums without scipy's matrix
+    kept = np.flatnonzero(layout.keep_row)
+    rows, values = 0, []
+    for g in _basis(pg.dim):
+        if max_ratio is not None and rows > max_ratio * layout.unknowns:
+            break
+        data, fi, fj, Ba = _column_values(mca_model, layout.pairs, g, pg, not own_sums)
+        rows += int(touched_rows(layout.PT, kept, pg.nd, layout.pairs, ends, layout.col_p,
+                                 data, fi, fj, layout.keep_a, Ba).sum())
+        values.append((data, fi, fj))
+    return rows, values
+
+
+def _ghost(fe_model, layout: SystemLayout, alpha, wp, wi, values: list) -> float:
+    """Largest |g(w⁰)| (1) over the kept rows of the basis strains of ``values``
+    (:func:`count_rows`), relative to E A (the ``ghost_before`` of a system not assembled):
+    the forces of the weighted pairs and automata summed per automaton, then carried by Pᵀ
+    (the assembled system's figure to round-off: its products sum in another order)."""
+    space, mesh = fe_model.alpha.function_space, fe_model.mesh
+    pg, (i, j, k, _) = layout.geometry, layout.pairs
+    nd, dim, terms, out = pg.nd, pg.dim, _fe_cell_terms(space, mesh, alpha), 0.0
+    idx = (np.stack([i, j], axis=1)[:, :, None] * nd + np.arange(nd)).ravel()
+    ri, rj = (i[:, None] * nd + np.arange(dim)).ravel(), (j[:, None] * nd + np.arange(dim)).ravel()
+    for g, (data, fi, fj) in zip(_basis(dim), values):
+        fa = (fi * wi[i][:, None] + fj * wi[j][:, None]).ravel()  # the pressure terms on i
+        f = (np.bincount(idx, (data * wp[k][:, None, None]).ravel(), pg.n_a * nd)
+             + np.bincount(ri, fa, pg.n_a * nd) - np.bincount(rj, fa, pg.n_a * nd))
+        g0 = (np.concatenate([_fe_forces(space, mesh, alpha, layout.mu, layout.lam, g, terms),
+                              np.zeros(layout.free.size * nd)]) + layout.PT @ f)
+        kept = g0[layout.keep_row]
+        out = max(out, float(np.abs(kept).max()) / layout.scale if kept.size else 0.0)
+    return out
+
+
+def consistency_system(fe_model: ElasticModel, mca_model: MCAModel, mca_state: MCAState,
+                       alpha: np.ndarray, overlap: np.ndarray,
+                       cells: np.ndarray, wp: np.ndarray, wi: np.ndarray,
+                       max_ratio: float | None = None,
+                       layout: SystemLayout | None = None) -> ConsistencySystem:
+    """Assemble (2) for the estimates ``wp`` (per side) and ``wi`` (:func:`consistent_weights`).
+
+    ``max_ratio``: stop after the first basis strains whose touched rows exceed ``max_ratio`` ×
+    the unknowns (a system too tall to be solved; ``complete`` False: at h = d in 3D the rows
+    are ~3 × the unknowns, so two of the six strains tell, a third of the assembly). None:
+    every strain. ``layout``: the configuration's :func:`system_layout` when known."""
+    space, mesh = fe_model.alpha.function_space, fe_model.mesh
+    lay = (system_layout(fe_model, mca_model, mca_state, alpha, overlap, cells)
+           if layout is None else layout)
+    i, j, k, m = lay.pairs
+    nd, scale, free, keep_row = lay.geometry.nd, lay.scale, lay.free, lay.keep_row
+    col_p, col_a, keep_a, unknowns = lay.col_p, lay.col_a, lay.keep_a, lay.unknowns
+    blocks, rhs = [], []
+    terms = _fe_cell_terms(space, mesh, alpha)
+    PTk = lay.PT[keep_row]  # the kept rows once (the same entries as the product's rows)
+    rows, complete = 0, True
+    for g in _basis(lay.geometry.dim):
         if max_ratio is not None and rows > max_ratio * unknowns:
             complete = False
             break
-        Bp, Ba = affine_columns(mca_model, pairs, g, geometry)
+        Bp, Ba = affine_columns(mca_model, lay.pairs, g, lay.geometry)
         Mp = (PTk @ Bp).tocsr() / scale
         Ma = (PTk @ Ba).tocsr() / scale
-        g0 = (np.concatenate([_fe_forces(space, mesh, alpha, mu, lam, g, terms),
+        g0 = (np.concatenate([_fe_forces(space, mesh, alpha, lay.mu, lay.lam, g, terms),
                               np.zeros(free.size * nd)])[keep_row] / scale
               + Mp @ wp[k] + Ma @ wi)
         blocks.append(sp.hstack([_keep_columns(Mp, col_p), _keep_columns(Ma, keep_a)]).tocsr())
@@ -545,7 +531,8 @@ def consistent_weights(fe_model: ElasticModel, mca_model: MCAModel, mca_state: M
                        cells: np.ndarray, wp: np.ndarray, wi: np.ndarray, *,
                        damping: float = 1e-6, tol: float = 1e-6, iterations: int = 32,
                        accept: float = 0.1, bounds: tuple[float, float] = (-1.0, 2.0),
-                       dims: tuple[int, ...] = (2, 3), solver: str | None = None
+                       dims: tuple[int, ...] = (2, 3), solver: str | None = None,
+                       tall_ghost: bool = False
                        ) -> tuple[np.ndarray, np.ndarray, ConsistencyReport]:
     """The consistent pair (per side, (N·cap,)) and pressure ((N,)) weights closest to the
     estimates ``wp``, ``wi`` (module docstring, (2)).
@@ -556,7 +543,8 @@ def consistent_weights(fe_model: ElasticModel, mca_model: MCAModel, mca_state: M
     ``bounds``. Otherwise the estimates are returned unchanged (``report.applied`` False).
     Only in the dimensions ``dims`` (both by default). The system is solved only when the rows
     are at most :data:`MAX_ROW_RATIO` × the unknowns (3D: 0.6; a near-square 3D system is
-    neither met nor cheap to try, module docstring).
+    neither met nor cheap to try, module docstring); its rows are counted first, exactly,
+    without its products (:func:`count_rows`), and a system found too tall is not assembled.
 
     Args:
         fe_model: the FE model (its P1 ``alpha`` space and mesh; ``lame()`` for σ when it has
@@ -569,13 +557,24 @@ def consistent_weights(fe_model: ElasticModel, mca_model: MCAModel, mca_state: M
         solver: "splu" or "cholesky" (default :data:`SOLVERS` of the dimension: SuperLU in
             2D, MUMPS Cholesky in 3D).
         accept, bounds, dims: when the correction is kept (above).
+        tall_ghost: also give a system found too tall its ``ghost_before`` (= ``ghost_after``,
+            over the rows counted, to round-off the assembled system's figure; :func:`_ghost`,
+            about as costly as the count); default NaN.
     """
     if np.asarray(mca_model.x0).shape[1] not in dims:
         return wp.copy(), wi.copy(), ConsistencyReport(float("nan"), float("nan"), 0, 0, 0.0,
                                                        0.0, 1.0, 1.0, False)
     dim = np.asarray(mca_model.x0).shape[1]
+    layout = system_layout(fe_model, mca_model, mca_state, alpha, overlap, cells)
+    rows, values = count_rows(layout, mca_model, MAX_ROW_RATIO[dim])
+    if rows > MAX_ROW_RATIO[dim] * layout.unknowns:  # too tall: not assembled, not solved
+        ghost = _ghost(fe_model, layout, alpha, wp, wi, values) if tall_ghost else float("nan")
+        w0 = np.concatenate([wp[layout.pairs[2][layout.col_p]], wi[layout.col_a]])
+        return wp.copy(), wi.copy(), ConsistencyReport(
+            ghost, ghost, rows, layout.unknowns, 0.0, 0.0, float(w0.min()) if w0.size else 1.0,
+            float(w0.max()) if w0.size else 1.0, False)
     system = consistency_system(fe_model, mca_model, mca_state, alpha, overlap, cells, wp, wi,
-                                max_ratio=MAX_ROW_RATIO[dim])
+                                max_ratio=MAX_ROW_RATIO[dim], layout=layout)
     M, r, w0 = system.M, system.r, system.w0
     before = max(float(np.abs(r).max()) if r.size else 0.0, system.untouched)
     solvable = system.complete and 0 < M.shape[0] <= MAX_ROW_RATIO[dim] * M.shape[1]

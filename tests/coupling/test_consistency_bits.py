@@ -8,6 +8,7 @@ import numpy as np
 import scipy.sparse as sp
 
 import coupling.consistency as C
+import coupling.consistency_rows as R
 from coupling.cells import barycentric, p1_gradients
 from nonconforming_helpers import build
 
@@ -68,7 +69,7 @@ def test_pieces_are_their_former_forms_bit_for_bit():
     cfg = build("hole")
     m, s, mesh = cfg.mca.model, cfg.mca.state, cfg.fe.model.mesh
     pairs = C.linked_pairs(m, s)
-    surface = C._body_surface(mesh, m, s, pairs)
+    surface = R.body_surface(mesh, m, s, pairs)
     assert surface.any() and not surface.all()
     assert np.array_equal(surface, _body_surface_every_bond(mesh, m, s, pairs))
     print(f"\n{int(surface.sum())} automata on the body's surface of {m.n}")

@@ -24,6 +24,7 @@ def _system_sliced(cfg, w):
     """(2)'s matrix and right-hand side as assembled before: each strain's product over every
     row, then scipy's row and column indexing."""
     import coupling.consistency as C
+    import coupling.consistency_rows as R
 
     fe_model, m, s = cfg.fe.model, cfg.mca.model, cfg.mca.state
     alpha, overlap, cells, wp, wi = w.alpha, w.overlap, w.cells, w.wp, w.wi
@@ -33,15 +34,15 @@ def _system_sliced(cfg, w):
     nd = dim + 1
     pairs = C.linked_pairs(m, s)
     i, j, k, _ = pairs
-    Pm, _, free = C._slaving_map(space, mesh, x0, overlap, cells, 1.0 / float(m.rad.max()))
+    Pm, _, free = R.slaving_map(space, mesh, x0, overlap, cells, 1.0 / float(m.rad.max()))
     PT = Pm.T.tocsr()
     mu, lam = fe_model.lame()
     scale = m.packing.contact_area * float(m.mat[:, C.P.E].max())
-    surface = C._surface_nodes(space, mesh, alpha)
-    on_body = C._body_surface(mesh, m, s, pairs) & overlap
+    surface = R.surface_nodes(space, mesh, alpha)
+    on_body = R.body_surface(mesh, m, s, pairs) & overlap
     if on_body.any():
         surface[np.unique(space.dofmap.list[cells[on_body]])] = True
-    deep_free = np.repeat(C._deep(m, s)[free], nd)
+    deep_free = np.repeat(R.deep_automata(m, s)[free], nd)
     keep_row = np.concatenate([~np.repeat(surface, dim), deep_free])
     col_p, col_a = overlap[i] | overlap[j], np.flatnonzero(overlap)
     geometry, terms = C.pair_geometry(m, pairs), C._fe_cell_terms(space, mesh, alpha)
