@@ -88,7 +88,8 @@ class ContactSearch:
             old = getattr(s, name)
             if old.shape[0] == 0:  # an optional slot array not held (state.ensure_slot_state)
                 continue
-            arr = np.zeros((perm.shape[0],) + old.shape[1:], old.dtype)
+            order = "F" if old.flags.f_contiguous else "C"  # the slot vectors' layout (mca.state)
+            arr = np.zeros((perm.shape[0],) + old.shape[1:], old.dtype, order=order)
             arr[used] = old[perm[used]]
             setattr(s, name, arr)
         s.nbr, s.mir = nbr, mir

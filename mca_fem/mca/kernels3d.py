@@ -150,7 +150,7 @@ def update_sides(
     for ch in prange(nchunk):
         i0 = ch * CHUNK
         i1 = min(n, i0 + CHUNK)
-        geo = np.empty(((i1 - i0) * cap, 5))  # per slot: n, r, e of the current geometry
+        geo = np.empty((5, (i1 - i0) * cap))  # n, r, e of each slot (fields contiguous)
         buf = np.empty(_NF * SIMD_SLOTS)
         _geometry_rows(i0, i1, x, nbr, st, r0, cap, n_c, ebar, geo)
         for i in range(i0, i1):
@@ -171,7 +171,7 @@ def _dq_rows(q, q_prev, dq, i0, i1):
 
 @njit(cache=True, fastmath=False)  # explicit (see _dq_rows)
 def _geometry_rows(i0, i1, x, nbr, st, r0, cap, n_c, ebar, geo):
-    """Slot geometry of the automata i0 <= i < i1 into geo ((i1 - i0) cap, 5): the direction
+    """Slot geometry of the automata i0 <= i < i1 into geo (5, (i1 - i0) cap): the direction
     n = d/r, the length r [m] and the strain e; ebar[i] as :func:`mean_strain` (IEEE-strict:
     not inlined, so the same bits as mean_strain and the force pass's lengths)."""
     for i in range(i0, i1):
@@ -191,11 +191,11 @@ def _geometry_rows(i0, i1, x, nbr, st, r0, cap, n_c, ebar, geo):
             if s == P.LINKED:
                 acc += e
             c = g0 + k - k0
-            geo[c, 0] = dx / r  # a division, as in the stored n_prev: p x n is round-off sensitive
-            geo[c, 1] = dy / r
-            geo[c, 2] = dz / r
-            geo[c, 3] = r
-            geo[c, 4] = e
+            geo[0, c] = dx / r  # a division, as in the stored n_prev: p x n is round-off sensitive
+            geo[1, c] = dy / r
+            geo[2, c] = dz / r
+            geo[3, c] = r
+            geo[4, c] = e
         ebar[i] = acc / n_c
 
 
@@ -248,7 +248,7 @@ def _twist_dq(dq, i, nx, ny, nz):
 @njit(cache=True, inline="always")
 def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev, cap, area,
                 n_c, ebar, back, eps_p, sig, sig_m, sig_eq, w_plastic, w_friction, dq, geo, g0):
-    """Side update of automaton i from its slot geometry geo[g0:g0 + cap] (_geometry_rows)."""
+    """Side update of automaton i from its slot geometry geo[:, g0:g0 + cap] (_geometry_rows)."""
     mi = mid[i]
     Gi = mat[mi, P.G]
     lami = mat[mi, P.LAM]
@@ -273,11 +273,11 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev
         if s == P.FREE:
             continue
         c = g0 + k - k0
-        nx = geo[c, 0]
-        ny = geo[c, 1]
-        nz = geo[c, 2]
-        r = geo[c, 3]
-        e = geo[c, 4]
+        nx = geo[0, c]
+        ny = geo[1, c]
+        nz = geo[2, c]
+        r = geo[3, c]
+        e = geo[4, c]
         if s == P.CONTACT and e >= 0.0:  # open: energy left in the shear spring is lost
             t2 = tau[k, 0] ** 2 + tau[k, 1] ** 2 + tau[k, 2] ** 2
             m2 = mom[k, 0] ** 2 + mom[k, 1] ** 2 + mom[k, 2] ** 2
@@ -472,7 +472,10 @@ def _fast_row(i, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, are
     its material and radius, with every incremental rotation small enough for the series (the
     per-step case); returns False, having written nothing, when the row is not such a row.
 
-    The slot state is gathered into the structure of arrays ``buf`` (_NF fields of SIMD_SLOTS),
+    The slot state is gathered into the structure of arrays ``buf`` (_NF fields of SIMD_SLOTS):
+    the neighbours' rotations dq[j] slot by slot, the row's own fields (geometry, nprev, tau,
+    mom, r0, epl) as contiguous runs, since a compact row's used slots are its first ones and the
+    slot vectors are held in Fortran order (a row that is not compact goes to _update_row);
     the carry runs branch-free over the slots (a loop that vectorises: the series' ranges are
     checked per slot and any miss sends the whole row to _update_row), then the new tractions
     and moments are scattered back and the stress summed in slot order."""
@@ -484,36 +487,47 @@ def _fast_row(i, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, are
     has_epl = epl.shape[0] > 0
     k0 = i * cap
     m = 0
-    for k in range(k0, k0 + cap):  # gather
+    for k in range(k0, k0 + cap):  # the checks, and the neighbours' rotations
         s = st[k]
         if s == P.FREE:
             continue
         j = nbr[k]
-        if s != P.LINKED or mid[j] != mi or rad[j] != ri:
+        if s != P.LINKED or mid[j] != mi or rad[j] != ri or k != k0 + m:  # a compact row
             return False
-        c = g0 + k - k0
-        buf[m] = geo[c, 0]
-        buf[S + m] = geo[c, 1]
-        buf[2 * S + m] = geo[c, 2]
-        buf[3 * S + m] = geo[c, 3]
-        buf[4 * S + m] = geo[c, 4]
-        buf[5 * S + m] = nprev[k, 0]
-        buf[6 * S + m] = nprev[k, 1]
-        buf[7 * S + m] = nprev[k, 2]
         buf[8 * S + m] = dq[j, 0]
         buf[9 * S + m] = dq[j, 1]
         buf[10 * S + m] = dq[j, 2]
         buf[11 * S + m] = dq[j, 3]
         buf[12 * S + m] = dq[j, 4]
-        buf[13 * S + m] = tau[k, 0]
-        buf[14 * S + m] = tau[k, 1]
-        buf[15 * S + m] = tau[k, 2]
-        buf[16 * S + m] = mom[k, 0]
-        buf[17 * S + m] = mom[k, 1]
-        buf[18 * S + m] = mom[k, 2]
-        buf[19 * S + m] = r0[k]
-        buf[20 * S + m] = epl[k] if has_epl else 0.0  # e - 0.0 is e: the same bits
         m += 1
+    # the row's own slot state: its used slots are its first m, so each field is one
+    # contiguous run (the slot vectors are held in Fortran order, mca.state); unsigned
+    # indices, so that no negative-index wraparound is emitted per access
+    um = np.uint64(m)
+    uk = np.uint64(k0)
+    ug = np.uint64(g0)
+    for f in range(5):
+        uf = np.uint64(f)
+        ub = np.uint64(f * S)
+        for c in range(um):
+            buf[ub + c] = geo[uf, ug + c]
+    for d in range(3):
+        ud = np.uint64(d)
+        b5 = np.uint64((5 + d) * S)
+        b13 = np.uint64((13 + d) * S)
+        b16 = np.uint64((16 + d) * S)
+        for c in range(um):
+            buf[b5 + c] = nprev[uk + c, ud]
+        for c in range(um):
+            buf[b13 + c] = tau[uk + c, ud]
+        for c in range(um):
+            buf[b16 + c] = mom[uk + c, ud]
+    b19 = np.uint64(19 * S)
+    b20 = np.uint64(20 * S)
+    for c in range(um):
+        buf[b19 + c] = r0[uk + c]
+    for c in range(um):
+        buf[b20 + c] = epl[uk + c] if has_epl else 0.0  # e - 0.0 is e: the same bits
     Gi = mat[mi, P.G]
     km = mat[mi, P.C_MOMENT] * Gi * ri
     p_i = 3.0 * mat[mi, P.LAM] * ebar[i]
@@ -625,26 +639,24 @@ def _fast_row(i, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, are
     s3 = 0.0
     s4 = 0.0
     s5 = 0.0
-    c = 0
-    for k in range(k0, k0 + cap):  # scatter, and the stress summed in slot order
-        if st[k] == P.FREE:
-            continue
-        tau[k, 0] = buf[21 * S + c]
-        tau[k, 1] = buf[22 * S + c]
-        tau[k, 2] = buf[23 * S + c]
-        mom[k, 0] = buf[24 * S + c]
-        mom[k, 1] = buf[25 * S + c]
-        mom[k, 2] = buf[26 * S + c]
-        nprev[k, 0] = buf[c]
-        nprev[k, 1] = buf[S + c]
-        nprev[k, 2] = buf[2 * S + c]
+    for d in range(3):  # scatter: contiguous runs, as the gather
+        ud = np.uint64(d)
+        bt = np.uint64((21 + d) * S)
+        bm = np.uint64((24 + d) * S)
+        bn = np.uint64(d * S)
+        for c in range(um):
+            tau[uk + c, ud] = buf[bt + c]
+        for c in range(um):
+            mom[uk + c, ud] = buf[bm + c]
+        for c in range(um):
+            nprev[uk + c, ud] = buf[bn + c]
+    for c in range(m):  # the stress, summed in slot order
         s0 += buf[27 * S + c]
         s1 += buf[28 * S + c]
         s2 += buf[29 * S + c]
         s3 += buf[30 * S + c]
         s4 += buf[31 * S + c]
         s5 += buf[32 * S + c]
-        c += 1
     v = vol[i]
     sig[i, 0] = s0 / v
     sig[i, 1] = s1 / v

@@ -137,7 +137,7 @@ def ensure_slot_state(state: MCAState, model: MCAModel) -> None:
     ns = state.st.shape[0]
     tshape = (ns,) if model.dim == 2 else (ns, 3)
     if holds_plastic_shear(model) and state.gpl.shape[0] != ns:
-        state.gpl = np.zeros(tshape)
+        state.gpl = np.zeros(tshape, order="F" if model.dim == 3 else "C")
     if holds_plastic_shear(model) and state.epl.shape[0] != ns:
         state.epl = np.zeros(ns)
     if holds_healing(model) and state.heal.shape[0] != ns:
@@ -160,7 +160,7 @@ def full_slot_state(state: MCAState) -> MCAState:
     ns = state.st.shape[0]
     missing = {}
     if state.gpl.shape[0] != ns:
-        missing["gpl"] = np.zeros((ns,) + state.tau.shape[1:])
+        missing["gpl"] = np.zeros((ns,) + state.tau.shape[1:], order="F")  # 1D: the same
     if state.epl.shape[0] != ns:
         missing["epl"] = np.zeros(ns)
     if state.heal.shape[0] != ns:
@@ -180,7 +180,8 @@ def initial_state(model: MCAModel) -> MCAState:
     st = np.where(nbr >= 0, P.LINKED, P.FREE).astype(np.int8)
     x = np.array(model.x0, dtype=np.float64, copy=True)
     r0 = np.zeros(ns)
-    nprev = np.zeros((ns, dim))
+    vo = "F" if dim == 3 else "C"  # the slot vectors' layout (module docstring): no copy
+    nprev = np.zeros((ns, dim), order=vo)
     used = nbr >= 0
     rows = np.repeat(np.arange(n), cap)[used]
     d = x[nbr[used]] - x[rows]
@@ -199,8 +200,9 @@ def initial_state(model: MCAModel) -> MCAState:
         w_plastic=np.zeros(n), w_friction=np.zeros(n), w_broken=np.zeros(n),
         e_boundary=np.zeros(3), w_clip=np.zeros(1), nbr=nbr, mir=mir, count=count, st=st, r0=r0,
         epl=np.zeros(ns if holds_plastic_shear(model) else 0),
-        gpl=np.zeros(tshape if holds_plastic_shear(model) else (0, 3)),
-        tau=np.zeros(tshape), mom=np.zeros(tshape), nprev=nprev, wp=np.ones(ns if dim == 2 else 0),
+        gpl=np.zeros(tshape if holds_plastic_shear(model) else (0, 3), order=vo),
+        tau=np.zeros(tshape, order=vo), mom=np.zeros(tshape, order=vo), nprev=nprev,
+        wp=np.ones(ns if dim == 2 else 0),
         heal=np.zeros(ns if holds_healing(model) else 0),
         wtau=np.zeros((n, 0)) if dim == 2 else np.zeros((n, 0, 3)),
         w_walls=np.zeros(n),

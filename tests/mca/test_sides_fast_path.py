@@ -53,7 +53,7 @@ def _fast_rows(solver, dq) -> np.ndarray:
     s, m = solver.state, solver.model
     cap, n = m.capacity, m.n
     K._dq_rows(s.rot, s.rot_prev, dq, 0, n)
-    geo = np.empty((n * cap, 5))
+    geo = np.empty((5, n * cap))
     ebar = np.empty(n)
     K._geometry_rows(0, n, s.x, s.nbr, s.st, s.r0, cap, m.packing.n_c, ebar, geo)
     tau, mom, nprev = s.tau.copy(), s.mom.copy(), s.nprev.copy()
