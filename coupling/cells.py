@@ -58,8 +58,8 @@ def candidate_scores(mesh: dolfinx.mesh.Mesh, cells: np.ndarray,
     smallest coordinate ≥ −:data:`ROUND_OFF`), else the point's own smallest coordinate less 2
     (below every cell that holds it: an extrapolated cell is taken only for a point outside
     every candidate, the nearest one). Geometric: the same on every partition."""
-    raw, _ = barycentric(mesh, cells, points)
-    nud, _ = barycentric(mesh, cells, nudged(mesh, points, cells))
+    raw, _ = _p1_values(mesh, cells, points)  # (values only: no gradients)
+    nud, _ = _p1_values(mesh, cells, nudged(mesh, points, cells))
     raw_min = raw.min(axis=1)
     return np.where(raw_min >= -ROUND_OFF, nud.min(axis=1), raw_min - 2.0)
 
@@ -88,12 +88,12 @@ def locate_cells(mesh: dolfinx.mesh.Mesh, points: np.ndarray, owned_only: bool =
     key = (points.shape, hashlib.sha1(np.ascontiguousarray(points).tobytes()).hexdigest(),
            bool(owned_only), float(padding))
     known = mesh.__dict__.setdefault("_mca_fem_located", {})
-    if key not in known:
-        if len(known) >= LOCATIONS_KEPT:
+    if key not in known or (with_score and known[key][1] is None):
+        if len(known) >= LOCATIONS_KEPT and key not in known:
             known.pop(next(iter(known)))
-        known[key] = _locate(mesh, points, owned_only, padding)
-    cells, score = (a.copy() for a in known[key])
-    return (cells, score) if with_score else cells
+        known[key] = _locate(mesh, points, owned_only, padding, with_score)
+    cells, score = known[key]
+    return (cells.copy(), score.copy()) if with_score else cells.copy()
 
 
 #: the last point sets located on a mesh, kept on the mesh object: a coupled scene's set-up
@@ -102,9 +102,11 @@ def locate_cells(mesh: dolfinx.mesh.Mesh, points: np.ndarray, owned_only: bool =
 LOCATIONS_KEPT = 6
 
 
-def _locate(mesh: dolfinx.mesh.Mesh, points: np.ndarray, owned_only: bool, padding: float
-            ) -> tuple[np.ndarray, np.ndarray]:
-    """(cells, scores) of :func:`locate_cells`, searched."""
+def _locate(mesh: dolfinx.mesh.Mesh, points: np.ndarray, owned_only: bool, padding: float,
+            with_score: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+    """(cells, scores) of :func:`locate_cells`, searched. Without ``with_score`` the points
+    with one candidate cell take it unscored (the best of one; the most of a layer's points:
+    a midpoint more than the collision tolerance inside a cell) and the scores are None."""
     tdim = mesh.topology.dim
     imap = mesh.topology.index_map(tdim)
     ncell = imap.size_local + (0 if owned_only else imap.num_ghosts)
@@ -116,27 +118,36 @@ def _locate(mesh: dolfinx.mesh.Mesh, points: np.ndarray, owned_only: bool, paddi
     counts = np.diff(off)
     if links.size:
         rows = np.repeat(np.arange(len(points)), counts)
-        cand_score = candidate_scores(mesh, links.astype(np.int32), pts[rows][:, :tdim])
+        scored = np.ones(links.size, bool) if with_score else counts[rows] > 1
+        cand_score = np.zeros(links.size)
+        cand_score[scored] = candidate_scores(mesh, links[scored].astype(np.int32),
+                                              pts[rows[scored]][:, :tdim])
         order = np.lexsort((-cand_score, rows))  # by point, best candidate first
         first = order[np.unique(rows[order], return_index=True)[1]]
         cells[rows[first]] = links[first]
         score[rows[first]] = cand_score[first]
-    return cells, score
+    return cells, (score if with_score else None)
 
 
 def barycentric(mesh: dolfinx.mesh.Mesh, cells: np.ndarray,
                 points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """P1 values (N, dim+1) and physical gradients (N, dim+1, dim) of the vertex basis of each
     point's (affine simplex) cell, in the order of the cell's geometry nodes."""
+    vals, J = _p1_values(mesh, cells, points)
+    ginv = np.linalg.inv(J)  # rows: gradients of lambda_1..dim
+    grads = np.concatenate([-ginv.sum(axis=1, keepdims=True), ginv], axis=1)
+    return vals, grads
+
+
+def _p1_values(mesh: dolfinx.mesh.Mesh, cells: np.ndarray,
+               points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """P1 values (N, dim+1) of :func:`barycentric` and the cells' Jacobians (N, dim, dim)."""
     dim = mesh.topology.dim
     x = mesh.geometry.x[:, :dim]
     cx = x[mesh.geometry.dofmaps[0][cells]]  # (N, dim+1, dim)
     J = np.transpose(cx[:, 1:] - cx[:, :1], (0, 2, 1))  # columns x_k - x_0
     lam = np.linalg.solve(J, (points - cx[:, 0])[..., None])[..., 0]  # (N, dim)
-    vals = np.column_stack([1.0 - lam.sum(axis=1), lam])
-    ginv = np.linalg.inv(J)  # rows: gradients of lambda_1..dim
-    grads = np.concatenate([-ginv.sum(axis=1, keepdims=True), ginv], axis=1)
-    return vals, grads
+    return np.column_stack([1.0 - lam.sum(axis=1), lam]), J
 
 
 def p1_gradients(mesh: dolfinx.mesh.Mesh, cells: np.ndarray) -> np.ndarray:
@@ -156,7 +167,7 @@ def interpolate_p1(space: dolfinx.fem.FunctionSpace, mesh: dolfinx.mesh.Mesh, ce
     inside = cells >= 0
     if not inside.any():
         return out
-    vals, _ = barycentric(mesh, cells[inside], points[inside])
+    vals, _ = _p1_values(mesh, cells[inside], points[inside])  # (no gradients needed)
     dofs = space.dofmap.list[cells[inside]]
     out[inside] = (vals * nodal[dofs]).sum(axis=1)
     return out

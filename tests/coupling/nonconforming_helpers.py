@@ -201,7 +201,8 @@ def generalized_stiffness(cfg: Config, weights) -> np.ndarray:
     mean-strain term). 2D and 3D."""
     import scipy.sparse as sp
 
-    from mca_fem.coupling.consistency import _slaving_map, linked_pairs
+    from mca_fem.coupling.consistency import linked_pairs
+    from mca_fem.coupling.consistency_rows import slaving_map
     from mca_fem.mca.linear import _factors
 
     m, s = cfg.mca.model, cfg.mca.state
@@ -223,7 +224,7 @@ def generalized_stiffness(cfg: Config, weights) -> np.ndarray:
     Q = sp.csr_matrix((np.concatenate([np.ones(dim * n), np.full(nrot * n, 1.0 / r)]),
                        (np.arange(ndof), np.concatenate([u_rows, t_rows]))),
                       shape=(ndof, nd * n))
-    Pm, nfe, _ = _slaving_map(cfg.fe.model.alpha.function_space, cfg.fe.model.mesh, x0,
+    Pm, nfe, _ = slaving_map(cfg.fe.model.alpha.function_space, cfg.fe.model.mesh, x0,
                               weights.overlap, weights.cells, 1.0 / r)
     A = (Q @ Pm).tocsr()
     kg = (A.T @ K @ A).toarray()
