@@ -42,6 +42,13 @@ sphere on a glass plate 40 x 6 x 40 mm at r = 0.25 mm, quick 20 x 4 x 20 mm; all
 ``speedup_vs_mca`` and ``interface_damage_ratio`` are the issue's
 names of ``speedup`` and ``interface_band_ratio``.
 
+``--ensemble K`` (default 0: none) runs the scene K more times in both modes, the disc's speed
+multiplied by 1, 1 ± 1e-4, 1 ± 2e-4, ... (:func:`mca_fem.bench.adaptive_compare.band_ensemble`):
+``interface_band_ensemble`` holds each run's band count, the ratio of the means with its
+standard error and the all-MCA counts' relative spread. One pair of runs is one draw of the
+band ratio (the main job's all-MCA band moves by 17 % for a speed 1e-4 faster:
+docs/coupling.md, "The interface measure's own spread").
+
 Figures only: nothing is asserted on speed (tests/bench checks the measures).
 """
 
@@ -54,7 +61,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from mca_fem.bench.adaptive_compare import auto_figures, auto_scene, compare
+from mca_fem.bench.adaptive_compare import (auto_figures, auto_scene, band_ensemble, compare,
+                                            ensemble_factors)
 from mca_fem.bench.damage_measures import band_count, damage_overlap
 
 __all__ = ["damage_overlap", "band_count", "compare", "auto_scene", "run_adaptive",
@@ -78,8 +86,9 @@ def _warm_up() -> None:
             run(tiny, mode, Path(tmp) / mode, progress=False)
 
 
-def run_adaptive(quick: bool, rounds: int) -> dict:
-    """The side-by-side runs (module docstring); returns the figures."""
+def run_adaptive(quick: bool, rounds: int, ensemble: int = 0) -> dict:
+    """The side-by-side runs (module docstring; ``ensemble`` perturbed pairs more, 0: none);
+    returns the figures."""
     import numba
 
     from mca_fem.demo import impact_scene
@@ -109,6 +118,8 @@ def run_adaptive(quick: bool, rounds: int) -> dict:
             raise RuntimeError(f"bench adaptive: the automatic zone's run ended {res.status}: "
                                f"{res.summary.get('message')}")
         figures.update(auto_figures(res, last["mca"], wall, walls["mca"]))
+    if ensemble > 0:
+        figures["interface_band_ensemble"] = band_ensemble(scene, ensemble_factors(ensemble))
     from mca_fem.bench.adaptive_crack import run_crack_case
 
     strip = run_crack_case(1e-3 if quick else 0.5e-3)
@@ -168,6 +179,12 @@ def _print(f: dict) -> None:
           f"{f['strip_path_distance_d']:.2f} d, broken pairs "
           f"{100 * f['strip_broken_pairs_error']:+.1f} %, angles {f['strip_angle_deg']}, "
           f"interface band {f['strip_interface_band']}")
+    ens = f.get("interface_band_ensemble")
+    if ens:
+        print(f"  interface band over {len(ens['factors'])} disc speeds x (1 +- k 1e-4): coupled "
+              f"{ens['band_coupled']}, all-MCA {ens['band_mca']} (spread "
+              f"{100 * ens['band_mca_spread']:.0f} %), ratio of the means {ens['ratio']:.3f} "
+              f"+- {ens['ratio_se']:.3f}")
     from mca_fem.bench.adaptive_large import print_large
 
     print_large(f["large_2d"])
@@ -185,6 +202,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rounds", type=int, default=None,
                         help="alternated rounds (default 3, quick 1)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    parser.add_argument("--ensemble", type=int, default=0,
+                        help="K more pairs of runs at disc speeds x (1 +- k 1e-4) for the "
+                        "interface band's ensemble ratio (default 0: none)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -193,7 +213,11 @@ def main(args: argparse.Namespace) -> int:
     if rounds < 1:
         print(f"--rounds must be >= 1, got {rounds}")
         return 2
-    figures = run_adaptive(args.quick, rounds)
+    ensemble = getattr(args, "ensemble", 0)
+    if ensemble < 0:
+        print(f"--ensemble must be >= 0, got {ensemble}")
+        return 2
+    figures = run_adaptive(args.quick, rounds, ensemble)
     if args.json:
         print(json.dumps(figures))
     else:

@@ -1,5 +1,7 @@
 """The coupled run's figures against the all-MCA run's on one lattice (``mca-fem bench
-adaptive`` and its sibling cases), and the scene's plate written for an automatic zone."""
+adaptive`` and its sibling cases), the scene's plate written for an automatic zone, and the
+interface band over an ensemble of runs whose projectile speed differs below any physical
+significance (:func:`band_ensemble`)."""
 
 from __future__ import annotations
 
@@ -7,9 +9,10 @@ import statistics
 
 import numpy as np
 
-from mca_fem.bench.damage_measures import band_count, damage_overlap
+from mca_fem.bench.damage_measures import band_count, damage_overlap, ratio_of_means
 
-__all__ = ["compare", "auto_scene", "auto_figures", "run_both"]
+__all__ = ["compare", "auto_scene", "auto_figures", "run_both", "with_speed_factor",
+           "ensemble_factors", "band_ensemble"]
 
 
 def _relative(a: float, ref: float) -> float:
@@ -109,3 +112,58 @@ def run_both(scenes: dict, label: str) -> tuple[dict, dict]:
                 raise RuntimeError(f"bench adaptive, {label}: the {mode} run ended "
                                    f"{res[mode].status}: {res[mode].summary.get('message')}")
     return res, walls
+
+
+def with_speed_factor(scene, factor: float):
+    """``scene`` with every projectile's velocity [m/s] multiplied by ``factor`` (> 0)."""
+    import math
+    from dataclasses import replace
+
+    if not (math.isfinite(factor) and factor > 0.0):
+        raise ValueError(f"with_speed_factor: factor must be a finite number > 0, got {factor!r}")
+    return replace(scene, projectiles=[replace(p, velocity=[float(c) * factor
+                                                            for c in p.velocity])
+                                       for p in scene.projectiles])
+
+
+def ensemble_factors(count: int, spread: float = 1e-4) -> list[float]:
+    """``count`` speed factors 1, 1 + s, 1 − s, 1 + 2 s, 1 − 2 s, ... (s = ``spread``): the
+    main job's impact speed changed by a few parts in 10⁴ (2 mm/s at 20 m/s; round-off,
+    1e-12 to 1e-6, leaves its every broken pair as it is: docs/coupling.md, "The interface
+    measure's own spread")."""
+    if count < 1:
+        raise ValueError(f"ensemble_factors: count must be >= 1, got {count!r}")
+    if not (spread > 0.0 and spread < 0.01):
+        raise ValueError(f"ensemble_factors: spread must be in (0, 0.01), got {spread!r}")
+    return [1.0 + spread * ((k + 1) // 2) * (1 if k % 2 else -1) for k in range(count)]
+
+
+def band_ensemble(scene, factors, width_radii: float = 4.0) -> dict:
+    """The interface band (damaged automata within ``width_radii`` automaton radii of the first
+    zone's edge) of ``scene`` run coupled and all-MCA at each of the projectile speed
+    ``factors`` (:func:`with_speed_factor`); returns {"factors", "band_coupled",
+    "band_mca" (one count per factor), "ratio" (their means' ratio), "ratio_se" (its standard
+    error, :func:`ratio_of_means`), "ratio_each" (per factor), "band_mca_spread" (the all-MCA
+    counts' relative standard deviation)}."""
+    counts: dict[str, list[int]] = {"coupled": [], "mca": []}
+    for f in factors:
+        sc = with_speed_factor(scene, f)
+        res, _ = run_both({"coupled": sc, "mca": sc}, f"band ensemble, speed x {f!r}")
+        cs, mca = res["coupled"].solver, res["mca"].solver
+        r = float(res["coupled"].summary["radius_m"])
+        n_body = int(cs.n_body)
+        edge = cs.zone_outline_initial
+        body_m = mca.model.n - (cs.mca.model.n - n_body)  # the projectile automata last
+        counts["coupled"].append(band_count(np.asarray(cs.mca.model.x0)[:n_body],
+                                            cs.mca.damage()[:n_body] > 0, edge,
+                                            width_radii * r))
+        counts["mca"].append(band_count(np.asarray(mca.model.x0)[:body_m],
+                                        mca.damage()[:body_m] > 0, edge, width_radii * r))
+    ratio, se = ratio_of_means(counts["coupled"], counts["mca"])
+    m = np.asarray(counts["mca"], float)
+    spread = float(m.std(ddof=1) / m.mean()) if m.size > 1 and m.mean() > 0 else 0.0
+    return {"factors": list(factors), "band_coupled": counts["coupled"],
+            "band_mca": counts["mca"], "ratio": ratio, "ratio_se": se,
+            "ratio_each": [c / b if b else float("nan")
+                           for c, b in zip(counts["coupled"], counts["mca"])],
+            "band_mca_spread": spread}

@@ -1,11 +1,12 @@
 """Measures of where two runs on one lattice broke: the overlap of their damage maps and the
-damage in a band along a set of facets (an old layer's edge)."""
+damage in a band along a set of facets (an old layer's edge), and the ratio of two such
+counts over ensembles of runs."""
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["damage_overlap", "band_count"]
+__all__ = ["damage_overlap", "band_count", "ratio_of_means"]
 
 
 def damage_overlap(x_ref: np.ndarray, hit_ref: np.ndarray, x: np.ndarray, hit: np.ndarray,
@@ -34,3 +35,28 @@ def band_count(x: np.ndarray, hit: np.ndarray, facets: np.ndarray, width: float)
     if pts.shape[0] == 0 or facets.shape[0] == 0:
         return 0
     return int(np.count_nonzero(distance_to_facets(pts, facets) < width))
+
+
+def ratio_of_means(a, b) -> tuple[float, float]:
+    """The ratio R = mean(a) / mean(b) of two independent samples (a (n,), b (m,), counts such
+    as :func:`band_count` over runs perturbed below any physical significance) and its
+    standard error by the delta method, R √(s_a²/(n ā²) + s_b²/(m b̄²)) (s the samples'
+    standard deviations, ddof 1; a sample of one contributes no spread: its error is then
+    that of the other sample alone). Raises ValueError for an empty sample or mean(b) = 0.
+
+    One pair of runs gives one draw of the ratio; where a late crack may form on either side
+    of the band (the main job: docs/coupling.md, "The interface measure's own spread") a bound
+    on the ratio is only meaningful on the ensemble."""
+    a = np.asarray(a, dtype=float).ravel()
+    b = np.asarray(b, dtype=float).ravel()
+    for name, s in (("a", a), ("b", b)):
+        if s.size == 0:
+            raise ValueError(f"ratio_of_means: sample {name} is empty; expected at least one "
+                             "value")
+    ma, mb = float(a.mean()), float(b.mean())
+    if mb == 0.0:
+        raise ValueError("ratio_of_means: mean of sample b is 0; expected a nonzero mean")
+    ratio = ma / mb
+    va = float(a.var(ddof=1)) / (a.size * ma * ma) if a.size > 1 and ma != 0.0 else 0.0
+    vb = float(b.var(ddof=1)) / (b.size * mb * mb) if b.size > 1 else 0.0
+    return ratio, abs(ratio) * float(np.sqrt(va + vb))
