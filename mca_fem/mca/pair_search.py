@@ -166,13 +166,15 @@ def _pairs_kernel(p3, lo, ncell, cell, dense, cutoff, radius, skin, mode, nbr, c
     mode 1: keep |x_i - x_j| - r_i - r_j < skin and j not already a neighbour in row i of ``nbr``.
     Writes at most ``out.shape[0]`` pairs into ``out``; returns the total number found (a second
     call with a larger ``out`` is needed when it exceeds the size). Pairs are grouped by i in
-    increasing order; j within a group is in cell order (sorted afterwards).
+    increasing order, j within a group increasing (each group sorted as it is written: the
+    pairs come out sorted lexicographically, as a sort of the whole list would give them).
     """
     order, keys, start, cid = _bin_points(p3, lo, ncell, cell, dense)
     n = p3.shape[0]
     cut2 = cutoff * cutoff
     cnt = 0
     for i in range(n):
+        row_start = cnt
         cx, cy, cz = _cell_of(cid[i], ncell)
         for dz in range(-1, 2):
             z = cz + dz
@@ -212,7 +214,21 @@ def _pairs_kernel(p3, lo, ncell, cell, dense, cutoff, radius, skin, mode, nbr, c
                             out[cnt, 0] = i
                             out[cnt, 1] = j
                         cnt += 1
+        _sort_group(out, row_start, min(cnt, out.shape[0]))
     return cnt
+
+
+@njit(cache=True)
+def _sort_group(out, first, end):
+    """Sort the pairs ``out[first:end]`` (one i, a handful of j) by j, in place (insertion
+    sort: the groups hold at most a few dozen pairs)."""
+    for a in range(first + 1, end):
+        j = out[a, 1]
+        b = a - 1
+        while b >= first and out[b, 1] > j:
+            out[b + 1, 1] = out[b, 1]
+            b -= 1
+        out[b + 1, 1] = j
 
 
 def search_pairs(p3, grid, cutoff, radius, skin, mode, nbr, cap, guess):
@@ -222,8 +238,7 @@ def search_pairs(p3, grid, cutoff, radius, skin, mode, nbr, cap, guess):
     if cnt > out.shape[0]:
         out = np.empty((cnt, 2), np.int64)
         _pairs_kernel(p3, lo, ncell, cell, dense, cutoff, radius, skin, mode, nbr, cap, out)
-    out = out[:cnt]
-    return out[np.lexsort((out[:, 1], out[:, 0]))]
+    return out[:cnt]  # sorted by (i, j): the kernel writes the rows of i in order, j sorted
 
 
 def neighbour_pairs(points: np.ndarray, cutoff: float) -> np.ndarray:
@@ -246,11 +261,38 @@ def neighbour_pairs(points: np.ndarray, cutoff: float) -> np.ndarray:
     cutoff = check_positive("cutoff", cutoff)
     if p.shape[0] < 2:
         return np.empty((0, 2), np.int64)
+    kept = _kept_pairs(p, cutoff)
+    if kept is not None:
+        return kept
     p3 = pad3(p)
     grid = cell_grid(p3, cutoff, p.shape[1])
     dummy = np.empty(1, np.int32)
     zero = np.zeros(1)
-    return search_pairs(p3, grid, cutoff, zero, 0.0, 0, dummy, 1, 8 * p.shape[0])
+    pairs = search_pairs(p3, grid, cutoff, zero, 0.0, 0, dummy, 1, 8 * p.shape[0])
+    _LAST[:] = [p, p.copy(), cutoff, pairs]
+    return pairs.copy()
+
+
+#: the last search of :func:`neighbour_pairs`: [points (the caller's array), a copy of
+#: them, cutoff [m], pairs]. A model's set-up searches the same points up to three times (the
+#: surface flags, the overlap check at 2r, the bonds; a growth event on every rebuild)
+_LAST: list = []
+
+
+def _kept_pairs(p: np.ndarray, cutoff: float) -> np.ndarray | None:
+    """The pairs of ``p`` within ``cutoff`` from the last search when it was of the same
+    array, unchanged, at a cutoff at least as large: its pairs kept by the kernel's own test
+    (the squared distance of the padded points, summed in the same order, against
+    ``cutoff²``), in the same sorted order, so the same answer as a new search. None: search."""
+    if not _LAST or _LAST[0] is not p or _LAST[2] < cutoff or not np.array_equal(p, _LAST[1]):
+        return None
+    pairs = _LAST[3]
+    if _LAST[2] == cutoff:
+        return pairs.copy()
+    p3 = pad3(p)
+    d = p3[pairs[:, 1]] - p3[pairs[:, 0]]
+    r2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]
+    return pairs[~(r2 > cutoff * cutoff)]
 
 
 def periodic_pairs(

@@ -51,11 +51,39 @@ class CarriedRegion:
     new: np.ndarray
 
 
+def _equal_rows(old_x0: np.ndarray, new_x0: np.ndarray) -> np.ndarray | None:
+    """Index (N_old,) of each old position among the new ones where every old one is found
+    bit for bit (the same lattice formula on the same origin gives the same floats), else
+    None: the rows ranked by the bit patterns of their coordinates, one sort and one search
+    instead of a k-d tree."""
+    n_new = new_x0.shape[0]
+    bits = np.ascontiguousarray(np.concatenate([new_x0, old_x0]), np.float64).view(np.int64)
+    key = np.zeros(bits.shape[0], np.int64)
+    for col in range(bits.shape[1]):  # the rows' key refined by the rank of each coordinate
+        _, rank = np.unique(bits[:, col], return_inverse=True)
+        m = int(rank.max()) + 1
+        if (int(key.max()) + 1) > (2**62) // m:  # ranked again before it could overflow
+            key = np.unique(key, return_inverse=True)[1].ravel().astype(np.int64)
+        key = key * m + rank.ravel()
+    k_new, k_old = key[:n_new], key[n_new:]
+    order = np.argsort(k_new, kind="stable")
+    pos = np.minimum(np.searchsorted(k_new[order], k_old), n_new - 1)
+    idx = order[pos]
+    return idx.astype(np.int64) if np.array_equal(k_new[idx], k_old) else None
+
+
 def site_map(old_x0: np.ndarray, new_x0: np.ndarray, radius: float) -> np.ndarray:
     """Index (N_old,) int64 of each old reference position among the new ones (within 1e-6 of
-    the radius [m]); ValueError when an old automaton has no site in the new region."""
+    the radius [m]); ValueError when an old automaton has no site in the new region. Where
+    every old position is found bit for bit among the new ones (a grown zone's fill on the
+    same lattice) by a sort (:func:`_equal_rows`), else by the nearest new site."""
     from scipy.spatial import cKDTree
 
+    old_x0, new_x0 = np.asarray(old_x0, np.float64), np.asarray(new_x0, np.float64)
+    if old_x0.shape[0] and new_x0.shape[0] and old_x0.shape[1:] == new_x0.shape[1:]:
+        exact = _equal_rows(old_x0, new_x0)
+        if exact is not None and np.unique(exact).size == exact.size:
+            return exact
     dist, idx = cKDTree(new_x0).query(old_x0, k=1)
     missing = np.flatnonzero(dist > 1e-6 * radius)
     if missing.size:
