@@ -634,6 +634,26 @@ def _fill_geometry(i, x, nbr, st, cap, geo):
         geo[k - k0, 3] = 0.0
 
 
+@njit(cache=True)  # a call: only rows with a side beyond the criterion take it
+def _mark_row(i, nbr, st, rl, tau, ebar, ucap, cal2, ecrit2, inv2g):
+    """Mark BREAKING the linked sides of automaton i in tension beyond the strain criterion,
+    from its new tractions (tau) and the strains of :func:`strain_pass` (rl): the measure of
+    :func:`sides_forces`' loop, the same bits. Returns the number of sides marked."""
+    k0 = np.uint64(i) * ucap
+    marks = 0
+    eb = ebar[i]
+    for k in range(k0, k0 + ucap):
+        if st[k] != P.LINKED:
+            continue
+        e = rl[k, 1]
+        dev = e - DIM / 3.0 * (0.5 * (eb + ebar[np.uint64(nbr[k])]))
+        t2 = (tau[k] * tau[k]) * (inv2g * inv2g)
+        if (e > 0.0) & (cal2 * (dev * dev + t2) > ecrit2):
+            st[k] = BREAKING
+            marks += 1
+    return marks
+
+
 @njit(parallel=True, cache=True)
 def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, nprev,
                  wp, cap, area, n_c, ebar, rl, zoff, sig, sig_m, sig_eq, f, trq, fclip, check,
@@ -691,6 +711,7 @@ def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, 
         ti = 0.0
         present = 0
         marks = 0
+        worst = 0.0
         for k in range(k0, k0 + ucap):
             if st[k] == P.FREE:
                 continue
@@ -732,18 +753,20 @@ def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, 
             swi = wpk * gi + (p_f * aw[k] if fit else p_f)
             swj = wpk * gj + (pj * aw[mk] if fit else pj)
             fn = area * 0.5 * (swi + swj)
-            tbar = 0.5 * (t_new + t_new)
-            ft = wpk * area * tbar
+            # pair_forces' 0.5 (tau + tau_m) is t_new and its w_p area 0.5 (mom - mom_m) is
+            # (w_p area) m_new, exactly (halving a doubled number is exact)
+            ft = wpk * area * t_new
             fx += fn * nx - ft * ny
             fy += fn * ny + ft * nx
-            ti += qi * ft + wpk * area * 0.5 * (m_new + m_new)
-            # the criterion evaluated on every side and tested once (tension and beyond
-            # eps_crit: a branch that is almost never taken, where e > 0 alone is a coin)
+            ti += qi * ft + wpk * area * m_new
+            # the criterion's measure on every side in tension, the largest kept; tested
+            # once per row (a conditional store per side cost ~10 %)
             dev = e - DIM / 3.0 * (0.5 * (eb + ebar[j]))
-            t2 = (tbar * tbar) * (inv2g * inv2g)
-            if strain_crit and (e > 0.0) & (cal2 * (dev * dev + t2) > ecrit2):
-                st[k] = BREAKING
-                marks += 1
+            t2 = (t_new * t_new) * (inv2g * inv2g)
+            qc = cal2 * (dev * dev + t2)
+            worst = max(worst, qc if e > 0.0 else 0.0)
+        if strain_crit and worst > ecrit2:  # rare: the row's sides marked by _mark_row
+            marks = _mark_row(i, nbr, st, rl, tau, ebar, ucap, cal2, ecrit2, inv2g)
         v = vol[i]
         if present < n_c:  # missing neighbours: fit to the sides present (mca.surface)
             geo = np.empty((cap, 4))
