@@ -56,3 +56,18 @@ def test_ensemble_factors_and_speed():
         ensemble_factors(3, 0.5)
     with pytest.raises(ValueError, match="factor must be a finite number > 0"):
         with_speed_factor(sc, -1.0)
+
+
+@pytest.mark.validation
+def test_quick_plate_interface_band_over_an_ensemble():
+    """The demo's quick plate run coupled with growth and all-MCA at 5 disc speeds 1, 1 ± 1e-4,
+    1 ± 2e-4: the ratio of the mean interface bands (damaged automata within 2 d of the first
+    zone's edge) at most the issue's 1.2 with two standard errors to spare (measured: 0.984 ±
+    0.012, the all-MCA bands 97-101; over 7 speeds 0.994 ± 0.030). 76 s at load 6."""
+    from mca_fem.bench.adaptive_compare import band_ensemble
+    from mca_fem.demo import impact_scene
+
+    e = band_ensemble(impact_scene(quick=True), ensemble_factors(5))
+    print("\n", e)
+    assert len(e["band_mca"]) == 5 and min(e["band_mca"]) > 50  # the cone crosses the band
+    assert e["ratio"] + 2.0 * e["ratio_se"] <= 1.2
