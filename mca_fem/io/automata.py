@@ -1,9 +1,10 @@
 """Automata as a point-cloud time series that ParaView opens: one VTU per output, one PVD.
 
-Each output time is an unstructured grid of ``VTK_VERTEX`` cells (one per automaton) written
-with meshio; ``<stem>.pvd`` lists the files with their times (open the ``.pvd`` in ParaView, then
-e.g. the *Point Gaussian* representation with ``radius`` as the scale array). 2D points get
-z = 0 and 2D vectors a zero z-component, so every vector field is (N, 3).
+Each output time is an unstructured grid of ``VTK_VERTEX`` cells (one per automaton), its
+arrays raw binary (:func:`write_vtu`); ``<stem>.pvd`` lists the files with their times (open
+the ``.pvd`` in ParaView, then e.g. the *Point Gaussian* representation with ``radius`` as the
+scale array). 2D points get z = 0 and 2D vectors a zero z-component, so every vector field is
+(N, 3).
 
 Point data (N rows, SI units):
 
@@ -42,7 +43,8 @@ import numpy as np
 
 from mca_fem.io.atomic import atomic_path, atomic_write_text
 
-__all__ = ["pad3", "stress_tensor6", "automata_fields", "write_vtu", "read_vtu", "AutomataSeries", "read_pvd"]
+__all__ = ["pad3", "stress_tensor6", "automata_fields", "write_vtu", "read_vtu", "AutomataSeries",
+           "read_pvd"]
 
 
 def pad3(a: np.ndarray) -> np.ndarray:
@@ -100,26 +102,76 @@ def automata_fields(solver) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     return pad3(s.x), data
 
 
+#: VTK XML type names of the array dtypes :func:`write_vtu` writes
+_VTK_TYPES = {np.dtype(np.float64): "Float64", np.dtype(np.float32): "Float32",
+              np.dtype(np.int64): "Int64", np.dtype(np.int32): "Int32",
+              np.dtype(np.uint8): "UInt8", np.dtype(np.int8): "Int8"}
+
+
+def _little(name: str, arr) -> np.ndarray:
+    """``arr`` as a C-contiguous little-endian array of a type :data:`_VTK_TYPES` names
+    (booleans as UInt8); a clear error for any other type."""
+    a = np.asarray(arr)
+    if a.dtype == np.bool_:
+        a = a.astype(np.uint8)
+    if a.dtype.newbyteorder("=") not in _VTK_TYPES:
+        raise ValueError(f"point_data[{name!r}] must be float32/64, int8/32/64, uint8 or bool, "
+                         f"got dtype {a.dtype}")
+    return np.ascontiguousarray(a, dtype=a.dtype.newbyteorder("<"))
+
+
 def write_vtu(path: str | Path, points: np.ndarray, point_data: dict[str, np.ndarray]) -> Path:
     """Write a point cloud (one VTK_VERTEX per point) to ``path`` (.vtu), atomically.
+
+    VTK XML ``UnstructuredGrid`` (version 1.0, UInt64 headers) with every array in one
+    ``AppendedData`` section of raw little-endian bytes, uncompressed: no base64 and no zlib
+    (meshio's zlib took 1.4 s of the main job's 27 frames; the files are ~1.35 x the size).
+    ParaView / VTK and meshio read it (tests/io/test_io_automata.py reads it back bit for bit).
 
     Args:
         path: target file; its folder must exist.
         points: (N, 2) or (N, 3) [m]; 2D gets z = 0.
         point_data: name -> array with N rows ((N,) or (N, k)).
     """
-    import meshio
-
-    pts = pad3(points)
+    pts = _little("points", pad3(points))
     n = pts.shape[0]
+    arrays = [("Points", pts)]
     for name, arr in point_data.items():
         if np.shape(arr)[:1] != (n,):
             raise ValueError(f"point_data[{name!r}] must have {n} rows (one per point), "
                              f"got shape {np.shape(arr)}")
-    mesh = meshio.Mesh(pts, [("vertex", np.arange(n, dtype=np.int64).reshape(-1, 1))],
-                       point_data={k: np.asarray(v) for k, v in point_data.items()})
-    with atomic_path(path) as tmp:
-        meshio.write(tmp, mesh, file_format="vtu")
+        if not name or any(c in name for c in '<>&"'):
+            raise ValueError(f"point_data names must be non-empty, without <>&\" (XML), "
+                             f"got {name!r}")
+        arrays.append((name, _little(name, arr)))
+    cells = [("connectivity", np.arange(n, dtype="<i8")),
+             ("offsets", np.arange(1, n + 1, dtype="<i8")),
+             ("types", np.ones(n, dtype=np.uint8))]  # VTK_VERTEX = 1
+    offset = 0
+
+    def tag(name: str, a: np.ndarray, named: bool = True) -> str:
+        nonlocal offset
+        comps = "" if a.ndim == 1 else f' NumberOfComponents="{int(np.prod(a.shape[1:]))}"'
+        text = (f'<DataArray type="{_VTK_TYPES[a.dtype.newbyteorder("=")]}"'
+                + (f' Name="{name}"' if named else "")
+                + f'{comps} format="appended" offset="{offset}"/>')
+        offset += 8 + a.nbytes
+        return text
+
+    head = ['<?xml version="1.0"?>',
+            '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" '
+            'header_type="UInt64">', "<UnstructuredGrid>",
+            f'<Piece NumberOfPoints="{n}" NumberOfCells="{n}">',
+            "<Points>", tag("Points", pts, named=False), "</Points>", "<Cells>",
+            *(tag(k, a) for k, a in cells), "</Cells>", "<PointData>",
+            *(tag(k, a) for k, a in arrays[1:]), "</PointData>", "</Piece>",
+            "</UnstructuredGrid>", '<AppendedData encoding="raw">', "_"]
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        fh.write("\n".join(head).encode("ascii"))
+        for _, a in [arrays[0], *cells, *arrays[1:]]:  # in the order of their offsets
+            fh.write(np.uint64(a.nbytes).tobytes())
+            fh.write(memoryview(a).cast("B"))
+        fh.write(b"\n</AppendedData>\n</VTKFile>\n")
     return Path(path)
 
 

@@ -68,18 +68,29 @@ def test_series_pvd_lists_files_and_times(tmp_path, stretched_solver):
 
 
 def test_failed_write_leaves_no_partial_file(tmp_path, monkeypatch):
-    import meshio
+    import builtins
 
     pts = np.random.default_rng(0).random((50, 2))
     good = A.write_vtu(tmp_path / "a.vtu", pts, {"radius": np.ones(50)})
     before = good.read_bytes()
 
-    def broken_write(filename, *args, **kw):
-        with open(filename, "wb") as fh:
-            fh.write(b"<VTKFile half written")
-        raise OSError("disk full (simulated)")
+    class HalfFile:  # the header and the first array written, then the disk is full
+        def __init__(self, *args, **kw):
+            self.fh, self.writes = builtins.open(*args, **kw), 0
 
-    monkeypatch.setattr(meshio, "write", broken_write)
+        def write(self, data):
+            self.writes += 1
+            if self.writes > 3:
+                raise OSError("disk full (simulated)")
+            return self.fh.write(data)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.fh.close()
+
+    monkeypatch.setattr(A, "open", HalfFile, raising=False)
     with pytest.raises(OSError, match="simulated"):
         A.write_vtu(tmp_path / "a.vtu", pts, {"radius": 2 * np.ones(50)})
     with pytest.raises(OSError, match="simulated"):
@@ -87,6 +98,49 @@ def test_failed_write_leaves_no_partial_file(tmp_path, monkeypatch):
     assert good.read_bytes() == before  # the previous complete file is kept
     assert not (tmp_path / "b.vtu").exists()
     assert _no_temporaries(tmp_path)
+
+
+def test_vtu_is_vtk_xml_with_raw_appended_data(tmp_path):
+    """The file is VTK XML (version 1.0, UInt64 headers): its text before and after the raw
+    block parses as XML, every DataArray's offset is the running sum of the blocks (an 8-byte
+    size, then the bytes), the sizes recorded are N x components x item size, and meshio reads
+    a 3D cloud with int32 / uint8 / bool arrays back bit for bit."""
+    import xml.etree.ElementTree as ET
+
+    rng = np.random.default_rng(1)
+    n = 37
+    pts = rng.random((n, 3))
+    data = {"v": rng.random((n, 3)), "id": np.arange(n, dtype=np.int32),
+            "flag": rng.random(n) > 0.5, "t6": rng.random((n, 6)), "k": np.ones(n, np.uint8)}
+    path = A.write_vtu(tmp_path / "c.vtu", pts, data)
+    raw = path.read_bytes()
+    start = raw.index(b'<AppendedData encoding="raw">') + len(b'<AppendedData encoding="raw">')
+    stop = raw.rindex(b"</AppendedData>")
+    root = ET.fromstring(raw[:start] + raw[stop:])
+    assert root.get("type") == "UnstructuredGrid" and root.get("header_type") == "UInt64"
+    piece = root.find("UnstructuredGrid/Piece")
+    assert piece.get("NumberOfPoints") == str(n) and piece.get("NumberOfCells") == str(n)
+    block = raw[start:stop]
+    assert block[:2] == b"\n_" and block[-1:] == b"\n"
+    block = block[2:-1]
+    size = {"Float64": 8, "Int64": 8, "Int32": 4, "UInt8": 1}
+    arrays = root.findall(".//DataArray")
+    assert len(arrays) == 1 + 3 + len(data)  # points, the three cell arrays, the point data
+    at = 0
+    for da in sorted(arrays, key=lambda e: int(e.get("offset"))):
+        assert int(da.get("offset")) == at
+        nbytes = int(np.frombuffer(block[at:at + 8], "<u8")[0])
+        assert nbytes == n * int(da.get("NumberOfComponents", "1")) * size[da.get("type")]
+        at += 8 + nbytes
+    assert at == len(block)
+    back_pts, back = A.read_vtu(path)
+    np.testing.assert_array_equal(back_pts, pts)
+    for name, arr in data.items():
+        want = arr.astype(np.uint8) if arr.dtype == bool else arr
+        np.testing.assert_array_equal(back[name], want, err_msg=name)
+        assert back[name].dtype == want.dtype, name
+    with pytest.raises(ValueError, match=r"point_data\['c'\] must be float32/64"):
+        A.write_vtu(tmp_path / "d.vtu", pts, {"c": np.ones(n, np.complex128)})
 
 
 def test_bad_input_names_the_parameter(tmp_path):
