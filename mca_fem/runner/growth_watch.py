@@ -16,30 +16,44 @@ fast, with the full check's own criteria, in well under a step:
   any k) within ``margin`` diameters plus the layer's cell size of a continuum cell
   centre (the full check's k-d tree of those centres, built once per coupled scene).
 
-The full check also runs every :data:`FULL_CHECK_EVERY` automaton steps (counted from step 0 of
-the automata, so the same in a restarted run and with element groups of any k), for the
-continuum's own strain; the cadence never depends on the records (``output.energy_every``).
+The full check also runs every :data:`FULL_CHECK_EVERY` automaton steps (counted from step 0
+of the automata, so the same in a restarted run and with element groups of any k), for the
+continuum's own strain, except while that trigger provably cannot fire
+(:meth:`GrowthWatch.quiet_until`): in a body that started at rest, loaded only by its
+projectiles (no loads, fixed supports, no rigid impactors), a strain at the trigger's level
+reaches the continuum no sooner than the P-wave of the fastest material (c_P) covers the
+distance between the disturbed region and the layer's inner edge. A lower bound L of that
+distance is kept from check to check: L ← min(L − c_P Δt, D), D the distance of the projectile
+automata and the damaged automata (where new waves start) to the layer; the checks are skipped
+until the time L / c_P has elapsed, the first after it on the grid of the fixed cadence. Once
+the bound is used up (and after any growth event or restart) the fixed cadence runs on. A check
+is skipped too while the continuum is exactly at rest (u = 0: no strain, in any scene). The
+checks that are made are those of the fixed cadence and the skipped ones cannot find a cell,
+so the results are the fixed cadence's bit for bit (tests/coupling/test_growth_watch.py:
+the brute-force check at every skipped one; docs/benchmarks.md, issue 14's cadence).
 Under MPI the pre-check reads the gathered whole arrays, as the full check does, and rank 0's
 answer is every rank's.
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 __all__ = ["FULL_CHECK_EVERY", "GrowthWatch"]
 
-#: automaton steps between two unconditional full checks (the continuum strain trigger); the
-#: zone's margin ahead of a crack covers the run of a crack in this interval
-#: (:func:`mca_fem.zone_growth.crack_margin`). 10: on the demo's quick plate 11 growth events
-#: (20: 7, one FE step: 25 and twice the wall time), the sphere on the glass block of
-#: tests/coupling/test_zone_growth_3d.py completes (20: its zone reaches the block's far side).
+#: automaton steps between two full checks of the fixed cadence (the continuum strain trigger;
+#: skipped where it cannot fire); the zone's margin ahead of a crack covers the run of a crack
+#: in this interval (:func:`mca_fem.zone_growth.crack_margin`). 10: on the demo's quick plate
+#: 11 growth events (20: 7, one FE step: 25 and twice the wall time), the sphere on the glass
+#: block of tests/coupling/test_zone_growth_3d.py completes (20: its zone reaches the block's
+#: far side).
 FULL_CHECK_EVERY = 10
 
 
 class GrowthWatch:
     """The pre-check of one run's growth (``settings``: its
-    :class:`~mca_fem.zone_growth.GrowthSettings`)."""
+    :class:`~mca_fem.zone_growth.GrowthSettings`) and the full checks' cadence."""
 
     def __init__(self, settings) -> None:
         self.settings = settings
@@ -49,17 +63,88 @@ class GrowthWatch:
         self._dist = self._xref = self._known = None
         self._bonds = None  # (the automata model, its bonds per automaton at the start)
         self._last = None  # the automaton step of the last look
+        self._reach = None  # (time [s], L [m]): the disturbed region's distance bound
+        self._quiet = -np.inf  # the strain trigger cannot fire before this time [s]
         self.fired = 0  # full checks the pre-check asked for (not counting the cadence's)
+        self.skipped = 0  # checks of the fixed cadence skipped by the bound
 
     @staticmethod
     def interval(cs) -> float:
-        """The time between two full checks of the continuum strain trigger [s]."""
+        """The time between two full checks of the fixed cadence [s] (also the crack
+        margin's time, :func:`mca_fem.zone_growth.crack_margin`)."""
         return FULL_CHECK_EVERY * cs.coupler.dt_fine
+
+    @staticmethod
+    def bound_applies(scene) -> bool:
+        """Whether the quiet bound holds for ``scene``: no loads, fixed supports, no rigid
+        impactors (only the projectiles disturb a body at rest)."""
+        fixed = all(s.kind == "fixed" and s.velocity is None and s.history is None
+                    and s.omega is None for s in scene.supports)
+        return fixed and not scene.loads and not scene.impactors
+
+    def quiet_until(self, cs, scene, first: bool) -> float:
+        """The time [s] before which the continuum strain trigger cannot fire (-inf: no
+        bound), from the bound L kept since the first look (``first``: this is it; the body
+        and the continuum must then be at rest but for the projectiles). Collective under MPI
+        (every rank the same answer)."""
+        t = float(cs.mca.state.t)
+        if first:
+            self._reach = None
+            if self.bound_applies(scene) and self._at_rest(cs):
+                self._reach = (0.0, np.inf)
+        if self._reach is None or cs.zone.inner.shape[0] == 0:
+            self._reach = None
+            return -np.inf
+        from mca_fem.coupling.zones import distance_to_facets
+
+        speed = max(m.c_p for m in scene.materials.values())
+        mca, comm = cs.mca, cs.fe.model.mesh.comm
+        xp = mca.state.x[cs.n_body:] if comm.size == 1 else mca.gather("x")[cs.n_body:]
+        src = np.concatenate([xp, self._damaged(cs)[1]])
+        t0, left = self._reach
+        left -= speed * (t - t0)
+        if src.shape[0]:  # a source's waves start where it is (and where it was: c_P > v)
+            gap = float(distance_to_facets(src, cs.zone.inner).min())
+            left = min(left, gap - (2.0 * speed * t if first else 0.0))
+        if comm.size > 1:
+            left = float(comm.bcast(left, root=0))
+        if not left > 0.0:
+            self._reach = None  # used up: the fixed cadence from now on
+            return -np.inf
+        self._reach = (t, left)
+        return t + left / speed
+
+    @staticmethod
+    def _continuum_at_rest(cs) -> bool:
+        """u = 0 in the whole continuum: no strain, so no criterion can pass (exact, for any
+        scene; collective under MPI)."""
+        rest = not cs.fe.state.u.x.array.any()
+        comm = cs.fe.model.mesh.comm
+        if comm.size > 1:
+            from mpi4py import MPI
+
+            rest = bool(comm.allreduce(int(rest), op=MPI.MIN))
+        return rest
+
+    def _at_rest(self, cs) -> bool:
+        """The continuum (u = v = 0) and the body's automata (v = 0) at rest: the projectiles
+        are the only motion (collective under MPI)."""
+        fe, mca, comm = cs.fe, cs.mca, cs.fe.model.mesh.comm
+        rest = not (fe.state.u.x.array.any() or fe.state.v.x.array.any())
+        v = mca.state.v[:cs.n_body] if comm.size == 1 else mca.gather("v")[:cs.n_body]
+        rest = rest and not v.any()
+        if comm.size > 1:
+            from mpi4py import MPI
+
+            rest = bool(comm.allreduce(int(rest), op=MPI.MIN))
+        return rest
 
     def _prepare(self, cs, scene) -> None:
         """The continuum cell centres' k-d tree of a (new) coupled scene (the full check's)."""
         from mca_fem.zone_growth import continuum_tree
 
+        if self._cs is not None:  # a growth event: a new layer, the bound is not carried
+            self._reach, self._quiet = None, -np.inf
         self._cs, self._linked = cs, -1
         self._dist = self._xref = self._known = None  # the last exact crack distances
         tree = continuum_tree(cs, scene)
@@ -69,29 +154,42 @@ class GrowthWatch:
         """Whether the full check should run now, after an FE step (collective under MPI)."""
         step = int(cs.mca.state.step)  # automaton steps, the whole run's
         last, self._last = self._last, step
-        if last is None:  # the first look of a run or a restart: the FE step before
-            last = step - int(cs.coupler.k)
-        if step // FULL_CHECK_EVERY != last // FULL_CHECK_EVERY:
-            return True
+        t = float(cs.mca.state.t)
         if cs is not self._cs:
             self._prepare(cs, scene)
+        if last is None:  # the first look of a run or a restart: the FE step before
+            last = step - int(cs.coupler.k)
+            if step == int(cs.coupler.k):  # a new run's first look (a restart has no bound)
+                self._quiet = self.quiet_until(cs, scene, first=True)
+        if step // FULL_CHECK_EVERY != last // FULL_CHECK_EVERY:
+            if t >= self._quiet and self._reach is not None:
+                self._quiet = self.quiet_until(cs, scene, first=False)
+            if not (t < self._quiet or self._continuum_at_rest(cs)):
+                return True
+            self.skipped += 1  # the crack look below runs without a new break too
         if self._tree is None:
             return False
-        fire = self._crack(cs, scene) or self._contact(cs, scene)
+        grid = step // FULL_CHECK_EVERY != last // FULL_CHECK_EVERY
+        fire = self._crack(cs, scene, force=grid) or self._contact(cs, scene)
         comm = cs.fe.model.mesh.comm
         if comm.size > 1:
             fire = bool(comm.bcast(fire, root=0))
         self.fired += int(fire)
         return fire
 
-    def _crack(self, cs, scene) -> bool:
+    def _crack(self, cs, scene, force: bool = False) -> bool:
+        """The crack trigger (module docstring); ``force``: look also without a new break
+        (a skipped check of the fixed cadence: a damaged automaton may have drifted)."""
         from mca_fem.coupling.zones import distance_to_facets
 
-        linked = cs.mca.linked_sides()
-        if linked == self._linked or cs.zone.inner.shape[0] == 0:
+        if cs.zone.inner.shape[0] == 0:
+            return False
+        serial = cs.fe.model.mesh.comm.size == 1
+        linked, idx = self._scan(cs) if serial else (cs.mca.linked_sides(), None)
+        if linked == self._linked and not force:
             return False
         self._linked = linked
-        idx, x = self._damaged(cs)
+        idx, x = (idx, cs.mca.state.x[idx]) if serial else self._damaged(cs)
         if idx.size == 0:
             return False
         limit = self.settings.crack_distance * 2.0 * scene.mca.radius
@@ -122,15 +220,21 @@ class GrowthWatch:
             x, _, damage = whole_automata(cs)
             idx = np.flatnonzero(damage[:n] > 0)
             return idx, x[idx]
-        model, st = mca.model, mca.state.st
+        idx = self._scan(cs)[1]
+        return idx, mca.state.x[idx]
+
+    def _scan(self, cs) -> tuple[int, np.ndarray]:
+        """(serial) The linked pair sides of the whole region (``linked_sides()``) and the
+        indices (D,) of the body's damaged automata, in one pass over the slot states."""
+        n, model = cs.n_body, cs.mca.model
         if self._bonds is None or self._bonds[0] is not model:  # per model: its first bonds
-            self._bonds = (model, np.bincount(model.bonds.ravel(), minlength=model.n)[:n])
+            self._bonds = (model, np.bincount(model.bonds.ravel(), minlength=model.n)[:n]
+                           .astype(np.int64))
         from mca_fem.mca import params as P
 
-        linked = (st.reshape(model.n, model.capacity)[:n] == P.LINKED).sum(axis=1)
-        initial = self._bonds[1]
-        idx = np.flatnonzero((initial > 0) & (linked < initial))
-        return idx, mca.state.x[idx]
+        total, idx = _linked_scan(cs.mca.state.st, int(model.capacity), int(model.n),
+                                  self._bonds[1], int(P.LINKED))
+        return int(total), idx
 
     def _contact(self, cs, scene) -> bool:
         from mca_fem.zone_growth import contact_reach
@@ -155,3 +259,29 @@ class GrowthWatch:
         dist, _ = self._tree.query(np.concatenate([xp, xp + reach * vp]), k=1,
                                    distance_upper_bound=r)
         return bool(np.isfinite(dist).any())
+
+
+@numba.njit(cache=True)
+def _linked_scan(st, cap, n, initial, linked_state):  # pragma: no cover (compiled)
+    """(linked sides of all ``n`` automata, indices of the first ``initial.size`` automata
+    with fewer linked sides than their ``initial`` bonds (> 0)); ``st`` (n cap,) slot states."""
+    m = initial.size
+    total = 0
+    flags = np.zeros(m, np.bool_)
+    count = 0
+    for i in range(n):
+        c = 0
+        for j in range(i * cap, (i + 1) * cap):
+            if st[j] == linked_state:
+                c += 1
+        total += c
+        if i < m and initial[i] > 0 and c < initial[i]:
+            flags[i] = True
+            count += 1
+    out = np.empty(count, np.int64)
+    k = 0
+    for i in range(m):
+        if flags[i]:
+            out[k] = i
+            k += 1
+    return total, out

@@ -2,7 +2,8 @@
 the damaged automata that may have come within the crack distance since their last exact
 distance (a distance is 1-Lipschitz in the point). Its answer must be, at every look, that of
 measuring every damaged automaton (the brute-force minimum over the facets), and its damage
-test that of :meth:`MCAResults.damage`.
+test (one compiled pass over the slot states, which also counts the linked sides) that of
+:meth:`MCAResults.damage` and ``linked_sides()``.
 """
 
 from __future__ import annotations
@@ -77,6 +78,9 @@ def test_crack_precheck_matches_brute_force():
         want = bool((_brute_distance(x[damaged], inner) < limit).any()) if damaged.size else False
         got = watch._crack(cs, scene)
         assert got == want, f"look {look}"
+        total, idx = watch._scan(cs)  # the one-pass scan: linked_sides() and the damage set
+        assert total == mca.linked_sides()
+        np.testing.assert_array_equal(idx, damaged)
         fired += int(got)
         measured = max(measured, int(watch._known.sum()) if watch._known is not None else 0)
     assert 0 < fired < 300  # both answers were met
