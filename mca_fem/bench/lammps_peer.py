@@ -30,8 +30,10 @@ __all__ = [
     "anchor_input",
     "lammps_unavailable_reason",
     "parse_atom_steps",
+    "parse_cpu_share",
     "parse_matom_steps",
     "run_lammps_bpm",
+    "run_lammps_style",
 ]
 
 BOND_STYLES: dict[str, str] = {
@@ -131,10 +133,21 @@ def parse_atom_steps(log_text: str) -> float | None:
 
 parse_matom_steps = parse_atom_steps  # the former name (it read only "Matom-step/s")
 
+# LAMMPS (src/finish.cpp) after the loop: "{:.1f}% CPU use with {} MPI tasks x {} OpenMP threads"
+_CPU = re.compile(r"([0-9][0-9.]*)% CPU use")
+
+
+def parse_cpu_share(log_text: str) -> float | None:
+    """The CPU share of the last run of a LAMMPS log (its "<x>% CPU use" / 100: the loop's CPU
+    time over its wall time, so that ``rate / share`` is the throughput per CPU second); None
+    when the log has no such line."""
+    hits = _CPU.findall(log_text)
+    return float(hits[-1]) / 100.0 if hits else None
+
 
 def _run_one(
     path: Path, nx: int, ny: int, nsteps: int, style: str, timeout: float, workdir: str
-) -> tuple[float | None, int | None, str]:
+) -> tuple[float | None, int | None, str, float | None]:
     bstyle, bcoeff = style.split("|")
     log = os.path.join(workdir, f"{bstyle.replace('/', '_')}.log")
     python = _python()
@@ -148,14 +161,15 @@ def _run_one(
             cwd=workdir,
         )
     except subprocess.TimeoutExpired:
-        return None, None, f"{bstyle}: timed out after {timeout:g} s"
+        return None, None, f"{bstyle}: timed out after {timeout:g} s", None
     text = Path(log).read_text() if os.path.exists(log) else ""
     rate = parse_atom_steps(text)
     atoms = re.search(r"ATOMS\s+(\d+)", run.stdout)
     if run.returncode != 0 or rate is None:
         tail = (run.stderr or text).strip().splitlines()[-3:]
-        return None, None, f"{bstyle}: LAMMPS failed (exit {run.returncode}): {' | '.join(tail)}"
-    return rate, int(atoms.group(1)) if atoms else None, ""
+        return (None, None, f"{bstyle}: LAMMPS failed (exit {run.returncode}): {' | '.join(tail)}",
+                None)
+    return rate, int(atoms.group(1)) if atoms else None, "", parse_cpu_share(text)
 
 
 def run_lammps_bpm(
@@ -177,7 +191,8 @@ def run_lammps_bpm(
     dict or None
         ``{"lammps_bpm_spring_steps_per_s": float, "lammps_bpm_rotational_steps_per_s": float,
         "lammps_atoms": int}`` (throughputs in atom-steps/s, the last "Performance:" line of
-        each log, in any of its k/M/G units),
+        each log, in any of its k/M/G units) and ``lammps_bpm_<style>_cpu_share`` (the log's
+        "% CPU use" / 100, None when absent),
         or None with the reason issued as a ``RuntimeWarning`` (LAMMPS not installed, input not
         found, run failed or timed out).
     """
@@ -196,13 +211,35 @@ def run_lammps_bpm(
     result: dict = {}
     with tempfile.TemporaryDirectory(prefix="mca-fem-lammps-") as tmp:
         for key, style in BOND_STYLES.items():
-            rate, atoms, why = _run_one(path, nx, ny, nsteps, style, timeout, tmp)
+            rate, atoms, why, share = _run_one(path, nx, ny, nsteps, style, timeout, tmp)
             if rate is None:
                 warnings.warn(f"LAMMPS peer failed: {why}", RuntimeWarning, stacklevel=2)
                 return None
             result[f"lammps_bpm_{key}_steps_per_s"] = rate
+            result[f"lammps_bpm_{key}_cpu_share"] = share
             result["lammps_atoms"] = atoms
     return result
+
+
+def run_lammps_style(
+    key: str, nx: int, ny: int, nsteps: int, timeout: float = 900.0
+) -> tuple[float, float | None] | None:
+    """One LAMMPS run of the anchor with the bonds ``BOND_STYLES[key]`` ("spring" or
+    "rotational"), nx x ny cells (>= 2), nsteps (>= 1) timed steps after the input's 100:
+    (throughput [atom-steps/s], CPU share or None), or None with the reason issued as a
+    ``RuntimeWarning``. The caller checks :func:`lammps_unavailable_reason` first."""
+    if key not in BOND_STYLES:
+        raise ValueError(f"key must be one of {sorted(BOND_STYLES)}, got {key!r}")
+    path = anchor_input()
+    if path is None:
+        warnings.warn("LAMMPS peer skipped: anchor input not found", RuntimeWarning, stacklevel=2)
+        return None
+    with tempfile.TemporaryDirectory(prefix="mca-fem-lammps-") as tmp:
+        rate, _, why, share = _run_one(path, nx, ny, nsteps, BOND_STYLES[key], timeout, tmp)
+    if rate is None:
+        warnings.warn(f"LAMMPS peer failed: {why}", RuntimeWarning, stacklevel=2)
+        return None
+    return rate, share
 
 
 if __name__ == "__main__":  # python -m mca_fem.bench.lammps_peer

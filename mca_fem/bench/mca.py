@@ -15,7 +15,9 @@ as the slope of peak RSS against N over fresh subprocesses, for a whole run (set
 eigen-solve, then stepping) and for stepping alone; JIT time (a fresh process with an empty
 ``NUMBA_CACHE_DIR`` minus one with a warm cache, each timed from process start to the first
 step done); warm start-up (``--startup-only``); LAMMPS BPM on the same 2D lattice when the
-``lammps`` package is importable (:mod:`mca_fem.bench.lammps_peer`). Targets are printed beside
+``lammps`` package is importable (:mod:`mca_fem.bench.lammps_peer`): one run of each bond style,
+then bpm/spring alternated with ours in rounds (:func:`peer_rounds`: the medians of the
+per-round wall- and CPU-time ratios; the CPU one is the target's). Targets are printed beside
 the figures, not asserted. ``--quick`` shrinks everything (CI, <= ~60 s on 2 cores).
 """
 
@@ -61,6 +63,7 @@ FULL = [Case("", 2, 200, 1000), Case("_3d", 3, 11, 1000), Case("_3d_large", 3, 3
 QUICK = [Case("", 2, 40, 200), Case("_3d", 3, 6, 200)]  # the large cube: same code path
 MEMORY_CELLS = {False: {2: (50, 100, 150), 3: (12, 18, 24)}, True: {2: (30, 60), 3: (6, 12)}}
 BUDGET_S = {False: 90.0, True: 3.0}  # wall-time cap of one timing run [s]
+PEER_ROUNDS = {False: 5, True: 3}  # rounds of ours alternated with LAMMPS bpm/spring
 
 
 # --------------------------------------------------------------------------- measurements
@@ -132,6 +135,7 @@ def throughput(case: Case, threads: list[int], budget_s: float, quiet: bool) -> 
     numba.set_num_threads(max(threads))
     if len(threads) > 1:
         out["thread_figures"] = thread_figures(solver, out["rate_1"], case.steps, budget_s, quiet)
+    out["solver"] = solver  # for the peer rounds (not a figure)
     return out
 
 
@@ -260,6 +264,61 @@ def jit_and_startup(dim: int, quiet: bool) -> dict:
             "cached_start_s": warm["since_process_start_s"], "warm": warm}
 
 
+def peer_rounds(solver, cells: int, steps: int, rounds: int, quiet: bool) -> dict:
+    """Ours on one thread alternated with LAMMPS bpm/spring on the same lattice, ``rounds``
+    rounds of: ``steps`` steps of ``solver`` (energies every ENERGY_EVERY), then one LAMMPS
+    run of ``steps`` steps (a fresh process). Per round two ratios: wall time (ours' rate over
+    LAMMPS' reported one) and CPU time (ours per process CPU second over LAMMPS' rate divided
+    by its "% CPU use": on a loaded machine both wait, and only CPU time compares the work).
+    Returns the medians and per-round lists (empty when LAMMPS fails)."""
+    import statistics
+    import warnings
+
+    import numba
+
+    from mca_fem.bench.lammps_peer import run_lammps_style
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    n, rows = solver.model.n, []
+    try:
+        for _ in range(rounds):
+            load = os.getloadavg()[0]
+            w0, c0 = time.perf_counter(), time.process_time()
+            done = 0
+            while done < steps:
+                k = min(ENERGY_EVERY, steps - done)
+                solver.step(k)
+                solver.energies()
+                done += k
+            wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                peer = run_lammps_style("spring", cells, cells, steps)
+            for w in caught:
+                _log(f"  {w.message}", quiet)
+            if peer is None:
+                return {}
+            rate, share = peer
+            cpu_rate = rate / share if share else float("nan")
+            rows.append({"load": load, "ours": n * done / wall, "ours_cpu": n * done / cpu,
+                         "peer": rate, "peer_cpu": cpu_rate})
+    finally:
+        numba.set_num_threads(before)
+    wall_r = [r["ours"] / r["peer"] for r in rows]
+    cpu_r = [r["ours_cpu"] / r["peer_cpu"] for r in rows]
+    out = {"ratio_bpm_spring_median": statistics.median(wall_r),
+           "ratio_bpm_spring_cpu_median": statistics.median(cpu_r),
+           "ratio_bpm_spring_rounds": wall_r, "ratio_bpm_spring_cpu_rounds": cpu_r,
+           "peer_rounds": rows}
+    _log(f"  ours / bpm/spring alternated in {rounds} rounds (load "
+         f"{min(r['load'] for r in rows):.1f}-{max(r['load'] for r in rows):.1f}): median "
+         f"{out['ratio_bpm_spring_median']:.3f} wall time ({min(wall_r):.3f}-{max(wall_r):.3f}), "
+         f"{out['ratio_bpm_spring_cpu_median']:.3f} CPU time ({min(cpu_r):.3f}-{max(cpu_r):.3f})",
+         quiet)
+    return out
+
+
 def lammps(cells: int, steps: int, quiet: bool) -> dict | None:
     """LAMMPS BPM on the same 2D lattice, or None (reason printed) when it cannot run."""
     import warnings
@@ -289,10 +348,14 @@ def _target(value: float, target: float, larger: bool = True) -> str:
 LABELS = {"": "2D hex lattice", "_3d": "3D FCC cube", "_3d_large": "3D FCC cube (large)"}
 
 
-def _throughput_figures(res: dict, cases: list[Case], threads: list[int], quiet: bool) -> None:
+def _throughput_figures(res: dict, cases: list[Case], threads: list[int], quiet: bool) -> dict:
+    """The throughput keys of every case into res; returns the 2D case's solver (or None)."""
+    kept = None
     for c in cases:
         _log(f"{LABELS[c.key]} ({c.cells} cells per side):", quiet)
         t = throughput(c, threads, BUDGET_S[res["quick"]], quiet)
+        solver = t.pop("solver")
+        kept = solver if c.dim == 2 else kept
         sk, nt = c.key or "_2d", threads[-1]
         res[f"automaton_steps_per_s{c.key}"] = t["rate_1"]
         res[f"automaton_steps_per_s{c.key}_all_threads"] = t[f"rate_{nt}"]
@@ -303,6 +366,7 @@ def _throughput_figures(res: dict, cases: list[Case], threads: list[int], quiet:
         res[f"steps_timed{sk}"] = [t[f"timed_{k}"] for k in threads]
         for k, v in t.get("thread_figures", {}).items():  # threads_busy_core_ratio, ...
             res[f"{k}{c.key}"] = v
+    return kept
 
 
 def _memory_figures(res: dict, dims: list[int], quiet: bool) -> None:
@@ -325,13 +389,16 @@ def _jit_figures(res: dict, dims: list[int], quiet: bool) -> None:
         res[f"cold_start_s{sfx}"] = j["cold_start_s"]
 
 
-def _peer_figures(res: dict, case: Case, quiet: bool) -> None:
+def _peer_figures(res: dict, case: Case, solver, quiet: bool) -> None:
     peer = lammps(case.cells, case.steps, quiet)
     if peer:
         res.update(peer)
         for style in ("spring", "rotational"):
             res[f"ratio_bpm_{style}"] = (res["automaton_steps_per_s"]
                                          / peer[f"lammps_bpm_{style}_steps_per_s"])
+        if solver is not None:  # the target's figure: alternated rounds, medians
+            res.update(peer_rounds(solver, case.cells, case.steps, PEER_ROUNDS[res["quick"]],
+                                   quiet))
 
 
 def collect(dim: int | None = None, quick: bool = False, peer: bool = True,
@@ -356,11 +423,11 @@ def collect(dim: int | None = None, quick: bool = False, peer: bool = True,
 
     res: dict = {"quick": quick, "threads": nt, "load_average_start": os.getloadavg()[0],
                  "threading_layer": None, "spinning_limited": policy.spinning_limited()}
-    _throughput_figures(res, cases, threads, quiet)
+    solver_2d = _throughput_figures(res, cases, threads, quiet)
     _memory_figures(res, dims, quiet)
     _jit_figures(res, dims, quiet)
     if peer and 2 in dims:
-        _peer_figures(res, cases[0], quiet)
+        _peer_figures(res, cases[0], solver_2d, quiet)
     res["threading_layer"] = numba.threading_layer()
     res["load_average_end"] = os.getloadavg()[0]
     return res
@@ -391,8 +458,13 @@ def _print_peer(r: dict) -> None:
           f"{r['lammps_bpm_rotational_steps_per_s'] / 1e6:.3f} M atom-steps/s")
     for style in ("rotational", "spring"):
         ratio = r[f"ratio_bpm_{style}"]
-        print(f"  ours (1 thread) / bpm/{style} = {ratio:.2f}  "
+        print(f"  ours (1 thread) / bpm/{style} = {ratio:.2f} (one run each)  "
               f"{_target(ratio, TARGETS[f'ratio_bpm_{style}'])}")
+    if "ratio_bpm_spring_cpu_median" in r:
+        cpu, wall = r["ratio_bpm_spring_cpu_median"], r["ratio_bpm_spring_median"]
+        print(f"  ours / bpm/spring alternated in {len(r['ratio_bpm_spring_rounds'])} rounds: "
+              f"median {cpu:.3f} CPU time, {wall:.3f} wall time  "
+              f"{_target(cpu, TARGETS['ratio_bpm_spring'])}")
 
 
 def _print_memory_jit(r: dict) -> None:
