@@ -187,7 +187,8 @@ def initial_state(model: MCAModel) -> MCAState:
     d = x[nbr[used]] - x[rows]
     dist = np.linalg.norm(d, axis=1)
     r0[used] = dist
-    nprev[used] = d / dist[:, None]
+    for c in range(dim):  # a column at a time: no (P, dim) temporary in the set-up's peak
+        nprev[used, c] = d[:, c] / dist
     rot = np.zeros(n) if dim == 2 else np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
     rshape = (n,) if dim == 2 else (n, 3)
     nsig = 4 if dim == 2 else 6
