@@ -13,6 +13,7 @@ import numpy as np
 from mca_fem.materials import Material
 from mca_fem.mca import params as P
 from mca_fem.mca.packing import Packing, check_points
+from mca_fem.mca.pair_search import forget_kept_search
 from mca_fem.mca.response import Fracture
 
 
@@ -174,6 +175,7 @@ def build_model(
         raise ValueError(f"inertia_factor must be > 0, got {inertia_factor!r}")
     inertia = inertia_factor * mass * rad**2
     bonds = packing.bonds()
+    forget_kept_search()  # the set-up's searches are done: the kept one must not outlive it
     if n < 2**31:  # int32: the list is kept with the model (48 against 96 B per automaton in 3D)
         bonds = bonds.astype(np.int32)
     most = int(np.bincount(np.asarray(bonds).ravel(), minlength=n).max()) if len(bonds) else 0

@@ -279,6 +279,12 @@ def neighbour_pairs(points: np.ndarray, cutoff: float) -> np.ndarray:
 _LAST: list = []
 
 
+def forget_kept_search() -> None:
+    """Drop the kept last search of :func:`neighbour_pairs` (the caller's points, their copy and
+    the pairs: ~150 B per automaton in 3D), so it does not outlive a model's set-up."""
+    _LAST.clear()
+
+
 def _kept_pairs(p: np.ndarray, cutoff: float) -> np.ndarray | None:
     """The pairs of ``p`` within ``cutoff`` from the last search when it was of the same
     array, unchanged, at a cutoff at least as large: its pairs kept by the kernel's own test

@@ -101,3 +101,18 @@ def test_site_map_exact_match_and_kd_tree(dim):
     assert np.array_equal(site_map(nudged, new, R), pick)
     with pytest.raises(ValueError, match="no site in the new"):
         site_map(np.concatenate([old, new[:1] + 0.5 * R]), new, R)
+
+
+def test_model_set_up_keeps_no_search():
+    """After a model's set-up the kept search is dropped (it held the points, their copy and
+    the pairs: ~150 B per automaton in 3D above the stepping arrays), and the bonds are the
+    k-d tree's nearest-neighbour pairs."""
+    from mca_fem.materials import Material
+    from mca_fem.mca.model import build_model
+    from mca_fem.mca.packing import fill_region
+
+    pk = fill_region("fcc", R, lambda x: np.ones(len(x), bool), [0.0] * 3, [12 * R] * 3)
+    model = build_model(pk, Material(E=2.1e11, nu=0.3, rho=7850.0))
+    assert pair_search._LAST == []
+    ref = np.array(sorted(cKDTree(pk.points).query_pairs(2 * R * (1 + 1e-3))))
+    assert np.array_equal(np.asarray(model.bonds, np.int64), ref)
