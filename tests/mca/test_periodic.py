@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -386,6 +387,9 @@ def test_mpiexec_two_ranks_refuses_on_every_rank(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(root)}
     out = subprocess.run([str(mpiexec), "-n", "2", sys.executable, str(script)], env=env,
                          capture_output=True, text=True, timeout=300, cwd=root)
-    lines = sorted(line for line in out.stdout.splitlines() if line.startswith("rank"))
-    assert len(lines) == 2, out.stdout + out.stderr
-    assert all("refused: periodic boundaries run in one process only" in x for x in lines)
+    # mpiexec forwards the ranks' stdout in chunks that may share a line ("...)rank 0: ..."),
+    # so each rank's report is found by its own prefix, not by line
+    reports = re.findall(r"rank (\d+): (ran|refused: periodic boundaries run in one process only)",
+                         out.stdout)
+    assert sorted(rank for rank, _ in reports) == ["0", "1"], out.stdout + out.stderr
+    assert all(what != "ran" for _, what in reports), out.stdout
