@@ -153,6 +153,18 @@ def _side_stress_2d(g, lam, ebar):
     return g + 2.0 * lam * ebar
 
 
+@njit(cache=True, inline="always")
+def _strain_measure(e, ebar_pair, dev_plastic, shear, cal2, inv2g):
+    """The strain criterion's squared measure of a side, compared with ecrit2 by its callers:
+    cal2 (dev^2 + (shear / 2G)^2), dev = e - (DIM/3) ebar_pair + dev_plastic (e the pair
+    strain, ebar_pair the mean of the two automata's mean strains, dev_plastic the plastic
+    part of the total definition or 0, shear the side's shear traction [Pa] plus its plastic
+    part; inv2g = 1/2G [1/Pa])."""
+    dev = e - DIM / 3.0 * ebar_pair + dev_plastic
+    t2 = (shear * shear) * (inv2g * inv2g)
+    return cal2 * (dev * dev + t2)
+
+
 CHUNK = 64  # automata per parallel task of update_sides (each task owns a small scratch)
 
 
@@ -646,9 +658,8 @@ def _mark_row(i, nbr, st, rl, tau, ebar, ucap, cal2, ecrit2, inv2g):
         if st[k] != P.LINKED:
             continue
         e = rl[k, 1]
-        dev = e - DIM / 3.0 * (0.5 * (eb + ebar[np.uint64(nbr[k])]))
-        t2 = (tau[k] * tau[k]) * (inv2g * inv2g)
-        if (e > 0.0) & (cal2 * (dev * dev + t2) > ecrit2):
+        q = _strain_measure(e, 0.5 * (eb + ebar[np.uint64(nbr[k])]), 0.0, tau[k], cal2, inv2g)
+        if (e > 0.0) & (q > ecrit2):
             st[k] = BREAKING
             marks += 1
     return marks
@@ -761,9 +772,7 @@ def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, 
             ti += qi * ft + wpk * area * m_new
             # the criterion's measure on every side in tension, the largest kept; tested
             # once per row (a conditional store per side cost ~10 %)
-            dev = e - DIM / 3.0 * (0.5 * (eb + ebar[j]))
-            t2 = (t_new * t_new) * (inv2g * inv2g)
-            qc = cal2 * (dev * dev + t2)
+            qc = _strain_measure(e, 0.5 * (eb + ebar[j]), 0.0, t_new, cal2, inv2g)
             worst = max(worst, qc if e > 0.0 else 0.0)
         if strain_crit and worst > ecrit2:  # rare: the row's sides marked by _mark_row
             marks = _mark_row(i, nbr, st, rl, tau, ebar, ucap, cal2, ecrit2, inv2g)
@@ -871,14 +880,14 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
             ti += qi * ft + wp[k] * area * 0.5 * (mom[k] - mom[m])
             if check and s == P.LINKED and strain_crit:
                 if e > 0.0:
-                    dev = e - DIM / 3.0 * (0.5 * (ebar[i] + ebar[j]))
+                    dpl = 0.0
                     sh = tbar
                     if total and (yields or mat[mj, P.YIELD] > 0.0):  # plastic parts (exact
                         # zeros while elastic; none in a pair of two elastic materials)
-                        dev += kp * (0.5 * (epl[k] + epl[m]))
+                        dpl = kp * (0.5 * (epl[k] + epl[m]))
                         sh += g_over_cal * (0.5 * (gpl[k] + gpl[m]))
-                    t2 = (sh * sh) * (inv2g * inv2g)
-                    if cal2 * (dev * dev + t2) > ecrit2:
+                    if _strain_measure(e, 0.5 * (ebar[i] + ebar[j]), dpl, sh, cal2,
+                                       inv2g) > ecrit2:
                         st[k] = BREAKING
                         marks += 1
             elif check and s == P.LINKED and crit != P.CRIT_NONE:

@@ -161,7 +161,8 @@ class GrowthWatch:
             last = step - int(cs.coupler.k)
             if step == int(cs.coupler.k):  # a new run's first look (a restart has no bound)
                 self._quiet = self.quiet_until(cs, scene, first=True)
-        if step // FULL_CHECK_EVERY != last // FULL_CHECK_EVERY:
+        grid = step // FULL_CHECK_EVERY != last // FULL_CHECK_EVERY  # the fixed cadence's
+        if grid:
             if t >= self._quiet and self._reach is not None:
                 self._quiet = self.quiet_until(cs, scene, first=False)
             if not (t < self._quiet or self._continuum_at_rest(cs)):
@@ -169,7 +170,6 @@ class GrowthWatch:
             self.skipped += 1  # the crack look below runs without a new break too
         if self._tree is None:
             return False
-        grid = step // FULL_CHECK_EVERY != last // FULL_CHECK_EVERY
         fire = self._crack(cs, scene, force=grid) or self._contact(cs, scene)
         comm = cs.fe.model.mesh.comm
         if comm.size > 1:
