@@ -125,7 +125,8 @@ def write_vtu(path: str | Path, points: np.ndarray, point_data: dict[str, np.nda
 
     VTK XML ``UnstructuredGrid`` (version 1.0, UInt64 headers) with every array in one
     ``AppendedData`` section of raw little-endian bytes, uncompressed: no base64 and no zlib
-    (meshio's zlib took 1.4 s of the main job's 27 frames; the files are ~1.35 x the size).
+    (meshio's zlib took 1.4 s of the main job's 27 frames; the files are 1.6-1.8 x the size;
+    meshio without compression writes base64, 6 x slower than this and 1.4 x larger).
     ParaView / VTK and meshio read it (tests/io/test_io_automata.py reads it back bit for bit).
 
     Args:
@@ -169,7 +170,7 @@ def write_vtu(path: str | Path, points: np.ndarray, point_data: dict[str, np.nda
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         fh.write("\n".join(head).encode("ascii"))
         for _, a in [arrays[0], *cells, *arrays[1:]]:  # in the order of their offsets
-            fh.write(np.uint64(a.nbytes).tobytes())
+            fh.write(np.array(a.nbytes, dtype="<u8").tobytes())  # the header: UInt64, little-endian
             fh.write(memoryview(a).cast("B"))
         fh.write(b"\n</AppendedData>\n</VTKFile>\n")
     return Path(path)
