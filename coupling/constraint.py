@@ -36,7 +36,8 @@ from .layer_kernels import LayerFactor
 #: (:func:`mca_fem.coupling.layer_p1.close_step_p1`): 3D only. In 2D a P1 triangle's rows are
 #: 12 entries per automaton and a node's 2 dofs make small supernodes: on the main job's plate
 #: (744 rows, K 546 dofs) it took 36 µs against 32 µs for the CSR kernel (kernel alone, load
-#: 9), so 2D keeps ``close_step_woodbury`` (and its bits).
+#: 9), so 2D keeps ``close_step_woodbury``'s floats, read by automata
+#: (:func:`mca_fem.coupling.layer_rows2d.close_step_2d`, :attr:`VelocityConstraint.rows2d_arrays`).
 P1_DIMS = (3,)
 
 
@@ -65,8 +66,16 @@ class VelocityConstraint:
         #: the layer factor (:class:`mca_fem.coupling.layer_kernels.LayerFactor`)
         self.factor = LayerFactor.for_layer(self.inv_mca, self.Gfe, self.minv_fe, dim,
                                              factor_form)
-        self.GfeT_minv = (sp.diags(self.minv_fe) @ self.Gfe.T).tocsr()
         self._kernel_arrays = None
+
+    @property
+    def GfeT_minv(self) -> sp.csr_matrix:
+        """M_FE⁻¹ G_FEᵀ (ndof, rows) CSR, formed on first use (the 2D and 3D Woodbury closing
+        kernels never read it; the direct kernel, :meth:`on_dofs` and the multi-rate substeps
+        do)."""
+        if getattr(self, "_GfeT_minv", None) is None:
+            self._GfeT_minv = (sp.diags(self.minv_fe) @ self.Gfe.T).tocsr()
+        return self._GfeT_minv
 
     @property
     def n_rows(self) -> int:
@@ -154,6 +163,26 @@ class VelocityConstraint:
             self._woodbury_arrays = (Gp, Gi, Gx, colpos[Gi].astype(np.int32), inv, cols,
                                      Lp, Li, Lx, dinv)
         return self._woodbury_arrays
+
+    @property
+    def rows2d_arrays(self) -> tuple | None:
+        """(qs, ds, cf, inv_mca, cols, Lp, Li, Lx, dinv) for
+        :func:`mca_fem.coupling.layer_rows2d.close_step_2d` (the 2D Woodbury closing step by
+        automata, the same floats as :attr:`woodbury_arrays`' kernel): None unless the layer
+        is 2D, the factor the Woodbury form and G_FE of the one-triangle pattern
+        (:func:`mca_fem.coupling.layer_rows2d.arrays_2d`)."""
+        own = self.factor.own_order
+        if own is None or self.dim != 2:
+            return None
+        if not hasattr(self, "_rows2d_arrays"):
+            from .layer_rows2d import arrays_2d
+
+            G = sp.csr_matrix(self.Gfe)
+            Lp, Li, Lx, dinv, colpos, cols = own
+            form = arrays_2d(G.indptr, G.indices, G.data, colpos, self.L)
+            self._rows2d_arrays = (None if form is None
+                                   else form + (self.inv_mca, cols, Lp, Li, Lx, dinv))
+        return self._rows2d_arrays
 
     @property
     def p1_arrays(self) -> tuple | None:

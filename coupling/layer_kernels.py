@@ -465,6 +465,11 @@ def _sweeps_one_copy(Lp, Li, Lx, dinv, w):
             w[j, 1] -= Lx[p] * s1
 
 
+#: the public name of :func:`_sweeps_one_copy` (the 2D kernel by automata,
+#: :mod:`mca_fem.coupling.layer_rows2d`, sweeps the same factor)
+sweeps_one_copy = _sweeps_one_copy
+
+
 @numba.njit(cache=True)
 def close_step_woodbury(idx, v, om, f, trq, vfe, afe, afine, Gp, Gi, Gx, Gq, inv, cols,
                         Lp, Li, Lx, dinv, h_m, h_fe, h_fine, mu_f_prev, rhs, w, mus, record):

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import layer_kernels, layer_p1
+from . import layer_kernels, layer_p1, layer_rows2d
 from .constraint import VelocityConstraint
 from .transfer import ConstraintTransfer
 from .layer import (BoxZone, LayerWeights, apply_weights, balance_inline_pairs, build_layer_map,
@@ -187,6 +187,16 @@ class CoupledSolver:
             out = layer_p1.close_step_p1(
                 idx, s.v, s.om.reshape(n_auto, -1), s.f, s.trq.reshape(n_auto, -1), fa[2],
                 fa[3], _EMPTY if a_fine is None else a_fine, *p1, h_mca, h_fe, h_fine,
+                self._mu_f, rhs, self._work[5], mus, record)
+            self._mu_f = mus[:, 1].copy()
+            return out
+        r2 = c.rows2d_arrays
+        if r2 is not None:  # 2D Woodbury, G by automata (.layer_rows2d): the CSR kernel's floats
+            if len(self._work) < 6:
+                self._work += (np.empty((r2[4].size, 5)),)
+            out = layer_rows2d.close_step_2d(
+                idx, s.v, s.om.reshape(n_auto, -1), s.f, s.trq.reshape(n_auto, -1), fa[2],
+                fa[3], _EMPTY if a_fine is None else a_fine, *r2, h_mca, h_fe, h_fine,
                 self._mu_f, rhs, self._work[5], mus, record)
             self._mu_f = mus[:, 1].copy()
             return out
