@@ -419,6 +419,18 @@ def gathered_state(cs: CoupledScene, scene):
     return model, state, gather_fe(cs.fe, restrict(geo, fe_names))
 
 
+def _limits_proving(scene, dt: float):
+    """The continuum's limits of a rebuild that continues the FE step ``dt`` [s]: proven
+    lower bounds that cover it, no eigen-solve (:func:`mca_fem.fem.stable.proving_step`: the
+    same decisions); with element groups (``mca.fine_ratio``: the first step is taken from the
+    limits themselves) the eigen-solve's, as before."""
+    import contextlib
+
+    from mca_fem.fem.stable import proving_step
+
+    return contextlib.nullcontext() if scene.mca.fine_ratio is not None else proving_step(dt)
+
+
 def _coupled_energy(cs: CoupledScene) -> float:
     e = cs.coupler.energies()
     return e["fe_kinetic"] + e["mca_kinetic"] + e["fe_strain"] + e["mca_elastic"]
@@ -482,7 +494,8 @@ def grow(cs: CoupledScene, scene, add: np.ndarray, checkpoint_dir: Path) -> Coup
     carry = Carry(mca_state, fe_state, old_cp.k, old_cp.dt, cs.mca_crit)
     try:
         if comm.size == 1:
-            new_cs = build_coupled(scene, grown, checkpoint_dir, carry=carry)
+            with _limits_proving(scene, old_cp.dt):
+                new_cs = build_coupled(scene, grown, checkpoint_dir, carry=carry)
         else:  # the grown whole mesh distributed for the continuum, the automata set up whole
             from mca_fem.fem.regroup import cell_group_of
 

@@ -35,6 +35,7 @@ import weakref
 from collections import OrderedDict
 from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
 
 if TYPE_CHECKING:
@@ -183,6 +184,42 @@ def _gradients(fe, nodes: np.ndarray, grads: np.ndarray) -> np.ndarray:
     return np.matmul(np.swapaxes(u, 1, 2), grads)  # sum over the nodes k of u_ki g_kj
 
 
+@numba.njit(cache=True)
+def _screen_kernel(u: np.ndarray, nodes: np.ndarray, grads: np.ndarray, limit: np.ndarray
+                   ) -> np.ndarray:  # pragma: no cover - compiled
+    dim = grads.shape[2]
+    keep = np.zeros(nodes.shape[0], np.bool_)
+    g = np.empty((dim, dim))
+    for c in range(nodes.shape[0]):
+        if not limit[c] < np.inf:
+            continue
+        for i in range(dim):
+            for j in range(dim):
+                acc = 0.0
+                for k in range(nodes.shape[1]):
+                    acc += u[nodes[c, k] * dim + i] * grads[c, k, j]
+                g[i, j] = acc
+        tr = 0.0
+        for i in range(dim):
+            tr += g[i, i]
+        f2 = 0.0
+        for i in range(dim):
+            for j in range(dim):
+                a = 0.5 * (g[i, j] + g[j, i]) - (tr / 3.0 if i == j else 0.0)
+                f2 += a * a
+        keep[c] = np.sqrt(f2) > limit[c]
+    return keep
+
+
+def _screened(u: np.ndarray, nodes: np.ndarray, grads: np.ndarray, limit: np.ndarray
+              ) -> np.ndarray:
+    """Indices of the cells (C,) that may pass ``‖A‖_F > limit`` (:func:`_frobenius_deviator`;
+    ``limit`` (C,), ``inf``: not asked): one compiled pass over the cells, with a margin of
+    1e-9 on the limit for its own round-off, so that it keeps every cell the exact test keeps
+    (``u``: the flat nodal displacement [m], ``nodes`` (C, dim+1), ``grads`` (C, dim+1, dim))."""
+    return np.flatnonzero(_screen_kernel(u, nodes, grads, limit * (1.0 - 1e-9)))
+
+
 def _frobenius_deviator(grad_u: np.ndarray) -> np.ndarray:
     """(K,) ‖A‖_F ≥ ‖A‖₂ of :func:`strain_bound`'s A: the cells below the bound with it are
     below it with the spectral norm too (no eigenvalues needed for them)."""
@@ -265,16 +302,19 @@ def failing_cells(cs: CoupledScene, scene, fraction: float) -> np.ndarray:
         return np.zeros((0, dim))
     if cs.geo_fe.comm.size > 1:  # the ghost nodes' displacement, as their owners hold it
         fe.state.u.x.scatter_forward()
-    grad = _gradients(fe, g.nodes, g.grads)
     # the strain criterion's cells over the bound: first by the Frobenius norm (≥ the
-    # spectral), then the spectral norm of the few left; other criteria: every cell
+    # spectral; a compiled screen, then the exact test on the few it keeps), then the
+    # spectral norm of the few left; other criteria: every cell
     over = g.level < np.inf
-    cand = np.flatnonzero(over)
+    cand = _screened(fe.state.u.x.array, g.nodes, g.grads, fraction * g.level)
+    other = np.flatnonzero(~over)
+    take = np.concatenate([cand, other])
+    grad = np.zeros((g.which.shape[0], dim, dim))
+    grad[take] = _gradients(fe, g.nodes[take], g.grads[take])
     keep = _frobenius_deviator(grad[cand]) > fraction * g.level[cand]
     cand = cand[keep]
     norm = np.zeros(g.which.shape[0])
     norm[cand] = strain_bound(grad[cand])
-    other = np.flatnonzero(~over)
     if other.size:
         norm[other] = strain_bound(grad[other])
     judged = ~over

@@ -8,18 +8,16 @@ One step (u_n, v_n, a_n) -> n+1, Δt fixed:
     v_{n+1}   = v_{n+1/2} + Δt/2 a_{n+1}       (half kick; prescribed velocities imposed)
 
 K u is one PETSc mat-vec with the stored stiffness (default; ``internal_force='assemble'``
-assembles the precompiled form into a reused vector instead — the benchmark measures both).
-Energies: the half-step energy E_{n+1/2} = ½ v_{n+1/2}ᵀ M v_{n+1/2} + ½ u_nᵀ K u_{n+1} is
-conserved exactly by the undamped, unforced scheme; with forces F_n (external, reactions,
-damping) E_{n+1/2} − E_{n−1/2} = ½ Δt F_n · (v_{n+1/2} + v_{n−1/2}), which is how the works are
-booked. Δt_crit: see :mod:`mca_fem.fem.stable`; the default step is SAFETY · Δt_crit.
+assembles the precompiled form into a reused vector). Energies: the half-step energy
+E_{n+1/2} = ½ v_{n+1/2}ᵀ M v_{n+1/2} + ½ u_nᵀ K u_{n+1} is conserved exactly by the undamped,
+unforced scheme; with forces F_n (external, reactions, damping) E_{n+1/2} − E_{n−1/2} =
+½ Δt F_n · (v_{n+1/2} + v_{n−1/2}), which is how the works are booked. Δt_crit: see
+:mod:`mca_fem.fem.stable`; the default step is SAFETY · Δt_crit.
 
-Contacts (``contacts=``, e.g. :class:`mca_fem.fem.rigid_contact.RigidContact`) add nodal forces
-in the force pass and integrate their own bodies with the same step: ``drift`` after the FE
-drift (their half kick and drift), ``add_forces`` in the force pass, ``kick`` after the last half
-kick. Their squared frequency bound ``omega2()`` joins ω_max² in Δt_crit; their half-step energy
-(bodies' kinetic + stored contact energy) is ``energies.rigid``, the work of their prescribed
-motions ``energies.impactor_work``.
+Contacts (``contacts=``, e.g. :class:`mca_fem.fem.rigid_contact.RigidContact`): ``drift`` after
+the FE drift, ``add_forces`` in the force pass, ``kick`` after the last half kick; ``omega2()``
+joins ω_max² in Δt_crit; ``energies.rigid`` is their half-step energy (bodies' kinetic + stored
+contact), ``energies.impactor_work`` the work of their prescribed motions.
 """
 
 from __future__ import annotations
@@ -38,9 +36,8 @@ from . import stable
 from .bcs import BC, resolve
 from .model import ElasticModel
 
-#: Default safety factor on Δt_crit. The computed limit is exact for the linear lumped
-#: system (to SLEPc's 1e-8); 0.9 leaves room for the coupled layer's extra stiffness, the
-#: dashpot bound and geometric nonlinearity of the coupled runs.
+#: Default safety factor on Δt_crit (exact for the linear lumped system to SLEPc's 1e-8): 0.9
+#: leaves room for the coupled layer's stiffness, the dashpot bound and geometric nonlinearity.
 SAFETY = 0.9
 
 
@@ -156,8 +153,8 @@ class ExplicitSolver:
         self.contacts = tuple(contacts)
         for c in self.contacts:
             c.attach(model, self.m)
-        self.dt_crit = self.critical_dt()
         self.safety = safety
+        self.dt_crit = self.critical_dt()
         self.dt = self._check_dt(dt)
         self.state = State.zeros(model)
         self.energies = Energies()
@@ -170,15 +167,24 @@ class ExplicitSolver:
     # -- set-up -------------------------------------------------------------------------
     def critical_dt(self) -> float:
         """Δt_crit [s] of this model (no safety factor), including damping and the contacts'
-        frequency bound (ω² ≤ ω_K² + Σ ω_c²: the eigenvalues of a sum of symmetric matrices)."""
-        omega = stable.max_frequency(self.K, self.m)
-        if self.contacts:
-            omega = math.sqrt(omega**2 + sum(c.omega2() for c in self.contacts))
-        a0, a1 = self.rayleigh
-        eta = a0 + a1 * omega**2
-        if self.bcs.dashpot is not None:
-            eta += stable.max_damping_rate(self.bcs.dashpot, self.m)
-        return stable.critical_dt(omega, eta)
+        frequency bound (ω² ≤ ω_K² + Σ ω_c²: the eigenvalues of a sum of symmetric matrices).
+        Within :func:`stable.proving_step` (serial) a proven lower bound of it when one covers
+        that step (no eigen-solve; ``limit_is_bound`` then True)."""
+        dash, (a0, a1) = self.bcs.dashpot, self.rayleigh
+        eta = 0.0 if dash is None else stable.max_damping_rate(dash, self.m)
+
+        def limit(omega: float) -> float:
+            if self.contacts:
+                omega = math.sqrt(omega**2 + sum(c.omega2() for c in self.contacts))
+            return stable.critical_dt(omega, a0 + a1 * omega**2 + eta)
+
+        step, self.limit_is_bound = stable.step_to_prove(), True
+        if step is not None and self.model.mesh.comm.size == 1:
+            for omega in stable.frequency_bounds(self.K, self.m):
+                if self.safety * limit(omega) >= step:
+                    return limit(omega)
+        self.limit_is_bound = False
+        return limit(stable.max_frequency(self.K, self.m))
 
     def reassemble(self) -> None:
         """Rebuild K, the lumped mass and Δt_crit after ``model.alpha`` (or the mesh) changed;
@@ -218,21 +224,18 @@ class ExplicitSolver:
 
     @property
     def driven_supports(self) -> tuple:
-        """The support records with a prescribed non-zero or timed velocity
-        (:class:`mca_fem.fem.bcs` constraints; ``dofs``, ``values``, ``history``)."""
+        """The support records (``dofs``, ``values``, ``history``) of a driven velocity."""
         return tuple(self._driven)
 
     @property
     def has_driven_supports(self) -> bool:
-        """True when some support prescribes a non-zero or timed velocity (its reaction does
-        work, booked in ``energies.support_work``)."""
+        """True when a support prescribes a non-zero or timed velocity (``support_work``)."""
         return bool(self._driven)
 
     @property
     def external_force(self) -> PETSc.Vec:
-        """PETSc Vec (the layout of the lumped mass, owned dofs) of the external loads
-        f_ext(t) [N; N/m in 2D] at the last :meth:`compute_acceleration` (unset without
-        loads)."""
+        """PETSc Vec (the lumped mass's layout) of the loads f_ext(t) [N; N/m in 2D] at the
+        last :meth:`compute_acceleration` (unset without loads)."""
         return self._w.fext
 
     @property
@@ -243,8 +246,7 @@ class ExplicitSolver:
 
     @property
     def initial_energy(self) -> float:
-        """Full-step kinetic plus strain energy [J; J/m in 2D] at :meth:`initialise` (the
-        instability check's scale); a checkpoint restores it."""
+        """Full-step kinetic plus strain energy [J; J/m in 2D] at :meth:`initialise`."""
         return self._e0
 
     @initial_energy.setter

@@ -31,6 +31,7 @@ class FieldWriter:
     """
 
     def __init__(self, solver, path: str | Path, kind: str = "vtx"):
+        import dolfinx.fem as fem
         import dolfinx.io as dio
 
         if kind not in ("vtx", "xdmf"):
@@ -39,7 +40,10 @@ class FieldWriter:
         model = solver.model
         stem = Path(path).with_suffix("")
         stem.parent.mkdir(parents=True, exist_ok=True)
-        self.vm = model.von_mises(solver.state.u)
+        # filled (its expression compiled) at the first write: a growing zone's rebuilt scene
+        # opens a writer at every event, and one that an event replaces before a frame is due
+        # writes nothing
+        self.vm = fem.Function(model.stress_space(), name="von_mises")
         comm = model.mesh.comm
         if kind == "vtx":
             self._files = [dio.VTXWriter(comm, stem.with_suffix(".bp"), [solver.state.u,

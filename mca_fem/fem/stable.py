@@ -9,15 +9,50 @@ mode of frequency ω and damping rate η (= c/m) is stable iff
 largest eigenvalue of M^-1/2 K M^-1/2, found with SLEPc Krylov–Schur to a relative residual of
 1e-8 on the *unconstrained* K (supports only lower the frequencies: eigenvalue interlacing).
 Damping: Rayleigh η(ω) = a0 + a1 ω², dashpots η ≤ max_i Σ_j |C_ij| / m_i.
+
+A cheaper, proven upper bound of ω_max (:func:`frequency_bounds`, a growing zone's rebuilt
+continuum, serial): with A = M^-1/2 K M^-1/2 and |A| its entrywise absolute value,
+λ_max(A) ≤ ρ(A) ≤ ρ(|A|) (Wielandt), and for any positive x the Collatz–Wielandt ratio
+max_i (|A| x)_i / x_i ≥ ρ(|A|) (|A| is non-negative). Power steps on |A| from x = 1 lower the
+ratio towards ρ(|A|); x = 1 gives Gershgorin's row sums. On the main job's continuum the step
+of ρ(|A|) is 0.94-0.95 of the eigen-solve's, of the first row sums 0.79-0.82, after 5 power
+steps 0.92-0.93 (``tests/fem/test_stable_bound.py``).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from petsc4py import PETSc
+
+#: the steps [s] the limits asked within :func:`proving_step` must prove, innermost last
+_PROVING: list[float] = []
+
+
+@contextmanager
+def proving_step(step: float) -> Iterator[None]:
+    """Within: a serial :meth:`mca_fem.fem.explicit.ExplicitSolver.critical_dt` is the first
+    proven lower bound of Δt_crit (:func:`frequency_bounds`) whose safety fraction covers
+    ``step`` [s], and the eigen-solve's limit only where no bound does. Every test of a step
+    ≤ ``step`` against the limit (Δ ≤ Δt_crit, Δ ≤ safety · Δt_crit) then answers as with the
+    eigen-solve's limit: a growing zone's rebuild that continues its FE step (:mod:`mca_fem.
+    zone_growth`) takes the same decisions without an eigen-solve."""
+    if not (math.isfinite(step) and step > 0):
+        raise ValueError(f"step must be a finite number > 0 [s], got {step!r}")
+    _PROVING.append(float(step))
+    try:
+        yield
+    finally:
+        _PROVING.pop()
+
+
+def step_to_prove() -> float | None:
+    """The step [s] of the innermost :func:`proving_step`, None outside any."""
+    return _PROVING[-1] if _PROVING else None
 
 
 def max_frequency(K: PETSc.Mat, m: PETSc.Vec, tol: float = 1e-8) -> float:
@@ -43,6 +78,38 @@ def max_frequency(K: PETSc.Mat, m: PETSc.Vec, tol: float = 1e-8) -> float:
     A.destroy()
     d.destroy()
     return math.sqrt(max(lam, 0.0))
+
+
+def frequency_bounds(K: PETSc.Mat, m: PETSc.Vec, steps: int = 30):
+    """Proven upper bounds [rad/s] of ω_max, decreasing (each at most the one before): the
+    square roots of the Collatz–Wielandt ratios of |M^-1/2 K M^-1/2| (module docstring) after
+    0, 1, ..., ``steps`` power steps from x = 1; a generator (stop when one is good enough).
+    K, m: serial PETSc (the whole matrix on this process); m > 0 (a lumped mass)."""
+    import numpy as np
+    import scipy.sparse as sp
+
+    if K.getComm().getSize() != 1:
+        raise ValueError("frequency_bounds needs a serial matrix (one process)")
+    indptr, indices, vals = K.getValuesCSR()
+    n = len(indptr) - 1
+    with m.localForm() as loc:
+        mass = np.array(loc.array[:n])
+    if n == 0 or not np.all(mass > 0):
+        raise ValueError("frequency_bounds needs positive lumped masses")
+    s = 1.0 / np.sqrt(mass)
+    rows = np.repeat(np.arange(n), np.diff(indptr))
+    a = sp.csr_matrix((np.abs(vals) * s[rows] * s[indices], indices, indptr), shape=(n, n))
+    x = np.ones(n)
+    best = math.inf
+    for _ in range(steps + 1):
+        y = a @ x
+        # (1 + 1e-12): the ratio's own round-off, so that the bound stays a bound
+        best = min(best, math.sqrt(float(np.max(y / x)) * (1.0 + 1e-12)))
+        yield best
+        top = float(y.max())
+        if not (top > 0 and math.isfinite(top)):
+            return
+        x = y / top  # (|A| has a positive diagonal: x stays positive)
 
 
 def max_damping_rate(C: PETSc.Mat, m: PETSc.Vec) -> float:

@@ -89,3 +89,32 @@ def test_failing_cells_of_a_coupled_continuum_in_uniform_strain(tmp_path):
         assert len(failing_cells(cs, sc, fraction)) == expected
     elastic = replace(sc, materials={n: replace(m, strength=None) for n, m in sc.materials.items()})
     assert len(failing_cells(cs, elastic, fraction)) == 0
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_compiled_screen_keeps_every_cell_the_exact_test_keeps(dim):
+    """The compiled Frobenius screen of failing_cells (zone_strain._screened) against numpy's
+    gradients and norm (zone_strain._gradients, _frobenius_deviator) on 20,000 random P1 cells
+    whose norms straddle their limits (half of them within 1e-13 relative of it, the rest within
+    a factor 3; some cells of another criterion, limit inf): every cell the exact test keeps is
+    kept, and the screen keeps no cell further than its 1e-9 margin below the limit."""
+    from types import SimpleNamespace
+
+    from mca_fem.zone_strain import _frobenius_deviator, _gradients, _screened
+
+    rng = np.random.default_rng(7 + dim)
+    n_nodes, cells = 4000, 20_000
+    u = rng.standard_normal(n_nodes * dim) * 1e-6
+    nodes = rng.integers(0, n_nodes, (cells, dim + 1)).astype(np.int32)
+    grads = rng.standard_normal((cells, dim + 1, dim)) * 1e3
+    fe = SimpleNamespace(model=SimpleNamespace(dim=dim),
+                         state=SimpleNamespace(u=SimpleNamespace(x=SimpleNamespace(array=u))))
+    norm = _frobenius_deviator(_gradients(fe, nodes, grads))
+    limit = norm * np.where(rng.random(cells) < 0.5, 1.0 + rng.uniform(-1e-13, 1e-13, cells),
+                            rng.uniform(1 / 3, 3.0, cells))
+    limit[rng.random(cells) < 0.05] = np.inf
+    kept = _screened(u, nodes, grads, limit)
+    exact = np.flatnonzero(norm > limit)
+    assert np.all(np.isin(exact, kept))
+    assert np.all(norm[kept] > limit[kept] * (1.0 - 2e-9))
+    assert exact.size > 1000 and np.isfinite(limit[kept]).all()
