@@ -110,18 +110,20 @@ def mean_strain(x, x0, nbr, st, r0, cap, n_c, ebar, aw):
 
 
 @njit(parallel=True, cache=True)
-def strain_pass(x, x0, nbr, st, r0, cap, n_c, ebar, aw, rl):
+def strain_pass(x, x0, nbr, st, r0, cap, n_c, ebar, aw, rl, th, th_prev, dth):
     """:func:`mean_strain` (ebar (N,), aw (N*cap,), bit for bit) that also keeps each used
-    slot's length r [m] and strain e in ``rl`` (N*cap, 2) for :func:`sides_forces` (its sqrt
-    and division are then done once per side and step). Returns the number of used slots that
-    are not linked (contacts, healing pairs: a state set from outside the solver's own
-    switches): where it is not 0, :func:`sides_forces` does not apply and the caller takes the
-    general passes."""
+    slot's length r [m] and strain e in ``rl`` (N*cap, 2) and each automaton's rotation since
+    the last force pass ``dth = th - th_prev`` (N,) [rad] for :func:`sides_forces` (its sqrt
+    and division are then done once per side and step; it reads no angle, so that it may
+    advance them: its drift). Returns the number of used slots that are not linked (contacts,
+    healing pairs: a state set from outside the solver's own switches): where it is not 0,
+    :func:`sides_forces` does not apply and the caller takes the general passes."""
     n = x.shape[0]
     ucap = np.uint64(cap)
     other = 0
     fit = aw.shape[0] > 0
     for i in prange(n):
+        dth[i] = th[i] - th_prev[i]
         acc = 0.0
         nl = 0
         k0 = np.uint64(i) * ucap
@@ -666,12 +668,21 @@ def _mark_row(i, nbr, st, rl, tau, ebar, ucap, cal2, ecrit2, inv2g):
 
 
 @njit(parallel=True, cache=True)
-def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, nprev,
-                 wp, cap, area, n_c, ebar, rl, zoff, sig, sig_m, sig_eq, f, trq, fclip, check,
-                 aw):
+def sides_forces(x, dth, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, tau, mom, nprev, wp,
+                 cap, area, n_c, ebar, rl, zoff, sig, sig_m, sig_eq, f, trq, fclip, check, aw,
+                 vel, om, th, th_prev, inv_m, inv_j, h, dt, kick, drift, x_new, vc, omc):
     """:func:`update_sides` and :func:`pair_forces` in one pass over the pairs, for a region
-    where :func:`one_pass_applies` holds and no slot is in contact; ebar (N,), aw (N*cap,) and
-    rl (N*cap, 2) must hold the current :func:`strain_pass`.
+    where :func:`one_pass_applies` holds and no slot is in contact; ebar (N,), aw (N*cap,),
+    rl (N*cap, 2) and dth (N,) must hold the current :func:`strain_pass`.
+
+    With ``kick`` the row then does the step's closing half kick ``vel += h f/m``, ``om += h
+    trq/J`` (vel (N,2) [m/s], om (N,) [rad/s], inv_m, inv_j (N,), h = dt/2 [s]), and with
+    ``drift`` also the next step's opening kick and drift, as :func:`forces_step` (bit for bit
+    :mod:`mca_fem.mca.motion`'s kick and kick_drift_2d): the closing velocities into vc (N,2),
+    omc (N,), the new positions into x_new (N,2) (x is read by the other rows), th_prev <- th
+    and th advanced (no row reads th: the rotations come from dth). The step on more than one
+    thread is then two parallel regions, strain_pass and this. Without ``kick`` vel, om, th,
+    th_prev, x_new, vc, omc are not touched (any arrays of those shapes).
 
     Each automaton advances its own sides (tau, mom, nprev) and sums its stress (sig (N,4),
     sig_m, sig_eq) and its forces f (N,2) [N/m], torque trq (N,) [N m/m] from them: the
@@ -685,7 +696,6 @@ def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, 
     radii) and of :func:`_forces_row`, term by term (written out here: as an inlined call
     Numba's parfor pass refused it)."""
     n = x.shape[0]
-    marked = np.zeros(n, dtype=np.int64)
     if n == 0:
         return 0
     # one material and one radius (one_pass_applies): its constants once
@@ -705,13 +715,14 @@ def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, 
     held = fclip.shape[0] > 0  # (held in 2D; no clipped force without contacts)
     fit = aw.shape[0] > 0  # the surface weights (else 1: the plain mean strain)
     ucap = np.uint64(cap)
+    marked = 0  # a reduction: np.zeros(n) and its sum were two more parallel regions
     for i in prange(n):
         # unsigned slot and neighbour indices: no negative-index wraparound per access
         k0 = np.uint64(i) * ucap
         eb = ebar[i]
         p_s = lam2 * eb  # the side stress's pressure (update_sides), times the slot's weight
         p_f = wi[i] * 2.0 * lami * eb  # the weighted one of the forces (pair_forces)
-        dth_i = th[i] - th_prev[i]
+        dth_i = dth[i]
         xi0 = x[i, 0]
         xi1 = x[i, 1]
         sxx = 0.0
@@ -739,7 +750,7 @@ def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, 
             py = nprev[k, 1]
             dphi = _angle(px * ny - py * nx, px * nx + py * ny)
             qi = r * 0.5
-            dth_j = th[j] - th_prev[j]
+            dth_j = dth[j]
             dl = r * dphi - (qi * dth_i + qi * dth_j)
             t_new = tau[k] + g2 / r0k * dl
             m_new = mom[k] + km * (dth_j - dth_i)
@@ -795,8 +806,23 @@ def sides_forces(x, th, th_prev, rad, vol, mid, mat, wi, nbr, mir, st, r0, epl, 
         if held:
             fclip[i, 0] = 0.0
             fclip[i, 1] = 0.0
-        marked[i] = marks
-    return marked.sum()
+        marked += marks
+        if kick:  # forces_step's tail, the same arithmetic
+            vel[i, 0] += h * fx * inv_m[i]
+            vel[i, 1] += h * fy * inv_m[i]
+            om[i] += h * ti * inv_j[i]
+            if drift:
+                vc[i, 0] = vel[i, 0]
+                vc[i, 1] = vel[i, 1]
+                omc[i] = om[i]
+                vel[i, 0] += h * fx * inv_m[i]
+                vel[i, 1] += h * fy * inv_m[i]
+                om[i] += h * ti * inv_j[i]
+                x_new[i, 0] = xi0 + dt * vel[i, 0]
+                x_new[i, 1] = xi1 + dt * vel[i, 1]
+                th_prev[i] = th[i]
+                th[i] += dt * om[i]
+    return marked
 
 
 @njit(cache=True, inline="always")  # inlined: a call per automaton costs ~10 % (kernels3d)

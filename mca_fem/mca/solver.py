@@ -272,16 +272,22 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         one_pass = self._one_pass()  # 2D: the side update inside the force pass, the same bits
         if one_pass:
             rl = self._scratch("rl", (s.st.shape[0], 2))  # slot lengths and strains
+            dth = self._scratch("dth", (m.n,))  # rotations since the last pass
             aw = self.mean_weights
             if k.strain_pass(s.x, self._weight_points, s.nbr, s.st, s.r0, cap, n_c, s.ebar, aw,
-                             rl):
+                             rl, s.rot, s.rot_prev, dth):
                 self._has_contacts = True  # contact states set from outside: the general passes
                 one_pass = False
         if one_pass:
-            marked = k.sides_forces(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, m.wi,
-                                    s.nbr, s.mir, s.st, s.r0, s.epl, s.tau, s.mom, s.nprev, s.wp,
-                                    cap, area, n_c, s.ebar, rl, s.zoff, s.sig, s.sig_m,
-                                    s.sig_eq, s.f, s.trq, s.fclip, True, aw)
+            fuse = self._fuse  # the closing kick (True: and the next opening, drift) inside
+            w = ((self._scratch("x_alt", s.x.shape), self._scratch("vc", s.v.shape),
+                  self._scratch("omc", s.om.shape)) if fuse is not None else (s.x, s.v, s.om))
+            marked = k.sides_forces(s.x, dth, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.mir,
+                                    s.st, s.r0, s.epl, s.tau, s.mom, s.nprev, s.wp, cap, area,
+                                    n_c, s.ebar, rl, s.zoff, s.sig, s.sig_m, s.sig_eq, s.f,
+                                    s.trq, s.fclip, True, aw, s.v, s.om, s.rot, s.rot_prev,
+                                    self._inv_m, self._inv_j, 0.5 * self.dt, self.dt,
+                                    fuse is not None, bool(fuse), *w)
             return self._after_pair_forces(marked)
         # the mean strain is computed in the side pass (kernels: mean_strain, bit for bit)
         if m.dim == 2:
@@ -331,9 +337,9 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
 
     def _one_pass(self) -> bool:
         """True when this force pass runs as kernels2d.strain_pass + sides_forces: a serial 2D
-        region of one elastic material and radius (kernels2d.one_pass_applies), no contact
-        pair, and the unfused step (the fused one drifts in the force pass)."""
-        if self.model.dim != 2 or self._fuse is not None or self._has_contacts:
+        region of one elastic material and radius (kernels2d.one_pass_applies) and no contact
+        pair; on the fused step (more than one thread) sides_forces also kicks and drifts."""
+        if self.model.dim != 2 or self._has_contacts:
             return False
         cache = self.__dict__.get("_one_pass_of")
         if cache is None or cache[0] is not self.model:

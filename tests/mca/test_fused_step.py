@@ -3,7 +3,9 @@ two parallel regions per step) against the unfused sequence of kernels (drift, s
 force pass, kick: the kernel-reference tests check those). Same arithmetic in another order of
 passes, so the states must be equal bit for bit, through boundary conditions of every kind
 (rotations and free spins too), pair switches (the opening then waits for the forces after the
-switch), contact searches, friction and plasticity, in 2D and 3D and on 1 and 2 threads."""
+switch), contact searches, friction and plasticity, in 2D and 3D and on 1 and 2 threads. The 2D
+elastic bar takes the one-pass row (kernels2d.sides_forces with the kicks and the drift) until
+its first break, the other cases the general passes."""
 
 import numba
 import numpy as np
@@ -47,15 +49,36 @@ def _scene(dim, yield_stress):
     return solver
 
 
+class _OnePass:
+    """The solver's kernel module, counting the fused one-pass force passes (kernels2d
+    sides_forces with the kick: 2D, elastic, until the first break)."""
+
+    def __init__(self, module):
+        self.module, self.fused = module, 0
+
+    def __getattr__(self, name):
+        f = getattr(self.module, name)
+        if name != "sides_forces":
+            return f
+
+        def counted(*args):
+            self.fused += bool(args[-5])  # kick
+            return f(*args)
+
+        return counted
+
+
 def _run(dim, yield_stress, fused, threads, blocks):
     before = numba.get_num_threads()
     numba.set_num_threads(threads)
     try:
         solver = _scene(dim, yield_stress)
         solver._fusable = lambda: fused  # fused (also on one thread) or the unfused passes
+        solver.k = counter = _OnePass(solver.k)
         broken = [solver.step(n) for n in blocks]
     finally:
         numba.set_num_threads(before)
+    solver.one_pass_fused = counter.fused
     return solver, broken
 
 
@@ -77,4 +100,6 @@ def test_fused_step_is_the_unfused_step_bit_for_bit(dim, yield_stress):
             a, b = getattr(ref.state, name), getattr(new.state, name)
             assert np.array_equal(a, b), f"{name} differs ({threads} threads)"
         assert new.energies() == ref.energies() and "x_alt" in new._work  # it was fused
+        # 2D elastic: the one-pass row (side update, forces, kicks, drift) until the breaks
+        assert (new.one_pass_fused > 0) == (dim == 2 and not yield_stress)
     assert id(ref.state.x) == x_id
