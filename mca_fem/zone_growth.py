@@ -126,20 +126,19 @@ def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: floa
                ) -> np.ndarray:
     """The continuum cells (local indices of the whole mesh) the triggers want converted now
     (empty: no growth); ``interval`` [s]: the time to the next check (:func:`crack_margin`)."""
-    from mca_fem.coupling.zones import distance_to_facets
-
     d = 2.0 * scene.mca.radius
     comm = cs.fe.model.mesh.comm
     x_all, v_all, damage = whole_automata(cs)
     x = x_all[: cs.n_body]
     h = cs.layer_h
     triggers = []  # (points, how far around them the zone grows [m])
-    damaged = x[damage[: cs.n_body] > 0]
+    which = np.flatnonzero(damage[: cs.n_body] > 0)
+    damaged = x[which]
     tips = np.zeros((0, x.shape[1]))
     r_crack = crack_margin(scene, settings, interval) * d + h
     if damaged.shape[0] and cs.zone.inner.shape[0]:
-        dist = distance_to_facets(damaged, cs.zone.inner)
-        tips = damaged[dist < settings.crack_distance * d]
+        limit = settings.crack_distance * d
+        tips = damaged[_crack_distances(cs, which, damaged, limit) < limit]
         if tips.shape[0]:
             triggers.append((tips, r_crack))
     # impactors ahead: projectile automata and rigid balls, looked ahead along their velocity
@@ -173,6 +172,38 @@ def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: floa
     # every rank judged the same whole arrays on the same whole mesh; rank 0's answer is the
     # decision of all (the same cells, the same event, in the same order)
     return comm.bcast(cells, root=0) if comm.size > 1 else cells
+
+
+#: (weak reference to the coupled scene, each body automaton's last exact distance to the
+#: layer's inner edge [m] (-inf: none yet) and its position then) of :func:`_crack_distances`
+_CRACK: list = []
+
+
+def _crack_distances(cs: CoupledScene, which: np.ndarray, points: np.ndarray, limit: float
+                     ) -> np.ndarray:
+    """Distances (K,) [m] of the body automata ``which`` (K,) at ``points`` (K, dim) to the
+    layer's inner edge, exact (``distance_to_facets``) where below ``limit`` [m], elsewhere a
+    lower bound ≥ ``limit``: a distance is 1-Lipschitz in the point, so an automaton whose
+    last exact distance less its move since (with a 1e-9 relative allowance) is ≥ ``limit``
+    is not measured again. So ``points[result < limit]`` is the exact answer's set, in the same
+    order; the last distances are kept while ``cs`` lives (its inner edge does not move)."""
+    import weakref
+
+    from mca_fem.coupling.zones import distance_to_facets
+
+    if not (_CRACK and _CRACK[0]() is cs):
+        n, dim = cs.n_body, points.shape[1]
+        _CRACK[:] = [weakref.ref(cs), np.full(n, -np.inf), np.zeros((n, dim))]
+    last, at = _CRACK[1], _CRACK[2]
+    move = np.sqrt(((points - at[which]) ** 2).sum(axis=1))
+    bound = last[which] - move - 1e-9 * (np.abs(last[which]) + move)
+    again = ~(bound >= limit)  # (-inf - inf: nan, measured too)
+    out = bound.copy()
+    if again.any():
+        out[again] = distance_to_facets(points[again], cs.zone.inner)
+        last[which[again]] = out[again]
+        at[which[again]] = points[again]
+    return out
 
 
 def _measures(cs: CoupledScene, scene) -> tuple[np.ndarray, np.ndarray, float]:

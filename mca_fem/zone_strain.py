@@ -152,7 +152,11 @@ def probe_failing(materials: list, which: np.ndarray, grad_u: np.ndarray, kind: 
     local = x0[sites] - x0[centre][patch[sites]]
     u = np.einsum("nij,nj->ni", g, local)
     adopt_affine_state(solver, sites, u, np.zeros_like(u), g, np.zeros_like(g),
-                       evaluate=True)
+                       evaluate=False)
+    # the force pass of adopt_affine_state's ``evaluate`` (no orientation increment), without
+    # its energies before and after and the slots it puts back: only the marks are read
+    solver.state.rot_prev[:] = solver.state.rot
+    solver.compute_forces()
     st = solver.state.st.reshape(model.n, model.capacity)[centre[:count]]
     nbr = solver.state.nbr.reshape(model.n, model.capacity)[centre[:count]]
     return np.any((nbr >= 0) & (st != P.LINKED), axis=1)

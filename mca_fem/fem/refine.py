@@ -41,8 +41,11 @@ def refine_cells(geo: Geometry, cells: np.ndarray) -> tuple[Geometry, np.ndarray
     mesh.topology.create_entities(1)
     mesh.topology.create_connectivity(tdim, 1)
     edges = dm.compute_incident_entities(mesh.topology, np.asarray(cells, np.int32), tdim, 1)
-    fine, parent_cell, parent_facet = dm.refine(mesh, edges,
-                                                option=dm.RefinementOption.parent_cell_and_facet)
+    # serially no partitioner (None): the same mesh as the default's (which also builds the
+    # ghost layer, of which a serial mesh has none) in ~0.65 of its time
+    kw = {"partitioner": None} if mesh.comm.size == 1 else {}
+    fine, parent_cell, parent_facet = dm.refine(
+        mesh, edges, option=dm.RefinementOption.parent_cell_and_facet, **kw)
     for d in range(tdim + 1):
         fine.topology.create_connectivity(d, tdim)
     fine.topology.create_connectivity(tdim - 1, 0)

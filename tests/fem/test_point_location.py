@@ -111,6 +111,37 @@ def test_padding_finds_a_node_just_outside_a_boundary_face():
 
 
 @pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("pad", [1.0, 0.4])
+def test_padded_boxes_give_dolfinx_padded_trees_cells(dim, pad):
+    """With padding (no dolfinx tree: a k-d tree of the boxes' centres and dolfinx's box test):
+    for every point the same colliding cells as dolfinx's tree of the padded boxes and its
+    compute_colliding_cells, in ascending order; the points of the test plus 200 just outside
+    the axis-aligned boundary faces (within 0.1-0.9 of the padding); all cells and a third."""
+    mesh = _mesh(dim)
+    rng = np.random.default_rng(10 + dim)
+    pts, _ = _points(mesh, rng)
+    face = rng.uniform(0.0, 1.0, (200, 3))
+    face[:, dim:] = 0.0
+    axis = rng.integers(0, dim, 200)
+    side = rng.integers(0, 2, 200)
+    face[np.arange(200), axis] = side + (2 * side - 1) * rng.uniform(0.1, 0.9, 200) * pad * \
+        COLLISION_TOL
+    pts = np.concatenate([pts, face])
+    n = mesh.topology.index_map(dim).size_local
+    for ents in (np.arange(n, dtype=np.int32), np.arange(0, n, 3, dtype=np.int32)):
+        padding = pad * COLLISION_TOL
+        tree = dgeo.bb_tree(mesh, dim, entities=ents, padding=padding)
+        ref = dgeo.compute_colliding_cells(mesh, dgeo.compute_collisions_points(tree, pts), pts)
+        off, links = colliding_cells(mesh, pts, ents, padding=padding)
+        assert np.array_equal(off, np.asarray(ref.offsets))
+        ro, rl = np.asarray(ref.offsets), np.asarray(ref.array)
+        for i in range(len(pts)):
+            mine = links[off[i]:off[i + 1]]
+            assert np.array_equal(mine, np.sort(rl[ro[i]:ro[i + 1]]))
+        assert (np.diff(off)[600:] > 0).sum() > 50  # the boundary points found their cells
+
+
+@pytest.mark.parametrize("dim", [2, 3])
 def test_nearest_facet_distance_equals_the_brute_force_minimum(dim):
     """The k-d tree search of mca.geometry_fill.nearest_facet_distance against the minimum of
     facet_distance over every facet (the brute force it replaced), bit for bit, on facets of

@@ -187,3 +187,44 @@ def test_carry_fe_state_linear_field_exact_on_refined_smaller_region():
 
 if __name__ == "__main__":
     pytest.main([__file__, "-q", "-s"])
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_serial_refinement_is_the_default_partitioners(dim):
+    """refine_cells serially refines without a partitioner (faster): the refined mesh is the one
+    dolfinx's default (identity partitioner, ghost layer rebuilt) gives, bit for bit: node
+    coordinates, cells, their input order, parent cells, the facet groups carried (by the parent
+    facets), and the cell-to-vertex and facet-to-vertex topology."""
+    import dolfinx.mesh as dm
+
+    from mca_fem.fem.geometry import load
+    from mca_fem.fem.refine import refine_cells
+    from mca_fem.scene import MeshBuilder
+
+    geo = _geo() if dim == 2 else load(MeshBuilder("box", {"Lx": 0.006, "Ly": 0.004, "Lz": 0.004,
+                                                           "h": 1.5e-3}))
+    mesh, tdim = geo.mesh, geo.dim
+    cells = np.arange(0, mesh.topology.index_map(tdim).size_local, 3, dtype=np.int32)
+    fine, parent = refine_cells(geo, cells)
+    mesh.topology.create_entities(1)
+    mesh.topology.create_connectivity(tdim, 1)
+    edges = dm.compute_incident_entities(mesh.topology, cells, tdim, 1)
+    ref, ref_cell, ref_facet = dm.refine(mesh, edges,
+                                         option=dm.RefinementOption.parent_cell_and_facet)
+    a, b = fine.mesh, ref
+    assert np.array_equal(a.geometry.x, b.geometry.x)
+    assert np.array_equal(a.geometry.dofmaps[0], b.geometry.dofmaps[0])
+    order = np.asarray(b.topology.original_cell_index, np.int64)
+    assert np.array_equal(np.asarray(a.topology.original_cell_index), order)
+    assert np.array_equal(parent, np.asarray(ref_cell, np.int64)[order])
+    b.topology.create_connectivity(tdim - 1, 0)
+    for d0, d1 in ((tdim, 0), (tdim - 1, 0)):
+        assert np.array_equal(a.topology.connectivity(d0, d1).array,
+                              b.topology.connectivity(d0, d1).array)
+    assert a.topology.index_map(tdim).num_ghosts == 0
+    assert a.topology.index_map(tdim).size_local > mesh.topology.index_map(tdim).size_local
+    for d in range(tdim + 1):
+        b.topology.create_connectivity(d, tdim)
+    tags = dm.transfer_meshtag(geo.facet_tags, b, ref_cell, ref_facet)
+    assert np.array_equal(fine.facet_tags.indices, tags.indices)
+    assert np.array_equal(fine.facet_tags.values, tags.values)
