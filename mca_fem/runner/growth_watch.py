@@ -10,11 +10,22 @@ fast, with the full check's own criteria, in well under a step:
 * **a crack approaching**: only when the body's linked pair count changed since the last look
   (a pair broke or healed), the damaged automata within ``crack_distance`` diameters of the
   layer's inner edge; an automaton whose last exact distance, less its move since, is still
-  beyond that limit is not measured again (a distance is 1-Lipschitz: the same answer);
+  beyond that limit is not measured again (a distance is 1-Lipschitz: the same answer), and
+  (serial) a newly damaged automaton is first bounded from the known distances of its slots'
+  neighbours (a crack's new break is next to its old ones; :func:`.watch_kernels.
+  crack_candidates`): on the main job 89 exact measures in a run instead of 518. The linked
+  count and the damaged automata are kept per row and brought up to date from the slots that
+  changed since the last look (serial; :func:`.watch_kernels.update_rows`), and up to
+  :attr:`GrowthWatch.BRUTE_POINTS` points are measured against every facet (no facet tree
+  built for them, the same minimum);
 * **contact ahead**: the projectile automata and their look-ahead points (the travel in
   :func:`mca_fem.zone_growth.contact_reach`: ``lookahead`` automaton steps, the same for
   any k) within ``margin`` diameters plus the layer's cell size of a continuum cell
-  centre (the full check's k-d tree of those centres, built once per coupled scene).
+  centre (the full check's k-d tree of those centres, built once per coupled scene). The
+  nearest centre's distance from the projectiles' centroid, measured at an exact look, less
+  the centroid's move since, bounds it from below: while that bound exceeds the projectiles'
+  extent, their look-ahead travel and the radius, no point can be within the radius (the
+  exact look's first test, whose answer is then False) and the k-d tree is not queried.
 
 The full check also runs every :data:`FULL_CHECK_EVERY` automaton steps (counted from step 0
 of the automata, so the same in a restarted run and with element groups of any k), for the
@@ -37,8 +48,9 @@ answer is every rank's.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
+
+from mca_fem.runner import watch_kernels as wk
 
 __all__ = ["FULL_CHECK_EVERY", "GrowthWatch"]
 
@@ -61,7 +73,12 @@ class GrowthWatch:
         self._tree = None
         self._linked = -1
         self._dist = self._xref = self._known = None
-        self._bonds = None  # (the automata model, its bonds per automaton at the start)
+        # (serial) (the automata model, its bonds per automaton at the start (M,), the slot
+        # states at the last look (N cap,), linked slots per row (N,), damage flags (M,),
+        # the linked total)
+        self._rows = None
+        self._probe = None  # (centroid (dim,) [m], its nearest continuum centre [m])
+        self._cand = None  # (facets, (K, F) every facet's index per row): brute-force rows
         self._last = None  # the automaton step of the last look
         self._reach = None  # (time [s], L [m]): the disturbed region's distance bound
         self._quiet = -np.inf  # the strain trigger cannot fire before this time [s]
@@ -147,6 +164,7 @@ class GrowthWatch:
             self._reach, self._quiet = None, -np.inf
         self._cs, self._linked = cs, -1
         self._dist = self._xref = self._known = None  # the last exact crack distances
+        self._probe = self._cand = None
         tree = continuum_tree(cs, scene)
         self._tree = tree if tree.n else None
 
@@ -180,34 +198,72 @@ class GrowthWatch:
     def _crack(self, cs, scene, force: bool = False) -> bool:
         """The crack trigger (module docstring); ``force``: look also without a new break
         (a skipped check of the fixed cadence: a damaged automaton may have drifted)."""
-        from mca_fem.coupling.zones import distance_to_facets
-
         if cs.zone.inner.shape[0] == 0:
             return False
         serial = cs.fe.model.mesh.comm.size == 1
-        linked, idx = self._scan(cs) if serial else (cs.mca.linked_sides(), None)
+        linked = self._update(cs) if serial else cs.mca.linked_sides()
         if linked == self._linked and not force:
             return False
         self._linked = linked
-        idx, x = (idx, cs.mca.state.x[idx]) if serial else self._damaged(cs)
-        if idx.size == 0:
-            return False
         limit = self.settings.crack_distance * 2.0 * scene.mca.radius
-        # a distance is 1-Lipschitz in the point: an automaton whose last exact distance,
-        # less its move since, is at or beyond the limit (with a rounding allowance) cannot be
-        # within it now; only the others are measured again (the same answer as measuring all)
-        if self._dist is None:
-            self._dist = np.full(cs.n_body, np.inf)
-            self._xref = np.zeros((cs.n_body, x.shape[1]))
-            self._known = np.zeros(cs.n_body, bool)
-        moved = np.sqrt(((x - self._xref[idx]) ** 2).sum(axis=1))
-        need = ~self._known[idx] | (self._dist[idx] - moved < limit * (1.0 + 1e-9))
-        if not need.any():
-            return False
-        sel = idx[need]
-        dist = distance_to_facets(x[need], cs.zone.inner)
-        self._dist[sel], self._xref[sel], self._known[sel] = dist, x[need], True
+        # a distance is 1-Lipschitz in the point: an automaton whose last exact distance (or a
+        # lower bound of it), less its move since, is at or beyond the limit (with a rounding
+        # allowance) cannot be within it now; only the others are measured again (the same
+        # answer as measuring all). Serial: a newly damaged automaton is first bounded from
+        # its known neighbours (a crack's new break is next to its old ones)
+        allow = limit * (1.0 + 1e-9)
+        if serial:
+            x = cs.mca.state.x
+            self._distances_for(cs.n_body, x.shape[1])
+            st = cs.mca.state
+            sel = wk.crack_candidates(self._rows[4], x, self._xref, self._dist, self._known,
+                                      allow, st.nbr, int(cs.mca.model.capacity))
+            if sel.size == 0:
+                return False
+            pts = x[sel]
+        else:
+            idx, x = self._damaged(cs)
+            if idx.size == 0:
+                return False
+            self._distances_for(cs.n_body, x.shape[1])
+            moved = np.sqrt(((x - self._xref[idx]) ** 2).sum(axis=1))
+            need = ~self._known[idx] | (self._dist[idx] - moved < allow)
+            if not need.any():
+                return False
+            sel, pts = idx[need], x[need]
+        dist = self._facet_distance(pts, cs.zone.inner)
+        self._dist[sel], self._xref[sel], self._known[sel] = dist, pts, True
         return bool((dist < limit).any())
+
+    def _distances_for(self, n: int, dim: int) -> None:
+        """The kept distances (n,) [m] (exact where measured, else a lower bound from the
+        neighbours), the points (n, dim) [m] they hold for and which are known."""
+        if self._dist is None:
+            self._dist = np.full(n, np.inf)
+            self._xref = np.zeros((n, dim))
+            self._known = np.zeros(n, bool)
+
+    #: points up to which a look measures every facet (no facet tree): the tree's set-up
+    #: (~0.1 ms for 400 facets) costs more than 32 points against all of them
+    BRUTE_POINTS = 32
+
+    def _facet_distance(self, pts: np.ndarray, facets: np.ndarray) -> np.ndarray:
+        """Distance (P,) [m] of points (P, dim) to the nearest facet (F, dim, dim): the
+        minimum over all facets, bit for bit :func:`~mca_fem.coupling.zones.distance_to_facets`
+        (the same per-facet distance; the tree only skips facets farther than the best)."""
+        from mca_fem.coupling.zones import distance_to_facets
+
+        if pts.shape[0] > self.BRUTE_POINTS or facets.shape[0] == 0:
+            return distance_to_facets(pts, facets)
+        from mca_fem.fem.facet_kernels import nearest_of_candidates
+
+        if self._cand is None or self._cand[0] is not facets:
+            every = np.arange(facets.shape[0], dtype=np.int64)
+            self._cand = (facets, np.ascontiguousarray(np.broadcast_to(
+                every, (self.BRUTE_POINTS, every.size))),
+                np.ascontiguousarray(facets, dtype=np.float64))
+        return nearest_of_candidates(np.ascontiguousarray(pts, dtype=np.float64),
+                                     self._cand[2], self._cand[1][:pts.shape[0]])
 
     def _damaged(self, cs) -> tuple[np.ndarray, np.ndarray]:
         """The body's damaged automata (fewer linked sides than bonds at the start): their
@@ -225,16 +281,30 @@ class GrowthWatch:
 
     def _scan(self, cs) -> tuple[int, np.ndarray]:
         """(serial) The linked pair sides of the whole region (``linked_sides()``) and the
-        indices (D,) of the body's damaged automata, in one pass over the slot states."""
-        n, model = cs.n_body, cs.mca.model
-        if self._bonds is None or self._bonds[0] is not model:  # per model: its first bonds
-            self._bonds = (model, np.bincount(model.bonds.ravel(), minlength=model.n)[:n]
-                           .astype(np.int64))
+        indices (D,) of the body's damaged automata (:meth:`_update`)."""
+        total = self._update(cs)
+        return total, np.flatnonzero(self._rows[4])
+
+    def _update(self, cs) -> int:
+        """(serial) Bring the kept per-row linked counts and damage flags of the body's
+        automata up to the slot states now (only the slots changed since the last look are
+        visited; all of them for a new model); returns the linked sides of the whole region
+        (``linked_sides()``)."""
         from mca_fem.mca import params as P
 
-        total, idx = _linked_scan(cs.mca.state.st, int(model.capacity), int(model.n),
-                                  self._bonds[1], int(P.LINKED))
-        return int(total), idx
+        model, st = cs.mca.model, cs.mca.state.st
+        rows = self._rows
+        if rows is None or rows[0] is not model or rows[2].shape != st.shape:
+            n, cap = int(model.n), int(model.capacity)
+            initial = (np.bincount(model.bonds.ravel(), minlength=n)[:cs.n_body]
+                       .astype(np.int64))
+            counts = wk.linked_rows(st, cap, n, int(P.LINKED))
+            flags = (initial > 0) & (counts[:cs.n_body] < initial)
+            self._rows = rows = [model, initial, st.copy(), counts, flags, int(counts.sum())]
+        else:
+            rows[5] += wk.update_rows(st, rows[2], int(model.capacity), rows[3], rows[1],
+                                      rows[4], int(P.LINKED))
+        return rows[5]
 
     def _contact(self, cs, scene) -> bool:
         from mca_fem.zone_growth import contact_reach
@@ -248,40 +318,25 @@ class GrowthWatch:
             return False
         reach = contact_reach(cs, self.settings)
         r = self.settings.margin * 2.0 * scene.mca.radius + cs.layer_h
+        # the bound of the last exact look: the nearest centre from the centroid now is at
+        # least its distance then less the centroid's move (1-Lipschitz); beyond the
+        # projectiles' extent, travel and r (with a rounding allowance) the first test below
+        # would find no centre
+        c, ext, vmax = wk.projectile_spread(xp, vp)
+        if self._probe is not None:
+            c0, d0 = self._probe
+            low = d0 - float(np.sqrt(((c - c0) ** 2).sum()))
+            if low > (r + ext + reach * vmax) * (1.0 + 1e-9) + 1e-9 * d0:
+                return False
         # first one query around the projectiles' centroid: no continuum cell centre within
         # their extent, their look-ahead travel and r of it -> none within r of any of them
         centre = xp.mean(axis=0)
         extent = float(np.sqrt(((xp - centre) ** 2).sum(axis=1).max()))
         travel = reach * float(np.sqrt((vp * vp).sum(axis=1).max()))
+        self._probe = (centre, float(self._tree.query(centre, k=1)[0]))
         if not np.isfinite(self._tree.query(centre, k=1,
                                             distance_upper_bound=r + extent + travel)[0]):
             return False
         dist, _ = self._tree.query(np.concatenate([xp, xp + reach * vp]), k=1,
                                    distance_upper_bound=r)
         return bool(np.isfinite(dist).any())
-
-
-@numba.njit(cache=True)
-def _linked_scan(st, cap, n, initial, linked_state):  # pragma: no cover (compiled)
-    """(linked sides of all ``n`` automata, indices of the first ``initial.size`` automata
-    with fewer linked sides than their ``initial`` bonds (> 0)); ``st`` (n cap,) slot states."""
-    m = initial.size
-    total = 0
-    flags = np.zeros(m, np.bool_)
-    count = 0
-    for i in range(n):
-        c = 0
-        for j in range(i * cap, (i + 1) * cap):
-            if st[j] == linked_state:
-                c += 1
-        total += c
-        if i < m and initial[i] > 0 and c < initial[i]:
-            flags[i] = True
-            count += 1
-    out = np.empty(count, np.int64)
-    k = 0
-    for i in range(m):
-        if flags[i]:
-            out[k] = i
-            k += 1
-    return total, out

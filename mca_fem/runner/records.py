@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["broken_pairs", "relative_residual", "LoadLog", "FemLoads", "MergedLoads",
-           "any_rank", "rank_count", "projectile_automata", "fragment_sizes",
+__all__ = ["broken_pairs", "relative_residual", "LayerCracks", "LoadLog", "FemLoads",
+           "MergedLoads", "any_rank", "rank_count", "projectile_automata", "fragment_sizes",
            "projectile_summary", "damaged_area", "fem_energy_columns", "rigid_summary"]
 
 
@@ -23,6 +23,38 @@ def relative_residual(book: dict[str, float]) -> float:
     """Energy-balance residual over the energy put in (initial + boundary + external) [-]."""
     scale = abs(book["initial"]) + abs(book["boundary"]) + abs(book["external"])
     return book["residual"] / scale if scale > 0 else 0.0
+
+
+class LayerCracks:
+    """(serial) The broken initial bonds with an end on an overlap automaton of a coupled scene
+    (:func:`mca_fem.coupled_run.layer_cracks`, the same count), with the bonds that touch the
+    overlap kept per coupled scene and one compiled pass over their slots
+    (:func:`.watch_kernels.layer_broken_bonds`) instead of a sort of all linked slots at every
+    record (a distributed region: ``layer_cracks``, which gathers)."""
+
+    def __init__(self) -> None:
+        self._of = None  # (coupled scene, model, overlap, bond ends, their overlap flags)
+
+    def __call__(self, cs) -> int:
+        """The count now of the coupled scene ``cs`` (serial)."""
+        from mca_fem.mca import params as P
+        from mca_fem.runner.watch_kernels import layer_broken_bonds
+
+        model = cs.mca.model
+        overlap = cs.coupler.coupled.weights.overlap
+        kept = self._of
+        if kept is None or kept[0] is not cs or kept[1] is not model or kept[2] is not overlap:
+            b = np.asarray(model.bonds, dtype=np.int64)
+            ov = np.asarray(overlap, dtype=bool)
+            touch = ov[b[:, 0]] | ov[b[:, 1]]
+            # a bond stored with i > j never matches the count's (min, max) keys: broken there
+            ordered = b[:, 0] < b[:, 1]
+            bi, bj = b[touch, 0].copy(), b[touch, 1].copy()
+            oi, oj = ov[bi] & ordered[touch], ov[bj] & ordered[touch]
+            self._of = kept = (cs, model, overlap, bi, bj, oi, oj)
+        s = cs.mca.state
+        return int(layer_broken_bonds(s.st, s.nbr, int(model.capacity), kept[3], kept[4],
+                                      kept[5], kept[6], int(P.LINKED)))
 
 
 class _Table:

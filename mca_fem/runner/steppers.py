@@ -28,9 +28,12 @@ import math
 import warnings
 from pathlib import Path
 
+import numpy as np
+
 from mca_fem.mca.validity import RangeWatch
 from mca_fem.runner.control import Unstable
-from mca_fem.runner.records import (FemLoads, LoadLog, broken_pairs, relative_residual)
+from mca_fem.runner.records import (FemLoads, LayerCracks, LoadLog, any_rank, broken_pairs,
+                                    relative_residual)
 
 __all__ = ["MCAStepper", "FEMStepper", "CoupledStepper"]
 
@@ -258,6 +261,7 @@ class CoupledStepper:
         self.fields_path = out / ("fields" if resume is None else resume.fields_stem)
         previous = resume.summary if resume is not None else {}
         self.layer_cracks = previous.get("layer_broken_pairs", 0)
+        self._layer_count = LayerCracks()
         self.max_residual = previous.get("max_residual_over_input", 0.0)
         self.book, self.fields, self._step = None, None, cp.step_count
         self.range = RangeWatch(previous.get("warnings", []))
@@ -355,8 +359,6 @@ class CoupledStepper:
                 k = min(int(round(k * k_old / self.cs.coupler.k)), self.steps_left())
 
     def _steps(self, k: int) -> None:
-        from mca_fem.coupled_run import finite_state
-
         cp = self.cs.coupler
         for _ in range(k):  # checked after each FE step, before a kernel meets a runaway
             cp.step(1)
@@ -365,7 +367,15 @@ class CoupledStepper:
             if why:
                 raise self._unstable(f"{why} (dt = {cp.dt:.4g} s, k = {cp.k}, FE dt_crit = "
                                      f"{cp.fe.dt_crit:.4g} s)")
-        if not finite_state(self.cs):
+        # the rest of coupled_run.finite_state: the last check_state found the automata's
+        # positions and velocities finite (on every rank), so the FE displacement is left
+        if k < 1:
+            from mca_fem.coupled_run import finite_state
+
+            bad = not finite_state(self.cs)
+        else:
+            bad = any_rank(not np.isfinite(self.cs.fe.state.u.x.array).all())
+        if bad:
             raise self._unstable("non-finite positions or velocities")
 
     def _record(self) -> tuple[float, float]:
@@ -386,7 +396,8 @@ class CoupledStepper:
             raise self._unstable(f"energy grew by {self.book['residual']:.3e} (balance scale "
                                  f"{scale:.3e})")
         self.range.check(self.cs.mca, self.comm)
-        cracks = layer_cracks(self.cs)
+        cracks = (self._layer_count(self.cs) if self.comm.size == 1
+                  else layer_cracks(self.cs))
         if cracks and not self.layer_cracks:
             warnings.warn(f"a crack reached the handshake layer {self.cs.zone.layer!r} at "
                           f"t = {self.t:.4g} s ({cracks} broken pairs at automata tied to the "
