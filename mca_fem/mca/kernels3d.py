@@ -111,6 +111,7 @@ def mean_strain(x, nbr, st, r0, cap, n_c, ebar):
 
 
 CHUNK = 64  # automata per parallel task of update_sides (each task owns a small scratch)
+SIMD_SLOTS = 16  # field stride of the slot scratch of _fast_row (rows of more slots: _update_row)
 
 
 @njit(cache=True, inline="always")
@@ -139,8 +140,8 @@ def update_sides(
     """3D counterpart of :func:`mca_fem.mca.kernels2d.update_sides` (no s_zz: full 3D stress).
 
     Also computes ``ebar`` (as :func:`mean_strain`, bit for bit) in the same pass: a side update
-    of automaton i needs only its own mean strain. ``dq (N,5)``: the incremental rotation of
-    every automaton and 1/w (:func:`store_dq`), computed here first unless ``dq_ready`` (the
+    of automaton i needs only its own mean strain. ``dq (N,4)``: the incremental rotation of
+    every automaton (:func:`store_dq`), computed here first unless ``dq_ready`` (the
     drift stored it: :func:`kick_drift_dq`, :func:`forces_step`; one parallel region less)."""
     n = x.shape[0]
     nchunk = (n + CHUNK - 1) // CHUNK
@@ -150,8 +151,10 @@ def update_sides(
     for ch in prange(nchunk):
         i0 = ch * CHUNK
         i1 = min(n, i0 + CHUNK)
-        geo = np.empty((5, (i1 - i0) * cap))  # n, r, e of each slot (fields contiguous)
-        buf = np.empty(_NF * SIMD_SLOTS)
+        # n, r, e of each slot (fields contiguous, _geometry_rows; SIMD_SLOTS spare columns
+        # for _fast_row's whole-vector copies)
+        geo = np.empty((_GEO_FIELDS, geometry_stride(cap)))
+        buf = np.zeros(_NF * SIMD_SLOTS)
         _geometry_rows(i0, i1, x, nbr, st, r0, cap, n_c, ebar, geo)
         for i in range(i0, i1):
             if _fast_row(i, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, area, ebar,
@@ -169,11 +172,34 @@ def _dq_rows(q, q_prev, dq, i0, i1):
         store_dq(q, q_prev, dq, i)
 
 
-@njit(cache=True, fastmath=False)  # explicit (see _dq_rows)
+_GEO_FIELDS = 8  # n (3), r, e, and the differences d (3) of the vectorised geometry
+GEO_STRIDE = CHUNK * SIMD_SLOTS + SIMD_SLOTS  # field stride of geo for rows of <= SIMD_SLOTS
+
+
+@njit(cache=True)
+def geometry_stride(cap):
+    """Columns of the side pass's slot geometry of one task: :data:`GEO_STRIDE` for rows of at
+    most SIMD_SLOTS slots (the vectorised geometry), else a task's slots + SIMD_SLOTS."""
+    return GEO_STRIDE if cap <= SIMD_SLOTS else CHUNK * cap + SIMD_SLOTS
+
+
+# IEEE-strict and not inlined (fastmath explicit, see _dq_rows); error_model numpy, as in a
+# parallel loop: the lanes of free slots divide by zero (never read), and Python's check of
+# every division would keep the loop scalar
+@njit(cache=True, fastmath=False, error_model="numpy")
 def _geometry_rows(i0, i1, x, nbr, st, r0, cap, n_c, ebar, geo):
-    """Slot geometry of the automata i0 <= i < i1 into geo (5, (i1 - i0) cap): the direction
-    n = d/r, the length r [m] and the strain e; ebar[i] as :func:`mean_strain` (IEEE-strict:
-    not inlined, so the same bits as mean_strain and the force pass's lengths)."""
+    """Slot geometry of the automata i0 <= i < i1 (at most CHUNK) into geo (_GEO_FIELDS,
+    :func:`geometry_stride`): the direction n = d/r, the length r [m] and the strain e of slot
+    k at column (i - i0) cap + k - i cap; ebar[i] as :func:`mean_strain`, the same bits (the
+    same IEEE operations; mean_strain and the force pass compute the lengths so too).
+
+    With the field stride GEO_STRIDE (rows of <= SIMD_SLOTS slots) the differences d = x_j -
+    x_i are gathered first, then r, n and e are computed in one loop over all the task's slots
+    (a free slot computes 0/0, never read), which vectorises: the constant stride tells
+    LLVM that the fields do not overlap."""
+    if geo.shape[1] == GEO_STRIDE:
+        _geometry_vector(i0, i1, x, nbr, st, r0, cap, n_c, ebar, geo.reshape(geo.size))
+        return
     for i in range(i0, i1):
         k0 = i * cap
         g0 = (i - i0) * cap
@@ -199,21 +225,60 @@ def _geometry_rows(i0, i1, x, nbr, st, r0, cap, n_c, ebar, geo):
         ebar[i] = acc / n_c
 
 
+@njit(cache=True, fastmath=False, error_model="numpy", inline="always")
+def _geometry_vector(i0, i1, x, nbr, st, r0, cap, n_c, ebar, g):
+    """:func:`_geometry_rows` on the flat view g of a geo (_GEO_FIELDS, GEO_STRIDE)."""
+    T = GEO_STRIDE
+    k00 = i0 * cap
+    for i in range(i0, i1):  # the differences (a free slot: the automaton itself, d = 0)
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2]
+        for k in range(i * cap, (i + 1) * cap):
+            j = nbr[k] if st[k] != P.FREE else i  # a free slot's nbr is never read
+            c = k - k00
+            g[5 * T + c] = x[j, 0] - xi0
+            g[6 * T + c] = x[j, 1] - xi1
+            g[7 * T + c] = x[j, 2] - xi2
+    nk = np.uint64((i1 - i0) * cap)
+    uk = np.uint64(k00)
+    for c in range(nk):  # vectorised: sqrt and four divisions per slot
+        dx = g[5 * T + c]
+        dy = g[6 * T + c]
+        dz = g[7 * T + c]
+        r = math.sqrt(dx * dx + dy * dy + dz * dz)
+        rr = r0[uk + c]
+        g[c] = dx / r  # a division, as in the stored n_prev: p x n is round-off sensitive
+        g[T + c] = dy / r
+        g[2 * T + c] = dz / r
+        g[3 * T + c] = r
+        g[4 * T + c] = (r - rr) / rr
+    for i in range(i0, i1):  # ebar: linked slots in slot order, as mean_strain
+        acc = 0.0
+        for k in range(i * cap, (i + 1) * cap):
+            if st[k] == P.LINKED:
+                acc += g[4 * T + k - k00]
+        ebar[i] = acc / n_c
+
+
+DQ_FIELDS = 4  # columns of the incremental-rotation array dq (N, DQ_FIELDS): w, x, y, z
+
+
 @njit(cache=True, inline="always")
 def store_dq(q, q_prev, dq, i):
-    """dq[i] <- the incremental rotation q_i conj(q_prev_i) (w >= 0, x, y, z) and 1/w."""
+    """dq[i] <- the incremental rotation q_i conj(q_prev_i) as (w >= 0, x, y, z) (the twist's
+    1/w is recomputed where it is used: the same bits, 8 B per automaton less held)."""
     w, a, b, c = _dq(q, q_prev, i)
     dq[i, 0] = w
     dq[i, 1] = a
     dq[i, 2] = b
     dq[i, 3] = c
-    dq[i, 4] = 1.0 / w if w > 0.0 else 0.0
 
 
 @njit(parallel=True, cache=True)
 def kick_drift_dq(x, v, q, q_prev, om, f, trq, inv_m, inv_j, h, dt, dq):
     """:func:`mca_fem.mca.motion.kick_drift_3d` (same arithmetic) and the incremental rotation
-    dq (N,5) of every automaton stored in the same parallel region (see :func:`update_sides`)."""
+    dq (N,4) of every automaton stored in the same parallel region (see :func:`update_sides`)."""
     for i in prange(x.shape[0]):
         for d in range(3):
             v[i, d] += h * f[i, d] * inv_m[i]
@@ -234,11 +299,11 @@ def dq_rows(idx, q, q_prev, dq):
 
 @njit(cache=True, inline="always")
 def _twist_dq(dq, i, nx, ny, nz):
-    """Twist angle about n of the incremental rotation dq[i] (as _twist, with the stored 1/w)."""
+    """Twist angle about n of the incremental rotation dq[i] (as _twist)."""
     y = dq[i, 1] * nx + dq[i, 2] * ny + dq[i, 3] * nz
-    iw = dq[i, 4]
-    if iw > 0.0:
-        t = y * iw
+    w = dq[i, 0]
+    if w > 0.0:
+        t = y * (1.0 / w)  # as y times a stored 1/w: the same bits
         if abs(t) < 0.01:
             t2 = t * t
             return 2.0 * t * (1.0 - t2 * (1.0 / 3.0 - t2 * (0.2 - t2 * (1.0 / 7.0))))
@@ -461,11 +526,12 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev
     sig_eq[i] = von_mises(sig[i, 0], sig[i, 1], sig[i, 2], sig[i, 3], sig[i, 4], sig[i, 5])
 
 
-SIMD_SLOTS = 16  # field stride of the slot scratch of _fast_row (rows of more slots: _update_row)
-_NF = 34  # fields of that scratch (see _fast_row)
+_NF = 34  # fields of that scratch (see _fast_row; field 12 is not used)
 
 
-@njit(cache=True, inline="always")
+# error_model numpy, as in update_sides' parallel loop (a lane past the row's slots may divide
+# by zero: never read back): the same code when the function is called alone (tests)
+@njit(cache=True, inline="always", error_model="numpy")
 def _fast_row(i, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, area, ebar, sig,
               sig_m, sig_eq, dq, geo, g0, buf):
     """:func:`_update_row` of an elastic automaton whose used slots are all linked to automata of
@@ -481,7 +547,7 @@ def _fast_row(i, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, are
     and moments are scattered back and the stress summed in slot order."""
     S = SIMD_SLOTS
     mi = mid[i]
-    if mat[mi, P.YIELD] > 0.0 or cap > S or dq[i, 4] <= 0.0:
+    if mat[mi, P.YIELD] > 0.0 or cap > S or dq[i, 0] <= 0.0:
         return False
     ri = rad[i]
     has_epl = epl.shape[0] > 0
@@ -498,18 +564,21 @@ def _fast_row(i, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, are
         buf[9 * S + m] = dq[j, 1]
         buf[10 * S + m] = dq[j, 2]
         buf[11 * S + m] = dq[j, 3]
-        buf[12 * S + m] = dq[j, 4]
         m += 1
     # the row's own slot state: its used slots are its first m, so each field is one
-    # contiguous run (the slot vectors are held in Fortran order, mca.state); unsigned
-    # indices, so that no negative-index wraparound is emitted per access
-    um = np.uint64(m)
+    # contiguous run (the slot vectors are held in Fortran order, mca.state), copied in whole
+    # vectors of 8 (the lanes past m take the next row's slots, or whatever the scratch
+    # held: computed and never read back), so that the carry's vector loads are not stalled
+    # on scalar stores still in flight; unsigned indices, so that no negative-index
+    # wraparound is emitted per access
+    mp = (m + 7) & ~7  # whole vectors of 8 lanes
+    um = np.uint64(mp if k0 + mp <= r0.shape[0] else m)  # geo holds SIMD_SLOTS extra columns
     uk = np.uint64(k0)
     ug = np.uint64(g0)
     for f in range(5):
         uf = np.uint64(f)
         ub = np.uint64(f * S)
-        for c in range(um):
+        for c in range(np.uint64(mp)):
             buf[ub + c] = geo[uf, ug + c]
     for d in range(3):
         ud = np.uint64(d)
@@ -531,11 +600,9 @@ def _fast_row(i, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, are
     Gi = mat[mi, P.G]
     km = mat[mi, P.C_MOMENT] * Gi * ri
     p_i = 3.0 * mat[mi, P.LAM] * ebar[i]
-    iw, ix, iy, iz, iiw = dq[i, 0], dq[i, 1], dq[i, 2], dq[i, 3], dq[i, 4]
-    mp = (m + 7) & ~7  # whole vectors of 8 lanes: the padding repeats slot 0 (never read back)
-    for f in range(21):
-        for c in range(m, mp):
-            buf[f * S + c] = buf[f * S]
+    iw, ix, iy, iz = dq[i, 0], dq[i, 1], dq[i, 2], dq[i, 3]
+    iiw = 1.0 / iw  # iw > 0 (checked above): as store_dq's 1/w once was, the same bits
+    um = np.uint64(m)
     for c in range(mp):  # the carry, branch-free
         nx = buf[c]
         ny = buf[S + c]
@@ -549,7 +616,7 @@ def _fast_row(i, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, are
         jx = buf[9 * S + c]
         jy = buf[10 * S + c]
         jz = buf[11 * S + c]
-        jiw = buf[12 * S + c]
+        jiw = 1.0 / jw  # jw = 0 gives inf here: the slot misses (jw > 0 below)
         qi = r * 0.5
         qj = r - qi
         aix, aiy, aiz = _rotate(iw, ix, iy, iz, px, py, pz)
@@ -625,7 +692,7 @@ def _fast_row(i, rad, vol, mid, mat, nbr, st, r0, epl, tau, mom, nprev, cap, are
         buf[30 * S + c] = 0.5 * (wy * uz + wz * uy)
         buf[31 * S + c] = 0.5 * (wx * uz + wz * ux)
         buf[32 * S + c] = 0.5 * (wx * uy + wy * ux)
-        ok = (abs(ti) < 0.01) & (abs(tj) < 0.01) & (jiw > 0.0) & (abs(psi) < 0.01) \
+        ok = (abs(ti) < 0.01) & (abs(tj) < 0.01) & (jw > 0.0) & (abs(psi) < 0.01) \
             & (rw >= 0.0) & (s2 < 1e-4)
         buf[33 * S + c] = 0.0 if ok else 1.0
     miss = 0.0
@@ -818,6 +885,14 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
         has_wp = wp.shape[0] > 0  # held only with coupling weights; else 1 (1.0 * a is a)
         p_i = wi[i] * 3.0 * lami * ebar[i]
         ri = rad[i]
+        plastic = False  # the total measure's plastic parts: only when a material yields
+        if total:
+            for mm in range(mat.shape[0]):
+                if mat[mm, P.YIELD] > 0.0:
+                    plastic = True
+        k0 = i * cap
+        in_bits = cap <= 64  # the strain criterion's breaks as bits of a row (else: marked)
+        bits = np.uint64(0)
         marks = 0
         fx = 0.0
         fy = 0.0
@@ -828,7 +903,7 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
         cx = 0.0
         cy = 0.0
         cz = 0.0
-        for k in range(i * cap, (i + 1) * cap):
+        for k in range(k0, k0 + cap):
             s = st[k]
             if s == P.FREE:
                 continue
@@ -895,18 +970,24 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
             tz += qi * (nx * fty - ny * ftx) + a * 0.5 * (mom[k, 2] - mom[m, 2])
             if check and s == P.LINKED and crit != P.CRIT_NONE:
                 if strain_crit:
-                    if e > 0.0:
-                        dev = e - 0.5 * (ebar[i] + ebar[j])
-                        ux, uy, uz = hx, hy, hz
-                        if total and (yields or mat[mj, P.YIELD] > 0.0):  # plastic parts
-                            dev += kp * (0.5 * (epl[k] + epl[m]))
-                            ux += g_over_cal * (0.5 * (gpl[k, 0] - gpl[m, 0]))
-                            uy += g_over_cal * (0.5 * (gpl[k, 1] - gpl[m, 1]))
-                            uz += g_over_cal * (0.5 * (gpl[k, 2] - gpl[m, 2]))
-                        t2 = (ux * ux + uy * uy + uz * uz) * (inv2g * inv2g)
-                        if cal2 * (dev * dev + t2) > ecrit2:
-                            st[k] = BREAKING
-                            marks += 1
+                    # evaluated for either sign of e and tested once (a vibrating lattice flips
+                    # the sign at random), the break kept as a bit of the row and marked after
+                    # the loop (a store into st in the loop cost the pass ~25 %): the same
+                    # decisions
+                    dev = e - 0.5 * (ebar[i] + ebar[j])
+                    ux, uy, uz = hx, hy, hz
+                    if plastic and (yields or mat[mj, P.YIELD] > 0.0):  # plastic parts
+                        dev += kp * (0.5 * (epl[k] + epl[m]))
+                        ux += g_over_cal * (0.5 * (gpl[k, 0] - gpl[m, 0]))
+                        uy += g_over_cal * (0.5 * (gpl[k, 1] - gpl[m, 1]))
+                        uz += g_over_cal * (0.5 * (gpl[k, 2] - gpl[m, 2]))
+                    t2 = (ux * ux + uy * uy + uz * uz) * (inv2g * inv2g)
+                    brk = (e > 0.0) & (cal2 * (dev * dev + t2) > ecrit2)
+                    if in_bits:
+                        bits |= np.uint64(brk) << np.uint64(k - k0)
+                    elif brk:
+                        st[k] = BREAKING
+                        marks += 1
                 else:
                     sig_n = 0.5 * (gi + 3.0 * lami * ebar[i] + gj + 3.0 * lamj * ebar[j])
                     if pair_breaks(crit, mat[mi, P.CRIT_A], mat[mi, P.CRIT_B], DIM,
@@ -915,6 +996,11 @@ def _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, w
                                    0.5 * (sig_eq[i] + sig_eq[j]), 0.5 * (sig_m[i] + sig_m[j])):
                         st[k] = BREAKING
                         marks += 1
+        if bits:
+            for k in range(k0, k0 + cap):
+                if (bits >> np.uint64(k - k0)) & np.uint64(1):
+                    st[k] = BREAKING
+                    marks += 1
         f[i, 0] = fx
         f[i, 1] = fy
         f[i, 2] = fz

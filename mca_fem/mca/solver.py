@@ -299,7 +299,8 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
             k.update_sides(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, s.nbr, s.st, s.r0,
                            s.epl, s.gpl, s.tau, s.mom, s.nprev, cap, area, n_c, s.ebar, s.back,
                            s.eps_p, s.sig, s.sig_m, s.sig_eq, s.w_plastic, s.w_friction,
-                           self._scratch("dq", (s.x.shape[0], 5)), self._dq_fresh)
+                           self._scratch("dq", (s.x.shape[0], kernels3d.DQ_FIELDS)),
+                           self._dq_fresh)
             self._dq_fresh = False
         self._sync("sides")
         args = (s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.gpl, s.tau,
@@ -308,7 +309,8 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         if self._fuse is None:
             marked = k.pair_forces(*args, True, s.heal, self.dt if self._stepping else 0.0, *aw)
         else:  # with the closing kick (and the next opening kick and drift) in the same pass
-            dq = (self._scratch("dq", (s.x.shape[0], 5)),) if m.dim == 3 else ()
+            dq = ((self._scratch("dq", (s.x.shape[0], kernels3d.DQ_FIELDS)),) if m.dim == 3
+                  else ())
             marked = k.forces_step(*args, True, s.heal, self.dt, *aw, s.v, s.om, s.rot,
                                    s.rot_prev,
                                    self._inv_m, self._inv_j, 0.5 * self.dt, self._fuse,
@@ -468,7 +470,7 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         if self.model.dim == 2:
             return ()
         self._dq_fresh = True
-        return (self._scratch("dq", (self.model.n, 5)),)
+        return (self._scratch("dq", (self.model.n, kernels3d.DQ_FIELDS)),)
 
     def _dq_after_bcs(self, fused: bool) -> None:
         """Incremental rotations of the automata a boundary condition may have turned back."""

@@ -53,7 +53,7 @@ def _fast_rows(solver, dq) -> np.ndarray:
     s, m = solver.state, solver.model
     cap, n = m.capacity, m.n
     K._dq_rows(s.rot, s.rot_prev, dq, 0, n)
-    geo = np.empty((5, n * cap))
+    geo = np.empty((8, n * cap + K.SIMD_SLOTS))  # one task of all rows: the scalar geometry
     ebar = np.empty(n)
     K._geometry_rows(0, n, s.x, s.nbr, s.st, s.r0, cap, m.packing.n_c, ebar, geo)
     tau, mom, nprev = s.tau.copy(), s.mom.copy(), s.nprev.copy()
@@ -85,7 +85,7 @@ def test_fast_rows_equal_general_rows():
     qw, qz = np.cos(h), np.sin(h)
     w, x, y, z = s.rot[turned].copy()
     s.rot[turned] = [qw * w - qz * z, qw * x - qz * y, qw * y + qz * x, qw * z + qz * w]
-    dq = np.zeros((n, 5))
+    dq = np.zeros((n, K.DQ_FIELDS))
     fast = _fast_rows(solver, dq)
     print(f"fast rows {fast.sum()} of {n}")
     assert not fast[turned]
