@@ -45,6 +45,13 @@ GRADING = 0.5
 #: gmsh's other size sources, off while the size field meshes (then restored)
 _OPTIONS = ("Mesh.MeshSizeExtendFromBoundary", "Mesh.MeshSizeFromPoints",
             "Mesh.MeshSizeFromCurvature")
+#: gmsh's 3D algorithm of the new meshes (``Mesh.Algorithm3D``, restored after): 1, gmsh's
+#: Delaunay, whatever the scene's builder set. HXT (10) meshes the quick 3D plate's zone 2.9x
+#: faster (0.47 against 1.34 s CPU) but on this PostView field its zone's and layer's
+#: tetrahedra are 6 % longer (0.871 against 0.821 mm) and its FE stable step 7 % shorter
+#: (4.27e-8 against 4.60e-8 s), the coarse mesh's 2 % (docs/benchmarks.md, "3D set-up: gmsh
+#: and the pre-analysis (2026-12-25, session 13)")
+ALGORITHM_3D = 1
 
 
 def _edges(geo: Geometry) -> tuple[np.ndarray, np.ndarray]:
@@ -112,8 +119,9 @@ def _sized_mesh(source, geo: Geometry, sizes: np.ndarray, what: str) -> Geometry
                                  f"its own size field, but this builder makes its mesh itself")
             model.mesh.clear()
         view = gmsh.view.add("mca_fem: automatic zone sizes")
-        saved = {k: gmsh.option.getNumber(k) for k in _OPTIONS}
+        saved = {k: gmsh.option.getNumber(k) for k in _OPTIONS + ("Mesh.Algorithm3D",)}
         try:
+            gmsh.option.setNumber("Mesh.Algorithm3D", ALGORITHM_3D)
             gmsh.view.addListData(view, kind, len(cells), data)
             field = model.mesh.field.add("PostView")
             model.mesh.field.setNumber(field, "ViewTag", view)

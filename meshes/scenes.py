@@ -110,7 +110,7 @@ def rectangle(
 def box(
     Lx: float, Ly: float, Lz: float, h: float, *, origin: Sequence[float] = (0.0, 0.0, 0.0),
     zone: Sequence[float] | None = None, layer: float = 0.0, h_zone: float | None = None,
-    structured: bool = False, transition: float | None = None,
+    structured: bool = False, transition: float | None = None, algorithm3d: str | None = None,
 ) -> Builder:
     """Box [x0, x0+Lx] x [y0, y0+Ly] x [z0, z0+Lz] of tetrahedra; zone as in :func:`rectangle`.
 
@@ -121,13 +121,21 @@ def box(
     block 57,483 → 41,014 (56 % → 38 % of them outside zone and layer). A zone that grows
     grows into that band and refines it at each event: examples/sphere_impact_3d.py took 36
     conversions at 2 h against 21 and 4x the wall time, so the default stays 5 h.
+    ``algorithm3d``: gmsh's 3D algorithm by name (:func:`mca_fem.meshes.sizing.algorithm_3d`:
+    ``"hxt"`` meshes about 5x faster; None: gmsh's own setting, Delaunay by default); it is
+    set as gmsh's option ``Mesh.Algorithm3D``, which holds for the gmsh session.
     """
     check_sizes(Lx=Lx, Ly=Ly, Lz=Lz, h=h)
     if transition is not None:
         check_sizes(transition=transition)
+    alg = None if algorithm3d is None else sizing.algorithm_3d(algorithm3d)
     o = list(origin)
 
     def build(model: type[gmsh.model]) -> None:
+        if alg is not None:
+            import gmsh
+
+            gmsh.option.setNumber("Mesh.Algorithm3D", alg)
         outer = (3, model.occ.addBox(*o, Lx, Ly, Lz))
         _zone_boxes(model.occ, 3, zone, layer, outer)
         hi = (o[0] + Lx, o[1] + Ly, o[2] + Lz)

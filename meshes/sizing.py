@@ -75,6 +75,25 @@ def box_field(model: type[gmsh.model], lo: Sequence[float], hi: Sequence[float],
     return b
 
 
+#: gmsh's 3D meshing algorithms (``Mesh.Algorithm3D``) by name
+ALGORITHMS_3D = {"delaunay": 1, "frontal": 4, "hxt": 10}
+
+
+def algorithm_3d(name: str) -> int:
+    """gmsh's number of the 3D algorithm ``name`` (a key of :data:`ALGORITHMS_3D`).
+
+    ``"hxt"`` (gmsh's parallel Delaunay with its own optimiser) meshes issue 17's block
+    (41,000 tetrahedra) in 0.29 s CPU against 1.36 s for ``"delaunay"`` (gmsh's default),
+    with a larger smallest inradius (55 against 45 um: the FE stable step) and minimum SICN
+    (0.325 against 0.291), a lower minimum gamma (0.239 against 0.300) and tetrahedra about
+    5 % longer in a Box field's fine region (docs/benchmarks.md, "3D set-up: gmsh and the
+    pre-analysis"). ValueError for another name.
+    """
+    if name not in ALGORITHMS_3D:
+        raise ValueError(f"algorithm3d must be one of {sorted(ALGORITHMS_3D)}, got {name!r}")
+    return ALGORITHMS_3D[name]
+
+
 def use_fields(model: type[gmsh.model], fields: Sequence[int]) -> int:
     """Make min(fields) the background size field and switch off the other size sources."""
     import gmsh

@@ -36,22 +36,29 @@ RUN_STEPS = 241
 #: the block's size transition beyond the layer, in far sizes h (``meshes.box``'s
 #: ``transition``): its zone does not grow, so 2 h (docs/benchmarks.md, 2026-12-25d)
 TRANSITION = 2.0
+#: the block's 3D meshing algorithm (``meshes.box``'s ``algorithm3d``): gmsh's HXT meshes it
+#: ~5x faster than its default Delaunay, with a larger smallest inradius (the FE stable step)
+#: (docs/benchmarks.md, "3D set-up: gmsh and the pre-analysis (2026-12-25, session 13)")
+ALGORITHM_3D = "hxt"
 
-def block_scene(size: str = "full", transition: float | None = TRANSITION):
+def block_scene(size: str = "full", transition: float | None = TRANSITION,
+                algorithm3d: str | None = ALGORITHM_3D):
     """Issue 17's sphere on a glass block (module docstring), coupled, no growth: the scene of
     ``bench coupling``'s 3D block (:func:`mca_fem.bench.coupling3d.sphere_block`) with a
     layer of 2.5 d, tetrahedra of one d in zone and layer, the sphere 1.1 r above, 20 µs; the
     mesh graded to the far size over ``transition`` × h beyond the layer (the ``box``
-    builder's keyword; None: its default 5 h)."""
+    builder's keyword; None: its default 5 h), meshed by gmsh's ``algorithm3d`` (None: gmsh's
+    default, Delaunay)."""
     from dataclasses import replace
 
     from mca_fem.bench.coupling3d import sphere_block
 
     sc = replace(sphere_block(size, layer_d=2.5, h_over_d=1.0, gap=1.1), end_time=2e-5)
-    if transition is None:
-        return sc
     args = dict(sc.geometry.args)
-    args["transition"] = transition * args["h"]
+    if transition is not None:
+        args["transition"] = transition * args["h"]
+    if algorithm3d is not None:
+        args["algorithm3d"] = algorithm3d
     return replace(sc, geometry=replace(sc.geometry, args=args))
 
 
@@ -74,7 +81,8 @@ def _timed_build(sc, folder):
 
 
 def measure_block(size: str = "full", steps: int = 5, blocks: int = 6,
-                  transition: float | None = TRANSITION) -> dict:
+                  transition: float | None = TRANSITION,
+                  algorithm3d: str | None = ALGORITHM_3D) -> dict:
     """The 3D block's set-up [s] (mesh, build; cold and again warm) and coupled step [s]
     (median of ``blocks`` blocks of ``steps`` FE steps, after 2 warm steps)."""
     import tempfile
@@ -82,7 +90,7 @@ def measure_block(size: str = "full", steps: int = 5, blocks: int = 6,
     import dolfinx_solver  # noqa: F401  (before dolfinx)
     import numpy as np
 
-    sc = block_scene(size, transition)
+    sc = block_scene(size, transition, algorithm3d)
     with tempfile.TemporaryDirectory(prefix="setup-cost-") as tmp:
         geo, cs, mesh_s, build_s, cpu = _timed_build(sc, tmp)
         cp = cs.coupler
@@ -102,7 +110,8 @@ def measure_block(size: str = "full", steps: int = 5, blocks: int = 6,
         del cs, cp, geo
         _, _, mesh_warm, build_warm, cpu_warm = _timed_build(sc, tmp)
     warm = mesh_warm + build_warm
-    return {"size": size, "automata": int(cs_n[0]), "n_body": int(cs_n[1]),
+    return {"size": size, "algorithm3d": algorithm3d, "automata": int(cs_n[0]),
+            "n_body": int(cs_n[1]),
             "dofs": int(cs_n[2]), "cells": cells, "dt_s": dt, "fe_crit_s": fe_crit,
             "mesh_s": mesh_s, "build_s": build_s,
             "setup_s": setup, "step_s": step, "setup_in_steps": setup / step,
@@ -153,6 +162,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--transition", type=float, default=TRANSITION,
                     help="the block's size transition beyond the layer in far sizes h "
                          "(0: the box builder's default, 5 h)")
+    ap.add_argument("--algorithm3d", default=ALGORITHM_3D,
+                    help="gmsh's 3D algorithm for the block (hxt, delaunay, frontal; "
+                         "'gmsh': gmsh's own default)")
     args = ap.parse_args(argv)
     numba.set_num_threads(1)
     out = {}
@@ -160,7 +172,9 @@ def main(argv: list[str] | None = None) -> int:
         out["main_job"] = measure_main_job(args.quick)
     if args.only in (None, "block"):
         out["block_3d"] = measure_block("quick" if args.quick else "full",
-                                        transition=args.transition or None)
+                                        transition=args.transition or None,
+                                        algorithm3d=None if args.algorithm3d == "gmsh"
+                                        else args.algorithm3d)
     if args.json:
         print(json.dumps(out, indent=1))
     else:
