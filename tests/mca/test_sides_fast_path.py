@@ -8,6 +8,9 @@
    forced through the general rows (a yield stress never reached sends every row there): both
    kinds of row occur, the tractions, moments and directions are the same bits, the stress the
    same to round-off.
+3. The side pass's vectorised slot geometry (one task of CHUNK rows, surface rows with free
+   slots) against NumPy's n = d/r, r, e and against the scalar geometry of a wider stride: the
+   same bits; its ebar that of mean_strain, bit for bit.
 """
 
 import importlib.util
@@ -103,3 +106,33 @@ def test_fast_rows_equal_general_rows():
     sig_err = np.abs(got["sig"] - s.sig).max() / np.abs(s.sig).max()
     print(f"stress difference {sig_err:.1e}")
     assert sig_err <= 1.5e-17  # measured 1.5e-18 (an FMA more or less per summand)
+
+
+def test_vector_geometry_equals_numpy_and_scalar():
+    model = block("fcc", (5, 5, 5), 1e-3, Material(E=190e9, nu=0.3, rho=8000.0))
+    solver = MCASolver(model)
+    rng = np.random.default_rng(5)
+    solver.state.v[:] = 1e-5 * model.materials[0].c_p * rng.standard_normal(solver.state.v.shape)
+    solver.step(10)
+    s, n, cap = solver.state, model.n, model.capacity
+    assert cap <= K.SIMD_SLOTS and n > 2 * K.CHUNK
+    i0, i1 = K.CHUNK, 2 * K.CHUNK  # a task in the middle
+    ebar_ref = np.empty(n)
+    K.mean_strain(s.x, s.nbr, s.st, s.r0, cap, model.packing.n_c, ebar_ref)
+    geos = []
+    for stride in (K.GEO_STRIDE, K.GEO_STRIDE + 8):  # the vector loop, the scalar one
+        geo = np.full((8, stride), np.nan)
+        ebar = np.zeros(n)
+        K._geometry_rows(i0, i1, s.x, s.nbr, s.st, s.r0, cap, model.packing.n_c, ebar, geo)
+        assert np.array_equal(ebar[i0:i1], ebar_ref[i0:i1])
+        geos.append(geo)
+    k = np.arange(i0 * cap, i1 * cap)
+    used = s.st[k] != P.FREE
+    assert 0 < (~used).sum()  # surface rows: free slots among the task's
+    rows = k // cap
+    d = s.x[s.nbr[k[used]]] - s.x[rows[used]]
+    r = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+    ref = np.vstack([d[:, 0] / r, d[:, 1] / r, d[:, 2] / r, r, (r - s.r0[k[used]]) / s.r0[k[used]]])
+    c = (k - i0 * cap)[used]
+    for geo in geos:
+        assert np.array_equal(geo[:5, c], ref)
