@@ -138,3 +138,26 @@ def test_kinetic_energy_equals_the_numpy_expressions_bit_for_bit():
         w2 = w2 - np.where(free, h * h * b2, 0.0)
         assert solver.kinetic_energy() == float(0.5 * (m_eff * v2).sum()
                                                 + 0.5 * (j_eff * w2).sum())
+
+
+
+def test_wide_rows_take_the_general_paths_with_the_same_decisions():
+    """Rows of 72 slots (60 spare: more than kernels3d's 16 vector lanes and the 64 break bits
+    of a row) take the scalar geometry, the general side rows and the force pass's direct
+    marks. Against the 12-slot rows (vector geometry, fast rows, breaks as bits) over 80 steps
+    of the fragmenting impact: the same sides broke and touched (slot states by position), and
+    the state moves by round-off only (measured <= 9.3e-15 of each array's largest entry, the
+    energy book equal; the wide rows differ by round-off in 9d64ea5 too, so not bit for bit)."""
+    lean, _, book = _impact(None, False, None, steps=80)
+    wide, caps, book_wide = _impact(60, False, None, steps=80)
+    assert caps[0] == 72 and lean.state.w_broken.sum() > 0.0  # wide rows; pairs broke
+    c = lean.model.capacity
+    st, st_wide = _by_position(lean, "st"), _by_position(wide, "st")
+    assert (st == 2).sum() > lean.model.n  # many contact sides
+    assert np.array_equal(st, st_wide[:, :c]) and not st_wide[:, c:].any()
+    for name in ("x", "v", "rot", "om", "f", "trq", "ebar"):
+        a, b = getattr(lean.state, name), getattr(wide.state, name)
+        assert np.abs(a - b).max() <= 1e-13 * np.abs(b).max(), name
+    for row, row_wide in zip(book, book_wide):
+        for k, v in row.items():
+            assert abs(v - row_wide[k]) <= 1e-13 * max(abs(row_wide[k]), 1e-30), k
