@@ -82,12 +82,12 @@ ALGORITHMS_3D = {"delaunay": 1, "frontal": 4, "hxt": 10}
 def algorithm_3d(name: str) -> int:
     """gmsh's number of the 3D algorithm ``name`` (a key of :data:`ALGORITHMS_3D`).
 
-    ``"hxt"`` (gmsh's parallel Delaunay with its own optimiser) meshes issue 17's block
-    (41,000 tetrahedra) in 0.29 s CPU against 1.36 s for ``"delaunay"`` (gmsh's default),
-    with a larger smallest inradius (55 against 45 um: the FE stable step) and minimum SICN
-    (0.325 against 0.291), a lower minimum gamma (0.239 against 0.300) and tetrahedra about
-    5 % longer in a Box field's fine region (docs/benchmarks.md, "3D set-up: gmsh and the
-    pre-analysis"). ValueError for another name.
+    ``"hxt"`` (gmsh's parallel Delaunay with its own optimiser) meshes issue 17's block in
+    0.29 s CPU against 1.36 s for ``"delaunay"`` (gmsh's default), 35,212 against 41,014
+    tetrahedra, with a larger smallest inradius (55 against 45 um) and minimum SICN (0.325
+    against 0.291), a lower minimum gamma (0.239 against 0.300), tetrahedra 1-5 % longer in a
+    Box field's fine region and an FE stable step 4.6 % shorter (docs/benchmarks.md, "3D
+    set-up: gmsh and the pre-analysis"). ValueError for another name.
     """
     if name not in ALGORITHMS_3D:
         raise ValueError(f"algorithm3d must be one of {sorted(ALGORITHMS_3D)}, got {name!r}")

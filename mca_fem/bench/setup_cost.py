@@ -11,8 +11,8 @@ stepping):
 * **a 3D sphere on a glass block** (issue 17's scene, :func:`block_scene`: 30 × 12 × 30 mm,
   zone 10 × 5 × 10 mm under the top face's middle, 1.5 mm layer, FCC r = 0.3 mm, tetrahedra
   of one automaton diameter in zone and layer, 3 mm away, a steel sphere R = 2.2 mm at
-  30 m/s, the size graded over 2 h beyond the layer; ``--quick``: 12 × 6 × 12 mm, zone
-  4 × 2 × 4 mm, r = 0.25 mm, R = 1 mm): the set-up
+  30 m/s, the size graded over 2 h beyond the layer, meshed by gmsh's HXT; ``--quick``:
+  12 × 6 × 12 mm, zone 4 × 2 × 4 mm, r = 0.25 mm, R = 1 mm): the set-up
   (mesh + :func:`mca_fem.coupled_run.build_coupled`), the coupled step (median over blocks
   of steps before contact) and ``setup_fraction`` = set-up / (``RUN_STEPS`` × step): the
   stepping of issue 17's run of that scene (21 s at 87 ms a step). The set-up is the first
@@ -37,7 +37,8 @@ RUN_STEPS = 241
 #: ``transition``): its zone does not grow, so 2 h (docs/benchmarks.md, 2026-12-25d)
 TRANSITION = 2.0
 #: the block's 3D meshing algorithm (``meshes.box``'s ``algorithm3d``): gmsh's HXT meshes it
-#: ~5x faster than its default Delaunay, with a larger smallest inradius (the FE stable step)
+#: ~5x faster than its default Delaunay (14 % fewer tetrahedra; the FE stable step 4.6 %
+#: shorter, so the run takes ~5 % more steps than the 241 the fractions count)
 #: (docs/benchmarks.md, "3D set-up: gmsh and the pre-analysis (2026-12-25, session 13)")
 ALGORITHM_3D = "hxt"
 
