@@ -106,27 +106,79 @@ def _locate(mesh: dolfinx.mesh.Mesh, points: np.ndarray, owned_only: bool, paddi
             with_score: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     """(cells, scores) of :func:`locate_cells`, searched. Without ``with_score`` the points
     with one candidate cell take it unscored (the best of one; the most of a layer's points:
-    a midpoint more than the collision tolerance inside a cell) and the scores are None."""
+    a midpoint more than the collision tolerance inside a cell) and the scores are None.
+
+    The candidates come from the compiled box pass (:func:`_box_colliding`: the cells whose box
+    holds the point by dolfinx's own test, in ascending order, no bounding-box tree built per
+    mesh). The best candidate by score does not depend on the candidates' order unless two
+    share the best score exactly; the points with such a tie (none on the meshes measured) are
+    searched again in dolfinx's tree order (:func:`_colliding`), so the cell taken is the
+    former one bit for bit."""
     tdim = mesh.topology.dim
     imap = mesh.topology.index_map(tdim)
     ncell = imap.size_local + (0 if owned_only else imap.num_ghosts)
     pts = np.zeros((len(points), 3))
     pts[:, : points.shape[1]] = points
-    off, links = _colliding(mesh, pts, np.arange(ncell, dtype=np.int32), padding)
-    cells = np.full(len(points), -1, np.int32)
-    score = np.full(len(points), -np.inf)
-    counts = np.diff(off)
-    if links.size:
-        rows = np.repeat(np.arange(len(points)), counts)
-        scored = np.ones(links.size, bool) if with_score else counts[rows] > 1
-        cand_score = np.zeros(links.size)
-        cand_score[scored] = candidate_scores(mesh, links[scored].astype(np.int32),
-                                              pts[rows[scored]][:, :tdim])
-        order = np.lexsort((-cand_score, rows))  # by point, best candidate first
-        first = order[np.unique(rows[order], return_index=True)[1]]
-        cells[rows[first]] = links[first]
-        score[rows[first]] = cand_score[first]
+    ents = np.arange(ncell, dtype=np.int32)
+    cells, score, tied = _best(mesh, pts, *_box_colliding(mesh, pts, ents, padding), with_score)
+    if tied.size:  # the first of equal best in the tree's order, as before
+        c_t, s_t, _ = _best(mesh, pts[tied], *_colliding(mesh, pts[tied], ents, padding),
+                            with_score)
+        cells[tied], score[tied] = c_t, s_t
     return cells, (score if with_score else None)
+
+
+def _box_colliding(mesh, pts: np.ndarray, entities: np.ndarray, padding: float):
+    """:func:`mca_fem.fem.point_location.colliding_cells`'s cells of each point (N, 3), the
+    same set, each point's in ascending order instead of the tree's. ``padding`` 0: its padded
+    (tree-free) search with :data:`~mca_fem.fem.point_location.COLLISION_TOL` (a superset:
+    every box only grows), then the exact boxes' test of dolfinx (``point_in_bbox``: the box
+    widened by :data:`~mca_fem.fem.point_location.BOX_RTOL` of its extent) on each pair."""
+    from mca_fem.fem.point_location import BOX_RTOL, COLLISION_TOL, colliding_cells
+
+    if padding > 0:
+        return colliding_cells(mesh, pts, entities, padding)
+    off, links = colliding_cells(mesh, pts, entities, COLLISION_TOL)
+    if links.size == 0:
+        return off, links
+    dim = mesh.topology.dim
+    rows = np.repeat(np.arange(len(pts)), np.diff(off))
+    cx = mesh.geometry.x[mesh.geometry.dofmaps[0][links]][:, :, :dim]  # (K, dim+1, dim)
+    lo, hi = cx.min(axis=1), cx.max(axis=1)
+    eps = BOX_RTOL * (hi - lo)
+    p = pts[rows, :dim]
+    keep = ((p >= lo - eps) & (p <= hi + eps)).all(axis=1)
+    counts = np.bincount(rows[keep], minlength=len(pts))
+    return np.concatenate([[0], np.cumsum(counts)]), links[keep]
+
+
+def _best(mesh, pts: np.ndarray, off: np.ndarray, links: np.ndarray, with_score: bool
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(cell (N,), score (N,), the points (T,) whose best score two candidates share) of the
+    candidates (CSR ``off``, ``links``) of points (N, 3): the best scored candidate of each
+    point, the first of equal best in the candidates' order (a stable sort)."""
+    tdim = mesh.topology.dim
+    n = len(pts)
+    cells = np.full(n, -1, np.int32)
+    score = np.full(n, -np.inf)
+    counts = np.diff(off)
+    if links.size == 0:
+        return cells, score, np.zeros(0, np.int64)
+    rows = np.repeat(np.arange(n), counts)
+    scored = np.ones(links.size, bool) if with_score else counts[rows] > 1
+    cand_score = np.zeros(links.size)
+    cand_score[scored] = candidate_scores(mesh, links[scored].astype(np.int32),
+                                          pts[rows[scored]][:, :tdim])
+    order = np.lexsort((-cand_score, rows))  # by point, best candidate first
+    head = np.unique(rows[order], return_index=True)[1]  # each point's first in `order`
+    first = order[head]
+    cells[rows[first]] = links[first]
+    score[rows[first]] = cand_score[first]
+    # a point's second candidate in that order, where it has one, scored as its first
+    two = counts[rows[first]] > 1
+    second = order[head[two] + 1]
+    tied = rows[first][two][cand_score[second] == cand_score[first[two]]]
+    return cells, score, tied
 
 
 def barycentric(mesh: dolfinx.mesh.Mesh, cells: np.ndarray,

@@ -51,27 +51,34 @@ class NewZone:
 
         x, facets, in_zone = self.x, self.facets, self.in_zone
         zone_cells = np.flatnonzero(in_zone)
+        # only the nodes of the cells that may join the layer (outside the zone, not old
+        # layer) are read below: each node's distance is its own, so the others are skipped
+        free = ~in_zone & ~self.old_layer
         if facets.shape[0]:
             from scipy.spatial import cKDTree
 
             mid = facets.mean(axis=1)
             size = float(np.linalg.norm(facets[:, 1] - facets[:, 0], axis=1).max())
+            nodes = np.zeros(x.shape[0], bool)
+            nodes[self.cells[free].ravel()] = True
+            nodes = np.flatnonzero(nodes)
             # the nearest facet centre of the nodes within reach of the widest layer (the
             # others get inf): the same distances as an unbounded search where they count
             bound = (max(widths) + size) * (1.0 + 1e-6)
-            near = cKDTree(mid).query(x, k=1, distance_upper_bound=bound)[0]
+            near = cKDTree(mid).query(x[nodes], k=1, distance_upper_bound=bound)[0]
             reach = np.flatnonzero(near < max(widths) + size)
-            exact = distance_to_facets(x[reach], facets)
+            exact = distance_to_facets(x[nodes[reach]], facets)
         out = []
         for width in widths:
             # vertices closer than the width to the new zone: every cell with one of them is
             # layer, so the layer's outer edge (vertices of continuum cells only) is at least
             # the width away
             close = np.zeros(x.shape[0], bool)
+            in_layer = self.old_layer.copy()
             if facets.shape[0]:
                 sel = near[reach] < width + size
-                close[reach[sel]] = exact[sel] < width
-            in_layer = self.old_layer | (~in_zone & close[self.cells].any(axis=1))
+                close[nodes[reach[sel]]] = exact[sel] < width
+                in_layer[free] |= close[self.cells[free]].any(axis=1)
             out.append((zone_cells, np.flatnonzero(in_layer)))
         return out
 

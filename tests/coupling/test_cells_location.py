@@ -48,3 +48,35 @@ def test_location_and_values_are_their_former_forms(kind):
         ref_v = np.zeros(len(pts))
         ref_v[inside] = (vals * nodal[space.dofmap.list[cells[inside]]]).sum(axis=1)
         assert np.array_equal(CL.interpolate_p1(space, mesh, cells, pts, nodal), ref_v)
+
+
+@pytest.mark.parametrize("kind", ["box", "hole"])
+def test_candidates_without_a_tree_are_the_tree_s_set_and_ties_keep_its_order(kind, monkeypatch):
+    """The compiled box pass gives each point the same colliding cells as dolfinx's tree (as
+    sets: its order is ascending); where two candidates share the best score the cell taken is
+    the first in the tree's order, as before: with every score made equal (all multi-candidate
+    points tied) the located cell is each point's first tree candidate, which for some points
+    is not the first of the box pass's order (so the test would see a wrong tie-break). The
+    points: the automata centres and the mesh's nodes (each in several cells)."""
+    cfg = build(kind)
+    mesh = cfg.fe.model.mesh
+    dim = mesh.topology.dim
+    x0 = np.concatenate([np.asarray(cfg.mca.model.x0), mesh.geometry.x[:, :dim]])
+    imap = mesh.topology.index_map(mesh.topology.dim)
+    ents = np.arange(imap.size_local + imap.num_ghosts, dtype=np.int32)
+    pts = np.zeros((len(x0), 3))
+    pts[:, : x0.shape[1]] = x0
+    off_t, links_t = CL._colliding(mesh, pts, ents)
+    off_b, links_b = CL._box_colliding(mesh, pts, ents, 0.0)
+    assert np.array_equal(off_t, off_b)
+    rows = np.repeat(np.arange(len(pts)), np.diff(off_t))
+    assert np.array_equal(links_t[np.lexsort((links_t, rows))], links_b)  # same sets
+    multi = np.flatnonzero(np.diff(off_t) > 1)
+    first_t, first_b = links_t[off_t[multi]], links_b[off_b[multi]]
+    assert (first_t != first_b).any()  # the orders differ: the tie-break is exercised
+    monkeypatch.setattr(CL, "candidate_scores", lambda m, c, p: np.zeros(len(c)))
+    mesh.__dict__.pop("_mca_fem_located", None)
+    cells = CL.locate_cells(mesh, x0)
+    assert np.array_equal(cells[multi], first_t)
+    single = np.diff(off_t) == 1
+    assert np.array_equal(cells[single], links_t[off_t[:-1][single]])
