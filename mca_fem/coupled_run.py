@@ -156,13 +156,17 @@ class Carry:
     ``fe_state(solver)`` puts the continuum's state into the new FE solver, and the multi-rate
     step keeps its ``k`` and FE step ``dt`` [s] unless the continuum's limit fell below ``dt``
     (refined cells: then both follow from the limits again; ``mca_crit``: the automata's
-    unweighted limit [s])."""
+    unweighted limit [s]). ``body(scene, geo_whole, names, materials)``, when given, builds
+    the automata model itself (the old model extended by the grown zone's sites:
+    :func:`mca_fem.runner.automata_setup.extended_body_model`) as (model, n_body,
+    projectiles), or None for :func:`~mca_fem.runner.automata_setup.body_model`'s fill."""
 
     mca_state: Callable
     fe_state: Callable
     k: int
     dt: float
     mca_crit: float
+    body: Callable | None = None
 
 
 def build_coupled(scene, geo, checkpoint_dir: Path, geo_whole=None, *,
@@ -198,8 +202,10 @@ def build_coupled(scene, geo, checkpoint_dir: Path, geo_whole=None, *,
     layer_mat = scene.materials[c.layer]
     if not c.layer_breakable:
         layer_mat = layer_mat.with_(strength=None)
-    model, n_body, proj = body_model(scene, geo_w, [c.zone, c.layer],
-                                     {c.zone: scene.materials[c.zone], c.layer: layer_mat})
+    names, mats = [c.zone, c.layer], {c.zone: scene.materials[c.zone], c.layer: layer_mat}
+    built = None if carry is None or carry.body is None else carry.body(scene, geo_w, names,
+                                                                        mats)
+    model, n_body, proj = body_model(scene, geo_w, names, mats) if built is None else built
     overlap = locate_cells(geo_fe_w.mesh, np.asarray(model.x0)) >= 0
     fe = ExplicitSolver(ElasticModel.create(geo_fe, fe_mat), _fe_bcs(scene, geo_fe),
                         safety=c.safety, internal_force=scene.fem.internal_force)

@@ -9,7 +9,11 @@ run's: the checkpoint folder then also holds
   the multi-rate step the last event continued, the growth book (conversions, conversion
   energy, refinements, ...) and the record origins of the run (the initial energy of the
   book, its load- and support-work half-step origins, the record and frame schedule);
-* ``growth-state.npz``: the automata state the last event built its scene from.
+* ``growth-state.npz``: the automata state the last event built its scene from;
+* in ``growth.npz`` also, where the last event extended the automata model (the old automata
+  in their order, the new sites behind them: :func:`mca_fem.zone_growth.grow`), the model's
+  sites in that order and their materials (``sites_*``): the restart builds the same model
+  from them instead of filling the zone.
 
 :func:`grown_scene` replays the events on the scene's first mesh (the refinement of marked
 cells and the regrouping are deterministic: the same mesh, cell for cell) and builds the
@@ -56,8 +60,10 @@ def _write_growth(cs, folder: Path, origin: dict) -> None:
 
     log, build = cs.growth_log, cs.growth_build
     sizes = np.array([e.cells.size for e in log], np.int64)
+    sites = {} if build.sites is None else dict(
+        zip(("sites_x0", "sites_mid", "sites_n_body", "sites_projectiles"), build.sites))
     with atomic_path(folder / GROWTH_FILE) as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, cells=np.concatenate([e.cells for e in log]),
+        np.savez(fh, **sites, cells=np.concatenate([e.cells for e in log]),
                  offsets=np.concatenate([[0], np.cumsum(sizes)]),
                  widths=np.array([e.width for e in log]),
                  h_max=np.array([e.h_max for e in log]),
@@ -72,6 +78,35 @@ def _min():
     from mpi4py import MPI
 
     return MPI.MIN
+
+
+def _sites_body(scene, saved: dict):
+    """``Carry.body`` of a restart whose last event extended the automata model: the model of
+    the saved sites in their order (:func:`mca_fem.mca.model.sites_model`; the bonds searched
+    again: the same nearest-neighbour pairs, sorted as the run's), the run's own model."""
+    from mca_fem.mca.model import sites_model
+    from mca_fem.mca.packing import BOND_TOL
+    from mca_fem.mca.pair_search import forget_kept_search, neighbour_pairs
+    from mca_fem.projectiles import ProjectileSet
+    from mca_fem.runner.automata_setup import body_materials
+
+    x0, mid = saved["sites_x0"], saved["sites_mid"]
+    n_body, counts = int(saved["sites_n_body"]), saved["sites_projectiles"]
+
+    def body(scene_, geo_w, names, materials):
+        c = scene_.mca
+        bonds = neighbour_pairs(x0, 2.0 * c.radius * (1.0 + BOND_TOL))
+        forget_kept_search()
+        model = sites_model(x0.copy(), bonds, c.packing, c.radius,
+                            body_materials(scene_, names, materials), mid, c.c_moment)
+        ends = n_body + np.concatenate([[0], np.cumsum(counts)])
+        names_p = [p.name for p in scene_.projectiles]
+        proj = ProjectileSet(names_p, {k: np.arange(ends[i], ends[i + 1], dtype=np.int64)
+                                       for i, k in enumerate(names_p)},
+                             {p.name: np.asarray(p.velocity, float)
+                              for p in scene_.projectiles})
+        return model, n_body, proj
+    return body
 
 
 def grown_scene(scene, geo, folder: Path, checkpoint_dir: Path):
@@ -104,9 +139,13 @@ def grown_scene(scene, geo, folder: Path, checkpoint_dir: Path):
         geo, _ = grown_geometry(geo, scene.mca, event)
     state, _ = load_state(folder / GROWTH_STATE)
     capacity = int(saved["capacity"])
-    build = GrowthBuild(int(saved["k"]), float(saved["dt"]), state, capacity)
+    sites = None if "sites_x0" not in saved else tuple(
+        saved[k] if saved[k].ndim else saved[k].item()
+        for k in ("sites_x0", "sites_mid", "sites_n_body", "sites_projectiles"))
+    build = GrowthBuild(int(saved["k"]), float(saved["dt"]), state, capacity, sites)
     carry = Carry(lambda model: (replace(model, capacity=capacity), copy.deepcopy(state)),
-                  lambda fe: None, build.k, build.dt, float(saved["mca_crit"]))
+                  lambda fe: None, build.k, build.dt, float(saved["mca_crit"]),
+                  None if sites is None else _sites_body(scene, saved))
     if comm.size == 1:
         cs = build_coupled(scene, geo, checkpoint_dir, carry=carry)
     else:  # the grown whole mesh distributed as the run distributed it (zone_growth.grow)

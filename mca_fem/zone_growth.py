@@ -18,7 +18,11 @@ The flagged cells, every cell within ``margin`` diameters of them (around a crac
 them join the zone; the layer moves outward and keeps its width (cells whose centre lies within
 the layer's width of the new zone). The coupled scene is then built again on the same mesh with
 the new cell groups (:func:`mca_fem.coupled_run.build_coupled` with a
-:class:`~mca_fem.coupled_run.Carry`): the old automata keep their whole state
+:class:`~mca_fem.coupled_run.Carry`): the automata model is the old one extended (the old
+automata in their order, the grown zone's new sites of the same lattice behind them, then the
+projectiles; bonds searched around the new sites only:
+:func:`~mca_fem.runner.automata_setup.extended_body_model`; where it cannot apply, the zone is
+filled again), the old automata keep their whole state
 (:mod:`mca_fem.mca.remap`), the new ones, on the same lattice, take the continuum's displacement,
 velocity, rotation, spin and strain (:func:`mca_fem.mca.conversion.adopt_affine_state`), the
 continuum loses the converted cells and keeps the state of its remaining nodes
@@ -335,12 +339,17 @@ class GrowthEvent:
 class GrowthBuild:
     """How the last growth event built its coupled scene: the multi-rate step it continued
     (``k``, FE step ``dt`` [s]), the automata state it started from (the old automata carried
-    over, the new ones in the continuum's state) and the slot capacity of its model."""
+    over, the new ones in the continuum's state) and the slot capacity of its model;
+    ``sites``: where the model extended the old one (:func:`grow`), the model's sites in its
+    order, as (x0 (N, dim) [m], mid (N,) int32, number of body automata, automata per
+    projectile (n_proj,) int64), for a restart to rebuild the same order; None where the
+    zone was filled again (the fill's order)."""
 
     k: int
     dt: float
     state: object
     capacity: int
+    sites: tuple | None = None
 
 
 def grown_geometry(geo: Geometry, c, event: GrowthEvent) -> tuple[Geometry, int]:
@@ -462,6 +471,12 @@ def _limits_proving(scene, dt: float):
     return contextlib.nullcontext() if scene.mca.fine_ratio is not None else proving_step(dt)
 
 
+#: a growth event extends the automata model by the grown zone's new sites (the old automata
+#: in their order, :func:`~mca_fem.runner.automata_setup.extended_body_model`) where it can;
+#: False: the zone is filled again (the fill's order), as before (tests compare the two)
+EXTEND = True
+
+
 def _coupled_energy(cs: CoupledScene) -> float:
     e = cs.coupler.energies()
     return e["fe_kinetic"] + e["mca_kinetic"] + e["fe_strain"] + e["mca_elastic"]
@@ -506,11 +521,25 @@ def grow(cs: CoupledScene, scene, add: np.ndarray, checkpoint_dir: Path) -> Coup
             carry_fe_state_whole(sampled, old_fe, fe)
     added = {}
 
+    def body(scene_, geo_w, names, materials):
+        # the old automata in their order, the grown zone's new sites behind them, then the
+        # projectiles (None: another lattice or layout, the zone filled again)
+        from mca_fem.runner.automata_setup import extended_body_model
+
+        ext = extended_body_model(scene_, geo_w, names, materials, old_model, cs.n_body,
+                                  cs.projectiles)
+        if ext is None:
+            return None
+        added["index"] = ext.index
+        counts = np.array([ext.proj.index[k].size for k in ext.proj.names], np.int64)
+        added["sites"] = (np.asarray(ext.model.x0), ext.model.mid, ext.n_body, counts)
+        return ext.model, ext.n_body, ext.proj
+
     def mca_state(model):
         # the old automata as they were, the new ones in the continuum's state; every force
         # pass from here on sees no orientation increment (rot_prev = rot: the state just
         # after a force evaluation; the next drift sets rot_prev again)
-        region = carry_state(old_model, old_state, model)
+        region = carry_state(old_model, old_state, model, added.get("index"))
         region.state.rot_prev[:] = region.state.rot
         new = region.new
         if new.size:
@@ -522,7 +551,8 @@ def grow(cs: CoupledScene, scene, add: np.ndarray, checkpoint_dir: Path) -> Coup
         added["state"], added["capacity"] = copy.deepcopy(region.state), region.model.capacity
         return region.model, region.state
 
-    carry = Carry(mca_state, fe_state, old_cp.k, old_cp.dt, cs.mca_crit)
+    carry = Carry(mca_state, fe_state, old_cp.k, old_cp.dt, cs.mca_crit,
+                  body if EXTEND else None)
     try:
         if comm.size == 1:
             with _limits_proving(scene, old_cp.dt):
@@ -558,5 +588,6 @@ def grow(cs: CoupledScene, scene, add: np.ndarray, checkpoint_dir: Path) -> Coup
     new_cs.refinements = cs.refinements + refined
     new_cs.growth_wall_s = cs.growth_wall_s + time.perf_counter() - t0
     new_cs.growth_log = [*cs.growth_log, event]
-    new_cs.growth_build = GrowthBuild(old_cp.k, old_cp.dt, added["state"], added["capacity"])
+    new_cs.growth_build = GrowthBuild(old_cp.k, old_cp.dt, added["state"], added["capacity"],
+                                      added.get("sites"))
     return new_cs

@@ -25,7 +25,7 @@ from mca_fem.mca.packing import Packing, fill_region
 if TYPE_CHECKING:
     from mca_fem.fem.geometry import Geometry
 
-__all__ = ["group_cells", "group_predicate", "fill_groups", "facet_coordinates",
+__all__ = ["group_cells", "locate_in", "group_predicate", "fill_groups", "facet_coordinates",
            "boundary_automata", "boundary_samples", "nearest_shares"]
 
 
@@ -57,6 +57,12 @@ def _locate(geo, cells: np.ndarray, points: np.ndarray) -> np.ndarray:
                   + mesh.topology.index_map(geo.dim).num_ghosts, -1, np.int64)
     pos[cells] = np.arange(cells.size)
     return np.where(first >= 0, pos[np.maximum(first, 0)], -1)
+
+
+def locate_in(geo: Geometry, cells: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """For each point (N, dim) [m] the position in ``cells`` (local cells) of the first cell
+    containing it, or -1 (the test of :func:`fill_groups`, point by point)."""
+    return _locate(geo, cells, np.asarray(points, float))
 
 
 def group_predicate(geo: Geometry, names: Sequence[str]) -> Callable[[np.ndarray], np.ndarray]:

@@ -183,3 +183,49 @@ def build_model(
         packing=packing, materials=mats, mid=mid, mat=tab, mass=mass, inertia=inertia, rad=rad,
         vol=vol, capacity=max(packing.n_c + spare_slots, most), bonds=bonds, c_moment=c_moment,
     )
+
+
+def sites_model(points: np.ndarray, bonds: np.ndarray, kind: str, radius: float,
+                materials: list[Material], mid: np.ndarray, c_moment: float) -> MCAModel:
+    """The model :func:`build_model` makes of a packing of these sites, its bonds given: the
+    automata of a grown zone in their own order (:func:`mca_fem.runner.automata_setup.
+    extended_body_model`) and the restart that rebuilds them (``mca_fem.growth_restart``).
+
+    Args:
+        points (N, dim) [m]: the automata's centres on one lattice of ``kind`` and ``radius``
+            [m] (not checked for overlaps: the caller's sites are distinct lattice sites).
+        bonds (P, 2) int: every nearest-neighbour pair (i < j, sorted lexicographically, as
+            :meth:`Packing.bonds` gives them); the surface flags follow from their counts.
+        materials, mid (N,), c_moment: as :func:`build_model`.
+    """
+    from mca_fem.mca.packing import lattice_geometry
+
+    points = np.ascontiguousarray(points, np.float64)
+    n = points.shape[0]
+    bonds = np.asarray(bonds)
+    if bonds.ndim != 2 or bonds.shape[1] != 2:
+        raise ValueError(f"bonds must have shape (P, 2), got {bonds.shape}")
+    geo = lattice_geometry(kind, radius)
+    if points.ndim != 2 or points.shape[1] != geo.dim or n == 0:
+        raise ValueError(f"points must have shape (N>0, {geo.dim}), got {points.shape}")
+    deg = np.bincount(bonds.ravel().astype(np.int64), minlength=n)
+    surf = deg < geo.n_c
+    points.setflags(write=False)
+    surf.setflags(write=False)
+    pk = Packing(points, float(radius), kind, geo.dim, geo.n_c, geo.cell_volume,
+                 geo.contact_area, surf)
+    tab = material_table(list(materials), c_moment)
+    mid = np.asarray(mid, np.int32)
+    if mid.shape != (n,) or mid.min() < 0 or mid.max() >= len(materials):
+        raise ValueError(f"mid must have shape ({n},) with values in [0, {len(materials) - 1}]")
+    vol = np.full(n, pk.cell_volume)
+    mass = tab[mid, P.RHO] * vol
+    rad = np.full(n, pk.radius)
+    inertia = (0.5 if pk.dim == 2 else 0.4) * mass * rad**2
+    if n < 2**31:
+        bonds = bonds.astype(np.int32)
+    most = int(deg.max()) if bonds.size else 0
+    return MCAModel(packing=pk, materials=list(materials), mid=mid, mat=tab, mass=mass,
+                    inertia=inertia, rad=rad, vol=vol,
+                    capacity=max(pk.n_c + SPARE_SLOTS[pk.dim], most), bonds=bonds,
+                    c_moment=c_moment)

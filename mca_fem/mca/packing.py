@@ -56,6 +56,8 @@ KINDS: dict[str, int] = {"square": 2, "hex": 2, "sc": 3, "fcc": 3, "hcp": 3}
 """Packing kinds and their dimension."""
 
 _BOND_TOL = 1e-3  # relative tolerance on the neighbour distance 2r when counting neighbours
+#: the bonds' cutoff is 2 r (1 + BOND_TOL) (:meth:`Packing.bonds`)
+BOND_TOL = _BOND_TOL
 _OVERLAP_TOL = 1e-6  # automata overlap when their centre distance < (1 - tol/2)(r_i + r_j)
 
 
@@ -259,6 +261,24 @@ def _lattice_points(
     tol = 1e-9 * r
     inside = np.all((x >= lo - tol) & (x <= hi + tol), axis=1)
     return x[inside]
+
+
+def lattice_sites(kind: str, radius: float, lower: np.ndarray, upper: np.ndarray,
+                  origin: np.ndarray) -> np.ndarray:
+    """The sites (M, dim) [m] of the unrotated ``kind`` lattice of ``radius`` [m] through
+    ``origin`` inside the box [lower, upper] [m], in the order :func:`fill_region` tests them
+    (the same floats: a grown zone's new sites, :mod:`mca_fem.runner.automata_setup`)."""
+    dim = _check_kind(kind)
+    r = _check_radius(radius)
+    lo, hi = _box_bounds(lower, upper, dim)
+    return _lattice_points(kind, r, lo, hi, np.asarray(origin, np.float64), np.eye(dim))
+
+
+def lattice_scale(kind: str, radius: float) -> np.ndarray:
+    """Per-axis scale (dim,) [m] of the ``kind`` lattice: its unrotated sites are ``origin +
+    scale * m`` with m integer (componentwise)."""
+    _check_kind(kind)
+    return _lattice(kind, _check_radius(radius))[0]
 
 
 def _apply_predicate(predicate: Predicate, x: np.ndarray) -> np.ndarray:

@@ -104,10 +104,21 @@ def row_fields(state: MCAState) -> list[str]:
             and getattr(state, f.name).shape[:1] == (n,)]
 
 
-def carry_state(old_model: MCAModel, old: MCAState, new_model: MCAModel) -> CarriedRegion:
-    """The state of ``new_model`` that continues ``old`` (module docstring)."""
-    index = site_map(np.asarray(old_model.x0), np.asarray(new_model.x0),
-                     float(old_model.rad.min()))
+def carry_state(old_model: MCAModel, old: MCAState, new_model: MCAModel,
+                index: np.ndarray | None = None) -> CarriedRegion:
+    """The state of ``new_model`` that continues ``old`` (module docstring). ``index``
+    (N_old,) int: the new index of each old automaton where the caller built ``new_model``
+    around the old one (:func:`mca_fem.runner.automata_setup.extended_body_model`: no site
+    matching); default: found by the sites (:func:`site_map`)."""
+    if index is None:
+        index = site_map(np.asarray(old_model.x0), np.asarray(new_model.x0),
+                         float(old_model.rad.min()))
+    else:
+        index = np.asarray(index, np.int64)
+        if index.shape != (old_model.n,) or np.unique(index).size != index.size or (
+                index.size and (index.min() < 0 or index.max() >= new_model.n)):
+            raise ValueError(f"index must hold {old_model.n} distinct automata of the new "
+                             f"model (0 .. {new_model.n - 1}), got shape {index.shape}")
     n_old, n = old_model.n, new_model.n
     is_old = np.zeros(n, bool)
     is_old[index] = True

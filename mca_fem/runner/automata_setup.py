@@ -7,13 +7,14 @@ under ``mpiexec``. Mode ``mca`` uses :func:`build_mca`; the coupled wiring
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-__all__ = ["apply_supports", "apply_loads", "apply_impactors", "body_model", "make_mca_solver",
-           "build_mca"]
+__all__ = ["apply_supports", "apply_loads", "apply_impactors", "body_model", "body_materials",
+           "extended_body_model", "ExtendedBody", "make_mca_solver", "build_mca"]
 
 
 def _near_boundary(geo, name, x, r, band, optional: bool) -> np.ndarray:
@@ -168,14 +169,162 @@ def body_model(scene, geo, names: list[str], materials: dict | None = None):
 
     origin = geo.mesh.geometry.x[:, : geo.dim].min(axis=0)  # one lattice for every mode
     pk, group = fill_groups(geo, names, scene.mca.radius, scene.mca.packing, origin=origin)
-    table = materials or scene.materials
-    mats = [table[n].with_(name=n) if table[n].name == "material" else table[n] for n in names]
+    mats = body_materials(scene, names, materials)
     mid = group.astype(np.int32)
     n_body = pk.n
-    pk, pmid, proj = add_projectiles(pk, scene.projectiles, len(mats))
-    mats += [p.material for p in scene.projectiles]
+    pk, pmid, proj = add_projectiles(pk, scene.projectiles, len(names))
     model = build_model(pk, mats, mid=np.concatenate([mid, pmid]), c_moment=scene.mca.c_moment)
     return model, n_body, proj
+
+
+def body_materials(scene, names: list[str], materials: dict | None) -> list:
+    """The materials of ``body_model``'s automata: one per group name, then the projectiles'."""
+    table = materials or scene.materials
+    mats = [table[n].with_(name=n) if table[n].name == "material" else table[n] for n in names]
+    return mats + [p.material for p in scene.projectiles]
+
+
+@dataclass
+class ExtendedBody:
+    """A body model extended by the sites of a grown zone (:func:`extended_body_model`).
+
+    Attributes:
+        model: the grown model: the old body automata in their order, the new sites in the
+            lattice's order, then the projectiles' block as it was.
+        n_body: its number of body automata.
+        proj: the projectiles (:class:`~mca_fem.projectiles.ProjectileSet`) at their new indices.
+        index (N_old,) int64: the new index of each old automaton.
+    """
+
+    model: object
+    n_body: int
+    proj: object
+    index: np.ndarray
+
+
+def _lattice_keys(x: np.ndarray, origin: np.ndarray, scale: np.ndarray) -> np.ndarray | None:
+    """Integer lattice coordinates (N, dim) int64 of sites x (N, dim) [m] of the unrotated
+    lattice ``origin + scale * m`` (m integer, :func:`mca_fem.mca.packing.lattice_scale`), or None
+    when a site is off that lattice by more than 1e-6 of a lattice unit."""
+    frac = (x - origin) / scale
+    m = np.rint(frac)
+    if x.shape[0] and np.abs(frac - m).max() > 1e-6:
+        return None
+    return m.astype(np.int64)
+
+
+def _flat_keys(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """One int64 per row of the integer rows a (A, dim) and b (B, dim), the same for equal
+    rows (None if the ranges would overflow)."""
+    both = np.concatenate([a, b])
+    lo = both.min(axis=0)
+    span = both.max(axis=0) - lo + 1
+    if float(np.prod(span.astype(np.float64))) > 2.0**62:
+        return None
+    ka, kb = np.zeros(a.shape[0], np.int64), np.zeros(b.shape[0], np.int64)
+    for k in range(a.shape[1]):
+        ka = ka * span[k] + (a[:, k] - lo[k])
+        kb = kb * span[k] + (b[:, k] - lo[k])
+    return ka, kb
+
+
+def extended_body_model(scene, geo, names: list[str], materials: dict | None, old_model,
+                        n_body_old: int, proj_old) -> ExtendedBody | None:
+    """:func:`body_model` of the cell groups ``names`` of a grown zone's mesh ``geo`` as an
+    extension of the running model ``old_model`` (its first ``n_body_old`` automata the body,
+    then the projectiles ``proj_old``): the old body automata first, in their order, with
+    their sites bit for bit, then the lattice sites of the groups that no old automaton holds
+    (in the lattice's order), then the projectiles' block. The sites are those of
+    :func:`body_model` (the same lattice formula on the same origin: old and new pair as the
+    lattice's own neighbours); the bonds are the old model's (old-old pairs carried) and the
+    pairs found around the new sites only; the old body automata keep their group (an old
+    zone automaton stays in the zone; an old layer automaton takes the group of the cell it
+    now lies in, as the new sites do). None where the extension cannot apply (another
+    lattice kind, radius or origin, a rotated lattice, an old automaton outside the groups,
+    an old model whose materials differ): the caller fills the zone again."""
+    from scipy.spatial import cKDTree
+
+    from mca_fem.mca.geometry_fill import group_cells, locate_in
+    from mca_fem.mca.model import sites_model
+    from mca_fem.mca.packing import BOND_TOL, lattice_scale, lattice_sites
+    from mca_fem.projectiles import CLEARANCE, ProjectileSet
+
+    import dolfinx.mesh as dm
+
+    c = scene.mca
+    pk_old = old_model.packing
+    r, kind = float(c.radius), c.packing
+    mats = body_materials(scene, names, materials)
+    if (pk_old.kind != kind or pk_old.radius != r or len(old_model.materials) != len(mats)
+            or any(a != b for a, b in zip(old_model.materials, mats))):
+        return None
+    dim = geo.dim
+    origin = geo.mesh.geometry.x[:, :dim].min(axis=0)  # body_model's lattice
+    scale = lattice_scale(kind, r)
+    x_old = np.asarray(old_model.x0)
+    xb_old = x_old[:n_body_old]
+    key_old = _lattice_keys(xb_old, origin, scale)
+    if key_old is None:
+        return None
+    # the candidates fill_groups would test, less the old sites
+    cells, which = group_cells(geo, names)
+    nodes = dm.entities_to_geometry(geo.mesh, dim, cells)
+    xn = geo.mesh.geometry.x[np.unique(nodes), :dim]
+    lo, hi = xn.min(axis=0), xn.max(axis=0)
+    pad = 1e-9 * float((hi - lo).max())
+    cand = lattice_sites(kind, r, lo - pad, hi + pad, origin)
+    key_cand = _lattice_keys(cand, origin, scale)
+    flat = _flat_keys(key_cand, key_old) if key_cand is not None else None
+    if flat is None:
+        return None
+    taken = np.isin(flat[0], flat[1])
+    if int(taken.sum()) != n_body_old:  # an old site outside the groups' box or duplicated
+        return None
+    cand = cand[~taken]
+    # the group of each new site and of each old layer automaton (an old zone one stays)
+    zone_mid = 0
+    again = np.flatnonzero(old_model.mid[:n_body_old] != zone_mid)
+    pos = locate_in(geo, cells, np.concatenate([cand, xb_old[again]]))
+    pos_new, pos_again = pos[: cand.shape[0]], pos[cand.shape[0]:]
+    if np.any(pos_again < 0):  # an old automaton outside the grown groups
+        return None
+    keep = pos_new >= 0
+    x_new = cand[keep]
+    mid_body = np.asarray(old_model.mid[:n_body_old], np.int32).copy()
+    mid_body[again] = which[pos_again]
+    mid_new = which[pos_new[keep]].astype(np.int32)
+    n_new, n_old = x_new.shape[0], old_model.n
+    x_proj = x_old[n_body_old:]
+    need = 2 * r * (1 + CLEARANCE)
+    if n_new and x_proj.shape[0] and cKDTree(x_proj).query(x_new)[0].min() < need:
+        return None  # a new site by a projectile's first place: body_model refuses it
+    index = np.concatenate([np.arange(n_body_old), np.arange(n_body_old, n_old) + n_new])
+    points = np.concatenate([xb_old, x_new, x_proj])
+    # bonds: the old ones (old-old pairs carried) and those of the new sites
+    cut = 2.0 * r * (1.0 + BOND_TOL)
+    old_b = index[np.asarray(old_model.bonds, np.int64)]
+    new_b = [np.zeros((0, 2), np.int64)]
+    if n_new:
+        t_new = cKDTree(x_new)
+        nn = t_new.query_pairs(cut, output_type="ndarray").astype(np.int64)
+        new_b.append(np.sort(nn + n_body_old, axis=1))
+        near = np.all((xb_old >= x_new.min(axis=0) - cut) & (xb_old <= x_new.max(axis=0) + cut),
+                      axis=1)
+        cand_old = np.flatnonzero(near)
+        if cand_old.size:
+            m = cKDTree(xb_old[cand_old]).sparse_distance_matrix(t_new, cut,
+                                                                 output_type="ndarray")
+            new_b.append(np.stack([cand_old[m["i"]], m["j"].astype(np.int64) + n_body_old],
+                                  axis=1))
+    bonds = np.concatenate([old_b, *new_b])
+    bonds = bonds[np.lexsort((bonds[:, 1], bonds[:, 0]))]
+    model = sites_model(points, bonds, kind, r, mats,
+                        np.concatenate([mid_body, mid_new, old_model.mid[n_body_old:]]),
+                        old_model.c_moment)
+    proj = ProjectileSet(list(proj_old.names),
+                         {k: v + n_new for k, v in proj_old.index.items()},
+                         dict(proj_old.velocity))
+    return ExtendedBody(model, n_body_old + n_new, proj, index)
 
 
 def make_mca_solver(model, safety: float, checkpoint_dir: str | Path | None,

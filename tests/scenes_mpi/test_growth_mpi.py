@@ -9,8 +9,10 @@ positions and the FE field), and the uninterrupted run on the same ranks for a r
 * a glass plate breakable everywhere, hit by a steel disc at 30 m/s: the cone crack grows the
   zone three times (two of them refine the mesh first): the same events (the same cells at the
   same FE step), the same broken pairs, positions within 1e-8 of the largest displacement
-  (measured 0.0 on 2 and 3 ranks: the carried state is the serial one bit for bit, and the
-  distributed step rounds the positions alike to this scale; velocities differ by ~5e-14 m/s);
+  (measured 0.0 on 2 and 3 ranks with the zone filled again at each event; 2.4e-13 on 2 ranks,
+  velocities 1.4e-10 m/s, since an event extends the automata model (the old automata in
+  their order, the new sites behind them): the carried state is the serial one bit for bit,
+  the ranks' pair sums run in another order);
 * the same plate elastic, the disc aimed outside the first zone: the zone grows towards it
   before contact; positions within 1e-8 of the displacement (measured 0.0), FE displacement
   within 1e-8 of its largest value, the energy book's conversion line within 1e-10 of the
