@@ -108,7 +108,7 @@ def _locate(mesh: dolfinx.mesh.Mesh, points: np.ndarray, owned_only: bool, paddi
     with one candidate cell take it unscored (the best of one; the most of a layer's points:
     a midpoint more than the collision tolerance inside a cell) and the scores are None.
 
-    The candidates come from the compiled box pass (:func:`_box_colliding`: the cells whose box
+    The candidates come from the compiled box pass (:func:`candidate_cells`: the cells whose box
     holds the point by dolfinx's own test, in ascending order, no bounding-box tree built per
     mesh). The best candidate by score does not depend on the candidates' order unless two
     share the best score exactly; the points with such a tie (none on the meshes measured) are
@@ -120,7 +120,7 @@ def _locate(mesh: dolfinx.mesh.Mesh, points: np.ndarray, owned_only: bool, paddi
     pts = np.zeros((len(points), 3))
     pts[:, : points.shape[1]] = points
     ents = np.arange(ncell, dtype=np.int32)
-    cells, score, tied = _best(mesh, pts, *_box_colliding(mesh, pts, ents, padding), with_score)
+    cells, score, tied = _best(mesh, pts, *candidate_cells(mesh, pts, ents, padding), with_score)
     if tied.size:  # the first of equal best in the tree's order, as before
         c_t, s_t, _ = _best(mesh, pts[tied], *_colliding(mesh, pts[tied], ents, padding),
                             with_score)
@@ -128,7 +128,8 @@ def _locate(mesh: dolfinx.mesh.Mesh, points: np.ndarray, owned_only: bool, paddi
     return cells, (score if with_score else None)
 
 
-def _box_colliding(mesh, pts: np.ndarray, entities: np.ndarray, padding: float):
+def candidate_cells(mesh: dolfinx.mesh.Mesh, pts: np.ndarray, entities: np.ndarray,
+                    padding: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`mca_fem.fem.point_location.colliding_cells`'s cells of each point (N, 3), the
     same set, each point's in ascending order instead of the tree's. ``padding`` 0: its padded
     (tree-free) search with :data:`~mca_fem.fem.point_location.COLLISION_TOL` (a superset:

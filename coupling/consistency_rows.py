@@ -193,15 +193,15 @@ def touched_rows(PT: sp.csr_matrix, rows: np.ndarray, nd: int, pairs: tuple,
 def _outside(mesh, points: np.ndarray) -> np.ndarray:
     """Points (N, dim) [m] that no cell holds: bool (N,), ``locate_cells(mesh, points) < 0``
     exactly (a point is located in a cell iff some cell collides with it) without scoring
-    the candidates."""
-    from mca_fem.fem.point_location import colliding_cells
+    the candidates; the count of dolfinx's tree, no tree built: :func:`.cells.candidate_cells`."""
+    from .cells import candidate_cells
 
     tdim = mesh.topology.dim
     imap = mesh.topology.index_map(tdim)
     pts = np.zeros((len(points), 3))
     pts[:, : points.shape[1]] = points
-    off, _ = colliding_cells(mesh, pts, np.arange(imap.size_local + imap.num_ghosts,
-                                                  dtype=np.int32))
+    off, _ = candidate_cells(mesh, pts, np.arange(imap.size_local + imap.num_ghosts,
+                                                  dtype=np.int32), 0.0)
     return np.diff(off) == 0
 
 

@@ -67,7 +67,7 @@ def test_candidates_without_a_tree_are_the_tree_s_set_and_ties_keep_its_order(ki
     pts = np.zeros((len(x0), 3))
     pts[:, : x0.shape[1]] = x0
     off_t, links_t = CL._colliding(mesh, pts, ents)
-    off_b, links_b = CL._box_colliding(mesh, pts, ents, 0.0)
+    off_b, links_b = CL.candidate_cells(mesh, pts, ents, 0.0)
     assert np.array_equal(off_t, off_b)
     rows = np.repeat(np.arange(len(pts)), np.diff(off_t))
     assert np.array_equal(links_t[np.lexsort((links_t, rows))], links_b)  # same sets
