@@ -109,8 +109,9 @@ def test_extended_model_is_the_fill_reordered(event):
 def test_extended_state_is_the_carried_fill_state(event):
     """Right after the event the state of every automaton is the fill's (positions,
     velocities, rotations and every pair's slot state bit for bit; the weights to
-    round-off); 40 FE steps on, the same motion within 1e-9 of the displacements' scale and
-    the same coupled energy within 1e-9 (measured: see the printout)."""
+    round-off); 40 FE steps on, the same motion within 1e-12 of the displacements' scale and
+    the same coupled energy within 1e-13 (measured 1.1e-13 and 4.3e-15: the pair sums' order
+    only)."""
     from mca_fem.mca.remap import site_map
 
     sc, cs, ext, fill = event
@@ -153,7 +154,7 @@ def test_extended_state_is_the_carried_fill_state(event):
     de = abs(Z._coupled_energy(ext) - Z._coupled_energy(fill)) / abs(Z._coupled_energy(fill))
     print(f"after 40 FE steps: positions {dx:.2e} of the displacement scale "
           f"{u_scale:.3e} m apart, coupled energy {de:.2e}")
-    assert dx <= 1e-9 and de <= 1e-9
+    assert dx <= 1e-12 and de <= 1e-13
 
 
 def test_extension_refused_off_the_lattice(event):
