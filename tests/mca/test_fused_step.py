@@ -12,9 +12,19 @@ import numpy as np
 import pytest
 
 from mca_fem.materials import Material
+from mca_fem.mca import threads as thread_policy
 from mca_fem.mca.response import Fracture
 from mca_fem.mca.scenes import block
 from mca_fem.mca.solver import MCASolver
+
+
+@pytest.fixture(autouse=True)
+def _thread_counts_as_set(monkeypatch):
+    """The counts this test sets hold: an automatic request left in the process by an entry
+    point run before (``mca_fem.mca.threads.request(None)``, e.g. an in-process CLI test on the
+    same pytest worker) would let each region choose its own count (one thread at this size)."""
+    monkeypatch.setattr(thread_policy, "_auto", False)
+
 
 V_APART = 10.0  # m/s: the halves of the bar fly apart and it breaks within the run
 FIELDS = ("x", "v", "rot", "rot_prev", "om", "f", "trq", "tau", "mom", "epl", "gpl", "ebar",
