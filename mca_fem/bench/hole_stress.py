@@ -22,7 +22,9 @@ Figures per packing (r, lattice shift):
 The lattice shift moves the packing origin by ``shift`` of a row (and 0.37 shift of a spacing
 along x), i.e. changes where the lattice cuts the hole. ``python -m mca_fem.bench.hole_stress
 [--quick] [--json]``: radii 0.5 and 0.25 mm (quick: 0.5 mm), shifts 0, 0.25, 0.5, 0.75.
-``--stepped``: the rim at the lattice steps (:func:`stepped_check`: the stepped body that the
+``--surface-fit {both,none,cut}``: the rim as the lattice cuts the plate, with cut cells
+(:mod:`mca_fem.mca.cut_cells`: every cell the hole's surface cuts weighted by its part inside),
+or both (default). ``--stepped``: the rim at the lattice steps (:func:`stepped_check`: the stepped body that the
 packing makes of the plate, refined, against the round hole). ``--cavity [--quick]``: the 3D
 counterpart (:mod:`mca_fem.bench.cavity_stress`).
 """
@@ -83,6 +85,7 @@ class HoleFigures:
     l2_interior: float
     plain_l2: float
     seconds: float
+    fit: str = "lattice"
 
 
 def hoop(sig: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -98,12 +101,16 @@ def lattice_origin(radius: float, shift: float, half: float = HALF) -> list[floa
 
 
 def solve_hole(radius: float, shift: float = 0.0, nu: float = 0.3, hole: float = HOLE,
-               half: float = HALF, region=None, origin=None) -> dict:
+               half: float = HALF, region=None, origin=None, surface_fit: str | None = None
+               ) -> dict:
     """The equilibrium of the plate (module docstring) with automata of ``radius`` [m]:
     a dict with the model, the kernels' and the plain stresses (N, 4) [Pa], Kirsch's stress
     (N, 3) [Pa] and the mask (N,) of the solved (not prescribed) automata. ``region``: a
     predicate (points (M, 2) -> (M,) bool) of the body instead of the plate with its round hole
-    (:func:`stepped_body`), ``origin`` the packing origin [m] instead of the shift's."""
+    (:func:`stepped_body`), ``origin`` the packing origin [m] instead of the shift's.
+    ``surface_fit="cut"``: the cut-cell rim (:mod:`mca_fem.mca.cut_cells`), solved with the
+    kernels' own stiffness (:mod:`mca_fem.mca.kernel_stiffness`); the dict's ``weight`` (N,)
+    holds the cell fractions (1 without the fit)."""
     from mca_fem.materials import Material
     from mca_fem.mca import analysis
     from mca_fem.mca.model import build_model
@@ -116,8 +123,13 @@ def solve_hole(radius: float, shift: float = 0.0, nu: float = 0.3, hole: float =
         origin = lattice_origin(radius, shift, half)
     if region is None:
         region = difference(box(lo, hi), ball([0.0, 0.0], hole))
-    pk = fill_region("hex", radius, region, lo, hi, origin=origin)
-    model = build_model(pk, mat, c_moment=0.25)
+    pk = fill_region("hex", radius, region, lo, hi, origin=origin, surface_fit=surface_fit)
+    if surface_fit is None:
+        model = build_model(pk, mat, c_moment=0.25)
+    else:
+        from mca_fem.mca import cut_body
+
+        model = cut_body.cut_model(pk, mat, c_moment=0.25)
     x0 = model.x0
     u, ref = kirsch(x0, hole, REMOTE, mat.G, nu)
     h = 1e-3 * radius  # rotation of the exact field by central differences (exact to h^2)
@@ -127,26 +139,57 @@ def solve_hole(radius: float, shift: float = 0.0, nu: float = 0.3, hole: float =
              - kirsch(x0 - [0, h], hole, REMOTE, mat.G, nu)[0]) / (2 * h)
     z_exact = np.concatenate([u.ravel(), 0.5 * (du_dx[:, 1] - du_dy[:, 0])])
     edge = np.max(np.abs(x0), axis=1) > half - 2.5 * 2 * radius
-    z, res = analysis.solve_equilibrium(model, edge, z_exact)
+    if surface_fit is None:
+        z, res = analysis.solve_equilibrium(model, edge, z_exact)
+    else:
+        z, res = _solve_cut(model, edge, z_exact)
     kern, plain = [], []
     for sign in (1.0, -1.0):
-        solver = MCASolver(model, dt=1e-12)
+        if surface_fit is None:
+            solver = MCASolver(model, dt=1e-12)
+        else:
+            solver = cut_body.cut_solver(model, dt=1e-12, dt_crit=1.0)
         analysis.impose(solver, sign * z)
         kern.append(solver.state.sig.copy())
         plain.append(analysis.plain_love_weber_2d(solver))
+    weight = np.ones(model.n) if surface_fit is None else np.asarray(model.wi, float)
     return {"model": model, "sig": 0.5 * (kern[0] - kern[1]),
             "plain": 0.5 * (plain[0] - plain[1]), "ref": ref, "solved": ~edge,
-            "residual": res, "hole": hole}
+            "residual": res, "hole": hole, "weight": weight}
+
+
+def _solve_cut(model, prescribed: np.ndarray, z_prescribed: np.ndarray
+               ) -> tuple[np.ndarray, float]:
+    """:func:`mca_fem.mca.analysis.solve_equilibrium` for a cut model: the kernels' stiffness
+    with its weights (sparse LU; it need not be symmetric)."""
+    import scipy.sparse.linalg as spla
+
+    from mca_fem.mca import cut_body
+    from mca_fem.mca.kernel_stiffness import kernel_stiffness
+
+    k = kernel_stiffness(model, pair_weights=cut_body.pair_weights(
+        model, cut_body.cut_state(model).nbr))
+    fixed = np.concatenate([np.repeat(prescribed, 2), prescribed])
+    free = ~fixed
+    kii = k[free][:, free].tocsc()
+    rhs = -(k[free][:, fixed] @ z_prescribed[fixed])
+    z = z_prescribed.copy()
+    z[free] = spla.spsolve(kii, rhs)
+    res = np.linalg.norm(kii @ z[free] - rhs) / max(np.linalg.norm(rhs), 1e-300)
+    return z, float(res)
 
 
 def rim_ratio(sig: np.ndarray, sol: dict, side: int, half_angle: float = 10.0) -> float:
     """Mean hoop stress of the rim automata within ``half_angle`` [deg] of theta = side*90 deg
-    (side +1 top, -1 bottom) over Kirsch's at the same centres [-]."""
+    (side +1 top, -1 bottom) over Kirsch's at the same centres [-]; a cut-cell rim weighs each
+    automaton by its cell fraction (its share of the body; ``sol["weight"]``), the centres
+    of the cells that reach into the hole included (Kirsch's field continued there)."""
     x0, r = sol["model"].x0, sol["model"].rad[0]
     dist = np.hypot(x0[:, 0], x0[:, 1])
     th = np.degrees(np.arctan2(x0[:, 1], x0[:, 0]))
     sel = (dist - sol["hole"] < 2 * r) & (np.abs(th - side * 90.0) <= half_angle)
-    return float(hoop(sig, x0)[sel].mean() / hoop(sol["ref"], x0)[sel].mean())
+    w = sol.get("weight", np.ones(len(x0)))[sel]
+    return float((w * hoop(sig, x0)[sel]).sum() / (w * hoop(sol["ref"], x0)[sel]).sum())
 
 
 def stepped_body(radius: float, shift: float, hole: float = HOLE, half: float = HALF):
@@ -218,15 +261,17 @@ def stepped_check(radius: float, shift: float, refine: int = 3) -> dict:
 
 
 def l2(sig: np.ndarray, sol: dict, mask: np.ndarray) -> float:
-    """Relative L2 error of the in-plane stress over the automata of ``mask`` [-]."""
+    """Relative L2 error of the in-plane stress over the automata of ``mask`` [-] (each
+    weighted by its cell fraction, ``sol["weight"]``, 1 without a fit)."""
+    w = sol.get("weight", np.ones(len(mask)))[mask][:, None]
     e = sig[mask, :3] - sol["ref"][mask]
-    return float(np.sqrt((e ** 2).sum() / (sol["ref"][mask] ** 2).sum()))
+    return float(np.sqrt((w * e ** 2).sum() / (w * sol["ref"][mask] ** 2).sum()))
 
 
-def measure(radius: float, shift: float) -> HoleFigures:
-    """The figures of one packing (module docstring)."""
+def measure(radius: float, shift: float, surface_fit: str | None = None) -> HoleFigures:
+    """The figures of one packing (module docstring); ``surface_fit``: fill_region's."""
     t0 = time.perf_counter()
-    sol = solve_hole(radius, shift)
+    sol = solve_hole(radius, shift, surface_fit=surface_fit)
     x0 = sol["model"].x0
     interior = sol["solved"] & (np.hypot(x0[:, 0], x0[:, 1]) - sol["hole"] > 5 * radius)
     out = {}
@@ -238,7 +283,7 @@ def measure(radius: float, shift: float) -> HoleFigures:
                        out["asymmetry"], out["plain_top"], out["plain_bottom"],
                        out["plain_asymmetry"], l2(sol["sig"], sol, sol["solved"]),
                        l2(sol["sig"], sol, interior), l2(sol["plain"], sol, sol["solved"]),
-                       time.perf_counter() - t0)
+                       time.perf_counter() - t0, surface_fit or "lattice")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -248,6 +293,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stepped", action="store_true",
                         help="the rim at the lattice steps: the stepped body refined 2x "
                              "against the round hole (stepped_check), r = 0.5 mm, shift 0.5")
+    parser.add_argument("--surface-fit", choices=("both", "none", "cut"), default="both",
+                        help="the rim as the lattice cuts it (none), with cut cells (cut: "
+                             "mca_fem.mca.cut_cells), or both (default)")
     parser.add_argument("--cavity", action="store_true",
                         help="3D: FCC and simple cubic automata at a spherical cavity against "
                              "Goodier's and Lame's fields (mca_fem.bench.cavity_stress)")
@@ -284,14 +332,17 @@ def run(args: argparse.Namespace) -> int:
     if getattr(args, "cavity", False):
         return _cavity(args.quick)
     radii = (0.5e-3,) if args.quick else (0.5e-3, 0.25e-3)
-    rows = [measure(r, sh) for r in radii for sh in (0.0, 0.25, 0.5, 0.75)]
+    choice = getattr(args, "surface_fit", "both")
+    fits = {"both": (None, "cut"), "none": (None,), "cut": ("cut",)}[choice]
+    rows = [measure(r, sh, fit) for fit in fits for r in radii
+            for sh in (0.0, 0.25, 0.5, 0.75)]
     if args.json:
         print(json.dumps([asdict(r) for r in rows], indent=1))
         return 0
-    print("r [mm] shift  N       top    bottom asym  | plain: top bottom asym | L2    L2 int"
-          " plain L2")
+    print("rim     r [mm] shift  N       top    bottom asym  | plain: top bottom asym | L2    "
+          "L2 int plain L2")
     for f in rows:
-        print(f"{f.radius * 1e3:5.2f}  {f.shift:4.2f}  {f.automata:6d}  {f.top:.3f}  "
+        print(f"{f.fit:7s} {f.radius * 1e3:5.2f}  {f.shift:4.2f}  {f.automata:6d}  {f.top:.3f}  "
               f"{f.bottom:.3f}  {f.asymmetry:.3f} | {f.plain_top:.3f} {f.plain_bottom:.3f} "
               f"{f.plain_asymmetry:.3f} | {f.l2:.3f} {f.l2_interior:.3f} {f.plain_l2:.3f}")
     return 0

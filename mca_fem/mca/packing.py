@@ -42,6 +42,7 @@ __all__ = [
     "fill_region",
     "check_points",
     "surface_flags",
+    "CutPacking",
     "box",
     "ball",
     "disc",
@@ -173,6 +174,30 @@ class Packing:
     def bonds(self) -> np.ndarray:
         """Nearest-neighbour pairs (P, 2) int64, i < j, sorted (centre distance 2r ± 0.1 %)."""
         return neighbour_pairs(self.points, 2.0 * self.radius * (1.0 + _BOND_TOL))
+
+
+@dataclass(frozen=True, eq=False)
+class CutPacking(Packing):
+    """A packing with cut cells at its surfaces (``fill_region(..., surface_fit="cut")``,
+    :mod:`mca_fem.mca.cut_cells`; its model and solver: :mod:`mca_fem.mca.cut_body`).
+
+    Attributes (beyond :class:`Packing`; ``surface`` also flags every cut cell):
+        pairs (P, 2) int64: the bonds (i < j, lexsorted), returned by :meth:`bonds`.
+        cell_fraction (N,): the part of each cell inside the body [-].
+        mass_fraction (N,): the same with the dropped neighbours' parts [-].
+        face_fraction (P,): the part of each bond's face inside the body [-].
+        lost_fraction: the dropped cells' part given to no neighbour [cell volumes].
+    """
+
+    pairs: np.ndarray = None  # type: ignore[assignment]
+    cell_fraction: np.ndarray = None  # type: ignore[assignment]
+    mass_fraction: np.ndarray = None  # type: ignore[assignment]
+    face_fraction: np.ndarray = None  # type: ignore[assignment]
+    lost_fraction: float = 0.0
+
+    def bonds(self) -> np.ndarray:
+        """The bonds (P, 2) int64 (i < j, lexsorted)."""
+        return self.pairs
 
 
 # --------------------------------------------------------------------------- lattices
@@ -307,6 +332,8 @@ def fill_region(
     upper: ArrayLike,
     origin: ArrayLike | None = None,
     rotation: ArrayLike | float | None = None,
+    surface_fit: str | None = None,
+    min_fraction: float = 0.2,
 ) -> Packing:
     """Fill a region with a regular packing.
 
@@ -325,6 +352,16 @@ def fill_region(
         A lattice site; default ``lower``.
     rotation : float [rad] (2D) or (dim, dim) rotation matrix, optional
         Orientation of the lattice: sites are ``origin + rotation @ (lattice vector)``.
+    surface_fit : {None, "cut"}, optional
+        None (default): the sites inside the region (its surfaces step with the lattice).
+        "cut" (2D "hex"/"square"): the body is the region within the box; every site whose
+        cell reaches into it is kept with the part of its cell (and of each face) inside as
+        weights, cells below ``min_fraction`` dropped (their area to a neighbour's mass):
+        a :class:`mca_fem.mca.cut_cells.CutPacking`, whose model is
+        :func:`mca_fem.mca.cut_body.cut_model` and solver
+        :func:`mca_fem.mca.cut_body.cut_solver` (docs/theory-mca.md, "Cut cells").
+    min_fraction : float in [0, 1)
+        "cut" only: the smallest cell fraction kept [-].
 
     Returns
     -------
@@ -340,6 +377,8 @@ def fill_region(
     if o.shape != (dim,) or not np.all(np.isfinite(o)):
         raise ValueError(f"origin must be a finite point with {dim} components, got {origin!r}")
     rot = _rotation_matrix(rotation, dim)
+    if surface_fit is not None:
+        return _fit_surface(kind, r, predicate, lo, hi, o, rot, surface_fit, min_fraction)
     x = _lattice_points(kind, r, lo, hi, o, rot)
     x = x[_apply_predicate(predicate, x)] if x.shape[0] else x
     if x.shape[0] == 0:
@@ -353,6 +392,37 @@ def fill_region(
     x.setflags(write=False)
     surf.setflags(write=False)
     return Packing(x, r, kind, dim, geo.n_c, geo.cell_volume, geo.contact_area, surf)
+
+
+def _fit_surface(kind: str, r: float, predicate: Predicate, lo: np.ndarray, hi: np.ndarray,
+                 o: np.ndarray, rot: np.ndarray, surface_fit: str, min_fraction: float
+                 ) -> Packing:
+    """fill_region's ``surface_fit`` (:mod:`mca_fem.mca.cut_cells`)."""
+    from mca_fem.mca.cut_cells import cut_cells
+
+    if surface_fit != "cut":
+        raise ValueError(f"surface_fit must be None or 'cut', got {surface_fit!r}")
+    pad = 2.0 * r  # the sites just outside the box whose cells reach into it
+    x = _lattice_points(kind, r, lo - pad, hi + pad, o, rot)
+    tol = 1e-9 * r
+
+    def body(p: np.ndarray) -> np.ndarray:
+        inbox = np.all((p >= lo - tol) & (p <= hi + tol), axis=1)
+        out = np.zeros(p.shape[0], bool)
+        if inbox.any():
+            out[inbox] = _apply_predicate(predicate, p[inbox])
+        return out
+
+    c = cut_cells(kind, r, x, body, rot, min_fraction)
+    geo = lattice_geometry(kind, r)
+    n = c.points.shape[0]
+    surf = (np.bincount(c.pairs.ravel(), minlength=n) < geo.n_c) | (c.cell_fraction < 1.0)
+    for a in (c.points, surf, c.pairs, c.cell_fraction, c.mass_fraction, c.face_fraction):
+        a.setflags(write=False)
+    return CutPacking(c.points, r, kind, geo.dim, geo.n_c, geo.cell_volume, geo.contact_area,
+                      surf, pairs=c.pairs, cell_fraction=c.cell_fraction,
+                      mass_fraction=c.mass_fraction, face_fraction=c.face_fraction,
+                      lost_fraction=c.lost_fraction)
 
 
 # --------------------------------------------------------------------------- checks
