@@ -6,8 +6,8 @@ that operator refuses. Here K = -df/dz (z the dofs in linear.py's order: transla
 ravelled, then rotations (N,)) is read off the kernels' force evaluation about the reference
 state, by columns: K_ij != 0 only where j lies within two bonds of i (a pair, or a pair of a
 common neighbour through its mean strain), so the dofs of automata more than four bonds apart
-are probed together (a greedy colouring of that graph: about 40 colours on a hex body, 3 probes
-each); each probe is the odd part of the forces at +-eps z (the quadratic part of the geometry
+are probed together (a greedy colouring of that graph: 28 colours on the hole bench's plate,
+3 probes each); each probe is the odd part of the forces at +-eps z (the quadratic part of the geometry
 cancels; relative error ~(eps/r)^2 + round-off/(eps r), eps = 1e-4 r: ~1e-8). The operator is
 the kernels' own, with every term of the force law (fitted mean strain weights included), so it
 need not be symmetric (a star whose pairs have different rest lengths: the pressure term is not

@@ -180,3 +180,17 @@ def test_energy_at_the_stable_step():
         above = np.inf
     print(f"at 1.09 x dt_crit: residual {above:.2e}")
     assert not (np.isfinite(above) and above < 1e-3)
+
+
+def test_kernel_stiffness_is_the_linear_operator():
+    """On a lattice fill (no weights) the probed K is mca.linear's operator."""
+    from mca_fem.mca.linear import linear_stiffness
+
+    mat = Material(E=1e9, nu=0.3, rho=1000.0)
+    reg = difference(box([-4e-3, -3e-3], [4e-3, 3e-3]), ball([0.2e-3, 0.1e-3], 1.6e-3))
+    model = build_model(fill_region("hex", R, reg, [-4e-3, -3e-3], [4e-3, 3e-3]), mat)
+    k = kernel_stiffness(model)
+    ref = linear_stiffness(model.x0, model.bonds, model.packing, mat, model.c_moment).tocsr()
+    err = abs(k - ref).max() / abs(ref).max()
+    print(f"probed K against linear_stiffness: {err:.1e}")
+    assert err < 2e-9
