@@ -24,6 +24,7 @@ import numpy as np
 from numba import njit, prange
 
 from mca_fem.mca import params as P
+from mca_fem.mca.local_forces import rigid_and_book, square_sum
 from mca_fem.mca.motion import quat_rotate_by
 from mca_fem.mca.law import (contact_energy, contact_stress, pair_breaks, plastic_weight,
                               return_factor, strain_calibration, von_mises)
@@ -91,23 +92,29 @@ def _rotvec(w, x, y, z):
     return a * x, a * y, a * z
 
 
+@njit(cache=True, inline="always")
+def _ebar_row(i, x, nbr, st, r0, cap, n_c):
+    """ebar of automaton i: one row of :func:`mean_strain` (and of the forces after breaks,
+    :mod:`mca_fem.mca.local_forces`)."""
+    acc = 0.0
+    for k in range(i * cap, (i + 1) * cap):
+        s = st[k]
+        if s == P.FREE:
+            continue
+        j = nbr[k]
+        dx = x[j, 0] - x[i, 0]
+        dy = x[j, 1] - x[i, 1]
+        dz = x[j, 2] - x[i, 2]
+        if s == P.LINKED:  # unlinked pairs carry their own contact law (kernels2d)
+            acc += (math.sqrt(dx * dx + dy * dy + dz * dz) - r0[k]) / r0[k]
+    return acc / n_c
+
+
 @njit(parallel=True, cache=True)
 def mean_strain(x, nbr, st, r0, cap, n_c, ebar):
     """Mean pair strain ``ebar (N,)`` of every automaton from the current positions."""
-    n = x.shape[0]
-    for i in prange(n):
-        acc = 0.0
-        for k in range(i * cap, (i + 1) * cap):
-            s = st[k]
-            if s == P.FREE:
-                continue
-            j = nbr[k]
-            dx = x[j, 0] - x[i, 0]
-            dy = x[j, 1] - x[i, 1]
-            dz = x[j, 2] - x[i, 2]
-            if s == P.LINKED:  # unlinked pairs carry their own contact law (kernels2d)
-                acc += (math.sqrt(dx * dx + dy * dy + dz * dz) - r0[k]) / r0[k]
-        ebar[i] = acc / n_c
+    for i in prange(x.shape[0]):
+        ebar[i] = _ebar_row(i, x, nbr, st, r0, cap, n_c)
 
 
 CHUNK = 64  # automata per parallel task of update_sides (each task owns a small scratch)
@@ -1119,3 +1126,27 @@ def stored_energy(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, tau, mom, wp, cap
             acc += (wp[k] if wp.shape[0] else 1.0) * side
         acc += wi[i] * 0.5 * DIM * DIM * mat[mi, P.LAM] * vol[i] * ebar[i] * ebar[i]
         out[i] = acc
+
+
+@njit(cache=True)
+def forces_rows(rows, na, nd, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, wp,
+                cap, area, n_c, ebar, sig_m, sig_eq, f, trq, fclip, heal, walls, fwall, twall,
+                balls, fball, inv_m, inv_j, constrained, hh, w_broken):
+    """The forces after a step's breaks on the rows they change
+    (:func:`mca_fem.mca.local_forces.forces_rows_2d` in 3D): ebar of ``rows[:na]`` as
+    :func:`mean_strain` (a full recompute: :func:`apply_breaks` updates ebar by increments),
+    then f, trq (N,3), fclip of ``rows[:nd]`` as :func:`pair_forces` without the check, their
+    stored wall (fwall (N,3), twall (N,3)) and ball (fball (N,B,3)) forces when ``walls`` /
+    ``balls`` and their energy correction ``hh (|F|^2 - |F_pre|^2)/M`` into w_broken (N,) [J]
+    (hh = dt^2/8 [s^2]; none on a ``constrained`` automaton)."""
+    for a in range(na):
+        i = rows[a]
+        ebar[i] = _ebar_row(i, x, nbr, st, r0, cap, n_c)
+    for a in range(nd):
+        i = rows[a]
+        fpre = square_sum(f, i)
+        tpre = square_sum(trq, i)
+        _forces_row(i, x, rad, mid, mat, wi, nbr, mir, st, r0, epl, gpl, tau, mom, wp, cap,
+                    area, ebar, sig_m, sig_eq, f, trq, fclip, False, heal, 0.0)
+        rigid_and_book(i, f, trq, fpre, tpre, walls, fwall, twall, balls, fball, inv_m, inv_j,
+                       constrained, hh, w_broken)

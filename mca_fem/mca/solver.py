@@ -20,7 +20,7 @@ import numpy as np
 import numba
 from numba import njit
 
-from mca_fem.mca import kernels2d, kernels3d, motion
+from mca_fem.mca import kernels2d, kernels3d, local_forces, motion
 from mca_fem.mca import params as P
 from mca_fem.mca import threads, topology
 from mca_fem.mca.conditions import BoundaryConditions, BoundaryGroup, History
@@ -50,6 +50,7 @@ def _power(fc, v):
 
 _NO_POINTS = np.zeros((0, 2))  # plain mean-strain weights (kernels2d)
 _NO_WEIGHTS = np.zeros(0)
+_NO_TORQUES_3D = np.zeros((0, 3))  # the wall torques without walls (local_forces)
 
 
 class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Results):
@@ -329,6 +330,7 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         marked = self._sync("marks", marked)
         self._add_wall_forces(update=True)
         self._add_ball_forces(update=True)
+        self._break_rows = self._rows_of_breaks() if marked else None
         if marked:
             aw = (self._weight_points, self.mean_weights) if m.dim == 2 else ()
             k.apply_breaks(s.x, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0, s.epl,
@@ -358,7 +360,15 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         The half-step kinetic energy ``1/2 M (v_n^2 - h^2 a_n^2)`` (h = dt/2) depends on the
         forces, so a break also changes it by ``h^2/2 sum (|F_after|^2 - |F_before|^2)/M`` (up to
         0.6 of the released energy for a pair mode at 0.8 dt_crit); that change is booked with
-        the released energy, which closes the book to round-off for an isolated break."""
+        the released energy, which closes the book to round-off for an isolated break.
+
+        Where this pass's switches were collected (:meth:`_rows_of_breaks`) only the rows they
+        change are recomputed (:mod:`mca_fem.mca.local_forces`: the same state bit for bit);
+        otherwise, and in a region with a halo hook, every row."""
+        rows = self.__dict__.pop("_break_rows", None)
+        if rows is not None:
+            self._local_forces_after_breaks(*rows)
+            return
         s, m, k = self.state, self.model, self.k
         cap, area, n_c = m.capacity, m.packing.contact_area, m.packing.n_c
         f_pre, t_pre = s.f.copy(), s.trq.copy()
@@ -381,6 +391,47 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
                - (t_pre**2).reshape(n, -1).sum(axis=1)) * self._inv_j
         s.w_broken += np.where(self._constrained, 0.0, 0.5 * h2 * da)
 
+
+    def _rows_of_breaks(self) -> tuple[np.ndarray, int, int] | None:
+        """(rows, na, nd) of this pass's marked switches (:func:`local_forces.break_rows`:
+        the automata holding a switched slot ``rows[:na]``, with their neighbours
+        ``rows[:nd]``), taken before they are applied; None where the forces after them are
+        recomputed on every row (a region with a halo hook, ball forces not held)."""
+        serial = getattr(self._sync, "__func__", None) is vars(MCASolver)["_sync"]
+        n = self.model.n
+        if not serial or (self._balls and self._fball.shape[0] != n):
+            return None
+        s = self.state
+        cache = self.__dict__.setdefault("_work", {})
+        flag = cache.get("brk_flag")
+        if flag is None or flag.shape != (n,):
+            flag = cache["brk_flag"] = np.zeros(n, np.uint8)
+            cache["brk_rows"] = np.empty(n, np.int64)
+        rows = cache["brk_rows"]
+        na, nd = local_forces.break_rows(s.st, s.nbr, self.model.capacity, flag, rows)
+        return rows, int(na), int(nd)
+
+    def _local_forces_after_breaks(self, rows: np.ndarray, na: int, nd: int) -> None:
+        """:meth:`_forces_after_breaks` on the rows the switches change: ebar of ``rows[:na]``,
+        forces, wall and ball forces and the energy correction of ``rows[:nd]``."""
+        s, m = self.state, self.model
+        cap, area, n_c = m.capacity, m.packing.contact_area, m.packing.n_c
+        hh = 0.5 * (0.25 * self.dt * self.dt)
+        walls, balls = bool(self._walls), bool(self._balls)
+        if m.dim == 2:
+            local_forces.forces_rows_2d(
+                rows, na, nd, s.x, self._weight_points, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir,
+                s.st, s.r0, s.epl, s.gpl, s.tau, s.mom, s.wp, cap, area, n_c, s.ebar, s.sig_m,
+                s.sig_eq, s.f, s.trq, s.fclip, s.heal, self.mean_weights, walls, self._fwall,
+                self._twall, balls, self._fball, self._inv_m, self._inv_j, self._constrained,
+                hh, s.w_broken)
+        else:
+            kernels3d.forces_rows(
+                rows, na, nd, s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl,
+                s.gpl, s.tau, s.mom, s.wp, cap, area, n_c, s.ebar, s.sig_m, s.sig_eq, s.f,
+                s.trq, s.fclip, s.heal, walls, self._fwall,
+                self._twall if walls else _NO_TORQUES_3D, balls, self._fball,
+                self._inv_m, self._inv_j, self._constrained, hh, s.w_broken)
 
     def _om2(self) -> np.ndarray:
         om = self.state.om
