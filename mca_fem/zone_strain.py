@@ -15,7 +15,9 @@ call, no loop over cells.
 
 For the strain criterion a cell is probed only when it can pass: a bound of every pair's
 equivalent strain in its affine state (:func:`strain_bound`, with a margin) exceeds
-``fraction`` × ε_crit; other criteria probe every cell, at most
+``fraction`` × ε_crit, and then the same measure over the probe lattice's own bond directions
+with an allowance for the terms of second order in the gradient (:func:`lattice_bound`,
+:data:`SECOND_ORDER`) reaches it; other criteria probe every cell, at most
 :data:`MAX_PROBES` (the most strained) per check.
 
 What does not change between two checks of one coupled scene is built once and kept
@@ -41,7 +43,8 @@ import numpy as np
 if TYPE_CHECKING:
     from mca_fem.coupled_run import CoupledScene
 
-__all__ = ["probe_failing", "failing_cells", "cell_gradients", "strain_bound"]
+__all__ = ["probe_failing", "failing_cells", "cell_gradients", "strain_bound",
+           "lattice_bound", "bond_directions"]
 
 #: probe centres are this many automaton radii apart (patches of radius 4 r: gaps > 2 r)
 _SPACING = 14.0
@@ -49,6 +52,13 @@ _SPACING = 14.0
 MAX_PROBES = 2000
 #: the cheap bound's margin (:func:`strain_bound`; the probe is the criterion itself)
 BOUND_FACTOR = 1.25
+#: the allowance [-] of :func:`lattice_bound` for what the linear measure leaves out: the
+#: kernels measure the pair's actual length and shear in the rotated configuration, whose
+#: difference from the linear measure is of second order, ≤ SECOND_ORDER ‖g‖_F² for the
+#: probe's gradient g (= the cell's / fraction). Measured ≤ 0.12 ‖g‖_F² (2D hex, 3D fcc and sc,
+#: random gradients with rotations up to three times the strain, at the probe's threshold;
+#: tests/coupling/test_zone_strain.py); the expansion of |(I + g) n| gives ½ ‖g‖².
+SECOND_ORDER = 1.0
 
 
 def _probe_packing(kind: str, radius: float, dim: int, count: int):
@@ -87,6 +97,31 @@ def strain_bound(grad_u: np.ndarray) -> np.ndarray:
     tr = np.trace(eps, axis1=1, axis2=2)
     a = eps - (tr / 3.0)[:, None, None] * np.eye(dim)
     return np.abs(np.linalg.eigvalsh(a)).max(axis=1) if len(a) else np.zeros(0)
+
+
+def lattice_bound(grad_u: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """(K,) max over the bond directions ``dirs`` (B, dim) (unit) of |A n| for displacement
+    gradients (K, dim, dim), A as in :func:`strain_bound`: the linear equivalent strain of
+    the lattice's own pairs over the calibration cal (≤ :func:`strain_bound`, which bounds it
+    over every direction)."""
+    dim = grad_u.shape[1]
+    eps = 0.5 * (grad_u + np.transpose(grad_u, (0, 2, 1)))
+    tr = np.trace(eps, axis1=1, axis2=2)
+    a = eps - (tr / 3.0)[:, None, None] * np.eye(dim)
+    an = np.einsum("kij,bj->kbi", a, dirs)
+    return np.sqrt((an * an).sum(axis=2)).max(axis=1) if len(a) else np.zeros(0)
+
+
+def bond_directions(kind: str, radius: float, dim: int, materials: list,
+                    c_moment: float = 0.25) -> np.ndarray:
+    """Unit directions (B, dim) of the bonds of a probe patch's centre (the directions every
+    probe centre's pairs have: :func:`probe_failing`'s lattice ``kind``, ``radius`` [m])."""
+    model, pristine, centre, _ = _probe_model(materials, ("one", 0), kind, radius, dim, 8,
+                                              c_moment)
+    x0 = np.asarray(model.x0)
+    nbr = pristine.nbr.reshape(model.n, model.capacity)[centre[0]]
+    n = x0[nbr[nbr >= 0]] - x0[centre[0]]
+    return n / np.sqrt((n * n).sum(axis=1))[:, None]
 
 
 #: probe models kept (:func:`_probe_model`), the least recently used dropped first
@@ -263,16 +298,20 @@ class _Geometry:
         self.any = any(m.strength is not None for m in self.mats)
         which = index[tag[:ncell]]
         level = np.full(len(self.mats), np.nan)
+        crit, cal = np.full(len(self.mats), np.nan), np.full(len(self.mats), np.nan)
         for k, m in enumerate(self.mats):
             if m.strength is None:
                 continue
-            level[k] = (m.strength.eps_crit / (BOUND_FACTOR * strain_calibration(dim, m.nu))
-                        if m.strength.kind == "strain" else np.inf)
+            if m.strength.kind == "strain":
+                crit[k], cal[k] = m.strength.eps_crit, strain_calibration(dim, m.nu)
+            level[k] = crit[k] / (BOUND_FACTOR * cal[k]) if m.strength.kind == "strain" \
+                else np.inf
         judged = which >= 0
         judged[judged] &= ~np.isnan(level[which[judged]])
         cells = np.flatnonzero(judged).astype(np.int32)
         self.which = which[cells]
         self.level = level[self.which]
+        self.crit, self.cal = crit[self.which], cal[self.which]  # (C,) strain criterion's
         self.centres = dm.compute_midpoints(geo.mesh, dim, cells)[:, :dim]
         self.nodes, self.grads = _shape_gradients(fe, cells, self.centres)
 
@@ -323,6 +362,14 @@ def failing_cells(cs: CoupledScene, scene, fraction: float) -> np.ndarray:
         norm[other] = strain_bound(grad[other])
     judged = ~over
     judged[cand] = norm[cand] > fraction * g.level[cand]
+    cand = cand[judged[cand]]
+    if cand.size:  # the lattice's own directions, with the second-order allowance
+        dirs = bond_directions(scene.mca.packing, scene.mca.radius, dim, g.mats[:1],
+                               scene.mca.c_moment)
+        gp = grad[cand] / fraction  # the probe's gradient
+        reach = (g.cal[cand] * lattice_bound(gp, dirs)
+                 + SECOND_ORDER * (gp * gp).sum(axis=(1, 2)))
+        judged[cand] = reach >= g.crit[cand] * (1.0 - 1e-9)
     probe = np.flatnonzero(judged)
     centres, which, grad, norm = _whole_candidates(cs.geo_fe.comm, g.centres[probe],
                                                    g.which[probe], grad[probe], norm[probe])

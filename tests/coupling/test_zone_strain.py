@@ -9,7 +9,8 @@ import pytest
 
 from mca_fem.mca.response import Fracture
 from mca_fem.materials import Material
-from mca_fem.zone_strain import BOUND_FACTOR, probe_failing, strain_bound
+from mca_fem.zone_strain import (BOUND_FACTOR, SECOND_ORDER, bond_directions, lattice_bound,
+                                 probe_failing, strain_bound)
 from mca_fem.mca.law import strain_calibration
 
 GLASS = Material(E=70e9, nu=0.22, rho=2500.0, name="glass",
@@ -55,6 +56,45 @@ def test_the_cheap_bound_never_skips_a_state_the_probe_flags(kind, dim):
     passes = BOUND_FACTOR * cal * strain_bound(grads) > limit
     assert hit.sum() > 20 and (~hit).sum() > 20  # both cases occur
     assert not np.any(hit & ~passes)
+
+
+@pytest.mark.parametrize("kind,dim", [("hex", 2), ("fcc", 3), ("sc", 3)])
+def test_the_lattice_bound_never_skips_a_state_the_probe_flags(kind, dim):
+    """Random gradients with rotations up to three times the strain, each scaled to the
+    probe's own threshold (bisection on the scale: flagged above it, not below): there the
+    kernels' measure (ε_crit) less the linear one over the lattice's bond directions is at most
+    SECOND_ORDER ‖g‖² (measured <= 0.12 ‖g‖²), so the filter (linear measure plus that
+    allowance reaching ε_crit) keeps every flagged state; and it is sharper than the spectral
+    bound (prunes states that one keeps)."""
+    rng = np.random.default_rng(10 + dim)
+    n, eps = 64, GLASS.strength.eps_crit
+    g = rng.normal(size=(n, dim, dim))
+    rot = rng.normal(size=(n, dim, dim))
+    g += (rot - np.swapaxes(rot, 1, 2)) * rng.uniform(0.0, 3.0, size=(n, 1, 1))
+    dirs = bond_directions(kind, 2.5e-4, dim, [GLASS])
+    cal = strain_calibration(dim, GLASS.nu)
+    g /= (cal * lattice_bound(g, dirs) / eps)[:, None, None]  # linear measure = eps_crit
+    lo, hi = np.full(n, 0.5), np.full(n, 2.0)
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        hit = probe_failing([GLASS], np.zeros(n, np.int64), g * mid[:, None, None], kind,
+                            2.5e-4, 1.0)
+        hi, lo = np.where(hit, mid, hi), np.where(hit, lo, mid)
+    breaks = hi < 2.0  # (compressed states do not break: the criterion is tensile)
+    assert breaks.sum() > n // 3
+    gs = g[breaks] * hi[breaks, None, None]  # flagged states just above the threshold
+    excess = (eps - cal * lattice_bound(gs, dirs)) / (gs * gs).sum(axis=(1, 2))
+    assert excess.max() <= 0.1 * SECOND_ORDER * 1.5  # the measured 0.12 with room
+    keeps = cal * lattice_bound(gs, dirs) + SECOND_ORDER * (gs * gs).sum(axis=(1, 2)) \
+        >= eps * (1.0 - 1e-9)
+    assert keeps.all()
+    # sharper than the spectral bound: of the states 3 % below the linear threshold, that
+    # one (with its margin) keeps most, this filter only those of large rotation
+    below = g * 0.97
+    sharp = cal * lattice_bound(below, dirs) + SECOND_ORDER * (below * below).sum(
+        axis=(1, 2)) >= eps * (1.0 - 1e-9)
+    spectral = BOUND_FACTOR * cal * strain_bound(below) > eps
+    assert spectral.mean() > 0.5 and sharp.mean() < 0.5 * spectral.mean()
 
 
 def test_failing_cells_of_a_coupled_continuum_in_uniform_strain(tmp_path):
