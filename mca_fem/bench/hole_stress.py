@@ -110,7 +110,8 @@ def solve_hole(radius: float, shift: float = 0.0, nu: float = 0.3, hole: float =
     (:func:`stepped_body`), ``origin`` the packing origin [m] instead of the shift's.
     ``surface_fit="cut"``: the cut-cell rim (:mod:`mca_fem.mca.cut_cells`), solved with the
     kernels' own stiffness (:mod:`mca_fem.mca.kernel_stiffness`); the dict's ``weight`` (N,)
-    holds the cell fractions (1 without the fit)."""
+    holds the cell fractions (1 without the fit), ``z`` (ndof,) the solved dofs (linear.py
+    order) at the remote tension ``REMOTE``."""
     from mca_fem.materials import Material
     from mca_fem.mca import analysis
     from mca_fem.mca.model import build_model
@@ -155,7 +156,7 @@ def solve_hole(radius: float, shift: float = 0.0, nu: float = 0.3, hole: float =
     weight = np.ones(model.n) if surface_fit is None else np.asarray(model.wi, float)
     return {"model": model, "sig": 0.5 * (kern[0] - kern[1]),
             "plain": 0.5 * (plain[0] - plain[1]), "ref": ref, "solved": ~edge,
-            "residual": res, "hole": hole, "weight": weight}
+            "residual": res, "hole": hole, "weight": weight, "z": z}
 
 
 def _solve_cut(model, prescribed: np.ndarray, z_prescribed: np.ndarray

@@ -1,0 +1,112 @@
+"""The response that follows from the stress at a cut-cell rim: the equivalent stress that the J2
+return and the stress-based strength criteria read, and the J2 return itself (issue 18, item 2;
+``fill_region(..., surface_fit="cut")``, mca_fem/bench/hole_stress.py; docs/theory-mca.md, "Cut
+cells", and docs/validation.md, "Stress at a curved free surface").
+
+Reference: Kirsch's plane-strain field of a plate with a hole (a = 30 mm, remote tension s along
+x; sigma_zz = nu (sigma_xx + sigma_yy)), its von Mises stress at the automata centres; rim as in
+test_surface_stress_cut (centres within one diameter of the edge, +-10 deg of the net section,
+each automaton weighted by its cell fraction).
+
+Measured (the figures each test prints; load 6-9 on 2 cores):
+* rim von Mises stress over Kirsch's, cut cells: r = 0.25 mm 0.956-0.968 over the four lattice
+  shifts (validation; bound 5 %, the issue's); r = 0.5 mm 0.940-0.979, below 0.95 at the shifts
+  1/4 (top, 0.944) and 1/2 (0.945 / 0.940): a strict xfail at 5 %. The hoop stress there is
+  0.991-1.033: the cut rows carry a radial stress of +0.05-0.08 of the hoop stress where Kirsch
+  has +0.007-0.017 (the pressure term's per-automaton weight, docs);
+* J2, perfectly plastic, sigma_y = 0.7 x Kirsch's peak von Mises stress, the solved elastic
+  state imposed (r = 0.5 mm, half-row shift): an automaton yields exactly when its own elastic
+  von Mises stress exceeds sigma_y (0 mismatches), the yielded ones lie on the yield surface to
+  4.4e-16, none yields where Kirsch's is below 0.95 sigma_y, and the plastic zone (cell fractions
+  summed) is 0.983 of the continuum's elastic-predictor zone (bound 10 %).
+"""
+
+import numpy as np
+import pytest
+
+from mca_fem.bench import hole_stress as H
+from mca_fem.materials import Material
+from mca_fem.mca import analysis
+from mca_fem.mca import cut_body as CC
+
+NU = 0.3
+
+
+def _mises(sxx, syy, sxy, szz):
+    sm = (sxx + syy + szz) / 3
+    return np.sqrt(1.5 * ((sxx - sm) ** 2 + (syy - sm) ** 2 + (szz - sm) ** 2 + 2 * sxy ** 2))
+
+
+def _fields(sol):
+    """von Mises stress (N,) of the automata (kernels' stress) and of Kirsch at their centres."""
+    s, ref = sol["sig"], sol["ref"]
+    return (_mises(s[:, 0], s[:, 1], s[:, 2], s[:, 3]),
+            _mises(ref[:, 0], ref[:, 1], ref[:, 2], NU * (ref[:, 0] + ref[:, 1])))
+
+
+def _rim_mises(sol):
+    """(top, bottom): the rim's weighted mean von Mises stress over Kirsch's [-]."""
+    x0, r, w = sol["model"].x0, sol["model"].rad[0], sol["weight"]
+    seq, seq_ref = _fields(sol)
+    dist = np.hypot(x0[:, 0], x0[:, 1])
+    th = np.degrees(np.arctan2(x0[:, 1], x0[:, 0]))
+    out = []
+    for side in (1, -1):
+        sel = (dist - sol["hole"] < 2 * r) & (np.abs(th - side * 90.0) <= 10.0)
+        out.append(float((w[sel] * seq[sel]).sum() / (w[sel] * seq_ref[sel]).sum()))
+    return tuple(out)
+
+
+@pytest.fixture(scope="module")
+def half_row():
+    """r = 0.5 mm, the lattice shifted by half a row, cut cells."""
+    return H.solve_hole(0.5e-3, 0.5, surface_fit="cut")
+
+
+def test_j2_return_at_the_cut_rim(half_row):
+    """The solved elastic state imposed on a J2 body of the same cut cells: the automata yield
+    where their own stress exceeds sigma_y, onto the yield surface, and the plastic zone is the
+    continuum's."""
+    sol = half_row
+    model, solved, w = sol["model"], sol["solved"], sol["weight"]
+    seq, seq_ref = _fields(sol)
+    sy = 0.7 * 3 * H.REMOTE * np.sqrt(1 - NU + NU * NU)  # 0.7 x Kirsch's peak at the rim
+    mat = Material(E=model.materials[0].E, nu=NU, rho=1000.0, yield_stress=sy)
+    solver = CC.cut_solver(CC.cut_model(model.packing, mat, c_moment=0.25), dt=1e-12,
+                           dt_crit=1.0)
+    analysis.impose(solver, sol["z"])
+    st = solver.state
+    yielded = (st.eps_p > 0) & solved
+    own = (seq > sy) & solved
+    zone, zone_ref = float(w[yielded].sum()), float(w[(seq_ref > sy) & solved].sum())
+    wrong = int((yielded & (seq_ref < 0.95 * sy)).sum())
+    surface = float(np.abs(st.sig_eq[yielded] / sy - 1).max())
+    print(f"yielded {int(yielded.sum())} automata (own elastic stress above sigma_y: "
+          f"{int(own.sum())}, mismatches {int((yielded != own).sum())}); on the yield surface to "
+          f"{surface:.1e}; plastic zone {zone:.1f} against the continuum's {zone_ref:.1f} cells "
+          f"({zone / zone_ref:.3f}); yielded where Kirsch < 0.95 sigma_y: {wrong}")
+    assert yielded.sum() >= 100
+    assert np.array_equal(yielded, own) and surface <= 1e-12
+    assert abs(zone / zone_ref - 1) <= 0.10 and wrong == 0
+
+
+@pytest.mark.xfail(strict=True, reason="issue 18 item 2: at r = 0.5 mm the cut rim's von Mises "
+                   "stress is 0.945 / 0.940 of Kirsch's at the half-row shift (hoop 0.993): the "
+                   "pressure term's per-automaton weight leaves a radial stress in the cut rows "
+                   "(kernels2d change, docs/theory-mca.md 'Cut cells')")
+def test_rim_mises_within_five_percent_coarse(half_row):
+    top, bottom = _rim_mises(half_row)
+    print(f"r 0.5 mm shift 0.5: rim von Mises / Kirsch top {top:.3f} bottom {bottom:.3f}")
+    assert abs(top - 1) <= 0.05 and abs(bottom - 1) <= 0.05
+
+
+@pytest.mark.validation
+@pytest.mark.parametrize("shift", [0.0, 0.25, 0.5, 0.75])
+def test_rim_mises_within_five_percent_fine(shift):
+    """r = 0.25 mm: the rim's von Mises stress (what J2 and the stress criteria read) within
+    the issue's 5 % at every lattice shift, top and bottom within 5 % of each other."""
+    top, bottom = _rim_mises(H.solve_hole(0.25e-3, shift, surface_fit="cut"))
+    asym = abs(top - bottom) / (0.5 * (top + bottom))
+    print(f"r 0.25 mm shift {shift}: rim von Mises / Kirsch top {top:.3f} bottom {bottom:.3f} "
+          f"asymmetry {asym:.3f}")
+    assert abs(top - 1) <= 0.05 and abs(bottom - 1) <= 0.05 and asym <= 0.05
