@@ -18,7 +18,12 @@ Measured (the figures each test prints; load 6-9 on 2 cores):
   state imposed (r = 0.5 mm, half-row shift): an automaton yields exactly when its own elastic
   von Mises stress exceeds sigma_y (0 mismatches), the yielded ones lie on the yield surface to
   4.4e-16, none yields where Kirsch's is below 0.95 sigma_y, and the plastic zone (cell fractions
-  summed) is 0.983 of the continuum's elastic-predictor zone (bound 10 %).
+  summed) is 0.983 of the continuum's elastic-predictor zone (bound 10 %);
+* the "stress" criterion, sigma_crit = 0.7 x the same peak, the same state: 564 pairs break in
+  that pass against the continuum's 556 (+1.4 %, bound 10 %), each with its automata's mean von
+  Mises stress above sigma_crit, none where Kirsch's is below 0.95 sigma_crit. (At 0.8 and 0.9 x
+  the peak: 238 against 259, 14 against 83: the low von Mises stress of the cut rows delays the
+  first breaks at the rim, as it delays yield.)
 """
 
 import numpy as np
@@ -88,6 +93,50 @@ def test_j2_return_at_the_cut_rim(half_row):
     assert yielded.sum() >= 100
     assert np.array_equal(yielded, own) and surface <= 1e-12
     assert abs(zone / zone_ref - 1) <= 0.10 and wrong == 0
+
+
+def _pair_normal_stress(b, x0, s3):
+    """n . sigma . n (P,) of each bond (P, 2) with the mean of its two automata's stress."""
+    n = x0[b[:, 1]] - x0[b[:, 0]]
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    sm = 0.5 * (s3[b[:, 0]] + s3[b[:, 1]])
+    return sm[:, 0] * n[:, 0] ** 2 + sm[:, 1] * n[:, 1] ** 2 + 2 * sm[:, 2] * n[:, 0] * n[:, 1]
+
+
+def test_stress_criterion_at_the_cut_rim(half_row):
+    """The solved elastic state imposed on a body of the same cut cells with the "stress"
+    criterion (sigma_crit = 0.7 x Kirsch's peak von Mises stress): the pairs that break in that
+    pass are pairs whose automata's mean von Mises stress exceeds sigma_crit, none where the
+    continuum's is below 0.95 sigma_crit, and their number is the continuum's (pairs in tension
+    whose two centres' mean Kirsch von Mises stress exceeds sigma_crit)."""
+    from mca_fem.mca import params as P
+    from mca_fem.mca.response import Fracture
+
+    sol = half_row
+    model, solved = sol["model"], sol["solved"]
+    _, seq_ref = _fields(sol)
+    sc = 0.7 * 3 * H.REMOTE * np.sqrt(1 - NU + NU * NU)
+    mat = Material(E=model.materials[0].E, nu=NU, rho=1000.0,
+                   strength=Fracture("stress", sigma_crit=sc))
+    solver = CC.cut_solver(CC.cut_model(model.packing, mat, c_moment=0.25), dt=1e-12,
+                           dt_crit=1.0)
+    st, cap = solver.state, solver.model.capacity
+    linked, nbr = st.st == P.LINKED, st.nbr.copy()
+    analysis.impose(solver, sol["z"])
+    k = np.flatnonzero(linked & (st.st != P.LINKED))
+    broken = np.unique(np.sort(np.column_stack([k // cap, nbr[k]]), axis=1), axis=0)
+    b = np.sort(np.asarray(model.bonds, np.int64), axis=1)
+    inner = solved[b[:, 0]] & solved[b[:, 1]]
+    gone = np.isin(b[:, 0] * model.n + b[:, 1], broken[:, 0] * model.n + broken[:, 1]) & inner
+    own = 0.5 * (st.sig_eq[b[:, 0]] + st.sig_eq[b[:, 1]])
+    ref = 0.5 * (seq_ref[b[:, 0]] + seq_ref[b[:, 1]])
+    expected = inner & (ref > sc) & (_pair_normal_stress(b, model.x0, sol["ref"]) > 0)
+    wrong = int((gone & (ref < 0.95 * sc)).sum())
+    print(f"broken {int(gone.sum())} pairs, the continuum's {int(expected.sum())} "
+          f"({gone.sum() / expected.sum():.3f}); broken with their own mean sigma_eq <= "
+          f"sigma_crit: {int((gone & (own <= sc)).sum())}; where Kirsch < 0.95 sigma_crit: {wrong}")
+    assert gone.sum() >= 100 and not np.any(gone & (own <= sc))
+    assert abs(gone.sum() / expected.sum() - 1) <= 0.10 and wrong == 0
 
 
 @pytest.mark.xfail(strict=True, reason="issue 18 item 2: at r = 0.5 mm the cut rim's von Mises "
