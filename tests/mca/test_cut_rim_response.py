@@ -24,6 +24,10 @@ Measured (the figures each test prints; load 6-9 on 2 cores):
   Mises stress above sigma_crit, none where Kirsch's is below 0.95 sigma_crit. (At 0.8 and 0.9 x
   the peak: 238 against 259, 14 against 83: the low von Mises stress of the cut rows delays the
   first breaks at the rim, as it delays yield.)
+* the first break (one pass per value, the criterion bisected) over the continuum's load (the
+  edge reaching sigma_crit, or its hoop strain eps_crit): "strain" 0.860 at r = 0.5 mm, half-row
+  shift (cut cells 0.81-0.86 over both sizes and four shifts, the lattice fill 0.75-0.83): a
+  strict xfail at 5 %; "stress" 1.054 there (0.92-1.05).
 """
 
 import numpy as np
@@ -137,6 +141,52 @@ def test_stress_criterion_at_the_cut_rim(half_row):
           f"sigma_crit: {int((gone & (own <= sc)).sum())}; where Kirsch < 0.95 sigma_crit: {wrong}")
     assert gone.sum() >= 100 and not np.any(gone & (own <= sc))
     assert abs(gone.sum() / expected.sum() - 1) <= 0.10 and wrong == 0
+
+
+def _first_break_load(sol, kind, passes=14):
+    """The remote load at which the first pair of the solved region breaks, over the
+    continuum's [-]: the criterion's critical value bisected (one force pass each, the solved
+    elastic state imposed) in units of its value at the hole edge on the net section (Kirsch,
+    plane strain: the hoop stress 3s there is a uniaxial stress, so "strain" breaks the
+    continuum when its hoop strain (1 - nu^2) 3s/E reaches eps_crit, the bar's calibration)."""
+    from mca_fem.mca import params as P
+    from mca_fem.mca.response import Fracture
+
+    model, solved = sol["model"], sol["solved"]
+    e_mod = model.materials[0].E
+    edge = {"strain": (1 - NU * NU) * 3 * H.REMOTE / e_mod,
+            "stress": 3 * H.REMOTE * np.sqrt(1 - NU + NU * NU)}[kind]
+    lo, hi = 0.5, 1.5  # the critical value over the edge's: breaks at lo, none at hi
+    for _ in range(passes):
+        mid = 0.5 * (lo + hi)
+        crit = (Fracture("strain", eps_crit=mid * edge) if kind == "strain"
+                else Fracture("stress", sigma_crit=mid * edge))
+        mat = Material(E=e_mod, nu=NU, rho=1000.0, strength=crit)
+        solver = CC.cut_solver(CC.cut_model(model.packing, mat, c_moment=0.25), dt=1e-12,
+                               dt_crit=1.0)
+        st, cap = solver.state, solver.model.capacity
+        linked, nbr = st.st == P.LINKED, st.nbr.copy()
+        analysis.impose(solver, sol["z"])
+        k = np.flatnonzero(linked & (st.st != P.LINKED))
+        if np.any(solved[k // cap] & solved[nbr[k]]):
+            lo = mid
+        else:
+            hi = mid
+    return 2.0 / (lo + hi)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 18 item 2: with the strain criterion the first pair "
+                   "at the cut rim breaks at 0.86 of the continuum's load (r = 0.5 mm, half-row "
+                   "shift; cut cells 0.81-0.86 at both sizes, the lattice fill 0.75-0.83): the "
+                   "most stretched rim pairs carry 1.16 (cut) and 1.19 (lattice) times the edge's "
+                   "hoop strain, docs/theory-mca.md 'Cut cells'")
+def test_strain_criterion_onset_within_five_percent(half_row):
+    """The first break at the rim with the strain criterion, against the continuum's (the edge's
+    hoop strain reaching eps_crit): within the issue's 5 %."""
+    onset = _first_break_load(half_row, "strain")
+    print(f"r 0.5 mm shift 0.5: first strain break at {onset:.3f} of the continuum's load "
+          f"(stress criterion {_first_break_load(half_row, 'stress'):.3f})")
+    assert abs(onset - 1) <= 0.05
 
 
 @pytest.mark.xfail(strict=True, reason="issue 18 item 2: at r = 0.5 mm the cut rim's von Mises "
