@@ -51,9 +51,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mca_fem.zone_reach import (BODY_SHARE_MAX, contact_cells, contact_growth_radius,
-                                crack_ahead_length, crack_directions, crack_margin,
-                                rayleigh_speed, reach_ahead)
+from mca_fem.zone_reach import (BODY_SHARE_MAX, anticipation, contact_cells,
+                                contact_growth_radius, crack_ahead_length, crack_directions,
+                                crack_margin, crack_tips, rayleigh_speed, reach_ahead)
 from mca_fem.coupling.zone_regroup import NewZone, close_pockets
 
 if TYPE_CHECKING:
@@ -126,23 +126,28 @@ def contact_reach(cs: CoupledScene, settings: GrowthSettings) -> float:
     return max(settings.lookahead * cp.dt_fine, 2.0 * cp.dt)
 
 
-def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: float = 0.0
-               ) -> np.ndarray:
+def flag_cells(cs: CoupledScene, scene, settings: GrowthSettings, interval: float = 0.0,
+               damaged: np.ndarray | None = None) -> np.ndarray:
     """The continuum cells (local indices of the whole mesh) the triggers want converted now
-    (empty: no growth); ``interval`` [s]: the time to the next check (:func:`crack_margin`)."""
+    (empty: no growth); ``interval`` [s]: the time to the next check (:func:`crack_margin`);
+    ``damaged``: the body's damaged automata (D,) if known (:meth:`~mca_fem.runner.
+    growth_watch.GrowthWatch.damaged`), else counted from the slots."""
     d = 2.0 * scene.mca.radius
     comm = cs.fe.model.mesh.comm
-    x_all, v_all, damage = whole_automata(cs)
+    x_all, v_all, damage = whole_automata(cs, with_damage=damaged is None)
     x = x_all[: cs.n_body]
     h = cs.layer_h
     triggers = []  # (points, how far around them the zone grows [m])
-    which = np.flatnonzero(damage[: cs.n_body] > 0)
+    which = np.flatnonzero(damage[: cs.n_body] > 0) if damaged is None else damaged
     damaged = x[which]
     tips = np.zeros((0, x.shape[1]))
     r_crack = crack_margin(scene, settings, interval) * d + h
     if damaged.shape[0] and cs.zone.inner.shape[0]:
         limit = settings.crack_distance * d
-        tips = damaged[_crack_distances(cs, which, damaged, limit) < limit]
+        # with the fronts that would trigger soon (zone_reach.crack_tips)
+        soon = anticipation(scene, settings, cs.coupler.dt_fine)
+        tips = crack_tips(damaged, _crack_distances(cs, which, damaged, limit + soon), limit,
+                          soon, r_crack)
         if tips.shape[0]:
             triggers.append((tips, r_crack))
     # impactors ahead: projectile automata and rigid balls, looked ahead along their velocity
@@ -264,12 +269,14 @@ def _continuum(cs: CoupledScene, scene) -> tuple:
     return value
 
 
-def whole_automata(cs: CoupledScene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def whole_automata(cs: CoupledScene, with_damage: bool = True
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Positions (N, dim) [m], velocities (N, dim) [m/s] and damage (N,) of every automaton
-    in global order (gathered on every rank under MPI; collective)."""
+    in global order (gathered on every rank under MPI; collective; serial without damage:
+    None)."""
     mca = cs.mca
     if cs.fe.model.mesh.comm.size == 1:
-        return mca.state.x, mca.state.v, mca.damage()
+        return mca.state.x, mca.state.v, mca.damage() if with_damage else None
     return mca.gather("x"), mca.gather("v"), mca.damage()
 
 

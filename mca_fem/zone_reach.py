@@ -44,7 +44,7 @@ import math
 
 import numpy as np
 
-__all__ = ["BODY_SHARE_MAX", "FRONT", "rayleigh_speed", "crack_speed",
+__all__ = ["BODY_SHARE_MAX", "FRONT", "ANTICIPATE", "anticipation", "crack_tips", "rayleigh_speed", "crack_speed",
            "crack_margin", "crack_ahead_length", "crack_directions", "ray_points",
            "reach_ahead", "contact_growth_radius", "contact_cells"]
 
@@ -55,6 +55,43 @@ BODY_SHARE_MAX = 0.05
 #: centroid of the damaged automata within the disc's radius is at least this fraction of the
 #: radius (at the front of a half-disc of damage 4/(3π) = 0.42, along a thin crack's tip 1/2)
 FRONT = 0.25
+
+
+#: a crack event takes along every other crack front within this many reach lengths
+#: (:func:`crack_ahead_length`) of the trigger distance (:func:`crack_tips`; 0: only the
+#: damaged automata within the trigger distance)
+ANTICIPATE = 0.5
+
+
+def anticipation(scene, settings, dt_fine: float) -> float:
+    """How far [m] beyond the trigger distance :func:`crack_tips` takes a front along:
+    :data:`ANTICIPATE` × :func:`crack_ahead_length` (``dt_fine`` [s]: the automaton step)."""
+    return ANTICIPATE * crack_ahead_length(scene, settings, dt_fine)
+
+
+def crack_tips(damaged: np.ndarray, dist: np.ndarray, limit: float, soon: float,
+               radius: float) -> np.ndarray:
+    """The points (n, dim) [m] a crack event grows the zone around: none unless a damaged
+    automaton is within ``limit`` [m] of the layer's inner edge (the trigger); then those, and
+    the fronts of the damage (:func:`crack_directions` over ``radius`` [m]: the damage lies
+    behind them) within ``limit + soon`` [m]. ``damaged`` (D, dim) [m]: the damaged automata;
+    ``dist`` (D,) [m]: their distances to the inner edge (exact below ``limit + soon``).
+
+    A front that close reaches the trigger distance after running ``soon`` at most (the
+    distance a crack runs at the Rayleigh speed in ANTICIPATE × the reach's time): it would
+    start its own event while this one's reach still holds. The cone of the main job has two
+    fronts, which triggered alternately (13 events); with both taken in one event, 7. An
+    automaton inside the damage (behind a front, along a crack's flank) is not taken: its
+    crack runs nowhere new."""
+    near = dist < limit
+    if not near.any():
+        return np.zeros((0, damaged.shape[1]))
+    ahead = np.flatnonzero(~near & (dist < limit + soon))
+    tips = damaged[near]
+    if ahead.size:
+        front = np.linalg.norm(crack_directions(damaged, damaged[ahead], radius), axis=1) > 0
+        tips = np.concatenate([tips, damaged[ahead[front]]])
+    return tips
 
 
 @functools.lru_cache(maxsize=64)

@@ -208,12 +208,12 @@ def _shape_gradients(fe, cells: np.ndarray, centres: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray]:
     """(node blocks (C, dim+1), P1 shape-function gradients (C, dim+1, dim) [1/m]) of
     ``cells``, in the cells' vertex order."""
-    from mca_fem.coupling.cells import barycentric
+    from mca_fem.coupling.cells import p1_gradients
 
     if fe.model.degree != 1:
         raise ValueError("judging the continuum's strain needs P1 elements, the model has "
                          f"degree {fe.model.degree}")
-    _, grads = barycentric(fe.model.mesh, cells, centres)  # (C, dim+1, dim)
+    grads = p1_gradients(fe.model.mesh, cells)  # (C, dim+1, dim): barycentric's, no solve
     return fe.model.V.dofmap.list[cells], grads
 
 

@@ -279,6 +279,14 @@ class GrowthWatch:
         idx = self._scan(cs)[1]
         return idx, mca.state.x[idx]
 
+    def damaged(self, cs) -> np.ndarray | None:
+        """(serial) The indices (D,) of the body's damaged automata now (``damage() > 0``:
+        fewer linked sides than bonds at the start; the kept per-row flags brought up to
+        date, :meth:`_update`); None under MPI."""
+        if cs.fe.model.mesh.comm.size > 1:
+            return None
+        return self._scan(cs)[1]
+
     def _scan(self, cs) -> tuple[int, np.ndarray]:
         """(serial) The linked pair sides of the whole region (``linked_sides()``) and the
         indices (D,) of the body's damaged automata (:meth:`_update`)."""

@@ -307,7 +307,8 @@ class CoupledStepper:
         from mca_fem.zone_growth import GrowthError, flag_cells, grow
 
         cells = flag_cells(self.cs, self.scene, self.growth,
-                           interval=self.watch.interval(self.cs))
+                           interval=self.watch.interval(self.cs),
+                           damaged=self.watch.damaged(self.cs))
         if cells.size == 0:
             return False
         try:

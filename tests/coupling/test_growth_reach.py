@@ -162,3 +162,38 @@ def test_the_setting_in_python_and_in_a_case_file(tmp_path):
             GrowthSettings(crack_ahead=bad)
     with pytest.raises(ValueError, match="grow_crack_ahead"):
         parse_case(text.replace("grow_crack_ahead = 40.0", 'grow_crack_ahead = "far"'))
+
+
+def test_a_crack_event_takes_the_fronts_that_would_trigger_soon():
+    """Three two-row cracks running up towards an inner edge (the line y = 20; distance
+    20 - y): A's front 1 below it (within the trigger distance 2), B's front 2 + 1.5 below
+    (within 2 + soon, soon = 3), C's 2 + 4 below (beyond). The event takes every damaged site
+    of A within the trigger distance, B's front (its last sites) but not the sites along B's
+    flank farther than the radius behind it, and nothing of C; without A nothing at all."""
+    from mca_fem.zone_reach import crack_tips
+
+    limit, soon, radius = 2.0, 3.0, 3.0
+    up = math.pi / 2
+
+    def crack(x, top):
+        sites, _, _ = _crack(up, length=10.0)
+        return sites + np.array([x, top - 10.0])
+
+    a, b, c = crack(0.0, 19.0), crack(30.0, 20.0 - 3.5), crack(60.0, 20.0 - 6.0)
+    sites = np.concatenate([a, b, c])
+    dist = 20.0 - sites[:, 1]
+    tips = crack_tips(sites, dist, limit, soon, radius)
+    got = {tuple(p) for p in np.round(tips, 9)}
+    in_a = {tuple(p) for p in np.round(a[20.0 - a[:, 1] < limit], 9)}
+    assert in_a and in_a <= got
+    b_front = {tuple(p) for p in np.round(b[b[:, 1] >= b[:, 1].max() - 1e-9], 9)}
+    assert b_front <= got  # its two end sites
+    taken_b = np.array([p for p in got if p[0] > 25.0 and p[0] < 35.0])
+    assert taken_b[:, 1].min() >= b[:, 1].max() - radius  # none far behind B's front
+    assert not [p for p in got if p[0] > 55.0]  # C is beyond limit + soon
+    # without a trigger, no event: B alone is not taken
+    rest = np.concatenate([b, c])
+    assert crack_tips(rest, 20.0 - rest[:, 1], limit, soon, radius).shape == (0, 2)
+    # soon = 0: the trigger's sites only
+    only = crack_tips(sites, dist, limit, 0.0, radius)
+    assert {tuple(p) for p in np.round(only, 9)} == in_a
