@@ -202,6 +202,20 @@ class VelocityConstraint:
                                if self.dim in P1_DIMS else None)
         return self._p1_arrays
 
+    @property
+    def p1_3d_arrays(self) -> tuple | None:
+        """(N, hg, qx, inv_m, inv_j, cols, m, sps, rp, ri, bp, bx, dinv) for
+        :func:`mca_fem.coupling.layer_p1_3d.close_step_3d` (:attr:`p1_arrays` of a 3D layer,
+        :func:`mca_fem.coupling.layer_p1_3d.arrays_3d`); None where :attr:`p1_arrays` is None
+        or the layer is not 3D."""
+        if not hasattr(self, "_p1_3d_arrays"):
+            from .layer_p1_3d import arrays_3d
+
+            p1 = self.p1_arrays
+            self._p1_3d_arrays = (None if p1 is None or self.dim != 3
+                                  else arrays_3d(p1, self.L))
+        return self._p1_3d_arrays
+
     def corrections(self, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The automata's velocity changes M⁻¹ Gᵀ μ: dv_L (L, dim), dω_L (L, nrot); the FE's
         come from :meth:`on_dofs`."""

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import layer_kernels, layer_p1, layer_rows2d
+from . import layer_kernels, layer_p1, layer_p1_3d, layer_rows2d
 from .constraint import VelocityConstraint
 from .transfer import ConstraintTransfer
 from .layer import (BoxZone, LayerWeights, apply_weights, balance_inline_pairs, build_layer_map,
@@ -180,6 +180,19 @@ class CoupledSolver:
         if fa is None or fa[0] is not st.v or fa[1] is not st.a:  # dolfinx's x costs µs
             fa = self._fe_arrays = (st.v, st.a, st.v.x.array, st.a.x.array)
         n_auto = s.v.shape[0]
+        p3 = c.p1_3d_arrays
+        if p3 is not None:  # 3D: the cell form in one pass per side of the solve (.layer_p1_3d)
+            if len(self._work) < 6:
+                self._work += (np.empty((p3[5].size, 5)),)
+            mf = self._mu_f  # replaced in place by the kernel: an array of its own
+            if not (mf.base is None and mf.flags.c_contiguous and mf.dtype == np.float64):
+                mf = self._mu_f = np.array(mf, dtype=np.float64)
+            if mf.size != c.n_rows:
+                raise ValueError(f"carried impulses of {mf.size} rows for a layer of {c.n_rows}")
+            return layer_p1_3d.close_step_3d(
+                idx, s.v, s.om.reshape(n_auto, -1), s.f, s.trq.reshape(n_auto, -1), fa[2],
+                fa[3], _EMPTY if a_fine is None else a_fine, *p3, h_mca, h_fe, h_fine, mf, rhs,
+                self._work[5], record)
         p1 = c.p1_arrays
         if p1 is not None:  # Woodbury with G read from the layer's cells (.layer_p1)
             if len(self._work) < 6:
@@ -219,7 +232,8 @@ class CoupledSolver:
 
     @property
     def mu_f(self) -> np.ndarray:
-        """The carried impulses μ_f [N s] (rows,) of the next opening kicks."""
+        """The carried impulses μ_f [N s] (rows,) of the next opening kicks (the 3D kernel
+        overwrites this array in place at the next closing step: copy it to keep it)."""
         return self._mu_f
 
     def constrain(self) -> StepRecord | None:

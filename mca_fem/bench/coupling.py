@@ -7,7 +7,8 @@ solver alone (each built the same way, without the coupling). ``overhead_fractio
 ``coupled / (fe + mca) - 1`` (target <= 10 %, issue #17) at the common step (k = 1). Each region alone
 runs in its own loop and so has the caches to itself; ``overhead_vs_alternated`` compares with
 the two regions stepped alternately in one loop (no coupling), which is what the coupled step's
-regions cost before any coupling work.
+regions cost before any coupling work. Every loop is timed by the process's CPU time
+(:data:`CLOCK`, one thread).
 
 ``fixed_cost_s`` (target <= 1e-4 s): the per-step cost of the coupling that does not grow with
 the layer, the intercept of the coupling overhead (coupled − FE alone − MCA alone) against the
@@ -38,13 +39,19 @@ import time
 import numpy as np
 
 
+#: the clock of the strip's loops: the process's CPU time (one thread). On the shared machine
+#: the wall clock also counts the waits for a core, which fall unevenly on the loops (load 7-9:
+#: overhead_fraction 0.22 and fixed_cost_s 110 µs by the wall clock, 2026-12-25 session 15)
+CLOCK = time.process_time
+
+
 def _best(step, reps: int, steps: int) -> float:
     step(2)  # warm
     best = float("inf")
     for _ in range(reps):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         step(steps)
-        best = min(best, (time.perf_counter() - t0) / steps)
+        best = min(best, (CLOCK() - t0) / steps)
     return best
 
 
@@ -105,9 +112,9 @@ def _interleaved(loops, steps: int, blocks: int) -> np.ndarray:
     times = np.empty((blocks, len(loops)))
     for b in range(blocks):
         for i, loop in enumerate(loops):
-            t0 = time.perf_counter()
+            t0 = CLOCK()
             loop(steps)
-            times[b, i] = (time.perf_counter() - t0) / steps
+            times[b, i] = (CLOCK() - t0) / steps
     return times
 
 

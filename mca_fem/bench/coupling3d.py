@@ -15,7 +15,10 @@ FE region without the coupling) and the MCA step alone (the same automata at res
 search on as in the coupled region; the model without the coupling weights), at the
 coupled step's Δt, one thread. The three loops run in turn in ``blocks`` blocks of ``steps`` steps
 (one block's loops see the same load of the shared machine); each figure is the median over
-the blocks, ``ratio`` = the median of the blocks' coupled / (FE + MCA). Each loop is timed by
+the blocks, ``ratio`` = the median of the blocks' coupled / (FE + MCA); ``ratio_vs_alternated``:
+against both regions alone stepped in turn in one loop (``alternated_step_s``: what the two
+regions cost when they share the caches, before any coupling work). The FE region alone has
+the scene's supports and energy book, as the coupled run's. Each loop is timed by
 the process's CPU time (one thread: the time the step computed; on a machine loaded by other
 jobs the wall time also counts the waits for a core, which fall unevenly on the three loops)
 and by the wall clock (``wall``). Target (issue #17): ratio ≤ 1.15. Also the layer's share of
@@ -75,6 +78,7 @@ def measure_block(size: str = "full", layer_d: float = 2.5, h_over_d: float = 2.
     from mca_fem.fem import ElasticModel, ExplicitSolver
     from mca_fem.fem.geometry import load
     from mca_fem.mca.solver import MCASolver
+    from mca_fem.runner.fem_setup import fem_records
 
     numba.set_num_threads(1)
     sc = sphere_block(size, layer_d, h_over_d)
@@ -85,17 +89,29 @@ def measure_block(size: str = "full", layer_d: float = 2.5, h_over_d: float = 2.
     setup = time.perf_counter() - t0
     cp = cs.coupler
     co, con = cp.coupled, cp.constraint
-    fe_alone = ExplicitSolver(ElasticModel.create(cs.geo_fe, co.fe.model.material))
+    # the FE region alone as the coupled run builds it: its supports (the block's bottom face)
+    # and energy book, without the layer's weights
+    geo_fe = cs.geo_fe
+    faces = {n for n, (d, _) in geo_fe.groups.items() if d == geo_fe.dim - 1}
+    fe_alone = ExplicitSolver(ElasticModel.create(geo_fe, co.fe.model.material),
+                              [b for b in fem_records(sc) if b.group in faces],
+                              safety=sc.mca.safety, internal_force=sc.fem.internal_force)
     fe_alone.dt = cp.dt
+    fe_alone.book_half_step = co.fe.book_half_step
     # the automata alone without the coupling weights: the coupled model carries the layer's
     # mass weights (floored to 1e-3 at its FE-side edge), which without the constraint and
     # with unit pair weights step unstably (NaN after ~60 steps at h = d, slower before)
     mca_alone = MCASolver(replace(co.mca.model, wi=None, wm=None), dt=co.mca.dt,
                           dt_crit=co.mca.dt_crit, contacts=True, allow_unsafe=True)
-    loops = (cp.step, fe_alone.step, mca_alone.step)
+    def alternated(n: int) -> None:  # both regions in one loop, no coupling
+        for _ in range(n):
+            fe_alone.step(1)
+            mca_alone.step(1)
+
+    loops = (cp.step, fe_alone.step, mca_alone.step, alternated)
     for loop in loops:
         loop(2)  # warm
-    t, wall = np.empty((blocks, 3)), np.empty((blocks, 3))
+    t, wall = np.empty((blocks, 4)), np.empty((blocks, 4))
     for b in range(blocks):
         for i, loop in enumerate(loops):
             t1, w1 = time.process_time(), time.perf_counter()
@@ -111,6 +127,8 @@ def measure_block(size: str = "full", layer_d: float = 2.5, h_over_d: float = 2.
             "coupled_step_s": float(np.median(t[:, 0])), "fe_step_s": float(np.median(t[:, 1])),
             "mca_step_s": float(np.median(t[:, 2])),
             "ratio": float(np.median(t[:, 0] / (t[:, 1] + t[:, 2]))),
+            "alternated_step_s": float(np.median(t[:, 3])),
+            "ratio_vs_alternated": float(np.median(t[:, 0] / t[:, 3])),
             "n_automata": int(n), "n_body": int(cs.n_body), "layer_automata": int(con.L),
             "layer_fraction": con.L / cs.n_body, "layer_rows": int(con.n_rows),
             "ndofs": int(co.fe.state.u.x.array.size), "factor": con.factor.kind,
@@ -127,4 +145,5 @@ def report(r: dict) -> str:
             f"  coupled step {1e3 * r['coupled_step_s']:.2f} ms; FE alone "
             f"{1e3 * r['fe_step_s']:.2f} ms + MCA alone {1e3 * r['mca_step_s']:.2f} ms: "
             f"ratio {r['ratio']:.2f} (target <= 1.15; CPU time; wall clock "
-            f"{r['wall']['ratio']:.2f})")
+            f"{r['wall']['ratio']:.2f}); against both alternated in one loop "
+            f"({1e3 * r['alternated_step_s']:.2f} ms): {r['ratio_vs_alternated']:.2f}")
