@@ -30,14 +30,17 @@ def round_steps(n: int, rate: float, seconds: float, cap: int) -> int:
     return max(5, min(cap, int(seconds * rate / max(n, 1))))
 
 
-def _per_step(solver, steps: int) -> float:
-    t0 = time.perf_counter()
+def _per_step(solver, steps: int) -> tuple[float, float]:
+    """(wall, CPU of the whole process) time per step [s] over ``steps`` steps."""
+    t0, c0 = time.perf_counter(), time.process_time()
     solver.step(steps)
-    return (time.perf_counter() - t0) / steps
+    return (time.perf_counter() - t0) / steps, (time.process_time() - c0) / steps
 
 
-def _rounds(solver, counts: dict[str, int], steps: int, rounds: int) -> dict[str, list[float]]:
-    """Wall time per step [s] of each named thread count, alternated in ``rounds`` rounds."""
+def _rounds(solver, counts: dict[str, int], steps: int, rounds: int,
+            cpu: dict[str, list[float]] | None = None) -> dict[str, list[float]]:
+    """Wall time per step [s] of each named thread count, alternated in ``rounds`` rounds
+    (and, into ``cpu`` when given, the CPU time per step of all the process's threads)."""
     import numba
 
     before = numba.get_num_threads()
@@ -47,7 +50,10 @@ def _rounds(solver, counts: dict[str, int], steps: int, rounds: int) -> dict[str
             for name, nt in counts.items():
                 numba.set_num_threads(nt)
                 solver.step(1)  # the first region on a new count starts its team
-                out[name].append(_per_step(solver, steps))
+                wall, c = _per_step(solver, steps)
+                out[name].append(wall)
+                if cpu is not None:
+                    cpu.setdefault(name, []).append(c)
     finally:
         numba.set_num_threads(before)
     return out
@@ -61,17 +67,23 @@ def _ratio(times: dict[str, list[float]], a: str, b: str) -> float:
 def alternated(solver, steps: int, rounds: int) -> dict:
     """Quiet-machine figures (no spinner): the default thread count for this region
     (``threads_default``), the median per-round speed-up of the pool over one thread
-    (``speedup_alternated``) and of the default (``speedup_default``), the load average."""
+    (``speedup_alternated``) and of the default (``speedup_default``), the load average;
+    ``work_ratio_alternated``: the CPU time per step of all the pool's threads over one
+    thread's (median of the per-round ratios; the extra work of the pool, what bounds its
+    speed-up by ``pool / work_ratio``: a figure a loaded machine changes much less than the
+    wall-time speed-up)."""
     from mca_fem.mca import threads
 
     pool = threads.pool_cores()
     default = threads.choose(None, solver.model.n, free=threads.free_cores(refresh=True))
     counts = {"one": 1, "pool": pool, "default": default}
-    t = _rounds(solver, counts, steps, rounds)
+    cpu: dict[str, list[float]] = {}
+    t = _rounds(solver, counts, steps, rounds, cpu)
     import os
 
     return {"threads_default": default, "speedup_alternated": _ratio(t, "one", "pool"),
             "speedup_default": _ratio(t, "one", "default"),
+            "work_ratio_alternated": _ratio(cpu, "pool", "one"),
             "step_s_one": statistics.median(t["one"]), "step_s_pool": statistics.median(t["pool"]),
             "load_average": os.getloadavg()[0], "rounds": rounds, "round_steps": steps}
 

@@ -156,3 +156,30 @@ def test_governor_only_when_automatic_and_large(monkeypatch):
             assert numba.get_num_threads() == 2
     finally:
         numba.set_num_threads(before)
+
+
+def test_bench_work_ratio_is_the_cpu_time_of_the_pool_over_one_thread():
+    """mca_threads.alternated's work_ratio_alternated: with a stand-in solver whose step burns
+    ``threads`` ms of process CPU time (the work of a count that costs each thread as much as
+    one thread's whole step), the work ratio is the pool's size, to the CPU timer's resolution
+    (measured 0.2 %). CPU time, not wall time: the machine's load does not enter."""
+    import time
+    from types import SimpleNamespace
+
+    from mca_fem.bench import mca_threads
+
+    class Burner:
+        model = SimpleNamespace(n=100)  # below the size rule: the default is one thread
+
+        def step(self, n=1):
+            for _ in range(n):
+                c0 = time.process_time()
+                while time.process_time() - c0 < 1e-3 * numba.get_num_threads():
+                    pass
+
+    pool = T.pool_cores()
+    before = numba.get_num_threads()
+    r = mca_threads.alternated(Burner(), steps=5, rounds=3)
+    assert numba.get_num_threads() == before
+    assert r["threads_default"] == 1
+    assert abs(r["work_ratio_alternated"] - pool) < 0.02 * pool
