@@ -53,6 +53,7 @@ def _positive(r: dict, key: str) -> float:
     return v
 
 
+@pytest.mark.validation  # a whole quick benchmark run (~36 s CPU): CI's validation stage
 def test_quick_json_has_the_figures(quick):
     for key in ("automaton_steps_per_s", "automaton_steps_per_s_3d", "threads",
                 "bytes_per_automaton", "jit_s", "cached_start_s",
@@ -102,6 +103,7 @@ def test_lammps_performance_line_in_every_unit(line, rate):
     assert parse_matom_steps("no performance line\n") is None
 
 
+@pytest.mark.validation  # shares the quick benchmark run of test_quick_json_has_the_figures
 def test_quick_lammps_peer_on_the_same_lattice(quick):
     """Skipped only when the ``lammps`` package is not installed (CI installs the [bench]
     extra before this stage); installed but not runnable (anchor input missing, import or run

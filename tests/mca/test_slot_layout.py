@@ -6,6 +6,7 @@ reference: the same run with the arrays forced back to C order), through plastic
 and contacts; only the booked plastic work may round differently (see the test)."""
 
 import numpy as np
+import pytest
 
 from mca_fem.bench.lattice import bench_model, excite
 from mca_fem.materials import Material
@@ -74,6 +75,7 @@ def _force_c(solver):
             object.__setattr__(solver.state, k, np.ascontiguousarray(a))
 
 
+@pytest.mark.validation  # compiles every 3D kernel a second time, for C order (~75 s CPU cold)
 def test_fortran_layout_same_bits_as_c():
     runs = {}
     for layout in ("C", "F"):
