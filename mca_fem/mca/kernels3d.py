@@ -327,7 +327,8 @@ def _update_row(i, x, rad, vol, mid, mat, nbr, st, r0, epl, gpl, tau, mom, nprev
     mu_f = mat[mi, P.FRICTION]
     km = mat[mi, P.C_MOMENT] * Gi * rad[i]
     yields = mat[mi, P.YIELD] > 0.0  # only a yielding automaton's sides hold a plastic shear
-    has_gpl = gpl.shape[0] > 0  # held only when a material yields (mca.state)
+    has_gpl = gpl.shape[0] == st.shape[0]  # held only when a material yields (mca.state;
+    # not held: the solver passes an F-order stand-in of another length, one signature)
     has_epl = epl.shape[0] > 0  # the same
     k0 = i * cap
     eb = ebar[i]
@@ -1026,7 +1027,8 @@ def apply_breaks(x, rad, vol, mid, mat, wi, nbr, st, r0, epl, gpl, tau, mom, wp,
                  ebar, w_broken, heal):
     """Unlink the sides marked BREAKING and book the released energy (see kernels2d)."""
     n = x.shape[0]
-    has_gpl = gpl.shape[0] > 0  # optional slot arrays (mca.state): gpl, epl, heal may be empty
+    has_gpl = gpl.shape[0] == st.shape[0]  # optional slot arrays (mca.state): gpl, epl, heal
+    # may be empty (gpl: an F-order stand-in of another length, MCASolver._kernel_gpl)
     has_epl = epl.shape[0] > 0
     has_wp = wp.shape[0] > 0  # 1 when not held (mca.state)
     for i in prange(n):

@@ -49,6 +49,12 @@ def _power(fc, v):
 
 
 _NO_POINTS = np.zeros((0, 2))  # plain mean-strain weights (kernels2d)
+_NO_POINTS.setflags(write=False)  # read-only as a model's x0: one kernel signature (_weight_points)
+# a 3D state's gpl when not held (elastic, mca.state: empty (0, 3)) as the kernels get it: an
+# empty array is C-contiguous to Numba whatever its order, a held (S, 3) one F, and each kernel
+# would compile twice; these are F to Numba, and their row count is not the slot count (the
+# kernels' "held" test), so they are never read or written (_kernel_gpl)
+_NO_GPL_3D = (np.zeros((2, 3), order="F"), np.zeros((3, 3), order="F"))  # writable: as held
 _NO_WEIGHTS = np.zeros(0)
 _NO_TORQUES_3D = np.zeros((0, 3))  # the wall torques without walls (local_forces)
 
@@ -246,7 +252,25 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         """The reference positions the 2D mean-strain weights read: the model's x0 (N, 2) [m]
         with ``surface_strain="fitted"``, else an empty (0, 2) (plain weights)."""
         m = self.model
-        return m.x0 if m.surface_strain == "fitted" else _NO_POINTS
+        if m.surface_strain != "fitted":
+            return _NO_POINTS
+        x0 = m.x0
+        if x0.flags.writeable:  # always read-only to the kernels: one signature (packings are)
+            x0 = x0.view()
+            x0.flags.writeable = False
+        return x0
+
+    @property
+    def _kernel_gpl(self) -> np.ndarray:
+        """``state.gpl`` as the kernels get it: the state's own when held (3D (S, 3) Fortran
+        order, 2D (S,)); a 3D one not held (empty): a Fortran-order stand-in (zeros) whose
+        row count differs from the slot count S, which the kernels take for "not held"
+        (Numba types an empty array C-contiguous: the kernels would compile a second
+        signature)."""
+        g = self.state.gpl
+        if g.ndim == 1 or g.shape[0] > 0:
+            return g
+        return _NO_GPL_3D[int(self.state.st.shape[0] == 2)]
 
     def _scratch(self, name: str, shape: tuple) -> np.ndarray:
         """A work array of the kernels, kept between steps (re-made when the layout changes)."""
@@ -267,6 +291,7 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         """:meth:`compute_forces` (the step calls this name; a test hooks it)."""
         s, m, k = self.state, self.model, self.k
         cap, area, n_c = m.capacity, m.packing.contact_area, m.packing.n_c
+        gpl = self._kernel_gpl  # 3D not held: an F-order stand-in (one signature)
         if self._has_contacts:  # a state swapped in without its fclip
             self._hold_fclip()
         self._sync("positions")
@@ -293,18 +318,18 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         # the mean strain is computed in the side pass (kernels: mean_strain, bit for bit)
         if m.dim == 2:
             k.update_sides(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, s.nbr, s.st, s.r0,
-                           s.epl, s.gpl, s.tau, s.mom, s.nprev, cap, area, n_c, s.ebar, s.zoff,
+                           s.epl, gpl, s.tau, s.mom, s.nprev, cap, area, n_c, s.ebar, s.zoff,
                            s.back, s.eps_p, s.sig, s.sig_m, s.sig_eq, s.w_plastic, s.w_friction,
                            self._weight_points, self.mean_weights)
         else:
             k.update_sides(s.x, s.rot, s.rot_prev, m.rad, m.vol, m.mid, m.mat, s.nbr, s.st, s.r0,
-                           s.epl, s.gpl, s.tau, s.mom, s.nprev, cap, area, n_c, s.ebar, s.back,
+                           s.epl, gpl, s.tau, s.mom, s.nprev, cap, area, n_c, s.ebar, s.back,
                            s.eps_p, s.sig, s.sig_m, s.sig_eq, s.w_plastic, s.w_friction,
                            self._scratch("dq", (s.x.shape[0], kernels3d.DQ_FIELDS)),
                            self._dq_fresh)
             self._dq_fresh = False
         self._sync("sides")
-        args = (s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.gpl, s.tau,
+        args = (s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, gpl, s.tau,
                 s.mom, s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip)
         aw = (self.mean_weights,) if m.dim == 2 else ()  # 2D: the mean strain's slot weights
         if self._fuse is None:
@@ -325,6 +350,7 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         forces; returns the number of sides switched."""
         s, m, k = self.state, self.model, self.k
         cap, area, n_c = m.capacity, m.packing.contact_area, m.packing.n_c
+        gpl = self._kernel_gpl  # 3D not held: an F-order stand-in (one signature)
         if marked:
             marked += topology.mirror_breaks(s.st, s.mir, cap)
         marked = self._sync("marks", marked)
@@ -334,7 +360,7 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         if marked:
             aw = (self._weight_points, self.mean_weights) if m.dim == 2 else ()
             k.apply_breaks(s.x, m.rad, m.vol, m.mid, m.mat, m.wi, s.nbr, s.st, s.r0, s.epl,
-                           s.gpl, s.tau, s.mom, s.wp, cap, area, n_c, s.ebar, s.w_broken, s.heal,
+                           gpl, s.tau, s.mom, s.wp, cap, area, n_c, s.ebar, s.w_broken, s.heal,
                            *aw)
             self._has_contacts = True
         return int(marked)
@@ -371,6 +397,7 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
             return
         s, m, k = self.state, self.model, self.k
         cap, area, n_c = m.capacity, m.packing.contact_area, m.packing.n_c
+        gpl = self._kernel_gpl  # 3D not held: an F-order stand-in (one signature)
         f_pre, t_pre = s.f.copy(), s.trq.copy()
         if m.dim == 2:
             aw = (self.mean_weights,)
@@ -379,7 +406,7 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
             aw = ()
             k.mean_strain(s.x, s.nbr, s.st, s.r0, cap, n_c, s.ebar)
         self._sync("sides")
-        k.pair_forces(s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, s.gpl,
+        k.pair_forces(s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl, gpl,
                       s.tau, s.mom, s.wp, cap, area, s.ebar, s.sig_m, s.sig_eq, s.f, s.trq, s.fclip,
                       False, s.heal, 0.0, *aw)
         self._add_wall_forces(update=False)
@@ -416,19 +443,20 @@ class MCASolver(BoundaryConditions, RigidBodies, ContactSearch, EnergyBook, Resu
         forces, wall and ball forces and the energy correction of ``rows[:nd]``."""
         s, m = self.state, self.model
         cap, area, n_c = m.capacity, m.packing.contact_area, m.packing.n_c
+        gpl = self._kernel_gpl  # 3D not held: an F-order stand-in (one signature)
         hh = 0.5 * (0.25 * self.dt * self.dt)
         walls, balls = bool(self._walls), bool(self._balls)
         if m.dim == 2:
             local_forces.forces_rows_2d(
                 rows, na, nd, s.x, self._weight_points, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir,
-                s.st, s.r0, s.epl, s.gpl, s.tau, s.mom, s.wp, cap, area, n_c, s.ebar, s.sig_m,
+                s.st, s.r0, s.epl, gpl, s.tau, s.mom, s.wp, cap, area, n_c, s.ebar, s.sig_m,
                 s.sig_eq, s.f, s.trq, s.fclip, s.heal, self.mean_weights, walls, self._fwall,
                 self._twall, balls, self._fball, self._inv_m, self._inv_j, self._constrained,
                 hh, s.w_broken)
         else:
             kernels3d.forces_rows(
                 rows, na, nd, s.x, m.rad, m.mid, m.mat, m.wi, s.nbr, s.mir, s.st, s.r0, s.epl,
-                s.gpl, s.tau, s.mom, s.wp, cap, area, n_c, s.ebar, s.sig_m, s.sig_eq, s.f,
+                gpl, s.tau, s.mom, s.wp, cap, area, n_c, s.ebar, s.sig_m, s.sig_eq, s.f,
                 s.trq, s.fclip, s.heal, walls, self._fwall,
                 self._twall if walls else _NO_TORQUES_3D, balls, self._fball,
                 self._inv_m, self._inv_j, self._constrained, hh, s.w_broken)

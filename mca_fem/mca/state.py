@@ -18,13 +18,15 @@ evaluation, ``wp`` coupling weight, ``heal`` time pressed beyond the healing pre
 Optional slot state (3D): the plastic strains ``epl`` and ``gpl`` are held only when a material
 of the model yields and ``heal`` only when one heals (:func:`ensure_slot_state`); otherwise they
 are empty, (0,), (0, 3) and (0,), and the kernels never read them (an empty ``epl`` reads as
-zero: the same bits). The pair-side coupling weights ``wp`` (3D) are held only once weights
-are put in (:func:`hold_pair_weights`, ``MCASolver.set_weights``); empty, (0,), they read as 1
-(``1.0 * a`` is ``a``: the same bits). Likewise the per-automaton clipped tensile contact
-forces ``fclip`` (3D) are held only once the region may hold contact pairs (``MCASolver``
-allocates them; until then they are all zero and never read). 2D states hold all of them
-always. A distributed region
-holds them all (:func:`full_slot_state`).
+zero: the same bits; a 3D ``gpl`` not held reaches the kernels as a Fortran-order stand-in whose
+length is not the slot count, ``MCASolver._kernel_gpl``: Numba types an empty array
+C-contiguous, and each kernel would compile a second signature). The pair-side coupling
+weights ``wp`` (3D) are held only once weights are put in (:func:`hold_pair_weights`,
+``MCASolver.set_weights``); empty, (0,), they read as 1 (``1.0 * a`` is ``a``: the same bits).
+Likewise the per-automaton clipped tensile contact forces ``fclip`` (3D) are held only once
+the region may hold contact pairs (``MCASolver`` allocates them; until then they are all zero
+and never read). 2D states hold all of them always. A distributed region holds them all
+(:func:`full_slot_state`).
 
 Layout: the 3D slot vectors ``tau, mom, nprev, gpl`` (S, 3) are held in Fortran order (each
 component contiguous across the slots: ``tau[s, c]`` at ``s + c S``), so that the kernels'
