@@ -143,7 +143,7 @@ def solve_hole(radius: float, shift: float = 0.0, nu: float = 0.3, hole: float =
     if surface_fit is None:
         z, res = analysis.solve_equilibrium(model, edge, z_exact)
     else:
-        z, res = _solve_cut(model, edge, z_exact)
+        z, res = cut_body.solve_static(model, edge, z_exact)
     kern, plain = [], []
     for sign in (1.0, -1.0):
         if surface_fit is None:
@@ -157,27 +157,6 @@ def solve_hole(radius: float, shift: float = 0.0, nu: float = 0.3, hole: float =
     return {"model": model, "sig": 0.5 * (kern[0] - kern[1]),
             "plain": 0.5 * (plain[0] - plain[1]), "ref": ref, "solved": ~edge,
             "residual": res, "hole": hole, "weight": weight, "z": z}
-
-
-def _solve_cut(model, prescribed: np.ndarray, z_prescribed: np.ndarray
-               ) -> tuple[np.ndarray, float]:
-    """:func:`mca_fem.mca.analysis.solve_equilibrium` for a cut model: the kernels' stiffness
-    with its weights (sparse LU; it need not be symmetric)."""
-    import scipy.sparse.linalg as spla
-
-    from mca_fem.mca import cut_body
-    from mca_fem.mca.kernel_stiffness import kernel_stiffness
-
-    k = kernel_stiffness(model, pair_weights=cut_body.pair_weights(
-        model, cut_body.cut_state(model).nbr))
-    fixed = np.concatenate([np.repeat(prescribed, 2), prescribed])
-    free = ~fixed
-    kii = k[free][:, free].tocsc()
-    rhs = -(k[free][:, fixed] @ z_prescribed[fixed])
-    z = z_prescribed.copy()
-    z[free] = spla.spsolve(kii, rhs)
-    res = np.linalg.norm(kii @ z[free] - rhs) / max(np.linalg.norm(rhs), 1e-300)
-    return z, float(res)
 
 
 def rim_ratio(sig: np.ndarray, sol: dict, side: int, half_angle: float = 10.0) -> float:

@@ -80,3 +80,25 @@ def cut_solver(model, dt: float | None = None, dt_crit: float | None = None, **k
     if dt_crit is None:
         dt_crit = cut_time_step(model)
     return MCASolver(model, dt=dt, dt_crit=dt_crit, state=cut_state(model), **kw)
+
+
+def solve_static(model, prescribed: np.ndarray, z_prescribed: np.ndarray
+                 ) -> tuple[np.ndarray, float]:
+    """Static equilibrium of a cut model (:func:`mca_fem.mca.analysis.solve_equilibrium`'s
+    job with the weights): the kernels' stiffness with the pair weights, sparse LU (it need not
+    be symmetric). ``prescribed`` (N,) bool: automata whose dofs (x, y, rotation) are held at
+    ``z_prescribed`` (3N,) [m, m, rad; the dof order of kernel_stiffness]. Returns the solved
+    dofs z (3N,) and the relative residual of the free rows [-]."""
+    import scipy.sparse.linalg as spla
+
+    from mca_fem.mca.kernel_stiffness import kernel_stiffness
+
+    k = kernel_stiffness(model, pair_weights=pair_weights(model, cut_state(model).nbr))
+    fixed = np.concatenate([np.repeat(prescribed, 2), prescribed])
+    free = ~fixed
+    kii = k[free][:, free].tocsc()
+    rhs = -(k[free][:, fixed] @ z_prescribed[fixed])
+    z = z_prescribed.copy()
+    z[free] = spla.spsolve(kii, rhs)
+    res = np.linalg.norm(kii @ z[free] - rhs) / max(np.linalg.norm(rhs), 1e-300)
+    return z, float(res)

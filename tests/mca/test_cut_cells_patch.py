@@ -28,12 +28,10 @@ Measured (the figures each test prints; load 6-9 on 2 cores):
 import numpy as np
 import pytest
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from mca_fem.materials import Material
 from mca_fem.mca import analysis
 from mca_fem.mca import cut_body as CC
-from mca_fem.mca.kernel_stiffness import kernel_stiffness
 from mca_fem.mca.packing import ball, box, difference, fill_region
 
 R = 0.5e-3
@@ -43,14 +41,7 @@ AMP = 1e-7
 def _solve(model, prescribed, z_prescribed):
     """Static equilibrium on the kernels' stiffness with the cut weights, then the kernels'
     stress at +-z (odd part). Returns (stress (N, 4), relative residual)."""
-    k = kernel_stiffness(model, pair_weights=CC.pair_weights(model, CC.cut_state(model).nbr))
-    fixed = np.concatenate([np.repeat(prescribed, 2), prescribed])
-    free = ~fixed
-    kii = k[free][:, free].tocsc()
-    rhs = -(k[free][:, fixed] @ z_prescribed[fixed])
-    z = z_prescribed.copy()
-    z[free] = spla.spsolve(kii, rhs)
-    res = float(np.linalg.norm(kii @ z[free] - rhs) / np.linalg.norm(rhs))
+    z, res = CC.solve_static(model, prescribed, z_prescribed)
     sig = []
     for sign in (1.0, -1.0):
         solver = CC.cut_solver(model, dt=1e-12, dt_crit=1.0)

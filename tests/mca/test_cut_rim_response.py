@@ -113,7 +113,6 @@ def test_stress_criterion_at_the_cut_rim(half_row):
     pass are pairs whose automata's mean von Mises stress exceeds sigma_crit, none where the
     continuum's is below 0.95 sigma_crit, and their number is the continuum's (pairs in tension
     whose two centres' mean Kirsch von Mises stress exceeds sigma_crit)."""
-    from mca_fem.mca import params as P
     from mca_fem.mca.response import Fracture
 
     sol = half_row
@@ -122,12 +121,7 @@ def test_stress_criterion_at_the_cut_rim(half_row):
     sc = 0.7 * 3 * H.REMOTE * np.sqrt(1 - NU + NU * NU)
     mat = Material(E=model.materials[0].E, nu=NU, rho=1000.0,
                    strength=Fracture("stress", sigma_crit=sc))
-    solver = CC.cut_solver(CC.cut_model(model.packing, mat, c_moment=0.25), dt=1e-12,
-                           dt_crit=1.0)
-    st, cap = solver.state, solver.model.capacity
-    linked, nbr = st.st == P.LINKED, st.nbr.copy()
-    analysis.impose(solver, sol["z"])
-    k = np.flatnonzero(linked & (st.st != P.LINKED))
+    k, cap, nbr, st = _imposed_breaks(model, mat, sol["z"])
     broken = np.unique(np.sort(np.column_stack([k // cap, nbr[k]]), axis=1), axis=0)
     b = np.sort(np.asarray(model.bonds, np.int64), axis=1)
     inner = solved[b[:, 0]] & solved[b[:, 1]]
@@ -143,13 +137,26 @@ def test_stress_criterion_at_the_cut_rim(half_row):
     assert abs(gone.sum() / expected.sum() - 1) <= 0.10 and wrong == 0
 
 
+def _imposed_breaks(model, mat, z):
+    """One force pass of the cut model of ``model``'s packing in ``mat`` with the solved state
+    ``z`` imposed: the slots it unlinked (k,), the capacity, the neighbours before the pass (S,)
+    and the solver's state."""
+    from mca_fem.mca import params as P
+
+    solver = CC.cut_solver(CC.cut_model(model.packing, mat, c_moment=0.25), dt=1e-12,
+                           dt_crit=1.0)
+    st, cap = solver.state, solver.model.capacity
+    linked, nbr = st.st == P.LINKED, st.nbr.copy()
+    analysis.impose(solver, z)
+    return np.flatnonzero(linked & (st.st != P.LINKED)), cap, nbr, st
+
+
 def _first_break_load(sol, kind, passes=14):
     """The remote load at which the first pair of the solved region breaks, over the
     continuum's [-]: the criterion's critical value bisected (one force pass each, the solved
     elastic state imposed) in units of its value at the hole edge on the net section (Kirsch,
     plane strain: the hoop stress 3s there is a uniaxial stress, so "strain" breaks the
     continuum when its hoop strain (1 - nu^2) 3s/E reaches eps_crit, the bar's calibration)."""
-    from mca_fem.mca import params as P
     from mca_fem.mca.response import Fracture
 
     model, solved = sol["model"], sol["solved"]
@@ -162,12 +169,7 @@ def _first_break_load(sol, kind, passes=14):
         crit = (Fracture("strain", eps_crit=mid * edge) if kind == "strain"
                 else Fracture("stress", sigma_crit=mid * edge))
         mat = Material(E=e_mod, nu=NU, rho=1000.0, strength=crit)
-        solver = CC.cut_solver(CC.cut_model(model.packing, mat, c_moment=0.25), dt=1e-12,
-                               dt_crit=1.0)
-        st, cap = solver.state, solver.model.capacity
-        linked, nbr = st.st == P.LINKED, st.nbr.copy()
-        analysis.impose(solver, sol["z"])
-        k = np.flatnonzero(linked & (st.st != P.LINKED))
+        k, cap, nbr, _ = _imposed_breaks(model, mat, sol["z"])
         if np.any(solved[k // cap] & solved[nbr[k]]):
             lo = mid
         else:
