@@ -11,7 +11,8 @@ the workers then load them from the cache. The warm-up's results are not reporte
 tests run again in the workers); a failed or missing warm-up test only costs time. It runs only
 in an xdist controller with at least two workers, on the whole suite (no test paths given, or
 ``tests``), and only when the cache lacks a current entry for one of the big kernels;
-``MCA_FEM_TEST_WARMUP=0`` turns it off.
+``MCA_FEM_TEST_WARMUP=0`` turns it off; a warm-up still running after ``WARMUP_LIMIT_S`` is stopped
+(the workers then compile what it had not).
 """
 
 import hashlib
@@ -54,6 +55,7 @@ WARMUP = (
 # the kernels whose current cache entries mean "warm": (source file, function name)
 _BIG = (("mca_fem/mca/kernels2d.py", "update_sides"), ("mca_fem/mca/kernels3d.py", "update_sides"),
         ("mca_fem/mca/kernels3d.py", "pair_forces"))
+WARMUP_LIMIT_S = 900.0  # [s] of wall time for the whole warm-up (cold: 150-420 s at load 2-6)
 _IDS_ENV = "MCA_FEM_TEST_WARMUP_IDS"  # in a warm-up process: the node ids it runs
 
 
@@ -109,7 +111,14 @@ def pytest_sessionstart(session) -> None:
                "-o", "addopts=", "-m", "not mpi and not validation", *files]
         procs.append(subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
                                       stderr=subprocess.DEVNULL))
-    codes = [p.wait() for p in procs]
+    codes = []
+    for p in procs:  # a warm-up that hangs must not hang the suite: stopped, its tests rerun
+        try:
+            codes.append(p.wait(timeout=max(1.0, WARMUP_LIMIT_S - (time.perf_counter() - t0))))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+            codes.append("stopped")
     sys.stdout.write(f"\n[warm-up] Numba kernels compiled into the cache in "
                      f"{time.perf_counter() - t0:.0f} s by {len(procs)} processes "
                      f"(pytest exit codes {codes})\n")
